@@ -1,0 +1,139 @@
+"""Schemas of every Parquet artifact the pipeline writes.
+
+One place defines each artifact's columns, types and meaning; writers validate against it
+(:func:`gala_core.io.write_table`) and ``gala inspect`` prints it. Column docs live in the
+field metadata (``doc``) so that they travel inside the Parquet file too.
+"""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+
+def _f(name: str, type_: pa.DataType, doc: str, nullable: bool = False) -> pa.Field:
+    return pa.field(name, type_, nullable=nullable, metadata={"doc": doc})
+
+
+_str_list = pa.list_(pa.string())
+_plan = pa.list_(pa.string())  # a plan: one string per step, "verb(arg, arg)"
+
+SAMPLES = pa.schema(
+    [
+        _f("sample_id", pa.string(), "stable id from the instance path: scene/activity/variant/sample_k"),
+        _f("split", pa.string(), "train | val | test: the benchmark's activity-level split "
+           "(activities.txt), or a seeded fallback when the activity is not listed"),
+        _f("split_source", pa.string(), "'activities.txt' or 'seeded_fallback'"),
+        _f("scene", pa.string(), "iGibson scene, e.g. Beechwood_0_int"),
+        _f("activity", pa.string(), "activity name, e.g. assembling_gift_baskets"),
+        _f("variant", pa.string(), "normal | counterfactual"),
+        _f("variant_index", pa.int32(), "the <variant> number of the path: 0 normal, >=1 counterfactual"),
+        _f("task", pa.string(), "natural-language task description given to the planner"),
+        _f("frames", _str_list, "absolute paths of the instance's frames (may be empty)"),
+        _f("gold_1", _plan, "gold plan, first annotation style (jsonl gold_gpt / plan_gold_1.txt)"),
+        _f("gold_2", _plan, "gold plan, second annotation style (jsonl gold_gemini / plan_gold_2.txt)"),
+        _f("gpt4v_plan", _plan, "GPT-4V plan shipped with the dataset (empty when absent)"),
+        _f("gpt4v_correct", pa.bool_(), "human judgement of gpt4v_plan (null when absent)", True),
+        _f("gemini_plan", _plan, "Gemini-Pro-1.5 plan shipped with the dataset (empty when absent)"),
+        _f("gemini_correct", pa.bool_(), "human judgement of gemini_plan (null when absent)", True),
+        _f("bddl_path", pa.string(), "absolute path of the BDDL problem file", True),
+        _f("bddl", pa.string(), "text of the BDDL problem (empty when missing)"),
+        _f("sources", _str_list, "which layouts described this instance: jsonl, annotation"),
+        _f("warnings", _str_list, "unambiguous repairs applied while reading the instance"),
+        _f("problems", _str_list, "why the instance is malformed and excluded downstream; "
+           "empty when nothing is wrong"),
+    ]
+)
+
+OBJECTS = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("object_id", pa.string(), "BDDL instance name (cookie.n.01_1) or detector id (label#k)"),
+        _f("label", pa.string(), "readable class name, e.g. 'cookie'"),
+        _f("category", pa.string(), "BDDL category (cookie.n.01) when known", True),
+        _f("attributes", _str_list, "state predicates (burnt, stained, open, ...) and relations "
+           "as text ('ontop table.n.02_1'); negated states as 'not open'"),
+        _f("frame", pa.string(), "frame the object was seen in (null for scene-graph objects)", True),
+        _f("bbox", pa.list_(pa.float64(), 4), "x1, y1, x2, y2 in pixels (null without an image)", True),
+        _f("x", pa.float64(), "position used for clustering: box centre or scene-graph layout"),
+        _f("y", pa.float64(), "position used for clustering: box centre or scene-graph layout"),
+        _f("score", pa.float64(), "detector confidence (1.0 for scene-graph objects)"),
+        _f("backend", pa.string(), "scene_graph | ultralytics"),
+    ]
+)
+
+DETECT_REPORT = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("n_objects", pa.int32(), "objects detected for the sample"),
+        _f("problems", _str_list, "per-sample problems (excluded instance, unreadable frame, ...)"),
+    ]
+)
+
+HYPEREDGES = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("hyperedge_id", pa.string(), "<sample_id>#e<k>, k in order of first member"),
+        _f("cluster", pa.int32(), "DBSCAN cluster index within the sample (-1 for a noise singleton)"),
+        _f("size", pa.int32(), "number of member objects"),
+        _f("centroid_x", pa.float64(), "mean x of the members"),
+        _f("centroid_y", pa.float64(), "mean y of the members"),
+        _f("member_ids", _str_list, "objects.object_id of the members, in object order"),
+        _f("member_labels", _str_list, "objects.label of the members, in object order"),
+        _f("is_noise", pa.bool_(), "true for a singleton made from a DBSCAN noise point"),
+    ]
+)
+
+INCIDENCE = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("object_id", pa.string(), "objects.object_id (row i of H)"),
+        _f("hyperedge_id", pa.string(), "hyperedges.hyperedge_id (column j of H)"),
+        _f("weight", pa.float64(), "H[i, j]; only non-zero entries are stored (sparse COO)"),
+    ]
+)
+
+PREDICTIONS = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("plan", _plan, "predicted plan, one step per element"),
+    ]
+)
+
+EVAL_SAMPLES = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("split", pa.string(), "samples.split"),
+        _f("scene", pa.string(), "samples.scene"),
+        _f("activity", pa.string(), "samples.activity"),
+        _f("variant", pa.string(), "normal | counterfactual"),
+        _f("n_steps", pa.int32(), "steps in the scored plan"),
+        _f("exec", pa.float64(), "executable steps / steps (0 for an empty plan)", True),
+        _f("lcs", pa.float64(), "ActPlan-1K LCS against the reference gold plan", True),
+        _f("corr", pa.float64(), "1 when the BDDL goal holds in the final state, else 0", True),
+        _f("first_failure_step", pa.int32(), "0-based index of the first step that failed", True),
+        _f("first_failure_reason", pa.string(), "why that step failed", True),
+        _f("unknown_verbs", _str_list, "verbs the verb table does not know"),
+        _f("trace", pa.string(), "per-step JSON trace: step, verb, grounding, ok, reason"),
+        _f("excluded", pa.string(), "why the sample was not scored (malformed BDDL, no plan)", True),
+    ]
+)
+
+ARTIFACTS: dict[str, pa.Schema] = {
+    "samples": SAMPLES,
+    "objects": OBJECTS,
+    "detect_report": DETECT_REPORT,
+    "hyperedges": HYPEREDGES,
+    "incidence": INCIDENCE,
+    "predictions": PREDICTIONS,
+    "eval_samples": EVAL_SAMPLES,
+}
+
+
+def describe(schema: pa.Schema) -> str:
+    """Human-readable column list with docs, for ``gala inspect`` and the README."""
+    lines = []
+    for field in schema:
+        doc = (field.metadata or {}).get(b"doc", b"").decode()
+        null = "" if not field.nullable else ", nullable"
+        lines.append(f"  {field.name}: {field.type}{null} - {doc}")
+    return "\n".join(lines)
