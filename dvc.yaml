@@ -1,0 +1,52 @@
+# GaLa pipeline. Each stage calls one thin script in stages/; logic lives in gala_core/.
+# Params come from params.yaml (composed from conf/ by Hydra).
+stages:
+  prepare:
+    cmd: python stages/prepare.py --out data/samples.parquet --summary data/metrics/prepare.json
+    deps:
+      - ${dataset.root}
+      - stages/prepare.py
+      - gala_core/datasets
+      - gala_core/bddl.py
+      - gala_core/plans.py
+    params:
+      - dataset
+    outs:
+      - data/samples.parquet
+    metrics:
+      - data/metrics/prepare.json:
+          cache: false
+
+  detect:
+    cmd: >-
+      python stages/detect.py --samples data/samples.parquet --out data/objects.parquet
+      --report data/detect_report.parquet
+    deps:
+      - data/samples.parquet
+      - stages/detect.py
+      - gala_core/detect
+      - gala_core/layout.py
+      - gala_core/bddl.py
+    params:
+      - detect
+      - dataset.root
+    outs:
+      - data/objects.parquet
+      - data/detect_report.parquet
+
+  cluster:
+    cmd: >-
+      python stages/cluster.py --objects data/objects.parquet --hyperedges data/hyperedges.parquet
+      --incidence data/incidence.parquet --summary data/metrics/cluster.json
+    deps:
+      - data/objects.parquet
+      - stages/cluster.py
+      - gala_core/hypergraph.py
+    params:
+      - cluster
+    outs:
+      - data/hyperedges.parquet
+      - data/incidence.parquet
+    metrics:
+      - data/metrics/cluster.json:
+          cache: false

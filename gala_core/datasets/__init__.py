@@ -1,0 +1,19 @@
+"""Dataset adapters, selected by ``dataset.name``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gala_core.errors import ConfigError
+
+DATASETS = ("actplan1k",)
+
+
+def load_dataset(name: str, root: str | Path, **kwargs):
+    """Return (samples rows, dataset-level notes) for dataset ``name`` at ``root``."""
+    if name == "actplan1k":
+        from gala_core.datasets.actplan1k import load_instances
+
+        return load_instances(root, **kwargs)
+    raise ConfigError(f"unknown dataset.name {name!r}; known: {', '.join(DATASETS)}",
+                      path="params.yaml")

@@ -1,0 +1,55 @@
+"""Compose ``conf/`` (Hydra config groups) into ``params.yaml``.
+
+``params.yaml`` is what ``dvc repro`` tracks and what the stages read; ``conf/`` is where
+defaults and alternatives live. Edit ``params.yaml`` for a one-off change, or change ``conf/``
+and regenerate with ``python -m gala_core.params`` (``--check`` verifies they agree);
+``dvc exp run -S detect=ultralytics`` composes ``conf/`` the same way for one experiment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import yaml
+
+HEADER = ("# Composed from conf/ by `python -m gala_core.params` (Hydra). Stages read this file;\n"
+          "# edit it directly for a one-off change, or edit conf/ and regenerate.\n")
+
+
+def compose(conf_dir: str | Path = "conf", overrides: Sequence[str] = ()) -> dict:
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base="1.3"):
+        cfg = hydra_compose(config_name="config", overrides=list(overrides))
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. detect=ultralytics")
+    ap.add_argument("--conf", default="conf")
+    ap.add_argument("--out", default="params.yaml")
+    ap.add_argument("--check", action="store_true", help="fail if --out differs from conf/")
+    args = ap.parse_args(argv)
+    composed = compose(args.conf, args.overrides)
+    out = Path(args.out)
+    if args.check:
+        current = yaml.safe_load(out.read_text()) if out.exists() else None
+        if current != composed:
+            print(f"{out} differs from the composition of {args.conf}/; regenerate with "
+                  "`python -m gala_core.params`", file=sys.stderr)
+            return 1
+        print(f"{out} matches {args.conf}/")
+        return 0
+    out.write_text(HEADER + yaml.safe_dump(composed, sort_keys=False))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,20 @@
+# Composed from conf/ by `python -m gala_core.params` (Hydra). Stages read this file;
+# edit it directly for a one-off change, or edit conf/ and regenerate.
+dataset:
+  name: actplan1k
+  root: ../shared/actplan1k
+  seed: 0
+  fallback_split:
+    train: 0.7
+    val: 0.15
+    test: 0.15
+detect:
+  backend: scene_graph
+  layout:
+    room_gap: 10.0
+    furniture_spacing: 3.0
+    object_radius: 0.6
+cluster:
+  eps: 1.0
+  min_samples: 2
+  noise: singleton

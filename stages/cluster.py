@@ -1,0 +1,18 @@
+"""DVC stage cluster: objects.parquet -> hyperedges.parquet + incidence.parquet (DBSCAN)."""
+
+import argparse
+import sys
+
+from gala_core.cli import run_guarded
+from gala_core.config import load_params
+from gala_core.pipeline import cluster
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--objects", default="data/objects.parquet")
+    ap.add_argument("--hyperedges", default="data/hyperedges.parquet")
+    ap.add_argument("--incidence", default="data/incidence.parquet")
+    ap.add_argument("--summary", default="data/metrics/cluster.json")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: cluster(load_params(), a.objects, a.hyperedges, a.incidence,
+                                         a.summary)))

@@ -1,0 +1,16 @@
+"""DVC stage detect: samples.parquet -> objects.parquet (+ per-sample detect report)."""
+
+import argparse
+import sys
+
+from gala_core.cli import run_guarded
+from gala_core.config import load_params
+from gala_core.pipeline import detect
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--samples", default="data/samples.parquet")
+    ap.add_argument("--out", default="data/objects.parquet")
+    ap.add_argument("--report", default="data/detect_report.parquet")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: detect(load_params(), a.samples, a.out, a.report)))

@@ -1,0 +1,15 @@
+"""DVC stage prepare: dataset.root -> samples.parquet (one row per instance)."""
+
+import argparse
+import sys
+
+from gala_core.cli import run_guarded
+from gala_core.config import load_params
+from gala_core.pipeline import prepare
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", default="data/samples.parquet")
+    ap.add_argument("--summary", default="data/metrics/prepare.json")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: prepare(load_params(), a.out, a.summary)))
