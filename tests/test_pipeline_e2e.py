@@ -1,0 +1,115 @@
+"""End to end: `dvc repro` in a temporary git repo on the real data, caching, param tracking."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import polars as pl
+import pytest
+import yaml
+
+from tests.conftest import REPO_ROOT
+
+pytestmark = pytest.mark.slow
+
+
+def _run(args, cwd, env, check=True):
+    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{args} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory, actplan_root):
+    """A copy of the project's tracked files as a fresh git + DVC repo."""
+    dest = tmp_path_factory.mktemp("e2e") / "project"
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO_ROOT, capture_output=True,
+                           check=True).stdout.decode().split("\0")
+    for rel in filter(None, files):
+        src = REPO_ROOT / rel
+        if src.is_file() and not rel.startswith("data/"):
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+    (dest / "data").mkdir(exist_ok=True)
+    (dest / "dvc.lock").unlink(missing_ok=True)
+    # As a user would: set dataset.root in conf/ (absolute, outside the repo) and recompose.
+    conf = dest / "conf/dataset/actplan1k.yaml"
+    conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
+                                             f"root: {actplan_root}"))
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
+           "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t",
+           "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    _run([sys.executable, "-m", "gala_core.params"], dest, env)
+    assert yaml.safe_load((dest / "params.yaml").read_text())["dataset"]["root"] == str(actplan_root)
+    _run(["git", "init", "-q"], dest, env)
+    _run(["git", "add", "-A"], dest, env)
+    _run(["git", "commit", "-qm", "init"], dest, env)
+    return dest, env
+
+
+def _dvc(repo, *args, check=True):
+    dest, env = repo
+    return _run([sys.executable, "-m", "dvc", *args], dest, env, check=check)
+
+
+def test_repro_builds_every_artifact(repo):
+    dest, _ = repo
+    out = _dvc(repo, "repro").stdout
+    assert "[prepare] 321 instances (train 240, val 81; counterfactual 98, normal 223)" in out
+    samples = pl.read_parquet(dest / "data/samples.parquet")
+    assert samples.height == 321
+    objects = pl.read_parquet(dest / "data/objects.parquet")
+    assert objects.height > 3000 and objects["sample_id"].n_unique() == 318
+    edges = pl.read_parquet(dest / "data/hyperedges.parquet")
+    incidence = pl.read_parquet(dest / "data/incidence.parquet")
+    # every object is covered by exactly one hyperedge (noise -> singletons by default)
+    assert incidence.height == objects.height
+    assert edges["size"].sum() == objects.height
+    metrics = _dvc(repo, "metrics", "show", "--json").stdout
+    assert "instances" in metrics and "hyperedges" in metrics
+
+
+def test_second_repro_is_a_noop_and_deterministic(repo):
+    dest, _ = repo
+    before = {p: (dest / p).read_bytes() for p in ("data/samples.parquet",
+                                                   "data/objects.parquet",
+                                                   "data/hyperedges.parquet")}
+    out = _dvc(repo, "repro").stdout
+    assert "Running stage" not in out
+    assert "up to date" in _dvc(repo, "status").stdout
+    _dvc(repo, "repro", "--force", "prepare", "detect", "cluster", "--single-item")
+    for path, data in before.items():
+        assert (dest / path).read_bytes() == data, f"{path} changed on a forced rerun"
+
+
+def test_editing_a_cluster_param_reruns_only_cluster(repo):
+    dest, _ = repo
+    params_path = dest / "params.yaml"
+    original = params_path.read_text()
+    params = yaml.safe_load(original)
+    params["cluster"]["eps"] = 2.5
+    params_path.write_text(yaml.safe_dump(params, sort_keys=False))
+    try:
+        status = _dvc(repo, "status").stdout
+        assert "cluster:" in status
+        assert "prepare:" not in status and "detect:" not in status
+    finally:
+        params_path.write_text(original)
+    assert "up to date" in _dvc(repo, "status").stdout
+
+
+def test_hydra_composition_through_dvc_exp_run(repo):
+    dest, _ = repo
+    out = _dvc(repo, "exp", "run", "-S", "cluster.eps=3.0", "-S", "cluster.noise=nearest").stdout
+    assert "Running stage 'cluster'" in out
+    assert "Running stage 'prepare'" not in out and "Running stage 'detect'" not in out
+    composed = yaml.safe_load((dest / "params.yaml").read_text())
+    assert composed["cluster"] == {"eps": 3.0, "min_samples": 2, "noise": "nearest"}
+    assert composed["detect"]["backend"] == "scene_graph"
+    edges = pl.read_parquet(dest / "data/hyperedges.parquet")
+    assert not edges["is_noise"].any()
