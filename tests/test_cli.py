@@ -1,0 +1,73 @@
+"""The `gala` command and params composition."""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+from gala_core import schema
+from gala_core.cli import main
+from gala_core.io import read_table, write_table
+from gala_core.params import main as params_main
+from tests.conftest import REPO_ROOT
+
+
+def _objects_row(**kw):
+    row = {"sample_id": "s", "object_id": "cup.n.01_1", "label": "cup", "category": "cup.n.01",
+           "attributes": ["dusty"], "frame": None, "bbox": None, "x": 0.0, "y": 1.0,
+           "score": 1.0, "backend": "scene_graph"}
+    return {**row, **kw}
+
+
+def test_inspect_prints_schema_docs_rows_and_head(tmp_path, capsys):
+    path = tmp_path / "objects.parquet"
+    write_table([_objects_row(), _objects_row(object_id="cup.n.01_2")], path, schema.OBJECTS)
+    assert main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "2 rows, 11 columns (objects artifact)" in out
+    assert "state predicates" in out and "cup.n.01_2" in out
+
+
+def test_inspect_missing_and_corrupt_files(tmp_path, capsys):
+    assert main(["inspect", str(tmp_path / "none.parquet")]) == 2
+    assert "artifact not found" in capsys.readouterr().err
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(b"PAR1 garbage")
+    assert main(["inspect", str(bad)]) == 2
+    assert "not a readable Parquet file" in capsys.readouterr().err
+
+
+def test_writes_are_atomic_and_validated(tmp_path):
+    path = tmp_path / "objects.parquet"
+    write_table([_objects_row()], path, schema.OBJECTS)
+    before = path.read_bytes()
+    bad = _objects_row()
+    del bad["label"]
+    try:
+        write_table([bad], path, schema.OBJECTS)
+    except ValueError as exc:
+        assert "missing columns ['label']" in str(exc)
+    else:
+        raise AssertionError("a row without 'label' was written")
+    assert path.read_bytes() == before  # the previous artifact is untouched
+    assert [p.name for p in tmp_path.iterdir()] == ["objects.parquet"]  # no temp file left
+    assert read_table(path, schema.OBJECTS).num_rows == 1
+    write_table([_objects_row()], tmp_path / "again.parquet", schema.OBJECTS)
+    assert (tmp_path / "again.parquet").read_bytes() == before  # deterministic bytes
+
+
+def test_every_schema_column_is_documented():
+    for name, s in schema.ARTIFACTS.items():
+        for field in s:
+            assert field.metadata and field.metadata[b"doc"], f"{name}.{field.name}"
+        assert isinstance(s, pa.Schema)
+
+
+def test_committed_params_are_the_composition_of_conf():
+    import os
+
+    cwd = os.getcwd()
+    os.chdir(REPO_ROOT)
+    try:
+        assert params_main(["--check"]) == 0
+    finally:
+        os.chdir(cwd)
