@@ -113,3 +113,19 @@ def test_hydra_composition_through_dvc_exp_run(repo):
     assert composed["detect"]["backend"] == "scene_graph"
     edges = pl.read_parquet(dest / "data/hyperedges.parquet")
     assert not edges["is_noise"].any()
+
+
+def test_dvc_exp_run_switches_detect_backend_to_ultralytics(repo):
+    dest, _ = repo
+    out = _dvc(repo, "exp", "run", "-S", "detect=ultralytics", "-S", "detect.weights=yolov8n.yaml",
+               "-S", "detect.conf=0.0", "-S", "detect.imgsz=64", "-S",
+               "detect.filter_to_classes=false").stdout
+    assert "Running stage 'detect'" in out and "Running stage 'prepare'" not in out
+    assert yaml.safe_load((dest / "params.yaml").read_text())["detect"]["backend"] == "ultralytics"
+    objects = pl.read_parquet(dest / "data/objects.parquet")
+    assert set(objects["backend"]) == {"ultralytics"}
+    # Only the annotated pair ships frames; every other sample is reported, not dropped.
+    assert objects["sample_id"].n_unique() == 2
+    report = pl.read_parquet(dest / "data/detect_report.parquet")
+    assert report.height == 321
+    assert report.filter(pl.col("n_objects") == 0)["problems"].list.len().min() >= 1
