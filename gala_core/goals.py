@@ -1,0 +1,160 @@
+"""Goal evaluation: does a BDDL ``:goal`` hold in a symbolic state?
+
+Full BEHAVIOR-100 quantifier semantics over the problem's declared instances:
+
+- ``forall`` / ``exists``: over every instance of the variable's category;
+- ``forn n``: at least ``n`` instances satisfy the body;
+- ``forpairs (?a - A) (?b - B)``: a one-to-one matching between A and B exists in which every
+  pair satisfies the body and which covers every instance of the smaller category;
+- ``fornpairs n``: a matching of at least ``n`` disjoint satisfying pairs exists;
+- ``and`` / ``or`` / ``not`` / ``imply`` as in classical logic.
+
+Matchings are maximum bipartite matchings (augmenting paths, Kuhn's algorithm), never brute force.
+Atoms are decided by a caller-supplied ``holds(Atom) -> bool`` on ground atoms, so this module
+knows nothing about the simulator's derived predicates.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Mapping
+
+from gala_core.bddl import And, Atom, Formula, Imply, Not, Or, Quantifier
+
+Holds = Callable[[Atom], bool]
+
+
+def max_bipartite_matching(adjacency: Mapping[int, list[int]], n_left: int) -> int:
+    """Size of a maximum matching; ``adjacency[i]`` lists the right vertices left ``i`` may take."""
+    match_right: dict[int, int] = {}
+
+    def augment(u: int, seen: set[int]) -> bool:
+        for v in adjacency.get(u, ()):
+            if v in seen:
+                continue
+            seen.add(v)
+            if v not in match_right or augment(match_right[v], seen):
+                match_right[v] = u
+                return True
+        return False
+
+    return sum(1 for u in range(n_left) if augment(u, set()))
+
+
+def _substitute(formula: Formula, binding: Mapping[str, str]) -> Formula:
+    if isinstance(formula, Atom):
+        return Atom(formula.predicate, tuple(binding.get(a, a) for a in formula.args))
+    if isinstance(formula, Not):
+        return Not(_substitute(formula.child, binding))
+    if isinstance(formula, And):
+        return And(tuple(_substitute(c, binding) for c in formula.children))
+    if isinstance(formula, Or):
+        return Or(tuple(_substitute(c, binding) for c in formula.children))
+    if isinstance(formula, Imply):
+        return Imply(_substitute(formula.antecedent, binding),
+                     _substitute(formula.consequent, binding))
+    if isinstance(formula, Quantifier):
+        inner = {k: v for k, v in binding.items() if k not in {var for var, _ in formula.variables}}
+        return Quantifier(formula.kind, formula.variables, _substitute(formula.body, inner),
+                          formula.n)
+    raise TypeError(f"not a formula: {formula!r}")
+
+
+class GoalEvaluator:
+    """Evaluate formulas against ``holds`` with quantifiers ranging over ``objects``.
+
+    ``objects`` maps instance -> category (``BddlProblem.objects``).
+    """
+
+    def __init__(self, objects: Mapping[str, str], holds: Holds):
+        self.holds = holds
+        self.by_category: dict[str, list[str]] = {}
+        for inst, cat in objects.items():
+            self.by_category.setdefault(cat, []).append(inst)
+
+    def domain(self, category: str) -> list[str]:
+        return self.by_category.get(category, [])
+
+    def evaluate(self, formula: Formula, binding: Mapping[str, str] | None = None) -> bool:
+        b = dict(binding or {})
+        if isinstance(formula, Atom):
+            return bool(self.holds(Atom(formula.predicate, tuple(b.get(a, a) for a in formula.args))))
+        if isinstance(formula, Not):
+            return not self.evaluate(formula.child, b)
+        if isinstance(formula, And):
+            return all(self.evaluate(c, b) for c in formula.children)
+        if isinstance(formula, Or):
+            return any(self.evaluate(c, b) for c in formula.children)
+        if isinstance(formula, Imply):
+            return (not self.evaluate(formula.antecedent, b)) or self.evaluate(formula.consequent, b)
+        if isinstance(formula, Quantifier):
+            return self._quantifier(formula, b)
+        raise TypeError(f"not a formula: {formula!r}")
+
+    def _quantifier(self, q: Quantifier, b: dict[str, str]) -> bool:
+        if q.kind in ("forall", "exists", "forn"):
+            var, cat = q.variables[0]
+            sats = (self.evaluate(q.body, {**b, var: inst}) for inst in self.domain(cat))
+            if q.kind == "forall":
+                return all(sats)
+            if q.kind == "exists":
+                return any(sats)
+            need = q.n or 0
+            if need <= 0:
+                return True
+            count = 0
+            for ok in sats:
+                count += ok
+                if count >= need:
+                    return True
+            return False
+        if q.kind in ("forpairs", "fornpairs"):
+            (va, ca), (vb, cb) = q.variables[0], q.variables[1]
+            left, right = self.domain(ca), self.domain(cb)
+            adjacency = {
+                i: [j for j, y in enumerate(right) if self.evaluate(q.body, {**b, va: x, vb: y})]
+                for i, x in enumerate(left)
+            }
+            size = max_bipartite_matching(adjacency, len(left))
+            if q.kind == "forpairs":
+                return size >= min(len(left), len(right))
+            return size >= (q.n or 0)
+        raise ValueError(f"unknown quantifier {q.kind!r}")
+
+
+def goal_holds(goal: Formula, objects: Mapping[str, str], holds: Holds) -> bool:
+    """True when ``goal`` holds; ``objects`` gives the quantifier domains (instance -> category)."""
+    return GoalEvaluator(objects, holds).evaluate(goal)
+
+
+def unsatisfied_conjuncts(goal: Formula, objects: Mapping[str, str], holds: Holds) -> list[str]:
+    """For a report: the top-level conjuncts of ``goal`` (flattening nested ``and``) that fail."""
+    ev = GoalEvaluator(objects, holds)
+    parts: list[Formula] = []
+
+    def flatten(f: Formula) -> None:
+        if isinstance(f, And):
+            for c in f.children:
+                flatten(c)
+        else:
+            parts.append(f)
+
+    flatten(goal)
+    return [_render(p) for p in parts if not ev.evaluate(p)]
+
+
+def _render(f: Formula) -> str:
+    if isinstance(f, Atom):
+        return str(f)
+    if isinstance(f, Not):
+        return f"(not {_render(f.child)})"
+    if isinstance(f, And):
+        return "(and " + " ".join(_render(c) for c in f.children) + ")"
+    if isinstance(f, Or):
+        return "(or " + " ".join(_render(c) for c in f.children) + ")"
+    if isinstance(f, Imply):
+        return f"(imply {_render(f.antecedent)} {_render(f.consequent)})"
+    if isinstance(f, Quantifier):
+        head = " ".join(f"({v} - {c})" for v, c in f.variables)
+        n = f" {f.n}" if f.n is not None else ""
+        return f"({f.kind}{n} {head} {_render(f.body)})"
+    return repr(f)

@@ -1,0 +1,336 @@
+"""Grounding free-text plan arguments to BDDL instances.
+
+A planner writes ``basket_1``, ``basket1``, ``cookie``, ``table_with_cookies``,
+``bread_on_countertop``, ``refrigerator`` or ``kitchen``; the simulator needs
+``basket.n.01_1``, ``cookie.n.01_3``, ``table.n.02_1``, ``electric_refrigerator.n.01_1`` or the
+room ``kitchen``. :class:`Grounder` resolves one argument at a time, deterministically, and
+returns a :class:`Grounding` whose :meth:`Grounding.record` goes into the per-step trace.
+
+Resolution order (first that applies wins):
+
+1. a declared instance name (``cookie.n.01_1``, with or without ``?``) -> ``how="instance"``;
+2. a room named in ``(inroom ...)`` facts (``living_room``, ``living room``) -> ``"room"``;
+3. the whole text as a category reference (see below), optionally with an index suffix
+   (``basket_1``, ``basket1``, ``basket.n.01``): the k-th instance when it exists;
+4. a relational reference ``HEAD_<rel>_OTHER`` with rel in on/in/inside/from/under/next_to/
+   near/with/by/at (``bread_on_countertop``, ``table_with_cookies``): instances of HEAD
+   that stand in that relation to an instance of OTHER in the *current* state are preferred
+   (``+rel``); if none does, the relation is dropped and noted (``+rel-unmet``).
+
+A category reference is matched, in order, by
+``lemma`` (text == lemma, plurals folded: ``cookies`` -> ``cookie``), ``lemma-parts``
+(one's words contain the other's, head word first: ``refrigerator`` -> ``electric_refrigerator``,
+``dining_room_table`` -> ``table``) and ``embedding`` (cosine of all-MiniLM-L6-v2 embeddings of
+the text and each category label >= ``threshold``).
+
+Among a category's instances, the choice depends on the argument's role in the step:
+``held`` prefers an instance in hand; ``grab`` prefers one that is not held, not already placed by
+the agent, and reachable from the agent's location; ``target`` prefers the instance the agent
+is at, then one in the agent's room. Ties break on declaration order (lowest index), so
+grounding is deterministic.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from gala_core.bddl import NON_OBJECT_CATEGORIES, BddlProblem, category_label
+
+ROLES = ("any", "grab", "held", "target")
+
+_REL_WORDS = {
+    "on": ("ontop", "inside", "onfloor", "under"),  # "bread_on_countertop": placed on/at it
+    "ontop": ("ontop",),
+    "on_top_of": ("ontop",),
+    "in": ("inside",),
+    "inside": ("inside",),
+    "into": ("inside",),
+    "from": ("ontop", "inside", "onfloor", "under"),
+    "at": ("ontop", "inside", "onfloor", "under", "nextto"),
+    "under": ("under",),
+    "next_to": ("nextto",),
+    "near": ("nextto", "ontop", "inside"),
+    "by": ("nextto",),
+    "beside": ("nextto",),
+    "with": ("has",),  # table_with_cookies: the OTHER is on/in the HEAD
+    "of": ("has",),
+    "containing": ("has",),
+}
+_REL_RE = re.compile(
+    r"^(?P<head>.+?)_(?P<rel>on_top_of|next_to|ontop|inside|into|in|on|from|at|under|near|by|"
+    r"beside|with|of|containing)_(?P<other>.+)$"
+)
+_INDEX_RE = re.compile(r"^(?P<base>.*?[a-z])_?(?P<k>\d+)$")
+_SYNSET_REF_RE = re.compile(r"^(?P<lemma>.+?)\.n\.(?P<nn>\d+)(?:_(?P<k>\d+))?$")
+_STOP = {"the", "a", "an", "some", "all", "each", "every", "other", "remaining"}
+
+
+class StateView(Protocol):
+    """What grounding reads from the simulator's state (see ``simulator.WorldState``)."""
+
+    held: list[str]
+    agent_at: str | None
+    placed: set[str]
+
+    def can_reach(self, obj: str) -> bool: ...
+
+    def room_of(self, obj: str) -> str | None: ...
+
+    def relation(self, rel: str, a: str, b: str) -> bool: ...
+
+
+@dataclass
+class Grounding:
+    """The outcome of grounding one argument; ``instance`` is None when unresolvable."""
+
+    arg: str
+    instance: str | None
+    how: str
+    reason: str | None = None
+    category: str | None = None
+    is_room: bool = False
+    score: float | None = None
+
+    def record(self) -> dict[str, Any]:
+        rec: dict[str, Any] = {"arg": self.arg, "instance": self.instance, "how": self.how}
+        if self.reason:
+            rec["reason"] = self.reason
+        if self.score is not None:
+            rec["score"] = round(float(self.score), 3)
+        return rec
+
+
+def normalise_text(arg: str) -> str:
+    """``The Dining-Room Table `` -> ``dining_room_table``."""
+    text = str(arg).strip().strip("'\"`").lower()
+    text = text.lstrip("?")
+    text = re.sub(r"[\s\-/]+", "_", text)
+    text = re.sub(r"[^a-z0-9_.']", "", text)
+    words = [w for w in text.split("_") if w and w not in _STOP]
+    return "_".join(words)
+
+
+def singular(word: str) -> str:
+    """Crude English singular for one word: ``cookies``->``cookie``, ``boxes``->``box``."""
+    if len(word) > 4 and word.endswith("ies"):
+        return word[:-3] + "y"
+    if len(word) > 4 and word.endswith(("ches", "shes", "xes", "sses", "oes")):
+        return word[:-2]
+    if len(word) > 3 and word.endswith("s") and not word.endswith(("ss", "us", "is")):
+        return word[:-1]
+    return word
+
+
+def _words(text: str) -> tuple[str, ...]:
+    return tuple(singular(w) for w in text.split("_") if w)
+
+
+def _index_key(instance: str) -> tuple[int, str]:
+    m = re.search(r"_(\d+)$", instance)
+    return (int(m.group(1)) if m else 0, instance)
+
+
+class Grounder:
+    """Resolve free-text arguments to instances of one BDDL problem.
+
+    ``threshold`` is the cosine cut-off of the embedding fallback
+    (``params.yaml: evaluate.grounding_threshold``); ``embedder`` is a
+    ``gala_core.embeddings.TextEmbedder`` (or anything with ``encode(list[str])`` returning unit
+    vectors); with ``embedder=None`` the embedding step is skipped.
+    Results are cached per (text, role, state-fingerprint) only for stateless lookups.
+    """
+
+    def __init__(self, problem: BddlProblem, *, embedder: Any = None, threshold: float = 0.6):
+        self.problem = problem
+        self.embedder = embedder
+        self.threshold = float(threshold)
+        self.by_category: dict[str, list[str]] = {}
+        for inst, cat in problem.objects.items():
+            if cat == "agent.n.01":
+                continue
+            self.by_category.setdefault(cat, []).append(inst)
+        for cat in self.by_category:
+            self.by_category[cat].sort(key=_index_key)
+        self.categories = list(self.by_category)
+        self.lemma_of = {c: c.split(".n.")[0].lower() for c in self.categories}
+        self.rooms = sorted(set(problem.rooms.values()))
+        self._cat_cache: dict[str, tuple[list[str], str, float | None]] = {}
+        self._label_vecs: np.ndarray | None = None
+
+    # -- categories ---------------------------------------------------------------------------
+
+    def exact_categories(self, text: str) -> list[str]:
+        """Categories whose lemma is ``text`` (plurals folded)."""
+        words = _words(text)
+        return [c for c in self.categories
+                if self.lemma_of[c] == text or _words(self.lemma_of[c]) == words]
+
+    def match_categories(self, text: str) -> tuple[list[str], str, float | None]:
+        """Categories a normalised text refers to, best first, with how and (embedding) score."""
+        if text in self._cat_cache:
+            return self._cat_cache[text]
+        result = self._match_categories(text)
+        self._cat_cache[text] = result
+        return result
+
+    def _match_categories(self, text: str) -> tuple[list[str], str, float | None]:
+        if not text:
+            return [], "empty", None
+        words = _words(text)
+        exact = self.exact_categories(text)
+        if exact:
+            return exact, "lemma", None
+        # lemma parts: one word set inside the other; prefer a shared head word, then overlap
+        scored: list[tuple[tuple, str]] = []
+        for c in self.categories:
+            lw = _words(self.lemma_of[c])
+            sw, sl = set(words), set(lw)
+            if not (sl <= sw or sw <= sl):
+                # also allow compound spellings: "countertop" vs "counter", "dishtowel"
+                joined_t, joined_l = "".join(words), "".join(lw)
+                if not (joined_t == joined_l or (len(joined_t) >= 5 and joined_l.startswith(joined_t))
+                        or (len(joined_l) >= 5 and joined_t.startswith(joined_l))):
+                    continue
+            same_head = lw[-1] == words[-1]
+            overlap = len(sw & sl)
+            extra = len(sw ^ sl)
+            scored.append(((not same_head, -overlap, extra, self.categories.index(c)), c))
+        if scored:
+            scored.sort()
+            best = scored[0][0][:3]
+            return [c for key, c in scored if key[:3] == best], "lemma-parts", None
+        if self.embedder is None or not self.categories:
+            return [], "no-match", None
+        if self._label_vecs is None:
+            self._label_vecs = self.embedder.encode([category_label(c) for c in self.categories])
+        vec = self.embedder.encode([text.replace("_", " ")])[0]
+        sims = self._label_vecs @ vec
+        order = np.argsort(-sims, kind="stable")
+        best = float(sims[order[0]])
+        if best < self.threshold:
+            return [], "no-match", best
+        return [self.categories[int(order[0])]], "embedding", best
+
+    # -- instances ----------------------------------------------------------------------------
+
+    def resolve(self, arg: str, state: StateView | None = None, *, role: str = "any") -> Grounding:
+        """Ground one argument; never raises. ``role`` in :data:`ROLES` steers instance choice."""
+        raw = str(arg)
+        text = normalise_text(raw)
+        if not text:
+            return Grounding(raw, None, "none", reason="empty argument")
+        bare = str(arg).strip().lstrip("?")
+        if bare in self.problem.objects and self.problem.objects[bare] != "agent.n.01":
+            return Grounding(raw, bare, "instance", category=self.problem.objects[bare])
+        if text in self.rooms:
+            return Grounding(raw, text, "room", is_room=True)
+        m = _SYNSET_REF_RE.match(text)
+        if m:
+            cat = f"{m.group('lemma')}.n.{int(m.group('nn')):02d}"
+            if cat in self.by_category:
+                k = m.group("k")
+                inst = f"{cat}_{int(k)}" if k else None
+                if inst in self.problem.objects:
+                    return Grounding(raw, inst, "instance", category=cat)
+                return self._choose(raw, [cat], "synset", state, role)
+            text = m.group("lemma")
+        exact = self.exact_categories(text)
+        if exact:
+            return self._choose(raw, exact, "lemma", state, role)
+        mi = _INDEX_RE.match(text)
+        if mi:
+            cats, how, score = self.match_categories(mi.group("base"))
+            if cats:
+                k = int(mi.group("k"))
+                for cat in cats:
+                    inst = f"{cat}_{k}"
+                    if inst in self.problem.objects:
+                        return Grounding(raw, inst, f"{how}+index", category=cat, score=score)
+                g = self._choose(raw, cats, how, state, role, score=score)
+                g.how += "+index-missing"
+                return g
+        mr = _REL_RE.match(text)
+        if mr:
+            head, rel, other = mr.group("head"), mr.group("rel"), mr.group("other")
+            hcats, how, score = self.match_categories(head)
+            if not hcats and _INDEX_RE.match(head):
+                hcats, how, score = self.match_categories(_INDEX_RE.match(head).group("base"))
+            if hcats:
+                ocats, _, _ = self.match_categories(other)
+                if not ocats and _INDEX_RE.match(other):
+                    ocats, _, _ = self.match_categories(_INDEX_RE.match(other).group("base"))
+                others = [i for c in ocats for i in self.by_category[c]]
+                if not others and other in self.rooms:
+                    return self._choose(raw, hcats, how, state, role, score=score, room=other)
+                return self._choose(raw, hcats, how, state, role, score=score,
+                                    relation=(_REL_WORDS[rel], others))
+        cats, how, score = self.match_categories(text)
+        if cats:
+            return self._choose(raw, cats, how, state, role, score=score)
+        if score is not None:
+            return Grounding(raw, None, "no-match", score=score,
+                             reason=f"no category matches '{text}' (best cosine {score:.2f} "
+                                    f"< {self.threshold})")
+        return Grounding(raw, None, "no-match", reason=f"no category matches '{text}'")
+
+    def _choose(self, raw: str, cats: Sequence[str], how: str, state: StateView | None,
+                role: str, *, score: float | None = None,
+                relation: tuple[tuple[str, ...], list[str]] | None = None,
+                room: str | None = None) -> Grounding:
+        candidates = [i for c in cats for i in self.by_category[c]]
+        note = ""
+        if relation is not None and state is not None:
+            rels, others = relation
+            sat = [i for i in candidates if any(self._related(state, rels, i, o) for o in others)]
+            if sat:
+                candidates, note = sat, "+rel"
+            else:
+                note = "+rel-unmet"
+        elif room is not None:
+            inroom = [i for i in candidates if (state.room_of(i) if state else
+                                                self.problem.rooms.get(i)) == room]
+            if inroom:
+                candidates, note = inroom, "+room"
+        if state is None:
+            inst = candidates[0]
+            return Grounding(raw, inst, how + note, category=self.problem.objects[inst],
+                             score=score)
+        order = {inst: k for k, inst in enumerate(candidates)}
+        held = set(state.held)
+        agent_room = state.room_of(state.agent_at) if state.agent_at else None
+
+        def key(inst: str) -> tuple:
+            if role == "held":
+                return (inst not in held, not state.can_reach(inst), order[inst])
+            if role == "grab":
+                return (inst in held, inst in state.placed, not state.can_reach(inst),
+                        order[inst])
+            if role == "target":
+                return (state.agent_at != inst, not state.can_reach(inst),
+                        state.room_of(inst) != agent_room, order[inst])
+            return (state.agent_at != inst, inst in state.placed, not state.can_reach(inst),
+                    order[inst])
+
+        inst = min(candidates, key=key)
+        if len(candidates) > 1:
+            note += "+nearest-free" if role in ("grab", "any") else (
+                "+held" if role == "held" and inst in held else "+nearest")
+        return Grounding(raw, inst, how + note, category=self.problem.objects[inst], score=score)
+
+    @staticmethod
+    def _related(state: StateView, rels: tuple[str, ...], inst: str, other: str) -> bool:
+        if rels == ("has",):
+            return any(state.relation(r, other, inst) for r in ("ontop", "inside", "under"))
+        return any(state.relation(r, inst, other) for r in rels)
+
+
+def scene_categories(problem: BddlProblem) -> list[str]:
+    """The categories planners may refer to (all declared ones except the agent)."""
+    return [c for c in dict.fromkeys(problem.objects.values()) if c not in NON_OBJECT_CATEGORIES]
+
+
+__all__ = ["Grounder", "Grounding", "normalise_text", "singular", "scene_categories", "ROLES"]

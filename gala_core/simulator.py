@@ -1,0 +1,699 @@
+"""A symbolic household simulator on the BDDL ``:init`` state.
+
+The state (:class:`WorldState`) holds the agent's location (an instance or a room), the objects
+in hand (``hand_capacity`` of them at most, ``None`` = unbounded), binary relations
+(``ontop``, ``inside``, ``onfloor``, ``under``, ``nextto``, ``touching``) and unary states
+(``open``, ``toggled_on``, ``stained``, ``dusty``, ``soaked``, ``sliced``, ``cooked``, ``frozen``,
+``burnt``, ...). Plans are executed step by step with the preconditions and effects of
+:data:`RULES`, the one rule table (documented in ``docs/simulator.md``). A step that cannot
+execute leaves the state unchanged and its trace entry says why.
+
+Generic physics only: nothing here knows about a particular activity or instance. Object
+affordances come from the category lemma (keyword lists below) and from the problem's own
+facts (an object with an ``open`` fact is openable; one with ``inroom`` is a fixture).
+
+Derived predicates used by goal evaluation (:meth:`WorldState.holds`):
+``inside`` is transitive (the apple in the bowl in the fridge is inside the fridge);
+``nextto(a, b)`` holds for an explicit ``nextto`` fact in either order or for two objects that
+rest on / in the same support; ``touching(a, b)`` holds for ``ontop`` either way, ``nextto`` or
+an explicit fact; ``onfloor(a, f)`` holds for an object resting on floor ``f``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+from gala_core.bddl import Atom, BddlProblem
+from gala_core.goals import goal_holds, unsatisfied_conjuncts
+from gala_core.grounding import Grounder, Grounding
+from gala_core.plans import Step, parse_plan
+
+PLACEMENT = ("ontop", "inside", "onfloor", "under")
+SYMMETRIC = ("nextto", "touching")
+
+# Affordances by lemma word (last word of the category lemma, or any word for compound lemmas).
+OPENABLE_WORDS = frozenset({
+    "cabinet", "refrigerator", "fridge", "freezer", "drawer", "oven", "microwave", "dishwasher",
+    "door", "window", "washer", "dryer", "closet", "wardrobe", "locker", "mailbox", "dresser",
+    "trunk", "chest", "jar", "bottle", "toilet", "car", "package", "carton", "box", "suitcase",
+    "backpack", "bag", "briefcase", "lid", "container", "case", "envelope", "present", "gift",
+})
+# Which openable things start closed when the BDDL does not say: fixtures (inroom) and these.
+DEFAULT_CLOSED_WORDS = frozenset({
+    "cabinet", "refrigerator", "fridge", "freezer", "drawer", "oven", "microwave", "dishwasher",
+    "washer", "dryer", "closet", "wardrobe", "locker", "mailbox",
+})
+TOGGLEABLE_WORDS = frozenset({
+    "stove", "oven", "microwave", "sink", "faucet", "tap", "light", "lamp", "television", "tv",
+    "computer", "dishwasher", "washer", "dryer", "refrigerator", "toaster", "kettle",
+    "coffee_maker", "maker", "printer", "fan", "radio", "blender", "heater", "scanner", "modem",
+    "facsimile", "fax", "alarm", "shower", "bathtub", "tub", "hose", "vacuum", "iron", "router",
+    "candle", "fireplace", "grill", "cooktop", "burner", "hairdryer", "machine", "speaker",
+})
+HEAT_WORDS = frozenset({"stove", "oven", "microwave", "toaster", "grill", "cooktop", "burner",
+                        "fireplace", "kettle"})
+WATER_WORDS = frozenset({"sink", "faucet", "tap", "shower", "bathtub", "tub", "hose", "pool"})
+VESSEL_WORDS = frozenset({"teapot", "kettle", "pot", "saucepan", "pan", "bucket", "bowl",
+                          "cup", "mug", "basin", "jar", "bottle", "teacup", "pitcher"})
+SLICER_WORDS = frozenset({"knife", "cleaver", "scissors", "slicer", "blade", "saw", "peeler"})
+CLEANER_WORDS = frozenset({"rag", "towel", "dishtowel", "cloth", "sponge", "brush", "scrubber",
+                           "broom", "mop", "duster", "vacuum", "wipe", "detergent", "soap",
+                           "cleaner", "cleanser", "polish", "paper_towel", "piece_of_cloth",
+                           "toothbrush", "scraper", "squeegee"})
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One row of the rule table.
+
+    ``kind`` selects the effect; ``pre`` lists precondition checks (names of
+    :data:`PRECONDITIONS`), checked in order, the first failing one is the step's reason;
+    ``effect`` documents the effect; ``param`` is a kind-specific parameter (a relation for
+    ``place``, a state for ``set``/``unset``, ...).
+    """
+
+    kind: str
+    pre: tuple[str, ...]
+    effect: str
+    param: str | None = None
+
+
+_REACH = ("obj_grounded", "obj_reachable")
+_TOOL = ("obj_grounded", "obj_reachable", "tool_reachable")
+_PLACE = ("obj_grounded", "obj_held", "target_grounded", "target_reachable", "target_not_obj")
+
+#: THE rule table: canonical verb (``gala_core.plans.VERB_TABLE``) -> rule.
+RULES: dict[str, Rule] = {
+    "walk_to": Rule("navigate", ("obj_grounded",),
+                    "agent_at := X; agent_room := room(X)"),
+    "grab": Rule("grab", ("obj_grounded", "obj_not_held", "obj_movable", "obj_reachable",
+                          "obj_not_in_closed", "hand_free"),
+                 "X leaves its support (its contents travel with it); X in hand"),
+    "place_inside": Rule("place", _PLACE + ("target_open",),
+                         "inside(X, T); hand freed; X placed", "inside"),
+    "place_on_top": Rule("place", _PLACE, "ontop(X, T) (onfloor if T is a floor)", "ontop"),
+    "place_next_to": Rule("place", _PLACE, "nextto(X, T), X rests where T rests", "nextto"),
+    "place_under": Rule("place", _PLACE, "under(X, T)", "under"),
+    "place_on_floor": Rule("place_floor", ("obj_grounded", "obj_held"),
+                           "onfloor(X, floor of the agent's room)", "onfloor"),
+    "open": Rule("set", ("obj_grounded", "obj_reachable", "obj_openable"), "open(X)", "open"),
+    "close": Rule("unset", ("obj_grounded", "obj_reachable", "obj_openable"), "not open(X)",
+                  "open"),
+    "switch_on": Rule("toggle_on", ("obj_grounded", "obj_reachable", "obj_toggleable"),
+                      "toggled_on(X); heat source: contents cooked (and soaked in a vessel); "
+                      "water source: contents soaked, stains rinsed", "toggled_on"),
+    "switch_off": Rule("unset", ("obj_grounded", "obj_reachable", "obj_toggleable"),
+                       "not toggled_on(X)", "toggled_on"),
+    "clean": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
+    "wipe": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
+    "scrub": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
+    "rinse": Rule("clean", _TOOL, "not stained(X), not dusty(X)"),
+    "wash": Rule("clean", _TOOL, "not stained(X), not dusty(X)"),
+    "brush": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
+    "polish": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
+    "dust": Rule("clean", _TOOL + ("clean_tool",), "not dusty(X)"),
+    "mop": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
+    "sweep": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
+    "dry": Rule("unset", _TOOL, "not soaked(X)", "soaked"),
+    "slice": Rule("set", _TOOL + ("slice_tool",), "sliced(X)", "sliced"),
+    "cook": Rule("set", _REACH, "cooked(X)", "cooked"),
+    "soak": Rule("set", _TOOL, "soaked(X)", "soaked"),
+    "pour": Rule("pour", ("obj_grounded", "obj_reachable"),
+                 "pour X into T: T soaked (a liquid poured on it)"),
+    "empty": Rule("empty", ("obj_grounded", "obj_reachable"),
+                  "everything inside X moves inside T (or onto X's support)"),
+    "freeze": Rule("set", _REACH, "frozen(X)", "frozen"),
+    "thaw": Rule("unset", _REACH, "not frozen(X)", "frozen"),
+    "fold": Rule("noop", _REACH, "none (state not modelled)"),
+    "unfold": Rule("noop", _REACH, "none (state not modelled)"),
+    "iron": Rule("noop", _REACH, "none (state not modelled)"),
+    "apply": Rule("apply", ("obj_grounded", "obj_reachable"),
+                  "apply(X, T) with a cleaning agent/tool X cleans T (as clean)"),
+    "wait": Rule("wait", (), "frozen things outside a freezer/fridge thaw"),
+    "flush": Rule("noop", _REACH, "none"),
+    "stir": Rule("noop", _REACH, "none"),
+    "assemble": Rule("noop", _REACH, "none"),
+    "disassemble": Rule("noop", _REACH, "none"),
+}
+
+
+@dataclass
+class SimConfig:
+    """Simulator parameters (``params.yaml: evaluate``)."""
+
+    hand_capacity: int | None = 2  # objects in hand at once; None = unbounded
+    proximity: str = "spot"  # "spot": same piece of furniture; "room": same room; "any"
+    require_open: bool = True  # place_inside / grab from inside need the container open
+    clean_needs_tool: bool = False  # wipe/scrub/... need a cleaning tool in reach
+    slice_needs_tool: bool = False  # slice needs a knife-like tool in reach
+    grounding_threshold: float = 0.6
+    max_steps: int = 20000  # steps beyond are not executed (bounded time)
+
+
+@dataclass
+class WorldState:
+    """Mutable symbolic state. ``facts`` holds ``(pred, a)`` and ``(pred, a, b)`` tuples."""
+
+    objects: dict[str, str]
+    fixture_room: dict[str, str]
+    facts: set[tuple[str, ...]]
+    agent_at: str | None = None
+    agent_room: str | None = None
+    held: list[str] = field(default_factory=list)
+    placed: set[str] = field(default_factory=set)
+    rooms: frozenset[str] = frozenset()
+    openable: frozenset[str] = frozenset()
+    toggleable: frozenset[str] = frozenset()
+
+    @classmethod
+    def from_problem(cls, problem: BddlProblem) -> "WorldState":
+        facts: set[tuple[str, ...]] = set()
+        for lit in problem.init:
+            if lit.positive and lit.atom.predicate != "inroom":
+                facts.add((lit.atom.predicate, *lit.atom.args))
+        fixture_room = dict(problem.rooms)
+        mentioned_open = {a.args[0] for a in _problem_atoms(problem) if a.predicate == "open"}
+        mentioned_toggle = {a.args[0] for a in _problem_atoms(problem)
+                            if a.predicate == "toggled_on"}
+        openable = {o for o, c in problem.objects.items() if _has_word(c, OPENABLE_WORDS)}
+        openable |= {o for o in mentioned_open if o in problem.objects}
+        toggleable = {o for o, c in problem.objects.items() if _has_word(c, TOGGLEABLE_WORDS)}
+        toggleable |= {o for o in mentioned_toggle if o in problem.objects}
+        state = cls(dict(problem.objects), fixture_room, facts,
+                    rooms=frozenset(fixture_room.values()), openable=frozenset(openable),
+                    toggleable=frozenset(toggleable))
+        for o in problem.objects:
+            if problem.objects[o] == "agent.n.01":
+                sup = state.support(o)
+                state.agent_room = state.room_of(sup[1]) if sup else None
+                state.facts = {f for f in state.facts if not (len(f) == 3 and f[1] == o)}
+                state.__dict__["_support"] = None
+        return state
+
+    def copy(self) -> "WorldState":
+        return WorldState(self.objects, self.fixture_room, set(self.facts), self.agent_at,
+                          self.agent_room, list(self.held), set(self.placed), self.rooms,
+                          self.openable, self.toggleable)
+
+    # -- queries ------------------------------------------------------------------------------
+
+    def support(self, obj: str) -> tuple[str, str] | None:
+        """(relation, support) of the placement of ``obj`` (ontop/inside/onfloor/under)."""
+        cache = self.__dict__.setdefault("_support", None)
+        if cache is None:
+            cache = {}
+            for f in sorted(self.facts):
+                if len(f) == 3 and f[0] in PLACEMENT:
+                    prev = cache.get(f[1])
+                    if prev is None or PLACEMENT.index(f[0]) < PLACEMENT.index(prev[0]):
+                        cache[f[1]] = (f[0], f[2])
+            self.__dict__["_support"] = cache
+        return cache.get(obj)
+
+    def _facts_about(self, obj: str) -> Iterable[tuple[str, ...]]:
+        return [f for f in self.facts if len(f) == 3 and f[1] == obj]
+
+    def ancestors(self, obj: str) -> list[str]:
+        """Supports of ``obj``, innermost first (bounded against cycles)."""
+        chain, cur = [], obj
+        for _ in range(32):
+            sup = self.support(cur)
+            if sup is None or sup[1] in chain or sup[1] == obj:
+                break
+            chain.append(sup[1])
+            cur = sup[1]
+        return chain
+
+    def spot(self, obj: str) -> str:
+        """The outermost non-floor support of ``obj`` (the piece of furniture it is at)."""
+        if obj in self.held:
+            return "<agent>"
+        chain = [obj] + self.ancestors(obj)
+        for x in reversed(chain):
+            if self.objects.get(x) != "floor.n.01":
+                return x
+        return obj
+
+    def room_of(self, obj: str | None) -> str | None:
+        if obj is None:
+            return None
+        if obj in self.rooms:
+            return obj
+        if obj in self.held:
+            return self.agent_room
+        for x in [obj] + self.ancestors(obj):
+            if x in self.fixture_room:
+                return self.fixture_room[x]
+            if x in self.held:
+                return self.agent_room
+        return None
+
+    def can_reach(self, obj: str, proximity: str = "spot") -> bool:
+        if obj in self.held or proximity == "any":
+            return True
+        if self.objects.get(obj) == "floor.n.01":  # the agent stands on the floor of its room
+            r = self.fixture_room.get(obj)
+            return r is None or self.agent_room is None or r == self.agent_room
+        if any(a in self.held for a in self.ancestors(obj)):
+            return True
+        at = self.agent_at
+        if at is None:
+            return False
+        if at == obj:
+            return True
+        if at in self.rooms:
+            return self.room_of(obj) == at if proximity == "room" else False
+        s_obj, s_at = self.spot(obj), self.spot(at)
+        if s_obj == s_at:
+            return True
+        if self.relation("nextto", s_obj, s_at) or self.relation("nextto", obj, at):
+            return True
+        if proximity == "room":
+            r = self.room_of(obj)
+            return r is not None and r == self.room_of(at)
+        return False
+
+    def closed_container(self, obj: str) -> str | None:
+        """The innermost closed openable container ``obj`` is (transitively) inside, if any."""
+        cur = obj
+        for _ in range(32):
+            sup = self.support(cur)
+            if sup is None:
+                return None
+            if sup[0] == "inside" and sup[1] in self.openable and ("open", sup[1]) not in self.facts:
+                return sup[1]
+            cur = sup[1]
+        return None
+
+    def relation(self, rel: str, a: str, b: str) -> bool:
+        """Derived relation semantics (see the module docstring)."""
+        if rel == "inside":
+            return self._inside_chain(a, b)
+        if rel == "ontop":
+            return ("ontop", a, b) in self.facts
+        if rel == "onfloor":
+            return ("onfloor", a, b) in self.facts or (
+                self.objects.get(b) == "floor.n.01" and ("ontop", a, b) in self.facts)
+        if rel == "nextto":
+            if a == b:
+                return False
+            if ("nextto", a, b) in self.facts or ("nextto", b, a) in self.facts:
+                return True
+            sa, sb = self.support(a), self.support(b)
+            return sa is not None and sb is not None and sa == sb
+        if rel == "touching":
+            return (("touching", a, b) in self.facts or ("touching", b, a) in self.facts
+                    or ("ontop", a, b) in self.facts or ("ontop", b, a) in self.facts
+                    or self.relation("nextto", a, b))
+        if rel == "inroom":
+            return self.room_of(a) == b
+        return (rel, a, b) in self.facts
+
+    def _inside_chain(self, a: str, b: str) -> bool:
+        """True when the link of ``a``'s support chain that arrives at ``b`` is ``inside``."""
+        cur, seen = a, {a}
+        for _ in range(32):
+            sup = self.support(cur)
+            if sup is None or sup[1] in seen:
+                return False
+            if sup[1] == b:
+                return sup[0] == "inside"
+            seen.add(sup[1])
+            cur = sup[1]
+        return False
+
+    def holds(self, atom: Atom) -> bool:
+        """Truth of a ground goal atom in this state."""
+        if len(atom.args) == 1:
+            (x,) = atom.args
+            if atom.predicate == "open":
+                return ("open", x) in self.facts
+            return (atom.predicate, x) in self.facts
+        if len(atom.args) == 2:
+            return self.relation(atom.predicate, *atom.args)
+        return False
+
+    # -- mutations ----------------------------------------------------------------------------
+
+    def detach(self, obj: str) -> None:
+        self.__dict__["_support"] = None
+        self.facts = {f for f in self.facts
+                      if not (len(f) == 3 and (f[1] == obj or (f[0] in SYMMETRIC and f[2] == obj)))}
+
+    def put(self, obj: str, rel: str, target: str) -> None:
+        self.detach(obj)
+        if obj in self.held:
+            self.held.remove(obj)
+        self.facts.add((rel, obj, target))
+        self.__dict__["_support"] = None
+        self.placed.add(obj)
+
+    def floor_of_room(self, room: str | None) -> str | None:
+        floors = [o for o, c in self.objects.items() if c == "floor.n.01"]
+        for f in floors:
+            if self.fixture_room.get(f) == room:
+                return f
+        return floors[0] if floors else None
+
+
+def _problem_atoms(problem: BddlProblem) -> Iterable[Atom]:
+    from gala_core.bddl import atoms
+
+    for lit in problem.init:
+        yield lit.atom
+    yield from atoms(problem.goal)
+
+
+def _words_of(category: str) -> list[str]:
+    lemma = category.split(".n.")[0].lower()
+    return [lemma] + lemma.split("_")
+
+
+def _has_word(category: str, words: frozenset[str]) -> bool:
+    return any(w in words for w in _words_of(category))
+
+
+# --------------------------------------------------------------------------------------------
+# Execution
+
+
+@dataclass
+class _Ctx:
+    state: WorldState
+    config: SimConfig
+    step: Step
+    obj: Grounding | None = None
+    target: Grounding | None = None
+    tool: Grounding | None = None
+
+
+def _inst(g: Grounding | None) -> str | None:
+    return g.instance if g is not None else None
+
+
+def _check(name: str, c: _Ctx) -> str | None:
+    """Run precondition ``name``; None when it holds, else the reason."""
+    s, cfg = c.state, c.config
+    o, t = _inst(c.obj), _inst(c.target)
+    if name == "obj_grounded":
+        if c.obj is None:
+            return "no object given"
+        if o is None:
+            return f"unknown object '{c.obj.arg}': {c.obj.reason}"
+        return None
+    if name == "target_grounded":
+        if c.target is None:
+            return "no target given" if s.agent_at is None else None
+        if t is None:
+            return f"unknown target '{c.target.arg}': {c.target.reason}"
+        return None
+    if name == "obj_reachable":
+        if c.obj is not None and c.obj.is_room:
+            return None
+        return None if s.can_reach(o, cfg.proximity) else f"{o} is not within reach of the agent (at {s.agent_at})"
+    if name == "target_reachable":
+        if t is None or (c.target is not None and c.target.is_room):
+            return None
+        return None if s.can_reach(t, cfg.proximity) else f"{t} is not within reach of the agent (at {s.agent_at})"
+    if name == "tool_reachable":
+        tl = _inst(c.tool)
+        if c.tool is not None and tl is None:
+            return None  # an unknown tool argument is ignored (e.g. "water")
+        if tl is not None and not s.can_reach(tl, cfg.proximity):
+            return f"tool {tl} is not within reach"
+        return None
+    if name == "obj_not_held":
+        return None
+    if name == "obj_movable":
+        if c.obj.is_room or s.objects.get(o) in ("floor.n.01", "agent.n.01") or o in s.fixture_room:
+            return f"{o} is a fixture and cannot be picked up"
+        return None
+    if name == "obj_not_in_closed":
+        if not cfg.require_open:
+            return None
+        box = s.closed_container(o)
+        return f"{o} is inside closed {box}" if box else None
+    if name == "hand_free":
+        if o in s.held:
+            return None
+        cap = cfg.hand_capacity
+        return f"hands full (holding {', '.join(s.held)})" if cap is not None and len(s.held) >= cap else None
+    if name == "obj_held":
+        return None if o in s.held else f"not holding {o}"
+    if name == "target_not_obj":
+        return f"cannot place {o} relative to itself" if t == o else None
+    if name == "target_open":
+        if not cfg.require_open or t is None:
+            return None
+        return f"{t} is closed" if t in s.openable and ("open", t) not in s.facts else None
+    if name == "obj_openable":
+        return None if (o in s.openable or o in s.fixture_room and _has_word(s.objects[o], OPENABLE_WORDS)) else f"{o} cannot be opened or closed"
+    if name == "obj_toggleable":
+        return None if o in s.toggleable else f"{o} cannot be switched on or off"
+    if name == "clean_tool":
+        if not cfg.clean_needs_tool:
+            return None
+        return None if _tool_near(c, CLEANER_WORDS) else f"no cleaning tool within reach to clean {o}"
+    if name == "slice_tool":
+        if not cfg.slice_needs_tool:
+            return None
+        return None if _tool_near(c, SLICER_WORDS) else f"no knife within reach to slice {o}"
+    raise KeyError(f"unknown precondition {name!r}")
+
+
+PRECONDITIONS = ("obj_grounded", "target_grounded", "obj_reachable", "target_reachable",
+                 "tool_reachable", "obj_not_held", "obj_movable", "obj_not_in_closed",
+                 "hand_free", "obj_held", "target_not_obj", "target_open", "obj_openable",
+                 "obj_toggleable", "clean_tool", "slice_tool")
+
+
+def _tool_near(c: _Ctx, words: frozenset[str]) -> bool:
+    s = c.state
+    if c.tool is not None and c.tool.instance and _has_word(s.objects.get(c.tool.instance, ""), words):
+        return True
+    return any(_has_word(s.objects[h], words) for h in s.held)
+
+
+def _effect(rule: Rule, c: _Ctx) -> None:
+    s = c.state
+    o, t = _inst(c.obj), _inst(c.target)
+    k = rule.kind
+    if k == "navigate":
+        s.agent_at = o
+        s.agent_room = s.room_of(o) or s.agent_room
+    elif k == "grab":
+        if o not in s.held:
+            s.detach(o)
+            s.held.append(o)
+    elif k == "place":
+        rel = rule.param
+        target = t if t is not None else s.agent_at
+        if c.target is not None and c.target.is_room:
+            target = s.floor_of_room(t)
+            rel = "onfloor"
+        if s.objects.get(target) == "floor.n.01" and rel in ("ontop", "nextto"):
+            rel = "onfloor"
+        if rel == "nextto":
+            sup = s.support(target)
+            s.put(o, sup[0] if sup else "onfloor", sup[1] if sup else (s.floor_of_room(s.agent_room) or target))
+            s.facts.add(("nextto", o, target))
+        else:
+            s.put(o, rel, target)
+        _after_place(s, o)
+    elif k == "place_floor":
+        floor = t if (t and s.objects.get(t) == "floor.n.01") else s.floor_of_room(
+            t if (c.target is not None and c.target.is_room) else s.agent_room)
+        if floor is None:
+            s.held.remove(o)
+            s.placed.add(o)
+        else:
+            s.put(o, "onfloor", floor)
+    elif k == "set":
+        s.facts.add((rule.param, o))
+    elif k == "unset":
+        s.facts.discard((rule.param, o))
+    elif k == "toggle_on":
+        s.facts.add(("toggled_on", o))
+        _apply_appliance(s, o)
+    elif k == "clean":
+        s.facts.discard(("dusty", o))
+        if "not stained" in rule.effect:
+            s.facts.discard(("stained", o))
+    elif k == "pour":
+        if t is not None:
+            s.facts.add(("soaked", t))
+    elif k == "empty":
+        dest = t
+        for f in list(s.facts):
+            if len(f) == 3 and f[0] == "inside" and f[2] == o:
+                if dest is not None:
+                    s.put(f[1], "inside", dest)
+                else:
+                    sup = s.support(o)
+                    if sup:
+                        s.put(f[1], sup[0], sup[1])
+    elif k == "apply":
+        if t is not None:
+            s.facts.discard(("dusty", t))
+            s.facts.discard(("stained", t))
+    elif k == "wait":
+        for f in list(s.facts):
+            if f[0] == "frozen" and not any(_has_word(s.objects.get(a, ""), frozenset({"refrigerator", "freezer", "fridge"})) for a in s.ancestors(f[1])):
+                s.facts.discard(f)
+
+
+def _after_place(s: WorldState, o: str) -> None:
+    """Placing into / onto a running appliance has the appliance's effect."""
+    for a in s.ancestors(o):
+        if ("toggled_on", a) in s.facts:
+            _apply_appliance(s, a)
+            break
+
+
+def _apply_appliance(s: WorldState, app: str) -> None:
+    cat = s.objects.get(app, "")
+    contents = [x for x in s.objects if app in s.ancestors(x)]
+    if _has_word(cat, HEAT_WORDS):
+        for x in contents:
+            s.facts.add(("cooked", x))
+            if any(_has_word(s.objects.get(a, ""), VESSEL_WORDS) for a in s.ancestors(x)):
+                s.facts.add(("soaked", x))
+    if _has_word(cat, WATER_WORDS):
+        for x in contents:
+            s.facts.add(("soaked", x))
+            s.facts.discard(("stained", x))
+
+
+def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx) -> None:
+    """Ground the step's arguments into object / target / tool."""
+    args = list(step.args)
+    k = rule.kind
+    if not args:
+        return
+    if k in ("place", "place_floor"):
+        gs = [grounder.resolve(a, state, role="held") for a in args]
+        held = [i for i, g in enumerate(gs) if g.instance in state.held]
+        if len(args) == 1:
+            c.obj = gs[0]
+            return
+        # ActPlan-1K writes place_inside(target, object); accept either order by what is held
+        oi = len(args) - 1 if (not held or len(args) - 1 in held) else held[0]
+        ti = 0 if oi != 0 else 1
+        c.obj = gs[oi]
+        c.target = grounder.resolve(args[ti], state, role="target")
+        return
+    if k in ("pour", "empty", "apply"):
+        c.obj = grounder.resolve(args[0], state, role="held" if k == "pour" else "any")
+        if len(args) > 1:
+            c.target = grounder.resolve(args[1], state, role="target")
+        return
+    role = "grab" if k == "grab" else ("any" if k == "navigate" else "target")
+    gs = [grounder.resolve(a, state, role=role) for a in args]
+    if len(gs) > 1 and k not in ("navigate", "grab"):
+        # verb(target, tool) or verb(tool, target): the tool is the held / cleaning-like one
+        held = [i for i, g in enumerate(gs) if g.instance in state.held]
+        ti = 0
+        if held and held[0] == 0 and len(gs) == 2 and gs[1].instance is not None:
+            ti = 1
+        c.obj = gs[ti]
+        c.tool = gs[1 - ti] if len(gs) == 2 else gs[1]
+    else:
+        c.obj = gs[0]
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of simulating one plan.
+
+    ``executable[i]`` says whether step ``i`` executed; ``trace[i]`` is its record (step text,
+    canonical verb, grounding records, ok, reason); ``first_failure`` is ``(index, reason)`` of
+    the first failing step or None; ``goal_satisfied`` is Corr; ``unsatisfied`` lists the failing
+    top-level goal conjuncts.
+    """
+
+    executable: list[bool]
+    trace: list[dict[str, Any]]
+    final_state: WorldState
+    first_failure: tuple[int, str] | None
+    goal_satisfied: bool
+    unsatisfied: list[str]
+    seconds: float = 0.0
+
+    @property
+    def exec_score(self) -> float:
+        return exec_score(self)
+
+    @property
+    def fully_executable(self) -> bool:
+        return all(self.executable)
+
+
+def exec_score(result: SimulationResult) -> float:
+    """Share of steps that executed (1.0 for an empty plan: nothing failed)."""
+    return sum(result.executable) / len(result.executable) if result.executable else 1.0
+
+
+def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[str], *,
+             grounder: Grounder | None = None, config: SimConfig | None = None,
+             embedder: Any = None) -> SimulationResult:
+    """Execute a plan from the problem's ``:init`` and evaluate its ``:goal``.
+
+    ``plan_steps``: parsed steps, plan text, or raw step strings. ``grounder`` defaults to a
+    :class:`Grounder` over ``problem`` with ``embedder`` and ``config.grounding_threshold``.
+    Never raises on bad plan input: every step gets a trace record with a reason.
+    """
+    t0 = time.perf_counter()
+    cfg = config or SimConfig()
+    steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
+    grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
+    state = WorldState.from_problem(problem)
+    executable: list[bool] = []
+    trace: list[dict[str, Any]] = []
+    first: tuple[int, str] | None = None
+    for i, step in enumerate(steps):
+        rec: dict[str, Any] = {"index": i, "raw": step.raw, "verb": step.verb, "known": step.known}
+        reason = None
+        if i >= cfg.max_steps:
+            reason = f"step limit {cfg.max_steps} reached"
+        elif not step.verb:
+            reason = "not an action (no verb(args) call)"
+        elif not step.known or step.verb not in RULES:
+            reason = f"unknown verb '{step.verb}'"
+        else:
+            rule = RULES[step.verb]
+            rec["rule"] = rule.kind
+            c = _Ctx(state, cfg, step)
+            try:
+                _bind(rule, step, state, grounder, c)
+                rec["args"] = [g.record() for g in (c.obj, c.target, c.tool) if g is not None]
+                for pre in rule.pre:
+                    reason = _check(pre, c)
+                    if reason:
+                        break
+                if reason is None:
+                    snapshot = state.copy()
+                    try:
+                        _effect(rule, c)
+                    except Exception as exc:  # an effect bug must not crash a run
+                        state.__dict__.update(snapshot.__dict__)
+                        state.__dict__["_support"] = None
+                        reason = f"internal error applying effect: {exc!r}"
+            except Exception as exc:  # grounding / checks on odd input
+                reason = f"internal error: {exc!r}"
+        rec["ok"] = reason is None
+        if reason:
+            rec["reason"] = reason
+            if first is None:
+                first = (i, reason)
+        executable.append(reason is None)
+        trace.append(rec)
+    ok = goal_holds(problem.goal, problem.objects, state.holds)
+    unsat = [] if ok else unsatisfied_conjuncts(problem.goal, problem.objects, state.holds)
+    return SimulationResult(executable, trace, state, first, ok, unsat,
+                            time.perf_counter() - t0)
+
+
+__all__ = ["RULES", "Rule", "SimConfig", "WorldState", "SimulationResult", "simulate",
+           "exec_score", "PRECONDITIONS"]
