@@ -24,10 +24,18 @@ def default_model_dir() -> str:
 class TextEmbedder:
     """Batched, cached, normalised embeddings of short texts."""
 
-    def __init__(self, model_dir: str | None = None, batch_size: int = 128, device: str = "cpu"):
+    def __init__(self, model_dir: str | None = None, batch_size: int = 128, device: str = "cpu",
+                 num_threads: int | None = 1):
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+        import torch
         from sentence_transformers import SentenceTransformer
+
+        if num_threads and device == "cpu":
+            # Why 1: our batches are short texts; on small shared machines OpenMP threads
+            # spin-waiting on a busy second core made encoding 10-30x slower (measured:
+            # 0.71 s vs 0.04 s for one string under load).
+            torch.set_num_threads(num_threads)
 
         self.model_dir = model_dir or default_model_dir()
         if not os.path.isdir(self.model_dir):
