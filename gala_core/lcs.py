@@ -1,0 +1,212 @@
+"""ActPlan-1K's automatic LCS metric, computed once per distinct step instead of once per DP cell.
+
+Upstream definition (HKUST-KnowComp/ActPlan-1K, ``auto_lcs/lcs.py`` with the pair builders
+``auto_lcs/generate_sentence_pair.py`` / ``generate_sentence_pair_gemini.py``, commit
+dd6585a64c06, read through the public code index):
+
+* Steps: ``candidate.split("\\n")`` and ``reference.split("\\n")`` on the raw plan-file text.
+  No lowercasing, no stripping (a trailing newline becomes an empty-string step there).
+  Here the caller passes step lists; the pipeline gets them from
+  :func:`gala_core.plans.split_steps`, which also handles the one-line
+  ``action(a) action(b)`` style of ``finetuning_data.jsonl`` and drops empty steps.
+* Equality: ``SentenceTransformer("all-MiniLM-L6-v2")``; ``is_similar(a, b)`` encodes each
+  string on its own (``convert_to_tensor=True``), takes ``util.cos_sim`` (L2-normalise, then
+  dot product, float32) and returns ``cosine >= 0.8`` (inclusive; a float32 numpy scalar
+  against a Python float, i.e. compared in float32 under numpy >= 2, as we do).  The raw strings are
+  embedded, case and punctuation included.
+* LCS: memoised top-down recursion ``lcs(X, Y, m, n)``; when ``is_similar(X[m-1], Y[n-1])``
+  it returns ``1 + lcs(m-1, n-1)`` without looking at the other two branches, otherwise
+  ``max(lcs(m, n-1), lcs(m-1, n))``.  That shortcut is exact for any boolean match matrix
+  (dropping one row or column lowers an LCS by at most 1), so the bottom-up DP below gives
+  the same length.  Every visited cell re-embeds both strings (~20 s per plan pair).
+* Score: ``lcs / max(len(candidate), len(reference))``.
+* Empty plans: upstream never sees an empty step list (``"".split("\\n") == [""]``, and
+  ``"" vs ""`` is similar, so two empty texts score 1.0); an empty list would divide by zero
+  when both are empty.  We define: both empty -> 1.0 (what upstream gives two empty texts),
+  exactly one empty -> 0.0 (what upstream's formula gives, ``0 / max(m, n)``).
+* Missing gold: upstream's pair builders use the candidate itself as reference when no gold
+  file exists (score 1.0).  We do not invent gold: callers skip such pairs.
+
+Our implementation: embed every distinct step of every pair in one batched
+``embedder.encode`` call (unit vectors, so cosine = dot product), build the boolean matrix
+``sim >= threshold`` per pair, then run the LCS DP row by row with numpy (see
+:func:`lcs_length`).  Batched and padded encoding differs from upstream's one-string encoding
+by ~1e-7 in cosine; cells within ``boundary_margin`` of the threshold are recomputed exactly
+as upstream does (one-string encodes + ``util.cos_sim``) when the embedder exposes its
+SentenceTransformer as ``.model``, so a cosine sitting on 0.8 cannot flip a decision.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gala_core.errors import DatasetError
+
+DEFAULT_THRESHOLD = 0.8
+DEFAULT_BOUNDARY_MARGIN = 1e-5  # 15x the largest batched-vs-single cosine gap seen (6.6e-7, CPU)
+
+
+def lcs_length(match: np.ndarray) -> int:
+    """Length of the longest common subsequence given ``match[i, j]`` = "step i ~ step j".
+
+    Row recurrence: with ``prev`` the previous DP row (``prev[0] == 0``),
+    ``c[j] = prev[j-1] + 1`` where ``match[i, j-1]`` else ``prev[j]``, and the new row is the
+    running maximum of ``c``.  (When a cell matches, ``prev[j-1] + 1`` is never below the left
+    neighbour, so ``max(left, c[j])`` equals the textbook recurrence in both cases.)  The loop
+    runs over the shorter axis, so a 10,000 x 50 matrix is 50 vector operations.
+    """
+    match = np.asarray(match, dtype=bool)
+    if match.ndim != 2:
+        raise ValueError(f"match matrix must be 2-D, got shape {match.shape}")
+    if match.shape[0] > match.shape[1]:
+        match = match.T  # LCS is symmetric; iterate over the short side
+    n_rows, n_cols = match.shape
+    if n_rows == 0:
+        return 0
+    prev = np.zeros(n_cols + 1, dtype=np.int64)
+    row = np.empty(n_cols + 1, dtype=np.int64)
+    row[0] = 0
+    for i in range(n_rows):
+        c = np.where(match[i], prev[:-1] + 1, prev[1:])
+        np.maximum.accumulate(c, out=row[1:])
+        prev, row = row, prev
+    return int(prev[-1])
+
+
+def _check_steps(steps: Sequence[str], name: str) -> list[str]:
+    if isinstance(steps, str):
+        raise TypeError(f"{name} must be a list of step strings, not one string "
+                        "(split it with gala_core.plans.split_steps)")
+    steps = list(steps)
+    for s in steps:
+        if not isinstance(s, str):
+            raise TypeError(f"{name} holds a {type(s).__name__}, expected str steps")
+    return steps
+
+
+def _normalised_score(length: int, n_cand: int, n_ref: int) -> float:
+    if n_cand == 0 and n_ref == 0:
+        return 1.0
+    return length / max(n_cand, n_ref)
+
+
+class _ExactCosine:
+    """Upstream's cosine for one string pair: one-string encodes, ``util.cos_sim``."""
+
+    def __init__(self, model):
+        self.model = model
+        self._vecs: dict[str, object] = {}
+
+    def _vec(self, text: str):
+        if text not in self._vecs:
+            self._vecs[text] = self.model.encode(text, convert_to_tensor=True,
+                                                 show_progress_bar=False)
+        return self._vecs[text]
+
+    def __call__(self, a: str, b: str) -> np.float32:
+        from sentence_transformers import util
+
+        return util.cos_sim(self._vec(a), self._vec(b)).cpu().numpy()[0][0]
+
+
+def _exact_cosine_for(embedder) -> _ExactCosine | None:
+    model = getattr(embedder, "model", None)
+    if model is None or not callable(getattr(model, "encode", None)):
+        return None
+    return _ExactCosine(model)
+
+
+def lcs_scores(pairs: Sequence[tuple[Sequence[str], Sequence[str]]], embedder,
+               threshold: float = DEFAULT_THRESHOLD, *,
+               boundary_margin: float = DEFAULT_BOUNDARY_MARGIN) -> list[float]:
+    """ActPlan-1K LCS score of each ``(candidate_steps, reference_steps)`` pair.
+
+    All distinct steps of all pairs are embedded in one ``embedder.encode`` call (the
+    embedder must return L2-normalised rows).  Set ``boundary_margin=0`` to skip the exact
+    recheck of near-threshold cells.
+    """
+    checked = [(_check_steps(c, "candidate_steps"), _check_steps(r, "reference_steps"))
+               for c, r in pairs]
+    distinct = sorted({s for c, r in checked for s in (*c, *r)})
+    index = {s: i for i, s in enumerate(distinct)}
+    vecs = np.asarray(embedder.encode(distinct), dtype=np.float32) if distinct else None
+    exact = _exact_cosine_for(embedder) if boundary_margin > 0 else None
+    thr = np.float32(threshold)
+
+    scores: list[float] = []
+    for cand, ref in checked:
+        if not cand or not ref:
+            scores.append(_normalised_score(0, len(cand), len(ref)))
+            continue
+        ci = np.fromiter((index[s] for s in cand), dtype=np.int64, count=len(cand))
+        ri = np.fromiter((index[s] for s in ref), dtype=np.int64, count=len(ref))
+        sim = vecs[ci] @ vecs[ri].T
+        match = sim >= thr
+        if exact is not None:
+            for i, j in zip(*np.nonzero(np.abs(sim - thr) <= boundary_margin)):
+                match[i, j] = exact(cand[i], ref[j]) >= thr
+        scores.append(_normalised_score(lcs_length(match), len(cand), len(ref)))
+    return scores
+
+
+def lcs_score(candidate_steps: Sequence[str], reference_steps: Sequence[str], embedder,
+              threshold: float = DEFAULT_THRESHOLD, *,
+              boundary_margin: float = DEFAULT_BOUNDARY_MARGIN) -> float:
+    """ActPlan-1K LCS score of one candidate plan against one reference plan (step lists)."""
+    return lcs_scores([(candidate_steps, reference_steps)], embedder, threshold,
+                      boundary_margin=boundary_margin)[0]
+
+
+FINETUNING_JSONL = Path("bleu-cls") / "data" / "finetuning_data.jsonl"
+# planner -> (gold key, plan keys): GPT-4V plans against gold_gpt, Gemini against gold_gemini
+_PLANNERS = {"gpt": ("gold_gpt", ("pos_gpt", "neg_gpt")),
+             "gemini": ("gold_gemini", ("pos_gemini", "neg_gemini"))}
+
+
+@dataclass(frozen=True)
+class LcsPair:
+    """One shipped (plan, gold) pair of ``finetuning_data.jsonl``."""
+
+    path: str            # the row's ``path`` (instance folder)
+    planner: str         # "gpt" (GPT-4V) or "gemini" (Gemini-Pro-1.5)
+    correct: bool        # human label: plan found under pos_* (True) or neg_* (False)
+    candidate: list[str]
+    reference: list[str]
+
+
+def finetuning_lcs_pairs(root: str | Path) -> list[LcsPair]:
+    """(plan, gold) step-list pairs of ``<root>/bleu-cls/data/finetuning_data.jsonl``.
+
+    Rows without a gold plan or without a plan for that planner are skipped (upstream would
+    have scored the plan against itself).  Steps come from :func:`gala_core.plans.split_steps`.
+    """
+    from gala_core.plans import split_steps
+
+    path = Path(root) / FINETUNING_JSONL
+    if not path.is_file():
+        raise DatasetError("finetuning_data.jsonl not found", path=path)
+    pairs: list[LcsPair] = []
+    with path.open(encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise DatasetError(f"line {lineno}: invalid JSON ({exc.msg})", path=path) from None
+            for planner, (gold_key, plan_keys) in _PLANNERS.items():
+                gold = row.get(gold_key) or []
+                if not gold or not gold[0]:
+                    continue
+                for key in plan_keys:
+                    plans = row.get(key) or []
+                    if plans:
+                        pairs.append(LcsPair(str(row.get("path", f"line {lineno}")), planner,
+                                             key.startswith("pos_"), split_steps(plans[0]),
+                                             split_steps(gold[0])))
+    return pairs
