@@ -50,3 +50,37 @@ stages:
     metrics:
       - data/metrics/cluster.json:
           cache: false
+
+  evaluate:
+    cmd: python stages/evaluate.py --samples data/samples.parquet --out data/eval
+    deps:
+      - data/samples.parquet
+      - stages/evaluate.py
+      - gala_core/evaluation.py
+      - gala_core/simulator.py
+      - gala_core/grounding.py
+      - gala_core/goals.py
+      - gala_core/lcs.py
+      - gala_core/plans.py
+      - gala_core/bddl.py
+      - gala_core/embeddings.py
+    params:
+      - evaluate
+    outs:
+      - data/eval/samples
+      - data/eval/table1.md:
+          cache: false
+      - data/eval/agreement.md:
+          cache: false
+    metrics:
+      - data/eval/metrics.json:
+          cache: false
+      - data/eval/agreement.json:
+          cache: false
+    plots:
+      - data/eval/agreement_pairs.csv:
+          template: confusion
+          x: human
+          y: simulator
+          title: Simulator Corr vs human correctness labels
+          cache: false

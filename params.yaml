@@ -18,3 +18,20 @@ cluster:
   eps: 1.0
   min_samples: 2
   noise: singleton
+evaluate:
+  plans:
+  - gpt4v
+  - gemini
+  - gold
+  - gold_2
+  reference: gold_1
+  lcs_threshold: 0.8
+  grounding_threshold: 0.6
+  agreement_fit_split: train
+  simulator:
+    hand_capacity: 2
+    proximity: spot
+    require_open: true
+    clean_needs_tool: false
+    slice_needs_tool: false
+    max_steps: 20000

@@ -4,4 +4,5 @@ defaults:
   - dataset: actplan1k
   - detect: scene_graph
   - cluster: dbscan
+  - evaluate: default
   - _self_

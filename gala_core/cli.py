@@ -45,12 +45,52 @@ def inspect_artifact(path: str, rows: int = 5) -> None:
         print(pl.from_arrow(table).head(rows))
 
 
+def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
+                     dataset_name: str = "actplan1k", agreement: bool = False) -> None:
+    """Score one plan source on a dataset root; write metrics.json, samples.parquet, table1.md."""
+    import time
+    from pathlib import Path
+
+    from gala_core import evaluation as ev
+    from gala_core.config import load_params
+    from gala_core.datasets import load_dataset
+    from gala_core.io import write_json, write_text
+
+    cfg = load_params(params_path).get("evaluate", {}) if Path(params_path).exists() else {}
+    t0 = time.perf_counter()
+    samples, notes = load_dataset(dataset_name, dataset, progress=False)
+    sources = [plans] + ([s for s in ev.LABELS if s != plans] if agreement else [])
+    rows, metrics, lines = ev.run_sources(samples, sources, cfg)
+    ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
+    if agreement:
+        report = ev.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
+        write_json(report, Path(out) / "agreement.json")
+        write_text(ev.agreement_markdown(report), Path(out) / "agreement.md")
+        lines.append(f"agreement: simulator Corr MCC {report['pooled']['simulator_corr']['mcc']:.3f}"
+                     f", LCS>=t MCC {report['pooled']['lcs_threshold']['mcc']:.3f}")
+    for line in notes + lines:
+        print(f"[evaluate] {line}")
+    print(f"[evaluate] wrote {out}/metrics.json, samples.parquet, table1.md"
+          + (", agreement.json" if agreement else "") + f" ({time.perf_counter() - t0:.1f}s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gala", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("inspect", help="print an artifact's schema, row count and head")
     p.add_argument("path")
     p.add_argument("-n", "--rows", type=int, default=5)
+    p = sub.add_parser("evaluate", help="score plans: Exec, LCS, Corr (normal / counterfactual)")
+    p.add_argument("--dataset", required=True, help="ActPlan-1K root (either public layout)")
+    p.add_argument("--plans", required=True,
+                   help="gold | gold_2 | gpt4v | gemini | a .parquet/.jsonl of sample_id, plan")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--params", default="params.yaml",
+                   help="params file whose 'evaluate' section is used (default: params.yaml; "
+                        "built-in defaults when absent)")
+    p.add_argument("--agreement", action="store_true",
+                   help="also score the shipped GPT-4V and Gemini plans and report agreement "
+                        "of Corr with the human labels")
     return parser
 
 
@@ -58,6 +98,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "inspect":
         return run_guarded(lambda: inspect_artifact(args.path, args.rows))
+    if args.command == "evaluate":
+        return run_guarded(lambda: evaluate_command(args.dataset, args.plans, args.out,
+                                                    args.params, agreement=args.agreement))
     return 1  # pragma: no cover - argparse rejects unknown commands
 
 

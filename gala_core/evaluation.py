@@ -349,10 +349,30 @@ def write_source_outputs(out_dir: str | Path, source: str, rows: list[dict], met
     out_dir = Path(out_dir)
     write_table(rows, out_dir / "samples.parquet", schema.EVAL_SAMPLES)
     write_json(metrics, out_dir / "metrics.json")
-    text = table1({source: metrics})
+    key = source_key(source)
+    text = table1({key: metrics})
     for split in metrics.get("splits", {}):
-        text += "\n" + table1({source: metrics}, split)
+        text += "\n" + table1({key: metrics}, split)
     write_text(text, out_dir / "table1.md")
+
+
+def source_key(source: str) -> str:
+    """Short name of a plan source for file names and metrics keys."""
+    return source if source in SHIPPED_SOURCES else Path(source).stem
+
+
+def agreement_pairs_csv(samples: list[dict], scored: dict[str, list[dict]], t: float) -> str:
+    """One row per labelled shipped plan: human label beside both judges (for dvc plots)."""
+    label_of = {(src, s["sample_id"]): s[LABELS[src]] for src in LABELS for s in samples}
+    out = ["source,sample_id,split,human,simulator,lcs_judge"]
+    for src in LABELS:
+        for r in scored.get(src, []):
+            label = label_of.get((src, r["sample_id"]))
+            if r["excluded"] is None and label is not None and r["lcs"] is not None:
+                yes = lambda b: "correct" if b else "wrong"  # noqa: E731
+                out.append(f"{src},{r['sample_id']},{r['split']},{yes(label)},"
+                           f"{yes(bool(r['corr']))},{yes(r['lcs'] >= t)}")
+    return "\n".join(out) + "\n"
 
 
 def summary_line(source: str, metrics: dict, seconds: float) -> str:

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from gala_core import schema
 from gala_core.config import require, section
-from gala_core.errors import BddlError
+from gala_core.errors import BddlError, ConfigError
 from gala_core.io import read_table, write_json, write_table
 
 log = logging.getLogger("gala")
@@ -165,3 +165,49 @@ def cluster(params: dict[str, Any], objects_path: str | Path, hyperedges_out: st
                         f"singletons; eps={cp.eps}, min_samples={cp.min_samples}, "
                         f"noise={cp.noise})")
     return stats
+
+
+# ------------------------------------------------------------------------------------ evaluate
+
+
+def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Path,
+             progress: bool = True) -> dict:
+    """Score every plan set of ``evaluate.plans``; Table 1, metrics and agreement under out_dir.
+
+    Writes ``metrics.json`` ({source: {all|normal|counterfactual|splits: ...}}),
+    ``samples/<source>.parquet`` (per-sample scores and traces), ``table1.md``,
+    ``agreement.json`` / ``agreement.md`` and ``agreement_pairs.csv`` (for ``dvc plots``).
+    """
+    from gala_core import evaluation as ev
+    from gala_core.io import write_text
+
+    cfg = section(params, "evaluate")
+    sources = cfg.get("plans")
+    if isinstance(sources, str):
+        sources = [sources]
+    if not sources or not all(isinstance(s, str) for s in sources):
+        raise ConfigError("evaluate.plans must be a list of plan sources", path="params.yaml")
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    rows, metrics, lines = ev.run_sources(samples, list(sources), cfg, progress=progress)
+    out_dir = Path(out_dir)
+    names = {src: ev.source_key(src) for src in sources}
+    for src, src_rows in rows.items():
+        write_table(src_rows, out_dir / "samples" / f"{names[src]}.parquet", schema.EVAL_SAMPLES)
+    keyed = {names[src]: m for src, m in metrics.items()}
+    write_json(keyed, out_dir / "metrics.json")
+    text = ev.table1(keyed)
+    for split in next(iter(keyed.values())).get("splits", {}):
+        text += "\n" + ev.table1(keyed, split)
+    write_text(text, out_dir / "table1.md")
+    report = ev.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
+    write_json(report, out_dir / "agreement.json")
+    write_text(ev.agreement_markdown(report), out_dir / "agreement.md")
+    write_text(ev.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
+               out_dir / "agreement_pairs.csv")
+    for line in lines:
+        _summary("evaluate", line)
+    pooled = report["pooled"]["simulator_corr"]
+    _summary("evaluate", f"agreement with human labels: simulator Corr MCC {pooled['mcc']:.3f} "
+                         f"(n={pooled['n']}), LCS>=t MCC "
+                         f"{report['pooled']['lcs_threshold']['mcc']:.3f}")
+    return keyed

@@ -168,8 +168,7 @@ def load_instances(root: str | Path, *, seed: int = 0,
     """Read every instance under ``root``; return (samples rows, dataset-level notes)."""
     root = Path(root)
     if not root.exists():
-        raise DatasetError("dataset root does not exist (set dataset.root in params.yaml)",
-                           path=root)
+        raise DatasetError("dataset root does not exist (dataset.root / --dataset)", path=root)
     if not root.is_dir():
         raise DatasetError("dataset root is not a folder", path=root)
     fractions = fallback_fractions or {"train": 0.7, "val": 0.15, "test": 0.15}

@@ -1,0 +1,172 @@
+"""evaluate: per-sample scoring, aggregation, Table 1, agreement, predictions files, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from gala_core import evaluation as ev
+from gala_core.cli import main
+from gala_core.errors import ConfigError, GalaError
+
+ANNOTATED = "Beechwood_0_int/assembling_gift_baskets/0/sample_0"
+
+
+@pytest.fixture(scope="session")
+def embedder():
+    from gala_core.embeddings import shared_embedder
+
+    return shared_embedder()
+
+
+@pytest.fixture(scope="module")
+def samples(actplan_root):
+    from gala_core.datasets.actplan1k import load_instances
+
+    rows, _ = load_instances(actplan_root, progress=False)
+    return rows
+
+
+def _row(variant, exec_, lcs, corr, split="train", excluded=None):
+    return {"sample_id": f"{variant}{exec_}{lcs}{corr}", "split": split, "variant": variant,
+            "exec": exec_, "lcs": lcs, "corr": corr, "excluded": excluded}
+
+
+def test_aggregate_means_per_variant_and_split():
+    rows = [_row("normal", 1.0, 0.5, 1.0), _row("normal", 0.5, 0.5, 0.0, split="val"),
+            _row("counterfactual", 0.0, 0.2, 0.0),
+            _row("counterfactual", None, None, None, excluded="malformed BDDL")]
+    m = ev.aggregate(rows)
+    assert m["all"] == {"exec": 0.5, "lcs": 0.4, "corr": pytest.approx(1 / 3, abs=1e-6), "n": 3}
+    assert m["normal"] == {"exec": 0.75, "lcs": 0.5, "corr": 0.5, "n": 2}
+    assert m["counterfactual"]["n"] == 1 and m["excluded"] == 1
+    assert m["splits"]["val"]["all"]["n"] == 1 and m["splits"]["train"]["all"]["n"] == 2
+    assert "splits" not in ev.aggregate(rows[:1])
+    table = ev.table1({"gpt4v": m})
+    assert "| GPT-4V (shipped) | 75.0 | 50.0 | 50.0 | 0.0 | 20.0 | 0.0 | 3 |" in table
+    assert "train split" in ev.table1({"gpt4v": m}, "train")
+
+
+def test_confusion_and_mcc():
+    c = ev.confusion([True, True, False, False], [True, False, False, False])
+    assert c["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 2}
+    assert c["accuracy"] == 0.75
+    assert c["mcc"] == pytest.approx(1 / 3 ** 0.5, abs=1e-6)
+    assert ev.confusion([True, False], [True, False])["mcc"] == 1.0
+    assert ev.confusion([True, True], [True, False])["mcc"] == 0.0  # undefined -> 0
+
+
+def test_lcs_threshold_is_fit_on_train_only():
+    samples = [{"sample_id": f"s{i}", "gpt4v_correct": lab, "gemini_correct": None}
+               for i, lab in enumerate([True, False, True, False])]
+    scored = {"gpt4v": [
+        {"sample_id": "s0", "split": "train", "excluded": None, "corr": 1.0, "lcs": 0.9},
+        {"sample_id": "s1", "split": "train", "excluded": None, "corr": 0.0, "lcs": 0.3},
+        # on val, the labels would want a different t: it must not leak into the fit
+        {"sample_id": "s2", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.1},
+        {"sample_id": "s3", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.05},
+    ]}
+    rep = ev.agreement(samples, scored)
+    assert rep["lcs_threshold_t"] == 0.9
+    assert rep["split_train"]["lcs_threshold"]["mcc"] == 1.0
+    assert rep["split_val"]["simulator_corr"]["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 0}
+    assert rep["gemini"]["simulator_corr"]["n"] == 0
+    assert "| pooled | 4 | simulator Corr |" in ev.agreement_markdown(rep)
+
+
+def test_read_predictions_jsonl_and_parquet(tmp_path):
+    jl = tmp_path / "p.jsonl"
+    jl.write_text("\n".join([
+        json.dumps({"sample_id": "a", "plan": "walk_to(x) grab(y)"}),
+        "{not json",
+        json.dumps({"sample_id": "b", "plan": ["walk_to(x)", "  ", "grab(y)"]}),
+        json.dumps({"sample_id": "c", "plan": 3}),
+        json.dumps({"plan": "grab(y)"}),
+        json.dumps({"sample_id": "a", "plan": "grab(z)"}),
+    ]) + "\n")
+    plans, notes = ev.read_predictions(jl)
+    assert plans == {"a": ["walk_to(x)", "grab(y)"], "b": ["walk_to(x)", "grab(y)"]}
+    assert [n.split(": ", 1)[0] for n in notes] == [f"{jl}:{i}" for i in (2, 4, 5, 6)]
+    pq.write_table(pa.table({"sample_id": ["a"], "plan": [["grab(y)"]]}), tmp_path / "p.parquet")
+    assert ev.read_predictions(tmp_path / "p.parquet")[0] == {"a": ["grab(y)"]}
+    pq.write_table(pa.table({"id": ["a"]}), tmp_path / "q.parquet")
+    with pytest.raises(GalaError, match="'sample_id' and 'plan'"):
+        ev.read_predictions(tmp_path / "q.parquet")
+    with pytest.raises(GalaError, match="not found"):
+        ev.read_predictions(tmp_path / "none.jsonl")
+    with pytest.raises(ConfigError, match="neither one of"):
+        ev.plans_for([], "gpt5")
+
+
+def test_unknown_simulator_key_is_a_config_error():
+    with pytest.raises(ConfigError, match="hands"):
+        ev.simulator_config({"simulator": {"hands": 3}})
+
+
+def test_bad_plans_score_with_a_reason(samples, embedder):
+    sample = next(s for s in samples if s["sample_id"] == ANNOTATED)
+    malformed = next(s for s in samples if not s["bddl_ok"])
+    long_plan = ["walk_to(table)", "grab(cookie)", "place_inside(basket_1, cookie)"] * 3334
+    plans = {ANNOTATED: []}
+    cases = {
+        "empty": [],
+        "garbage": ["asdf qwer", "grab(", "))("],
+        "unknown": ["teleport(cookie)", "grab(unicorn)"],
+        "long": long_plan,
+    }
+    for name, plan in cases.items():
+        plans = {ANNOTATED: plan, malformed["sample_id"]: ["walk_to(kitchen)"]}
+        refs = {ANNOTATED: sample["gold_1"], malformed["sample_id"]: malformed["gold_1"]}
+        rows = ev.score_samples([sample, malformed], plans, refs, {}, embedder=embedder,
+                                progress=False)
+        row, bad = rows
+        assert bad["excluded"] and "malformed BDDL" in bad["excluded"]
+        assert row["excluded"] is None, name
+        assert 0.0 <= row["exec"] <= 1.0 and row["corr"] in (0.0, 1.0)
+        if name == "empty":
+            assert row["exec"] == 0.0 and row["lcs"] == 0.0
+            assert row["first_failure_reason"] == "empty plan"
+        elif name in ("garbage", "unknown"):
+            assert row["exec"] < 1.0 and row["first_failure_step"] == 0
+            assert row["first_failure_reason"]
+            trace = json.loads(row["trace"])
+            assert len(trace) == row["n_steps"] and all("reason" in t for t in trace
+                                                        if not t["ok"])
+        else:
+            assert row["n_steps"] == len(long_plan)
+    assert "teleport" in ev.score_samples([sample], {ANNOTATED: cases["unknown"]},
+                                          {ANNOTATED: []}, {}, embedder=embedder,
+                                          progress=False)[0]["unknown_verbs"]
+
+
+def test_shipped_sources_on_real_data(samples, embedder):
+    subset = [s for s in samples if s["activity"] in
+              sorted({s["activity"] for s in samples})[:6]]
+    rows, metrics, _ = ev.evaluate_source(subset, "gpt4v", {}, embedder=embedder, progress=False)
+    assert len(rows) == len(subset)
+    assert set(metrics) >= {"all", "normal", "counterfactual", "excluded"}
+    assert metrics["all"]["n"] + metrics["excluded"] == len(subset)
+    gold_rows, gold_metrics, _ = ev.evaluate_source(subset, "gold", {}, embedder=embedder,
+                                                    progress=False)
+    assert gold_metrics["all"]["lcs"] == 1.0  # a plan against itself
+    assert all(json.loads(r["trace"]) for r in gold_rows if r["excluded"] is None)
+
+
+def test_cli_evaluate_writes_metrics_samples_and_table(actplan_root, tmp_path, capsys):
+    pred = tmp_path / "pred.jsonl"
+    pred.write_text(json.dumps({"sample_id": ANNOTATED, "plan": "walk_to(table) grab(cookie)"})
+                    + "\n")
+    out = tmp_path / "out"
+    assert main(["evaluate", "--dataset", str(actplan_root), "--plans", str(pred), "--out",
+                 str(out), "--params", str(tmp_path / "none.yaml")]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["all"]["n"] == 1 and metrics["normal"]["n"] == 1
+    assert metrics["counterfactual"]["n"] == 0
+    assert set(metrics["splits"]) == {"train", "val"}
+    assert (out / "samples.parquet").exists() and "| pred |" in (out / "table1.md").read_text()
+    assert main(["evaluate", "--dataset", str(tmp_path / "none"), "--plans", "gold", "--out",
+                 str(out)]) == 2
+    assert "dataset root does not exist" in capsys.readouterr().err
