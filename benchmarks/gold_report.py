@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", default=os.environ.get("ACTPLAN1K_ROOT",
                                                      str(REPO.parent / "shared" / "actplan1k")))
-    ap.add_argument("--hand-capacity", default="2")
+    ap.add_argument("--hand-capacity", default="none")
     ap.add_argument("--proximity", default=SimConfig.proximity)
     ap.add_argument("--threshold", type=float, default=SimConfig.grounding_threshold)
     ap.add_argument("--clean-needs-tool", action="store_true")

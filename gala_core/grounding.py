@@ -117,7 +117,8 @@ def normalise_text(arg: str) -> str:
 def singular(word: str) -> str:
     """Crude English singular for one word: ``cookies``->``cookie``, ``boxes``->``box``."""
     if len(word) > 4 and word.endswith("ies"):
-        return word[:-3] + "y"
+        # cookies -> cookie, movies -> movie; berries -> berry, candies -> candy
+        return word[:-1] if word[-4] in "kvw" else word[:-3] + "y"
     if len(word) > 4 and word.endswith(("ches", "shes", "xes", "sses", "oes")):
         return word[:-2]
     if len(word) > 3 and word.endswith("s") and not word.endswith(("ss", "us", "is")):

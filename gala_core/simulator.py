@@ -14,8 +14,9 @@ facts (an object with an ``open`` fact is openable; one with ``inroom`` is a fix
 
 Derived predicates used by goal evaluation (:meth:`WorldState.holds`):
 ``inside`` is transitive (the apple in the bowl in the fridge is inside the fridge);
-``nextto(a, b)`` holds for an explicit ``nextto`` fact in either order or for two objects that
-rest on / in the same support; ``touching(a, b)`` holds for ``ontop`` either way, ``nextto`` or
+``nextto(a, b)`` holds for an explicit ``nextto`` fact in either order, for two objects that
+rest on / in the same support, and reflexively (the BDDL repair of ``?x_1`` inside a
+quantifier over ``?x`` yields ``nextto(x, x)``); ``touching(a, b)`` holds for ``ontop`` either way, ``nextto`` or
 an explicit fact; ``onfloor(a, f)`` holds for an object resting on floor ``f``.
 """
 
@@ -143,7 +144,7 @@ RULES: dict[str, Rule] = {
 class SimConfig:
     """Simulator parameters (``params.yaml: evaluate``)."""
 
-    hand_capacity: int | None = 2  # objects in hand at once; None = unbounded
+    hand_capacity: int | None = None  # objects in hand at once; None = unbounded (measured)
     proximity: str = "spot"  # "spot": same piece of furniture; "room": same room; "any"
     require_open: bool = True  # place_inside / grab from inside need the container open
     clean_needs_tool: bool = False  # wipe/scrub/... need a cleaning tool in reach
@@ -297,8 +298,8 @@ class WorldState:
             return ("onfloor", a, b) in self.facts or (
                 self.objects.get(b) == "floor.n.01" and ("ontop", a, b) in self.facts)
         if rel == "nextto":
-            if a == b:
-                return False
+            if a == b:  # BDDL repairs turn "?x next to ?x_1" inside forall ?x into nextto(x, x)
+                return True
             if ("nextto", a, b) in self.facts or ("nextto", b, a) in self.facts:
                 return True
             sa, sb = self.support(a), self.support(b)

@@ -1,0 +1,78 @@
+"""Grounding free-text arguments to BDDL instances (real ActPlan-1K problems)."""
+
+from __future__ import annotations
+
+import pytest
+
+from gala_core.bddl import load_problem
+from gala_core.grounding import Grounder, normalise_text, singular
+from gala_core.simulator import SimConfig, WorldState, simulate
+
+
+@pytest.fixture(scope="session")
+def embedder():
+    from gala_core.embeddings import shared_embedder
+
+    return shared_embedder()
+
+
+@pytest.fixture(scope="session")
+def groceries(actplan_root):
+    return load_problem(actplan_root / "bddl/activity_definitions/sorting_groceries/problem0.bddl")
+
+
+@pytest.fixture(scope="session")
+def baskets(actplan_root):
+    return load_problem(actplan_root / "bddl/activity_definitions/assembling_gift_baskets/problem0.bddl")
+
+
+def test_text_helpers():
+    assert normalise_text(" The Dining-Room Table ") == "dining_room_table"
+    assert singular("cookies") == "cookie" and singular("boxes") == "box" and singular("glass") == "glass"
+
+
+def test_names_indices_and_rooms(groceries, embedder):
+    g = Grounder(groceries, embedder=embedder, threshold=0.6)
+    assert g.resolve("cabinet.n.01_1").instance == "cabinet.n.01_1"
+    assert g.resolve("cabinet_1").instance == "cabinet.n.01_1"
+    assert g.resolve("cabinet1").instance == "cabinet.n.01_1"
+    assert g.resolve("orange_3").instance == "orange.n.01_3"
+    for text in ("electric_refrigerator", "refrigerator", "refrigerator.n.01", "fridge"):
+        assert g.resolve(text).instance == "electric_refrigerator.n.01_1", text
+    room = g.resolve("kitchen")
+    assert room.is_room and room.instance == "kitchen" and room.how == "room"
+    assert g.resolve("carrots").instance == "carrot.n.03_1"
+
+
+def test_unresolvable_gives_none_with_reason(groceries, embedder):
+    g = Grounder(groceries, embedder=embedder, threshold=0.6)
+    r = g.resolve("spaceship")
+    assert r.instance is None and "no category" in r.reason
+    assert g.resolve("").instance is None
+    # the threshold is a real parameter: a permissive one grounds everything
+    assert Grounder(groceries, embedder=embedder, threshold=-1.0).resolve("spaceship").instance
+
+
+def test_relational_references_use_the_state(baskets, groceries):
+    g = Grounder(groceries)
+    st = WorldState.from_problem(groceries)
+    r = g.resolve("bread_on_countertop", st, role="grab")
+    assert r.instance == "bread.n.01_1" and "+rel" in r.how
+    cookies_table = [lit.atom.args[1] for lit in baskets.init
+                     if lit.atom.predicate == "ontop" and lit.atom.args[0].startswith("cookie")][0]
+    gb = Grounder(baskets)
+    r = gb.resolve("table_with_cookies", WorldState.from_problem(baskets), role="any")
+    assert r.instance == cookies_table and r.how.endswith("+rel")
+
+
+def test_nearest_free_instance_is_deterministic_and_skips_placed(baskets):
+    plan = ["walk_to(table_with_cookies)", "grab(cookie)", "walk_to(basket_1)",
+            "place_inside(basket_1, cookie)", "walk_to(table_with_cookies)", "grab(cookie)"]
+    r1 = simulate(baskets, plan, config=SimConfig())
+    r2 = simulate(baskets, plan, config=SimConfig())
+    assert r1.trace == r2.trace
+    first = r1.trace[1]["args"][0]["instance"]
+    second = r1.trace[5]["args"][0]["instance"]
+    assert first.startswith("cookie.n.01_") and second.startswith("cookie.n.01_")
+    assert first != second, "a cookie already placed in a basket is not grabbed again"
+    assert "nearest-free" in r1.trace[5]["args"][0]["how"]

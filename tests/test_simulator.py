@@ -1,0 +1,108 @@
+"""Symbolic simulator: preconditions, effects, failure reasons, robustness, gold plans."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from gala_core.bddl import parse_problem
+from gala_core.plans import parse_plan
+from gala_core.simulator import RULES, SimConfig, exec_score, simulate
+
+KITCHEN = """(define (problem k) (:domain igibson)
+  (:objects apple.n.01_1 apple.n.01_2 - apple.n.01 cabinet.n.01_1 - cabinet.n.01
+            countertop.n.01_1 - countertop.n.01 table.n.02_1 - table.n.02
+            stove.n.01_1 - stove.n.01 knife.n.01_1 - knife.n.01 rag.n.01_1 - rag.n.01
+            floor.n.01_1 - floor.n.01 agent.n.01_1 - agent.n.01)
+  (:init (ontop apple.n.01_1 countertop.n.01_1) (inside apple.n.01_2 cabinet.n.01_1)
+         (ontop knife.n.01_1 countertop.n.01_1) (stained table.n.02_1)
+         (ontop rag.n.01_1 table.n.02_1)
+         (inroom cabinet.n.01_1 kitchen) (inroom countertop.n.01_1 kitchen)
+         (inroom table.n.02_1 kitchen) (inroom stove.n.01_1 kitchen) (inroom floor.n.01_1 kitchen)
+         (onfloor agent.n.01_1 floor.n.01_1))
+  (:goal (and (forall (?apple.n.01 - apple.n.01) (inside ?apple.n.01 ?cabinet.n.01_1))
+              (not (stained ?table.n.02_1)))))"""
+
+
+@pytest.fixture()
+def kitchen():
+    return parse_problem(KITCHEN, "kitchen")
+
+
+def test_correct_plan_reaches_goal(kitchen):
+    plan = ("walk_to(countertop) grab(apple) walk_to(cabinet) open(cabinet) "
+            "place_inside(cabinet, apple) walk_to(table) wipe(table) close(cabinet)")
+    r = simulate(kitchen, plan)
+    assert r.executable == [True] * 7 + [False]  # close: agent is at the table now
+    assert "not within reach" in r.first_failure[1] and r.first_failure[0] == 7
+    assert r.goal_satisfied and r.unsatisfied == []
+    assert exec_score(r) == pytest.approx(7 / 8)
+
+
+def test_preconditions_and_reasons(kitchen):
+    r = simulate(kitchen, "grab(apple)")
+    assert not r.executable[0] and "not within reach" in r.trace[0]["reason"]
+    r = simulate(kitchen, "walk_to(cabinet) grab(apple_2)")
+    assert r.executable == [True, False] and "inside closed cabinet" in r.trace[1]["reason"]
+    r = simulate(kitchen, "walk_to(countertop) grab(apple_1) walk_to(cabinet) place_inside(cabinet, apple_1)")
+    assert r.executable[-1] is False and "closed" in r.trace[-1]["reason"]
+    r = simulate(kitchen, "walk_to(countertop) grab(countertop)")
+    assert "fixture" in r.trace[1]["reason"]
+    r = simulate(kitchen, "walk_to(table) place_on_top(table, apple)")
+    assert "not holding" in r.trace[1]["reason"]
+    r = simulate(kitchen, "walk_to(table) open(table)")
+    assert "cannot be opened" in r.trace[1]["reason"]
+
+
+def test_failed_step_leaves_state_unchanged(kitchen):
+    r = simulate(kitchen, "walk_to(cabinet) grab(apple_2)")
+    assert ("inside", "apple.n.01_2", "cabinet.n.01_1") in r.final_state.facts
+    assert r.final_state.held == []
+
+
+def test_hand_capacity_is_a_parameter(kitchen):
+    plan = "walk_to(countertop) grab(apple_1) grab(knife) walk_to(table) grab(rag)"
+    assert simulate(kitchen, plan, config=SimConfig(hand_capacity=2)).executable[-1] is False
+    assert simulate(kitchen, plan, config=SimConfig(hand_capacity=None)).executable[-1] is True
+
+
+def test_effects_slice_cook_clean(kitchen):
+    r = simulate(kitchen, "walk_to(countertop) slice(apple_1, knife) grab(apple_1) walk_to(stove) "
+                          "place_on_top(stove, apple_1) switch_on(stove)")
+    assert all(r.executable)
+    f = r.final_state.facts
+    assert ("sliced", "apple.n.01_1") in f and ("cooked", "apple.n.01_1") in f
+    assert ("toggled_on", "stove.n.01_1") in f
+    strict = SimConfig(clean_needs_tool=True)
+    assert not simulate(kitchen, "walk_to(table) scrub(table)", config=strict).executable[1]
+    assert all(simulate(kitchen, "walk_to(table) grab(rag) scrub(table, rag)", config=strict).executable)
+
+
+def test_bad_input_never_crashes(kitchen):
+    for plan in ("", "garbage ))) (( text", "fly(moon)", "grab(unicorn)", "wait", [], ["", "   "]):
+        r = simulate(kitchen, plan)
+        assert len(r.executable) == len(r.trace)
+        assert all("reason" in t for t, ok in zip(r.trace, r.executable) if not ok)
+    r = simulate(kitchen, "fly(moon) grab(unicorn)")
+    assert "unknown verb" in r.trace[0]["reason"] and "unknown object" in r.trace[1]["reason"]
+    assert simulate(kitchen, "").executable == [] and not simulate(kitchen, "").goal_satisfied
+
+
+def test_ten_thousand_steps_bounded_time(kitchen):
+    steps = parse_plan(["walk_to(countertop)", "grab(apple)", "walk_to(cabinet)", "open(cabinet)",
+                        "place_inside(cabinet, apple)", "close(cabinet)", "fly(x)", "grab(zz)"] * 1250)
+    t = time.perf_counter()
+    r = simulate(kitchen, steps, config=SimConfig(max_steps=20000))
+    assert len(r.executable) == 10000
+    assert time.perf_counter() - t < 20
+    capped = simulate(kitchen, steps[:50], config=SimConfig(max_steps=10))
+    assert not any(capped.executable[10:]) and "step limit" in capped.trace[10]["reason"]
+
+
+def test_rule_table_is_documented():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs/simulator.md").read_text()
+    for verb in RULES:
+        assert f"`{verb}`" in doc, verb
