@@ -42,12 +42,12 @@ UNARY_STATES = frozenset(
     {
         "burnt", "cooked", "dusty", "frozen", "open", "sliced", "soaked", "stained",
         "toggled_on", "perished", "clean", "broken", "assembled", "folded", "unfolded",
-        "wet", "melted", "closed", "filled", "empty", "hot", "cold",
+        "wet", "melted", "closed", "empty", "hot", "cold",
     }
 )
 BINARY_RELATIONS = frozenset(
     {"ontop", "inside", "onfloor", "under", "nextto", "touching", "inroom", "attached",
-     "covered", "overlaid", "draped", "contains", "filled"}
+     "covered", "overlaid", "draped", "contains"}
 )
 
 _SYNSET = r"[A-Za-z][A-Za-z0-9_\-']*\.n\.\d+"
@@ -390,7 +390,7 @@ class _ProblemParser:
         if predicate in UNARY_STATES and len(args) != 1:
             raise self.error(node, f"{where}: '{predicate}' takes 1 argument, got {len(args)} "
                                    f"in {node.text()}")
-        if predicate in BINARY_RELATIONS and predicate != "filled" and len(args) != 2:
+        if predicate in BINARY_RELATIONS and len(args) != 2:
             raise self.error(node, f"{where}: '{predicate}' takes 2 arguments, got {len(args)} "
                                    f"in {node.text()}")
         return Atom(predicate, tuple(args))
