@@ -1,0 +1,59 @@
+"""Time a full `dvc repro` through cluster and a second (no-op) one, in a scratch copy.
+
+Prints both wall times and their ratio. Usage:
+    python benchmarks/bench_repro_noop.py [--root ../shared/actplan1k] [--target cluster]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--root", default=str(REPO.parent / "shared" / "actplan1k"))
+    ap.add_argument("--target", default="cluster", help="last stage to reproduce")
+    args = ap.parse_args()
+    root = Path(args.root).resolve()
+    with tempfile.TemporaryDirectory() as tmp:
+        dest = Path(tmp) / "project"
+        files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
+                               check=True).stdout.decode().split("\0")
+        for rel in filter(None, files):
+            if (REPO / rel).is_file() and not rel.startswith("data/"):
+                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(REPO / rel, dest / rel)
+        (dest / "dvc.lock").unlink(missing_ok=True)
+        conf = dest / "conf/dataset/actplan1k.yaml"
+        conf.write_text(conf.read_text().replace("root: ../shared/actplan1k", f"root: {root}"))
+        env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
+               "PYTHONPATH": str(dest)}
+        subprocess.run([sys.executable, "-m", "gala_core.params"], cwd=dest, env=env, check=True,
+                       capture_output=True)
+        for cmd in (["git", "init", "-q"], ["git", "add", "-A"],
+                    ["git", "-c", "user.name=b", "-c", "user.email=b@b", "commit", "-qm", "b"]):
+            subprocess.run(cmd, cwd=dest, env=env, check=True)
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "dvc", "repro", args.target], cwd=dest,
+                           env=env, check=True, capture_output=True)
+            times.append(time.perf_counter() - t0)
+    full, noop = times
+    print(f"full repro through {args.target}: {full:.2f}s")
+    print(f"second (no-op) repro:            {noop:.2f}s")
+    print(f"ratio no-op / full:              {noop / full:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
