@@ -5,7 +5,7 @@ Scores every shipped (plan, gold) pair of ``bleu-cls/data/finetuning_data.jsonl`
 ``benchmarks/upstream_lcs.py``, asserts both agree to 1e-6 on that sample and prints the
 per-pair times and the speed-up.
 
-    python benchmarks/bench_lcs.py [--root DATA_ROOT] [--sample 3] [--seed 0]
+    python benchmarks/bench_lcs.py [--root DATA_ROOT] [--sample 3] [--seed 0] [--threads 1]
 """
 
 from __future__ import annotations
@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="pairs scored with the upstream algorithm (default 3)")
     parser.add_argument("--seed", type=int, default=0, help="seed for the upstream sample")
     parser.add_argument("--tolerance", type=float, default=1e-6)
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch CPU threads for the embedder (default 1: fastest on a "
+                             "shared 2-core machine; 2 is faster when both cores are idle)")
     args = parser.parse_args(argv)
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -52,11 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     from gala_core.embeddings import TextEmbedder
 
-    embedder = TextEmbedder()  # a fresh one: model load is part of the timing
+    embedder = TextEmbedder(num_threads=args.threads)  # fresh: model load is timed too
     t_load = time.perf_counter() - t0
     ours = lcs_scores([(p.candidate, p.reference) for p in pairs], embedder)
     t_ours = time.perf_counter() - t0
-    print(f"ours: all {len(pairs)} pairs in {t_ours:.2f} s (model load {t_load:.2f} s), "
+    print(f"ours: all {len(pairs)} pairs in {t_ours:.2f} s (model load {t_load:.2f} s, "
+          f"{args.threads} thread(s), load average {os.getloadavg()[0]:.1f}), "
           f"{t_ours / len(pairs) * 1e3:.2f} ms/pair")
 
     from upstream_lcs import UpstreamLCS
