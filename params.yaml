@@ -29,9 +29,13 @@ evaluate:
   grounding_threshold: 0.6
   agreement_fit_split: train
   simulator:
-    hand_capacity: 2
+    hand_capacity: null
     proximity: spot
     require_open: true
+    closed_default: explicit
+    strict_affordances: false
+    undeclared_scene_objects: true
+    implicit_grab: true
     clean_needs_tool: false
     slice_needs_tool: false
     max_steps: 20000

@@ -158,3 +158,41 @@ def _render(f: Formula) -> str:
         n = f" {f.n}" if f.n is not None else ""
         return f"({f.kind}{n} {head} {_render(f.body)})"
     return repr(f)
+
+
+def goal_progress(goal: Formula, objects: Mapping[str, str], holds: Holds) -> float:
+    """Graded goal satisfaction in [0, 1]: 1.0 exactly when ``goal`` holds.
+
+    ``and`` averages its parts; ``or`` / ``exists`` take the best; ``forall`` averages over
+    its bindings; ``forn n`` counts satisfied bindings up to n; ``forpairs`` / ``fornpairs``
+    use the size of the best matching. Atoms, negations and implications count 0 or 1.
+    A companion of Corr for partial credit (how much of the goal a plan achieved).
+    """
+    ev = GoalEvaluator(objects, holds)
+
+    def prog(f: Formula, b: dict[str, str]) -> float:
+        if isinstance(f, And):
+            return sum(prog(c, b) for c in f.children) / len(f.children) if f.children else 1.0
+        if isinstance(f, Or):
+            return max((prog(c, b) for c in f.children), default=0.0)
+        if isinstance(f, Quantifier) and f.kind in ("forall", "exists", "forn"):
+            var, cat = f.variables[0]
+            scores = [prog(f.body, {**b, var: inst}) for inst in ev.domain(cat)]
+            if f.kind == "forall":
+                return sum(scores) / len(scores) if scores else 1.0
+            if f.kind == "exists":
+                return max(scores, default=0.0)
+            need = f.n or 0
+            return 1.0 if need <= 0 else min(1.0, sum(sorted(scores, reverse=True)[:need]) / need)
+        if isinstance(f, Quantifier):
+            (va, ca), (vb, cb) = f.variables
+            left, right = ev.domain(ca), ev.domain(cb)
+            adjacency = {i: [j for j, y in enumerate(right)
+                             if ev.evaluate(f.body, {**b, va: x, vb: y})]
+                         for i, x in enumerate(left)}
+            size = max_bipartite_matching(adjacency, len(left))
+            need = min(len(left), len(right)) if f.kind == "forpairs" else (f.n or 0)
+            return 1.0 if need <= 0 else min(1.0, size / need)
+        return 1.0 if ev.evaluate(f, b) else 0.0
+
+    return prog(goal, {})

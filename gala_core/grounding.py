@@ -66,6 +66,11 @@ _REL_RE = re.compile(
 )
 _INDEX_RE = re.compile(r"^(?P<base>.*?[a-z])_?(?P<k>\d+)$")
 _SYNSET_REF_RE = re.compile(r"^(?P<lemma>.+?)\.n\.(?P<nn>\d+)(?:_(?P<k>\d+))?$")
+_ORDINALS = {"first": "1", "second": "2", "third": "3", "fourth": "4", "fifth": "5",
+             "sixth": "6", "seventh": "7", "eighth": "8", "ninth": "9", "tenth": "10"}
+_STATE_WORDS = {"sliced", "chopped", "diced", "frozen", "thawed", "soaked", "wet", "dry",
+                "dirty", "clean", "cleaned", "stained", "dusty", "burnt", "burned", "cooked",
+                "raw", "empty", "full", "opened", "closed", "used", "new", "old"}
 _STOP = {"the", "a", "an", "some", "all", "each", "every", "other", "remaining"}
 
 
@@ -94,9 +99,12 @@ class Grounding:
     category: str | None = None
     is_room: bool = False
     score: float | None = None
+    group: tuple[str, ...] = ()  # a plural reference ("strawberries"): every instance meant
 
     def record(self) -> dict[str, Any]:
         rec: dict[str, Any] = {"arg": self.arg, "instance": self.instance, "how": self.how}
+        if self.group:
+            rec["group"] = list(self.group)
         if self.reason:
             rec["reason"] = self.reason
         if self.score is not None:
@@ -111,6 +119,17 @@ def normalise_text(arg: str) -> str:
     text = re.sub(r"[\s\-/]+", "_", text)
     text = re.sub(r"[^a-z0-9_.']", "", text)
     words = [w for w in text.split("_") if w and w not in _STOP]
+    # "soaked_rag", "cherry2_sliced", "frozen_fish1": a state word describes, it does not name
+    kept = [w for w in words if w not in _STATE_WORDS]
+    if kept and kept != words:
+        words = kept
+        if len(words) > 1 and re.fullmatch(r"[a-z]+\d+", words[0]) and not any(
+                c.isdigit() for c in "".join(words[1:])):
+            m = re.fullmatch(r"([a-z]+)(\d+)", words[0])
+            words = [m.group(1)] + words[1:] + [m.group(2)]
+    # "first_cabinet" -> "cabinet_1": an ordinal is an index
+    if len(words) > 1 and words[0] in _ORDINALS:
+        words = words[1:] + [_ORDINALS[words[0]]]
     return "_".join(words)
 
 
@@ -241,34 +260,33 @@ class Grounder:
             text = m.group("lemma")
         exact = self.exact_categories(text)
         if exact:
-            return self._choose(raw, exact, "lemma", state, role)
-        mi = _INDEX_RE.match(text)
-        if mi:
-            cats, how, score = self.match_categories(mi.group("base"))
-            if cats:
-                k = int(mi.group("k"))
-                for cat in cats:
-                    inst = f"{cat}_{k}"
-                    if inst in self.problem.objects:
-                        return Grounding(raw, inst, f"{how}+index", category=cat, score=score)
-                g = self._choose(raw, cats, how, state, role, score=score)
-                g.how += "+index-missing"
-                return g
+            g = self._choose(raw, exact, "lemma", state, role)
+            last = text.split("_")[-1]
+            members = [i for c in exact for i in self.by_category[c]]
+            if singular(last) != last and len(members) > 1:
+                if role == "held" and state is not None and any(m in state.held for m in members):
+                    members = [m for m in members if m in state.held]
+                g.group = tuple(members)
+                g.how += "+plural"
+            return g
         mr = _REL_RE.match(text)
         if mr:
-            head, rel, other = mr.group("head"), mr.group("rel"), mr.group("other")
-            hcats, how, score = self.match_categories(head)
-            if not hcats and _INDEX_RE.match(head):
-                hcats, how, score = self.match_categories(_INDEX_RE.match(head).group("base"))
-            if hcats:
-                ocats, _, _ = self.match_categories(other)
-                if not ocats and _INDEX_RE.match(other):
-                    ocats, _, _ = self.match_categories(_INDEX_RE.match(other).group("base"))
-                others = [i for c in ocats for i in self.by_category[c]]
-                if not others and other in self.rooms:
-                    return self._choose(raw, hcats, how, state, role, score=score, room=other)
-                return self._choose(raw, hcats, how, state, role, score=score,
-                                    relation=(_REL_WORDS[rel], others))
+            g = self._resolve_relational(raw, mr, state, role)
+            if g is not None:
+                return g
+        g = self._resolve_indexed(raw, text, state, role)
+        if g is not None:
+            return g
+        room, rest = self._split_room(text)
+        if room is not None and rest:
+            # "bathroom_floor", "living_room_table", "kitchen_counter": the room narrows it
+            g = self._resolve_indexed(raw, rest, state, role, room=room)
+            if g is not None:
+                return g
+            cats, how, score = self.match_categories(rest)
+            if cats:
+                return self._choose(raw, cats, how + "+room-word", state, role, score=score,
+                                    room=room)
         cats, how, score = self.match_categories(text)
         if cats:
             return self._choose(raw, cats, how, state, role, score=score)
@@ -277,6 +295,67 @@ class Grounder:
                              reason=f"no category matches '{text}' (best cosine {score:.2f} "
                                     f"< {self.threshold})")
         return Grounding(raw, None, "no-match", reason=f"no category matches '{text}'")
+
+    def _split_room(self, text: str) -> tuple[str | None, str]:
+        """("bathroom", "floor") for "bathroom_floor"; (None, text) when no room is named."""
+        for room in sorted(self.rooms, key=len, reverse=True):
+            if text.startswith(room + "_"):
+                return room, text[len(room) + 1:]
+            if text.endswith("_" + room) and "_in_" not in text:
+                return room, text[: -len(room) - 1]
+        return None, text
+
+    def _resolve_indexed(self, raw: str, text: str, state: StateView | None, role: str,
+                         room: str | None = None) -> Grounding | None:
+        mi = _INDEX_RE.match(text)
+        if not mi:
+            return None
+        cats, how, score = self.match_categories(mi.group("base"))
+        if not cats:
+            return None
+        k = int(mi.group("k"))
+        for cat in cats:
+            inst = f"{cat}_{k}"
+            if inst in self.problem.objects:
+                return Grounding(raw, inst, f"{how}+index", category=cat, score=score)
+        g = self._choose(raw, cats, how, state, role, score=score, room=room)
+        g.how += "+index-missing"
+        return g
+
+    def _resolve_relational(self, raw: str, mr: re.Match, state: StateView | None,
+                            role: str) -> Grounding | None:
+        """``HEAD_<rel>_OTHER``; a trailing index is the head's unless OTHER has several
+        instances with that index (``oatmeal_on_countertop_1`` is oatmeal 1)."""
+        head, rel, other = mr.group("head"), mr.group("rel"), mr.group("other")
+        head_index: int | None = None
+        mo = _INDEX_RE.match(other)
+        if mo and not _INDEX_RE.match(head):
+            ocats_base, _, _ = self.match_categories(mo.group("base"))
+            k = int(mo.group("k"))
+            other_has = any(f"{c}_{k}" in self.problem.objects and len(self.by_category[c]) > 1
+                            for c in ocats_base)
+            if not other_has:
+                head_index, other = k, mo.group("base")
+        mh = _INDEX_RE.match(head)
+        if mh:
+            head_index, head = int(mh.group("k")), mh.group("base")
+        hcats, how, score = self.match_categories(head)
+        if not hcats:
+            return None
+        if head_index is not None:
+            for cat in hcats:
+                inst = f"{cat}_{head_index}"
+                if inst in self.problem.objects:
+                    return Grounding(raw, inst, f"{how}+index", category=cat, score=score)
+        room, rest = self._split_room(other)
+        if other in self.rooms:
+            return self._choose(raw, hcats, how, state, role, score=score, room=other)
+        ocats, _, _ = self.match_categories(rest if room else other)
+        if not ocats and _INDEX_RE.match(other):
+            ocats, _, _ = self.match_categories(_INDEX_RE.match(other).group("base"))
+        others = [i for c in ocats for i in self.by_category[c]]
+        return self._choose(raw, hcats, how, state, role, score=score,
+                            relation=(_REL_WORDS[rel], others))
 
     def _choose(self, raw: str, cats: Sequence[str], how: str, state: StateView | None,
                 role: str, *, score: float | None = None,

@@ -131,6 +131,12 @@ def normalise_verb(verb: str) -> tuple[str, bool]:
     stripped = key.strip("_")
     if stripped in _ALIASES:
         return _ALIASES[stripped], True
+    # "brush_lint_off", "wipe_down", "place_on_table": the longest known verb it starts with
+    parts = stripped.split("_")
+    for n in range(len(parts) - 1, 0, -1):
+        prefix = "_".join(parts[:n])
+        if prefix in _ALIASES and len(prefix) >= 3:
+            return _ALIASES[prefix], True
     return key, False
 
 

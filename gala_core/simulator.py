@@ -87,8 +87,10 @@ _PLACE = ("obj_grounded", "obj_held", "target_grounded", "target_reachable", "ta
 
 #: THE rule table: canonical verb (``gala_core.plans.VERB_TABLE``) -> rule.
 RULES: dict[str, Rule] = {
-    "walk_to": Rule("navigate", ("obj_grounded",),
-                    "agent_at := X; agent_room := room(X)"),
+    "walk_to": Rule("navigate", (),
+                    "agent_at := X; agent_room := room(X); 'under_X' / 'near_X' / 'next_to_X' "
+                    "also remember that relation for the next placement on the floor; an "
+                    "unknown place (not in the BDDL) keeps the agent in its room"),
     "grab": Rule("grab", ("obj_grounded", "obj_not_held", "obj_movable", "obj_reachable",
                           "obj_not_in_closed", "hand_free"),
                  "X leaves its support (its contents travel with it); X in hand"),
@@ -99,13 +101,14 @@ RULES: dict[str, Rule] = {
     "place_under": Rule("place", _PLACE, "under(X, T)", "under"),
     "place_on_floor": Rule("place_floor", ("obj_grounded", "obj_held"),
                            "onfloor(X, floor of the agent's room)", "onfloor"),
-    "open": Rule("set", ("obj_grounded", "obj_reachable", "obj_openable"), "open(X)", "open"),
-    "close": Rule("unset", ("obj_grounded", "obj_reachable", "obj_openable"), "not open(X)",
-                  "open"),
-    "switch_on": Rule("toggle_on", ("obj_grounded", "obj_reachable", "obj_toggleable"),
+    "open": Rule("set", ("scene_obj_grounded", "obj_reachable", "obj_openable"), "open(X)",
+                 "open"),
+    "close": Rule("unset", ("scene_obj_grounded", "obj_reachable", "obj_openable"),
+                  "not open(X)", "open"),
+    "switch_on": Rule("toggle_on", ("scene_obj_grounded", "obj_reachable", "obj_toggleable"),
                       "toggled_on(X); heat source: contents cooked (and soaked in a vessel); "
                       "water source: contents soaked, stains rinsed", "toggled_on"),
-    "switch_off": Rule("unset", ("obj_grounded", "obj_reachable", "obj_toggleable"),
+    "switch_off": Rule("unset", ("scene_obj_grounded", "obj_reachable", "obj_toggleable"),
                        "not toggled_on(X)", "toggled_on"),
     "clean": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
     "wipe": Rule("clean", _TOOL + ("clean_tool",), "not stained(X), not dusty(X)"),
@@ -150,7 +153,27 @@ class SimConfig:
     clean_needs_tool: bool = False  # wipe/scrub/... need a cleaning tool in reach
     slice_needs_tool: bool = False  # slice needs a knife-like tool in reach
     grounding_threshold: float = 0.6
+    # Which containers start closed: "explicit" = those the BDDL :init says are not open
+    # (annotators omit open() for everything else); "openable" = every openable-looking thing
+    # without an (open X) fact.
+    closed_default: str = "explicit"
+    strict_affordances: bool = False  # open/close/switch only on objects that afford it
+    undeclared_scene_objects: bool = True  # open(door) / place on an undeclared counter
+    implicit_grab: bool = True  # placing a reachable, movable object that is not held picks it up
     max_steps: int = 20000  # steps beyond are not executed (bounded time)
+
+    def __post_init__(self):
+        from gala_core.errors import ConfigError
+
+        choices = {"proximity": ("spot", "room", "any"),
+                   "closed_default": ("explicit", "openable")}
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                raise ConfigError(f"evaluate.simulator.{key} must be one of {', '.join(allowed)}"
+                                  f", got {getattr(self, key)!r}", path="params.yaml")
+        if self.hand_capacity is not None and int(self.hand_capacity) < 1:
+            raise ConfigError("evaluate.simulator.hand_capacity must be >= 1 or null",
+                              path="params.yaml")
 
 
 @dataclass
@@ -167,6 +190,8 @@ class WorldState:
     rooms: frozenset[str] = frozenset()
     openable: frozenset[str] = frozenset()
     toggleable: frozenset[str] = frozenset()
+    spot_relation: tuple[str, str] | None = None  # set by walk_to(under_X) / walk_to(near_X)
+    agent_spot: str | None = None  # the furniture the agent walked to (fixed until it walks)
 
     @classmethod
     def from_problem(cls, problem: BddlProblem) -> "WorldState":
@@ -196,7 +221,7 @@ class WorldState:
     def copy(self) -> "WorldState":
         return WorldState(self.objects, self.fixture_room, set(self.facts), self.agent_at,
                           self.agent_room, list(self.held), set(self.placed), self.rooms,
-                          self.openable, self.toggleable)
+                          self.openable, self.toggleable, self.spot_relation, self.agent_spot)
 
     # -- queries ------------------------------------------------------------------------------
 
@@ -228,14 +253,14 @@ class WorldState:
         return chain
 
     def spot(self, obj: str) -> str:
-        """The outermost non-floor support of ``obj`` (the piece of furniture it is at)."""
+        """The outermost support of ``obj``: the piece of furniture, or the floor, it is at.
+
+        BDDL gives no finer positions, so the things lying on one floor share one spot.
+        """
         if obj in self.held:
             return "<agent>"
         chain = [obj] + self.ancestors(obj)
-        for x in reversed(chain):
-            if self.objects.get(x) != "floor.n.01":
-                return x
-        return obj
+        return chain[-1]
 
     def room_of(self, obj: str | None) -> str | None:
         if obj is None:
@@ -252,11 +277,17 @@ class WorldState:
         return None
 
     def can_reach(self, obj: str, proximity: str = "spot") -> bool:
+        """Whether the agent can act on ``obj`` from where it stands.
+
+        In hand, or inside/on something in hand: yes. A floor: yes (the agent can always put
+        things down). At a room (``walk_to(kitchen)``): anything in that room. At a spot: the
+        objects on, in or under the same piece of furniture, or next to it. ``proximity``
+        "room" widens a spot to its room, "any" reaches everything.
+        """
         if obj in self.held or proximity == "any":
             return True
-        if self.objects.get(obj) == "floor.n.01":  # the agent stands on the floor of its room
-            r = self.fixture_room.get(obj)
-            return r is None or self.agent_room is None or r == self.agent_room
+        if self.objects.get(obj) == "floor.n.01":
+            return True
         if any(a in self.held for a in self.ancestors(obj)):
             return True
         at = self.agent_at
@@ -265,15 +296,16 @@ class WorldState:
         if at == obj:
             return True
         if at in self.rooms:
-            return self.room_of(obj) == at if proximity == "room" else False
-        s_obj, s_at = self.spot(obj), self.spot(at)
-        if s_obj == s_at:
+            return self.room_of(obj) == at
+        s_obj = self.spot(obj)
+        s_at = self.agent_spot or self.spot(at)
+        if s_obj in (s_at, at):
             return True
         if self.relation("nextto", s_obj, s_at) or self.relation("nextto", obj, at):
             return True
         if proximity == "room":
             r = self.room_of(obj)
-            return r is not None and r == self.room_of(at)
+            return r is not None and r == (self.room_of(at) or self.agent_room)
         return False
 
     def closed_container(self, obj: str) -> str | None:
@@ -303,7 +335,10 @@ class WorldState:
             if ("nextto", a, b) in self.facts or ("nextto", b, a) in self.facts:
                 return True
             sa, sb = self.support(a), self.support(b)
-            return sa is not None and sb is not None and sa == sb
+            if sa is not None and sb is not None and sa == sb:
+                return True
+            # on / in it is also next to it (the bowl in the sink is by the sink)
+            return b in self.ancestors(a) or a in self.ancestors(b)
         if rel == "touching":
             return (("touching", a, b) in self.facts or ("touching", b, a) in self.facts
                     or ("ontop", a, b) in self.facts or ("ontop", b, a) in self.facts
@@ -404,14 +439,22 @@ def _check(name: str, c: _Ctx) -> str | None:
         if o is None:
             return f"unknown object '{c.obj.arg}': {c.obj.reason}"
         return None
+    if name == "scene_obj_grounded":
+        # open(door), switch_on(faucet): the BDDL lists task objects only; an undeclared
+        # scene object is accepted when the planner names one, and changes nothing.
+        if c.obj is None:
+            return "no object given"
+        if o is None and not cfg.undeclared_scene_objects:
+            return f"unknown object '{c.obj.arg}': {c.obj.reason}"
+        return None
     if name == "target_grounded":
         if c.target is None:
             return "no target given" if s.agent_at is None else None
-        if t is None:
+        if t is None and not (cfg.undeclared_scene_objects and not c.target.is_room):
             return f"unknown target '{c.target.arg}': {c.target.reason}"
         return None
     if name == "obj_reachable":
-        if c.obj is not None and c.obj.is_room:
+        if o is None or (c.obj is not None and c.obj.is_room):
             return None
         return None if s.can_reach(o, cfg.proximity) else f"{o} is not within reach of the agent (at {s.agent_at})"
     if name == "target_reachable":
@@ -422,7 +465,8 @@ def _check(name: str, c: _Ctx) -> str | None:
         tl = _inst(c.tool)
         if c.tool is not None and tl is None:
             return None  # an unknown tool argument is ignored (e.g. "water")
-        if tl is not None and not s.can_reach(tl, cfg.proximity):
+        if tl is not None and not s.can_reach(tl, cfg.proximity) and not (
+                s.room_of(tl) is not None and s.room_of(tl) == s.agent_room):
             return f"tool {tl} is not within reach"
         return None
     if name == "obj_not_held":
@@ -442,7 +486,13 @@ def _check(name: str, c: _Ctx) -> str | None:
         cap = cfg.hand_capacity
         return f"hands full (holding {', '.join(s.held)})" if cap is not None and len(s.held) >= cap else None
     if name == "obj_held":
-        return None if o in s.held else f"not holding {o}"
+        if o in s.held:
+            return None
+        if (cfg.implicit_grab and o not in s.fixture_room and s.can_reach(o, cfg.proximity)
+                and s.objects.get(o) not in ("floor.n.01", "agent.n.01")
+                and not (cfg.require_open and s.closed_container(o))):
+            return None  # picked up on the way: annotators often skip grab()
+        return f"not holding {o}"
     if name == "target_not_obj":
         return f"cannot place {o} relative to itself" if t == o else None
     if name == "target_open":
@@ -450,8 +500,12 @@ def _check(name: str, c: _Ctx) -> str | None:
             return None
         return f"{t} is closed" if t in s.openable and ("open", t) not in s.facts else None
     if name == "obj_openable":
+        if not cfg.strict_affordances:
+            return None
         return None if (o in s.openable or o in s.fixture_room and _has_word(s.objects[o], OPENABLE_WORDS)) else f"{o} cannot be opened or closed"
     if name == "obj_toggleable":
+        if not cfg.strict_affordances:
+            return None
         return None if o in s.toggleable else f"{o} cannot be switched on or off"
     if name == "clean_tool":
         if not cfg.clean_needs_tool:
@@ -464,7 +518,7 @@ def _check(name: str, c: _Ctx) -> str | None:
     raise KeyError(f"unknown precondition {name!r}")
 
 
-PRECONDITIONS = ("obj_grounded", "target_grounded", "obj_reachable", "target_reachable",
+PRECONDITIONS = ("obj_grounded", "scene_obj_grounded", "target_grounded", "obj_reachable", "target_reachable",
                  "tool_reachable", "obj_not_held", "obj_movable", "obj_not_in_closed",
                  "hand_free", "obj_held", "target_not_obj", "target_open", "obj_openable",
                  "obj_toggleable", "clean_tool", "slice_tool")
@@ -481,9 +535,23 @@ def _effect(rule: Rule, c: _Ctx) -> None:
     s = c.state
     o, t = _inst(c.obj), _inst(c.target)
     k = rule.kind
+    if o is None and k != "navigate":
+        return  # an undeclared scene object (open(door)): accepted, no modelled effect
+    if k == "place" and c.target is not None and t is None:
+        # onto an undeclared surface ("countertop" missing from the BDDL): put down here
+        s.put(o, "nextto", s.agent_spot or s.agent_at or o)
+        s.facts.discard(("nextto", o, o))
+        return
+    if k == "navigate" and o is None:
+        return  # an unknown place: the agent's position is not known better than before
     if k == "navigate":
         s.agent_at = o
         s.agent_room = s.room_of(o) or s.agent_room
+        # Where the agent stands does not move when it picks the object up afterwards.
+        s.agent_spot = s.spot(o) if o and o not in s.rooms and o not in s.held else None
+        arg = c.step.args[0].lower() if c.step.args else ""
+        rel = next((r for p, r in _SPATIAL_PREFIXES if arg.startswith(p)), None)
+        s.spot_relation = (rel, o) if rel and o else None
     elif k == "grab":
         if o not in s.held:
             s.detach(o)
@@ -502,15 +570,24 @@ def _effect(rule: Rule, c: _Ctx) -> None:
             s.facts.add(("nextto", o, target))
         else:
             s.put(o, rel, target)
+        if rel == "onfloor":
+            _spot_relation(s, o)
+        _near_agent_spot(s, o, target)
         _after_place(s, o)
     elif k == "place_floor":
         floor = t if (t and s.objects.get(t) == "floor.n.01") else s.floor_of_room(
-            t if (c.target is not None and c.target.is_room) else s.agent_room)
+            t if (c.target is not None and c.target.is_room) else (
+                s.room_of(t) if t else s.agent_room) or s.agent_room)
         if floor is None:
             s.held.remove(o)
             s.placed.add(o)
         else:
             s.put(o, "onfloor", floor)
+        near = t if (t and t in s.objects and s.objects.get(t) != "floor.n.01") else None
+        if near:  # place_on_floor(door, lamp): on the floor by the door
+            s.facts.add(("nextto", o, near))
+        _spot_relation(s, o)
+        _near_agent_spot(s, o, near)
     elif k == "set":
         s.facts.add((rule.param, o))
     elif k == "unset":
@@ -545,6 +622,26 @@ def _effect(rule: Rule, c: _Ctx) -> None:
                 s.facts.discard(f)
 
 
+_SPATIAL_PREFIXES = (("under_", "under"), ("underneath_", "under"), ("below_", "under"),
+                     ("beneath_", "under"), ("next_to_", "nextto"), ("near_", "nextto"),
+                     ("beside_", "nextto"), ("by_", "nextto"))
+
+
+def _spot_relation(s: WorldState, o: str) -> None:
+    """After walk_to(under_table), an object put on the floor is under the table."""
+    if s.spot_relation and s.spot_relation[1] != o:
+        rel, anchor = s.spot_relation
+        s.facts.add((rel, o, anchor))
+
+
+def _near_agent_spot(s: WorldState, o: str, target: str | None) -> None:
+    """An object put down while the agent stands at X ends up next to X."""
+    at = s.agent_at
+    if (at and at != o and at != target and at in s.objects and at not in s.held
+            and s.objects.get(at) not in ("floor.n.01", "agent.n.01")):
+        s.facts.add(("nextto", o, at))
+
+
 def _after_place(s: WorldState, o: str) -> None:
     """Placing into / onto a running appliance has the appliance's effect."""
     for a in s.ancestors(o):
@@ -577,7 +674,12 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
         gs = [grounder.resolve(a, state, role="held") for a in args]
         held = [i for i, g in enumerate(gs) if g.instance in state.held]
         if len(args) == 1:
-            c.obj = gs[0]
+            if gs[0].instance not in state.held and state.held and k == "place":
+                # place_on_top(countertop): put what is in hand there
+                c.obj = Grounding(args[0], state.held[-1], "held-last")
+                c.target = grounder.resolve(args[0], state, role="target")
+            else:
+                c.obj = gs[0]
             return
         # ActPlan-1K writes place_inside(target, object); accept either order by what is held
         oi = len(args) - 1 if (not held or len(args) - 1 in held) else held[0]
@@ -636,6 +738,22 @@ def exec_score(result: SimulationResult) -> float:
     return sum(result.executable) / len(result.executable) if result.executable else 1.0
 
 
+def _apply(rule: Rule, c: _Ctx) -> str | None:
+    """Check the rule's preconditions, then apply its effect; the failure reason or None."""
+    for pre in rule.pre:
+        reason = _check(pre, c)
+        if reason:
+            return reason
+    snapshot = c.state.copy()
+    try:
+        _effect(rule, c)
+    except Exception as exc:  # an effect bug must not crash a run
+        c.state.__dict__.update(snapshot.__dict__)
+        c.state.__dict__["_support"] = None
+        return f"internal error applying effect: {exc!r}"
+    return None
+
+
 def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[str], *,
              grounder: Grounder | None = None, config: SimConfig | None = None,
              embedder: Any = None) -> SimulationResult:
@@ -650,6 +768,11 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
     grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
     state = WorldState.from_problem(problem)
+    if cfg.closed_default == "explicit":
+        explicit = {lit.atom.args[0] for lit in problem.init
+                    if lit.atom.predicate == "open" and lit.atom.args}
+        state.openable = frozenset(explicit | {a.args[0] for a in _problem_atoms(problem)
+                                               if a.predicate == "open" and a.args})
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []
     first: tuple[int, str] | None = None
@@ -669,18 +792,15 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
             try:
                 _bind(rule, step, state, grounder, c)
                 rec["args"] = [g.record() for g in (c.obj, c.target, c.tool) if g is not None]
-                for pre in rule.pre:
-                    reason = _check(pre, c)
-                    if reason:
-                        break
-                if reason is None:
-                    snapshot = state.copy()
-                    try:
-                        _effect(rule, c)
-                    except Exception as exc:  # an effect bug must not crash a run
-                        state.__dict__.update(snapshot.__dict__)
-                        state.__dict__["_support"] = None
-                        reason = f"internal error applying effect: {exc!r}"
+                if c.obj is not None and len(c.obj.group) > 1 and rule.kind != "navigate":
+                    # "grab(strawberries)": the step acts on every instance it can
+                    reasons = [_apply(rule, _Ctx(state, cfg, step, Grounding(
+                        c.obj.arg, m, c.obj.how, category=c.obj.category), c.target, c.tool))
+                        for m in c.obj.group]
+                    ok_any = any(r is None for r in reasons)
+                    reason = None if ok_any else reasons[0]
+                else:
+                    reason = _apply(rule, c)
             except Exception as exc:  # grounding / checks on odd input
                 reason = f"internal error: {exc!r}"
         rec["ok"] = reason is None

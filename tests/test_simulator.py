@@ -17,7 +17,7 @@ KITCHEN = """(define (problem k) (:domain igibson)
             floor.n.01_1 - floor.n.01 agent.n.01_1 - agent.n.01)
   (:init (ontop apple.n.01_1 countertop.n.01_1) (inside apple.n.01_2 cabinet.n.01_1)
          (ontop knife.n.01_1 countertop.n.01_1) (stained table.n.02_1)
-         (ontop rag.n.01_1 table.n.02_1)
+         (ontop rag.n.01_1 table.n.02_1) (not (open cabinet.n.01_1))
          (inroom cabinet.n.01_1 kitchen) (inroom countertop.n.01_1 kitchen)
          (inroom table.n.02_1 kitchen) (inroom stove.n.01_1 kitchen) (inroom floor.n.01_1 kitchen)
          (onfloor agent.n.01_1 floor.n.01_1))
@@ -51,8 +51,9 @@ def test_preconditions_and_reasons(kitchen):
     assert "fixture" in r.trace[1]["reason"]
     r = simulate(kitchen, "walk_to(table) place_on_top(table, apple)")
     assert "not holding" in r.trace[1]["reason"]
-    r = simulate(kitchen, "walk_to(table) open(table)")
+    r = simulate(kitchen, "walk_to(table) open(table)", config=SimConfig(strict_affordances=True))
     assert "cannot be opened" in r.trace[1]["reason"]
+    assert simulate(kitchen, "walk_to(table) open(table)").executable == [True, True]
 
 
 def test_failed_step_leaves_state_unchanged(kitchen):
@@ -106,3 +107,57 @@ def test_rule_table_is_documented():
     doc = (Path(__file__).resolve().parents[1] / "docs/simulator.md").read_text()
     for verb in RULES:
         assert f"`{verb}`" in doc, verb
+
+
+def test_closed_default_explicit_vs_openable():
+    text = KITCHEN.replace("(not (open cabinet.n.01_1))", "")
+    p = parse_problem(text, "kitchen")
+    plan = "walk_to(cabinet) grab(apple_2)"
+    assert simulate(p, plan).executable == [True, True]  # BDDL does not say it is closed
+    r = simulate(p, plan, config=SimConfig(closed_default="openable"))
+    assert r.executable == [True, False] and "inside closed cabinet" in r.trace[1]["reason"]
+
+
+def test_plural_argument_acts_on_every_instance(kitchen):
+    r = simulate(kitchen, "walk_to(countertop) grab(apple_1) walk_to(cabinet) open(cabinet) "
+                          "grab(apples) place_inside(cabinet, apples)")
+    assert all(r.executable), r.trace
+    assert r.final_state.held == []
+    assert r.trace[4]["args"][0]["group"] == ["apple.n.01_1", "apple.n.01_2"]
+    assert r.unsatisfied == ["(not (stained table.n.02_1))"]
+
+
+def test_implicit_grab_and_put_down_by_the_spot(kitchen):
+    r = simulate(kitchen, "walk_to(countertop) place_on_top(table, knife)")
+    assert r.executable == [True, False]  # the table is not within reach of the countertop
+    r = simulate(kitchen, "walk_to(countertop) place_on_floor(knife)")
+    assert all(r.executable)  # picked up on the way (implicit grab)
+    assert ("onfloor", "knife.n.01_1", "floor.n.01_1") in r.final_state.facts
+    assert ("nextto", "knife.n.01_1", "countertop.n.01_1") in r.final_state.facts
+    strict = SimConfig(implicit_grab=False)
+    r = simulate(kitchen, "walk_to(countertop) place_on_floor(knife)", config=strict)
+    assert "not holding" in r.trace[1]["reason"]
+
+
+def test_spatial_walk_target_and_undeclared_scene_objects(kitchen):
+    r = simulate(kitchen, "walk_to(table) grab(rag) walk_to(under_table) place_on_floor(rag) "
+                          "open(door) switch_on(faucet) walk_to(hallway)")
+    assert all(r.executable), r.trace
+    assert ("under", "rag.n.01_1", "table.n.02_1") in r.final_state.facts
+    assert r.final_state.agent_at == "table.n.02_1"  # an unknown place does not move it
+    strict = SimConfig(undeclared_scene_objects=False)
+    assert simulate(kitchen, "open(door)", config=strict).executable == [False]
+    assert simulate(kitchen, "grab(unicorn)").executable == [False]
+
+
+def test_objects_on_one_floor_share_a_spot():
+    p = parse_problem("""(define (problem f) (:domain igibson)
+      (:objects ball.n.01_1 ball.n.01_2 - ball.n.01 bin.n.01_1 - bin.n.01
+                floor.n.01_1 - floor.n.01 agent.n.01_1 - agent.n.01)
+      (:init (onfloor ball.n.01_1 floor.n.01_1) (onfloor ball.n.01_2 floor.n.01_1)
+             (onfloor bin.n.01_1 floor.n.01_1) (inroom floor.n.01_1 garage)
+             (onfloor agent.n.01_1 floor.n.01_1))
+      (:goal (forall (?ball.n.01 - ball.n.01) (inside ?ball.n.01 ?bin.n.01_1))))""", "f")
+    r = simulate(p, "walk_to(ball_1) grab(ball_1) grab(ball_2) place_inside(bin, ball_1) "
+                    "place_inside(bin, ball_2)")
+    assert all(r.executable) and r.goal_satisfied

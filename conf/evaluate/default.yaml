@@ -11,9 +11,13 @@ grounding_threshold: 0.6
 agreement_fit_split: train
 # Symbolic simulator (gala_core/simulator.py, rule table in docs/simulator.md).
 simulator:
-  hand_capacity: 2
-  proximity: spot
-  require_open: true
+  hand_capacity: null          # objects in hand at once; null = unbounded
+  proximity: spot              # reach: spot (same furniture / floor) | room | any
+  require_open: true           # closed containers block grab from / place inside
+  closed_default: explicit     # closed at start: explicit (BDDL says not open) | openable
+  strict_affordances: false    # open/close/switch only on things that afford it
+  undeclared_scene_objects: true  # open(door), place on a counter the BDDL omits: no effect
+  implicit_grab: true          # placing a reachable, movable object not in hand picks it up
   clean_needs_tool: false
   slice_needs_tool: false
   max_steps: 20000

@@ -116,6 +116,8 @@ def _frame_ok(path: Path) -> str | None:
             img.load()
     except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as exc:
         return f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # noqa: BLE001 - plugins (ultralytics patches PIL for HEIF) raise others
+        return f"{type(exc).__name__}: {exc}"
     return None
 
 
