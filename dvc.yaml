@@ -72,10 +72,14 @@ stages:
           cache: false
       - data/eval/agreement.md:
           cache: false
+      - data/eval/gold_failures.md:
+          cache: false
     metrics:
       - data/eval/metrics.json:
           cache: false
       - data/eval/agreement.json:
+          cache: false
+      - data/eval/gold_failures.json:
           cache: false
     plots:
       - data/eval/agreement_pairs.csv:

@@ -16,6 +16,7 @@ reason (``excluded``) and left out of the means.
 from __future__ import annotations
 
 import json
+import re
 import math
 import time
 from dataclasses import fields
@@ -160,8 +161,8 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
         row = {"sample_id": sid, "split": s["split"], "scene": s["scene"],
                "activity": s["activity"], "variant": s["variant"], "n_steps": 0, "exec": None,
                "lcs": None, "corr": None, "first_failure_step": None,
-               "first_failure_reason": None, "unknown_verbs": [], "trace": "[]",
-               "excluded": None}
+               "first_failure_reason": None, "unknown_verbs": [], "unsatisfied": [],
+               "goal_progress": None, "trace": "[]", "excluded": None}
         plan = plans.get(sid)
         if not s["bddl_ok"]:
             row["excluded"] = "; ".join(s["problems"]) or "malformed BDDL"
@@ -186,13 +187,16 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
 
 
 def _simulate_row(problem, plan, sim_cfg, embedder, Grounder, simulate) -> dict:
-    if not plan:
-        result = simulate(problem, [], config=sim_cfg, embedder=embedder)
-        return {"n_steps": 0, "exec": 0.0, "corr": float(result.goal_satisfied),
-                "first_failure_step": None, "first_failure_reason": "empty plan",
-                "unknown_verbs": [], "trace": "[]"}
+    from gala_core.goals import goal_progress
+
     grounder = Grounder(problem, embedder=embedder, threshold=sim_cfg.grounding_threshold)
     result = simulate(problem, plan, grounder=grounder, config=sim_cfg)
+    progress = goal_progress(problem.goal, problem.objects, result.final_state.holds)
+    if not plan:
+        return {"n_steps": 0, "exec": 0.0, "corr": float(result.goal_satisfied),
+                "first_failure_step": None, "first_failure_reason": "empty plan",
+                "unknown_verbs": [], "unsatisfied": result.unsatisfied,
+                "goal_progress": progress, "trace": "[]"}
     unknown = sorted({t["verb"] for t in result.trace if not t.get("known", True) and t["verb"]})
     first = result.first_failure
     return {
@@ -202,6 +206,8 @@ def _simulate_row(problem, plan, sim_cfg, embedder, Grounder, simulate) -> dict:
         "first_failure_step": first[0] if first else None,
         "first_failure_reason": first[1] if first else None,
         "unknown_verbs": unknown,
+        "unsatisfied": result.unsatisfied,
+        "goal_progress": round(progress, 6),
         "trace": json.dumps(result.trace, sort_keys=True, default=str),
     }
 
@@ -397,3 +403,86 @@ def run_sources(samples: list[dict], sources: list[str], cfg: dict[str, Any], *,
         lines.extend(notes)
         lines.append(summary_line(source, metrics, time.perf_counter() - t0))
     return all_rows, all_metrics, lines
+
+
+# ------------------------------------------------------------------- gold-plan failure report
+
+_GOAL_SENTENCE_RE = re.compile(r"goal is to (?:achieve the following:)?(.*?)(?:generate admissible|$)",
+                               re.S | re.I)
+_NAMES_NOTHING = ("unknown object", "unknown target", "unknown verb", "not an action",
+                  "no object")
+
+
+def _conjunct_lemmas(conjunct: str) -> set[str]:
+    return {w for lemma in re.findall(r"([A-Za-z_]+)\.n\.\d+", conjunct)
+            for w in lemma.lower().split("_")}
+
+
+def classify_failure(row: dict, task: str) -> tuple[str, str]:
+    """(cause, detail) of a gold plan that is not fully executable or misses its goal.
+
+    Causes: ``annotation: step names nothing in the scene`` (unknown object/verb),
+    ``simulator gap: <rule>`` (a rule rejected a step: a modelling gap, or a sloppy
+    annotation the rule is right to reject), ``annotation: plan ignores goal`` (the plan never
+    refers to the objects of a failing conjunct), ``annotation: goal not in task description``
+    (the BDDL goal asks for something the task text the annotator saw does not mention),
+    ``simulator gap: effect`` (the plan handles the objects but the modelled effects do not
+    reach the goal).
+    """
+    from gala_core.grounding import singular
+
+    reason = row.get("first_failure_reason")
+    if reason and reason != "empty plan":
+        step = row.get("first_failure_step")
+        detail = f"step {step}: {reason}"
+        if reason.startswith(_NAMES_NOTHING):
+            return "annotation: step names nothing in the scene", detail
+        rule = re.sub(r"[a-z_]+\.n\.\d+_\d+|'[^']*'|\(.*?\)", "X", reason)
+        return f"simulator gap: {rule}", detail
+    unsat = row.get("unsatisfied") or []
+    if not unsat:
+        return "ok", ""
+    grounded = set()
+    for rec in json.loads(row.get("trace") or "[]"):
+        for arg in rec.get("args", []):
+            for inst in [arg.get("instance")] + list(arg.get("group", [])):
+                if inst:
+                    grounded |= set(inst.split(".n.")[0].split("_"))
+    m = _GOAL_SENTENCE_RE.search(task or "")
+    goal_words = {singular(w) for w in re.findall(r"[a-z]+", (m.group(1) if m else task).lower())}
+    first = unsat[0]
+    lemmas = _conjunct_lemmas(first)
+    if lemmas and not (lemmas & grounded):
+        return "annotation: plan ignores goal", first
+    if lemmas and not all(w in goal_words for w in lemmas):
+        return "annotation: goal not in task description", first
+    return "simulator gap: effect", first
+
+
+def gold_failure_report(samples: list[dict], scored: dict[str, list[dict]]) -> tuple[str, dict]:
+    """Markdown listing every gold plan that is not fully executable or misses its goal."""
+    task_of = {s["sample_id"]: s["task"] for s in samples}
+    lines, counts = [], {}
+    for source in ("gold", "gold_2"):
+        rows = [r for r in scored.get(source, []) if r["excluded"] is None]
+        if not rows:
+            continue
+        failing = []
+        for r in rows:
+            if r["exec"] == 1.0 and r["corr"] == 1.0:
+                continue
+            cause, detail = classify_failure(r, task_of.get(r["sample_id"], ""))
+            failing.append((cause, r["sample_id"], detail))
+        tally: dict[str, int] = {}
+        for cause, _, _ in failing:
+            tally[cause] = tally.get(cause, 0) + 1
+        counts[source] = {"plans": len(rows), "failing": len(failing),
+                          "causes": dict(sorted(tally.items(), key=lambda kv: -kv[1]))}
+        lines += [f"## {SOURCE_TITLES[source]}: {len(failing)} of {len(rows)} plans not fully "
+                  "executable or missing the goal", "", "| cause | plans |", "|---|---:|"]
+        lines += [f"| {c} | {n} |" for c, n in counts[source]["causes"].items()]
+        lines += ["", "| sample | cause | detail |", "|---|---|---|"]
+        lines += [f"| {sid} | {cause} | {detail.replace('|', '/')} |"
+                  for cause, sid, detail in sorted(failing)]
+        lines.append("")
+    return "\n".join(lines), counts

@@ -204,6 +204,13 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     write_text(ev.agreement_markdown(report), out_dir / "agreement.md")
     write_text(ev.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")
+    if any(src in rows for src in ("gold", "gold_2")):
+        text, counts = ev.gold_failure_report(samples, rows)
+        write_text(text, out_dir / "gold_failures.md")
+        write_json(counts, out_dir / "gold_failures.json")
+        for src, c in counts.items():
+            lines.append(f"{src}: {c['failing']}/{c['plans']} gold plans fail; causes "
+                         + ", ".join(f"{k} {v}" for k, v in list(c["causes"].items())[:4]))
     for line in lines:
         _summary("evaluate", line)
     pooled = report["pooled"]["simulator_corr"]

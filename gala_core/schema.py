@@ -115,6 +115,8 @@ EVAL_SAMPLES = pa.schema(
         _f("first_failure_step", pa.int32(), "0-based index of the first step that failed", True),
         _f("first_failure_reason", pa.string(), "why that step failed", True),
         _f("unknown_verbs", _str_list, "verbs the verb table does not know"),
+        _f("unsatisfied", _str_list, "top-level goal conjuncts false in the final state"),
+        _f("goal_progress", pa.float64(), "graded goal satisfaction in [0, 1] (1 = Corr)", True),
         _f("trace", pa.string(), "per-step JSON trace: step, verb, grounding, ok, reason"),
         _f("excluded", pa.string(), "why the sample was not scored (malformed BDDL, no plan)", True),
     ]

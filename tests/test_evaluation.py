@@ -170,3 +170,23 @@ def test_cli_evaluate_writes_metrics_samples_and_table(actplan_root, tmp_path, c
     assert main(["evaluate", "--dataset", str(tmp_path / "none"), "--plans", "gold", "--out",
                  str(out)]) == 2
     assert "dataset root does not exist" in capsys.readouterr().err
+
+
+def test_classify_gold_failures():
+    task = "The goal is to achieve the following: Ensure that the cookie is in the basket."
+    trace = json.dumps([{"args": [{"instance": "cookie.n.01_1"}, {"instance": "basket.n.01_1"}]}])
+    base = {"first_failure_reason": None, "first_failure_step": None, "trace": trace}
+    assert ev.classify_failure({**base, "first_failure_reason": "unknown object 'x': none",
+                                "first_failure_step": 3}, task)[0] == \
+        "annotation: step names nothing in the scene"
+    cause, detail = ev.classify_failure({**base, "first_failure_step": 1, "first_failure_reason":
+                                         "basket.n.01_1 is not within reach of the agent (at "
+                                         "table.n.02_1)"}, task)
+    assert cause == "simulator gap: X is not within reach of the agent X" and "step 1" in detail
+    ignored = {**base, "unsatisfied": ["(inside candle.n.01_1 basket.n.01_1)"]}
+    assert ev.classify_failure({**ignored, "trace": json.dumps([])}, task)[0] == \
+        "annotation: plan ignores goal"
+    assert ev.classify_failure(ignored, task)[0] == "annotation: goal not in task description"
+    effect = {**base, "unsatisfied": ["(inside cookie.n.01_1 basket.n.01_1)"]}
+    assert ev.classify_failure(effect, task)[0] == "simulator gap: effect"
+    assert ev.classify_failure({**base, "unsatisfied": []}, task)[0] == "ok"
