@@ -192,6 +192,7 @@ class WorldState:
     toggleable: frozenset[str] = frozenset()
     spot_relation: tuple[str, str] | None = None  # set by walk_to(under_X) / walk_to(near_X)
     agent_spot: str | None = None  # the furniture the agent walked to (fixed until it walks)
+    extra_spots: tuple[str, ...] = ()  # walk_to(cabinets): every cabinet is at hand
 
     @classmethod
     def from_problem(cls, problem: BddlProblem) -> "WorldState":
@@ -214,6 +215,9 @@ class WorldState:
             if problem.objects[o] == "agent.n.01":
                 sup = state.support(o)
                 state.agent_room = state.room_of(sup[1]) if sup else None
+                if sup is not None and sup[1] in problem.objects:
+                    # (onfloor agent floor_1): it starts at that floor's spot
+                    state.agent_at = state.agent_spot = sup[1]
                 state.facts = {f for f in state.facts if not (len(f) == 3 and f[1] == o)}
                 state.__dict__["_support"] = None
         return state
@@ -221,7 +225,8 @@ class WorldState:
     def copy(self) -> "WorldState":
         return WorldState(self.objects, self.fixture_room, set(self.facts), self.agent_at,
                           self.agent_room, list(self.held), set(self.placed), self.rooms,
-                          self.openable, self.toggleable, self.spot_relation, self.agent_spot)
+                          self.openable, self.toggleable, self.spot_relation, self.agent_spot,
+                          self.extra_spots)
 
     # -- queries ------------------------------------------------------------------------------
 
@@ -299,7 +304,7 @@ class WorldState:
             return self.room_of(obj) == at
         s_obj = self.spot(obj)
         s_at = self.agent_spot or self.spot(at)
-        if s_obj in (s_at, at):
+        if s_obj in (s_at, at) or s_obj in self.extra_spots:
             return True
         if self.relation("nextto", s_obj, s_at) or self.relation("nextto", obj, at):
             return True
@@ -549,6 +554,8 @@ def _effect(rule: Rule, c: _Ctx) -> None:
         s.agent_room = s.room_of(o) or s.agent_room
         # Where the agent stands does not move when it picks the object up afterwards.
         s.agent_spot = s.spot(o) if o and o not in s.rooms and o not in s.held else None
+        s.extra_spots = tuple(dict.fromkeys(s.spot(m) for m in c.obj.group if m not in s.held)
+                              ) if c.obj is not None and len(c.obj.group) > 1 else ()
         arg = c.step.args[0].lower() if c.step.args else ""
         rel = next((r for p, r in _SPATIAL_PREFIXES if arg.startswith(p)), None)
         s.spot_relation = (rel, o) if rel and o else None
