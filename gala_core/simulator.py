@@ -825,3 +825,16 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
 
 __all__ = ["RULES", "Rule", "SimConfig", "WorldState", "SimulationResult", "simulate",
            "exec_score", "PRECONDITIONS"]
+
+
+def rules_markdown() -> str:
+    """The rule table as Markdown (docs/simulator.md embeds it; a test keeps them equal)."""
+    from gala_core.plans import VERB_TABLE
+
+    lines = ["| verb | also written | kind | preconditions (checked in order) | effect |",
+             "|---|---|---|---|---|"]
+    for verb, rule in RULES.items():
+        spellings = ", ".join(VERB_TABLE.get(verb, ()))
+        pre = ", ".join(rule.pre) or "-"
+        lines.append(f"| `{verb}` | {spellings} | {rule.kind} | {pre} | {rule.effect} |")
+    return "\n".join(lines) + "\n"

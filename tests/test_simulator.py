@@ -104,7 +104,10 @@ def test_ten_thousand_steps_bounded_time(kitchen):
 def test_rule_table_is_documented():
     from pathlib import Path
 
+    from gala_core.simulator import rules_markdown
+
     doc = (Path(__file__).resolve().parents[1] / "docs/simulator.md").read_text()
+    assert rules_markdown() in doc, "regenerate the table with simulator.rules_markdown()"
     for verb in RULES:
         assert f"`{verb}`" in doc, verb
 
