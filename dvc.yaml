@@ -81,6 +81,8 @@ stages:
           cache: false
       - data/eval/gold_failures.json:
           cache: false
+      - data/eval/verb_coverage.json:
+          cache: false
     plots:
       - data/eval/agreement_pairs.csv:
           template: confusion

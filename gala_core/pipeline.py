@@ -204,6 +204,14 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     write_text(ev.agreement_markdown(report), out_dir / "agreement.md")
     write_text(ev.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")
+    from gala_core.plans import verb_coverage
+
+    coverage = verb_coverage([s[col] for s in samples for col in ("gold_1", "gold_2") if s[col]])
+    write_json(coverage, out_dir / "verb_coverage.json")
+    lines.append(f"verb table covers {coverage['occurrence_share']:.2%} of the "
+                 f"{coverage['steps']} gold steps and {coverage['known_distinct']}/"
+                 f"{coverage['distinct_verbs']} distinct verbs; unknown: "
+                 + ", ".join(f"{v or '<no call>'} x{c}" for v, c in coverage["unknown"].items()))
     if any(src in rows for src in ("gold", "gold_2")):
         text, counts = ev.gold_failure_report(samples, rows)
         write_text(text, out_dir / "gold_failures.md")
