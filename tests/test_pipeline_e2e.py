@@ -71,18 +71,22 @@ def test_repro_builds_every_artifact(repo):
     assert incidence.height == objects.height
     assert edges["size"].sum() == objects.height
     metrics = _dvc(repo, "metrics", "show", "--json").stdout
-    assert "instances" in metrics and "hyperedges" in metrics
+    assert "instances" in metrics and "hyperedges" in metrics and "gpt4v" in metrics
+    table = (dest / "data/eval/table1.md").read_text()
+    assert "| GPT-4V (shipped) |" in table and "Counterfactual Corr" in table
 
 
 def test_second_repro_is_a_noop_and_deterministic(repo):
     dest, _ = repo
     before = {p: (dest / p).read_bytes() for p in ("data/samples.parquet",
                                                    "data/objects.parquet",
-                                                   "data/hyperedges.parquet")}
+                                                   "data/hyperedges.parquet",
+                                                   "data/eval/metrics.json",
+                                                   "data/eval/samples/gpt4v.parquet")}
     out = _dvc(repo, "repro").stdout
     assert "Running stage" not in out
     assert "up to date" in _dvc(repo, "status").stdout
-    _dvc(repo, "repro", "--force", "prepare", "detect", "cluster", "--single-item")
+    _dvc(repo, "repro", "--force", "prepare", "detect", "cluster", "evaluate", "--single-item")
     for path, data in before.items():
         assert (dest / path).read_bytes() == data, f"{path} changed on a forced rerun"
 
@@ -98,6 +102,7 @@ def test_editing_a_cluster_param_reruns_only_cluster(repo):
         status = _dvc(repo, "status").stdout
         assert "cluster:" in status
         assert "prepare:" not in status and "detect:" not in status
+        assert "evaluate:" not in status
     finally:
         params_path.write_text(original)
     assert "up to date" in _dvc(repo, "status").stdout
