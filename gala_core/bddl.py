@@ -29,9 +29,10 @@ a term that is neither a variable in scope nor an instance) raises :class:`BddlE
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Union
+from typing import Union
 
 from gala_core.errors import BddlError
 

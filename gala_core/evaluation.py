@@ -16,12 +16,13 @@ reason (``excluded``) and left out of the means.
 from __future__ import annotations
 
 import json
-import re
 import math
+import re
 import time
+from collections.abc import Iterable
 from dataclasses import fields
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from tqdm import tqdm
 

@@ -16,7 +16,7 @@ knows nothing about the simulator's derived predicates.
 
 from __future__ import annotations
 
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 from gala_core.bddl import And, Atom, Formula, Imply, Not, Or, Quantifier
 

@@ -7,6 +7,9 @@ one line separated by spaces (``finetuning_data.jsonl``: ``walk_to(x) grab(y) ..
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Union
 
 # verb(args) with no nested parentheses; the verb may hold letters, digits, '_' and '-'.
 _STEP_RE = re.compile(r"[A-Za-z_][\w\-]*\s*\([^()]*\)")
@@ -39,9 +42,6 @@ def split_steps(text: str) -> list[str]:
 
 # --------------------------------------------------------------------------------------------
 # Step parsing and verb normalisation
-
-from dataclasses import dataclass  # noqa: E402
-from typing import Iterable, Sequence, Union  # noqa: E402
 
 #: canonical verb -> spellings seen in ActPlan-1K plans (after lower-casing, '-' -> '_').
 #: The canonical name is itself always accepted. Keep canonical verbs in sync with

@@ -23,8 +23,9 @@ an explicit fact; ``onfloor(a, f)`` holds for an object resting on floor ``f``.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from gala_core.bddl import Atom, BddlProblem
 from gala_core.goals import goal_holds, unsatisfied_conjuncts

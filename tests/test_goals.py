@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import itertools
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gala_core.bddl import And, Atom, Imply, Not, Or, Quantifier, parse_problem
 from gala_core.goals import goal_holds, max_bipartite_matching

@@ -20,7 +20,7 @@ from gala_core.lcs import finetuning_lcs_pairs, lcs_length, lcs_score, lcs_score
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 
-from upstream_lcs import UpstreamLCS, upstream_text_score
+from upstream_lcs import UpstreamLCS, upstream_text_score  # noqa: E402
 
 
 def _missing(message: str):

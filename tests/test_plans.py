@@ -4,10 +4,18 @@ from __future__ import annotations
 
 import json
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from gala_core.plans import (VERB_TABLE, Step, format_plan, normalise_verb, parse_plan,
-                             parse_step, verb_coverage)
+from gala_core.plans import (
+    VERB_TABLE,
+    Step,
+    format_plan,
+    normalise_verb,
+    parse_plan,
+    parse_step,
+    verb_coverage,
+)
 
 
 def test_parse_step_basic_and_spellings():
@@ -73,7 +81,7 @@ def test_round_trip_both_styles(calls):
 
 
 def test_verb_coverage_on_gold_plans(actplan_root):
-    rows = [json.loads(l) for l in (actplan_root / "bleu-cls/data/finetuning_data.jsonl").open()]
+    rows = [json.loads(line) for line in (actplan_root / "bleu-cls/data/finetuning_data.jsonl").open()]
     plans = [p for r in rows for k in ("gold_gpt", "gold_gemini") for p in r[k]]
     plans += [p.read_text() for p in actplan_root.glob("annotation/**/plan_gold_*.txt")]
     cov = verb_coverage(plans)
