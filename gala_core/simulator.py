@@ -22,6 +22,7 @@ an explicit fact; ``onfloor(a, f)`` holds for an object resting on floor ``f``.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -429,6 +430,7 @@ class _Ctx:
     obj: Grounding | None = None
     target: Grounding | None = None
     tool: Grounding | None = None
+    spatial: tuple[str, str] | None = None  # (relation, anchor) of a target like under_table
 
 
 def _inst(g: Grounding | None) -> str | None:
@@ -502,7 +504,7 @@ def _check(name: str, c: _Ctx) -> str | None:
     if name == "target_not_obj":
         return f"cannot place {o} relative to itself" if t == o else None
     if name == "target_open":
-        if not cfg.require_open or t is None:
+        if not cfg.require_open or t is None or c.spatial is not None:
             return None
         return f"{t} is closed" if t in s.openable and ("open", t) not in s.facts else None
     if name == "obj_openable":
@@ -543,6 +545,19 @@ def _effect(rule: Rule, c: _Ctx) -> None:
     k = rule.kind
     if o is None and k != "navigate":
         return  # an undeclared scene object (open(door)): accepted, no modelled effect
+    if k in ("place", "place_floor") and c.spatial is not None:
+        rel, anchor = c.spatial
+        floor = s.floor_of_room(s.room_of(anchor) or s.agent_room)
+        if floor is not None and floor != o:
+            s.put(o, "onfloor", floor)
+        else:
+            s.detach(o)
+            if o in s.held:
+                s.held.remove(o)
+            s.placed.add(o)
+        s.facts.add((rel, o, anchor))
+        _after_place(s, o)
+        return
     if k == "place" and c.target is not None and t is None:
         # onto an undeclared surface ("countertop" missing from the BDDL): put down here
         s.put(o, "nextto", s.agent_spot or s.agent_at or o)
@@ -672,6 +687,46 @@ def _apply_appliance(s: WorldState, app: str) -> None:
             s.facts.discard(("stained", x))
 
 
+_SPATIAL_TARGET_RE = re.compile(
+    r"^(?:(?P<head>.+?)_)?(?P<rel>under|underneath|below|beneath|near|next_to|beside|by|"
+    r"touching)_(?P<anchor>.+?)(?:_(?:area|space|spot|location|place))?$")
+_SPATIAL_RELATION = {"under": "under", "underneath": "under", "below": "under",
+                     "beneath": "under", "touching": "touching"}
+
+
+def _bind_spatial_target(args: list[str], gs: list[Grounding], state: WorldState,
+                         grounder: Grounder, c: _Ctx) -> bool:
+    """``place_inside(modem, under_table)``, ``place_on_top(lamp_near_door)``,
+    ``place_on_top(rag, floor_next_to_sink)``: a target that names a place by its relation to
+    an anchor object. Binds the object and ``c.spatial`` = (relation, anchor)."""
+    from gala_core.grounding import normalise_text
+
+    for ti in range(len(args) - 1, -1, -1):
+        m = _SPATIAL_TARGET_RE.match(normalise_text(args[ti]))
+        if not m:
+            continue
+        anchor = grounder.resolve(m.group("anchor"), state, role="target")
+        if anchor.instance is None or anchor.is_room:
+            continue
+        head = m.group("head")
+        others = [g for i, g in enumerate(gs) if i != ti]
+        if others:
+            obj = others[0] if others[0].instance in state.held or not any(
+                g.instance in state.held for g in others) else next(
+                g for g in others if g.instance in state.held)
+        elif head and head != "floor" and gs[ti].instance in state.held:
+            obj = gs[ti]  # place_on_top(lamp_near_door): the head is the held lamp
+        elif state.held:
+            obj = Grounding(args[ti], state.held[-1], "held-last")
+        else:
+            continue
+        c.obj = obj
+        c.target = anchor
+        c.spatial = (_SPATIAL_RELATION.get(m.group("rel"), "nextto"), anchor.instance)
+        return True
+    return False
+
+
 def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx) -> None:
     """Ground the step's arguments into object / target / tool."""
     args = list(step.args)
@@ -681,6 +736,8 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
     if k in ("place", "place_floor"):
         gs = [grounder.resolve(a, state, role="held") for a in args]
         held = [i for i, g in enumerate(gs) if g.instance in state.held]
+        if _bind_spatial_target(args, gs, state, grounder, c):
+            return
         if len(args) == 1:
             if gs[0].instance not in state.held and state.held and k == "place":
                 # place_on_top(countertop): put what is in hand there

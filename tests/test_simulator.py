@@ -164,3 +164,14 @@ def test_objects_on_one_floor_share_a_spot():
     r = simulate(p, "walk_to(ball_1) grab(ball_1) grab(ball_2) place_inside(bin, ball_1) "
                     "place_inside(bin, ball_2)")
     assert all(r.executable) and r.goal_satisfied
+
+
+def test_spatial_place_targets(kitchen):
+    r = simulate(kitchen, "walk_to(table) grab(rag) place_inside(rag, under_table)")
+    assert all(r.executable), r.trace
+    assert ("under", "rag.n.01_1", "table.n.02_1") in r.final_state.facts
+    assert ("onfloor", "rag.n.01_1", "floor.n.01_1") in r.final_state.facts
+    r = simulate(kitchen, "walk_to(table) grab(rag) place_on_top(rag_near_table)")
+    assert all(r.executable) and ("nextto", "rag.n.01_1", "table.n.02_1") in r.final_state.facts
+    r = simulate(kitchen, "walk_to(countertop) grab(knife) place_on_top(knife, floor_next_to_stove)")
+    assert r.executable[-1] is False and "not within reach" in r.trace[-1]["reason"]
