@@ -419,7 +419,7 @@ def _conjunct_lemmas(conjunct: str) -> set[str]:
             for w in lemma.lower().split("_")}
 
 
-def classify_failure(row: dict, task: str) -> tuple[str, str]:
+def classify_failure(row: dict, task: str, problem=None) -> tuple[str, str]:
     """(cause, detail) of a gold plan that is not fully executable or misses its goal.
 
     Causes: ``annotation: step names nothing in the scene`` (unknown object/verb),
@@ -438,16 +438,19 @@ def classify_failure(row: dict, task: str) -> tuple[str, str]:
         detail = f"step {step}: {reason}"
         if reason.startswith(_NAMES_NOTHING):
             return "annotation: step names nothing in the scene", detail
+        if "not within reach" in reason:
+            return "simulator gap: reach (the plan acts where it did not walk to)", detail
         rule = re.sub(r"[a-z_]+\.n\.\d+_\d+|'[^']*'|\(.*?\)", "X", reason)
         return f"simulator gap: {rule}", detail
     unsat = row.get("unsatisfied") or []
     if not unsat:
         return "ok", ""
-    grounded = set()
+    grounded, instances = set(), set()
     for rec in json.loads(row.get("trace") or "[]"):
         for arg in rec.get("args", []):
             for inst in [arg.get("instance")] + list(arg.get("group", [])):
                 if inst:
+                    instances.add(inst)
                     grounded |= set(inst.split(".n.")[0].split("_"))
     m = _GOAL_SENTENCE_RE.search(task or "")
     goal_words = {singular(w) for w in re.findall(r"[a-z]+", (m.group(1) if m else task).lower())}
@@ -455,6 +458,13 @@ def classify_failure(row: dict, task: str) -> tuple[str, str]:
     lemmas = _conjunct_lemmas(first)
     if lemmas and not (lemmas & grounded):
         return "annotation: plan ignores goal", first
+    if problem is not None:
+        cats = set(re.findall(r"([A-Za-z_]+\.n\.\d+)", first))
+        untouched = sorted(i for i, c in problem.objects.items() if c in cats
+                           and c not in ("floor.n.01", "agent.n.01") and i not in instances)
+        if untouched:
+            return ("annotation: plan leaves goal objects untouched",
+                    f"{first}; never referred to: {', '.join(untouched)}")
     if lemmas and not all(w in goal_words for w in lemmas):
         return "annotation: goal not in task description", first
     return "simulator gap: effect", first
@@ -462,7 +472,10 @@ def classify_failure(row: dict, task: str) -> tuple[str, str]:
 
 def gold_failure_report(samples: list[dict], scored: dict[str, list[dict]]) -> tuple[str, dict]:
     """Markdown listing every gold plan that is not fully executable or misses its goal."""
+    from gala_core.bddl import parse_problem
+
     task_of = {s["sample_id"]: s["task"] for s in samples}
+    bddl_of = {s["sample_id"]: (s["bddl"], s["bddl_path"]) for s in samples if s["bddl_ok"]}
     lines, counts = [], {}
     for source in ("gold", "gold_2"):
         rows = [r for r in scored.get(source, []) if r["excluded"] is None]
@@ -472,7 +485,9 @@ def gold_failure_report(samples: list[dict], scored: dict[str, list[dict]]) -> t
         for r in rows:
             if r["exec"] == 1.0 and r["corr"] == 1.0:
                 continue
-            cause, detail = classify_failure(r, task_of.get(r["sample_id"], ""))
+            text, path = bddl_of[r["sample_id"]]
+            cause, detail = classify_failure(r, task_of.get(r["sample_id"], ""),
+                                             parse_problem(text, path))
             failing.append((cause, r["sample_id"], detail))
         tally: dict[str, int] = {}
         for cause, _, _ in failing:

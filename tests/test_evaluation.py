@@ -182,7 +182,8 @@ def test_classify_gold_failures():
     cause, detail = ev.classify_failure({**base, "first_failure_step": 1, "first_failure_reason":
                                          "basket.n.01_1 is not within reach of the agent (at "
                                          "table.n.02_1)"}, task)
-    assert cause == "simulator gap: X is not within reach of the agent X" and "step 1" in detail
+    assert cause == "simulator gap: reach (the plan acts where it did not walk to)"
+    assert "step 1" in detail
     ignored = {**base, "unsatisfied": ["(inside candle.n.01_1 basket.n.01_1)"]}
     assert ev.classify_failure({**ignored, "trace": json.dumps([])}, task)[0] == \
         "annotation: plan ignores goal"
@@ -190,3 +191,19 @@ def test_classify_gold_failures():
     effect = {**base, "unsatisfied": ["(inside cookie.n.01_1 basket.n.01_1)"]}
     assert ev.classify_failure(effect, task)[0] == "simulator gap: effect"
     assert ev.classify_failure({**base, "unsatisfied": []}, task)[0] == "ok"
+
+
+def test_classify_untouched_goal_instances():
+    from gala_core.bddl import parse_problem
+
+    problem = parse_problem("""(define (problem p) (:domain igibson)
+      (:objects plate.n.04_1 plate.n.04_2 - plate.n.04 carton.n.02_1 - carton.n.02)
+      (:init (ontop plate.n.04_1 carton.n.02_1))
+      (:goal (forall (?plate.n.04 - plate.n.04) (inside ?plate.n.04 ?carton.n.02_1))))""")
+    row = {"first_failure_reason": None, "first_failure_step": None,
+           "unsatisfied": ["(forall (?plate.n.04 - plate.n.04) (inside ?plate.n.04 carton.n.02_1))"],
+           "trace": json.dumps([{"args": [{"instance": "plate.n.04_1"},
+                                          {"instance": "carton.n.02_1"}]}])}
+    cause, detail = ev.classify_failure(row, "goal is to put plates in the carton", problem)
+    assert cause == "annotation: plan leaves goal objects untouched"
+    assert detail.endswith("never referred to: plate.n.04_2")
