@@ -51,8 +51,10 @@ def frames(tmp_path_factory):
 @pytest.fixture(scope="module")
 def named_pt(tmp_path_factory):
     """A closed-vocabulary yolov8n .pt (random weights) whose first names are BDDL labels."""
+    import torch
     from ultralytics import YOLO
 
+    torch.manual_seed(0)  # random weights, but the same ones on every run
     model = YOLO("yolov8n.yaml")
     names = {i: f"thing{i}" for i in range(80)}
     names.update({0: "cookie", 1: "Basket", 2: "dining_table"})
@@ -177,14 +179,20 @@ def test_closed_vocabulary_filter_maps_names_to_sample_classes(frames, named_pt)
     samples = [{"sample_id": "s", "frames": frames[:2]}]
     all_rows, _ = detect_samples(samples, [["cookie", "basket", "table", "dining table"]],
                                  cfg(weights=named_pt), progress=False)
-    rows, problems = detect_samples(samples, [["cookie", "basket", "dining table"]],
+    unfiltered = [r["label"] for r in all_rows]
+    assert unfiltered, "a random model at conf 0 predicts something"
+    # keep one predicted label: exactly its detections survive the filter
+    keep = sorted(set(unfiltered))[0]
+    rows, problems = detect_samples(samples, [[keep.replace("_", " ")]],
                                     cfg(weights=named_pt, filter_to_classes=True),
                                     progress=False)
     assert problems == {"s": []}
+    assert {r["label"] for r in rows} == {keep.replace("_", " ")}
+    assert len(rows) == unfiltered.count(keep)
+    # model names 'Basket' / 'dining_table' are reported with the sample's spelling
+    rows, _ = detect_samples(samples, [["cookie", "basket", "dining table"]],
+                             cfg(weights=named_pt, filter_to_classes=True), progress=False)
     assert {r["label"] for r in rows} <= {"cookie", "basket", "dining table"}
-    unfiltered = {r["label"] for r in all_rows}
-    assert unfiltered - {"cookie", "basket", "dining table"}, "random model predicts others"
-    # model name 'Basket' / 'dining_table' reported with the sample's spelling
     assert "Basket" not in unfiltered and "dining_table" not in unfiltered
     none, problems = detect_samples(samples, [["sofa"]],
                                     cfg(weights=named_pt, filter_to_classes=True),
