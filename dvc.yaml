@@ -6,6 +6,9 @@ stages:
     deps:
       - ${dataset.root}
       - stages/prepare.py
+      - gala_core/schema.py
+      - gala_core/io.py
+      - gala_core/pipeline/prepare.py
       - gala_core/datasets
       - gala_core/bddl.py
       - gala_core/plans.py
@@ -24,6 +27,9 @@ stages:
     deps:
       - data/samples.parquet
       - stages/detect.py
+      - gala_core/schema.py
+      - gala_core/io.py
+      - gala_core/pipeline/detect.py
       - gala_core/detect
       - gala_core/layout.py
       - gala_core/bddl.py
@@ -41,6 +47,9 @@ stages:
     deps:
       - data/objects.parquet
       - stages/cluster.py
+      - gala_core/schema.py
+      - gala_core/io.py
+      - gala_core/pipeline/cluster.py
       - gala_core/hypergraph.py
     params:
       - cluster
@@ -56,6 +65,9 @@ stages:
     deps:
       - data/samples.parquet
       - stages/evaluate.py
+      - gala_core/schema.py
+      - gala_core/io.py
+      - gala_core/pipeline/evaluate.py
       - gala_core/evaluation.py
       - gala_core/simulator.py
       - gala_core/grounding.py

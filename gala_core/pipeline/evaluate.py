@@ -1,0 +1,70 @@
+"""Stage evaluate: samples.parquet + plans -> metrics, Table 1, agreement."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from gala_core import schema
+from gala_core.config import section
+from gala_core.errors import ConfigError
+from gala_core.io import read_table, write_json, write_table
+from gala_core.pipeline.common import summary
+
+
+def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Path,
+             progress: bool = True) -> dict:
+    """Score every plan set of ``evaluate.plans``; Table 1, metrics and agreement under out_dir.
+
+    Writes ``metrics.json`` ({source: {all|normal|counterfactual|splits: ...}}),
+    ``samples/<source>.parquet`` (per-sample scores and traces), ``table1.md``,
+    ``agreement.json`` / ``agreement.md`` and ``agreement_pairs.csv`` (for ``dvc plots``).
+    """
+    from gala_core import evaluation as ev
+    from gala_core.io import write_text
+
+    cfg = section(params, "evaluate")
+    sources = cfg.get("plans")
+    if isinstance(sources, str):
+        sources = [sources]
+    if not sources or not all(isinstance(s, str) for s in sources):
+        raise ConfigError("evaluate.plans must be a list of plan sources", path="params.yaml")
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    rows, metrics, lines = ev.run_sources(samples, list(sources), cfg, progress=progress)
+    out_dir = Path(out_dir)
+    names = {src: ev.source_key(src) for src in sources}
+    for src, src_rows in rows.items():
+        write_table(src_rows, out_dir / "samples" / f"{names[src]}.parquet", schema.EVAL_SAMPLES)
+    keyed = {names[src]: m for src, m in metrics.items()}
+    write_json(keyed, out_dir / "metrics.json")
+    text = ev.table1(keyed)
+    for split in next(iter(keyed.values())).get("splits", {}):
+        text += "\n" + ev.table1(keyed, split)
+    write_text(text, out_dir / "table1.md")
+    report = ev.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
+    write_json(report, out_dir / "agreement.json")
+    write_text(ev.agreement_markdown(report), out_dir / "agreement.md")
+    write_text(ev.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
+               out_dir / "agreement_pairs.csv")
+    from gala_core.plans import verb_coverage
+
+    coverage = verb_coverage([s[col] for s in samples for col in ("gold_1", "gold_2") if s[col]])
+    write_json(coverage, out_dir / "verb_coverage.json")
+    lines.append(f"verb table covers {coverage['occurrence_share']:.2%} of the "
+                 f"{coverage['steps']} gold steps and {coverage['known_distinct']}/"
+                 f"{coverage['distinct_verbs']} distinct verbs; unknown: "
+                 + ", ".join(f"{v or '<no call>'} x{c}" for v, c in coverage["unknown"].items()))
+    if any(src in rows for src in ("gold", "gold_2")):
+        text, counts = ev.gold_failure_report(samples, rows)
+        write_text(text, out_dir / "gold_failures.md")
+        write_json(counts, out_dir / "gold_failures.json")
+        for src, c in counts.items():
+            lines.append(f"{src}: {c['failing']}/{c['plans']} gold plans fail; causes "
+                         + ", ".join(f"{k} {v}" for k, v in list(c["causes"].items())[:4]))
+    for line in lines:
+        summary("evaluate", line)
+    pooled = report["pooled"]["simulator_corr"]
+    summary("evaluate", f"agreement with human labels: simulator Corr MCC {pooled['mcc']:.3f} "
+                         f"(n={pooled['n']}), LCS>=t MCC "
+                         f"{report['pooled']['lcs_threshold']['mcc']:.3f}")
+    return keyed
