@@ -43,11 +43,6 @@ OPENABLE_WORDS = frozenset({
     "trunk", "chest", "jar", "bottle", "toilet", "car", "package", "carton", "box", "suitcase",
     "backpack", "bag", "briefcase", "lid", "container", "case", "envelope", "present", "gift",
 })
-# Which openable things start closed when the BDDL does not say: fixtures (inroom) and these.
-DEFAULT_CLOSED_WORDS = frozenset({
-    "cabinet", "refrigerator", "fridge", "freezer", "drawer", "oven", "microwave", "dishwasher",
-    "washer", "dryer", "closet", "wardrobe", "locker", "mailbox",
-})
 TOGGLEABLE_WORDS = frozenset({
     "stove", "oven", "microwave", "sink", "faucet", "tap", "light", "lamp", "television", "tv",
     "computer", "dishwasher", "washer", "dryer", "refrigerator", "toaster", "kettle",
@@ -93,7 +88,7 @@ RULES: dict[str, Rule] = {
                     "agent_at := X; agent_room := room(X); 'under_X' / 'near_X' / 'next_to_X' "
                     "also remember that relation for the next placement on the floor; an "
                     "unknown place (not in the BDDL) keeps the agent in its room"),
-    "grab": Rule("grab", ("obj_grounded", "obj_not_held", "obj_movable", "obj_reachable",
+    "grab": Rule("grab", ("obj_grounded", "obj_movable", "obj_reachable",
                           "obj_not_in_closed", "hand_free"),
                  "X leaves its support (its contents travel with it); X in hand"),
     "place_inside": Rule("place", _PLACE + ("target_open",),
@@ -245,8 +240,6 @@ class WorldState:
             self.__dict__["_support"] = cache
         return cache.get(obj)
 
-    def _facts_about(self, obj: str) -> Iterable[tuple[str, ...]]:
-        return [f for f in self.facts if len(f) == 3 and f[1] == obj]
 
     def ancestors(self, obj: str) -> list[str]:
         """Supports of ``obj``, innermost first (bounded against cycles)."""
@@ -477,8 +470,6 @@ def _check(name: str, c: _Ctx) -> str | None:
                 s.room_of(tl) is not None and s.room_of(tl) == s.agent_room):
             return f"tool {tl} is not within reach"
         return None
-    if name == "obj_not_held":
-        return None
     if name == "obj_movable":
         if c.obj.is_room or s.objects.get(o) in ("floor.n.01", "agent.n.01") or o in s.fixture_room:
             return f"{o} is a fixture and cannot be picked up"
@@ -527,7 +518,7 @@ def _check(name: str, c: _Ctx) -> str | None:
 
 
 PRECONDITIONS = ("obj_grounded", "scene_obj_grounded", "target_grounded", "obj_reachable", "target_reachable",
-                 "tool_reachable", "obj_not_held", "obj_movable", "obj_not_in_closed",
+                 "tool_reachable", "obj_movable", "obj_not_in_closed",
                  "hand_free", "obj_held", "target_not_obj", "target_open", "obj_openable",
                  "obj_toggleable", "clean_tool", "slice_tool")
 
