@@ -296,21 +296,26 @@ def agreement(samples: list[dict], scored: dict[str, list[dict]], fit_split: str
               ) -> dict:
     """Corr vs the human labels of the shipped GPT-4V / Gemini plans, beside "LCS >= t".
 
+    A third judge, "Corr and Exec = 1", also requires every step to execute (people reject
+    plans that skip a needed step even when the goal state would still come out right).
+
     ``t`` is chosen on ``fit_split`` only (pooled over both models) and applied everywhere.
     """
     label_of = {(src, s["sample_id"]): s[LABELS[src]] for src in LABELS for s in samples}
-    pairs = []  # (source, split, corr, lcs, label)
+    pairs = []  # (source, split, corr, lcs, label, fully executable)
     for src in LABELS:
         for r in scored.get(src, []):
             label = label_of.get((src, r["sample_id"]))
             if r["excluded"] is None and label is not None and r["lcs"] is not None:
-                pairs.append((src, r["split"], bool(r["corr"]), float(r["lcs"]), bool(label)))
+                pairs.append((src, r["split"], bool(r["corr"]), float(r["lcs"]), bool(label),
+                              r["exec"] == 1.0))
     fit = [p for p in pairs if p[1] == fit_split]
     t = best_lcs_threshold([p[3] for p in fit], [p[4] for p in fit]) if fit else 0.8
 
     def judge(subset):
         gold = [p[4] for p in subset]
         return {"simulator_corr": confusion([p[2] for p in subset], gold),
+                "corr_and_exec": confusion([p[2] and p[5] for p in subset], gold),
                 "lcs_threshold": confusion([p[3] >= t for p in subset], gold),
                 "human_correct_rate": round(sum(gold) / len(gold), 6) if gold else None}
 
@@ -331,6 +336,7 @@ def agreement_markdown(report: dict) -> str:
         if not isinstance(value, dict) or "simulator_corr" not in value:
             continue
         for judge_name, title in (("simulator_corr", "simulator Corr"),
+                                  ("corr_and_exec", "Corr and Exec = 1"),
                                   ("lcs_threshold", "LCS >= t")):
             j = value[judge_name]
             c = j["confusion"]

@@ -63,16 +63,21 @@ def test_lcs_threshold_is_fit_on_train_only():
     samples = [{"sample_id": f"s{i}", "gpt4v_correct": lab, "gemini_correct": None}
                for i, lab in enumerate([True, False, True, False])]
     scored = {"gpt4v": [
-        {"sample_id": "s0", "split": "train", "excluded": None, "corr": 1.0, "lcs": 0.9},
-        {"sample_id": "s1", "split": "train", "excluded": None, "corr": 0.0, "lcs": 0.3},
+        {"sample_id": "s0", "split": "train", "excluded": None, "corr": 1.0, "lcs": 0.9,
+         "exec": 1.0},
+        {"sample_id": "s1", "split": "train", "excluded": None, "corr": 0.0, "lcs": 0.3,
+         "exec": 1.0},
         # on val, the labels would want a different t: it must not leak into the fit
-        {"sample_id": "s2", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.1},
-        {"sample_id": "s3", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.05},
+        {"sample_id": "s2", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.1,
+         "exec": 1.0},
+        {"sample_id": "s3", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.05,
+         "exec": 0.5},
     ]}
     rep = ev.agreement(samples, scored)
     assert rep["lcs_threshold_t"] == 0.9
     assert rep["split_train"]["lcs_threshold"]["mcc"] == 1.0
     assert rep["split_val"]["simulator_corr"]["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 0}
+    assert rep["split_val"]["corr_and_exec"]["confusion"] == {"tp": 1, "fp": 0, "fn": 0, "tn": 1}
     assert rep["gemini"]["simulator_corr"]["n"] == 0
     assert "| pooled | 4 | simulator Corr |" in ev.agreement_markdown(rep)
 

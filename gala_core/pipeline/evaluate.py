@@ -65,6 +65,7 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         summary("evaluate", line)
     pooled = report["pooled"]["simulator_corr"]
     summary("evaluate", f"agreement with human labels: simulator Corr MCC {pooled['mcc']:.3f} "
-                         f"(n={pooled['n']}), LCS>=t MCC "
+                         f"(n={pooled['n']}), Corr and Exec=1 MCC "
+                         f"{report['pooled']['corr_and_exec']['mcc']:.3f}, LCS>=t MCC "
                          f"{report['pooled']['lcs_threshold']['mcc']:.3f}")
     return keyed
