@@ -54,8 +54,6 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     from gala_core import evaluation as ev
     from gala_core.config import load_params
     from gala_core.datasets import load_dataset
-    from gala_core.io import write_json, write_text
-
     cfg = load_params(params_path).get("evaluate", {}) if Path(params_path).exists() else {}
     t0 = time.perf_counter()
     samples, notes = load_dataset(dataset_name, dataset, progress=False)
@@ -63,11 +61,8 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     rows, metrics, lines = ev.run_sources(samples, sources, cfg)
     ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
     if agreement:
-        report = ev.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
-        write_json(report, Path(out) / "agreement.json")
-        write_text(ev.agreement_markdown(report), Path(out) / "agreement.md")
-        lines.append(f"agreement: simulator Corr MCC {report['pooled']['simulator_corr']['mcc']:.3f}"
-                     f", LCS>=t MCC {report['pooled']['lcs_threshold']['mcc']:.3f}")
+        report = ev.write_agreement(out, samples, rows, cfg.get("agreement_fit_split", "train"))
+        lines.append(ev.agreement_summary(report))
     for line in notes + lines:
         print(f"[evaluate] {line}")
     print(f"[evaluate] wrote {out}/metrics.json, samples.parquet, table1.md"

@@ -19,7 +19,7 @@ import json
 import math
 import re
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -292,6 +292,17 @@ def best_lcs_threshold(lcs: list[float], gold: list[bool]) -> float:
     return best_t
 
 
+def labelled_rows(samples: list[dict], scored: dict[str, list[dict]]
+                  ) -> Iterator[tuple[str, dict, bool]]:
+    """(source, scored row, human label) for every scored shipped plan with a label and LCS."""
+    label_of = {(src, s["sample_id"]): s[LABELS[src]] for src in LABELS for s in samples}
+    for src in LABELS:
+        for r in scored.get(src, []):
+            label = label_of.get((src, r["sample_id"]))
+            if r["excluded"] is None and label is not None and r["lcs"] is not None:
+                yield src, r, bool(label)
+
+
 def agreement(samples: list[dict], scored: dict[str, list[dict]], fit_split: str = "train"
               ) -> dict:
     """Corr vs the human labels of the shipped GPT-4V / Gemini plans, beside "LCS >= t".
@@ -301,14 +312,9 @@ def agreement(samples: list[dict], scored: dict[str, list[dict]], fit_split: str
 
     ``t`` is chosen on ``fit_split`` only (pooled over both models) and applied everywhere.
     """
-    label_of = {(src, s["sample_id"]): s[LABELS[src]] for src in LABELS for s in samples}
-    pairs = []  # (source, split, corr, lcs, label, fully executable)
-    for src in LABELS:
-        for r in scored.get(src, []):
-            label = label_of.get((src, r["sample_id"]))
-            if r["excluded"] is None and label is not None and r["lcs"] is not None:
-                pairs.append((src, r["split"], bool(r["corr"]), float(r["lcs"]), bool(label),
-                              r["exec"] == 1.0))
+    # (source, split, corr, lcs, label, fully executable)
+    pairs = [(src, r["split"], bool(r["corr"]), float(r["lcs"]), label, r["exec"] == 1.0)
+             for src, r, label in labelled_rows(samples, scored)]
     fit = [p for p in pairs if p[1] == fit_split]
     t = best_lcs_threshold([p[3] for p in fit], [p[4] for p in fit]) if fit else 0.8
 
@@ -362,11 +368,33 @@ def write_source_outputs(out_dir: str | Path, source: str, rows: list[dict], met
     out_dir = Path(out_dir)
     write_table(rows, out_dir / "samples.parquet", schema.EVAL_SAMPLES)
     write_json(metrics, out_dir / "metrics.json")
-    key = source_key(source)
-    text = table1({key: metrics})
-    for split in metrics.get("splits", {}):
-        text += "\n" + table1({key: metrics}, split)
-    write_text(text, out_dir / "table1.md")
+    write_text(table1_with_splits({source_key(source): metrics}), out_dir / "table1.md")
+
+
+def table1_with_splits(results: dict[str, dict]) -> str:
+    """Table 1 over all instances, then one per split (the splits of the first source)."""
+    text = table1(results)
+    for split in next(iter(results.values())).get("splits", {}):
+        text += "\n" + table1(results, split)
+    return text
+
+
+def write_agreement(out_dir: str | Path, samples: list[dict], scored: dict[str, list[dict]],
+                    fit_split: str = "train") -> dict:
+    """agreement.json and agreement.md under ``out_dir``; returns the report."""
+    report = agreement(samples, scored, fit_split=fit_split)
+    write_json(report, Path(out_dir) / "agreement.json")
+    write_text(agreement_markdown(report), Path(out_dir) / "agreement.md")
+    return report
+
+
+def agreement_summary(report: dict) -> str:
+    """One line: MCC of each judge on the pooled labelled plans."""
+    pooled = report["pooled"]
+    return (f"agreement with human labels: simulator Corr MCC "
+            f"{pooled['simulator_corr']['mcc']:.3f} (n={pooled['simulator_corr']['n']}), "
+            f"Corr and Exec=1 MCC {pooled['corr_and_exec']['mcc']:.3f}, LCS>=t MCC "
+            f"{pooled['lcs_threshold']['mcc']:.3f}")
 
 
 def source_key(source: str) -> str:
@@ -376,15 +404,13 @@ def source_key(source: str) -> str:
 
 def agreement_pairs_csv(samples: list[dict], scored: dict[str, list[dict]], t: float) -> str:
     """One row per labelled shipped plan: human label beside both judges (for dvc plots)."""
-    label_of = {(src, s["sample_id"]): s[LABELS[src]] for src in LABELS for s in samples}
+    def yes(b: bool) -> str:
+        return "correct" if b else "wrong"
+
     out = ["source,sample_id,split,human,simulator,lcs_judge"]
-    for src in LABELS:
-        for r in scored.get(src, []):
-            label = label_of.get((src, r["sample_id"]))
-            if r["excluded"] is None and label is not None and r["lcs"] is not None:
-                yes = lambda b: "correct" if b else "wrong"  # noqa: E731
-                out.append(f"{src},{r['sample_id']},{r['split']},{yes(label)},"
-                           f"{yes(bool(r['corr']))},{yes(r['lcs'] >= t)}")
+    for src, r, label in labelled_rows(samples, scored):
+        out.append(f"{src},{r['sample_id']},{r['split']},{yes(label)},"
+                   f"{yes(bool(r['corr']))},{yes(r['lcs'] >= t)}")
     return "\n".join(out) + "\n"
 
 

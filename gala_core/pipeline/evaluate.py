@@ -37,13 +37,8 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         write_table(src_rows, out_dir / "samples" / f"{names[src]}.parquet", schema.EVAL_SAMPLES)
     keyed = {names[src]: m for src, m in metrics.items()}
     write_json(keyed, out_dir / "metrics.json")
-    text = ev.table1(keyed)
-    for split in next(iter(keyed.values())).get("splits", {}):
-        text += "\n" + ev.table1(keyed, split)
-    write_text(text, out_dir / "table1.md")
-    report = ev.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
-    write_json(report, out_dir / "agreement.json")
-    write_text(ev.agreement_markdown(report), out_dir / "agreement.md")
+    write_text(ev.table1_with_splits(keyed), out_dir / "table1.md")
+    report = ev.write_agreement(out_dir, samples, rows, cfg.get("agreement_fit_split", "train"))
     write_text(ev.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")
     from gala_core.plans import verb_coverage
@@ -63,9 +58,5 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
                          + ", ".join(f"{k} {v}" for k, v in list(c["causes"].items())[:4]))
     for line in lines:
         summary("evaluate", line)
-    pooled = report["pooled"]["simulator_corr"]
-    summary("evaluate", f"agreement with human labels: simulator Corr MCC {pooled['mcc']:.3f} "
-                         f"(n={pooled['n']}), Corr and Exec=1 MCC "
-                         f"{report['pooled']['corr_and_exec']['mcc']:.3f}, LCS>=t MCC "
-                         f"{report['pooled']['lcs_threshold']['mcc']:.3f}")
+    summary("evaluate", ev.agreement_summary(report))
     return keyed
