@@ -38,14 +38,11 @@ SentenceTransformer as ``.model``, so a cosine sitting on 0.8 cannot flip a deci
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from gala_core.errors import DatasetError
 
 DEFAULT_THRESHOLD = 0.8
 DEFAULT_BOUNDARY_MARGIN = 1e-5  # 15x the largest batched-vs-single cosine gap seen (6.6e-7, CPU)
@@ -162,17 +159,11 @@ def lcs_score(candidate_steps: Sequence[str], reference_steps: Sequence[str], em
                       boundary_margin=boundary_margin)[0]
 
 
-FINETUNING_JSONL = Path("bleu-cls") / "data" / "finetuning_data.jsonl"
-# planner -> (gold key, plan keys): GPT-4V plans against gold_gpt, Gemini against gold_gemini
-_PLANNERS = {"gpt": ("gold_gpt", ("pos_gpt", "neg_gpt")),
-             "gemini": ("gold_gemini", ("pos_gemini", "neg_gemini"))}
-
-
 @dataclass(frozen=True)
 class LcsPair:
-    """One shipped (plan, gold) pair of ``finetuning_data.jsonl``."""
+    """One shipped (plan, gold) pair: a GPT-4V or Gemini plan and its reference gold plan."""
 
-    path: str            # the row's ``path`` (instance folder)
+    sample_id: str
     planner: str         # "gpt" (GPT-4V) or "gemini" (Gemini-Pro-1.5)
     correct: bool        # human label: plan found under pos_* (True) or neg_* (False)
     candidate: list[str]
@@ -180,33 +171,22 @@ class LcsPair:
 
 
 def finetuning_lcs_pairs(root: str | Path) -> list[LcsPair]:
-    """(plan, gold) step-list pairs of ``<root>/bleu-cls/data/finetuning_data.jsonl``.
+    """The shipped (plan, gold) step-list pairs of an ActPlan-1K root, read by the dataset
+    adapter and paired by the evaluation convention (GPT-4V vs gold style 1, Gemini vs 2).
 
-    Rows without a gold plan or without a plan for that planner are skipped (upstream would
-    have scored the plan against itself).  Steps come from :func:`gala_core.plans.split_steps`.
+    Instances without a gold plan or without a plan for that planner are skipped (upstream
+    would have scored the plan against itself).
     """
-    from gala_core.plans import split_steps
+    from gala_core.datasets.actplan1k import load_instances
+    from gala_core.evaluation import LABELS, SHIPPED_SOURCES
 
-    path = Path(root) / FINETUNING_JSONL
-    if not path.is_file():
-        raise DatasetError("finetuning_data.jsonl not found", path=path)
+    samples, _ = load_instances(root, progress=False)
+    planners = {"gpt4v": "gpt", "gemini": "gemini"}
     pairs: list[LcsPair] = []
-    with path.open(encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise DatasetError(f"line {lineno}: invalid JSON ({exc.msg})", path=path) from None
-            for planner, (gold_key, plan_keys) in _PLANNERS.items():
-                gold = row.get(gold_key) or []
-                if not gold or not gold[0]:
-                    continue
-                for key in plan_keys:
-                    plans = row.get(key) or []
-                    if plans:
-                        pairs.append(LcsPair(str(row.get("path", f"line {lineno}")), planner,
-                                             key.startswith("pos_"), split_steps(plans[0]),
-                                             split_steps(gold[0])))
+    for s in samples:
+        for source, planner in planners.items():
+            plan_col, ref_col = SHIPPED_SOURCES[source]
+            label = s[LABELS[source]]
+            if s[plan_col] and s[ref_col] and label is not None:
+                pairs.append(LcsPair(s["sample_id"], planner, label, s[plan_col], s[ref_col]))
     return pairs
