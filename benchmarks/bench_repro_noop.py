@@ -7,8 +7,6 @@ Prints both wall times and their ratio. Usage:
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -16,6 +14,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from scratch_project import make_scratch_project  # noqa: E402
 
 
 def main() -> int:
@@ -26,22 +26,7 @@ def main() -> int:
     root = Path(args.root).resolve()
     with tempfile.TemporaryDirectory() as tmp:
         dest = Path(tmp) / "project"
-        files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
-                               check=True).stdout.decode().split("\0")
-        for rel in filter(None, files):
-            if (REPO / rel).is_file() and not rel.startswith("data/"):
-                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
-                shutil.copy2(REPO / rel, dest / rel)
-        (dest / "dvc.lock").unlink(missing_ok=True)
-        conf = dest / "conf/dataset/actplan1k.yaml"
-        conf.write_text(conf.read_text().replace("root: ../shared/actplan1k", f"root: {root}"))
-        env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
-               "PYTHONPATH": str(dest)}
-        subprocess.run([sys.executable, "-m", "gala_core.params"], cwd=dest, env=env, check=True,
-                       capture_output=True)
-        for cmd in (["git", "init", "-q"], ["git", "add", "-A"],
-                    ["git", "-c", "user.name=b", "-c", "user.email=b@b", "commit", "-qm", "b"]):
-            subprocess.run(cmd, cwd=dest, env=env, check=True)
+        env = make_scratch_project(dest, root)
         times = []
         for _ in range(2):
             t0 = time.perf_counter()

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import polars as pl
 import pytest
@@ -14,41 +11,24 @@ import yaml
 
 from tests.conftest import REPO_ROOT
 
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+from scratch_project import make_scratch_project, run  # noqa: E402
+
 pytestmark = pytest.mark.slow
 
 
 def _run(args, cwd, env, check=True):
-    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"{args} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
-    return proc
+    if check:
+        return run(args, cwd, env)
+    return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory, actplan_root):
     """A copy of the project's tracked files as a fresh git + DVC repo."""
     dest = tmp_path_factory.mktemp("e2e") / "project"
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO_ROOT, capture_output=True,
-                           check=True).stdout.decode().split("\0")
-    for rel in filter(None, files):
-        src = REPO_ROOT / rel
-        if src.is_file() and not rel.startswith("data/"):
-            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, dest / rel)
-    (dest / "data").mkdir(exist_ok=True)
-    (dest / "dvc.lock").unlink(missing_ok=True)
-    # As a user would: set dataset.root in conf/ (absolute, outside the repo) and recompose.
-    conf = dest / "conf/dataset/actplan1k.yaml"
-    conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
-                                             f"root: {actplan_root}"))
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
-           "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t",
-           "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
-    _run([sys.executable, "-m", "gala_core.params"], dest, env)
+    env = make_scratch_project(dest, actplan_root)
     assert yaml.safe_load((dest / "params.yaml").read_text())["dataset"]["root"] == str(actplan_root)
-    _run(["git", "init", "-q"], dest, env)
-    _run(["git", "add", "-A"], dest, env)
-    _run(["git", "commit", "-qm", "init"], dest, env)
     return dest, env
 
 
