@@ -306,6 +306,15 @@ class Grounder:
                 return room, text[: -len(room) - 1]
         return None, text
 
+    def _indexed(self, raw: str, cats: Sequence[str], k: int, how: str,
+                 score: float | None) -> Grounding | None:
+        """The k-th instance of the first category that has one (``basket_1``)."""
+        for cat in cats:
+            inst = f"{cat}_{k}"
+            if inst in self.problem.objects:
+                return Grounding(raw, inst, f"{how}+index", category=cat, score=score)
+        return None
+
     def _resolve_indexed(self, raw: str, text: str, state: StateView | None, role: str,
                          room: str | None = None) -> Grounding | None:
         mi = _INDEX_RE.match(text)
@@ -314,11 +323,9 @@ class Grounder:
         cats, how, score = self.match_categories(mi.group("base"))
         if not cats:
             return None
-        k = int(mi.group("k"))
-        for cat in cats:
-            inst = f"{cat}_{k}"
-            if inst in self.problem.objects:
-                return Grounding(raw, inst, f"{how}+index", category=cat, score=score)
+        g = self._indexed(raw, cats, int(mi.group("k")), how, score)
+        if g is not None:
+            return g
         g = self._choose(raw, cats, how, state, role, score=score, room=room)
         g.how += "+index-missing"
         return g
@@ -344,10 +351,9 @@ class Grounder:
         if not hcats:
             return None
         if head_index is not None:
-            for cat in hcats:
-                inst = f"{cat}_{head_index}"
-                if inst in self.problem.objects:
-                    return Grounding(raw, inst, f"{how}+index", category=cat, score=score)
+            g = self._indexed(raw, hcats, head_index, how, score)
+            if g is not None:
+                return g
         room, rest = self._split_room(other)
         if other in self.rooms:
             return self._choose(raw, hcats, how, state, role, score=score, room=other)
