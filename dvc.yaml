@@ -6,12 +6,15 @@ stages:
     deps:
       - ${dataset.root}
       - stages/prepare.py
-      - gala_core/schema.py
-      - gala_core/io.py
       - gala_core/pipeline/prepare.py
-      - gala_core/datasets
-      - gala_core/bddl.py
-      - gala_core/plans.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/datasets
+      - gala_core/data/bddl.py
+      - gala_core/data/plans.py
     params:
       - dataset
     outs:
@@ -27,12 +30,15 @@ stages:
     deps:
       - data/samples.parquet
       - stages/detect.py
-      - gala_core/schema.py
-      - gala_core/io.py
       - gala_core/pipeline/detect.py
-      - gala_core/detect
-      - gala_core/layout.py
-      - gala_core/bddl.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/bddl.py
+      - gala_core/scene/detect
+      - gala_core/scene/layout.py
     params:
       - detect
       - dataset.root
@@ -47,10 +53,13 @@ stages:
     deps:
       - data/objects.parquet
       - stages/cluster.py
-      - gala_core/schema.py
-      - gala_core/io.py
       - gala_core/pipeline/cluster.py
-      - gala_core/hypergraph.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/scene/hypergraph.py
     params:
       - cluster
     outs:
@@ -65,17 +74,17 @@ stages:
     deps:
       - data/samples.parquet
       - stages/evaluate.py
-      - gala_core/schema.py
-      - gala_core/io.py
       - gala_core/pipeline/evaluate.py
-      - gala_core/evaluation.py
-      - gala_core/simulator.py
-      - gala_core/grounding.py
-      - gala_core/goals.py
-      - gala_core/lcs.py
-      - gala_core/plans.py
-      - gala_core/bddl.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/datasets
+      - gala_core/data/bddl.py
+      - gala_core/data/plans.py
       - gala_core/embeddings.py
+      - gala_core/evaluation
     params:
       - evaluate
     outs:

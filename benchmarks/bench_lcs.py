@@ -1,7 +1,7 @@
-"""Benchmark: batched LCS (gala_core.lcs) vs upstream's re-embed-every-cell algorithm.
+"""Benchmark: batched LCS (gala_core.evaluation.lcs) vs upstream's re-embed-every-cell algorithm.
 
 Scores every shipped (plan, gold) pair of ``bleu-cls/data/finetuning_data.jsonl`` with
-``gala_core.lcs.lcs_scores`` (timed from model load on), scores a small random sample with
+``gala_core.evaluation.lcs.lcs_scores`` (timed from model load on), scores a small random sample with
 ``benchmarks/upstream_lcs.py``, asserts both agree to 1e-6 on that sample and prints the
 per-pair times and the speed-up.
 
@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
     from gala_core.errors import GalaError
-    from gala_core.lcs import finetuning_lcs_pairs, lcs_scores
+    from gala_core.evaluation.lcs import finetuning_lcs_pairs, lcs_scores
 
     try:
         pairs = finetuning_lcs_pairs(args.root)

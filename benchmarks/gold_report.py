@@ -25,8 +25,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from gala_core import evaluation as ev  # noqa: E402
-from gala_core.datasets import load_dataset  # noqa: E402
+from gala_core.data.datasets import load_dataset  # noqa: E402
+from gala_core.evaluation import metrics as ev  # noqa: E402
+from gala_core.evaluation import reports as rep  # noqa: E402
 
 
 def _value(text: str):
@@ -53,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     samples, _ = load_dataset("actplan1k", a.root, progress=False)
     rows, metrics, _ = ev.run_sources(samples, ["gold", "gold_2", "gpt4v", "gemini"], cfg,
                                       progress=False)
-    report = ev.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
-    failures_md, causes = ev.gold_failure_report(samples, rows)
+    report = rep.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
+    failures_md, causes = rep.gold_failure_report(samples, rows)
     gold = {}
     for src in ("gold", "gold_2"):
         scored = [r for r in rows[src] if r["excluded"] is None]
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{src:7s} n={g['n']}  Exec={g['exec']:.3f}  fully executable="
               f"{g['fully_executable']:.3f}  Corr={g['corr']:.3f}")
     print()
-    print(ev.agreement_markdown(report))
+    print(rep.agreement_markdown(report))
     for src, c in causes.items():
         print(f"{src}: {c['failing']}/{c['plans']} failing: {c['causes']}")
     if a.failures:

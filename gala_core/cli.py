@@ -7,33 +7,18 @@ the problem and exit with status 2; a traceback means a bug.
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
-from gala_core.errors import GalaError
-
-
-def run_guarded(fn: Callable[[], object]) -> int:
-    """Run ``fn``; turn a GalaError into a one-line message and exit status 2."""
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        fn()
-    except GalaError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    return 0
+from gala_core.errors import GalaError, run_guarded  # noqa: F401 (re-exported)
 
 
 def inspect_artifact(path: str, rows: int = 5) -> None:
     """Print an artifact's schema (with column docs), row count and first rows."""
     import polars as pl
 
-    from gala_core import schema
-    from gala_core.io import read_table
+    from gala_core.data import schema
+    from gala_core.data.io import read_table
 
     table = read_table(path)
     known = next((name for name, s in schema.ARTIFACTS.items()
@@ -51,9 +36,10 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     import time
     from pathlib import Path
 
-    from gala_core import evaluation as ev
     from gala_core.config import load_params
-    from gala_core.datasets import load_dataset
+    from gala_core.data.datasets import load_dataset
+    from gala_core.evaluation import metrics as ev
+    from gala_core.evaluation import reports as rep
     cfg = load_params(params_path).get("evaluate", {}) if Path(params_path).exists() else {}
     t0 = time.perf_counter()
     samples, notes = load_dataset(dataset_name, dataset, progress=False)
@@ -61,8 +47,8 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     rows, metrics, lines = ev.run_sources(samples, sources, cfg)
     ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
     if agreement:
-        report = ev.write_agreement(out, samples, rows, cfg.get("agreement_fit_split", "train"))
-        lines.append(ev.agreement_summary(report))
+        report = rep.write_agreement(out, samples, rows, cfg.get("agreement_fit_split", "train"))
+        lines.append(rep.agreement_summary(report))
     for line in notes + lines:
         print(f"[evaluate] {line}")
     print(f"[evaluate] wrote {out}/metrics.json, samples.parquet, table1.md"

@@ -8,6 +8,10 @@ traceback from inside a library.
 
 from __future__ import annotations
 
+import logging
+import sys
+from collections.abc import Callable
+
 
 class GalaError(Exception):
     """An error caused by input or configuration, with a message meant for the user."""
@@ -28,3 +32,17 @@ class DatasetError(GalaError):
 
 class BddlError(GalaError):
     """A BDDL problem that cannot be parsed or repaired unambiguously."""
+
+
+def run_guarded(fn: Callable[[], object]) -> int:
+    """Run ``fn``; turn a GalaError into a one-line message and exit status 2."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        fn()
+    except GalaError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return 0

@@ -3,9 +3,9 @@
 import argparse
 import sys
 
-from gala_core.cli import run_guarded
 from gala_core.config import load_params
-from gala_core.pipeline import evaluate
+from gala_core.errors import run_guarded
+from gala_core.pipeline.evaluate import evaluate
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gala_core.bddl import And, Atom, Not, Quantifier, atoms, load_problem, parse_problem
+from gala_core.data.bddl import And, Atom, Not, Quantifier, atoms, load_problem, parse_problem
 from gala_core.errors import BddlError
 
 GOOD = """

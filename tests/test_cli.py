@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pyarrow as pa
 
-from gala_core import schema
 from gala_core.cli import main
-from gala_core.io import read_table, write_table
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_table
 from gala_core.params import main as params_main
 from tests.conftest import REPO_ROOT
 

@@ -11,13 +11,13 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from gala_core.bddl import load_problem, parse_problem
-from gala_core.detect import check_backend
-from gala_core.detect.scene_graph import object_rows
+from gala_core.data.bddl import load_problem, parse_problem
+from gala_core.data.schema import HYPEREDGES, INCIDENCE, OBJECTS
 from gala_core.errors import BddlError, ConfigError
-from gala_core.hypergraph import ClusterParams, build_hyperedges, incidence_matrix
-from gala_core.layout import LayoutParams, layout
-from gala_core.schema import HYPEREDGES, INCIDENCE, OBJECTS
+from gala_core.scene.detect import check_backend
+from gala_core.scene.detect.scene_graph import object_rows
+from gala_core.scene.hypergraph import ClusterParams, build_hyperedges, incidence_matrix
+from gala_core.scene.layout import LayoutParams, layout
 from tests.conftest import REPO_ROOT
 
 GIFT_CF = "bddl/activity_definitions/assembling_gift_baskets/problem1.bddl"

@@ -19,10 +19,10 @@ import pyarrow as pa
 import pytest
 from PIL import Image
 
-from gala_core.detect import ultralytics_backend as ub
-from gala_core.detect.ultralytics_backend import detect_samples, merge_detections
+from gala_core.data.schema import OBJECTS
 from gala_core.errors import ConfigError
-from gala_core.schema import OBJECTS
+from gala_core.scene.detect import ultralytics_backend as ub
+from gala_core.scene.detect.ultralytics_backend import detect_samples, merge_detections
 
 COLUMNS = [f.name for f in OBJECTS]
 

@@ -8,9 +8,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from gala_core import evaluation as ev
 from gala_core.cli import main
 from gala_core.errors import ConfigError, GalaError
+from gala_core.evaluation import metrics as ev
+from gala_core.evaluation import reports
 
 ANNOTATED = "Beechwood_0_int/assembling_gift_baskets/0/sample_0"
 
@@ -24,7 +25,7 @@ def embedder():
 
 @pytest.fixture(scope="module")
 def samples(actplan_root):
-    from gala_core.datasets.actplan1k import load_instances
+    from gala_core.data.datasets.actplan1k import load_instances
 
     rows, _ = load_instances(actplan_root, progress=False)
     return rows
@@ -51,12 +52,12 @@ def test_aggregate_means_per_variant_and_split():
 
 
 def test_confusion_and_mcc():
-    c = ev.confusion([True, True, False, False], [True, False, False, False])
+    c = reports.confusion([True, True, False, False], [True, False, False, False])
     assert c["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 2}
     assert c["accuracy"] == 0.75
     assert c["mcc"] == pytest.approx(1 / 3 ** 0.5, abs=1e-6)
-    assert ev.confusion([True, False], [True, False])["mcc"] == 1.0
-    assert ev.confusion([True, True], [True, False])["mcc"] == 0.0  # undefined -> 0
+    assert reports.confusion([True, False], [True, False])["mcc"] == 1.0
+    assert reports.confusion([True, True], [True, False])["mcc"] == 0.0  # undefined -> 0
 
 
 def test_lcs_threshold_is_fit_on_train_only():
@@ -73,13 +74,13 @@ def test_lcs_threshold_is_fit_on_train_only():
         {"sample_id": "s3", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.05,
          "exec": 0.5},
     ]}
-    rep = ev.agreement(samples, scored)
+    rep = reports.agreement(samples, scored)
     assert rep["lcs_threshold_t"] == 0.9
     assert rep["split_train"]["lcs_threshold"]["mcc"] == 1.0
     assert rep["split_val"]["simulator_corr"]["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 0}
     assert rep["split_val"]["corr_and_exec"]["confusion"] == {"tp": 1, "fp": 0, "fn": 0, "tn": 1}
     assert rep["gemini"]["simulator_corr"]["n"] == 0
-    assert "| pooled | 4 | simulator Corr |" in ev.agreement_markdown(rep)
+    assert "| pooled | 4 | simulator Corr |" in reports.agreement_markdown(rep)
 
 
 def test_read_predictions_jsonl_and_parquet(tmp_path):
@@ -181,25 +182,25 @@ def test_classify_gold_failures():
     task = "The goal is to achieve the following: Ensure that the cookie is in the basket."
     trace = json.dumps([{"args": [{"instance": "cookie.n.01_1"}, {"instance": "basket.n.01_1"}]}])
     base = {"first_failure_reason": None, "first_failure_step": None, "trace": trace}
-    assert ev.classify_failure({**base, "first_failure_reason": "unknown object 'x': none",
+    assert reports.classify_failure({**base, "first_failure_reason": "unknown object 'x': none",
                                 "first_failure_step": 3}, task)[0] == \
         "annotation: step names nothing in the scene"
-    cause, detail = ev.classify_failure({**base, "first_failure_step": 1, "first_failure_reason":
+    cause, detail = reports.classify_failure({**base, "first_failure_step": 1, "first_failure_reason":
                                          "basket.n.01_1 is not within reach of the agent (at "
                                          "table.n.02_1)"}, task)
     assert cause == "simulator gap: reach (the plan acts where it did not walk to)"
     assert "step 1" in detail
     ignored = {**base, "unsatisfied": ["(inside candle.n.01_1 basket.n.01_1)"]}
-    assert ev.classify_failure({**ignored, "trace": json.dumps([])}, task)[0] == \
+    assert reports.classify_failure({**ignored, "trace": json.dumps([])}, task)[0] == \
         "annotation: plan ignores goal"
-    assert ev.classify_failure(ignored, task)[0] == "annotation: goal not in task description"
+    assert reports.classify_failure(ignored, task)[0] == "annotation: goal not in task description"
     effect = {**base, "unsatisfied": ["(inside cookie.n.01_1 basket.n.01_1)"]}
-    assert ev.classify_failure(effect, task)[0] == "simulator gap: effect"
-    assert ev.classify_failure({**base, "unsatisfied": []}, task)[0] == "ok"
+    assert reports.classify_failure(effect, task)[0] == "simulator gap: effect"
+    assert reports.classify_failure({**base, "unsatisfied": []}, task)[0] == "ok"
 
 
 def test_classify_untouched_goal_instances():
-    from gala_core.bddl import parse_problem
+    from gala_core.data.bddl import parse_problem
 
     problem = parse_problem("""(define (problem p) (:domain igibson)
       (:objects plate.n.04_1 plate.n.04_2 - plate.n.04 carton.n.02_1 - carton.n.02)
@@ -209,6 +210,6 @@ def test_classify_untouched_goal_instances():
            "unsatisfied": ["(forall (?plate.n.04 - plate.n.04) (inside ?plate.n.04 carton.n.02_1))"],
            "trace": json.dumps([{"args": [{"instance": "plate.n.04_1"},
                                           {"instance": "carton.n.02_1"}]}])}
-    cause, detail = ev.classify_failure(row, "goal is to put plates in the carton", problem)
+    cause, detail = reports.classify_failure(row, "goal is to put plates in the carton", problem)
     assert cause == "annotation: plan leaves goal objects untouched"
     assert detail.endswith("never referred to: plate.n.04_2")

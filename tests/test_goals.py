@@ -7,8 +7,8 @@ import itertools
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gala_core.bddl import And, Atom, Imply, Not, Or, Quantifier, parse_problem
-from gala_core.goals import goal_holds, max_bipartite_matching
+from gala_core.data.bddl import And, Atom, Imply, Not, Or, Quantifier, parse_problem
+from gala_core.evaluation.goals import goal_holds, max_bipartite_matching
 
 
 def _objects(na, nb):

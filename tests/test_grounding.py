@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from gala_core.bddl import load_problem
-from gala_core.grounding import Grounder, normalise_text, singular
-from gala_core.simulator import SimConfig, WorldState, simulate
+from gala_core.data.bddl import load_problem
+from gala_core.evaluation.grounding import Grounder, normalise_text, singular
+from gala_core.evaluation.simulator import SimConfig, WorldState, simulate
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from gala_core.lcs import finetuning_lcs_pairs, lcs_length, lcs_score, lcs_scores
+from gala_core.evaluation.lcs import finetuning_lcs_pairs, lcs_length, lcs_score, lcs_scores
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT / "benchmarks"))

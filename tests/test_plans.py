@@ -7,7 +7,7 @@ import json
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gala_core.plans import (
+from gala_core.data.plans import (
     VERB_TABLE,
     Step,
     format_plan,
@@ -50,7 +50,7 @@ def test_both_styles_give_same_steps():
 
 
 def test_every_canonical_verb_has_a_simulator_rule():
-    from gala_core.simulator import RULES
+    from gala_core.evaluation.simulator import RULES
 
     assert set(VERB_TABLE) == set(RULES)
 

@@ -6,9 +6,9 @@ import time
 
 import pytest
 
-from gala_core.bddl import parse_problem
-from gala_core.plans import parse_plan
-from gala_core.simulator import RULES, SimConfig, exec_score, simulate
+from gala_core.data.bddl import parse_problem
+from gala_core.data.plans import parse_plan
+from gala_core.evaluation.simulator import RULES, SimConfig, exec_score, simulate
 
 KITCHEN = """(define (problem k) (:domain igibson)
   (:objects apple.n.01_1 apple.n.01_2 - apple.n.01 cabinet.n.01_1 - cabinet.n.01
@@ -104,7 +104,7 @@ def test_ten_thousand_steps_bounded_time(kitchen):
 def test_rule_table_is_documented():
     from pathlib import Path
 
-    from gala_core.simulator import rules_markdown
+    from gala_core.evaluation.simulator import rules_markdown
 
     doc = (Path(__file__).resolve().parents[1] / "docs/simulator.md").read_text()
     assert rules_markdown() in doc, "regenerate the table with simulator.rules_markdown()"

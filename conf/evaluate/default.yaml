@@ -9,7 +9,7 @@ lcs_threshold: 0.8
 grounding_threshold: 0.6
 # The "LCS >= t" baseline judge fits t on this split only.
 agreement_fit_split: train
-# Symbolic simulator (gala_core/simulator.py, rule table in docs/simulator.md).
+# Symbolic simulator (gala_core/evaluation/simulator.py, rule table in docs/simulator.md).
 simulator:
   hand_capacity: null          # objects in hand at once; null = unbounded
   proximity: spot              # reach: spot (same furniture / floor) | room | any

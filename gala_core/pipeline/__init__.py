@@ -2,13 +2,8 @@
 
 ``stages/<name>.py`` are thin entry points that DVC calls; each stage's logic lives in its own
 module here (so ``dvc.yaml`` can depend on exactly the code a stage runs) and tests reach it.
+Import a stage from its module (``from gala_core.pipeline.cluster import cluster``): this
+package imports nothing, so a stage's import closure is only the code it runs.
 Each stage reads only the params sections ``dvc.yaml`` declares for it, writes its artifacts
 atomically and prints a one-line summary.
 """
-
-from gala_core.pipeline.cluster import cluster
-from gala_core.pipeline.detect import detect
-from gala_core.pipeline.evaluate import evaluate
-from gala_core.pipeline.prepare import prepare
-
-__all__ = ["prepare", "detect", "cluster", "evaluate"]

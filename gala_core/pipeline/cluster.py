@@ -7,16 +7,16 @@ from typing import Any
 
 from tqdm import tqdm
 
-from gala_core import schema
 from gala_core.config import require, section
-from gala_core.io import read_table, write_json, write_table
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_json, write_table
 from gala_core.pipeline.common import summary
 
 
 def cluster(params: dict[str, Any], objects_path: str | Path, hyperedges_out: str | Path,
             incidence_out: str | Path, summary_out: str | Path | None = None,
             progress: bool = True) -> dict:
-    from gala_core.hypergraph import ClusterParams, build_hyperedges
+    from gala_core.scene.hypergraph import ClusterParams, build_hyperedges
 
     cfg = section(params, "cluster")
     cp = ClusterParams(eps=require(cfg, "eps", float, "cluster"),

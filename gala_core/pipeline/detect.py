@@ -8,17 +8,17 @@ from typing import Any
 
 from tqdm import tqdm
 
-from gala_core import schema
 from gala_core.config import require, section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_table
 from gala_core.errors import BddlError
-from gala_core.io import read_table, write_table
 from gala_core.pipeline.common import summarise_problems, summary
 
 
 def detect(params: dict[str, Any], samples_path: str | Path, out: str | Path,
            report_out: str | Path, progress: bool = True) -> dict:
-    from gala_core.bddl import parse_problem
-    from gala_core.detect import check_backend
+    from gala_core.data.bddl import parse_problem
+    from gala_core.scene.detect import check_backend
 
     cfg = section(params, "detect")
     backend = check_backend(cfg.get("backend"))
@@ -36,16 +36,16 @@ def detect(params: dict[str, Any], samples_path: str | Path, out: str | Path,
 
     rows: list[dict] = []
     if backend == "scene_graph":
-        from gala_core.detect.scene_graph import object_rows
-        from gala_core.layout import LayoutParams
+        from gala_core.scene.detect.scene_graph import object_rows
+        from gala_core.scene.layout import LayoutParams
 
         layout_params = LayoutParams.from_dict(cfg.get("layout") or {})
         for s in tqdm(samples, desc="detect[scene_graph]", unit="sample", disable=not progress):
             if s["sample_id"] in parsed:
                 rows.extend(object_rows(s["sample_id"], parsed[s["sample_id"]], layout_params))
     else:
-        from gala_core.detect.scene_graph import activity_classes
-        from gala_core.detect.ultralytics_backend import detect_samples
+        from gala_core.scene.detect.scene_graph import activity_classes
+        from gala_core.scene.detect.ultralytics_backend import detect_samples
 
         root = Path(require(section(params, "dataset"), "root", str, "dataset"))
         inputs = [{"sample_id": s["sample_id"], "frames": [str(root / f) for f in s["frames"]]}

@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from gala_core import schema
 from gala_core.config import section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_json, write_table
 from gala_core.errors import ConfigError
-from gala_core.io import read_table, write_json, write_table
 from gala_core.pipeline.common import summary
 
 
@@ -20,8 +20,9 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     ``samples/<source>.parquet`` (per-sample scores and traces), ``table1.md``,
     ``agreement.json`` / ``agreement.md`` and ``agreement_pairs.csv`` (for ``dvc plots``).
     """
-    from gala_core import evaluation as ev
-    from gala_core.io import write_text
+    from gala_core.data.io import write_text
+    from gala_core.evaluation import metrics as ev
+    from gala_core.evaluation import reports as rep
 
     cfg = section(params, "evaluate")
     sources = cfg.get("plans")
@@ -38,10 +39,10 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     keyed = {names[src]: m for src, m in metrics.items()}
     write_json(keyed, out_dir / "metrics.json")
     write_text(ev.table1_with_splits(keyed), out_dir / "table1.md")
-    report = ev.write_agreement(out_dir, samples, rows, cfg.get("agreement_fit_split", "train"))
-    write_text(ev.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
+    report = rep.write_agreement(out_dir, samples, rows, cfg.get("agreement_fit_split", "train"))
+    write_text(rep.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")
-    from gala_core.plans import verb_coverage
+    from gala_core.data.plans import verb_coverage
 
     coverage = verb_coverage([s[col] for s in samples for col in ("gold_1", "gold_2") if s[col]])
     write_json(coverage, out_dir / "verb_coverage.json")
@@ -50,7 +51,7 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
                  f"{coverage['distinct_verbs']} distinct verbs; unknown: "
                  + ", ".join(f"{v or '<no call>'} x{c}" for v, c in coverage["unknown"].items()))
     if any(src in rows for src in ("gold", "gold_2")):
-        text, counts = ev.gold_failure_report(samples, rows)
+        text, counts = rep.gold_failure_report(samples, rows)
         write_text(text, out_dir / "gold_failures.md")
         write_json(counts, out_dir / "gold_failures.json")
         for src, c in counts.items():
@@ -58,5 +59,5 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
                          + ", ".join(f"{k} {v}" for k, v in list(c["causes"].items())[:4]))
     for line in lines:
         summary("evaluate", line)
-    summary("evaluate", ev.agreement_summary(report))
+    summary("evaluate", rep.agreement_summary(report))
     return keyed

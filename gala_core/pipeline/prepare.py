@@ -7,9 +7,9 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from gala_core import schema
 from gala_core.config import require, section
-from gala_core.io import write_json, write_table
+from gala_core.data import schema
+from gala_core.data.io import write_json, write_table
 from gala_core.pipeline.common import summarise_problems, summary
 
 log = logging.getLogger("gala")
@@ -17,7 +17,7 @@ log = logging.getLogger("gala")
 
 def prepare(params: dict[str, Any], out: str | Path, summary_out: str | Path | None = None,
             progress: bool = True) -> dict:
-    from gala_core.datasets import load_dataset
+    from gala_core.data.datasets import load_dataset
 
     cfg = section(params, "dataset")
     name = require(cfg, "name", str, "dataset")

@@ -1,9 +1,9 @@
 """Scoring plans: Executability, LCS and Correctness per sample, split normal / counterfactual.
 
-- **Exec** = executable steps / steps, from the symbolic simulator (:mod:`gala_core.simulator`)
+- **Exec** = executable steps / steps, from the symbolic simulator (:mod:`gala_core.evaluation.simulator`)
   run on the instance's BDDL ``:init``; an empty plan scores 0.
 - **Corr** = 1 when the BDDL ``:goal`` holds in the simulator's final state, else 0.
-- **LCS** = ActPlan-1K's definition (:mod:`gala_core.lcs`) against the reference gold plan.
+- **LCS** = ActPlan-1K's definition (:mod:`gala_core.evaluation.lcs`) against the reference gold plan.
 
 Convention (ActPlan-1K): GPT-4V plans are scored against ``gold_1`` (jsonl ``gold_gpt`` /
 ``plan_gold_1.txt``), Gemini plans against ``gold_2`` (``gold_gemini`` / ``plan_gold_2.txt``);
@@ -16,32 +16,21 @@ reason (``excluded``) and left out of the means.
 from __future__ import annotations
 
 import json
-import math
-import re
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from gala_core import schema
-from gala_core.bddl import parse_problem
+from gala_core.data import schema
+from gala_core.data.bddl import parse_problem
+from gala_core.data.datasets.actplan1k import SHIPPED_SOURCES, SOURCE_TITLES
+from gala_core.data.io import read_table, write_json, write_table, write_text
+from gala_core.data.plans import split_steps
 from gala_core.errors import BddlError, ConfigError, GalaError
-from gala_core.io import read_table, write_json, write_table, write_text
-from gala_core.plans import split_steps
 
-# source name -> (samples column holding the plan, samples column of the reference gold plan)
-SHIPPED_SOURCES = {
-    "gold": ("gold_1", "gold_1"),
-    "gold_2": ("gold_2", "gold_2"),
-    "gpt4v": ("gpt4v_plan", "gold_1"),
-    "gemini": ("gemini_plan", "gold_2"),
-}
-LABELS = {"gpt4v": "gpt4v_correct", "gemini": "gemini_correct"}
-SOURCE_TITLES = {"gold": "Gold plan (style 1)", "gold_2": "Gold plan (style 2)",
-                 "gpt4v": "GPT-4V (shipped)", "gemini": "Gemini-Pro-1.5 (shipped)"}
 VARIANTS = ("normal", "counterfactual")
 
 
@@ -50,7 +39,7 @@ VARIANTS = ("normal", "counterfactual")
 
 def simulator_config(cfg: dict[str, Any]):
     """``evaluate.simulator`` (+ ``evaluate.grounding_threshold``) -> SimConfig, checked."""
-    from gala_core.simulator import SimConfig
+    from gala_core.evaluation.simulator import SimConfig
 
     known = {f.name for f in fields(SimConfig)}
     sim = dict(cfg.get("simulator") or {})
@@ -145,9 +134,9 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                   references: dict[str, list[str]], cfg: dict[str, Any], *, embedder=None,
                   progress: bool = True, desc: str = "evaluate") -> list[dict]:
     """One EVAL_SAMPLES row per sample (excluded ones with their reason)."""
-    from gala_core.grounding import Grounder
-    from gala_core.lcs import lcs_scores
-    from gala_core.simulator import simulate
+    from gala_core.evaluation.grounding import Grounder
+    from gala_core.evaluation.lcs import lcs_scores
+    from gala_core.evaluation.simulator import simulate
 
     sim_cfg = simulator_config(cfg)
     lcs_threshold = float(cfg.get("lcs_threshold", 0.8))
@@ -188,7 +177,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
 
 
 def _simulate_row(problem, plan, sim_cfg, embedder, Grounder, simulate) -> dict:
-    from gala_core.goals import goal_progress
+    from gala_core.evaluation.goals import goal_progress
 
     grounder = Grounder(problem, embedder=embedder, threshold=sim_cfg.grounding_threshold)
     result = simulate(problem, plan, grounder=grounder, config=sim_cfg)
@@ -267,91 +256,6 @@ def table1(results: dict[str, dict], split: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-# --------------------------------------------------------------------- agreement with people
-
-
-def confusion(pred: list[bool], gold: list[bool]) -> dict:
-    tp = sum(p and g for p, g in zip(pred, gold))
-    tn = sum((not p) and (not g) for p, g in zip(pred, gold))
-    fp = sum(p and not g for p, g in zip(pred, gold))
-    fn = sum((not p) and g for p, g in zip(pred, gold))
-    denom = math.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
-    n = len(pred)
-    return {"n": n, "accuracy": round((tp + tn) / n, 6) if n else None,
-            "mcc": round((tp * tn - fp * fn) / denom, 6) if denom else 0.0,
-            "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn}}
-
-
-def best_lcs_threshold(lcs: list[float], gold: list[bool]) -> float:
-    """The t maximising MCC of ``lcs >= t`` (ties: the smallest t), from these pairs only."""
-    best_t, best = 0.0, -2.0
-    for t in sorted(set(lcs)):
-        m = confusion([v >= t for v in lcs], gold)["mcc"]
-        if m > best + 1e-12:
-            best_t, best = t, m
-    return best_t
-
-
-def labelled_rows(samples: list[dict], scored: dict[str, list[dict]]
-                  ) -> Iterator[tuple[str, dict, bool]]:
-    """(source, scored row, human label) for every scored shipped plan with a label and LCS."""
-    label_of = {(src, s["sample_id"]): s[LABELS[src]] for src in LABELS for s in samples}
-    for src in LABELS:
-        for r in scored.get(src, []):
-            label = label_of.get((src, r["sample_id"]))
-            if r["excluded"] is None and label is not None and r["lcs"] is not None:
-                yield src, r, bool(label)
-
-
-def agreement(samples: list[dict], scored: dict[str, list[dict]], fit_split: str = "train"
-              ) -> dict:
-    """Corr vs the human labels of the shipped GPT-4V / Gemini plans, beside "LCS >= t".
-
-    A third judge, "Corr and Exec = 1", also requires every step to execute (people reject
-    plans that skip a needed step even when the goal state would still come out right).
-
-    ``t`` is chosen on ``fit_split`` only (pooled over both models) and applied everywhere.
-    """
-    # (source, split, corr, lcs, label, fully executable)
-    pairs = [(src, r["split"], bool(r["corr"]), float(r["lcs"]), label, r["exec"] == 1.0)
-             for src, r, label in labelled_rows(samples, scored)]
-    fit = [p for p in pairs if p[1] == fit_split]
-    t = best_lcs_threshold([p[3] for p in fit], [p[4] for p in fit]) if fit else 0.8
-
-    def judge(subset):
-        gold = [p[4] for p in subset]
-        return {"simulator_corr": confusion([p[2] for p in subset], gold),
-                "corr_and_exec": confusion([p[2] and p[5] for p in subset], gold),
-                "lcs_threshold": confusion([p[3] >= t for p in subset], gold),
-                "human_correct_rate": round(sum(gold) / len(gold), 6) if gold else None}
-
-    out: dict[str, Any] = {"lcs_threshold_t": t, "t_fit_on": fit_split, "pooled": judge(pairs)}
-    for src in LABELS:
-        out[src] = judge([p for p in pairs if p[0] == src])
-    for sp in sorted({p[1] for p in pairs}):
-        out[f"split_{sp}"] = judge([p for p in pairs if p[1] == sp])
-    return out
-
-
-def agreement_markdown(report: dict) -> str:
-    lines = [f"Agreement with human correctness labels (LCS judge: LCS >= "
-             f"{report['lcs_threshold_t']:.4f}, t fit on the {report['t_fit_on']} split).", "",
-             "| plans | n | judge | accuracy | MCC | TP | FP | FN | TN |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
-    for key, value in report.items():
-        if not isinstance(value, dict) or "simulator_corr" not in value:
-            continue
-        for judge_name, title in (("simulator_corr", "simulator Corr"),
-                                  ("corr_and_exec", "Corr and Exec = 1"),
-                                  ("lcs_threshold", "LCS >= t")):
-            j = value[judge_name]
-            c = j["confusion"]
-            acc = "–" if j["accuracy"] is None else f"{j['accuracy']:.3f}"
-            lines.append(f"| {key} | {j['n']} | {title} | {acc} | {j['mcc']:.3f} | "
-                         f"{c['tp']} | {c['fp']} | {c['fn']} | {c['tn']} |")
-    return "\n".join(lines) + "\n"
-
-
 # ------------------------------------------------------------------------------ entry points
 
 
@@ -379,39 +283,9 @@ def table1_with_splits(results: dict[str, dict]) -> str:
     return text
 
 
-def write_agreement(out_dir: str | Path, samples: list[dict], scored: dict[str, list[dict]],
-                    fit_split: str = "train") -> dict:
-    """agreement.json and agreement.md under ``out_dir``; returns the report."""
-    report = agreement(samples, scored, fit_split=fit_split)
-    write_json(report, Path(out_dir) / "agreement.json")
-    write_text(agreement_markdown(report), Path(out_dir) / "agreement.md")
-    return report
-
-
-def agreement_summary(report: dict) -> str:
-    """One line: MCC of each judge on the pooled labelled plans."""
-    pooled = report["pooled"]
-    return (f"agreement with human labels: simulator Corr MCC "
-            f"{pooled['simulator_corr']['mcc']:.3f} (n={pooled['simulator_corr']['n']}), "
-            f"Corr and Exec=1 MCC {pooled['corr_and_exec']['mcc']:.3f}, LCS>=t MCC "
-            f"{pooled['lcs_threshold']['mcc']:.3f}")
-
-
 def source_key(source: str) -> str:
     """Short name of a plan source for file names and metrics keys."""
     return source if source in SHIPPED_SOURCES else Path(source).stem
-
-
-def agreement_pairs_csv(samples: list[dict], scored: dict[str, list[dict]], t: float) -> str:
-    """One row per labelled shipped plan: human label beside both judges (for dvc plots)."""
-    def yes(b: bool) -> str:
-        return "correct" if b else "wrong"
-
-    out = ["source,sample_id,split,human,simulator,lcs_judge"]
-    for src, r, label in labelled_rows(samples, scored):
-        out.append(f"{src},{r['sample_id']},{r['split']},{yes(label)},"
-                   f"{yes(bool(r['corr']))},{yes(r['lcs'] >= t)}")
-    return "\n".join(out) + "\n"
 
 
 def summary_line(source: str, metrics: dict, seconds: float) -> str:
@@ -436,101 +310,3 @@ def run_sources(samples: list[dict], sources: list[str], cfg: dict[str, Any], *,
         lines.extend(notes)
         lines.append(summary_line(source, metrics, time.perf_counter() - t0))
     return all_rows, all_metrics, lines
-
-
-# ------------------------------------------------------------------- gold-plan failure report
-
-_GOAL_SENTENCE_RE = re.compile(r"goal is to (?:achieve the following:)?(.*?)(?:generate admissible|$)",
-                               re.S | re.I)
-_NAMES_NOTHING = ("unknown object", "unknown target", "unknown verb", "not an action",
-                  "no object")
-
-
-def _conjunct_lemmas(conjunct: str) -> set[str]:
-    return {w for lemma in re.findall(r"([A-Za-z_]+)\.n\.\d+", conjunct)
-            for w in lemma.lower().split("_")}
-
-
-def classify_failure(row: dict, task: str, problem=None) -> tuple[str, str]:
-    """(cause, detail) of a gold plan that is not fully executable or misses its goal.
-
-    Causes: ``annotation: step names nothing in the scene`` (unknown object/verb),
-    ``simulator gap: <rule>`` (a rule rejected a step: a modelling gap, or a sloppy
-    annotation the rule is right to reject), ``annotation: plan ignores goal`` (the plan never
-    refers to the objects of a failing conjunct), ``annotation: goal not in task description``
-    (the BDDL goal asks for something the task text the annotator saw does not mention),
-    ``simulator gap: effect`` (the plan handles the objects but the modelled effects do not
-    reach the goal).
-    """
-    from gala_core.grounding import singular
-
-    reason = row.get("first_failure_reason")
-    if reason and reason != "empty plan":
-        step = row.get("first_failure_step")
-        detail = f"step {step}: {reason}"
-        if reason.startswith(_NAMES_NOTHING):
-            return "annotation: step names nothing in the scene", detail
-        if "not within reach" in reason:
-            return "simulator gap: reach (the plan acts where it did not walk to)", detail
-        rule = re.sub(r"[a-z_]+\.n\.\d+_\d+|'[^']*'|\(.*?\)", "X", reason)
-        return f"simulator gap: {rule}", detail
-    unsat = row.get("unsatisfied") or []
-    if not unsat:
-        return "ok", ""
-    grounded, instances = set(), set()
-    for rec in json.loads(row.get("trace") or "[]"):
-        for arg in rec.get("args", []):
-            for inst in [arg.get("instance")] + list(arg.get("group", [])):
-                if inst:
-                    instances.add(inst)
-                    grounded |= set(inst.split(".n.")[0].split("_"))
-    m = _GOAL_SENTENCE_RE.search(task or "")
-    goal_words = {singular(w) for w in re.findall(r"[a-z]+", (m.group(1) if m else task).lower())}
-    first = unsat[0]
-    lemmas = _conjunct_lemmas(first)
-    if lemmas and not (lemmas & grounded):
-        return "annotation: plan ignores goal", first
-    if problem is not None:
-        cats = set(re.findall(r"([A-Za-z_]+\.n\.\d+)", first))
-        untouched = sorted(i for i, c in problem.objects.items() if c in cats
-                           and c not in ("floor.n.01", "agent.n.01") and i not in instances)
-        if untouched:
-            return ("annotation: plan leaves goal objects untouched",
-                    f"{first}; never referred to: {', '.join(untouched)}")
-    if lemmas and not all(w in goal_words for w in lemmas):
-        return "annotation: goal not in task description", first
-    return "simulator gap: effect", first
-
-
-def gold_failure_report(samples: list[dict], scored: dict[str, list[dict]]) -> tuple[str, dict]:
-    """Markdown listing every gold plan that is not fully executable or misses its goal."""
-    from gala_core.bddl import parse_problem
-
-    task_of = {s["sample_id"]: s["task"] for s in samples}
-    bddl_of = {s["sample_id"]: (s["bddl"], s["bddl_path"]) for s in samples if s["bddl_ok"]}
-    lines, counts = [], {}
-    for source in ("gold", "gold_2"):
-        rows = [r for r in scored.get(source, []) if r["excluded"] is None]
-        if not rows:
-            continue
-        failing = []
-        for r in rows:
-            if r["exec"] == 1.0 and r["corr"] == 1.0:
-                continue
-            text, path = bddl_of[r["sample_id"]]
-            cause, detail = classify_failure(r, task_of.get(r["sample_id"], ""),
-                                             parse_problem(text, path))
-            failing.append((cause, r["sample_id"], detail))
-        tally: dict[str, int] = {}
-        for cause, _, _ in failing:
-            tally[cause] = tally.get(cause, 0) + 1
-        counts[source] = {"plans": len(rows), "failing": len(failing),
-                          "causes": dict(sorted(tally.items(), key=lambda kv: -kv[1]))}
-        lines += [f"## {SOURCE_TITLES[source]}: {len(failing)} of {len(rows)} plans not fully "
-                  "executable or missing the goal", "", "| cause | plans |", "|---|---:|"]
-        lines += [f"| {c} | {n} |" for c, n in counts[source]["causes"].items()]
-        lines += ["", "| sample | cause | detail |", "|---|---|---|"]
-        lines += [f"| {sid} | {cause} | {detail.replace('|', '/')} |"
-                  for cause, sid, detail in sorted(failing)]
-        lines.append("")
-    return "\n".join(lines), counts

@@ -7,7 +7,7 @@ dd6585a64c06, read through the public code index):
 * Steps: ``candidate.split("\\n")`` and ``reference.split("\\n")`` on the raw plan-file text.
   No lowercasing, no stripping (a trailing newline becomes an empty-string step there).
   Here the caller passes step lists; the pipeline gets them from
-  :func:`gala_core.plans.split_steps`, which also handles the one-line
+  :func:`gala_core.data.plans.split_steps`, which also handles the one-line
   ``action(a) action(b)`` style of ``finetuning_data.jsonl`` and drops empty steps.
 * Equality: ``SentenceTransformer("all-MiniLM-L6-v2")``; ``is_similar(a, b)`` encodes each
   string on its own (``convert_to_tensor=True``), takes ``util.cos_sim`` (L2-normalise, then
@@ -78,7 +78,7 @@ def lcs_length(match: np.ndarray) -> int:
 def _check_steps(steps: Sequence[str], name: str) -> list[str]:
     if isinstance(steps, str):
         raise TypeError(f"{name} must be a list of step strings, not one string "
-                        "(split it with gala_core.plans.split_steps)")
+                        "(split it with gala_core.data.plans.split_steps)")
     steps = list(steps)
     for s in steps:
         if not isinstance(s, str):
@@ -177,8 +177,7 @@ def finetuning_lcs_pairs(root: str | Path) -> list[LcsPair]:
     Instances without a gold plan or without a plan for that planner are skipped (upstream
     would have scored the plan against itself).
     """
-    from gala_core.datasets.actplan1k import load_instances
-    from gala_core.evaluation import LABELS, SHIPPED_SOURCES
+    from gala_core.data.datasets.actplan1k import LABELS, SHIPPED_SOURCES, load_instances
 
     samples, _ = load_instances(root, progress=False)
     planners = {"gpt4v": "gpt", "gemini": "gemini"}

@@ -1,7 +1,7 @@
 """Schemas of every Parquet artifact the pipeline writes.
 
 One place defines each artifact's columns, types and meaning; writers validate against it
-(:func:`gala_core.io.write_table`) and ``gala inspect`` prints it. Column docs live in the
+(:func:`gala_core.data.io.write_table`) and ``gala inspect`` prints it. Column docs live in the
 field metadata (``doc``) so that they travel inside the Parquet file too.
 """
 
@@ -94,6 +94,50 @@ INCIDENCE = pa.schema(
     ]
 )
 
+# ---------------------------------------------------------------- Step 1: semantics of the scene
+
+AREAS = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("hyperedge_id", pa.string(), "hyperedges.hyperedge_id"),
+        _f("area_label", pa.string(), "z_i = M(L_i; P): the area the members' labels describe "
+           "(a taxonomy entry, or free text with area_label.free_text); null when unparsable", True),
+        _f("confidence", pa.float64(), "labeller confidence in [0, 1] (softmax over the taxonomy "
+           "for the embedding backend)", True),
+        _f("backend", pa.string(), "embedding | llm"),
+        _f("prompt", pa.string(), "the prompt P filled with the members' labels (llm backend)", True),
+        _f("raw_output", pa.string(), "the model's raw generation (llm backend)", True),
+        _f("problem", pa.string(), "why no label was produced (e.g. unparsable output after a "
+           "retry); null when fine", True),
+    ]
+)
+
+ATTRIBUTE_SCORES = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("object_id", pa.string(), "objects.object_id"),
+        _f("attribute", pa.string(), "one element of objects.attributes, exactly as detect wrote it"),
+        _f("r", pa.float64(), "counterfactual score r_j in [0, 1]: near 0 normal, near 1 "
+           "counterfactual; null when unparsable", True),
+        _f("backend", pa.string(), "embedding | llm"),
+        _f("problem", pa.string(), "why no score was produced; null when fine", True),
+    ]
+)
+
+# ------------------------------------------------------ Step 2: hypergraph knowledge G_k (TriCL)
+
+KNOWLEDGE = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("hypergraph_xml", pa.string(), "Step 1's labelled hypergraph as XML (areas -> objects "
+           "-> attributes, counterfactual flags), before TriCL refinement"),
+        _f("knowledge_xml", pa.string(), "the refined hypergraph knowledge G_k as XML, same shape"),
+        _f("n_areas", pa.int32(), "areas in G_k after merging"),
+        _f("n_moved", pa.int32(), "nodes moved to a better-scoring area by the refinement"),
+        _f("n_merged", pa.int32(), "areas merged into another by the refinement"),
+    ]
+)
+
 PREDICTIONS = pa.schema(
     [
         _f("sample_id", pa.string(), "samples.sample_id"),
@@ -128,6 +172,9 @@ ARTIFACTS: dict[str, pa.Schema] = {
     "detect_report": DETECT_REPORT,
     "hyperedges": HYPEREDGES,
     "incidence": INCIDENCE,
+    "areas": AREAS,
+    "attribute_scores": ATTRIBUTE_SCORES,
+    "knowledge": KNOWLEDGE,
     "predictions": PREDICTIONS,
     "eval_samples": EVAL_SAMPLES,
 }

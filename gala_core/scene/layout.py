@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from gala_core.bddl import NON_OBJECT_CATEGORIES, BddlProblem
+from gala_core.data.bddl import NON_OBJECT_CATEGORIES, BddlProblem
 
 ANCHOR_RELATIONS = ("inside", "ontop", "under", "onfloor", "nextto", "touching")
 

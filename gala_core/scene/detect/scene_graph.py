@@ -2,13 +2,13 @@
 
 Attributes are the instance's ``:init`` state predicates by BDDL name (``burnt``, ``stained``,
 ``open``; negated facts as ``not open``) followed by its relations as text
-(``ontop table.n.02_1``, ``inroom kitchen``). Positions come from :mod:`gala_core.layout`.
+(``ontop table.n.02_1``, ``inroom kitchen``). Positions come from :mod:`gala_core.scene.layout`.
 """
 
 from __future__ import annotations
 
-from gala_core.bddl import NON_OBJECT_CATEGORIES, BddlProblem
-from gala_core.layout import LayoutParams, layout
+from gala_core.data.bddl import NON_OBJECT_CATEGORIES, BddlProblem
+from gala_core.scene.layout import LayoutParams, layout
 
 
 def object_rows(sample_id: str, problem: BddlProblem, params: LayoutParams) -> list[dict]:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-from gala_core.bddl import And, Atom, Formula, Imply, Not, Or, Quantifier
+from gala_core.data.bddl import And, Atom, Formula, Imply, Not, Or, Quantifier
 
 Holds = Callable[[Atom], bool]
 

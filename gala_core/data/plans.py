@@ -45,7 +45,7 @@ def split_steps(text: str) -> list[str]:
 
 #: canonical verb -> spellings seen in ActPlan-1K plans (after lower-casing, '-' -> '_').
 #: The canonical name is itself always accepted. Keep canonical verbs in sync with
-#: ``gala_core.simulator.RULES`` (every canonical verb has exactly one rule there).
+#: ``gala_core.evaluation.simulator.RULES`` (every canonical verb has exactly one rule there).
 VERB_TABLE: dict[str, tuple[str, ...]] = {
     "walk_to": ("walk", "walkto", "go_to", "goto", "move_to", "navigate_to", "walk_towards",
                 "approach"),

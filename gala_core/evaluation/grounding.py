@@ -39,7 +39,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gala_core.bddl import NON_OBJECT_CATEGORIES, BddlProblem, category_label
+from gala_core.data.bddl import NON_OBJECT_CATEGORIES, BddlProblem, category_label
 
 ROLES = ("any", "grab", "held", "target")
 

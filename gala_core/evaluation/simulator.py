@@ -28,10 +28,10 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from gala_core.bddl import Atom, BddlProblem
-from gala_core.goals import goal_holds, unsatisfied_conjuncts
-from gala_core.grounding import Grounder, Grounding
-from gala_core.plans import Step, parse_plan
+from gala_core.data.bddl import Atom, BddlProblem
+from gala_core.data.plans import Step, parse_plan
+from gala_core.evaluation.goals import goal_holds, unsatisfied_conjuncts
+from gala_core.evaluation.grounding import Grounder, Grounding
 
 PLACEMENT = ("ontop", "inside", "onfloor", "under")
 SYMMETRIC = ("nextto", "touching")
@@ -82,7 +82,7 @@ _REACH = ("obj_grounded", "obj_reachable")
 _TOOL = ("obj_grounded", "obj_reachable", "tool_reachable")
 _PLACE = ("obj_grounded", "obj_held", "target_grounded", "target_reachable", "target_not_obj")
 
-#: THE rule table: canonical verb (``gala_core.plans.VERB_TABLE``) -> rule.
+#: THE rule table: canonical verb (``gala_core.data.plans.VERB_TABLE``) -> rule.
 RULES: dict[str, Rule] = {
     "walk_to": Rule("navigate", (),
                     "agent_at := X; agent_room := room(X); 'under_X' / 'near_X' / 'next_to_X' "
@@ -395,7 +395,7 @@ class WorldState:
 
 
 def _problem_atoms(problem: BddlProblem) -> Iterable[Atom]:
-    from gala_core.bddl import atoms
+    from gala_core.data.bddl import atoms
 
     for lit in problem.init:
         yield lit.atom
@@ -690,7 +690,7 @@ def _bind_spatial_target(args: list[str], gs: list[Grounding], state: WorldState
     """``place_inside(modem, under_table)``, ``place_on_top(lamp_near_door)``,
     ``place_on_top(rag, floor_next_to_sink)``: a target that names a place by its relation to
     an anchor object. Binds the object and ``c.spatial`` = (relation, anchor)."""
-    from gala_core.grounding import normalise_text
+    from gala_core.evaluation.grounding import normalise_text
 
     for ti in range(len(args) - 1, -1, -1):
         m = _SPATIAL_TARGET_RE.match(normalise_text(args[ti]))
@@ -878,7 +878,7 @@ __all__ = ["RULES", "Rule", "SimConfig", "WorldState", "SimulationResult", "simu
 
 def rules_markdown() -> str:
     """The rule table as Markdown (docs/simulator.md embeds it; a test keeps them equal)."""
-    from gala_core.plans import VERB_TABLE
+    from gala_core.data.plans import VERB_TABLE
 
     lines = ["| verb | also written | kind | preconditions (checked in order) | effect |",
              "|---|---|---|---|---|"]

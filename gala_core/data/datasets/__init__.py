@@ -12,7 +12,7 @@ DATASETS = ("actplan1k",)
 def load_dataset(name: str, root: str | Path, **kwargs):
     """Return (samples rows, dataset-level notes) for dataset ``name`` at ``root``."""
     if name == "actplan1k":
-        from gala_core.datasets.actplan1k import load_instances
+        from gala_core.data.datasets.actplan1k import load_instances
 
         return load_instances(root, **kwargs)
     raise ConfigError(f"unknown dataset.name {name!r}; known: {', '.join(DATASETS)}",

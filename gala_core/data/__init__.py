@@ -1,0 +1,1 @@
+"""The data layer: BDDL problems, plan text, dataset adapters, artifact schemas and I/O."""

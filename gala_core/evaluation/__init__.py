@@ -1,0 +1,1 @@
+"""Scoring plans: grounding, the symbolic simulator, goal checks, LCS, metrics and reports."""
