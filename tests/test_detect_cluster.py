@@ -124,3 +124,22 @@ def test_stage_script_prints_clear_error_without_traceback(tmp_path):
     assert "unknown detect.backend 'yolo9'" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "o.parquet").exists()
+
+
+def test_reference_rooms_follow_supports():
+    from gala_core.scene.rooms import majority_room, object_rooms
+
+    text = """(define (problem p) (:domain igibson)
+      (:objects cup.n.01_1 - cup.n.01 tray.n.01_1 - tray.n.01 table.n.02_1 - table.n.02
+                ghost.n.01_1 - ghost.n.01 floor.n.01_1 - floor.n.01 agent.n.01_1 - agent.n.01)
+      (:init (ontop cup.n.01_1 tray.n.01_1) (ontop tray.n.01_1 table.n.02_1)
+             (inroom table.n.02_1 kitchen) (inroom floor.n.01_1 kitchen)
+             (onfloor agent.n.01_1 floor.n.01_1))
+      (:goal (ontop cup.n.01_1 table.n.02_1)))"""
+    rooms = object_rooms(parse_problem(text, source="t.bddl"))
+    assert rooms["cup.n.01_1"] == "kitchen"      # cup -> tray -> table -> kitchen
+    assert rooms["tray.n.01_1"] == "kitchen"
+    assert rooms["ghost.n.01_1"] is None          # no chain reaches a room
+    assert majority_room(["bedroom", "kitchen", "kitchen", None]) == "kitchen"
+    assert majority_room(["kitchen", "bedroom"]) == "bedroom"  # tie: alphabetical
+    assert majority_room([None]) is None
