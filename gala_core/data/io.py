@@ -37,13 +37,20 @@ def atomic_path(dest: str | Path) -> Iterator[Path]:
 
 
 def to_table(rows: list[dict[str, Any]], schema: pa.Schema) -> pa.Table:
-    """Build a table from row dicts, checking that the keys are exactly the schema's columns."""
+    """Build a table from row dicts, checking that the keys are exactly the schema's columns.
+
+    A nullable column a row leaves out is null (so adding a nullable column to a schema does
+    not break writers that predate it); any other missing or extra key is an error.
+    """
     names = set(schema.names)
+    optional = {f.name for f in schema if f.nullable}
     for i, row in enumerate(rows):
         if set(row) != names:
-            missing, extra = names - set(row), set(row) - names
-            raise ValueError(f"row {i}: missing columns {sorted(missing)}, extra {sorted(extra)}")
-    columns = {name: [row[name] for row in rows] for name in schema.names}
+            missing, extra = names - set(row) - optional, set(row) - names
+            if missing or extra:
+                raise ValueError(f"row {i}: missing columns {sorted(missing)}, extra "
+                                 f"{sorted(extra)}")
+    columns = {name: [row.get(name) for row in rows] for name in schema.names}
     return pa.Table.from_pydict(columns, schema=schema)
 
 

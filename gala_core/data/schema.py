@@ -38,11 +38,19 @@ SAMPLES = pa.schema(
         _f("bddl_path", pa.string(), "BDDL problem file relative to dataset.root (null when missing)", True),
         _f("bddl", pa.string(), "text of the BDDL problem (empty when missing)"),
         _f("bddl_ok", pa.bool_(), "the BDDL problem parsed (after recorded repairs); false "
-           "excludes the instance from scene-graph detection and evaluation"),
+           "excludes an ActPlan-1K instance from scene-graph detection and evaluation (always "
+           "false for ALFRED, which has no BDDL: its samples are routed by 'dataset')"),
         _f("sources", _str_list, "which layouts described this instance: jsonl, annotation"),
         _f("warnings", _str_list, "unambiguous repairs applied while reading the instance"),
         _f("problems", _str_list, "why the instance is malformed and excluded downstream; "
            "empty when nothing is wrong"),
+        _f("dataset", pa.string(), "adapter that wrote the row: actplan1k | alfred (null in "
+           "artifacts written before the column existed: actplan1k)", True),
+        _f("meta_json", pa.string(), "dataset-specific fields as JSON, null when none. ALFRED: "
+           "task_type, pddl_params, trial, traj_path, annotation, scene_num, floor_plan, "
+           "object_poses [{name, x, y, z}], object_toggles, dirty_and_empty, init_action, "
+           "receptacles {receptacle id: [stand x, stand z, rotation, horizon]}, scene_types; "
+           "nothing from the gold plan", True),
     ]
 )
 
@@ -58,6 +66,8 @@ OBJECTS = pa.schema(
         _f("bbox", pa.list_(pa.float64(), 4), "x1, y1, x2, y2 in pixels (null without an image)", True),
         _f("x", pa.float64(), "position used for clustering: box centre or scene-graph layout"),
         _f("y", pa.float64(), "position used for clustering: box centre or scene-graph layout"),
+        _f("z", pa.float64(), "height in metres when the position is 3-D (ALFRED: x, y are "
+           "AI2-THOR's floor-plane x, z and this is THOR's y); null for 2-D positions", True),
         _f("score", pa.float64(), "detector confidence (1.0 for scene-graph objects)"),
         _f("backend", pa.string(), "scene_graph | ultralytics"),
     ]
@@ -79,6 +89,7 @@ HYPEREDGES = pa.schema(
         _f("size", pa.int32(), "number of member objects"),
         _f("centroid_x", pa.float64(), "mean x of the members"),
         _f("centroid_y", pa.float64(), "mean y of the members"),
+        _f("centroid_z", pa.float64(), "mean z of the members (null for 2-D positions)", True),
         _f("member_ids", _str_list, "objects.object_id of the members, in object order"),
         _f("member_labels", _str_list, "objects.label of the members, in object order"),
         _f("is_noise", pa.bool_(), "true for a singleton made from a DBSCAN noise point"),

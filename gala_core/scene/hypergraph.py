@@ -1,7 +1,8 @@
 """Step 1 of GaLa: spatial clusters as hyperedges, G_F = (X, C), and incidence matrix H.
 
 Objects of a sample are clustered with DBSCAN over their positions, D(P, eps, MinPts); each
-cluster becomes a hyperedge. DBSCAN's noise points follow ``noise`` policy:
+cluster becomes a hyperedge. Positions are 3-D (x, y, z) when every object of the sample has a
+height (ALFRED's real AI2-THOR positions, eps in metres), else 2-D. DBSCAN's noise points follow ``noise`` policy:
 ``singleton`` (each noise point becomes its own hyperedge, so every object is covered) or
 ``nearest`` (joins the cluster holding its nearest clustered object; singleton if none).
 """
@@ -61,7 +62,12 @@ def cluster_labels(xy: np.ndarray, params: ClusterParams) -> tuple[np.ndarray, n
 def build_hyperedges(sample_id: str, objects: list[dict], params: ClusterParams
                      ) -> tuple[list[dict], list[dict]]:
     """Hyperedge rows and incidence rows (weight 1) for one sample's objects (in order)."""
-    xy = np.array([[o["x"], o["y"]] for o in objects], dtype=float).reshape(-1, 2)
+    # 3-D positions (ALFRED's real x, y, z in metres) when every object has a height; else the
+    # 2-D layout / image plane.
+    three_d = bool(objects) and all(o.get("z") is not None for o in objects)
+    dims = 3 if three_d else 2
+    xy = np.array([[o["x"], o["y"]] + ([o["z"]] if three_d else []) for o in objects],
+                  dtype=float).reshape(-1, dims)
     labels, singleton = cluster_labels(xy, params)
     raw_noise = singleton.copy()
     # Renumber hyperedges by first member so ids do not depend on DBSCAN's internal order.
@@ -80,6 +86,7 @@ def build_hyperedges(sample_id: str, objects: list[dict], params: ClusterParams
             "size": len(members),
             "centroid_x": float(xy[members, 0].mean()),
             "centroid_y": float(xy[members, 1].mean()),
+            "centroid_z": float(xy[members, 2].mean()) if three_d else None,
             "member_ids": [objects[i]["object_id"] for i in members],
             "member_labels": [objects[i]["label"] for i in members],
             "is_noise": is_noise,

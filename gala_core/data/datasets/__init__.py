@@ -6,7 +6,14 @@ from pathlib import Path
 
 from gala_core.errors import ConfigError
 
-DATASETS = ("actplan1k",)
+DATASETS = ("actplan1k", "alfred")
+
+
+def detect_dataset(root: str | Path) -> str:
+    """The adapter that reads ``root``, recognised by its layout (ALFRED: ``json_2.1.0/``)."""
+    from gala_core.data.datasets.alfred import is_alfred_root
+
+    return "alfred" if is_alfred_root(root) else "actplan1k"
 
 
 def load_dataset(name: str, root: str | Path, **kwargs):
@@ -15,5 +22,9 @@ def load_dataset(name: str, root: str | Path, **kwargs):
         from gala_core.data.datasets.actplan1k import load_instances
 
         return load_instances(root, **kwargs)
+    if name == "alfred":
+        from gala_core.data.datasets.alfred import load_instances as load_alfred
+
+        return load_alfred(root, **kwargs)
     raise ConfigError(f"unknown dataset.name {name!r}; known: {', '.join(DATASETS)}",
                       path="params.yaml")

@@ -288,4 +288,6 @@ def _build_row(root: Path, key: tuple, record: dict | None, sample_dir: Path | N
         "sources": sources,
         "warnings": warnings,
         "problems": problems,
+        "dataset": "actplan1k",
+        "meta_json": None,
     }
