@@ -39,6 +39,7 @@ stages:
       - gala_core/data/bddl.py
       - gala_core/scene/detect
       - gala_core/scene/layout.py
+      - gala_core/scene/alfred_scene.py
     params:
       - detect
       - dataset.root
@@ -85,6 +86,7 @@ stages:
       - gala_core/data/plans.py
       - gala_core/embeddings.py
       - gala_core/evaluation
+      - gala_core/scene/alfred_scene.py
     params:
       - evaluate
     outs:

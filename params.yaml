@@ -39,3 +39,8 @@ evaluate:
     clean_needs_tool: false
     slice_needs_tool: false
     max_steps: 20000
+  alfred:
+    reach: anywhere
+    reach_radius: 1.5
+    implicit_open: true
+    check_affordances: true

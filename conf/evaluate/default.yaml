@@ -21,3 +21,9 @@ simulator:
   clean_needs_tool: false
   slice_needs_tool: false
   max_steps: 20000
+# ALFRED executor (gala_core/evaluation/alfred.py); on ALFRED, corr is the task type's goal.
+alfred:
+  reach: anywhere        # objects pickable from anywhere | nearby (within reach_radius)
+  reach_radius: 1.5      # metres: AI2-THOR's interaction distance
+  implicit_open: true    # high-level actions open / close receptacles (ALFRED); false: ALFWorld
+  check_affordances: true

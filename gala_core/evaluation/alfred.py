@@ -31,7 +31,12 @@ execute). *Within reach* uses the real geometry: an object is reachable when it 
 ``reach_radius`` (AI2-THOR's interaction distance, 1.5 m) of the receptacle's standing pose or
 of the receptacle itself, or of the object the agent walked to. Fixtures the layout gives no
 position for cannot be refuted and count as reachable; an object the plan placed is wherever
-its receptacle is. ``reach: anywhere`` drops the distance test.
+its receptacle is. Which receptacle an object starts in is not in the data (only its
+position is), and the receptacles' positions are single points (a 3 m countertop is one id),
+so the distance test wrongly rejects some expert pickups (measured in the README). The
+default ``reach: anywhere`` therefore lets objects be picked up or sliced from wherever the
+agent stands, while receptacles and appliances (PutObject, OpenObject, ToggleObject, Heat /
+Cool / Clean) still need the agent at them; ``reach: nearby`` applies the test to objects too.
 
 ALFRED's high-level Pickup / Put / Heat / Cool expand to low-level actions that open and close
 the receptacle themselves, so its expert plans never open anything. ``implicit_open: true``
@@ -56,7 +61,6 @@ from gala_core.scene.alfred_scene import (
     COOLABLE,
     HEATABLE,
     KNIVES,
-    MOVABLE_RECEPTACLES,
     OPENABLE,
     RECEPTACLES,
     SLICEABLE,
@@ -84,7 +88,7 @@ TASK_TYPES = ("pick_and_place_simple", "look_at_obj_in_light", "pick_clean_then_
 
 @dataclass(frozen=True)
 class AlfredConfig:
-    reach: str = "nearby"          # nearby (within reach_radius) | anywhere
+    reach: str = "anywhere"        # objects: anywhere | nearby (within reach_radius)
     reach_radius: float = 1.5      # metres; AI2-THOR's interaction (visibility) distance
     implicit_open: bool = True     # high-level actions open / close receptacles themselves
     check_affordances: bool = True  # sliceable / heatable / ... and single-purpose receptacles
@@ -210,7 +214,7 @@ class AlfredState:
             return False
         if loc is not None and (loc == oid or self.container.get(oid) == loc):
             return True
-        if cfg.reach == "anywhere":
+        if cfg.reach == "anywhere" and self.things[oid].kind == "object":
             return True
         pos = self.position(oid)
         r = cfg.reach_radius
@@ -641,3 +645,87 @@ def score_sample(sample: dict, plan: list[str] | None, cfg: dict[str, Any]) -> d
         "goal_progress": round(sum(ok for _, ok in result.goal) / max(1, len(result.goal)), 6),
         "trace": json.dumps(result.trace, sort_keys=True),
     }
+
+
+# ------------------------------------------------------------------------------- reporting
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:.1f}"
+
+
+def alfred_ids(samples: list[dict]) -> set[str]:
+    """sample_ids of the ALFRED samples."""
+    return {s["sample_id"] for s in samples if s.get("dataset") == "alfred"}
+
+
+def cell(rows: list[dict]) -> dict:
+    scored = [r for r in rows if r["excluded"] is None]
+
+    def mean(key: str) -> float | None:
+        vals = [r[key] for r in scored if r[key] is not None]
+        return round(sum(vals) / len(vals), 6) if vals else None
+
+    return {"exec": mean("exec"), "lcs": mean("lcs"), "corr": mean("corr"), "n": len(scored)}
+
+
+def table1_both(rows_by_source: dict[str, list[dict]], samples: list[dict],
+                titles: dict[str, str] | None = None) -> str:
+    """Table 1 with ActPlan-1K's normal / counterfactual columns and ALFRED's beside them
+    (values in %); a benchmark without samples is left out. One block per split as well."""
+    ids = alfred_ids(samples)
+    has_actplan = len(ids) < len(samples)
+    has_alfred = bool(ids)
+    splits = sorted({s["split"] for s in samples})
+    text = ""
+    for split in [None] + (splits if len(splits) > 1 else []):
+        head = ["Method"]
+        if has_actplan:
+            head += [f"ActPlan-1K {v} {m}" for v in ("Normal", "Counterfactual")
+                     for m in ("Exec", "LCS", "Corr")] + ["ActPlan-1K n"]
+        if has_alfred:
+            head += ["ALFRED Exec", "ALFRED LCS", "ALFRED Corr (goal)", "ALFRED n"]
+        title = f" ({split} split)" if split else ""
+        lines = [f"Plans scored{title}. Exec, LCS and Corr in %; n = scored instances; on "
+                 "ALFRED Corr is the task type's goal check.", "",
+                 "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+        for source, rows in rows_by_source.items():
+            rows = [r for r in rows if split is None or r["split"] == split]
+            cells = [(titles or {}).get(source, source)]
+            if has_actplan:
+                ap = [r for r in rows if r["sample_id"] not in ids]
+                for v in ("normal", "counterfactual"):
+                    c = cell([r for r in ap if r["variant"] == v])
+                    cells += [_pct(c["exec"]), _pct(c["lcs"]), _pct(c["corr"])]
+                cells.append(str(cell(ap)["n"]))
+            if has_alfred:
+                c = cell([r for r in rows if r["sample_id"] in ids])
+                cells += [_pct(c["exec"]), _pct(c["lcs"]), _pct(c["corr"]), str(c["n"])]
+            lines.append("| " + " | ".join(cells) + " |")
+        text += ("\n" if text else "") + "\n".join(lines) + "\n"
+    return text
+
+
+def gold_failures(samples: list[dict], rows: list[dict]) -> tuple[str, dict]:
+    """Every ALFRED gold plan that fails a step or its goal, with the first failure and the
+    unmet goal conditions (markdown), and counts per split."""
+    by_id = {s["sample_id"]: s for s in samples}
+    failing = [r for r in rows if r["sample_id"] in by_id and r["excluded"] is None
+               and (r["exec"] < 1 or r["corr"] < 1)]
+    counts: dict[str, Any] = {}
+    for split in sorted({r["split"] for r in rows if r["sample_id"] in by_id}):
+        scored = [r for r in rows if r["split"] == split and r["excluded"] is None
+                  and r["sample_id"] in by_id]
+        counts[split] = {"plans": len(scored),
+                         "exec_below_1": sum(1 for r in scored if r["exec"] < 1),
+                         "goal_failed": sum(1 for r in scored if r["corr"] < 1),
+                         "exec": cell(scored)["exec"], "goal": cell(scored)["corr"]}
+    lines = ["| sample | exec | goal | first failing step | unmet goal conditions |",
+             "|---|---:|---:|---|---|"]
+    for r in failing:
+        trace = json.loads(r["trace"])
+        step = next((t["text"] for t in trace if not t["ok"]), "")
+        reason = f"`{step}`: {r['first_failure_reason']}" if step else "–"
+        lines.append(f"| {r['sample_id']} | {r['exec']:.2f} | {r['corr']:.0f} | {reason} | "
+                     f"{'; '.join(r['unsatisfied']) or '–'} |")
+    return "\n".join(lines) + "\n", counts

@@ -154,7 +154,13 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                "first_failure_reason": None, "unknown_verbs": [], "unsatisfied": [],
                "goal_progress": None, "trace": "[]", "excluded": None}
         plan = plans.get(sid)
-        if not s["bddl_ok"]:
+        if s.get("dataset") == "alfred":  # all ALFRED logic lives in evaluation/alfred.py
+            from gala_core.evaluation.alfred import score_sample as score_alfred
+
+            row.update(score_alfred(s, plan, cfg))
+            if row["excluded"] is None and references.get(sid):
+                lcs_jobs.append((len(rows), plan, references[sid]))
+        elif not s["bddl_ok"]:
             row["excluded"] = "; ".join(s["problems"]) or "malformed BDDL"
         elif plan is None:
             row["excluded"] = "no plan for this sample"

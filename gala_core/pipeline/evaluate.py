@@ -39,6 +39,24 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     keyed = {names[src]: m for src, m in metrics.items()}
     write_json(keyed, out_dir / "metrics.json")
     write_text(ev.table1_with_splits(keyed), out_dir / "table1.md")
+    from gala_core.evaluation import alfred
+
+    alfred_samples = [s for s in samples if s.get("dataset") == "alfred"]
+    failures_text, failures = "", {}
+    if alfred_samples:  # ALFRED's columns beside ActPlan-1K's, its own gold-failure list
+        ids = alfred.alfred_ids(alfred_samples)
+        write_text(alfred.table1_both({names[src]: r for src, r in rows.items()}, samples,
+                                      ev.SOURCE_TITLES), out_dir / "table1.md")
+        if "gold" in rows:
+            text, counts = alfred.gold_failures(
+                alfred_samples, [r for r in rows["gold"] if r["sample_id"] in ids])
+            failures_text, failures["alfred"] = "## ALFRED gold plans that fail\n\n" + text, counts
+            lines.append("alfred gold: " + ", ".join(
+                f"{sp} exec {c['exec']:.4f} goal {c['goal']:.4f} ({c['goal_failed']}/"
+                f"{c['plans']} fail the goal)" for sp, c in counts.items()))
+        samples = [s for s in samples if s["sample_id"] not in ids]
+        rows = {src: [r for r in src_rows if r["sample_id"] not in ids]
+                for src, src_rows in rows.items()}
     report = rep.write_agreement(out_dir, samples, rows, cfg.get("agreement_fit_split", "train"))
     write_text(rep.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")
@@ -50,13 +68,16 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
                  f"{coverage['steps']} gold steps and {coverage['known_distinct']}/"
                  f"{coverage['distinct_verbs']} distinct verbs; unknown: "
                  + ", ".join(f"{v or '<no call>'} x{c}" for v, c in coverage["unknown"].items()))
-    if any(src in rows for src in ("gold", "gold_2")):
+    if samples and any(src in rows for src in ("gold", "gold_2")):
         text, counts = rep.gold_failure_report(samples, rows)
-        write_text(text, out_dir / "gold_failures.md")
-        write_json(counts, out_dir / "gold_failures.json")
+        failures_text = text + ("\n" + failures_text if failures_text else "")
+        failures.update(counts)
         for src, c in counts.items():
             lines.append(f"{src}: {c['failing']}/{c['plans']} gold plans fail; causes "
                          + ", ".join(f"{k} {v}" for k, v in list(c["causes"].items())[:4]))
+    if failures:
+        write_text(failures_text, out_dir / "gold_failures.md")
+        write_json(failures, out_dir / "gold_failures.json")
     for line in lines:
         summary("evaluate", line)
     summary("evaluate", rep.agreement_summary(report))

@@ -24,8 +24,9 @@ def prepare(params: dict[str, Any], out: str | Path, summary_out: str | Path | N
     root = require(cfg, "root", str, "dataset")
     seed = require(cfg, "seed", int, "dataset")
     fractions = cfg.get("fallback_split") or None
+    extra = {k: cfg[k] for k in ("step_instructions", "annotation") if k in cfg}
     rows, notes = load_dataset(name, root, seed=seed, fallback_fractions=fractions,
-                               progress=progress)
+                               progress=progress, **extra)
     for note in notes:
         log.warning(note)
     write_table(rows, out, schema.SAMPLES)
