@@ -31,7 +31,7 @@ def inspect_artifact(path: str, rows: int = 5) -> None:
 
 
 def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
-                     dataset_name: str = "actplan1k", agreement: bool = False) -> None:
+                     dataset_name: str = "auto", agreement: bool = False) -> None:
     """Score one plan source on a dataset root; write metrics.json, samples.parquet, table1.md."""
     import time
     from pathlib import Path
@@ -41,11 +41,26 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     from gala_core.evaluation import metrics as ev
     from gala_core.evaluation import reports as rep
     cfg = load_params(params_path).get("evaluate", {}) if Path(params_path).exists() else {}
+    from gala_core.data.datasets import detect_dataset
+
     t0 = time.perf_counter()
-    samples, notes = load_dataset(dataset_name, dataset, progress=False)
+    roots = [dataset] if isinstance(dataset, str) else list(dataset)
+    samples, notes = [], []
+    for root in roots:  # each root read by the adapter its layout calls for
+        name = detect_dataset(root) if dataset_name == "auto" else dataset_name
+        extra = {"step_instructions": True} if name == "alfred" else {}
+        found, found_notes = load_dataset(name, root, progress=False, **extra)
+        samples.extend(found)
+        notes.extend(found_notes)
     sources = [plans] + ([s for s in ev.LABELS if s != plans] if agreement else [])
     rows, metrics, lines = ev.run_sources(samples, sources, cfg)
     ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
+    if any(s.get("dataset") == "alfred" for s in samples):
+        from gala_core.data.io import write_text
+        from gala_core.evaluation import alfred
+
+        write_text(alfred.table1_both({ev.source_key(plans): rows[plans]}, samples,
+                                      ev.SOURCE_TITLES), Path(out) / "table1.md")
     if agreement:
         report = rep.write_agreement(out, samples, rows, cfg.get("agreement_fit_split", "train"))
         lines.append(rep.agreement_summary(report))
@@ -62,7 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path")
     p.add_argument("-n", "--rows", type=int, default=5)
     p = sub.add_parser("evaluate", help="score plans: Exec, LCS, Corr (normal / counterfactual)")
-    p.add_argument("--dataset", required=True, help="ActPlan-1K root (either public layout)")
+    p.add_argument("--dataset", required=True, action="append",
+                   help="ActPlan-1K root (either public layout) or ALFRED json_2.1.0 tree, "
+                        "recognised by its layout; repeat for a Table 1 with both")
     p.add_argument("--plans", required=True,
                    help="gold | gold_2 | gpt4v | gemini | a .parquet/.jsonl of sample_id, plan")
     p.add_argument("--out", required=True, help="output folder")

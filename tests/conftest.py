@@ -26,3 +26,19 @@ def actplan_root() -> Path:
             pytest.fail(message)
         pytest.skip(message)
     return root
+
+
+def alfred_root_path() -> Path:
+    """``$ALFRED_ROOT`` or ``../shared/alfred`` beside the repo root."""
+    return Path(os.environ.get("ALFRED_ROOT", REPO_ROOT.parent / "shared" / "alfred"))
+
+
+@pytest.fixture(scope="session")
+def alfred_root() -> Path:
+    root = alfred_root_path()
+    if not (root / "json_2.1.0").is_dir():
+        message = f"ALFRED data not found at {root} (set ALFRED_ROOT)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    return root
