@@ -26,17 +26,24 @@ CleanObject    holding the object, standing at a sink basin (HeatObject: microwa
 ============== ===================================================================================
 
 *Where the agent stands* is type level, as ALFRED's plans are: ``GotoLocation(countertop)``
-puts the agent at a countertop and the next step binds which one (the first that lets it
-execute). *Within reach* uses the real geometry: an object is reachable when it lies within
+puts the agent at one of the countertops. Which instance a type-level step binds (which
+countertop, which of four tomatoes) is left open: a beam search tries the step's candidate
+bindings and the plan is scored under its best one (most executable steps, then the goal).
+
+*Within reach* uses the real geometry: an instance is reachable when it lies within
 ``reach_radius`` (AI2-THOR's interaction distance, 1.5 m) of the receptacle's standing pose or
-of the receptacle itself, or of the object the agent walked to. Fixtures the layout gives no
-position for cannot be refuted and count as reachable; an object the plan placed is wherever
-its receptacle is. Which receptacle an object starts in is not in the data (only its
-position is), and the receptacles' positions are single points (a 3 m countertop is one id),
-so the distance test wrongly rejects some expert pickups (measured in the README). The
+of the receptacle itself, or of the object the agent walked to. A fixture the layout gives no
+position (StoveBurner, GarbageCan in some scenes, the lamps) cannot be refuted and counts as
+reachable, except for the look-at goal, which needs the agent at the lamp itself; an object
+the plan placed is wherever its receptacle is. Which receptacle an object *starts* in is not
+in the data (only its position is), and a receptacle's position is a single point (a 3 m
+countertop is one id), so the distance test wrongly rejects some expert pickups (README). The
 default ``reach: anywhere`` therefore lets objects be picked up or sliced from wherever the
 agent stands, while receptacles and appliances (PutObject, OpenObject, ToggleObject, Heat /
-Cool / Clean) still need the agent at them; ``reach: nearby`` applies the test to objects too.
+Cool / Clean) still need the agent at them or within reach; ``reach: nearby`` applies the
+test to objects too. For the same reason, an object counts as *in* a receptacle only once the
+plan put it there: a goal that the initial layout already half-satisfies (a spoon already in
+the cup) needs that step done.
 
 ALFRED's high-level Pickup / Put / Heat / Cool expand to low-level actions that open and close
 the receptacle themselves, so its expert plans never open anything. ``implicit_open: true``
@@ -208,8 +215,13 @@ class AlfredState:
     def in_hand(self, oid: str) -> bool:
         return self.position(oid) == "held"
 
-    def reachable(self, oid: str, loc: str | None, cfg: AlfredConfig) -> bool:
-        """Can the agent standing at ``loc`` (None: start pose) touch instance ``oid``?"""
+    def reachable(self, oid: str, loc: str | None, cfg: AlfredConfig,
+                  unrefuted: bool = True) -> bool:
+        """Can the agent standing at ``loc`` (None: start pose) touch instance ``oid``?
+
+        A fixture without a position cannot be refuted and counts as reachable unless
+        ``unrefuted`` is false (the look-at goal asks for the agent at the lamp itself).
+        """
         if self.in_hand(oid):
             return False
         if loc is not None and (loc == oid or self.container.get(oid) == loc):
@@ -217,6 +229,8 @@ class AlfredState:
         if cfg.reach == "anywhere" and self.things[oid].kind == "object":
             return True
         pos = self.position(oid)
+        if pos is None and self.things[oid].kind == "fixture" and oid not in self.container:
+            return unrefuted
         r = cfg.reach_radius
         if loc is None:
             if self.start is None:
@@ -274,12 +288,13 @@ def _pick_candidates(state: AlfredState, key: str, cfg: AlfredConfig, slicing: b
         thing = state.things[oid]
         if thing.kind != "object" or state.in_hand(oid):
             continue
-        for loc in state.locations():
-            if not state.reachable(oid, loc, cfg):
-                continue
-            holder = state.container.get(oid)
-            if holder is not None and state.closed_here(holder, cfg):
-                continue
+        holder = state.container.get(oid)
+        if holder is not None and state.closed_here(holder, cfg):
+            continue
+        # where the agent stands: the candidate location nearest the object (itself, when the
+        # agent walked to that very object)
+        reach = [loc for loc in state.locations() if state.reachable(oid, loc, cfg)]
+        for loc in sorted(reach, key=lambda lc: (lc != oid, _distance(state, oid, lc)))[:1]:
             # After SliceObject(apple), "apple" names the slices; otherwise an object the plan
             # has not moved yet before one it already placed (pick-two: the second instance).
             # Slicing: what the plan just placed (an apple put in a pan to be sliced) first.
@@ -511,7 +526,7 @@ def goal_conditions(task_type: str, params: dict, state: AlfredState, cfg: Alfre
     if task_type == "look_at_obj_in_light":
         lamps_on = [i for i in state.by_key.get(toggle, []) if state.is_on(i)]
         at_lamp = any(state.location_key == toggle and i in state.location
-                      or any(state.reachable(i, loc, cfg)
+                      or any(state.reachable(i, loc, cfg, unrefuted=False)
                              for loc in state.locations()) for i in lamps_on)
         holds = state.holding is not None and state.holding in objs
         return [(f"holding a {name}", holds), (f"a {toggle} is on", bool(lamps_on)),
