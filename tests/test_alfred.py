@@ -7,9 +7,13 @@ import shutil
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from gala_core.data.datasets.alfred import is_alfred_root, load_instances
 from gala_core.evaluation.alfred import (
+    APPLIANCE,
+    ARITY,
     TASK_TYPES,
     AlfredConfig,
     AlfredState,
@@ -256,3 +260,64 @@ def test_evaluate_cli_writes_alfred_columns(alfred_root, tmp_path):
     assert "ALFRED Exec" in table and "ActPlan-1K" not in table
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["all"]["n"] == 5 and metrics["all"]["lcs"] == 1.0
+
+
+# ------------------------------------------------------------------- parser, tables, cluster
+
+_name = st.from_regex(r"[A-Za-z][A-Za-z ]{0,12}", fullmatch=True)
+
+
+@given(st.sampled_from(sorted(ARITY)), st.lists(_name, max_size=3))
+def test_parse_step_round_trip(action, args):
+    action_out, args_out, problem = parse_step(f"{action}({', '.join(args)})")
+    assert action_out == action
+    assert args_out == [a.lower().replace(" ", "") for a in args if a.strip()]
+    ok = len(args_out) == ARITY[action] or (action in APPLIANCE and not args_out)
+    assert (problem is None) == ok
+
+
+@given(st.text(max_size=40))
+def test_parse_step_never_raises(text):
+    action, args, problem = parse_step(text)
+    assert problem is None or isinstance(problem, str)
+    assert action is not None or problem is not None
+
+
+def test_table1_puts_alfred_beside_actplan():
+    from gala_core.evaluation.alfred import table1_both
+
+    def row(sid, split, variant, value):
+        return {"sample_id": sid, "split": split, "variant": variant, "exec": value,
+                "lcs": value, "corr": value, "excluded": None}
+
+    samples = [{"sample_id": "a", "split": "val", "dataset": "actplan1k"},
+               {"sample_id": "b", "split": "val", "dataset": "alfred"},
+               {"sample_id": "c", "split": "val", "dataset": "alfred"}]
+    rows = {"gold": [row("a", "val", "normal", 0.5), row("b", "val", "normal", 1.0),
+                     row("c", "val", "normal", 0.0)]}
+    table = table1_both(rows, samples, {"gold": "Gold"})
+    line = next(ln for ln in table.splitlines() if ln.startswith("| Gold"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells == ["Gold", "50.0", "50.0", "50.0", "–", "–", "–", "1",
+                     "50.0", "50.0", "50.0", "2"]
+
+
+def test_detect_and_cluster_alfred_in_3d(alfred_rows, tmp_path):
+    from gala_core.data import schema
+    from gala_core.data.io import read_table, write_table
+    from gala_core.pipeline.cluster import cluster
+    from gala_core.pipeline.detect import detect
+
+    write_table(alfred_rows[:3], tmp_path / "samples.parquet", schema.SAMPLES)
+    params = {"detect": {"backend": "scene_graph"},
+              "cluster": {"eps": 0.5, "min_samples": 2, "noise": "singleton"}}
+    detect(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+           tmp_path / "report.parquet", progress=False)
+    objects = read_table(tmp_path / "objects.parquet", schema.OBJECTS).to_pylist()
+    assert objects and all(o["z"] is not None for o in objects)
+    cluster(params, tmp_path / "objects.parquet", tmp_path / "edges.parquet",
+            tmp_path / "inc.parquet", progress=False)
+    edges = read_table(tmp_path / "edges.parquet", schema.HYPEREDGES).to_pylist()
+    assert edges and all(e["centroid_z"] is not None for e in edges)
+    covered = [(e["sample_id"], m) for e in edges for m in e["member_ids"]]
+    assert sorted(covered) == sorted((o["sample_id"], o["object_id"]) for o in objects)

@@ -5,6 +5,7 @@ root: ../shared/alfred
 step_instructions: true
 # Which turk annotation of a trial gives the task text (0 = the first; falls back to 0).
 annotation: 0
-# DBSCAN eps for this dataset's positions: metres (AI2-THOR x, y, z).
-cluster_eps: 0.75
+# DBSCAN eps in metres (AI2-THOR x, y, z). 0.5 chosen on train (one trial per scene): the
+# largest hyperedge holds 33 % of a scene's objects, 18 % are noise; 0.75 chains whole counter runs.
+cluster_eps: 0.5
 seed: 0
