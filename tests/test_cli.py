@@ -23,7 +23,7 @@ def test_inspect_prints_schema_docs_rows_and_head(tmp_path, capsys):
     write_table([_objects_row(), _objects_row(object_id="cup.n.01_2")], path, schema.OBJECTS)
     assert main(["inspect", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "2 rows, 11 columns (objects artifact)" in out
+    assert "2 rows, 12 columns (objects artifact)" in out
     assert "state predicates" in out and "cup.n.01_2" in out
 
 

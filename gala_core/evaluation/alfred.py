@@ -706,7 +706,10 @@ def table1_both(rows_by_source: dict[str, list[dict]], samples: list[dict],
                  "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
         for source, rows in rows_by_source.items():
             rows = [r for r in rows if split is None or r["split"] == split]
-            cells = [(titles or {}).get(source, source)]
+            name = (titles or {}).get(source, source)
+            if source == "gold" and not has_actplan:
+                name = "Gold plan (expert high_pddl)"  # ALFRED has one expert plan per trial
+            cells = [name]
             if has_actplan:
                 ap = [r for r in rows if r["sample_id"] not in ids]
                 for v in ("normal", "counterfactual"):

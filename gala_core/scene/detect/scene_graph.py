@@ -40,6 +40,7 @@ def object_rows(sample_id: str, problem: BddlProblem, params: LayoutParams) -> l
             "bbox": None,
             "x": float(x),
             "y": float(y),
+            "z": None,
             "score": 1.0,
             "backend": "scene_graph",
         })

@@ -316,6 +316,7 @@ def _rows(sample_id: str, kept: list[dict]) -> list[dict]:
             "bbox": [x1, y1, x2, y2],
             "x": (x1 + x2) / 2.0,
             "y": (y1 + y2) / 2.0,
+            "z": None,
             "score": det["score"],
             "backend": BACKEND,
         })
