@@ -56,11 +56,20 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     rows, metrics, lines = ev.run_sources(samples, sources, cfg)
     ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
     if any(s.get("dataset") == "alfred" for s in samples):
-        from gala_core.data.io import write_text
+        from gala_core.data.io import write_json, write_text
         from gala_core.evaluation import alfred
 
         write_text(alfred.table1_both({ev.source_key(plans): rows[plans]}, samples,
                                       ev.SOURCE_TITLES), Path(out) / "table1.md")
+        by_dataset: dict[str, set[str]] = {}
+        for s in samples:
+            by_dataset.setdefault(s.get("dataset") or "actplan1k", set()).add(s["sample_id"])
+        if len(by_dataset) > 1:  # one metrics block per benchmark, never pooled
+            per = {name: ev.aggregate([r for r in rows[plans] if r["sample_id"] in ids])
+                   for name, ids in sorted(by_dataset.items())}
+            write_json(per, Path(out) / "metrics.json")
+            lines.extend(ev.summary_line(f"{plans} on {name}", m, 0.0).rsplit(";", 1)[0]
+                         for name, m in per.items())
     if agreement:
         report = rep.write_agreement(out, samples, rows, cfg.get("agreement_fit_split", "train"))
         lines.append(rep.agreement_summary(report))
