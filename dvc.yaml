@@ -1,6 +1,30 @@
 # GaLa pipeline. Each stage calls one thin script in stages/; logic lives in gala_core/.
 # Params come from params.yaml (composed from conf/ by Hydra).
 stages:
+  demo-data:
+    cmd: python stages/demo_data.py --out data/demo --summary data/metrics/demo_data.json
+    deps:
+      - stages/demo_data.py
+      - gala_core/pipeline/demo_data.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/io.py
+      - gala_core/data/demo
+      - gala_core/data/bddl.py
+      - gala_core/data/plans.py
+      - gala_core/evaluation/simulator.py
+      - gala_core/evaluation/grounding.py
+      - gala_core/evaluation/goals.py
+      - gala_core/scene/layout.py
+    params:
+      - demo_data
+    outs:
+      - data/demo
+    metrics:
+      - data/metrics/demo_data.json:
+          cache: false
+
   prepare:
     cmd: python stages/prepare.py --out data/samples.parquet --summary data/metrics/prepare.json
     deps:

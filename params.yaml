@@ -39,3 +39,7 @@ evaluate:
     clean_needs_tool: false
     slice_needs_tool: false
     max_steps: 20000
+demo_data:
+  n: 40
+  seed: 0
+  frames: true

@@ -5,4 +5,5 @@ defaults:
   - detect: scene_graph
   - cluster: dbscan
   - evaluate: default
+  - demo_data: default
   - _self_

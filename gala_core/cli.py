@@ -55,6 +55,20 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
           + (", agreement.json" if agreement else "") + f" ({time.perf_counter() - t0:.1f}s)")
 
 
+def demo_data_command(out: str, n: int, seed: int, frames: bool = True) -> None:
+    """Write ``n`` generated instances (ActPlan-1K layout) under ``out``."""
+    import time
+
+    from gala_core.data.demo.generate import generate
+
+    t0 = time.perf_counter()
+    manifest = generate(out, n, seed, frames=frames)
+    split = ", ".join(f"{k} {v}" for k, v in manifest["instances_per_split"].items())
+    print(f"[demo-data] wrote {n} instances ({split}) in {manifest['households']} households to "
+          f"{out} ({time.perf_counter() - t0:.1f}s); read them with "
+          f"dataset.name=demo dataset.root={out}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gala", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -72,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agreement", action="store_true",
                    help="also score the shipped GPT-4V and Gemini plans and report agreement "
                         "of Corr with the human labels")
+    p = sub.add_parser("demo-data", help="generate households in the ActPlan-1K layout "
+                                         "(gold plans checked by the simulator)")
+    p.add_argument("--n", type=int, default=40, help="instances (default 40)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--out", required=True, help="output folder (replaced)")
+    p.add_argument("--no-frames", action="store_true", help="skip the floor-plan PNGs")
     return parser
 
 
@@ -82,6 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "evaluate":
         return run_guarded(lambda: evaluate_command(args.dataset, args.plans, args.out,
                                                     args.params, agreement=args.agreement))
+    if args.command == "demo-data":
+        return run_guarded(lambda: demo_data_command(args.out, args.n, args.seed,
+                                                     frames=not args.no_frames))
     return 1  # pragma: no cover - argparse rejects unknown commands
 
 

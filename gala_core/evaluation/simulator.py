@@ -810,6 +810,55 @@ def _apply(rule: Rule, c: _Ctx) -> str | None:
     return None
 
 
+def execute_step(state: WorldState, step: Step, grounder: Grounder, config: SimConfig, *,
+                 index: int = 0) -> dict[str, Any]:
+    """Execute one parsed step on ``state`` in place; return its trace record.
+
+    The record holds the step text, canonical verb, rule kind, grounding records, ``ok`` and,
+    when the step failed (state unchanged), ``reason``. :func:`simulate` runs this per step; a
+    planner searching over states (``gala_core.data.demo.planner``) calls it on copies.
+    """
+    rec: dict[str, Any] = {"index": index, "raw": step.raw, "verb": step.verb,
+                           "known": step.known}
+    reason = None
+    if not step.verb:
+        reason = "not an action (no verb(args) call)"
+    elif not step.known or step.verb not in RULES:
+        reason = f"unknown verb '{step.verb}'"
+    else:
+        rule = RULES[step.verb]
+        rec["rule"] = rule.kind
+        c = _Ctx(state, config, step)
+        try:
+            _bind(rule, step, state, grounder, c)
+            rec["args"] = [g.record() for g in (c.obj, c.target, c.tool) if g is not None]
+            if c.obj is not None and len(c.obj.group) > 1 and rule.kind != "navigate":
+                # "grab(strawberries)": the step acts on every instance it can
+                reasons = [_apply(rule, _Ctx(state, config, step, Grounding(
+                    c.obj.arg, m, c.obj.how, category=c.obj.category), c.target, c.tool))
+                    for m in c.obj.group]
+                reason = None if any(r is None for r in reasons) else reasons[0]
+            else:
+                reason = _apply(rule, c)
+        except Exception as exc:  # grounding / checks on odd input
+            reason = f"internal error: {exc!r}"
+    rec["ok"] = reason is None
+    if reason:
+        rec["reason"] = reason
+    return rec
+
+
+def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
+    """The ``:init`` state as :func:`simulate` starts from it (``closed_default`` applied)."""
+    state = WorldState.from_problem(problem)
+    if config.closed_default == "explicit":
+        explicit = {lit.atom.args[0] for lit in problem.init
+                    if lit.atom.predicate == "open" and lit.atom.args}
+        state.openable = frozenset(explicit | {a.args[0] for a in _problem_atoms(problem)
+                                               if a.predicate == "open" and a.args})
+    return state
+
+
 def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[str], *,
              grounder: Grounder | None = None, config: SimConfig | None = None,
              embedder: Any = None) -> SimulationResult:
@@ -823,48 +872,19 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     cfg = config or SimConfig()
     steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
     grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
-    state = WorldState.from_problem(problem)
-    if cfg.closed_default == "explicit":
-        explicit = {lit.atom.args[0] for lit in problem.init
-                    if lit.atom.predicate == "open" and lit.atom.args}
-        state.openable = frozenset(explicit | {a.args[0] for a in _problem_atoms(problem)
-                                               if a.predicate == "open" and a.args})
+    state = initial_state(problem, cfg)
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []
     first: tuple[int, str] | None = None
     for i, step in enumerate(steps):
-        rec: dict[str, Any] = {"index": i, "raw": step.raw, "verb": step.verb, "known": step.known}
-        reason = None
         if i >= cfg.max_steps:
-            reason = f"step limit {cfg.max_steps} reached"
-        elif not step.verb:
-            reason = "not an action (no verb(args) call)"
-        elif not step.known or step.verb not in RULES:
-            reason = f"unknown verb '{step.verb}'"
+            rec = {"index": i, "raw": step.raw, "verb": step.verb, "known": step.known,
+                   "ok": False, "reason": f"step limit {cfg.max_steps} reached"}
         else:
-            rule = RULES[step.verb]
-            rec["rule"] = rule.kind
-            c = _Ctx(state, cfg, step)
-            try:
-                _bind(rule, step, state, grounder, c)
-                rec["args"] = [g.record() for g in (c.obj, c.target, c.tool) if g is not None]
-                if c.obj is not None and len(c.obj.group) > 1 and rule.kind != "navigate":
-                    # "grab(strawberries)": the step acts on every instance it can
-                    reasons = [_apply(rule, _Ctx(state, cfg, step, Grounding(
-                        c.obj.arg, m, c.obj.how, category=c.obj.category), c.target, c.tool))
-                        for m in c.obj.group]
-                    ok_any = any(r is None for r in reasons)
-                    reason = None if ok_any else reasons[0]
-                else:
-                    reason = _apply(rule, c)
-            except Exception as exc:  # grounding / checks on odd input
-                reason = f"internal error: {exc!r}"
-        rec["ok"] = reason is None
-        if reason:
-            rec["reason"] = reason
-            if first is None:
-                first = (i, reason)
-        executable.append(reason is None)
+            rec = execute_step(state, step, grounder, cfg, index=i)
+        if not rec["ok"] and first is None:
+            first = (i, rec["reason"])
+        executable.append(rec["ok"])
         trace.append(rec)
     ok = goal_holds(problem.goal, problem.objects, state.holds)
     unsat = [] if ok else unsatisfied_conjuncts(problem.goal, problem.objects, state.holds)
@@ -873,7 +893,7 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
 
 
 __all__ = ["RULES", "Rule", "SimConfig", "WorldState", "SimulationResult", "simulate",
-           "exec_score", "PRECONDITIONS"]
+           "execute_step", "initial_state", "exec_score", "PRECONDITIONS"]
 
 
 def rules_markdown() -> str:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from gala_core.errors import ConfigError
 
-DATASETS = ("actplan1k",)
+DATASETS = ("actplan1k", "demo")
 
 
 def load_dataset(name: str, root: str | Path, **kwargs):
@@ -15,5 +15,9 @@ def load_dataset(name: str, root: str | Path, **kwargs):
         from gala_core.data.datasets.actplan1k import load_instances
 
         return load_instances(root, **kwargs)
+    if name == "demo":
+        from gala_core.data.datasets.demo import load_instances as load_demo
+
+        return load_demo(root, **kwargs)
     raise ConfigError(f"unknown dataset.name {name!r}; known: {', '.join(DATASETS)}",
                       path="params.yaml")

@@ -1,0 +1,233 @@
+"""Gold plans by greedy best-first search over the project's simulator.
+
+The search state is the simulator's own :class:`~gala_core.evaluation.simulator.WorldState`;
+a successor is one plan step executed by :func:`~gala_core.evaluation.simulator.execute_step`
+(the rule table of ``docs/simulator.md``), so a plan the search returns is, step by step, a plan
+the evaluator executes. The goal of the search is the template's ground *targets* (one
+assignment satisfying the BDDL goal); the plan is then re-simulated from ``:init`` and kept only
+if every step executes and the BDDL ``:goal`` itself holds.
+
+Successors are the steps that can make progress: walk to where a target object is, open the
+container it is in or goes into, grab it (or the tool a treatment needs), place a held object,
+treat it (clean / wipe / wash / dust with a held tool, thaw), close or switch on an appliance
+whose loading is done. Ordering constraints a careful person keeps are part of the successor
+rule: nothing is placed on a surface that still has to be cleaned, and an object is treated
+before it is put away.
+
+The heuristic h(s) sums, over unsatisfied targets, a relaxed count of the steps each still needs
+(walk, open, grab, walk, place; walk, fetch tool, clean). Priority (h, plan length, insertion
+order): deterministic, and short plans first among equals. Search runs under a stricter
+simulator configuration than the evaluator's default (:data:`PLANNING_CONFIG`: two hands, tools
+required, no implicit grab), so the plans also hold under the default.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from collections.abc import Sequence
+
+from gala_core.data.bddl import Atom, BddlProblem
+from gala_core.data.demo.scene import compact_ref, ref
+from gala_core.data.demo.templates import Target
+from gala_core.data.plans import parse_step
+from gala_core.evaluation.grounding import Grounder
+from gala_core.evaluation.simulator import (
+    SimConfig,
+    WorldState,
+    execute_step,
+    initial_state,
+    simulate,
+)
+
+PLANNING_CONFIG = SimConfig(hand_capacity=2, proximity="spot", require_open=True,
+                            clean_needs_tool=True, slice_needs_tool=True,
+                            strict_affordances=True, implicit_grab=False)
+PLACE_VERB = {"inside": "place_inside", "ontop": "place_on_top"}
+TOOL_STATES = ("stained", "dusty")
+
+
+class _Search:
+    def __init__(self, problem: BddlProblem, targets: Sequence[Target], tools: Sequence[str],
+                 clean_verb: str, config: SimConfig):
+        self.problem = problem
+        self.targets = list(targets)
+        self.tools = list(tools)
+        self.clean_verb = clean_verb
+        self.config = config
+        self.grounder = Grounder(problem, embedder=None)
+        self.capacity = config.hand_capacity or 10**9
+
+    # -- state queries --------------------------------------------------------------------
+
+    @staticmethod
+    def sat(s: WorldState, t: Target) -> bool:
+        positive, pred, args = t
+        return s.holds(Atom(pred, args)) == positive
+
+    def reach(self, s: WorldState, x: str) -> bool:
+        return x in s.held or s.can_reach(x, self.config.proximity)
+
+    @staticmethod
+    def closed(s: WorldState, c: str) -> bool:
+        return c in s.openable and ("open", c) not in s.facts
+
+    def tool_held(self, s: WorldState) -> str | None:
+        return next((t for t in self.tools if t in s.held), None)
+
+    def pending(self, s: WorldState) -> list[Target]:
+        return [t for t in self.targets if not self.sat(s, t)]
+
+    @staticmethod
+    def untreated(pending: list[Target], x: str) -> bool:
+        """``x`` still has a state to change (cleaning, thawing) before it may be placed."""
+        return any(not pos and pred in ("stained", "dusty", "frozen") and args[0] == x
+                   for pos, pred, args in pending)
+
+    # -- heuristic ------------------------------------------------------------------------
+
+    def cost(self, s: WorldState, t: Target) -> int:
+        positive, pred, args = t
+        if self.sat(s, t):
+            return 0
+        if positive and pred in PLACE_VERB:
+            o, c = args
+            n = 1
+            if o in s.held:
+                n += 0 if self.reach(s, c) else 1
+            else:
+                n += 2 + (0 if self.reach(s, o) else 1) + (1 if s.closed_container(o) else 0)
+            if pred == "inside" and self.closed(s, c):
+                n += 1
+            return n
+        x = args[0]
+        n = 1 + (0 if self.reach(s, x) else 1)
+        if not positive and pred in TOOL_STATES and self.tool_held(s) is None:
+            n += 2 + min((1 if s.closed_container(tl) else 0 for tl in self.tools), default=0)
+        return n
+
+    def h(self, s: WorldState) -> int:
+        return sum(self.cost(s, t) for t in self.targets)
+
+    # -- successors -----------------------------------------------------------------------
+
+    def candidates(self, s: WorldState) -> list[str]:
+        pending = self.pending(s)
+        steps: list[str] = []
+        tool = self.tool_held(s)
+        placements = [(pred, *args) for pos, pred, args in pending if pos and pred in PLACE_VERB]
+        into = {c for pred, _, c in placements if pred == "inside"}
+        for pos, pred, args in pending:
+            x = args[0]
+            if not self.reach(s, x):
+                continue
+            if not pos and pred in TOOL_STATES and tool is not None:
+                steps.append(f"{self.clean_verb}({ref(x)})" if x in s.held
+                             else f"{self.clean_verb}({ref(x)}, {ref(tool)})")
+            elif not pos and pred == "frozen":
+                steps.append(f"thaw({ref(x)})")
+            elif not pos and pred == "open" and x not in into:
+                steps.append(f"close({ref(x)})")
+            elif pos and pred == "open":
+                steps.append(f"open({ref(x)})")
+            elif pos and pred == "toggled_on" and x not in into and not any(
+                    t[1] == "open" and t[2] == (x,) for t in pending):
+                steps.append(f"switch_on({ref(x)})")
+        for pred, o, c in placements:
+            if (o in s.held and self.reach(s, c) and not (pred == "inside" and self.closed(s, c))
+                    and not self.untreated(pending, o) and not self.untreated(pending, c)):
+                steps.append(f"{PLACE_VERB[pred]}({ref(c)}, {ref(o)})")
+        needs_tool = tool is None and any(not pos and pred in TOOL_STATES
+                                          for pos, pred, _ in pending)
+        movers = [o for _, o, _ in placements if o not in s.held]
+        fetch = list(dict.fromkeys(movers + (self.tools if needs_tool else [])))
+        containers = list(dict.fromkeys(
+            [c for c in into] + [s.closed_container(x) for x in fetch if s.closed_container(x)]))
+        for c in containers:
+            if self.closed(s, c) and self.reach(s, c):
+                steps.append(f"open({ref(c)})")
+        if len(s.held) < self.capacity:
+            for x in fetch:
+                if x not in s.held and self.reach(s, x) and not s.closed_container(x):
+                    steps.append(f"grab({ref(x)})")
+        places = fetch + [c for _, _, c in placements] + [args[0] for _, _, args in pending]
+        for x in dict.fromkeys(places):
+            if x in s.held:
+                continue
+            spot = s.spot(x)
+            dest = x if s.objects.get(spot) == "floor.n.01" else spot
+            if s.agent_at != dest and dest in s.objects:
+                steps.append(f"walk_to({ref(dest)})")
+        return list(dict.fromkeys(steps))
+
+    def step(self, s: WorldState, text: str) -> WorldState | None:
+        nxt = s.copy()
+        rec = execute_step(nxt, parse_step(text), self.grounder, self.config)
+        return nxt if rec["ok"] else None
+
+    @staticmethod
+    def key(s: WorldState) -> tuple:
+        return (frozenset(s.facts), tuple(s.held), s.agent_at, s.agent_spot)
+
+    def run(self, max_expansions: int) -> list[str] | None:
+        start = initial_state(self.problem, self.config)
+        tie = itertools.count()
+        frontier = [(self.h(start), 0, next(tie), start, ())]
+        seen = {self.key(start)}
+        for _ in range(max_expansions):
+            if not frontier:
+                return None
+            h, _, _, s, plan = heapq.heappop(frontier)
+            if h == 0:
+                return list(plan)
+            for text in self.candidates(s):
+                nxt = self.step(s, text)
+                if nxt is None:
+                    continue
+                k = self.key(nxt)
+                if k in seen:
+                    continue
+                seen.add(k)
+                heapq.heappush(frontier, (self.h(nxt), len(plan) + 1, next(tie), nxt,
+                                          plan + (text,)))
+        return None
+
+
+def find_plan(problem: BddlProblem, targets: Sequence[Target], *, tools: Sequence[str] = (),
+              clean_verb: str = "clean", config: SimConfig = PLANNING_CONFIG,
+              max_expansions: int = 5000) -> list[str] | None:
+    """A plan (steps in the first annotation style) reaching every target, or None."""
+    return _Search(problem, targets, tools, clean_verb, config).run(max_expansions)
+
+
+def second_style(plan: Sequence[str]) -> list[str]:
+    """The same plan in the second annotation style: compact names (``basket1``) and the
+    object before the target in placements (``place_inside(cookie2, basket1)``)."""
+    out = []
+    for text in plan:
+        step = parse_step(text)
+        args = [_compact(a) for a in step.args]
+        if step.verb in ("place_inside", "place_on_top") and len(args) == 2:
+            args = args[::-1]
+        out.append(f"{step.verb}({', '.join(args)})")
+    return out
+
+
+def _compact(arg: str) -> str:
+    lemma, _, k = arg.rpartition("_")
+    return compact_ref(f"{lemma}.n.01_{k}") if k.isdigit() else arg
+
+
+def check_plan(problem: BddlProblem, plan: Sequence[str],
+               configs: Sequence[SimConfig] = (PLANNING_CONFIG, SimConfig())) -> str | None:
+    """None when ``plan`` executes fully and reaches the BDDL goal under every config, else
+    the first problem found."""
+    for cfg in configs:
+        result = simulate(problem, list(plan), grounder=Grounder(problem, embedder=None),
+                          config=cfg)
+        if not result.fully_executable:
+            i, reason = result.first_failure
+            return f"step {i} ({plan[i]}) fails: {reason}"
+        if not result.goal_satisfied:
+            return f"goal not reached: {', '.join(result.unsatisfied)}"
+    return None
