@@ -93,6 +93,28 @@ stages:
       - data/metrics/cluster.json:
           cache: false
 
+  render:
+    cmd: >-
+      python stages/render.py --samples data/samples.parquet --objects data/objects.parquet
+      --hyperedges data/hyperedges.parquet --out data/render
+    deps:
+      - data/samples.parquet
+      - data/objects.parquet
+      - data/hyperedges.parquet
+      - stages/render.py
+      - gala_core/pipeline/render.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/scene/render.py
+    params:
+      - render
+      - dataset.root
+    outs:
+      - data/render
+
   evaluate:
     cmd: python stages/evaluate.py --samples data/samples.parquet --out data/eval
     deps:

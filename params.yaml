@@ -43,3 +43,7 @@ demo_data:
   n: 40
   seed: 0
   frames: true
+render:
+  max_samples: 24
+  cf_threshold: 0.5
+  dpi: 90

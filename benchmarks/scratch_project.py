@@ -2,8 +2,9 @@
 
 ``make_scratch_project(dest, dataset_root)`` copies the git-tracked files (no ``data/``
 artifacts, no ``dvc.lock``), sets ``dataset.root`` in ``conf/`` as a user would (an absolute
-path outside the repo), recomposes ``params.yaml`` and commits, and returns the environment to
-run ``python -m dvc`` with (this interpreter first on PATH, the copy on PYTHONPATH).
+path outside the repo), recomposes ``params.yaml`` (with Hydra ``overrides``, e.g.
+``["dataset=demo", "demo_data.n=12"]``) and commits, and returns the environment to run
+``python -m dvc`` with (this interpreter first on PATH, the copy on PYTHONPATH).
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ def run(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Completed
     return proc
 
 
-def make_scratch_project(dest: Path, dataset_root: Path) -> dict[str, str]:
+def make_scratch_project(dest: Path, dataset_root: Path | None = None,
+                         overrides: tuple[str, ...] = ()) -> dict[str, str]:
     files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
                            check=True).stdout.decode().split("\0")
     for rel in filter(None, files):
@@ -34,13 +36,14 @@ def make_scratch_project(dest: Path, dataset_root: Path) -> dict[str, str]:
             shutil.copy2(REPO / rel, dest / rel)
     (dest / "data").mkdir(exist_ok=True)
     (dest / "dvc.lock").unlink(missing_ok=True)
-    conf = dest / "conf/dataset/actplan1k.yaml"
-    conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
-                                             f"root: {dataset_root}"))
+    if dataset_root is not None:
+        conf = dest / "conf/dataset/actplan1k.yaml"
+        conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
+                                                 f"root: {dataset_root}"))
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
            "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t",
            "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
-    run([sys.executable, "-m", "gala_core.params"], dest, env)
+    run([sys.executable, "-m", "gala_core.params", *overrides], dest, env)
     for cmd in (["git", "init", "-q"], ["git", "add", "-A"], ["git", "commit", "-qm", "init"]):
         run(cmd, dest, env)
     return env

@@ -6,4 +6,5 @@ defaults:
   - cluster: dbscan
   - evaluate: default
   - demo_data: default
+  - render: default
   - _self_

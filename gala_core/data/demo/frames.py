@@ -57,7 +57,9 @@ def draw_frame(problem: BddlProblem, path: str | Path) -> None:
             top = 26 + k * 52
             box = (x0 + 8, top, x1 - 8, top + 42)
             boxes[inst] = box
-            d.rectangle(box, fill=FURNITURE_FILL, outline=(110, 90, 60))
+            ring = next((c for st, c in STATE_RING.items() if st in states.get(inst, ())), None)
+            d.rectangle(box, fill=FURNITURE_FILL, outline=ring or (110, 90, 60),
+                        width=3 if ring else 1)
             d.text((box[0] + 3, box[1] + 2), category_label(problem.objects[inst])[:14],
                    fill=(50, 40, 30), font=font)
         if room in floors:

@@ -1,0 +1,103 @@
+"""Stage render: objects + hyperedges (+ areas, attribute scores) -> data/render/*.png, index.html."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from gala_core.config import require, section
+from gala_core.data import schema
+from gala_core.data.io import atomic_path, read_table, write_text
+from gala_core.errors import ConfigError
+from gala_core.pipeline.common import summary
+
+
+def pick_samples(sample_ids: list[str], limit: int) -> list[str]:
+    """At most ``limit`` ids, evenly spread over the sorted list (deterministic)."""
+    ids = sorted(sample_ids)
+    if limit >= len(ids):
+        return ids
+    step = len(ids) / limit
+    return [ids[int(i * step)] for i in range(limit)]
+
+
+def render(params: dict[str, Any], samples_path: str | Path, objects_path: str | Path,
+           hyperedges_path: str | Path, out_dir: str | Path, *,
+           areas_path: str | Path | None = None,
+           attribute_scores_path: str | Path | None = None, progress: bool = True) -> dict:
+    from gala_core.scene.render import SampleView, draw_sample, index_html
+
+    cfg = section(params, "render")
+    limit = require(cfg, "max_samples", int, "render")
+    threshold = require(cfg, "cf_threshold", float, "render")
+    dpi = require(cfg, "dpi", int, "render")
+    if limit < 1 or dpi < 20:
+        raise ConfigError("render.max_samples must be >= 1 and render.dpi >= 20",
+                          path="params.yaml")
+    root = Path(require(section(params, "dataset"), "root", str, "dataset"))
+
+    samples = {s["sample_id"]: s for s in read_table(samples_path, schema.SAMPLES).to_pylist()}
+    objects: dict[str, list[dict]] = {}
+    for o in read_table(objects_path, schema.OBJECTS).to_pylist():
+        objects.setdefault(o["sample_id"], []).append(o)
+    edges: dict[str, list[dict]] = {}
+    for e in read_table(hyperedges_path, schema.HYPEREDGES).to_pylist():
+        edges.setdefault(e["sample_id"], []).append(e)
+    area_of: dict[str, str] = {}
+    if areas_path is not None:
+        for a in read_table(areas_path, schema.AREAS).to_pylist():
+            if a["area_label"]:
+                area_of[a["hyperedge_id"]] = a["area_label"]
+    flags: dict[tuple[str, str], list[tuple[str, float]]] = {}
+    if attribute_scores_path is not None:
+        for s in read_table(attribute_scores_path, schema.ATTRIBUTE_SCORES).to_pylist():
+            if s["r"] is not None and s["r"] >= threshold:
+                flags.setdefault((s["sample_id"], s["object_id"]), []).append(
+                    (s["attribute"], s["r"]))
+
+    chosen = pick_samples([sid for sid in objects if sid in samples], limit)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for stale in out_dir.glob("*.png"):  # a smaller max_samples must not leave old pictures
+        stale.unlink()
+    entries, problems = [], []
+    for i, sid in enumerate(tqdm(chosen, desc="render", unit="sample", disable=not progress)):
+        s = samples[sid]
+        frame = None
+        for rel in s["frames"]:
+            if (root / rel).is_file():
+                frame = root / rel
+                break
+        view = SampleView(sid, s["variant"], s["split"], s["task"], objects[sid],
+                          edges.get(sid, []),
+                          {e["hyperedge_id"]: area_of[e["hyperedge_id"]]
+                           for e in edges.get(sid, []) if e["hyperedge_id"] in area_of},
+                          {o["object_id"]: flags[(sid, o["object_id"])] for o in objects[sid]
+                           if (sid, o["object_id"]) in flags}, frame)
+        name = f"{i:03d}_{re.sub(r'[^A-Za-z0-9_.-]+', '__', sid)}.png"
+        try:
+            with atomic_path(out_dir / name) as tmp:
+                draw_sample(view, tmp, dpi=dpi)
+        except OSError as exc:  # an unreadable frame: record it, go on with the rest
+            problems.append(f"{sid}: {exc}")
+            continue
+        entries.append({"file": name, "sample_id": sid, "variant": s["variant"],
+                        "split": s["split"], "task": s["task"].split("\n")[0],
+                        "areas": sorted(set(view.area_of.values())),
+                        "flags": sorted({f"{o} {a}" for o, fl in view.flags.items()
+                                         for a, _ in fl})})
+    write_text(index_html(entries), out_dir / "index.html")
+    stats = {"rendered": len(entries), "samples": len(objects), "problems": problems,
+             "with_frame": sum(1 for sid in chosen if samples[sid]["frames"]),
+             "area_labels": areas_path is not None,
+             "counterfactual_scores": attribute_scores_path is not None}
+    summary("render", f"{len(entries)} of {len(objects)} samples drawn to {out_dir}/ "
+                      f"(index.html; {stats['with_frame']} with a frame; area labels "
+                      f"{'from ' + str(areas_path) if areas_path else 'not given'}; "
+                      f"counterfactual flags "
+                      f"{'r >= ' + str(threshold) if attribute_scores_path else 'not given'}; "
+                      f"{len(problems)} problems)")
+    return stats
