@@ -1,0 +1,171 @@
+"""Generated households: gold plans reach their goals, determinism, BDDL, splits, CLI, adapter."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gala_core.cli import main
+from gala_core.data.bddl import parse_problem
+from gala_core.data.datasets import load_dataset
+from gala_core.data.demo.generate import (
+    build_instance,
+    generate,
+    household,
+    instance_plan,
+    template_order,
+    template_splits,
+)
+from gala_core.data.demo.planner import check_plan
+from gala_core.data.demo.templates import TEMPLATES
+from gala_core.errors import DatasetError
+from gala_core.evaluation.grounding import Grounder
+from gala_core.evaluation.metrics import simulator_config
+from gala_core.evaluation.simulator import SimConfig, simulate
+from tests.conftest import REPO_ROOT
+
+
+def _evaluate_config() -> SimConfig:
+    """The simulator exactly as the evaluate stage configures it from params.yaml."""
+    import yaml
+
+    params = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
+    return simulator_config(params["evaluate"])
+
+
+CONFIGS = (_evaluate_config(), SimConfig(closed_default="openable"),
+           SimConfig(hand_capacity=2, implicit_grab=False, clean_needs_tool=True,
+                     strict_affordances=True))
+
+
+def _instances(seed: int, pairs: range):
+    order = template_order(seed)
+    for pair in pairs:
+        template = order[pair % len(order)]
+        house = household(seed, pair // 3, order)
+        yield template, [build_instance(template, house, pair, v, seed) for v in (0, 1)]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_every_gold_plan_executes_fully_and_reaches_its_goal(seed):
+    """Both styles, normal and counterfactual, all templates, under three simulator settings."""
+    n = 0
+    for _, variants in _instances(seed, range(len(TEMPLATES))):
+        for inst in variants:
+            problem = parse_problem(inst["bddl"])
+            for plan in (inst["gold_1"], inst["gold_2"]):
+                for cfg in CONFIGS:
+                    result = simulate(problem, plan, grounder=Grounder(problem), config=cfg)
+                    assert result.fully_executable, (inst["gold_1"], result.first_failure)
+                    assert result.goal_satisfied, result.unsatisfied
+                    n += 1
+    assert n == len(TEMPLATES) * 2 * 2 * len(CONFIGS)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31), pair=st.integers(0, 10_000))
+def test_any_seed_and_pair_gives_checked_plans(seed, pair):
+    for _, variants in _instances(seed, range(pair, pair + 1)):
+        for inst in variants:
+            assert check_plan(parse_problem(inst["bddl"]), inst["gold_1"]) is None
+            assert check_plan(parse_problem(inst["bddl"]), inst["gold_2"]) is None
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_counterfactual_changes_what_a_correct_plan_is(seed):
+    """The normal variant's gold plan fails on the counterfactual problem: the twist matters."""
+    for template, (normal, counterfactual) in _instances(seed, range(len(TEMPLATES))):
+        assert normal["bddl"] != counterfactual["bddl"]
+        assert normal["task"] != counterfactual["task"]
+        problem = parse_problem(counterfactual["bddl"])
+        result = simulate(problem, normal["gold_1"], grounder=Grounder(problem))
+        assert not (result.fully_executable and result.goal_satisfied), template.activity
+
+
+def test_generation_is_deterministic_and_prefix_stable(tmp_path):
+    def files(root: Path) -> dict[str, bytes]:
+        return {p.relative_to(root).as_posix(): p.read_bytes()
+                for p in sorted(root.rglob("*")) if p.is_file()}
+
+    generate(tmp_path / "a", 8, seed=5, progress=False)
+    generate(tmp_path / "b", 8, seed=5, progress=False)
+    generate(tmp_path / "c", 8, seed=6, progress=False)
+    generate(tmp_path / "d", 4, seed=5, progress=False)
+    a, b, c, d = (files(tmp_path / x) for x in "abcd")
+    assert a == b
+    assert a != c
+    shared = [k for k in d if k.startswith("annotation/")]
+    assert shared and all(a[k] == d[k] for k in shared)  # instance k does not depend on n
+    assert sum(k.endswith(".png") for k in a) == 8
+    # regenerating into an existing folder replaces it, leaving nothing else behind
+    generate(tmp_path / "a", 2, seed=5, progress=False)
+    assert sum(k.endswith(".bddl") for k in files(tmp_path / "a")) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "c", "d"]
+
+
+def test_generated_root_reads_through_the_adapter(tmp_path):
+    manifest = generate(tmp_path / "demo", 20, seed=1, progress=False)
+    rows, notes = load_dataset("demo", tmp_path / "demo", progress=False)
+    assert notes == [] and len(rows) == 20 == manifest["n"]
+    for row in rows:
+        assert row["bddl_ok"] and row["problems"] == [] and row["warnings"] == []
+        assert row["gold_1"] and row["gold_2"] and row["task"] and len(row["frames"]) == 1
+        assert row["split_source"] == "activities.txt"
+    assert {r["variant"] for r in rows} == {"normal", "counterfactual"}
+    by_activity: dict[str, set[str]] = {}
+    for row in rows:
+        by_activity.setdefault(row["activity"], set()).add(row["split"])
+    assert all(len(s) == 1 for s in by_activity.values())  # an activity lives in one split
+    assert {next(iter(s)) for s in by_activity.values()} == {"train", "val", "test"}
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_splits_are_by_template_60_20_20(seed):
+    splits = template_splits(seed)
+    assert set(splits) == {t.activity for t in TEMPLATES}
+    counts = {s: sum(v == s for v in splits.values()) for s in ("train", "val", "test")}
+    assert counts == {"train": 6, "val": 2, "test": 2}
+    plan = instance_plan(40, seed)
+    assert [v for _, _, v in plan[:4]] == [0, 1, 0, 1]
+    assert len({t.activity for _, t, _ in plan}) == len(TEMPLATES)
+
+
+def test_cli_demo_data_and_errors(tmp_path, capsys):
+    out = tmp_path / "d"
+    assert main(["demo-data", "--n", "3", "--seed", "2", "--out", str(out), "--no-frames"]) == 0
+    assert "wrote 3 instances" in capsys.readouterr().out
+    info = json.loads((out / "manifest.json").read_text())
+    assert info["n"] == 3 and info["frames"] is False
+    assert not list(out.rglob("*.png"))
+    assert main(["demo-data", "--n", "0", "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--n must be at least 1" in err
+    assert not (tmp_path / "e").exists()
+
+
+def test_demo_adapter_explains_a_missing_dataset(tmp_path):
+    with pytest.raises(DatasetError, match="gala demo-data"):
+        load_dataset("demo", tmp_path)
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="unreadable manifest"):
+        load_dataset("demo", tmp_path)
+
+
+def test_no_actplan_text_in_generated_descriptions(actplan_root, tmp_path):
+    """The generator writes its own words: no sentence of an ActPlan-1K task text reappears."""
+    theirs = set()
+    for path in list(actplan_root.rglob("task_description_*.txt")):
+        for sentence in path.read_text(encoding="utf-8", errors="replace").replace("\n", " ").split("."):
+            if len(sentence.split()) >= 5:
+                theirs.add(" ".join(sentence.lower().split()))
+    assert theirs
+    generate(tmp_path / "demo", 20, seed=0, progress=False)
+    ours = set()
+    for path in (tmp_path / "demo").rglob("task_description_*.txt"):
+        for sentence in path.read_text(encoding="utf-8").replace("\n", " ").split("."):
+            ours.add(" ".join(sentence.lower().split()))
+    assert not ours & theirs

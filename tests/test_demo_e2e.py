@@ -1,0 +1,81 @@
+"""End to end on generated data: `dvc repro` with dataset=demo in a fresh git repo, no download.
+
+The DAG generates its own households (demo-data), reads them (prepare), builds and draws the
+hypergraphs and scores the gold plans: every gold plan must score Exec = 1 and Corr = 1 through
+the real evaluate stage, normal and counterfactual.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import polars as pl
+import pytest
+import yaml
+
+from tests.conftest import REPO_ROOT
+
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+from scratch_project import make_scratch_project, run  # noqa: E402
+
+pytestmark = pytest.mark.slow
+N = 12
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory):
+    dest = tmp_path_factory.mktemp("demo_e2e") / "project"
+    env = make_scratch_project(dest, overrides=("dataset=demo", f"demo_data.n={N}"))
+    return dest, env
+
+
+def _dvc(repo, *args):
+    dest, env = repo
+    return run([sys.executable, "-m", "dvc", *args], dest, env).stdout
+
+
+def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
+    dest, _ = repo
+    params = yaml.safe_load((dest / "params.yaml").read_text())
+    assert params["dataset"]["name"] == "demo" and params["dataset"]["root"] == "data/demo"
+    out = _dvc(repo, "repro")
+    assert f"[demo-data] wrote {N} instances" in out
+    assert f"[prepare] {N} instances" in out and "no problems" in out
+    samples = pl.read_parquet(dest / "data/samples.parquet")
+    assert samples.height == N and samples["bddl_ok"].all()
+    assert samples["frames"].list.len().min() == 1
+    metrics = json.loads((dest / "data/eval/metrics.json").read_text())
+    for source in ("gold", "gold_2"):
+        for variant in ("normal", "counterfactual"):
+            m = metrics[source][variant]
+            assert m["n"] == N // 2 and m["exec"] == 1.0 and m["corr"] == 1.0, (source, m)
+    assert len(list((dest / "data/render").glob("*.png"))) == N
+    assert (dest / "data/render/index.html").is_file()
+
+
+def test_second_repro_is_a_noop_and_forced_rerun_is_byte_identical(repo):
+    dest, _ = repo
+    paths = ["data/samples.parquet", "data/objects.parquet", "data/hyperedges.parquet",
+             "data/eval/metrics.json"]
+    pngs = sorted((dest / "data/render").glob("*.png"))
+    before = {p: (dest / p).read_bytes() for p in paths}
+    before_demo = {p.relative_to(dest): p.read_bytes() for p in (dest / "data/demo").rglob("*")
+                   if p.is_file()}
+    before_png = {p.name: p.read_bytes() for p in pngs}
+    assert "Running stage" not in _dvc(repo, "repro")
+    _dvc(repo, "repro", "--force", "demo-data", "prepare", "render", "--single-item")
+    for p, data in before.items():
+        assert (dest / p).read_bytes() == data, p
+    assert {p.relative_to(dest): p.read_bytes() for p in (dest / "data/demo").rglob("*")
+            if p.is_file()} == before_demo
+    assert {p.name: p.read_bytes() for p in (dest / "data/render").glob("*.png")} == before_png
+
+
+def test_render_param_reruns_only_render(repo):
+    dest, _ = repo
+    out = _dvc(repo, "exp", "run", "-S", "dataset=demo", "-S", f"demo_data.n={N}",
+               "-S", "render.max_samples=3")
+    assert "Running stage 'render'" in out
+    assert "Running stage 'demo-data'" not in out and "Running stage 'prepare'" not in out
+    assert len(list((dest / "data/render").glob("*.png"))) == 3

@@ -1,0 +1,124 @@
+"""The render stage on a tiny fixture: pictures, index page, labels, flags, cap, determinism."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+from gala_core.data import schema
+from gala_core.data.io import write_table
+from gala_core.errors import ConfigError
+from gala_core.pipeline.render import pick_samples, render
+from tests.conftest import REPO_ROOT
+
+
+def _sample(sid: str, frames: list[str]) -> dict:
+    row = {name: None for name in schema.SAMPLES.names}
+    row.update(sample_id=sid, split="train", split_source="activities.txt", scene="s",
+               activity=sid.split("/")[1], variant="counterfactual", variant_index=1,
+               task="Wash the mugs.\nAnswer with a plan.", frames=frames, gold_1=[], gold_2=[],
+               gpt4v_plan=[], gemini_plan=[], bddl="", bddl_ok=True, sources=["annotation"],
+               warnings=[], problems=[])
+    return row
+
+
+def _obj(sid: str, oid: str, x: float, y: float, attrs: list[str], bbox=None) -> dict:
+    return {"sample_id": sid, "object_id": oid, "label": oid.split(".")[0], "category": None,
+            "attributes": attrs, "frame": None, "bbox": bbox, "x": x, "y": y, "score": 1.0,
+            "backend": "scene_graph"}
+
+
+@pytest.fixture()
+def fixture(tmp_path):
+    root = tmp_path / "root"
+    (root / "f").mkdir(parents=True)
+    Image.new("RGB", (64, 48), (200, 220, 240)).save(root / "f" / "0.png")
+    ids = ["h/act_a/1/sample_0", "h/act_b/0/sample_0", "h/act_c/1/sample_0"]
+    write_table([_sample(ids[0], ["f/0.png"]), _sample(ids[1], []), _sample(ids[2], [])],
+                tmp_path / "samples.parquet", schema.SAMPLES)
+    objects, edges, areas, scores = [], [], [], []
+    for sid in ids:
+        objects += [_obj(sid, "mug.n.01_1", 0.0, 0.0, ["stained", "ontop sink.n.01_1"],
+                         bbox=[2.0, 2.0, 20.0, 20.0]),
+                    _obj(sid, "sink.n.01_1", 0.5, 0.2, ["inroom kitchen"]),
+                    _obj(sid, "bed.n.01_1", 9.0, 3.0, ["inroom bedroom"])]
+        edges += [{"sample_id": sid, "hyperedge_id": f"{sid}#e0", "cluster": 0, "size": 2,
+                   "centroid_x": 0.25, "centroid_y": 0.1,
+                   "member_ids": ["mug.n.01_1", "sink.n.01_1"], "member_labels": ["mug", "sink"],
+                   "is_noise": False},
+                  {"sample_id": sid, "hyperedge_id": f"{sid}#e1", "cluster": -1, "size": 1,
+                   "centroid_x": 9.0, "centroid_y": 3.0, "member_ids": ["bed.n.01_1"],
+                   "member_labels": ["bed"], "is_noise": True}]
+        areas.append({"sample_id": sid, "hyperedge_id": f"{sid}#e0", "area_label": "wash zone",
+                      "confidence": 0.9, "backend": "embedding", "prompt": None,
+                      "raw_output": None, "problem": None})
+        scores += [{"sample_id": sid, "object_id": "mug.n.01_1", "attribute": "stained",
+                    "r": 0.93, "backend": "embedding", "problem": None},
+                   {"sample_id": sid, "object_id": "sink.n.01_1", "attribute": "inroom kitchen",
+                    "r": 0.05, "backend": "embedding", "problem": None}]
+    write_table(objects, tmp_path / "objects.parquet", schema.OBJECTS)
+    write_table(edges, tmp_path / "hyperedges.parquet", schema.HYPEREDGES)
+    write_table(areas, tmp_path / "areas.parquet", schema.AREAS)
+    write_table(scores, tmp_path / "attribute_scores.parquet", schema.ATTRIBUTE_SCORES)
+    params = {"render": {"max_samples": 2, "cf_threshold": 0.5, "dpi": 40},
+              "dataset": {"root": str(root)}}
+    return tmp_path, params
+
+
+def _run(tmp_path, params, out, **extra):
+    return render(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+                  tmp_path / "hyperedges.parquet", out, progress=False, **extra)
+
+
+def test_render_draws_capped_pictures_with_labels_and_flags(fixture):
+    tmp_path, params = fixture
+    out = tmp_path / "render"
+    stats = _run(tmp_path, params, out, areas_path=tmp_path / "areas.parquet",
+                 attribute_scores_path=tmp_path / "attribute_scores.parquet")
+    pngs = sorted(out.glob("*.png"))
+    assert stats["rendered"] == 2 == len(pngs)  # max_samples caps the 3 samples
+    assert stats["with_frame"] == 1
+    page = (out / "index.html").read_text()
+    assert page.count("<figure>") == 2 and all(p.name in page for p in pngs)
+    assert "wash zone" in page and "mug.n.01_1 stained" in page
+    assert "inroom kitchen" not in page  # r = 0.05 is below the threshold
+    with_frame, without = (Image.open(p) for p in pngs)
+    assert with_frame.size[0] > without.size[0]  # frame panel beside the hypergraph
+    assert b"matplotlib" not in pngs[0].read_bytes()  # no Software chunk: stable bytes
+
+
+def test_render_is_deterministic_and_works_without_semantics(fixture):
+    tmp_path, params = fixture
+    _run(tmp_path, params, tmp_path / "a")
+    _run(tmp_path, params, tmp_path / "b")
+    a = {p.name: p.read_bytes() for p in (tmp_path / "a").iterdir()}
+    b = {p.name: p.read_bytes() for p in (tmp_path / "b").iterdir()}
+    assert a == b and len(a) == 3
+    assert "no area labels" in a["index.html"].decode()
+    params["render"]["max_samples"] = 1  # rerun with a smaller cap leaves no stale picture
+    _run(tmp_path, params, tmp_path / "a")
+    assert len(list((tmp_path / "a").glob("*.png"))) == 1
+
+
+def test_render_rejects_bad_params(fixture):
+    tmp_path, params = fixture
+    params["render"]["max_samples"] = 0
+    with pytest.raises(ConfigError, match="max_samples"):
+        _run(tmp_path, params, tmp_path / "x")
+
+
+def test_pick_samples_spreads_evenly():
+    ids = [f"s{i:02d}" for i in range(10)]
+    assert pick_samples(ids, 3) == ["s00", "s03", "s06"]
+    assert pick_samples(ids, 20) == ids
+
+
+def test_render_stage_script_reports_missing_input_in_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, str(REPO_ROOT / "stages" / "render.py"), "--samples",
+                           str(tmp_path / "none.parquet"), "--out", str(tmp_path / "r")],
+                          cwd=REPO_ROOT, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "artifact not found" in proc.stderr
