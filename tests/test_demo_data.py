@@ -145,6 +145,12 @@ def test_cli_demo_data_and_errors(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--n must be at least 1" in err
     assert not (tmp_path / "e").exists()
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("x")
+    assert main(["demo-data", "--n", "2", "--out", str(precious)]) == 2
+    assert "not a dataset written by gala demo-data" in capsys.readouterr().err
+    assert (precious / "thesis.tex").read_text() == "x"
 
 
 def test_demo_adapter_explains_a_missing_dataset(tmp_path):

@@ -125,6 +125,9 @@ def generate(out: str | Path, n: int, seed: int = 0, *, frames: bool = True,
     if n < 1:
         raise GalaError(f"--n must be at least 1, got {n}")
     out = Path(out)
+    if out.exists() and not _is_generated(out):
+        raise GalaError("exists and is not a dataset written by gala demo-data (no manifest.json "
+                        "of ours); choose a new folder or remove it first", path=out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
@@ -140,6 +143,17 @@ def generate(out: str | Path, n: int, seed: int = 0, *, frames: bool = True,
         if tmp.exists():
             shutil.rmtree(tmp)
     return manifest
+
+
+def _is_generated(path: Path) -> bool:
+    """An empty folder, or one holding our manifest: safe to replace."""
+    if path.is_dir() and not any(path.iterdir()):
+        return True
+    try:
+        info = json.loads((path / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(info, dict) and info.get("generator") == "gala demo-data"
 
 
 def _write(root: Path, n: int, seed: int, frames: bool, progress: bool) -> dict:
