@@ -40,6 +40,11 @@ def make_scratch_project(dest: Path, dataset_root: Path | None = None,
         conf = dest / "conf/dataset/actplan1k.yaml"
         conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
                                                  f"root: {dataset_root}"))
+        # an ActPlan-1K root given: that is the copy's default dataset, also for `dvc exp run`
+        # (which recomposes conf/), whatever the repository's default is
+        root_conf = dest / "conf/config.yaml"
+        root_conf.write_text(root_conf.read_text().replace("  - dataset: demo\n",
+                                                           "  - dataset: actplan1k\n"))
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
            "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t",
            "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
