@@ -44,3 +44,11 @@ evaluate:
     reach_radius: 1.5
     implicit_open: true
     check_affordances: true
+demo_data:
+  n: 40
+  seed: 0
+  frames: true
+render:
+  max_samples: 24
+  cf_threshold: 0.5
+  dpi: 90

@@ -5,4 +5,6 @@ defaults:
   - detect: scene_graph
   - cluster: dbscan
   - evaluate: default
+  - demo_data: default
+  - render: default
   - _self_

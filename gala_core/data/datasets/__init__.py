@@ -6,7 +6,7 @@ from pathlib import Path
 
 from gala_core.errors import ConfigError
 
-DATASETS = ("actplan1k", "alfred")
+DATASETS = ("actplan1k", "alfred", "demo")
 
 
 def detect_dataset(root: str | Path) -> str:
@@ -26,5 +26,9 @@ def load_dataset(name: str, root: str | Path, **kwargs):
         from gala_core.data.datasets.alfred import load_instances as load_alfred
 
         return load_alfred(root, **kwargs)
+    if name == "demo":
+        from gala_core.data.datasets.demo import load_instances as load_demo
+
+        return load_demo(root, **kwargs)
     raise ConfigError(f"unknown dataset.name {name!r}; known: {', '.join(DATASETS)}",
                       path="params.yaml")
