@@ -69,6 +69,44 @@ stages:
       - data/metrics/cluster.json:
           cache: false
 
+  fit-judge:
+    cmd: >-
+      python stages/fit_judge.py --samples data/samples.parquet
+      --out gala_core/resources/corr_judge.json --report data/metrics/fit_judge.json
+    deps:
+      - data/samples.parquet
+      - stages/fit_judge.py
+      - gala_core/pipeline/fit_judge.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/datasets
+      - gala_core/data/bddl.py
+      - gala_core/data/plans.py
+      - gala_core/embeddings.py
+      - gala_core/evaluation/goals.py
+      - gala_core/evaluation/grounding.py
+      - gala_core/evaluation/judge.py
+      - gala_core/evaluation/judge_fit.py
+      - gala_core/evaluation/lcs.py
+      - gala_core/evaluation/metrics.py
+      - gala_core/evaluation/reports.py
+      - gala_core/evaluation/simulator.py
+    params:
+      - evaluate.simulator
+      - evaluate.lcs_threshold
+      - evaluate.grounding_threshold
+      - evaluate.judge_fit
+    outs:
+      # committed (git keeps it): `gala evaluate` loads it in a fresh clone without DVC cache
+      - gala_core/resources/corr_judge.json:
+          cache: false
+    metrics:
+      - data/metrics/fit_judge.json:
+          cache: false
+
   evaluate:
     cmd: python stages/evaluate.py --samples data/samples.parquet --out data/eval
     deps:
@@ -84,7 +122,14 @@ stages:
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
       - gala_core/embeddings.py
-      - gala_core/evaluation
+      - gala_core/evaluation/goals.py
+      - gala_core/evaluation/grounding.py
+      - gala_core/evaluation/judge.py
+      - gala_core/evaluation/lcs.py
+      - gala_core/evaluation/metrics.py
+      - gala_core/evaluation/reports.py
+      - gala_core/evaluation/simulator.py
+      - gala_core/resources/corr_judge.json
     params:
       - evaluate
     outs:
@@ -108,6 +153,6 @@ stages:
       - data/eval/agreement_pairs.csv:
           template: confusion
           x: human
-          y: simulator
-          title: Simulator Corr vs human correctness labels
+          y: judge
+          title: Corr (the judge) vs human correctness labels
           cache: false

@@ -24,6 +24,8 @@ evaluate:
   - gemini
   - gold
   - gold_2
+  - gold_2_vs_1
+  - gold_1_vs_2
   reference: gold_1
   lcs_threshold: 0.8
   grounding_threshold: 0.6
@@ -39,3 +41,23 @@ evaluate:
     clean_needs_tool: false
     slice_needs_tool: false
     max_steps: 20000
+    max_step_chars: 500
+  judge: learned
+  judge_model: null
+  judge_fit:
+    split: train
+    C_grid:
+    - 0.03
+    - 0.1
+    - 0.3
+    gold_weights:
+    - 0.0
+    - 0.25
+    - 0.5
+    - 1.0
+    feature_sets:
+    - all
+    - semantic
+    folds: 5
+    min_gold_acceptance: 0.6
+    max_rate_gap: 0.08

@@ -32,18 +32,24 @@ def inspect_artifact(path: str, rows: int = 5) -> None:
 
 def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
                      dataset_name: str = "actplan1k", agreement: bool = False) -> None:
-    """Score one plan source on a dataset root; write metrics.json, samples.parquet, table1.md."""
+    """Score one plan source on a dataset root; write metrics.json, samples.parquet, table1.md.
+
+    Corr comes from the judge of ``evaluate.judge`` (default: the fitted judge shipped with
+    the package), so a root holding only unseen activities, without a train split or a DVC
+    cache, is scored the same way as the pipeline scores its own data.
+    """
     import time
     from pathlib import Path
 
     from gala_core.config import load_params
     from gala_core.data.datasets import load_dataset
+    from gala_core.data.datasets.actplan1k import LABELS
     from gala_core.evaluation import metrics as ev
     from gala_core.evaluation import reports as rep
     cfg = load_params(params_path).get("evaluate", {}) if Path(params_path).exists() else {}
     t0 = time.perf_counter()
     samples, notes = load_dataset(dataset_name, dataset, progress=False)
-    sources = [plans] + ([s for s in ev.LABELS if s != plans] if agreement else [])
+    sources = [plans] + ([s for s in LABELS if s != plans] if agreement else [])
     rows, metrics, lines = ev.run_sources(samples, sources, cfg)
     ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
     if agreement:
@@ -61,17 +67,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="print an artifact's schema, row count and head")
     p.add_argument("path")
     p.add_argument("-n", "--rows", type=int, default=5)
-    p = sub.add_parser("evaluate", help="score plans: Exec, LCS, Corr (normal / counterfactual)")
+    p = sub.add_parser("evaluate", help="score plans: Exec, LCS, Corr (the judge), Goal "
+                                         "(normal / counterfactual)")
     p.add_argument("--dataset", required=True, help="ActPlan-1K root (either public layout)")
     p.add_argument("--plans", required=True,
-                   help="gold | gold_2 | gpt4v | gemini | a .parquet/.jsonl of sample_id, plan")
+                   help="gold | gold_2 | gpt4v | gemini | gold_2_vs_1 | gold_1_vs_2 (a gold "
+                        "style against the other style's reference) | a .parquet/.jsonl of "
+                        "sample_id, plan")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--params", default="params.yaml",
                    help="params file whose 'evaluate' section is used (default: params.yaml; "
                         "built-in defaults when absent)")
     p.add_argument("--agreement", action="store_true",
                    help="also score the shipped GPT-4V and Gemini plans and report agreement "
-                        "of Corr with the human labels")
+                        "of Corr, Goal and LCS >= t with the human labels")
     return parser
 
 

@@ -57,9 +57,15 @@ def test_writes_are_atomic_and_validated(tmp_path):
 
 def test_every_schema_column_is_documented():
     for name, s in schema.ARTIFACTS.items():
+        assert isinstance(s, pa.Schema) and len(set(s.names)) == len(s.names), name
+        text = schema.describe(s)
         for field in s:
-            assert field.metadata and field.metadata[b"doc"], f"{name}.{field.name}"
-        assert isinstance(s, pa.Schema)
+            doc = field.metadata and field.metadata[b"doc"].decode()
+            assert doc, f"{name}.{field.name}"
+            assert f"  {field.name}: " in text and doc in text, f"{name}.{field.name}"
+    # the evaluation artifact carries the judge beside the strict check
+    assert {"corr", "goal", "judge_score", "judge_features", "lcs"} <= set(
+        schema.EVAL_SAMPLES.names)
 
 
 def test_committed_params_are_the_composition_of_conf():

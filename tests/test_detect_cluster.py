@@ -24,10 +24,13 @@ GIFT_CF = "bddl/activity_definitions/assembling_gift_baskets/problem1.bddl"
 
 
 def test_every_object_once_on_all_problems(actplan_root):
-    for f in sorted(glob.glob(str(actplan_root / "bddl/activity_definitions/*/problem*.bddl"))):
+    files = sorted(glob.glob(str(actplan_root / "bddl/activity_definitions/*/problem*.bddl")))
+    malformed = []
+    for f in files:
         try:
             p = load_problem(f)
         except BddlError:
+            malformed.append(f)
             continue
         rows = object_rows("s", p, LayoutParams())
         ids = [r["object_id"] for r in rows]
@@ -36,6 +39,9 @@ def test_every_object_once_on_all_problems(actplan_root):
         pa.Table.from_pylist(rows, schema=OBJECTS)  # schema-valid
         xy = {(round(r["x"], 6), round(r["y"], 6)) for r in rows}
         assert len(xy) == len(rows), f"{f}: two objects share a position"
+    # the check must run on (nearly) every problem: a parser regression that rejects many
+    # files would otherwise pass silently
+    assert len(files) >= 100 and len(malformed) <= 0.02 * len(files), malformed
 
 
 def test_burnt_cookies_and_relations(actplan_root):

@@ -12,6 +12,7 @@ from gala_core.cli import main
 from gala_core.errors import ConfigError, GalaError
 from gala_core.evaluation import metrics as ev
 from gala_core.evaluation import reports
+from gala_core.evaluation.judge import FEATURES
 
 ANNOTATED = "Beechwood_0_int/assembling_gift_baskets/0/sample_0"
 
@@ -31,30 +32,36 @@ def samples(actplan_root):
     return rows
 
 
-def _row(variant, exec_, lcs, corr, split="train", excluded=None):
+def _row(variant, exec_, lcs, corr, split="train", excluded=None, goal=None):
     return {"sample_id": f"{variant}{exec_}{lcs}{corr}", "split": split, "variant": variant,
-            "exec": exec_, "lcs": lcs, "corr": corr, "excluded": excluded}
+            "exec": exec_, "lcs": lcs, "corr": corr, "excluded": excluded,
+            "goal": corr if goal is None else goal}
 
 
 def test_aggregate_means_per_variant_and_split():
-    rows = [_row("normal", 1.0, 0.5, 1.0), _row("normal", 0.5, 0.5, 0.0, split="val"),
+    rows = [_row("normal", 1.0, 0.5, 1.0, goal=0.0), _row("normal", 0.5, 0.5, 0.0, split="val"),
             _row("counterfactual", 0.0, 0.2, 0.0),
-            _row("counterfactual", None, None, None, excluded="malformed BDDL")]
+            # malformed BDDL: no Exec / Corr / Goal, but an LCS (it needs no BDDL)
+            _row("counterfactual", None, 0.8, None, excluded="malformed BDDL")]
     m = ev.aggregate(rows)
-    assert m["all"] == {"exec": 0.5, "lcs": 0.4, "corr": pytest.approx(1 / 3, abs=1e-6), "n": 3}
-    assert m["normal"] == {"exec": 0.75, "lcs": 0.5, "corr": 0.5, "n": 2}
+    assert m["all"] == {"exec": 0.5, "lcs": 0.5, "corr": pytest.approx(1 / 3, abs=1e-6),
+                        "goal": 0.0, "n": 3, "n_lcs": 4}
+    assert m["normal"] == {"exec": 0.75, "lcs": 0.5, "corr": 0.5, "goal": 0.0, "n": 2,
+                           "n_lcs": 2}
     assert m["counterfactual"]["n"] == 1 and m["excluded"] == 1
+    assert m["counterfactual"]["lcs"] == 0.5 and m["counterfactual"]["n_lcs"] == 2
     assert m["splits"]["val"]["all"]["n"] == 1 and m["splits"]["train"]["all"]["n"] == 2
     assert "splits" not in ev.aggregate(rows[:1])
     table = ev.table1({"gpt4v": m})
-    assert "| GPT-4V (shipped) | 75.0 | 50.0 | 50.0 | 0.0 | 20.0 | 0.0 | 3 |" in table
+    assert ("| GPT-4V (shipped) | 75.0 | 50.0 | 50.0 | 0.0 | 0.0 | 50.0 | 0.0 | 0.0 | 3 |"
+            in table)
     assert "train split" in ev.table1({"gpt4v": m}, "train")
 
 
 def test_confusion_and_mcc():
     c = reports.confusion([True, True, False, False], [True, False, False, False])
     assert c["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 2}
-    assert c["accuracy"] == 0.75
+    assert c["accuracy"] == 0.75 and c["judged_rate"] == 0.5
     assert c["mcc"] == pytest.approx(1 / 3 ** 0.5, abs=1e-6)
     assert reports.confusion([True, False], [True, False])["mcc"] == 1.0
     assert reports.confusion([True, True], [True, False])["mcc"] == 0.0  # undefined -> 0
@@ -63,24 +70,27 @@ def test_confusion_and_mcc():
 def test_lcs_threshold_is_fit_on_train_only():
     samples = [{"sample_id": f"s{i}", "gpt4v_correct": lab, "gemini_correct": None}
                for i, lab in enumerate([True, False, True, False])]
+
+    def row(i, split, corr, lcs, goal):
+        return {"sample_id": f"s{i}", "split": split, "excluded": None, "corr": corr,
+                "lcs": lcs, "goal": goal, "goal_progress": goal, "judge_score": corr,
+                "exec": 1.0}
+
     scored = {"gpt4v": [
-        {"sample_id": "s0", "split": "train", "excluded": None, "corr": 1.0, "lcs": 0.9,
-         "exec": 1.0},
-        {"sample_id": "s1", "split": "train", "excluded": None, "corr": 0.0, "lcs": 0.3,
-         "exec": 1.0},
+        row(0, "train", 1.0, 0.9, 1.0), row(1, "train", 0.0, 0.3, 1.0),
         # on val, the labels would want a different t: it must not leak into the fit
-        {"sample_id": "s2", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.1,
-         "exec": 1.0},
-        {"sample_id": "s3", "split": "val", "excluded": None, "corr": 1.0, "lcs": 0.05,
-         "exec": 0.5},
+        row(2, "val", 1.0, 0.1, 1.0), row(3, "val", 0.0, 0.05, 1.0),
     ]}
     rep = reports.agreement(samples, scored)
     assert rep["lcs_threshold_t"] == 0.9
     assert rep["split_train"]["lcs_threshold"]["mcc"] == 1.0
-    assert rep["split_val"]["simulator_corr"]["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 0}
-    assert rep["split_val"]["corr_and_exec"]["confusion"] == {"tp": 1, "fp": 0, "fn": 0, "tn": 1}
-    assert rep["gemini"]["simulator_corr"]["n"] == 0
-    assert "| pooled | 4 | simulator Corr |" in reports.agreement_markdown(rep)
+    assert rep["split_val"]["lcs_threshold"]["confusion"] == {"tp": 0, "fp": 0, "fn": 1, "tn": 1}
+    assert rep["split_val"]["goal"]["confusion"] == {"tp": 1, "fp": 1, "fn": 0, "tn": 0}
+    assert rep["split_val"]["corr"]["confusion"] == {"tp": 1, "fp": 0, "fn": 0, "tn": 1}
+    assert rep["split_val"]["corr"]["auroc"] == 1.0 and rep["split_val"]["human_rate"] == 0.5
+    assert rep["split_val"]["goal"]["auroc"] == 0.5  # a constant score ranks nothing
+    assert rep["gemini"]["corr"]["n"] == 0
+    assert "| pooled | 4 | Corr (judge) |" in reports.agreement_markdown(rep)
 
 
 def test_read_predictions_jsonl_and_parquet(tmp_path):
@@ -130,10 +140,15 @@ def test_bad_plans_score_with_a_reason(samples, embedder):
                                 progress=False)
         row, bad = rows
         assert bad["excluded"] and "malformed BDDL" in bad["excluded"]
+        # LCS needs no BDDL; Exec / Goal / Corr do
+        assert bad["lcs"] is not None and 0.0 <= bad["lcs"] <= 1.0
+        assert bad["exec"] is None and bad["corr"] is None and bad["goal"] is None
         assert row["excluded"] is None, name
         assert 0.0 <= row["exec"] <= 1.0 and row["corr"] in (0.0, 1.0)
+        assert row["goal"] in (0.0, 1.0) and 0.0 < row["judge_score"] < 1.0
+        assert set(ev.features_of(row)) == set(FEATURES)
         if name == "empty":
-            assert row["exec"] == 0.0 and row["lcs"] == 0.0
+            assert row["exec"] == 0.0 and row["lcs"] == 0.0 and row["corr"] == 0.0
             assert row["first_failure_reason"] == "empty plan"
         elif name in ("garbage", "unknown"):
             assert row["exec"] < 1.0 and row["first_failure_step"] == 0
@@ -159,6 +174,14 @@ def test_shipped_sources_on_real_data(samples, embedder):
                                                     progress=False)
     assert gold_metrics["all"]["lcs"] == 1.0  # a plan against itself
     assert all(json.loads(r["trace"]) for r in gold_rows if r["excluded"] is None)
+    scored = [r for r in gold_rows if r["excluded"] is None]
+    # a plan against itself reaches what its reference reaches
+    assert all(ev.features_of(r)["achieved_recall"] == 1.0 for r in scored)
+    assert gold_metrics["all"]["corr"] >= gold_metrics["all"]["goal"]
+    cross, cross_metrics, _ = ev.evaluate_source(subset, "gold_2_vs_1", {}, embedder=embedder,
+                                                 progress=False)
+    assert [r["sample_id"] for r in cross] == [s["sample_id"] for s in subset]
+    assert cross_metrics["all"]["lcs"] < 1.0  # the other style's reference: not itself
 
 
 def test_cli_evaluate_writes_metrics_samples_and_table(actplan_root, tmp_path, capsys):

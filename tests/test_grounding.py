@@ -76,3 +76,25 @@ def test_nearest_free_instance_is_deterministic_and_skips_placed(baskets):
     assert first.startswith("cookie.n.01_") and second.startswith("cookie.n.01_")
     assert first != second, "a cookie already placed in a basket is not grabbed again"
     assert "nearest-free" in r1.trace[5]["args"][0]["how"]
+
+
+def test_indexed_relational_references(baskets):
+    """``HEAD_k_<rel>_OTHER``: the index picks the head's k-th instance; a missing index falls
+    back to the relation; a trailing index belongs to OTHER when OTHER has that instance."""
+    g = Grounder(baskets)
+    st = WorldState.from_problem(baskets)
+    r = g.resolve("basket_2_on_floor", st, role="target")
+    assert r.instance == "basket.n.01_2" and r.how.endswith("+index")
+    r = g.resolve("basket_9_on_floor", st, role="target")  # no basket 9: the relation decides
+    assert r.instance.startswith("basket.n.01_") and "+rel" in r.how
+    assert "+rel-unmet" not in r.how
+    cheese_table = next(lit.atom.args[1] for lit in baskets.init
+                        if lit.atom.predicate == "ontop" and lit.atom.args[0] == "cheese.n.01_1")
+    other_table = next(t for t in ("table.n.02_1", "table.n.02_2") if t != cheese_table)
+    k = cheese_table.rsplit("_", 1)[1]
+    r = g.resolve(f"cheese_on_table_{k}", st, role="grab")  # table k exists: OTHER's index
+    assert r.instance.startswith("cheese.n.01_") and r.how.endswith("+rel+nearest-free")
+    r = g.resolve(f"cheese_on_table_{other_table.rsplit('_', 1)[1]}", st, role="grab")
+    assert "+rel-unmet" in r.how  # no cheese on the other table: the relation is dropped
+    r = g.resolve("cheese_on_table_3", st, role="grab")  # no table 3: the cheese's index
+    assert r.instance == "cheese.n.01_3"

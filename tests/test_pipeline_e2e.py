@@ -54,6 +54,11 @@ def test_repro_builds_every_artifact(repo):
     assert "instances" in metrics and "hyperedges" in metrics and "gpt4v" in metrics
     table = (dest / "data/eval/table1.md").read_text()
     assert "| GPT-4V (shipped) |" in table and "Counterfactual Corr" in table
+    assert "Counterfactual Goal" in table
+    # fit-judge reran from scratch on the train split: the committed judge is what it makes
+    judge = "gala_core/resources/corr_judge.json"
+    assert "Running stage 'fit-judge'" in out
+    assert (dest / judge).read_bytes() == (REPO_ROOT / judge).read_bytes()
 
 
 def test_second_repro_is_a_noop_and_deterministic(repo):

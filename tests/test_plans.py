@@ -65,7 +65,11 @@ def test_parser_never_crashes(text):
     steps = parse_plan(text)
     assert all(isinstance(s, Step) for s in steps)
     assert [s.index for s in steps] == list(range(len(steps)))
-    verb_coverage([text])
+    cov = verb_coverage([text])
+    assert cov["steps"] == len(steps) == sum(cov["verbs"].values())
+    assert cov["known_steps"] == sum(s.known for s in steps)
+    assert 0.0 <= cov["occurrence_share"] <= 1.0 and 0.0 <= cov["distinct_share"] <= 1.0
+    assert set(cov["unknown"]) <= set(cov["verbs"])
 
 
 @settings(max_examples=150, deadline=None)

@@ -154,15 +154,24 @@ EVAL_SAMPLES = pa.schema(
         _f("variant", pa.string(), "normal | counterfactual"),
         _f("n_steps", pa.int32(), "steps in the scored plan"),
         _f("exec", pa.float64(), "executable steps / steps (0 for an empty plan)", True),
-        _f("lcs", pa.float64(), "ActPlan-1K LCS against the reference gold plan", True),
-        _f("corr", pa.float64(), "1 when the BDDL goal holds in the final state, else 0", True),
+        _f("lcs", pa.float64(), "ActPlan-1K LCS against the reference gold plan (also for "
+           "instances with malformed BDDL; null without a plan or a reference)", True),
+        _f("goal", pa.float64(), "strict check: 1 when the BDDL goal holds in the simulator's "
+           "final state, else 0", True),
+        _f("corr", pa.float64(), "the judge's verdict (evaluate.judge; default: the fitted "
+           "learned judge): 1 = judged a correct plan", True),
+        _f("judge_score", pa.float64(), "the learned judge's probability that the plan is "
+           "correct (null for rule judges)", True),
         _f("first_failure_step", pa.int32(), "0-based index of the first step that failed", True),
         _f("first_failure_reason", pa.string(), "why that step failed", True),
         _f("unknown_verbs", _str_list, "verbs the verb table does not know"),
         _f("unsatisfied", _str_list, "top-level goal conjuncts false in the final state"),
-        _f("goal_progress", pa.float64(), "graded goal satisfaction in [0, 1] (1 = Corr)", True),
+        _f("goal_progress", pa.float64(), "graded goal satisfaction in [0, 1] (1 = Goal)", True),
+        _f("judge_features", pa.string(), "JSON object: the judge's input features "
+           "(gala_core.evaluation.judge.FEATURES)", True),
         _f("trace", pa.string(), "per-step JSON trace: step, verb, grounding, ok, reason"),
-        _f("excluded", pa.string(), "why the sample was not scored (malformed BDDL, no plan)", True),
+        _f("excluded", pa.string(), "why the sample was not simulated (malformed BDDL: LCS "
+           "only; no plan: nothing)", True),
     ]
 )
 

@@ -361,6 +361,10 @@ class Grounder:
         if not ocats and _INDEX_RE.match(other):
             ocats, _, _ = self.match_categories(_INDEX_RE.match(other).group("base"))
         others = [i for c in ocats for i in self.by_category[c]]
+        mk = _INDEX_RE.match(rest if room else other)
+        if mk:  # "cheese_on_table_2": only table 2 counts, when it exists
+            named = [i for i in others if i.endswith(f"_{int(mk.group('k'))}")]
+            others = named or others
         return self._choose(raw, hcats, how, state, role, score=score,
                             relation=(_REL_WORDS[rel], others))
 

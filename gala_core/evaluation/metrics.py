@@ -1,16 +1,22 @@
-"""Scoring plans: Executability, LCS and Correctness per sample, split normal / counterfactual.
+"""Scoring plans: Executability, LCS, Correctness and the strict goal check per sample.
 
 - **Exec** = executable steps / steps, from the symbolic simulator (:mod:`gala_core.evaluation.simulator`)
   run on the instance's BDDL ``:init``; an empty plan scores 0.
-- **Corr** = 1 when the BDDL ``:goal`` holds in the simulator's final state, else 0.
-- **LCS** = ActPlan-1K's definition (:mod:`gala_core.evaluation.lcs`) against the reference gold plan.
+- **Corr** = the judge's verdict (:mod:`gala_core.evaluation.judge`, ``evaluate.judge``): by
+  default a logistic regression fitted on the train split's human labels over the plan's and
+  its reference's simulation, with a reference-relative goal rule and a placement veto.
+- **Goal** = 1 when the BDDL ``:goal`` holds in the simulator's final state, else 0 (the
+  strict check, Corr before the judge).
+- **LCS** = ActPlan-1K's definition (:mod:`gala_core.evaluation.lcs`) against the reference gold
+  plan; it needs no BDDL, so instances with malformed BDDL get it too.
 
 Convention (ActPlan-1K): GPT-4V plans are scored against ``gold_1`` (jsonl ``gold_gpt`` /
 ``plan_gold_1.txt``), Gemini plans against ``gold_2`` (``gold_gemini`` / ``plan_gold_2.txt``);
 a predictions file against ``evaluate.reference``.
 
 Instances with malformed BDDL, or without a plan from the chosen source, are listed with the
-reason (``excluded``) and left out of the means.
+reason (``excluded``) and left out of the Exec / Corr / Goal means (malformed-BDDL instances
+still count in the LCS mean, ``n_lcs``).
 """
 
 from __future__ import annotations
@@ -32,6 +38,12 @@ from gala_core.data.plans import split_steps
 from gala_core.errors import BddlError, ConfigError, GalaError
 
 VARIANTS = ("normal", "counterfactual")
+#: The gold-vs-gold check: each gold style scored against the other style's reference.
+#: Both were written as correct solutions, so a judge that trusts its reference too literally
+#: (wording, step order) shows here.
+CROSS_GOLD = {"gold_2_vs_1": ("gold_2", "gold_1"), "gold_1_vs_2": ("gold_1", "gold_2")}
+CROSS_GOLD_TITLES = {"gold_2_vs_1": "Gold style 2 vs style-1 reference",
+                     "gold_1_vs_2": "Gold style 1 vs style-2 reference"}
 
 
 # ------------------------------------------------------------------------------------ config
@@ -105,8 +117,8 @@ def read_predictions(path: str | Path) -> tuple[dict[str, list[str]], list[str]]
 def plans_for(samples: list[dict], source: str, reference: str = "gold_1"
               ) -> tuple[dict[str, list[str]], dict[str, list[str]], list[str]]:
     """(plans, references, notes) for a shipped source name or a predictions file path."""
-    if source in SHIPPED_SOURCES:
-        plan_col, ref_col = SHIPPED_SOURCES[source]
+    if source in SHIPPED_SOURCES or source in CROSS_GOLD:
+        plan_col, ref_col = SHIPPED_SOURCES.get(source) or CROSS_GOLD[source]
         plans = {s["sample_id"]: s[plan_col] for s in samples if s[plan_col]}
         notes: list[str] = []
     else:
@@ -115,7 +127,8 @@ def plans_for(samples: list[dict], source: str, reference: str = "gold_1"
                               path="params.yaml")
         if not (source.endswith(".parquet") or source.endswith(".jsonl")):
             raise ConfigError(f"plan source {source!r} is neither one of "
-                              f"{', '.join(SHIPPED_SOURCES)} nor a .parquet/.jsonl file")
+                              f"{', '.join([*SHIPPED_SOURCES, *CROSS_GOLD])} nor a "
+                              ".parquet/.jsonl file")
         plans, notes = read_predictions(source)
         ref_col = reference
         known = {s["sample_id"] for s in samples}
@@ -132,67 +145,129 @@ def plans_for(samples: list[dict], source: str, reference: str = "gold_1"
 
 def score_samples(samples: list[dict], plans: dict[str, list[str]],
                   references: dict[str, list[str]], cfg: dict[str, Any], *, embedder=None,
-                  progress: bool = True, desc: str = "evaluate") -> list[dict]:
-    """One EVAL_SAMPLES row per sample (excluded ones with their reason)."""
-    from gala_core.evaluation.grounding import Grounder
+                  progress: bool = True, desc: str = "evaluate", judge=None,
+                  ref_cache: dict | None = None) -> list[dict]:
+    """One EVAL_SAMPLES row per sample (excluded ones with their reason).
+
+    ``judge``: the fitted :class:`gala_core.evaluation.judge.Judge` for ``evaluate.judge:
+    learned`` (default: loaded from ``evaluate.judge_model`` or the shipped file).
+    ``ref_cache``: simulations of reference plans, shared between plan sources.
+    LCS needs no BDDL: an instance with malformed BDDL still gets it, Exec / Goal / Corr stay
+    null and ``excluded`` says why.
+    """
+    from gala_core.evaluation.judge import load_judge
     from gala_core.evaluation.lcs import lcs_scores
-    from gala_core.evaluation.simulator import simulate
 
     sim_cfg = simulator_config(cfg)
     lcs_threshold = float(cfg.get("lcs_threshold", 0.8))
+    kind = judge_kind(cfg)
+    if judge is None and kind == "learned":
+        judge = load_judge(cfg.get("judge_model") or None)
     if embedder is None:
         from gala_core.embeddings import shared_embedder
 
         embedder = shared_embedder()
+    ref_cache = {} if ref_cache is None else ref_cache
     rows: list[dict] = []
     lcs_jobs: list[tuple[int, list[str], list[str]]] = []
+    pending: list[tuple[int, Any, Any, Any, str, int, int]] = []
     for s in tqdm(samples, desc=desc, unit="sample", disable=not progress):
         sid = s["sample_id"]
         row = {"sample_id": sid, "split": s["split"], "scene": s["scene"],
                "activity": s["activity"], "variant": s["variant"], "n_steps": 0, "exec": None,
-               "lcs": None, "corr": None, "first_failure_step": None,
-               "first_failure_reason": None, "unknown_verbs": [], "unsatisfied": [],
-               "goal_progress": None, "trace": "[]", "excluded": None}
+               "lcs": None, "goal": None, "corr": None, "judge_score": None,
+               "first_failure_step": None, "first_failure_reason": None, "unknown_verbs": [],
+               "unsatisfied": [], "goal_progress": None, "judge_features": None,
+               "trace": "[]", "excluded": None}
         plan = plans.get(sid)
-        if not s["bddl_ok"]:
-            row["excluded"] = "; ".join(s["problems"]) or "malformed BDDL"
-        elif plan is None:
+        ref = references.get(sid) or []
+        if plan is None:
             row["excluded"] = "no plan for this sample"
         else:
-            try:
-                problem = parse_problem(s["bddl"], source=s["bddl_path"] or sid)
-            except BddlError as exc:
-                row["excluded"] = f"malformed BDDL: {exc}"
+            row["n_steps"] = len(plan)
+            if ref:
+                lcs_jobs.append((len(rows), plan, ref))
+            problem = None
+            if not s["bddl_ok"]:
+                row["excluded"] = "; ".join(s["problems"]) or "malformed BDDL"
             else:
-                row.update(_simulate_row(problem, plan, sim_cfg, embedder, Grounder, simulate))
-                ref = references.get(sid) or []
+                try:
+                    problem = parse_problem(s["bddl"], source=s["bddl_path"] or sid)
+                except BddlError as exc:
+                    row["excluded"] = f"malformed BDDL: {exc}"
+            if problem is not None:
+                result = _simulate(problem, plan, sim_cfg, embedder)
+                row.update(_simulation_row(problem, plan, result))
+                ref_result = None
                 if ref:
-                    lcs_jobs.append((len(rows), plan, ref))
+                    key = (sid, tuple(ref))
+                    if key not in ref_cache:
+                        ref_cache[key] = _simulate(problem, ref, sim_cfg, embedder)
+                    ref_result = ref_cache[key]
+                pending.append((len(rows), problem, result, ref_result, s["variant"],
+                                len(plan), len(ref)))
         rows.append(row)
     if lcs_jobs:
         scores = lcs_scores([(p, r) for _, p, r in lcs_jobs], embedder, threshold=lcs_threshold)
         for (i, _, _), value in zip(lcs_jobs, scores):
             rows[i]["lcs"] = float(value)
+    _judge_rows(rows, pending, kind, judge)
     return rows
 
 
-def _simulate_row(problem, plan, sim_cfg, embedder, Grounder, simulate) -> dict:
-    from gala_core.evaluation.goals import goal_progress
+def judge_kind(cfg: dict[str, Any]) -> str:
+    """``evaluate.judge``, checked (default ``learned``)."""
+    from gala_core.evaluation.judge import JUDGES
+
+    kind = cfg.get("judge", "learned")
+    if kind not in JUDGES:
+        raise ConfigError(f"evaluate.judge must be one of {', '.join(JUDGES)}, got {kind!r}",
+                          path="params.yaml")
+    return kind
+
+
+def _judge_rows(rows: list[dict], pending: list, kind: str, judge) -> None:
+    """Features and verdict of every simulated row (LCS is known by now)."""
+    from gala_core.evaluation.judge import judge_features, verdict
+
+    for i, problem, result, ref_result, variant, n_plan, n_ref in pending:
+        row = rows[i]
+        feats = judge_features(problem, result, ref_result, lcs=row["lcs"], n_plan=n_plan,
+                               n_ref=n_ref, variant=variant)
+        row["corr"], row["judge_score"] = verdict(kind, feats, judge)
+        row["judge_features"] = json.dumps({k: round(v, 6) for k, v in feats.items()},
+                                           sort_keys=True)
+
+
+def features_of(row: dict) -> dict[str, float] | None:
+    """The judge features stored in an EVAL_SAMPLES row (None when it was not simulated)."""
+    text = row.get("judge_features")
+    return json.loads(text) if text else None
+
+
+def _simulate(problem, plan, sim_cfg, embedder):
+    from gala_core.evaluation.grounding import Grounder
+    from gala_core.evaluation.simulator import simulate
 
     grounder = Grounder(problem, embedder=embedder, threshold=sim_cfg.grounding_threshold)
-    result = simulate(problem, plan, grounder=grounder, config=sim_cfg)
+    return simulate(problem, plan, grounder=grounder, config=sim_cfg)
+
+
+def _simulation_row(problem, plan, result) -> dict:
+    from gala_core.evaluation.goals import goal_progress
+
     progress = goal_progress(problem.goal, problem.objects, result.final_state.holds)
     if not plan:
-        return {"n_steps": 0, "exec": 0.0, "corr": float(result.goal_satisfied),
+        return {"n_steps": 0, "exec": 0.0, "goal": float(result.goal_satisfied),
                 "first_failure_step": None, "first_failure_reason": "empty plan",
                 "unknown_verbs": [], "unsatisfied": result.unsatisfied,
-                "goal_progress": progress, "trace": "[]"}
+                "goal_progress": round(progress, 6), "trace": "[]"}
     unknown = sorted({t["verb"] for t in result.trace if not t.get("known", True) and t["verb"]})
     first = result.first_failure
     return {
         "n_steps": len(result.executable),
         "exec": sum(result.executable) / len(result.executable),
-        "corr": float(result.goal_satisfied),
+        "goal": float(result.goal_satisfied),
         "first_failure_step": first[0] if first else None,
         "first_failure_reason": first[1] if first else None,
         "unknown_verbs": unknown,
@@ -212,13 +287,20 @@ def _mean(values: Iterable[float | None]) -> float | None:
 
 def _cell(rows: list[dict]) -> dict:
     scored = [r for r in rows if r["excluded"] is None]
-    return {"exec": _mean(r["exec"] for r in scored), "lcs": _mean(r["lcs"] for r in scored),
-            "corr": _mean(r["corr"] for r in scored), "n": len(scored)}
+    with_lcs = [r for r in rows if r.get("lcs") is not None]
+    return {"exec": _mean(r["exec"] for r in scored),
+            "lcs": _mean(r["lcs"] for r in with_lcs),
+            "corr": _mean(r["corr"] for r in scored),
+            "goal": _mean(r.get("goal") for r in scored), "n": len(scored),
+            "n_lcs": len(with_lcs)}
 
 
 def aggregate(rows: list[dict]) -> dict:
-    """``{"all"|"normal"|"counterfactual": {exec, lcs, corr, n}, "excluded": n,
-    "splits": {split: {...}}}`` (``splits`` only when there are several)."""
+    """``{"all"|"normal"|"counterfactual": {exec, lcs, corr, goal, n, n_lcs}, "excluded": n,
+    "splits": {split: {...}}}`` (``splits`` only when there are several).
+
+    ``n`` counts the simulated instances (Exec, Corr, Goal); ``n_lcs`` those with an LCS,
+    which include instances whose BDDL is malformed."""
 
     def block(subset: list[dict]) -> dict:
         out = {"all": _cell(subset)}
@@ -241,18 +323,20 @@ def _pct(value: float | None) -> str:
 def table1(results: dict[str, dict], split: str | None = None) -> str:
     """Markdown table laid out as the paper's Table 1 (values in %)."""
     title = f" ({split} split)" if split else ""
-    lines = [f"Plans scored on ActPlan-1K{title}. Exec, LCS and Corr in %; n = scored instances.",
+    lines = [f"Plans scored on ActPlan-1K{title}. Exec, LCS, Corr (the judge) and Goal (the "
+             "strict BDDL-goal check) in %; n = simulated instances.",
              "",
-             "| Method | Normal Exec | Normal LCS | Normal Corr | Counterfactual Exec | "
-             "Counterfactual LCS | Counterfactual Corr | n |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| Method | Normal Exec | Normal LCS | Normal Corr | Normal Goal | "
+             "Counterfactual Exec | Counterfactual LCS | Counterfactual Corr | "
+             "Counterfactual Goal | n |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for source, metrics in results.items():
         m = metrics["splits"][split] if split else metrics
         n, c = m["normal"], m["counterfactual"]
-        name = SOURCE_TITLES.get(source, source)
+        name = SOURCE_TITLES.get(source) or CROSS_GOLD_TITLES.get(source, source)
         lines.append(f"| {name} | {_pct(n['exec'])} | {_pct(n['lcs'])} | {_pct(n['corr'])} | "
-                     f"{_pct(c['exec'])} | {_pct(c['lcs'])} | {_pct(c['corr'])} | "
-                     f"{m['all']['n']} |")
+                     f"{_pct(n.get('goal'))} | {_pct(c['exec'])} | {_pct(c['lcs'])} | "
+                     f"{_pct(c['corr'])} | {_pct(c.get('goal'))} | {m['all']['n']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -260,10 +344,12 @@ def table1(results: dict[str, dict], split: str | None = None) -> str:
 
 
 def evaluate_source(samples: list[dict], source: str, cfg: dict[str, Any], *, embedder=None,
-                    progress: bool = True) -> tuple[list[dict], dict, list[str]]:
+                    progress: bool = True, judge=None, ref_cache: dict | None = None
+                    ) -> tuple[list[dict], dict, list[str]]:
     plans, refs, notes = plans_for(samples, source, cfg.get("reference", "gold_1"))
     rows = score_samples(samples, plans, refs, cfg, embedder=embedder, progress=progress,
-                         desc=f"evaluate[{Path(source).name}]")
+                         desc=f"evaluate[{Path(source).name}]", judge=judge,
+                         ref_cache=ref_cache)
     return rows, aggregate(rows), notes
 
 
@@ -285,27 +371,32 @@ def table1_with_splits(results: dict[str, dict]) -> str:
 
 def source_key(source: str) -> str:
     """Short name of a plan source for file names and metrics keys."""
-    return source if source in SHIPPED_SOURCES else Path(source).stem
+    return source if source in SHIPPED_SOURCES or source in CROSS_GOLD else Path(source).stem
 
 
 def summary_line(source: str, metrics: dict, seconds: float) -> str:
     a, n, c = metrics["all"], metrics["normal"], metrics["counterfactual"]
     return (f"{source}: {a['n']} scored, {metrics['excluded']} excluded; "
             f"exec {_pct(a['exec'])} lcs {_pct(a['lcs'])} corr {_pct(a['corr'])} "
-            f"(normal corr {_pct(n['corr'])}, counterfactual corr {_pct(c['corr'])}); "
+            f"goal {_pct(a['goal'])} (normal corr {_pct(n['corr'])}, counterfactual corr "
+            f"{_pct(c['corr'])}); "
             f"{seconds:.1f}s")
 
 
 def run_sources(samples: list[dict], sources: list[str], cfg: dict[str, Any], *,
                 progress: bool = True) -> tuple[dict[str, list[dict]], dict[str, dict], list[str]]:
     from gala_core.embeddings import shared_embedder
+    from gala_core.evaluation.judge import load_judge
 
     embedder = shared_embedder()
+    judge = load_judge(cfg.get("judge_model") or None) if judge_kind(cfg) == "learned" else None
+    ref_cache: dict = {}
     all_rows, all_metrics, lines = {}, {}, []
     for source in sources:
         t0 = time.perf_counter()
         rows, metrics, notes = evaluate_source(samples, source, cfg, embedder=embedder,
-                                               progress=progress)
+                                               progress=progress, judge=judge,
+                                               ref_cache=ref_cache)
         all_rows[source], all_metrics[source] = rows, metrics
         lines.extend(notes)
         lines.append(summary_line(source, metrics, time.perf_counter() - t0))

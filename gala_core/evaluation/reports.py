@@ -1,8 +1,13 @@
 """Reports on the scores: agreement with the human labels and the gold-plan failure causes.
 
-- **Agreement**: each automatic judge (simulator Corr, "Corr and Exec = 1", "LCS >= t")
-  against the human correctness labels of the shipped GPT-4V / Gemini plans, as MCC, accuracy
-  and a confusion matrix, pooled, per model and per split.
+- **Agreement**: each automatic judge against the human correctness labels of the shipped
+  GPT-4V / Gemini plans: ``corr`` (the judge Table 1 reports), ``goal`` (the strict BDDL-goal
+  check) and "LCS >= t" (ActPlan-1K's metric with ``t`` fit on the train split), as MCC,
+  accuracy, AUROC where the judge has a score, the confusion matrix and the judged-correct rate
+  beside the human one; pooled, per model, per split and per split and model.
+- **Gold vs gold**: each gold style scored against the other style's reference; people wrote
+  both as correct solutions, so a trustworthy judge accepts nearly all of them where the
+  simulator executes them (Exec >= 0.95).
 - **Gold failures**: every gold plan that is not fully executable or misses its BDDL goal,
   with its cause (annotation slip vs simulator gap), so that a reader can see how far the
   strict check can be trusted.
@@ -20,6 +25,9 @@ from typing import Any
 from gala_core.data.datasets.actplan1k import LABELS, SOURCE_TITLES
 from gala_core.data.io import write_json, write_text
 
+JUDGE_TITLES = {"corr": "Corr (judge)", "goal": "Goal (strict BDDL)", "lcs_threshold": "LCS >= t"}
+GOLD_EXEC_MIN = 0.95  # the gold-vs-gold check counts instances the simulator executes
+
 # --------------------------------------------------------------------- agreement with people
 
 
@@ -32,7 +40,28 @@ def confusion(pred: list[bool], gold: list[bool]) -> dict:
     n = len(pred)
     return {"n": n, "accuracy": round((tp + tn) / n, 6) if n else None,
             "mcc": round((tp * tn - fp * fn) / denom, 6) if denom else 0.0,
-            "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn}}
+            "confusion": {"tp": tp, "fp": fp, "fn": fn, "tn": tn},
+            "judged_rate": round((tp + fp) / n, 6) if n else None}
+
+
+def auroc(scores: list[float], gold: list[bool]) -> float | None:
+    """Area under the ROC curve (Mann-Whitney, ties count half); None with one class only."""
+    pos = [s for s, g in zip(scores, gold) if g]
+    neg = [s for s, g in zip(scores, gold) if not g]
+    if not pos or not neg:
+        return None
+    order = sorted(range(len(scores)), key=lambda i: scores[i])
+    ranks = [0.0] * len(scores)
+    i = 0
+    while i < len(order):
+        j = i
+        while j + 1 < len(order) and scores[order[j + 1]] == scores[order[i]]:
+            j += 1
+        for k in range(i, j + 1):
+            ranks[order[k]] = (i + j) / 2 + 1
+        i = j + 1
+    rank_pos = sum(r for r, g in zip(ranks, gold) if g)
+    return round((rank_pos - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)), 6)
 
 
 def best_lcs_threshold(lcs: list[float], gold: list[bool]) -> float:
@@ -56,52 +85,111 @@ def labelled_rows(samples: list[dict], scored: dict[str, list[dict]]
                 yield src, r, bool(label)
 
 
+def _judge_block(pairs: list[tuple], t: float) -> dict:
+    """Every judge on one subset of (source, split, row, label) pairs."""
+    gold = [p[3] for p in pairs]
+    rows = [p[2] for p in pairs]
+    out: dict[str, Any] = {"n": len(pairs),
+                           "human_rate": round(sum(gold) / len(gold), 6) if gold else None}
+    judged = {
+        "corr": ([bool(r["corr"]) for r in rows],
+                 [r["judge_score"] for r in rows] if all(r.get("judge_score") is not None
+                                                         for r in rows) else None),
+        "goal": ([bool(r["goal"]) for r in rows], [float(r["goal_progress"] or 0.0)
+                                                   for r in rows]),
+        "lcs_threshold": ([r["lcs"] >= t for r in rows], [float(r["lcs"]) for r in rows]),
+    }
+    for name, (pred, score) in judged.items():
+        block = confusion(pred, gold)
+        block["auroc"] = auroc(score, gold) if score is not None and pairs else None
+        out[name] = block
+    return out
+
+
+def gold_check(scored: dict[str, list[dict]]) -> dict:
+    """Judged-correct rates of the cross-style gold pairs (``CROSS_GOLD`` sources)."""
+    from gala_core.evaluation.metrics import CROSS_GOLD
+
+    out: dict[str, Any] = {"exec_min": GOLD_EXEC_MIN}
+    for src in CROSS_GOLD:
+        rows = [r for r in scored.get(src, []) if r["excluded"] is None]
+        if not rows:
+            continue
+        block: dict[str, Any] = {}
+        for split in ["all", *sorted({r["split"] for r in rows})]:
+            sub = [r for r in rows if split == "all" or r["split"] == split]
+            ran = [r for r in sub if (r["exec"] or 0.0) >= GOLD_EXEC_MIN]
+            block[split] = {
+                "n": len(sub), "n_exec_ok": len(ran),
+                "judged_correct_exec_ok": round(sum(bool(r["corr"]) for r in ran) / len(ran), 6)
+                if ran else None,
+                "judged_correct": round(sum(bool(r["corr"]) for r in sub) / len(sub), 6),
+                "goal": round(sum(bool(r["goal"]) for r in sub) / len(sub), 6)}
+        out[src] = block
+    return out
+
+
 def agreement(samples: list[dict], scored: dict[str, list[dict]], fit_split: str = "train"
               ) -> dict:
-    """Corr vs the human labels of the shipped GPT-4V / Gemini plans, beside "LCS >= t".
+    """Corr (the judge), Goal and "LCS >= t" vs the human labels of the shipped plans.
 
-    A third judge, "Corr and Exec = 1", also requires every step to execute (people reject
-    plans that skip a needed step even when the goal state would still come out right).
-
-    ``t`` is chosen on ``fit_split`` only (pooled over both models) and applied everywhere.
+    ``t`` is chosen on ``fit_split`` only (pooled over both models) and applied everywhere;
+    the judge itself was fitted on the train split by the ``fit-judge`` stage.
     """
-    # (source, split, corr, lcs, label, fully executable)
-    pairs = [(src, r["split"], bool(r["corr"]), float(r["lcs"]), label, r["exec"] == 1.0)
-             for src, r, label in labelled_rows(samples, scored)]
+    pairs = [(src, r["split"], r, label) for src, r, label in labelled_rows(samples, scored)]
     fit = [p for p in pairs if p[1] == fit_split]
-    t = best_lcs_threshold([p[3] for p in fit], [p[4] for p in fit]) if fit else 0.8
-
-    def judge(subset):
-        gold = [p[4] for p in subset]
-        return {"simulator_corr": confusion([p[2] for p in subset], gold),
-                "corr_and_exec": confusion([p[2] and p[5] for p in subset], gold),
-                "lcs_threshold": confusion([p[3] >= t for p in subset], gold),
-                "human_correct_rate": round(sum(gold) / len(gold), 6) if gold else None}
-
-    out: dict[str, Any] = {"lcs_threshold_t": t, "t_fit_on": fit_split, "pooled": judge(pairs)}
+    t = best_lcs_threshold([p[2]["lcs"] for p in fit], [p[3] for p in fit]) if fit else 0.8
+    out: dict[str, Any] = {"lcs_threshold_t": t, "t_fit_on": fit_split,
+                           "pooled": _judge_block(pairs, t)}
     for src in LABELS:
-        out[src] = judge([p for p in pairs if p[0] == src])
+        out[src] = _judge_block([p for p in pairs if p[0] == src], t)
     for sp in sorted({p[1] for p in pairs}):
-        out[f"split_{sp}"] = judge([p for p in pairs if p[1] == sp])
+        out[f"split_{sp}"] = _judge_block([p for p in pairs if p[1] == sp], t)
+        for src in LABELS:
+            out[f"split_{sp}/{src}"] = _judge_block([p for p in pairs if p[1] == sp
+                                                     and p[0] == src], t)
+    out["gold_vs_gold"] = gold_check(scored)
     return out
+
+
+def _fmt(v: float | None, pct: bool = False) -> str:
+    if v is None:
+        return "–"
+    return f"{100 * v:.1f}" if pct else f"{v:.3f}"
 
 
 def agreement_markdown(report: dict) -> str:
     lines = [f"Agreement with human correctness labels (LCS judge: LCS >= "
-             f"{report['lcs_threshold_t']:.4f}, t fit on the {report['t_fit_on']} split).", "",
-             "| plans | n | judge | accuracy | MCC | TP | FP | FN | TN |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+             f"{report['lcs_threshold_t']:.4f}, t fit on the {report['t_fit_on']} split; "
+             "rates in %; AUROC from the judge's probability, goal progress and LCS).", "",
+             "| plans | n | judge | human rate | judged rate | accuracy | MCC | AUROC | TP | FP "
+             "| FN | TN |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for key, value in report.items():
-        if not isinstance(value, dict) or "simulator_corr" not in value:
+        if not isinstance(value, dict) or "corr" not in value:
             continue
-        for judge_name, title in (("simulator_corr", "simulator Corr"),
-                                  ("corr_and_exec", "Corr and Exec = 1"),
-                                  ("lcs_threshold", "LCS >= t")):
-            j = value[judge_name]
+        for name, title in JUDGE_TITLES.items():
+            j = value[name]
             c = j["confusion"]
-            acc = "–" if j["accuracy"] is None else f"{j['accuracy']:.3f}"
-            lines.append(f"| {key} | {j['n']} | {title} | {acc} | {j['mcc']:.3f} | "
-                         f"{c['tp']} | {c['fp']} | {c['fn']} | {c['tn']} |")
+            lines.append(f"| {key} | {j['n']} | {title} | {_fmt(value['human_rate'], True)} | "
+                         f"{_fmt(j['judged_rate'], True)} | {_fmt(j['accuracy'])} | "
+                         f"{j['mcc']:.3f} | {_fmt(j['auroc'])} | {c['tp']} | {c['fp']} | "
+                         f"{c['fn']} | {c['tn']} |")
+    gold = report.get("gold_vs_gold") or {}
+    blocks = {k: v for k, v in gold.items() if isinstance(v, dict)}
+    if blocks:
+        from gala_core.evaluation.metrics import CROSS_GOLD_TITLES
+
+        lines += ["", f"Gold vs gold: each gold style scored against the other style's "
+                  f"reference; judged correct (Corr) where the simulator executes the plan "
+                  f"(Exec >= {gold['exec_min']}) and overall, in %.", "",
+                  "| pairs | split | n | n with Exec >= min | Corr where Exec >= min | Corr | "
+                  "Goal |", "|---|---|---:|---:|---:|---:|---:|"]
+        for src, block in blocks.items():
+            for split, b in block.items():
+                lines.append(f"| {CROSS_GOLD_TITLES.get(src, src)} | {split} | {b['n']} | "
+                             f"{b['n_exec_ok']} | {_fmt(b['judged_correct_exec_ok'], True)} | "
+                             f"{_fmt(b['judged_correct'], True)} | {_fmt(b['goal'], True)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -115,23 +203,32 @@ def write_agreement(out_dir: str | Path, samples: list[dict], scored: dict[str, 
 
 
 def agreement_summary(report: dict) -> str:
-    """One line: MCC of each judge on the pooled labelled plans."""
+    """One line: MCC of each judge on the pooled labelled plans (and on val when present)."""
     pooled = report["pooled"]
-    return (f"agreement with human labels: simulator Corr MCC "
-            f"{pooled['simulator_corr']['mcc']:.3f} (n={pooled['simulator_corr']['n']}), "
-            f"Corr and Exec=1 MCC {pooled['corr_and_exec']['mcc']:.3f}, LCS>=t MCC "
+    text = (f"agreement with human labels (n={pooled['n']}): Corr MCC "
+            f"{pooled['corr']['mcc']:.3f}, Goal MCC {pooled['goal']['mcc']:.3f}, LCS>=t MCC "
             f"{pooled['lcs_threshold']['mcc']:.3f}")
+    if "split_val" in report:
+        v = report["split_val"]
+        text += (f"; val: Corr MCC {v['corr']['mcc']:.3f} (judged "
+                 f"{_fmt(v['corr']['judged_rate'], True)}% vs human "
+                 f"{_fmt(v['human_rate'], True)}%)")
+    gold = report.get("gold_vs_gold", {}).get("gold_2_vs_1", {}).get("all")
+    if gold:
+        text += (f"; gold style 2 vs 1 judged correct {_fmt(gold['judged_correct_exec_ok'], True)}%"
+                 f" where Exec >= {GOLD_EXEC_MIN}")
+    return text
 
 
 def agreement_pairs_csv(samples: list[dict], scored: dict[str, list[dict]], t: float) -> str:
-    """One row per labelled shipped plan: human label beside both judges (for dvc plots)."""
+    """One row per labelled shipped plan: human label beside each judge (for dvc plots)."""
     def yes(b: bool) -> str:
         return "correct" if b else "wrong"
 
-    out = ["source,sample_id,split,human,simulator,lcs_judge"]
+    out = ["source,sample_id,split,human,judge,goal,lcs_judge"]
     for src, r, label in labelled_rows(samples, scored):
-        out.append(f"{src},{r['sample_id']},{r['split']},{yes(label)},"
-                   f"{yes(bool(r['corr']))},{yes(r['lcs'] >= t)}")
+        out.append(f"{src},{r['sample_id']},{r['split']},{yes(label)},{yes(bool(r['corr']))},"
+                   f"{yes(bool(r['goal']))},{yes(r['lcs'] >= t)}")
     return "\n".join(out) + "\n"
 
 
@@ -212,7 +309,7 @@ def gold_failure_report(samples: list[dict], scored: dict[str, list[dict]]) -> t
             continue
         failing = []
         for r in rows:
-            if r["exec"] == 1.0 and r["corr"] == 1.0:
+            if r["exec"] == 1.0 and r["goal"] == 1.0:
                 continue
             text, path = bddl_of[r["sample_id"]]
             cause, detail = classify_failure(r, task_of.get(r["sample_id"], ""),

@@ -158,6 +158,10 @@ class SimConfig:
     undeclared_scene_objects: bool = True  # open(door) / place on an undeclared counter
     implicit_grab: bool = True  # placing a reachable, movable object that is not held picks it up
     max_steps: int = 20000  # steps beyond are not executed (bounded time)
+    # A longer step is not grounded: it fails with a reason, so that one pathological step
+    # cannot cost minutes (grounding regexes and embeddings grow with the text). The longest
+    # step in the shipped plans has 94 characters.
+    max_step_chars: int = 500
 
     def __post_init__(self):
         from gala_core.errors import ConfigError
@@ -833,10 +837,16 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     trace: list[dict[str, Any]] = []
     first: tuple[int, str] | None = None
     for i, step in enumerate(steps):
-        rec: dict[str, Any] = {"index": i, "raw": step.raw, "verb": step.verb, "known": step.known}
+        raw = step.raw if len(step.raw) <= cfg.max_step_chars else (
+            step.raw[:cfg.max_step_chars] + f"... ({len(step.raw)} characters)")
+        rec: dict[str, Any] = {"index": i, "raw": raw, "verb": step.verb[:cfg.max_step_chars],
+                               "known": step.known}
         reason = None
         if i >= cfg.max_steps:
             reason = f"step limit {cfg.max_steps} reached"
+        elif len(step.raw) > cfg.max_step_chars:
+            reason = (f"step of {len(step.raw)} characters is longer than "
+                      f"max_step_chars={cfg.max_step_chars}; not grounded")
         elif not step.verb:
             reason = "not an action (no verb(args) call)"
         elif not step.known or step.verb not in RULES:

@@ -16,6 +16,8 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
              progress: bool = True) -> dict:
     """Score every plan set of ``evaluate.plans``; Table 1, metrics and agreement under out_dir.
 
+    Corr is the verdict of ``evaluate.judge`` (the fitted judge of ``evaluate.judge_model``,
+    by default the committed ``gala_core/resources/corr_judge.json``); Goal the strict check.
     Writes ``metrics.json`` ({source: {all|normal|counterfactual|splits: ...}}),
     ``samples/<source>.parquet`` (per-sample scores and traces), ``table1.md``,
     ``agreement.json`` / ``agreement.md`` and ``agreement_pairs.csv`` (for ``dvc plots``).

@@ -1,0 +1,16 @@
+"""DVC stage fit-judge: train-split labelled plans -> gala_core/resources/corr_judge.json."""
+
+import argparse
+import sys
+
+from gala_core.config import load_params
+from gala_core.errors import run_guarded
+from gala_core.pipeline.fit_judge import fit_judge_stage
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--samples", default="data/samples.parquet")
+    ap.add_argument("--out", default="gala_core/resources/corr_judge.json")
+    ap.add_argument("--report", default="data/metrics/fit_judge.json")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: fit_judge_stage(load_params(), a.samples, a.out, a.report)))
