@@ -6,9 +6,9 @@ the evaluate stage's own code, under ``params.yaml``'s ``evaluate`` section with
     python benchmarks/gold_report.py [--root DATA] [--set proximity=room] [--set hand_capacity=2]
         [--failures] [--json]
 
-Prints gold Exec (mean step share, share of fully executable plans) and Corr per style, the
-agreement of Corr and of the "LCS >= t" judge with the human labels (t fit on train), and the
-failing gold plans grouped by cause (``--failures`` lists each one).
+Prints gold Exec (mean step share, share of fully executable plans), Goal (strict) and Corr
+(the judge) per style, the agreement of Corr, Goal and the "LCS >= t" judge with the human
+labels (t fit on train), and the failing gold plans grouped by cause (``--failures`` lists each one).
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         scored = [r for r in rows[src] if r["excluded"] is None]
         gold[src] = {"n": len(scored), "exec": metrics[src]["all"]["exec"],
                      "fully_executable": sum(r["exec"] == 1.0 for r in scored) / len(scored),
-                     "corr": metrics[src]["all"]["corr"]}
+                     "corr": metrics[src]["all"]["corr"], "goal": metrics[src]["all"]["goal"]}
     if a.json:
         print(json.dumps({"config": cfg, "gold": gold, "agreement": report, "causes": causes},
                          indent=1))
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"evaluate config: {json.dumps(cfg, sort_keys=True)}")
     for src, g in gold.items():
         print(f"{src:7s} n={g['n']}  Exec={g['exec']:.3f}  fully executable="
-              f"{g['fully_executable']:.3f}  Corr={g['corr']:.3f}")
+              f"{g['fully_executable']:.3f}  Goal={g['goal']:.3f}  Corr (judge)={g['corr']:.3f}")
     print()
     print(rep.agreement_markdown(report))
     for src, c in causes.items():
