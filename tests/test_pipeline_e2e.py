@@ -56,9 +56,15 @@ def test_repro_builds_every_artifact(repo):
     assert "| GPT-4V (shipped) |" in table and "Counterfactual Corr" in table
     assert "Counterfactual Goal" in table
     # fit-judge reran from scratch on the train split: the committed judge is what it makes
+    import json
+
     judge = "gala_core/resources/corr_judge.json"
     assert "Running stage 'fit-judge'" in out
-    assert (dest / judge).read_bytes() == (REPO_ROOT / judge).read_bytes()
+    refit, committed = (json.loads((root / judge).read_text()) for root in (dest, REPO_ROOT))
+    assert refit["features"] == committed["features"]
+    assert refit["threshold"] == committed["threshold"]
+    for key in ("coef", "mean", "scale"):  # a BLAS may differ in the last digit
+        assert refit[key] == pytest.approx(committed[key], abs=1e-5), key
 
 
 def test_second_repro_is_a_noop_and_deterministic(repo):

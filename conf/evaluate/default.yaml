@@ -35,7 +35,9 @@ judge_fit:
   gold_weights: [0.0, 0.25, 0.5, 1.0]
   feature_sets: [all, semantic]
   folds: 5
-  # out-of-fold constraints of the search (the issue's targets): share of cross-style gold
-  # pairs with Exec >= 0.95 judged correct, and |judged - human| rate per model
+  # out-of-fold constraints of the search: share of cross-style gold pairs with Exec >= 0.95
+  # judged correct, and |judged - human| rate per model. Gold acceptance trades against
+  # agreement with people (out-of-fold MCC 0.462 at 0.62, 0.359 at 0.85: README), so the
+  # default puts agreement first; 0.85 is one `dvc exp run -S` away.
   min_gold_acceptance: 0.6
   max_rate_gap: 0.08

@@ -10,20 +10,26 @@ simulator, so that what the simulator or the BDDL gets wrong costs both plans al
   binding of every quantifier, polarity through ``not`` / ``imply``); the literals that the
   reference's final state makes true although ``:init`` did not are what the reference
   *achieved*; ``achieved_recall`` is the share of them the plan's final state also makes true;
-- **reference-relative conjuncts**: the top-level goal conjuncts the reference satisfies and
-  the share of them the plan satisfies (``rel_conjuncts``);
+- **reference-relative conjuncts**: for each top-level goal conjunct the reference makes
+  progress on, the plan's graded progress relative to the reference's (``rel_progress``;
+  quantifiers make it blind to *which* cookie went where);
 - **placements**: the goal's placement literals (``ontop`` / ``inside`` / ``onfloor`` /
   ``under`` / ``nextto``) that the reference achieved; a plan that achieves none of them never
   puts the goal objects where the goal wants them and is judged wrong whatever its score;
-- **actions**: the reference's grounded ``(verb, object)`` steps the plan also takes
-  (``action_recall``) and the plan's steps the reference takes (``action_precision``);
-- **trace and text**: Exec, where the first failure happens, LCS (ActPlan-1K's) with its
-  alignment split into recall and precision, and the length ratio.
+- **actions**: the reference's grounded ``(verb, object category)`` steps the plan also takes
+  (``action_recall``), the plan's steps the reference takes (``action_precision``), the same
+  for the categories touched, and the LCS of the two grounded step sequences (``glcs``: the
+  plans with their wording removed);
+- **trace and text**: Exec, where the first failure happens, the share of steps naming nothing
+  in the scene, LCS (ActPlan-1K's) with its alignment split into recall and precision, and the
+  length ratio.
 
 :func:`judge_features` computes these from two simulation results; :class:`Judge` turns
 them into a probability (logistic regression, the fitted coefficients in a small committed
-JSON file, :data:`DEFAULT_MODEL`) and a verdict. ``corr`` is that verdict; ``goal`` stays the
-strict check. The judge never sees the label of the plan it scores; it is fitted by
+JSON file, :data:`DEFAULT_MODEL`) and a verdict: correct when ``p >= threshold`` or the
+reference-relative rule holds (:func:`matches_reference`: Exec >= 0.95 and every literal and
+conjunct the reference reached is reached), unless the placement veto applies
+(:func:`never_places`). ``corr`` is that verdict; ``goal`` stays the strict check. The judge never sees the label of the plan it scores; it is fitted by
 :mod:`gala_core.evaluation.judge_fit` on the train split only.
 """
 
@@ -282,8 +288,8 @@ def never_places(features: Mapping[str, float]) -> bool:
 
 @dataclass(frozen=True)
 class Judge:
-    """A fitted logistic-regression judge: ``p = sigmoid(b + w . (x - mean) / scale)``,
-    correct when ``p >= threshold`` and the placement veto does not apply."""
+    """A fitted logistic-regression judge: ``p = sigmoid(b + w . (x - mean) / scale)``
+    (the verdict also applies the rule and the veto, see :func:`verdict`)."""
 
     features: tuple[str, ...]
     mean: tuple[float, ...]
