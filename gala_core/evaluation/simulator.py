@@ -158,6 +158,10 @@ class SimConfig:
     undeclared_scene_objects: bool = True  # open(door) / place on an undeclared counter
     implicit_grab: bool = True  # placing a reachable, movable object that is not held picks it up
     max_steps: int = 20000  # steps beyond are not executed (bounded time)
+    # A longer step is not grounded: it fails with a reason, so that one pathological step
+    # cannot cost minutes (grounding regexes and embeddings grow with the text). The longest
+    # step in the shipped plans has 94 characters.
+    max_step_chars: int = 500
 
     def __post_init__(self):
         from gala_core.errors import ConfigError
@@ -878,8 +882,16 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     first: tuple[int, str] | None = None
     for i, step in enumerate(steps):
         if i >= cfg.max_steps:
-            rec = {"index": i, "raw": step.raw, "verb": step.verb, "known": step.known,
-                   "ok": False, "reason": f"step limit {cfg.max_steps} reached"}
+            rec = {"index": i, "raw": step.raw[:cfg.max_step_chars], "verb": step.verb,
+                   "known": step.known, "ok": False,
+                   "reason": f"step limit {cfg.max_steps} reached"}
+        elif len(step.raw) > cfg.max_step_chars:
+            # bounded cost per step: a runaway step is not grounded (that is what costs)
+            rec = {"index": i, "raw": step.raw[:cfg.max_step_chars]
+                   + f"... ({len(step.raw)} characters)", "verb": step.verb[:cfg.max_step_chars],
+                   "known": step.known, "ok": False,
+                   "reason": (f"step of {len(step.raw)} characters is longer than "
+                              f"max_step_chars={cfg.max_step_chars}; not grounded")}
         else:
             rec = execute_step(state, step, grounder, cfg, index=i)
         if not rec["ok"] and first is None:
