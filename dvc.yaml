@@ -118,10 +118,9 @@ stages:
 
   fit-judge:
     cmd: >-
-      python stages/fit_judge.py --samples data/samples.parquet
-      --out gala_core/resources/corr_judge.json --report data/metrics/fit_judge.json
+      python stages/fit_judge.py --out gala_core/resources/corr_judge.json
+      --report data/metrics/fit_judge.json
     deps:
-      - data/samples.parquet
       - stages/fit_judge.py
       - gala_core/pipeline/fit_judge.py
       - gala_core/pipeline/common.py

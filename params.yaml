@@ -45,6 +45,7 @@ evaluate:
   judge: learned
   judge_model: null
   judge_fit:
+    root: ../shared/actplan1k
     split: train
     C_grid:
     - 0.03

@@ -1,8 +1,9 @@
 """A scratch copy of this project as a fresh git + DVC repo, for end-to-end tests and benchmarks.
 
 ``make_scratch_project(dest, dataset_root)`` copies the git-tracked files (no ``data/``
-artifacts, no ``dvc.lock``), sets ``dataset.root`` in ``conf/`` as a user would (an absolute
-path outside the repo), recomposes ``params.yaml`` (with Hydra ``overrides``, e.g.
+artifacts; no ``dvc.lock`` unless ``keep_lock``), sets ``dataset.root`` (and the judge's
+labelled ActPlan-1K root) in ``conf/`` as a user would (an absolute path outside the repo),
+recomposes ``params.yaml`` (with Hydra ``overrides``, e.g.
 ``["dataset=demo", "demo_data.n=12"]``) and commits, and returns the environment to run
 ``python -m dvc`` with (this interpreter first on PATH, the copy on PYTHONPATH).
 """
@@ -27,7 +28,8 @@ def run(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Completed
 
 
 def make_scratch_project(dest: Path, dataset_root: Path | None = None,
-                         overrides: tuple[str, ...] = ()) -> dict[str, str]:
+                         overrides: tuple[str, ...] = (), keep_lock: bool = False
+                         ) -> dict[str, str]:
     files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
                            check=True).stdout.decode().split("\0")
     for rel in filter(None, files):
@@ -35,11 +37,13 @@ def make_scratch_project(dest: Path, dataset_root: Path | None = None,
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO / rel, dest / rel)
     (dest / "data").mkdir(exist_ok=True)
-    (dest / "dvc.lock").unlink(missing_ok=True)
+    if not keep_lock:  # keep_lock: as a fresh clone has it (committed stages up to date)
+        (dest / "dvc.lock").unlink(missing_ok=True)
     if dataset_root is not None:
-        conf = dest / "conf/dataset/actplan1k.yaml"
-        conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
-                                                 f"root: {dataset_root}"))
+        for name in ("conf/dataset/actplan1k.yaml", "conf/evaluate/default.yaml"):
+            conf = dest / name  # the dataset and the judge's labelled copy
+            conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
+                                                     f"root: {dataset_root}"))
         # an ActPlan-1K root given: that is the copy's default dataset, also for `dvc exp run`
         # (which recomposes conf/), whatever the repository's default is
         root_conf = dest / "conf/config.yaml"

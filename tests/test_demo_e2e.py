@@ -26,7 +26,10 @@ N = 12
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
     dest = tmp_path_factory.mktemp("demo_e2e") / "project"
-    env = make_scratch_project(dest, overrides=("dataset=demo", f"demo_data.n={N}"))
+    # keep_lock: a fresh clone has dvc.lock, so the committed judge (fit-judge, which
+    # needs ActPlan-1K's human labels) is up to date and nothing beside the clone is read
+    env = make_scratch_project(dest, overrides=("dataset=demo", f"demo_data.n={N}"),
+                               keep_lock=True)
     return dest, env
 
 

@@ -30,6 +30,8 @@ judge: learned
 judge_model: null
 # Stage fit-judge: everything is chosen by activity-grouped cross-validation inside `split`.
 judge_fit:
+  # the ActPlan-1K copy with the human labels (read by fit-judge only; see its docstring)
+  root: ../shared/actplan1k
   split: train
   C_grid: [0.03, 0.1, 0.3]
   gold_weights: [0.0, 0.25, 0.5, 1.0]

@@ -1,4 +1,11 @@
-"""Stage fit-judge: the train split's labelled plans -> the committed Corr judge (JSON)."""
+"""Stage fit-judge: ActPlan-1K's labelled train plans -> the committed Corr judge (JSON).
+
+The judge is fitted on human correctness labels, which only ActPlan-1K ships, so this stage
+reads its own ActPlan-1K root (``evaluate.judge_fit.root``) whatever ``dataset`` the rest of the
+DAG runs on. The root is a param, not a DVC dep: the fitted file is committed and its dvc.lock
+entry with it, so on a machine without ActPlan-1K (a fresh clone on generated data) the stage is
+up to date and skipped; it reruns, and then needs the root, only when its code or params change.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from gala_core.config import section
-from gala_core.data import schema
-from gala_core.data.io import read_table, write_json
+from gala_core.data.io import write_json
 from gala_core.errors import ConfigError
 from gala_core.pipeline.common import summary
 
@@ -39,7 +45,7 @@ def training_rows(samples: list[dict], cfg: dict[str, Any], split: str = "train"
     return labelled, gold
 
 
-def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out: str | Path,
+def fit_judge_stage(params: dict[str, Any], model_out: str | Path,
                     report_out: str | Path | None = None, progress: bool = True) -> dict:
     """Fit the judge on ``evaluate.judge_fit.split``; write the model JSON and the CV report."""
     from gala_core.evaluation.judge_fit import fit_judge
@@ -48,7 +54,13 @@ def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out:
     fit_cfg = section(params, "evaluate.judge_fit")
     split = str(fit_cfg.get("split", "train"))
     t0 = time.perf_counter()
-    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    from gala_core.data.datasets import load_dataset
+
+    root = fit_cfg.get("root")
+    if not isinstance(root, str) or not root:
+        raise ConfigError("evaluate.judge_fit.root must name an ActPlan-1K root (the human "
+                          "labels the judge is fitted on)", path="params.yaml")
+    samples, _ = load_dataset("actplan1k", root, progress=progress)
     labelled, gold = training_rows(samples, cfg, split, progress)
     try:
         judge, cv = fit_judge(
