@@ -69,6 +69,62 @@ stages:
       - data/metrics/cluster.json:
           cache: false
 
+  area-label:
+    cmd: >-
+      python stages/area_label.py --samples data/samples.parquet --hyperedges
+      data/hyperedges.parquet --out data/areas.parquet --metrics data/metrics/area_label.json
+    deps:
+      - data/samples.parquet
+      - data/hyperedges.parquet
+      - stages/area_label.py
+      - gala_core/pipeline/area_label.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/bddl.py
+      - gala_core/embeddings.py
+      - gala_core/scene/areas.py
+      - gala_core/scene/rooms.py
+      - gala_core/scene/layout.py
+      - gala_core/scene/generative.py
+    params:
+      - area_label
+    outs:
+      - data/areas.parquet
+    metrics:
+      - data/metrics/area_label.json:
+          cache: false
+
+  counterfactual-score:
+    cmd: >-
+      python stages/counterfactual_score.py --samples data/samples.parquet --objects
+      data/objects.parquet --out data/attribute_scores.parquet --metrics
+      data/metrics/counterfactual.json
+    deps:
+      - data/samples.parquet
+      - data/objects.parquet
+      - stages/counterfactual_score.py
+      - gala_core/pipeline/counterfactual_score.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/bddl.py
+      - gala_core/embeddings.py
+      - gala_core/scene/counterfactual.py
+      - gala_core/scene/generative.py
+    params:
+      - counterfactual
+      - dataset.root
+    outs:
+      - data/attribute_scores.parquet
+    metrics:
+      - data/metrics/counterfactual.json:
+          cache: false
+
   evaluate:
     cmd: python stages/evaluate.py --samples data/samples.parquet --out data/eval
     deps:

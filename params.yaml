@@ -18,6 +18,71 @@ cluster:
   eps: 1.0
   min_samples: 2
   noise: singleton
+area_label:
+  taxonomy:
+    kitchen:
+    - kitchen
+    dining room:
+    - dining_room
+    living room:
+    - living_room
+    - television_room
+    - lobby
+    bathroom:
+    - bathroom
+    bedroom:
+    - bedroom
+    - childs_room
+    - guest_room
+    laundry room:
+    - utility_room
+    - laundry_room
+    storage room:
+    - storage_room
+    - closet
+    - pantry_room
+    office:
+    - home_office
+    - office
+    garage:
+    - garage
+    entrance:
+    - entryway
+    - entrance
+    - porch
+    corridor:
+    - corridor
+    - hallway
+    playroom:
+    - playroom
+    - gym
+  backend: embedding
+  anchor_template: things found in a {area}
+  temperature: 0.05
+  fit_split: train
+  neighbours: 1
+  neighbour_temperature: 0.05
+  zero_shot_weight: 0.2
+  prior_weight: 1.0
+counterfactual:
+  fit_split: train
+  backend: embedding
+  C: 0.1
+  goal_markers:
+  - the goal is
+  - goal
+  - ensure
+  additive_cues:
+  - also
+  - additionally
+  - another
+  - extra
+  - as well
+  abnormal_anchors:
+  - something broken, burnt, dirty, stained or spoiled
+  - something frozen, wet, dusty or damaged
+  normal_anchors:
+  - something clean, ordinary and in its usual place
 evaluate:
   plans:
   - gpt4v

@@ -4,5 +4,7 @@ defaults:
   - dataset: actplan1k
   - detect: scene_graph
   - cluster: dbscan
+  - area_label: embedding
+  - counterfactual: embedding
   - evaluate: default
   - _self_

@@ -1,0 +1,175 @@
+"""Stage area-label: hyperedges.parquet -> areas.parquet + area accuracy per split (metrics).
+
+Labels every hyperedge from its members' labels (``embedding`` or ``llm`` backend, see
+:mod:`gala_core.scene.areas`), then checks each label against the hyperedge's reference room
+(the majority BDDL ``inroom`` of its members, :mod:`gala_core.scene.rooms`) through the
+taxonomy's area -> rooms mapping. The embedding labeller is fitted on ``area_label.fit_split``
+only; ``train_cv`` is its accuracy when each activity of that split is labelled by a labeller
+fitted on the other activities (how it does on activities it has not seen).
+"""
+
+from __future__ import annotations
+
+import collections
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from gala_core.config import require, section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_json, write_table
+from gala_core.errors import ConfigError
+from gala_core.pipeline.common import summary
+
+BACKENDS = ("embedding", "llm")
+CV_FOLDS = 5
+
+
+def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[list[str | None],
+                                                                       list[dict[str, str | None]]]:
+    """Per hyperedge its reference room; per hyperedge the room of each member."""
+    from gala_core.data.bddl import parse_problem
+    from gala_core.errors import BddlError
+    from gala_core.scene.rooms import majority_room, object_rooms
+
+    by_text: dict[str, dict[str, str | None]] = {}
+    rooms_of: dict[str, dict[str, str | None]] = {}
+    for s in samples:
+        if not s["bddl_ok"]:
+            continue
+        if s["bddl"] not in by_text:
+            try:
+                by_text[s["bddl"]] = object_rooms(parse_problem(s["bddl"], s["bddl_path"] or "?"))
+            except BddlError:
+                by_text[s["bddl"]] = {}
+        rooms_of[s["sample_id"]] = by_text[s["bddl"]]
+    member_rooms = [{m: rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"]}
+                    for e in edges]
+    return [majority_room(mr.values()) for mr in member_rooms], member_rooms
+
+
+def _embedding_labeller(cfg: dict, taxonomy):
+    from gala_core.embeddings import shared_embedder
+    from gala_core.scene.areas import EmbeddingAreaLabeller
+
+    w = "area_label"
+    return EmbeddingAreaLabeller(
+        taxonomy, shared_embedder(),
+        anchor_template=require(cfg, "anchor_template", str, w),
+        temperature=require(cfg, "temperature", float, w),
+        zero_shot_weight=require(cfg, "zero_shot_weight", float, w),
+        neighbours=require(cfg, "neighbours", int, w),
+        neighbour_temperature=require(cfg, "neighbour_temperature", float, w),
+        prior_weight=require(cfg, "prior_weight", float, w))
+
+
+def _fit_examples(indices, edges, member_rooms, taxonomy) -> list[tuple[str, str]]:
+    out = []
+    for i in indices:
+        for mid, label in zip(edges[i]["member_ids"], edges[i]["member_labels"]):
+            area = taxonomy.area_of_room(member_rooms[i].get(mid))
+            if area is not None:
+                out.append((label, area))
+    return out
+
+
+def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path: str | Path,
+               out: str | Path, metrics_out: str | Path | None = None,
+               progress: bool = True) -> dict:
+    from gala_core.scene.areas import AreaTaxonomy, area_accuracy, labels_text
+
+    cfg = section(params, "area_label")
+    backend = require(cfg, "backend", str, "area_label")
+    if backend not in BACKENDS:
+        raise ConfigError(f"parameter 'area_label.backend' must be one of {list(BACKENDS)}, got "
+                          f"{backend!r} (choose with `dvc exp run -S area_label=llm`)",
+                          path="params.yaml")
+    taxonomy = AreaTaxonomy.from_cfg(cfg.get("taxonomy"), "area_label")
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    edges = read_table(hyperedges_path, schema.HYPEREDGES).to_pylist()
+    split_of = {s["sample_id"]: s["split"] for s in samples}
+    activity_of = {s["sample_id"]: s["activity"] for s in samples}
+    ref_rooms, member_rooms = _reference_rooms(samples, edges)
+    member_labels = [e["member_labels"] for e in edges]
+
+    metrics: dict[str, Any] = {"backend": backend}
+    rows: list[dict] = []
+    if backend == "embedding":
+        labeller = _embedding_labeller(cfg, taxonomy)
+        fit_split = cfg.get("fit_split")
+        fit_idx = [i for i, e in enumerate(edges) if split_of.get(e["sample_id"]) == fit_split]
+        if fit_split is not None and fit_idx:
+            # Leave-activity-out estimate on the fit split, before the final fit.
+            activities = sorted({activity_of[edges[i]["sample_id"]] for i in fit_idx})
+            fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
+            cv_pred: dict[int, str | None] = {}
+            for fold in range(min(CV_FOLDS, len(activities))):
+                held = [i for i in fit_idx if fold_of[activity_of[edges[i]["sample_id"]]] == fold]
+                rest = [i for i in fit_idx if fold_of[activity_of[edges[i]["sample_id"]]] != fold]
+                labeller.fit(_fit_examples(rest, edges, member_rooms, taxonomy))
+                for i, (area, _) in zip(held, labeller.label([member_labels[i] for i in held])):
+                    cv_pred[i] = area
+            order = sorted(cv_pred)
+            metrics["train_cv"] = area_accuracy([cv_pred[i] for i in order],
+                                                [ref_rooms[i] for i in order], taxonomy)
+            metrics["train_cv"]["fit_split"] = fit_split
+        labeller.fit(_fit_examples(fit_idx, edges, member_rooms, taxonomy)
+                     if fit_split is not None else [])
+        labelled = labeller.label(list(tqdm(member_labels, desc="area-label[embedding]",
+                                            unit="hyperedge", disable=not progress)))
+        for e, (area, conf) in zip(edges, labelled):
+            rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],
+                         "area_label": area, "confidence": conf, "backend": backend,
+                         "prompt": None, "raw_output": None,
+                         "problem": None if area is not None else "hyperedge has no members"})
+    else:
+        from gala_core.scene.generative import generate_parsed, load_generator, parse_choice
+
+        template = require(cfg, "prompt", str, "area_label")
+        retry = require(cfg, "retry_suffix", str, "area_label")
+        free_text = bool(cfg.get("free_text", False))
+        generator = load_generator(cfg, "area_label")
+        areas = ", ".join(a.replace("_", " ") for a in taxonomy.areas)
+        try:
+            prompts = [template.format(labels=labels_text(labels), areas=areas)
+                       for labels in member_labels]
+        except (KeyError, IndexError) as exc:
+            raise ConfigError(f"parameter 'area_label.prompt' uses an unknown field {exc}; "
+                              "it may use {labels} and {areas}", path="params.yaml") from None
+        answers = generate_parsed(generator, prompts,
+                                  lambda t: parse_choice(t, taxonomy.areas, free_text), retry,
+                                  progress=progress, desc="area-label[llm]")
+        for e, prompt, ans in zip(edges, prompts, answers):
+            rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],
+                         "area_label": ans.value, "confidence": None, "backend": backend,
+                         "prompt": prompt, "raw_output": ans.raw, "problem": ans.problem})
+        metrics["generated_prompts"] = generator.n_generated
+
+    write_table(rows, out, schema.AREAS)
+
+    predicted = [r["area_label"] for r in rows]
+    fit_areas = collections.Counter(taxonomy.area_of_room(ref_rooms[i]) for i, e in enumerate(edges)
+                                    if split_of.get(e["sample_id"]) == cfg.get("fit_split"))
+    fit_areas.pop(None, None)
+    majority = min(fit_areas, key=lambda a: (-fit_areas[a], a)) if fit_areas else None
+    for split in sorted({s for s in split_of.values()}):
+        idx = [i for i, e in enumerate(edges) if split_of.get(e["sample_id"]) == split]
+        m = area_accuracy([predicted[i] for i in idx], [ref_rooms[i] for i in idx], taxonomy)
+        m["baseline_majority_area"] = area_accuracy([majority] * len(idx),
+                                                    [ref_rooms[i] for i in idx], taxonomy)["accuracy"]
+        metrics[split] = m
+    unlabelled = [r for r in rows if r["area_label"] is None]
+    metrics["unlabelled"] = len(unlabelled)
+    metrics["hyperedges"] = len(rows)
+    if metrics_out:
+        write_json(metrics, metrics_out)
+    accs = ", ".join(f"{s} {metrics[s]['accuracy']}" for s in sorted(set(split_of.values()))
+                     if metrics[s]["accuracy"] is not None)
+    problem_note = (f"; {len(unlabelled)} unlabelled (first: {unlabelled[0]['problem']})"
+                    if unlabelled else "")
+    summary("area-label", f"{backend}: {len(rows)} hyperedges labelled; accuracy vs reference "
+                          f"room: {accs or 'n/a'}"
+                          + (f" (train CV {metrics['train_cv']['accuracy']})"
+                             if "train_cv" in metrics else "") + problem_note)
+    return metrics

@@ -1,0 +1,227 @@
+"""Stage counterfactual-score: objects.parquet -> attribute_scores.parquet + metrics per split.
+
+Scores every object attribute as detect wrote it (``embedding`` or ``llm`` backend, see
+:mod:`gala_core.scene.counterfactual`), then measures the scores against the BDDL ground truth
+(a counterfactual instance's objects vs the activity's normal problem) per split, beside two
+baselines computed the same way: a predicate prior fitted on the fit split and the label's
+best cosine to a task sentence. ``train_cv`` is the embedding scorer's leave-activity-out
+cross-validation on the fit split (how it does on activities it was not fitted on).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from gala_core.config import require, section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_json, write_table
+from gala_core.errors import ConfigError
+from gala_core.pipeline.common import summary
+
+BACKENDS = ("embedding", "llm")
+CV_FOLDS = 5
+
+
+def _truth_by_sample(samples: list[dict]) -> dict[str, dict]:
+    """sample_id -> {object_id: ObjectTruth} for counterfactual instances with a normal one."""
+    from gala_core.data.bddl import parse_problem
+    from gala_core.errors import BddlError
+    from gala_core.scene.counterfactual import ground_truth
+
+    parsed: dict[str, Any] = {}
+
+    def problem(s):
+        if s["bddl"] not in parsed:
+            try:
+                parsed[s["bddl"]] = parse_problem(s["bddl"], s["bddl_path"] or "?")
+            except BddlError:
+                parsed[s["bddl"]] = None
+        return parsed[s["bddl"]]
+
+    normals: dict[tuple[str, str | None], dict] = {}
+    for s in sorted(samples, key=lambda s: s["sample_id"]):
+        if s["variant_index"] == 0 and s["bddl_ok"]:
+            normals.setdefault((s["activity"], s["scene"]), s)
+            normals.setdefault((s["activity"], None), s)
+    out = {}
+    for s in samples:
+        if s["variant_index"] == 0 or not s["bddl_ok"]:
+            continue
+        normal = normals.get((s["activity"], s["scene"])) or normals.get((s["activity"], None))
+        if normal is None or problem(s) is None or problem(normal) is None:
+            continue
+        out[s["sample_id"]] = ground_truth(problem(s), problem(normal))
+    return out
+
+
+def _feature_config(cfg: dict):
+    from gala_core.scene.counterfactual import FeatureConfig
+
+    def strings(key):
+        value = cfg.get(key)
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
+            raise ConfigError(f"parameter 'counterfactual.{key}' must be a non-empty list of "
+                              f"strings, got {value!r}", path="params.yaml")
+        return tuple(value)
+
+    return FeatureConfig(strings("goal_markers"), strings("additive_cues"),
+                         strings("abnormal_anchors"), strings("normal_anchors"))
+
+
+def _scores_report(rows: list[dict], scores: np.ndarray, targets: list[bool | None],
+                   obj_truth: list[bool | None]) -> dict:
+    """Object-level (max over attributes) and atom-level (inroom aside) AUROC and AP."""
+    from gala_core.scene.counterfactual import auroc, average_precision, is_inroom
+
+    obj: dict[tuple[str, str], list] = {}
+    atom_y, atom_s = [], []
+    for row, r, t, ot in zip(rows, scores, targets, obj_truth):
+        if ot is None or r is None or np.isnan(r):
+            continue
+        key = (row["sample_id"], row["object_id"])
+        best = obj.setdefault(key, [ot, -np.inf])
+        best[1] = max(best[1], float(r))
+        if not is_inroom(row["attribute"]):
+            atom_y.append(bool(t))
+            atom_s.append(float(r))
+    oy = [v[0] for v in obj.values()]
+    os_ = [v[1] for v in obj.values()]
+
+    def rnd(x):
+        return None if x is None else round(x, 4)
+
+    return {"object": {"auroc": rnd(auroc(oy, os_)), "ap": rnd(average_precision(oy, os_)),
+                       "n": len(oy), "positives": int(sum(oy))},
+            "atom": {"auroc": rnd(auroc(atom_y, atom_s)),
+                     "ap": rnd(average_precision(atom_y, atom_s)),
+                     "n": len(atom_y), "positives": int(sum(atom_y))}}
+
+
+def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
+                         objects_path: str | Path, out: str | Path,
+                         metrics_out: str | Path | None = None, progress: bool = True) -> dict:
+    from gala_core.embeddings import shared_embedder
+    from gala_core.scene.counterfactual import (
+        LogisticScorer,
+        PredicatePrior,
+        attribute_phrase,
+        features,
+        row_target,
+        task_cosine,
+    )
+
+    cfg = section(params, "counterfactual")
+    backend = require(cfg, "backend", str, "counterfactual")
+    if backend not in BACKENDS:
+        raise ConfigError(f"parameter 'counterfactual.backend' must be one of {list(BACKENDS)}, "
+                          f"got {backend!r} (choose with `dvc exp run -S counterfactual=llm`)",
+                          path="params.yaml")
+    fit_split = cfg.get("fit_split")
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    objects = read_table(objects_path, schema.OBJECTS).to_pylist()
+    by_id = {s["sample_id"]: s for s in samples}
+    truth = _truth_by_sample(samples)
+
+    rows, items, targets, obj_truth, splits, groups = [], [], [], [], [], []
+    for o in objects:
+        s = by_id.get(o["sample_id"])
+        if s is None:
+            continue
+        t = truth.get(o["sample_id"], {}).get(o["object_id"])
+        for attribute in o["attributes"]:
+            rows.append({"sample_id": o["sample_id"], "object_id": o["object_id"],
+                         "attribute": attribute})
+            items.append((o["label"], attribute, s["task"]))
+            targets.append(row_target(t, attribute) if t is not None else None)
+            obj_truth.append(t.positive if t is not None else None)
+            splits.append(s["split"])
+            groups.append(s["activity"])
+    fit_idx = [i for i, t in enumerate(targets) if t is not None and splits[i] == fit_split]
+    if not fit_idx:
+        raise ConfigError(f"no counterfactual instance of split {fit_split!r} has objects with "
+                          "BDDL ground truth to fit on (counterfactual.fit_split; the scene_graph "
+                          "detect backend provides them)", path="params.yaml")
+    fit_y = [targets[i] for i in fit_idx]
+
+    embedder = shared_embedder()
+    metrics: dict[str, Any] = {"backend": backend, "fit_split": fit_split}
+    problems: list[str | None] = [None] * len(rows)
+    if backend == "embedding":
+        c = require(cfg, "C", float, "counterfactual")
+        x = features(list(tqdm(items, desc="counterfactual[features]", unit="attribute",
+                               disable=not progress)), embedder, _feature_config(cfg))
+        # Leave-activity-out CV on the fit split: the estimate for unseen activities.
+        activities = sorted({groups[i] for i in fit_idx})
+        fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
+        cv = np.full(len(rows), np.nan)
+        for fold in range(min(CV_FOLDS, len(activities))):
+            tr = [i for i in fit_idx if fold_of[groups[i]] != fold]
+            te = [i for i in fit_idx if fold_of[groups[i]] == fold]
+            cv[te] = LogisticScorer(c).fit(x[tr], [targets[i] for i in tr]).predict(x[te])
+        cv_rows = [i for i in fit_idx]
+        metrics["train_cv"] = _scores_report([rows[i] for i in cv_rows], cv[cv_rows],
+                                             [targets[i] for i in cv_rows],
+                                             [obj_truth[i] for i in cv_rows])
+        scorer = LogisticScorer(c).fit(x[fit_idx], fit_y)
+        scores = scorer.predict(x)
+        metrics["coefficients"] = scorer.coefficients()
+    else:
+        from gala_core.scene.generative import generate_parsed, load_generator, parse_score
+
+        template = require(cfg, "prompt", str, "counterfactual")
+        retry = require(cfg, "retry_suffix", str, "counterfactual")
+        generator = load_generator(cfg, "counterfactual")
+        try:
+            prompts = [template.format(task=task.strip(), object=label,
+                                       attribute=attribute_phrase(attribute, f"the {label}"))
+                       for label, attribute, task in items]
+        except (KeyError, IndexError) as exc:
+            raise ConfigError(f"parameter 'counterfactual.prompt' uses an unknown field {exc}; "
+                              "it may use {task}, {object} and {attribute}",
+                              path="params.yaml") from None
+        images = None
+        if cfg.get("use_frames"):
+            root = Path(require(section(params, "dataset"), "root", str, "dataset"))
+            images = [[str(root / f) for f in by_id[r["sample_id"]]["frames"]] for r in rows]
+        answers = generate_parsed(generator, prompts, parse_score, retry, images=images,
+                                  progress=progress, desc="counterfactual[llm]")
+        scores = np.array([np.nan if a.value is None else a.value for a in answers])
+        problems = [a.problem for a in answers]
+        metrics["generated_prompts"] = generator.n_generated
+
+    out_rows = [{**row, "r": None if np.isnan(r) else round(float(r), 6), "backend": backend,
+                 "problem": p} for row, r, p in zip(rows, scores, problems)]
+    write_table(out_rows, out, schema.ATTRIBUTE_SCORES)
+
+    prior = PredicatePrior().fit([rows[i]["attribute"] for i in fit_idx], fit_y)
+    prior_scores = prior.predict([r["attribute"] for r in rows])
+    cosine_scores = task_cosine(items, embedder)
+    for split in sorted(set(splits)):
+        idx = [i for i in range(len(rows)) if splits[i] == split and obj_truth[i] is not None]
+        if not idx:
+            continue
+        sub = ([rows[i] for i in idx], [targets[i] for i in idx], [obj_truth[i] for i in idx])
+        m = _scores_report(sub[0], scores[idx], sub[1], sub[2])
+        m["baseline_predicate_prior"] = _scores_report(sub[0], prior_scores[idx], sub[1], sub[2])
+        m["baseline_task_cosine"] = _scores_report(sub[0], cosine_scores[idx], sub[1], sub[2])
+        metrics[split] = m
+    unscored = sum(p is not None for p in problems)
+    metrics["attributes"] = len(rows)
+    metrics["unscored"] = unscored
+    if metrics_out:
+        write_json(metrics, metrics_out)
+    parts = [f"{s} object AUROC {metrics[s]['object']['auroc']} (prior "
+             f"{metrics[s]['baseline_predicate_prior']['object']['auroc']}, cosine "
+             f"{metrics[s]['baseline_task_cosine']['object']['auroc']})"
+             for s in sorted(set(splits)) if s in metrics]
+    first_problem = next((p for p in problems if p), None)
+    summary("counterfactual-score",
+            f"{backend}: {len(rows)} attributes scored; " + "; ".join(parts or ["no ground truth"])
+            + (f"; train CV {metrics['train_cv']['object']['auroc']}" if "train_cv" in metrics
+               else "")
+            + (f"; {unscored} unscored (first: {first_problem})" if unscored else ""))
+    return metrics

@@ -1,0 +1,161 @@
+"""Area labels of hyperedges: z_i = M(L_i; P), the part of the home a cluster of objects is in.
+
+GaLa Step 1 names every hyperedge C_i by its members' labels L_i. The labeller reads the
+labels only, never the attributes (``inroom kitchen`` would name the answer). Two backends:
+
+- ``embedding`` (default, offline): all-MiniLM-L6-v2. Each distinct label l gets a distribution
+  over the taxonomy's areas a,
+
+      p(a | l) = (1 - alpha) * p_fit(a | l) + alpha * softmax_a(cos(e_l, e_anchor(a)) / T),
+
+  where the anchor of an area is a phrase from conf ("things found in a kitchen") and p_fit is
+  the area frequency of l's nearest labels (k neighbours, weights exp(cos / T_n)) among the
+  objects of the fit split, whose areas come from their BDDL reference rooms. Without a fit
+  split alpha is 1 (zero-shot). A hyperedge's score is the mean member log-probability plus
+  w_prior * log p(a) (area frequency of the fit split), and the confidence is the softmax of
+  that score over the taxonomy (the posterior of the chosen area).
+- ``llm``: the paper's path, prompt P filled with the labels, parsed onto the taxonomy (or
+  kept as free text), see :mod:`gala_core.scene.generative`.
+
+The taxonomy also maps each area to the BDDL room names it covers; that mapping only serves
+the accuracy check against the members' majority ``inroom`` room (:mod:`gala_core.scene.rooms`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gala_core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class AreaTaxonomy:
+    """Areas in conf order and the BDDL rooms each one covers."""
+
+    rooms_of: dict[str, tuple[str, ...]]
+
+    @property
+    def areas(self) -> list[str]:
+        return list(self.rooms_of)
+
+    @classmethod
+    def from_cfg(cls, taxonomy: object, where: str) -> AreaTaxonomy:
+        if not isinstance(taxonomy, dict) or not taxonomy:
+            raise ConfigError(f"parameter '{where}.taxonomy' must map each area to its list of "
+                              "BDDL rooms, e.g. {kitchen: [kitchen]}", path="params.yaml")
+        out: dict[str, tuple[str, ...]] = {}
+        for area, rooms in taxonomy.items():
+            if isinstance(rooms, str):
+                rooms = [rooms]
+            if not isinstance(rooms, list) or not all(isinstance(r, str) for r in rooms):
+                raise ConfigError(f"parameter '{where}.taxonomy.{area}' must be a list of room "
+                                  f"names, got {rooms!r}", path="params.yaml")
+            out[str(area)] = tuple(rooms)
+        return cls(out)
+
+    def area_of_room(self, room: str | None) -> str | None:
+        for area, rooms in self.rooms_of.items():
+            if room in rooms:
+                return area
+        return None
+
+    def covers(self, area: str | None, room: str | None) -> bool:
+        return area is not None and room is not None and room in self.rooms_of.get(area, ())
+
+
+def labels_text(labels: Sequence[str]) -> str:
+    """Distinct labels in first-seen order, joined: what a prompt P shows of L_i."""
+    return ", ".join(dict.fromkeys(labels))
+
+
+class EmbeddingAreaLabeller:
+    """MiniLM label -> area distributions, optionally fitted on a split's reference rooms."""
+
+    def __init__(self, taxonomy: AreaTaxonomy, embedder, anchor_template: str = "{area}",
+                 temperature: float = 0.05, zero_shot_weight: float = 0.2, neighbours: int = 1,
+                 neighbour_temperature: float = 0.05, prior_weight: float = 1.0):
+        self.taxonomy, self.embedder = taxonomy, embedder
+        self.temperature, self.zero_shot_weight = temperature, zero_shot_weight
+        self.neighbours, self.neighbour_temperature = neighbours, neighbour_temperature
+        self.prior_weight = prior_weight
+        anchors = [anchor_template.format(area=a.replace("_", " ")) for a in taxonomy.areas]
+        self.anchor_vecs = embedder.encode(anchors)
+        self.fit_vecs: np.ndarray | None = None
+        self.fit_dists: np.ndarray | None = None
+        self.log_prior = np.zeros(len(taxonomy.areas))
+        self._label_cache: dict[str, np.ndarray] = {}
+
+    def fit(self, examples: Sequence[tuple[str, str]]) -> EmbeddingAreaLabeller:
+        """``examples``: (label, area) of every object of the fit split (areas from rooms)."""
+        areas = self.taxonomy.areas
+        index = {a: i for i, a in enumerate(areas)}
+        counts: dict[str, np.ndarray] = {}
+        total = np.ones(len(areas))  # +1 smoothing: an area the split lacks stays possible
+        for label, area in examples:
+            if area not in index:
+                continue
+            counts.setdefault(label, np.zeros(len(areas)))[index[area]] += 1
+            total[index[area]] += 1
+        self._label_cache.clear()
+        if not counts:
+            self.fit_vecs = self.fit_dists = None
+            self.log_prior = np.zeros(len(areas))
+            return self
+        labels = sorted(counts)
+        self.fit_vecs = self.embedder.encode(labels)
+        self.fit_dists = np.stack([counts[lab] / counts[lab].sum() for lab in labels])
+        self.log_prior = np.log(total / total.sum())
+        return self
+
+    def label_log_probs(self, labels: Sequence[str]) -> np.ndarray:
+        """(len(labels), n_areas) log p(a | l); each distinct label computed once."""
+        new = sorted({lab for lab in labels if lab not in self._label_cache})
+        if new:
+            vecs = self.embedder.encode(new)
+            logits = vecs @ self.anchor_vecs.T / self.temperature
+            zero = np.exp(logits - logits.max(axis=1, keepdims=True))
+            zero /= zero.sum(axis=1, keepdims=True)
+            if self.fit_vecs is None:
+                dist = zero
+            else:
+                sims = vecs @ self.fit_vecs.T
+                k = min(self.neighbours, sims.shape[1])
+                top = np.argsort(-sims, axis=1, kind="stable")[:, :k]
+                w = np.exp(np.take_along_axis(sims, top, axis=1) / self.neighbour_temperature)
+                fitted = np.einsum("nk,nka->na", w, self.fit_dists[top]) / w.sum(1, keepdims=True)
+                a = self.zero_shot_weight
+                dist = (1 - a) * fitted + a * zero
+            logp = np.log(np.clip(dist, 1e-6, None))
+            for lab, row in zip(new, logp):
+                self._label_cache[lab] = row
+        if not labels:
+            return np.zeros((0, len(self.taxonomy.areas)))
+        return np.stack([self._label_cache[lab] for lab in labels])
+
+    def label(self, member_labels: Sequence[Sequence[str]]) -> list[tuple[str | None, float | None]]:
+        """(area, confidence) per hyperedge; (None, None) for a hyperedge without members."""
+        self.label_log_probs([lab for labels in member_labels for lab in labels])
+        areas = self.taxonomy.areas
+        out: list[tuple[str | None, float | None]] = []
+        for labels in member_labels:
+            if not labels:
+                out.append((None, None))
+                continue
+            score = self.label_log_probs(labels).mean(axis=0) + self.prior_weight * self.log_prior
+            post = np.exp(score - score.max())
+            post /= post.sum()
+            best = int(np.argmax(post))
+            out.append((areas[best], float(round(post[best], 6))))
+        return out
+
+
+def area_accuracy(predicted: Sequence[str | None], rooms: Sequence[str | None],
+                  taxonomy: AreaTaxonomy) -> dict:
+    """Share of hyperedges with a reference room whose label maps onto that room."""
+    pairs = [(a, r) for a, r in zip(predicted, rooms) if r is not None]
+    correct = sum(taxonomy.covers(a, r) for a, r in pairs)
+    return {"accuracy": round(correct / len(pairs), 4) if pairs else None, "n": len(pairs),
+            "uncovered_rooms": sorted({r for _, r in pairs if taxonomy.area_of_room(r) is None})}

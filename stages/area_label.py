@@ -1,0 +1,18 @@
+"""DVC stage area-label: hyperedges.parquet -> areas.parquet + data/metrics/area_label.json."""
+
+import argparse
+import sys
+
+from gala_core.config import load_params
+from gala_core.errors import run_guarded
+from gala_core.pipeline.area_label import area_label
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--samples", default="data/samples.parquet")
+    ap.add_argument("--hyperedges", default="data/hyperedges.parquet")
+    ap.add_argument("--out", default="data/areas.parquet")
+    ap.add_argument("--metrics", default="data/metrics/area_label.json")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: area_label(load_params(), a.samples, a.hyperedges, a.out,
+                                            a.metrics)))

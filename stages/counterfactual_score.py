@@ -1,0 +1,18 @@
+"""DVC stage counterfactual-score: objects.parquet -> attribute_scores.parquet + metrics."""
+
+import argparse
+import sys
+
+from gala_core.config import load_params
+from gala_core.errors import run_guarded
+from gala_core.pipeline.counterfactual_score import counterfactual_score
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--samples", default="data/samples.parquet")
+    ap.add_argument("--objects", default="data/objects.parquet")
+    ap.add_argument("--out", default="data/attribute_scores.parquet")
+    ap.add_argument("--metrics", default="data/metrics/counterfactual.json")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: counterfactual_score(load_params(), a.samples, a.objects, a.out,
+                                                      a.metrics)))
