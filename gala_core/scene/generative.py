@@ -175,7 +175,8 @@ class Generator:
                     f"{where}.trust_remote_code=true only for code you trust) or an -hf "
                     "conversion" if "trust_remote_code" in str(exc) else
                     "check that it holds config.json, the weights and a tokenizer")
-            raise ConfigError(f"cannot load model {path}: {_first_line(exc)} ({hint})",
+            raise ConfigError(f"cannot load model {path} ({where}.model): {_first_line(exc)} "
+                              f"({hint})",
                               path="params.yaml") from None
         self.tokenizer.padding_side = "left"  # decoder-only batching pads on the left
         if self.tokenizer.pad_token is None:
@@ -262,5 +263,6 @@ def generate_parsed(generator: Generator, prompts: Sequence[str],
             raw[i] = text
             values[i] = parse(text)
     return [Parsed(v, r, None if v is not None else
-                   f"unparsable model output after one retry: {r.strip()[:80]!r}")
+                   f"unparsable model output after one retry: {r.strip()[:80]!r} (raise "
+                   "max_new_tokens or make the prompt ask for the answer format)")
             for v, r in zip(values, raw)]
