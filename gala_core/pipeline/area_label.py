@@ -14,8 +14,6 @@ import collections
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from gala_core.config import require, section
 from gala_core.data import schema
 from gala_core.data.io import read_table, write_json, write_table
@@ -116,8 +114,7 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
             metrics["train_cv"]["fit_split"] = fit_split
         labeller.fit(_fit_examples(fit_idx, edges, member_rooms, taxonomy)
                      if fit_split is not None else [])
-        labelled = labeller.label(list(tqdm(member_labels, desc="area-label[embedding]",
-                                            unit="hyperedge", disable=not progress)))
+        labelled = labeller.label(member_labels, progress=progress)
         for e, (area, conf) in zip(edges, labelled):
             rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],
                          "area_label": area, "confidence": conf, "backend": backend,

@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from gala_core.config import require, section
 from gala_core.data import schema
@@ -152,8 +151,7 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
     problems: list[str | None] = [None] * len(rows)
     if backend == "embedding":
         c = require(cfg, "C", float, "counterfactual")
-        x = features(list(tqdm(items, desc="counterfactual[features]", unit="attribute",
-                               disable=not progress)), embedder, _feature_config(cfg))
+        x = features(items, embedder, _feature_config(cfg), progress=progress)
         # Leave-activity-out CV on the fit split: the estimate for unseen activities.
         activities = sorted({groups[i] for i in fit_idx})
         fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
@@ -162,7 +160,7 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
             tr = [i for i in fit_idx if fold_of[groups[i]] != fold]
             te = [i for i in fit_idx if fold_of[groups[i]] == fold]
             cv[te] = LogisticScorer(c).fit(x[tr], [targets[i] for i in tr]).predict(x[te])
-        cv_rows = [i for i in fit_idx]
+        cv_rows = list(fit_idx)
         metrics["train_cv"] = _scores_report([rows[i] for i in cv_rows], cv[cv_rows],
                                              [targets[i] for i in cv_rows],
                                              [obj_truth[i] for i in cv_rows])

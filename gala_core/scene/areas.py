@@ -135,12 +135,16 @@ class EmbeddingAreaLabeller:
             return np.zeros((0, len(self.taxonomy.areas)))
         return np.stack([self._label_cache[lab] for lab in labels])
 
-    def label(self, member_labels: Sequence[Sequence[str]]) -> list[tuple[str | None, float | None]]:
+    def label(self, member_labels: Sequence[Sequence[str]],
+              progress: bool = False) -> list[tuple[str | None, float | None]]:
         """(area, confidence) per hyperedge; (None, None) for a hyperedge without members."""
+        from tqdm import tqdm
+
         self.label_log_probs([lab for labels in member_labels for lab in labels])
         areas = self.taxonomy.areas
         out: list[tuple[str | None, float | None]] = []
-        for labels in member_labels:
+        for labels in tqdm(member_labels, desc="area-label[embedding]", unit="hyperedge",
+                           disable=not progress):
             if not labels:
                 out.append((None, None))
                 continue

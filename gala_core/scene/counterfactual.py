@@ -217,8 +217,11 @@ class FeatureConfig:
     normal_anchors: tuple[str, ...]
 
 
-def features(items: Sequence[tuple[str, str, str]], embedder, cfg: FeatureConfig) -> np.ndarray:
+def features(items: Sequence[tuple[str, str, str]], embedder, cfg: FeatureConfig,
+             progress: bool = False) -> np.ndarray:
     """(len(items), len(FEATURES)) for (label, attribute, task) triples."""
+    from tqdm import tqdm
+
     n = len(items)
     out = np.zeros((n, len(FEATURES)), dtype=np.float64)
     if n == 0:
@@ -243,7 +246,8 @@ def features(items: Sequence[tuple[str, str, str]], embedder, cfg: FeatureConfig
 
     # Per (label, task): object-level features, computed once.
     object_cache: dict[tuple[str, str], np.ndarray] = {}
-    for i, (label, attribute, task) in enumerate(items):
+    for i, (label, attribute, task) in enumerate(tqdm(items, desc="counterfactual[features]",
+                                                      unit="attribute", disable=not progress)):
         key = (label, task)
         if key not in object_cache:
             tt = read[task]
