@@ -244,37 +244,49 @@ def features(items: Sequence[tuple[str, str, str]], embedder, cfg: FeatureConfig
     cue_words = {_stem(w) for c in cfg.additive_cues for w in c.lower().split()}
     label_words = {lab: frozenset(_words(lab)) for lab in labels}
 
-    # Per (label, task): object-level features, computed once.
-    object_cache: dict[tuple[str, str], np.ndarray] = {}
-    for i, (label, attribute, task) in enumerate(tqdm(items, desc="counterfactual[features]",
-                                                      unit="attribute", disable=not progress)):
-        key = (label, task)
-        if key not in object_cache:
-            tt = read[task]
-            cos = sent_vecs[[sent_index[s] for s in tt.sentences]] @ label_vecs[label_index[label]]
-            g = tt.goal_start
-            desc = cos[:g] if g > 0 else cos[:1]
-            goal = cos[g:]
+    # Attribute-level features, once per distinct attribute.
+    attr_feats = np.zeros((len(attrs), 4))
+    attr_state_word: list[str | None] = []
+    for k, attribute in enumerate(attrs):
+        words = attribute.split()
+        neg = words[:1] == ["not"]
+        core = words[1:] if neg else words
+        state = len(core) == 1
+        attr_feats[k] = (float(state), float(neg), float(core[:1] == ["inroom"]), abnormality[k])
+        attr_state_word.append(_stem(core[0].split("_")[0]) if state else None)
+
+    # Object-level features, once per distinct (label, task); cosines one matmul per task.
+    pairs_by_task: dict[str, list[str]] = {}
+    for label, _, task in items:
+        pairs_by_task.setdefault(task, []).append(label)
+    pair_feats: dict[tuple[str, str], np.ndarray] = {}
+    for task in tqdm(sorted(pairs_by_task), desc="counterfactual[features]", unit="task",
+                     disable=not progress):
+        tt = read[task]
+        task_labels = sorted(set(pairs_by_task[task]))
+        cos_all = sent_vecs[[sent_index[s] for s in tt.sentences]] @ \
+            label_vecs[[label_index[lab] for lab in task_labels]].T
+        g = tt.goal_start
+        n_sent = len(tt.sentences)
+        desc_max = (cos_all[:g] if g > 0 else cos_all[:1]).max(axis=0)
+        goal_max = cos_all[g:].max(axis=0) if g < n_sent else np.zeros(len(task_labels))
+        for j, label in enumerate(task_labels):
             lw = label_words[label]
             named = [k for k, ws in enumerate(tt.word_sets) if lw and lw <= ws] or \
                     [k for k, ws in enumerate(tt.word_sets) if lw & ws and len(lw) > 1]
             desc_named = [k for k in named if k < g]
             cue = any(cue_words & tt.word_sets[k] for k in desc_named)
-            object_cache[key] = np.array([
-                desc.max(), goal.max() if len(goal) else 0.0, cos[0],
+            pair_feats[(label, task)] = np.array([
+                desc_max[j], goal_max[j], cos_all[0, j],
                 float(bool(desc_named)), float(any(k >= g for k in named)),
-                len(named) / len(tt.sentences),
-                named[0] / len(tt.sentences) if named else 1.0, float(cue)])
-        words = attribute.split()
-        neg = words[:1] == ["not"]
-        core = words[1:] if neg else words
-        state = len(core) == 1
-        out[i, :8] = object_cache[key]
-        out[i, 8] = float(state)
-        out[i, 9] = float(neg)
-        out[i, 10] = float(core[:1] == ["inroom"])
-        out[i, 11] = abnormality[attr_index[attribute]]
-        out[i, 12] = float(state and _stem(core[0].split("_")[0]) in read[task].all_words)
+                len(named) / n_sent, named[0] / n_sent if named else 1.0, float(cue)])
+
+    for i, (label, attribute, task) in enumerate(items):
+        k = attr_index[attribute]
+        out[i, :8] = pair_feats[(label, task)]
+        out[i, 8:12] = attr_feats[k]
+        word = attr_state_word[k]
+        out[i, 12] = float(word is not None and word in read[task].all_words)
     return out
 
 

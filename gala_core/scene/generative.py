@@ -212,10 +212,13 @@ class Generator:
             enc = self.processor.apply_chat_template(
                 conversations, add_generation_prompt=True, tokenize=True, return_dict=True,
                 return_tensors="pt", padding=True)
+            # pixel values must match the model's dtype (BatchFeature casts floats only)
+            enc = enc.to(self.params.device, dtype=self.model.dtype) if any(images) else \
+                enc.to(self.params.device)
         else:
             enc = self.tokenizer([self._render(p) for p in prompts], return_tensors="pt",
                                  padding=True, add_special_tokens=True)
-        enc = enc.to(self.params.device)
+            enc = enc.to(self.params.device)
         with torch.inference_mode():
             out = self.model.generate(**enc, max_new_tokens=self.params.max_new_tokens,
                                       do_sample=False, num_beams=1,
