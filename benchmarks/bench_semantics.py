@@ -78,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tasks", type=int, default=1_000,
                     help="distinct task descriptions (6 sentences each; default: 100 "
                          "attributes per description)")
-    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads (2 cores)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch CPU threads (default 1, as the stages: faster on a busy 2-core machine)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     rng = random.Random(args.seed)
