@@ -274,10 +274,56 @@ def _tiny_model(folder, first_word: str, words: list[str]):
     return str(folder)
 
 
-def _tiny_inputs(tmp_path):
+def _tiny_vlm(folder, first_word: str):
+    """A randomly initialised tiny Llava (CLIP vision tower + Llama) with a local processor;
+    its lm_head is zeroed, so greedy decoding always emits ``first_word``."""
+    import torch
+    from tokenizers import Tokenizer
+    from tokenizers.models import WordLevel
+    from tokenizers.pre_tokenizers import Whitespace
+    from transformers import (
+        CLIPImageProcessor,
+        CLIPVisionConfig,
+        LlamaConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+        PreTrainedTokenizerFast,
+    )
+
+    vocab = {first_word: 0, "[UNK]": 1, "[PAD]": 2, "[EOS]": 3, "<image>": 4}
+    tok = Tokenizer(WordLevel(vocab, unk_token="[UNK]"))
+    tok.pre_tokenizer = Whitespace()
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, unk_token="[UNK]", pad_token="[PAD]",
+                                   eos_token="[EOS]", extra_special_tokens={"image_token": "<image>"})
+    template = ("{% for m in messages %}USER: {% for c in m['content'] %}{% if c['type'] == "
+                "'image' %}<image> {% else %}{{ c['text'] }}{% endif %}{% endfor %}{% endfor %}"
+                "{% if add_generation_prompt %} ASSISTANT:{% endif %}")
+    LlavaProcessor(image_processor=CLIPImageProcessor(size={"shortest_edge": 8},
+                                                      crop_size={"height": 8, "width": 8}),
+                   tokenizer=fast, patch_size=4, vision_feature_select_strategy="default",
+                   chat_template=template, num_additional_image_tokens=1).save_pretrained(folder)
+    cfg = LlavaConfig(
+        vision_config=CLIPVisionConfig(hidden_size=8, intermediate_size=16, num_hidden_layers=1,
+                                       num_attention_heads=2, image_size=8, patch_size=4,
+                                       projection_dim=8),
+        text_config=LlamaConfig(vocab_size=len(vocab), hidden_size=16, intermediate_size=32,
+                                num_hidden_layers=1, num_attention_heads=2,
+                                num_key_value_heads=2, max_position_embeddings=1024,
+                                pad_token_id=2, eos_token_id=3, bos_token_id=3),
+        image_token_index=4, vision_feature_select_strategy="default", vision_feature_layer=-1)
+    torch.manual_seed(0)
+    model = LlavaForConditionalGeneration(cfg)
+    with torch.no_grad():
+        model.lm_head.weight.zero_()
+    model.save_pretrained(folder)
+    return str(folder)
+
+
+def _tiny_inputs(tmp_path, frames=()):
     bddl_n = NORMAL
     bddl_c = COUNTERFACTUAL
-    base = {"scene": "S", "activity": "a", "frames": [], "gold_1": [], "gold_2": [],
+    base = {"scene": "S", "activity": "a", "frames": list(frames), "gold_1": [], "gold_2": [],
             "gpt4v_plan": [], "gpt4v_correct": None, "gemini_plan": [], "gemini_correct": None,
             "bddl_ok": True, "sources": ["jsonl"], "warnings": [], "problems": [],
             "split_source": "activities.txt"}
@@ -356,6 +402,26 @@ def test_counterfactual_llm_scores(tmp_path):
                          tmp_path / "s.parquet", None, progress=False)
     rows = pq.read_table(tmp_path / "s.parquet").to_pylist()
     assert {r["r"] for r in rows} == {1.0} and all(r["problem"] is None for r in rows)
+
+
+def test_counterfactual_image_text_to_text_with_frames(tmp_path):
+    """The paper's VLM path: an image-text-to-text model also sees the instance's frames."""
+    from PIL import Image
+
+    from gala_core.pipeline.counterfactual_score import counterfactual_score
+
+    Image.new("RGB", (16, 16), (200, 20, 20)).save(tmp_path / "frame.png")
+    _tiny_inputs(tmp_path, frames=["frame.png"])
+    params = _params(tmp_path, counterfactual="llm")
+    params["counterfactual"].update(model=_tiny_vlm(tmp_path / "vlm", "1"), use_frames=True)
+    params["dataset"]["root"] = str(tmp_path)
+    metrics = counterfactual_score(params, tmp_path / "samples.parquet",
+                                   tmp_path / "objects.parquet", tmp_path / "s.parquet", None,
+                                   progress=False)
+    rows = pq.read_table(tmp_path / "s.parquet").to_pylist()
+    assert rows and {r["r"] for r in rows} == {1.0}
+    # the two cookies "on top of table" of one instance share a prompt: generated once
+    assert 0 < metrics["generated_prompts"] < len(rows)
 
 
 class _FakeGenerator:

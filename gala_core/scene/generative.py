@@ -211,7 +211,7 @@ class Generator:
                 {"type": "text", "text": prompt}]}] for prompt, imgs in zip(prompts, images)]
             enc = self.processor.apply_chat_template(
                 conversations, add_generation_prompt=True, tokenize=True, return_dict=True,
-                return_tensors="pt", padding=True)
+                return_tensors="pt", processor_kwargs={"padding": True})
             # pixel values must match the model's dtype (BatchFeature casts floats only)
             enc = enc.to(self.params.device, dtype=self.model.dtype) if any(images) else \
                 enc.to(self.params.device)
