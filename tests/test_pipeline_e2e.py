@@ -114,3 +114,20 @@ def test_dvc_exp_run_switches_detect_backend_to_ultralytics(repo):
     report = pl.read_parquet(dest / "data/detect_report.parquet")
     assert report.height == 321
     assert report.filter(pl.col("n_objects") == 0)["problems"].list.len().min() >= 1
+
+
+def test_editing_an_area_label_param_reruns_only_area_label(repo):
+    dest, _ = repo
+    params_path = dest / "params.yaml"
+    original = params_path.read_text()
+    params = yaml.safe_load(original)
+    params["area_label"]["prior_weight"] = 0.5
+    params_path.write_text(yaml.safe_dump(params, sort_keys=False))
+    try:
+        status = _dvc(repo, "status").stdout
+        assert "area-label:" in status
+        for earlier in ("prepare:", "detect:", "cluster:", "counterfactual-score:", "evaluate:"):
+            assert earlier not in status, status
+    finally:
+        params_path.write_text(original)
+    assert "up to date" in _dvc(repo, "status").stdout

@@ -24,27 +24,33 @@ BACKENDS = ("embedding", "llm")
 CV_FOLDS = 5
 
 
-def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[list[str | None],
-                                                                       list[dict[str, str | None]]]:
-    """Per hyperedge its reference room; per hyperedge the room of each member."""
+def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
+        list[str | None], dict[str, list[tuple[str, str | None]]]]:
+    """Per hyperedge its reference room; per sample (label, room) of every BDDL scene object
+    (what the labeller is fitted on, whichever detect backend made the hyperedges)."""
     from gala_core.data.bddl import parse_problem
     from gala_core.errors import BddlError
     from gala_core.scene.rooms import majority_room, object_rooms
 
-    by_text: dict[str, dict[str, str | None]] = {}
+    by_text: dict[str, tuple[dict[str, str | None], list[tuple[str, str | None]]]] = {}
     rooms_of: dict[str, dict[str, str | None]] = {}
+    scene: dict[str, list[tuple[str, str | None]]] = {}
     for s in samples:
         if not s["bddl_ok"]:
             continue
         if s["bddl"] not in by_text:
             try:
-                by_text[s["bddl"]] = object_rooms(parse_problem(s["bddl"], s["bddl_path"] or "?"))
+                problem = parse_problem(s["bddl"], s["bddl_path"] or "?")
             except BddlError:
-                by_text[s["bddl"]] = {}
-        rooms_of[s["sample_id"]] = by_text[s["bddl"]]
-    member_rooms = [{m: rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"]}
-                    for e in edges]
-    return [majority_room(mr.values()) for mr in member_rooms], member_rooms
+                by_text[s["bddl"]] = ({}, [])
+            else:
+                rooms = object_rooms(problem)
+                by_text[s["bddl"]] = (rooms, [(o.label, rooms.get(o.name))
+                                              for o in problem.scene_objects()])
+        rooms_of[s["sample_id"]], scene[s["sample_id"]] = by_text[s["bddl"]]
+    ref = [majority_room(rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"])
+           for e in edges]
+    return ref, scene
 
 
 def _embedding_labeller(cfg: dict, taxonomy):
@@ -62,11 +68,11 @@ def _embedding_labeller(cfg: dict, taxonomy):
         prior_weight=require(cfg, "prior_weight", float, w))
 
 
-def _fit_examples(indices, edges, member_rooms, taxonomy) -> list[tuple[str, str]]:
+def _fit_examples(sample_ids, scene, taxonomy) -> list[tuple[str, str]]:
     out = []
-    for i in indices:
-        for mid, label in zip(edges[i]["member_ids"], edges[i]["member_labels"]):
-            area = taxonomy.area_of_room(member_rooms[i].get(mid))
+    for sid in sorted(sample_ids):
+        for label, room in scene.get(sid, []):
+            area = taxonomy.area_of_room(room)
             if area is not None:
                 out.append((label, area))
     return out
@@ -88,7 +94,7 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
     edges = read_table(hyperedges_path, schema.HYPEREDGES).to_pylist()
     split_of = {s["sample_id"]: s["split"] for s in samples}
     activity_of = {s["sample_id"]: s["activity"] for s in samples}
-    ref_rooms, member_rooms = _reference_rooms(samples, edges)
+    ref_rooms, scene = _reference_rooms(samples, edges)
     member_labels = [e["member_labels"] for e in edges]
 
     metrics: dict[str, Any] = {"backend": backend}
@@ -96,24 +102,24 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
     if backend == "embedding":
         labeller = _embedding_labeller(cfg, taxonomy)
         fit_split = cfg.get("fit_split")
-        fit_idx = [i for i, e in enumerate(edges) if split_of.get(e["sample_id"]) == fit_split]
+        fit_samples = {s["sample_id"] for s in samples if s["split"] == fit_split}
+        fit_idx = [i for i, e in enumerate(edges) if e["sample_id"] in fit_samples]
         if fit_split is not None and fit_idx:
             # Leave-activity-out estimate on the fit split, before the final fit.
-            activities = sorted({activity_of[edges[i]["sample_id"]] for i in fit_idx})
+            activities = sorted({activity_of[sid] for sid in fit_samples})
             fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
             cv_pred: dict[int, str | None] = {}
             for fold in range(min(CV_FOLDS, len(activities))):
                 held = [i for i in fit_idx if fold_of[activity_of[edges[i]["sample_id"]]] == fold]
-                rest = [i for i in fit_idx if fold_of[activity_of[edges[i]["sample_id"]]] != fold]
-                labeller.fit(_fit_examples(rest, edges, member_rooms, taxonomy))
+                rest = {sid for sid in fit_samples if fold_of[activity_of[sid]] != fold}
+                labeller.fit(_fit_examples(rest, scene, taxonomy))
                 for i, (area, _) in zip(held, labeller.label([member_labels[i] for i in held])):
                     cv_pred[i] = area
             order = sorted(cv_pred)
             metrics["train_cv"] = area_accuracy([cv_pred[i] for i in order],
                                                 [ref_rooms[i] for i in order], taxonomy)
             metrics["train_cv"]["fit_split"] = fit_split
-        labeller.fit(_fit_examples(fit_idx, edges, member_rooms, taxonomy)
-                     if fit_split is not None else [])
+        labeller.fit(_fit_examples(fit_samples, scene, taxonomy) if fit_split is not None else [])
         labelled = labeller.label(member_labels, progress=progress)
         for e, (area, conf) in zip(edges, labelled):
             rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],

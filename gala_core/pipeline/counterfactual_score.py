@@ -25,8 +25,9 @@ BACKENDS = ("embedding", "llm")
 CV_FOLDS = 5
 
 
-def _truth_by_sample(samples: list[dict]) -> dict[str, dict]:
-    """sample_id -> {object_id: ObjectTruth} for counterfactual instances with a normal one."""
+def _truth_by_sample(samples: list[dict]) -> tuple[dict[str, dict], dict[str, Any]]:
+    """sample_id -> {object_id: ObjectTruth} for counterfactual instances with a normal one,
+    and sample_id -> that instance's parsed problem."""
     from gala_core.data.bddl import parse_problem
     from gala_core.errors import BddlError
     from gala_core.scene.counterfactual import ground_truth
@@ -46,7 +47,7 @@ def _truth_by_sample(samples: list[dict]) -> dict[str, dict]:
         if s["variant_index"] == 0 and s["bddl_ok"]:
             normals.setdefault((s["activity"], s["scene"]), s)
             normals.setdefault((s["activity"], None), s)
-    out = {}
+    out, problems = {}, {}
     for s in samples:
         if s["variant_index"] == 0 or not s["bddl_ok"]:
             continue
@@ -54,7 +55,30 @@ def _truth_by_sample(samples: list[dict]) -> dict[str, dict]:
         if normal is None or problem(s) is None or problem(normal) is None:
             continue
         out[s["sample_id"]] = ground_truth(problem(s), problem(normal))
-    return out
+        problems[s["sample_id"]] = problem(s)
+    return out, problems
+
+
+def _fit_rows(samples: list[dict], truth: dict, problems: dict, fit_split: str | None):
+    """The fit split's counterfactual scene graphs straight from BDDL (label, attribute, task)
+    with their targets, so the scorer is fitted the same whichever detect backend ran."""
+    from gala_core.scene.counterfactual import init_attributes, row_target
+
+    rows, items, targets, obj_truth, groups = [], [], [], [], []
+    for s in sorted(samples, key=lambda s: s["sample_id"]):
+        sid = s["sample_id"]
+        if s["split"] != fit_split or sid not in truth:
+            continue
+        attrs = init_attributes(problems[sid])
+        for obj in problems[sid].scene_objects():
+            t = truth[sid][obj.name]
+            for attribute in sorted(attrs.get(obj.name, ())):
+                rows.append({"sample_id": sid, "object_id": obj.name, "attribute": attribute})
+                items.append((obj.label, attribute, s["task"]))
+                targets.append(row_target(t, attribute))
+                obj_truth.append(t.positive)
+                groups.append(s["activity"])
+    return rows, items, targets, obj_truth, groups
 
 
 def _feature_config(cfg: dict):
@@ -123,9 +147,9 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     objects = read_table(objects_path, schema.OBJECTS).to_pylist()
     by_id = {s["sample_id"]: s for s in samples}
-    truth = _truth_by_sample(samples)
+    truth, problems_of = _truth_by_sample(samples)
 
-    rows, items, targets, obj_truth, splits, groups = [], [], [], [], [], []
+    rows, items, targets, obj_truth, splits = [], [], [], [], []
     for o in objects:
         s = by_id.get(o["sample_id"])
         if s is None:
@@ -138,33 +162,30 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
             targets.append(row_target(t, attribute) if t is not None else None)
             obj_truth.append(t.positive if t is not None else None)
             splits.append(s["split"])
-            groups.append(s["activity"])
-    fit_idx = [i for i, t in enumerate(targets) if t is not None and splits[i] == fit_split]
-    if not fit_idx:
-        raise ConfigError(f"no counterfactual instance of split {fit_split!r} has objects with "
-                          "BDDL ground truth to fit on (counterfactual.fit_split; the scene_graph "
-                          "detect backend provides them)", path="params.yaml")
-    fit_y = [targets[i] for i in fit_idx]
+    fit_rows, fit_items, fit_y, fit_obj, fit_groups = _fit_rows(samples, truth, problems_of,
+                                                                fit_split)
+    if not fit_rows and backend == "embedding":
+        raise ConfigError(f"no counterfactual instance of split {fit_split!r} has a BDDL ground "
+                          "truth to fit on (set counterfactual.fit_split to a split with "
+                          "counterfactual and normal instances)", path="params.yaml")
 
     embedder = shared_embedder()
     metrics: dict[str, Any] = {"backend": backend, "fit_split": fit_split}
     problems: list[str | None] = [None] * len(rows)
     if backend == "embedding":
         c = require(cfg, "C", float, "counterfactual")
-        x = features(items, embedder, _feature_config(cfg), progress=progress)
+        x_all = features(items + fit_items, embedder, _feature_config(cfg), progress=progress)
+        x, x_fit = x_all[:len(items)], x_all[len(items):]
         # Leave-activity-out CV on the fit split: the estimate for unseen activities.
-        activities = sorted({groups[i] for i in fit_idx})
+        activities = sorted(set(fit_groups))
         fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
-        cv = np.full(len(rows), np.nan)
+        cv = np.full(len(fit_rows), np.nan)
         for fold in range(min(CV_FOLDS, len(activities))):
-            tr = [i for i in fit_idx if fold_of[groups[i]] != fold]
-            te = [i for i in fit_idx if fold_of[groups[i]] == fold]
-            cv[te] = LogisticScorer(c).fit(x[tr], [targets[i] for i in tr]).predict(x[te])
-        cv_rows = list(fit_idx)
-        metrics["train_cv"] = _scores_report([rows[i] for i in cv_rows], cv[cv_rows],
-                                             [targets[i] for i in cv_rows],
-                                             [obj_truth[i] for i in cv_rows])
-        scorer = LogisticScorer(c).fit(x[fit_idx], fit_y)
+            tr = [i for i, g in enumerate(fit_groups) if fold_of[g] != fold]
+            te = [i for i, g in enumerate(fit_groups) if fold_of[g] == fold]
+            cv[te] = LogisticScorer(c).fit(x_fit[tr], [fit_y[i] for i in tr]).predict(x_fit[te])
+        metrics["train_cv"] = _scores_report(fit_rows, cv, fit_y, fit_obj)
+        scorer = LogisticScorer(c).fit(x_fit, fit_y)
         scores = scorer.predict(x)
         metrics["coefficients"] = scorer.coefficients()
     else:
@@ -195,8 +216,8 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
                  "problem": p} for row, r, p in zip(rows, scores, problems)]
     write_table(out_rows, out, schema.ATTRIBUTE_SCORES)
 
-    prior = PredicatePrior().fit([rows[i]["attribute"] for i in fit_idx], fit_y)
-    prior_scores = prior.predict([r["attribute"] for r in rows])
+    prior = PredicatePrior().fit([r["attribute"] for r in fit_rows], fit_y) if fit_rows else None
+    prior_scores = prior.predict([r["attribute"] for r in rows]) if prior else None
     cosine_scores = task_cosine(items, embedder)
     for split in sorted(set(splits)):
         idx = [i for i in range(len(rows)) if splits[i] == split and obj_truth[i] is not None]
@@ -204,7 +225,9 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
             continue
         sub = ([rows[i] for i in idx], [targets[i] for i in idx], [obj_truth[i] for i in idx])
         m = _scores_report(sub[0], scores[idx], sub[1], sub[2])
-        m["baseline_predicate_prior"] = _scores_report(sub[0], prior_scores[idx], sub[1], sub[2])
+        if prior_scores is not None:
+            m["baseline_predicate_prior"] = _scores_report(sub[0], prior_scores[idx], sub[1],
+                                                           sub[2])
         m["baseline_task_cosine"] = _scores_report(sub[0], cosine_scores[idx], sub[1], sub[2])
         metrics[split] = m
     unscored = sum(p is not None for p in problems)
@@ -213,7 +236,8 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
     if metrics_out:
         write_json(metrics, metrics_out)
     parts = [f"{s} object AUROC {metrics[s]['object']['auroc']} (prior "
-             f"{metrics[s]['baseline_predicate_prior']['object']['auroc']}, cosine "
+             f"{metrics[s].get('baseline_predicate_prior', {}).get('object', {}).get('auroc')}, "
+             f"cosine "
              f"{metrics[s]['baseline_task_cosine']['object']['auroc']})"
              for s in sorted(set(splits)) if s in metrics]
     first_problem = next((p for p in problems if p), None)
