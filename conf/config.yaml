@@ -4,6 +4,8 @@ defaults:
   - dataset: actplan1k
   - detect: scene_graph
   - cluster: dbscan
+  - area_label: embedding
+  - counterfactual: embedding
   - evaluate: default
   - demo_data: default
   - render: default
