@@ -111,3 +111,46 @@ stages:
           y: simulator
           title: Simulator Corr vs human correctness labels
           cache: false
+
+  tricl-encode:
+    cmd: >-
+      python stages/tricl_encode.py --objects data/objects.parquet
+      --hyperedges data/hyperedges.parquet --incidence data/incidence.parquet
+      --areas data/areas.parquet --scores data/attribute_scores.parquet
+      --samples data/samples.parquet --out data/tricl --summary data/metrics/tricl.json
+    deps:
+      - data/objects.parquet
+      - data/hyperedges.parquet
+      - data/incidence.parquet
+      - data/areas.parquet
+      - data/attribute_scores.parquet
+      - data/samples.parquet
+      - stages/tricl_encode.py
+      - gala_core/pipeline/tricl_encode.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/bddl.py
+      - gala_core/embeddings.py
+      - gala_core/scene/layout.py
+      - gala_core/scene/rooms.py
+      - gala_core/tricl
+    params:
+      - tricl
+    outs:
+      - data/tricl/node_embeddings.parquet
+      - data/tricl/hyperedge_embeddings.parquet
+      - data/tricl/membership.parquet
+      - data/tricl/knowledge.parquet
+      - data/tricl/encoder.pt
+    metrics:
+      - data/metrics/tricl.json:
+          cache: false
+      - data/tricl/live/metrics.json:
+          cache: false
+    plots:
+      - data/tricl/live/plots/metrics:
+          x: step
+          cache: false

@@ -5,4 +5,5 @@ defaults:
   - detect: scene_graph
   - cluster: dbscan
   - evaluate: default
+  - tricl: default
   - _self_

@@ -138,6 +138,54 @@ KNOWLEDGE = pa.schema(
     ]
 )
 
+def node_embeddings_schema(dim: int = 512, text_dim: int = 384) -> pa.Schema:
+    """tricl-encode's node embeddings; widths follow tricl.hidden_dim and the text encoder."""
+    return pa.schema(
+        [
+            _f("sample_id", pa.string(), "samples.sample_id"),
+            _f("object_id", pa.string(), "objects.object_id (node i)"),
+            _f("split", pa.string(), "samples.split (TriCL trains on tricl.train_splits only)"),
+            _f("text", pa.string(), "node text c_i: label and attributes, counterfactual "
+               "flags from r (templates tricl.texts)"),
+            _f("text_emb", pa.list_(pa.float32(), text_dim), "E_θ(c_i), the frozen text "
+               "encoder's embedding (the probe's raw-text baseline)"),
+            _f("node_emb", pa.list_(pa.float32(), dim), "w_i: TriCL encoder output on the "
+               "unmasked hypergraph"),
+        ]
+    )
+
+
+def hyperedge_embeddings_schema(dim: int = 512, text_dim: int = 384) -> pa.Schema:
+    """tricl-encode's hyperedge embeddings."""
+    return pa.schema(
+        [
+            _f("sample_id", pa.string(), "samples.sample_id"),
+            _f("hyperedge_id", pa.string(), "hyperedges.hyperedge_id (hyperedge j)"),
+            _f("area_label", pa.string(), "areas.area_label (null when missing)", True),
+            _f("text", pa.string(), "hyperedge text z_j (template tricl.texts.hyperedge)"),
+            _f("text_emb", pa.list_(pa.float32(), text_dim), "E_θ(z_j)"),
+            _f("hyperedge_emb", pa.list_(pa.float32(), dim), "d_j: TriCL encoder output on "
+               "the unmasked hypergraph"),
+        ]
+    )
+
+
+NODE_EMBEDDINGS = node_embeddings_schema()
+HYPEREDGE_EMBEDDINGS = hyperedge_embeddings_schema()
+
+MEMBERSHIP = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("object_id", pa.string(), "objects.object_id (node i)"),
+        _f("hyperedge_id", pa.string(), "hyperedges.hyperedge_id (hyperedge j), every "
+           "hyperedge of the sample"),
+        _f("member", pa.bool_(), "H[i, j] != 0: i is in j before refinement"),
+        _f("score", pa.float32(), "D(g_φ(w_i), g_ψ(d_j)) in (0, 1): the trained "
+           "discriminator's membership score"),
+    ]
+)
+
+
 PREDICTIONS = pa.schema(
     [
         _f("sample_id", pa.string(), "samples.sample_id"),
@@ -175,6 +223,9 @@ ARTIFACTS: dict[str, pa.Schema] = {
     "areas": AREAS,
     "attribute_scores": ATTRIBUTE_SCORES,
     "knowledge": KNOWLEDGE,
+    "node_embeddings": NODE_EMBEDDINGS,
+    "hyperedge_embeddings": HYPEREDGE_EMBEDDINGS,
+    "membership": MEMBERSHIP,
     "predictions": PREDICTIONS,
     "eval_samples": EVAL_SAMPLES,
 }

@@ -1,0 +1,39 @@
+# Step 2: TriCL encoder (Lee & Shin, AAAI 2023) and the refined hypergraph knowledge G_k.
+# Frozen text encoder E_θ: a sentence-transformers folder; null = all-MiniLM-L6-v2 (offline).
+text_model: null
+texts:                      # node text c_i and hyperedge text z_j (gala_core/tricl/texts.py)
+  attribute: "{attribute}"
+  counterfactual_attribute: "{attribute} (counterfactual)"
+  separator: ", "
+  counterfactual_threshold: 0.5   # r_j >= this flags an attribute counterfactual
+  hyperedge: "{area}"
+  missing_area: ""                # z_j of a hyperedge without an area label
+  readable_relations: true        # "ontop table.n.02_1" -> "ontop table"
+views:                      # feature masks after encoding, H^(k) = M^(k) ⊙ H
+  node_feature_mask: 0.2
+  hyperedge_feature_mask: 0.2
+  incidence_mask: 0.2
+layers: 2                   # encoder layers (paper: 2)
+hidden_dim: 256             # w_i, d_j width (paper: 512; 256 keeps training < 2 min on 2 CPU cores)
+proj_dim: 256               # (paper: 512) projection heads g_φ, g_ψ (two-layer MLP, ELU)
+losses: [n, g, m]           # ablations: [g, m] w/o L_n, [n, m] w/o L_g, [n, g] w/o L_m
+tau_n: 0.07
+tau_g: 0.07
+tau_m: 0.07
+alpha_g: 0.5                # L = L_n + α_g L_g + α_m L_m
+alpha_m: 0.5
+epochs: 100
+lr: 0.0005
+weight_decay: 0.0
+batch_size: 64              # instance hypergraphs per mini-batch (one block-diagonal PyG Batch)
+seed: 0
+num_threads: 1
+train_splits: [train]       # TriCL is fit on these; every instance is encoded
+knowledge:                  # G_k refinement rule (gala_core/tricl/knowledge.py)
+  move_below: 0.5           # a node whose best own-area score D is below this ...
+  move_margin: 0.1          # ... moves to its best other area when that scores this much higher
+  merge_cosine: 0.95        # areas whose embeddings d_j reach this cosine merge
+probe:                      # linear room probe (fit on train_splits[0], scored on every split)
+  C: [0.01, 0.1, 1.0]       # L2 strength grid, picked by activity-grouped CV inside train
+  folds: 3
+  max_iter: 300

@@ -1,0 +1,281 @@
+"""Stage tricl-encode: Step 1's labelled hypergraphs -> TriCL embeddings, membership scores,
+the refined knowledge G_k and the room probe.
+
+Reads objects, hyperedges, incidence (Step 1), areas (z_j) and attribute scores (r_j), and
+samples (splits; BDDL only for the probe's reference rooms). Trains TriCL on the instances of
+``tricl.train_splits`` (or loads a checkpoint trained with the same params), encodes every
+instance, and writes under ``out_dir``: ``node_embeddings.parquet``,
+``hyperedge_embeddings.parquet``, ``membership.parquet``, ``knowledge.parquet``,
+``encoder.pt`` and the dvclive log ``live/`` (one curve per loss term).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from gala_core.config import section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_json, write_table
+from gala_core.errors import ConfigError, GalaError
+from gala_core.pipeline.common import summary
+
+DEFAULT_TEXT_MODEL = "all-MiniLM-L6-v2"
+
+
+def _group(rows: list[dict], key: str = "sample_id") -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for row in rows:
+        out.setdefault(row[key], []).append(row)
+    return out
+
+
+def _reference_rooms(samples: list[dict]) -> dict[tuple[str, str], str | None]:
+    """(sample_id, instance) -> reference room, for samples whose BDDL parsed."""
+    from gala_core.data.bddl import parse_problem
+    from gala_core.errors import BddlError
+    from gala_core.scene.rooms import object_rooms
+
+    out: dict[tuple[str, str], str | None] = {}
+    for s in samples:
+        if not s["bddl_ok"] or not s["bddl"]:
+            continue
+        try:
+            problem = parse_problem(s["bddl"], s["bddl_path"] or s["sample_id"])
+        except BddlError:
+            continue
+        for name, room in object_rooms(problem).items():
+            out[(s["sample_id"], name)] = room
+    return out
+
+
+def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_path: str | Path,
+                 incidence_path: str | Path, areas_path: str | Path, scores_path: str | Path,
+                 samples_path: str | Path, out_dir: str | Path, metrics_out: str | Path | None,
+                 checkpoint_in: str | Path | None = None,
+                 embed: Callable[[list[str]], np.ndarray] | None = None,
+                 progress: bool = True) -> dict:
+    """Run the stage (module docstring); ``embed`` replaces E_θ (tests pass a small one)."""
+    import torch
+
+    from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
+    from gala_core.tricl.probe import probe_accuracy
+    from gala_core.tricl.texts import (
+        TextParams,
+        encode_distinct,
+        flagged_attributes,
+        hyperedge_text,
+        node_text,
+    )
+    from gala_core.tricl.train import (
+        TrainParams,
+        encode,
+        load_checkpoint,
+        make_graph,
+        save_checkpoint,
+        train,
+        trained_params,
+    )
+
+    t0 = time.perf_counter()
+    cfg = section(params, "tricl")
+    text_p = TextParams.from_dict(cfg.get("texts") or {})
+    train_p = TrainParams.from_dict(cfg)
+    know_p = KnowledgeParams.from_dict(cfg.get("knowledge") or {})
+    probe_cfg = cfg.get("probe") or {}
+    train_splits = cfg.get("train_splits", ["train"])
+    if isinstance(train_splits, str):
+        train_splits = [train_splits]
+    if not isinstance(train_splits, list) or not train_splits:
+        raise ConfigError(f"tricl.train_splits must be a non-empty list of splits, got "
+                          f"{train_splits!r}", path="params.yaml")
+    text_model = cfg.get("text_model") or None
+    out_dir = Path(out_dir)
+
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    objects = _group(read_table(objects_path, schema.OBJECTS).to_pylist())
+    hyperedges = _group(read_table(hyperedges_path, schema.HYPEREDGES).to_pylist())
+    incidence = _group(read_table(incidence_path, schema.INCIDENCE).to_pylist())
+    area_of = {(a["sample_id"], a["hyperedge_id"]): a["area_label"]
+               for a in read_table(areas_path, schema.AREAS).to_pylist()}
+    score_of: dict[tuple[str, str], dict[str, float | None]] = {}
+    for r in read_table(scores_path, schema.ATTRIBUTE_SCORES).to_pylist():
+        score_of.setdefault((r["sample_id"], r["object_id"]), {})[r["attribute"]] = r["r"]
+    split_of = {s["sample_id"]: s["split"] for s in samples}
+    unknown = sorted(set(objects) - set(split_of))
+    if unknown:
+        raise GalaError(f"objects of sample {unknown[0]!r} that samples.parquet does not list "
+                        "(rerun prepare and detect on the same dataset)", path=objects_path)
+
+    # ------------------------------------------------------------------ texts and graphs
+    sample_ids = [s["sample_id"] for s in samples if objects.get(s["sample_id"])]
+    per_sample: list[dict] = []
+    missing_area = unscored = 0
+    for sid in sample_ids:
+        objs, edges = objects[sid], hyperedges.get(sid, [])
+        row = {o["object_id"]: i for i, o in enumerate(objs)}
+        col = {e["hyperedge_id"]: j for j, e in enumerate(edges)}
+        pairs = []
+        for inc in incidence.get(sid, []):
+            if inc["object_id"] not in row or inc["hyperedge_id"] not in col:
+                raise GalaError(f"incidence row ({inc['object_id']}, {inc['hyperedge_id']}) of "
+                                f"sample {sid!r} names an object or hyperedge that objects / "
+                                "hyperedges.parquet lack (rerun cluster)", path=incidence_path)
+            if inc["weight"] != 0:
+                pairs.append((row[inc["object_id"]], col[inc["hyperedge_id"]]))
+        labels = [area_of.get((sid, e["hyperedge_id"])) for e in edges]
+        missing_area += sum(lab is None for lab in labels)
+        scores = [score_of.get((sid, o["object_id"]), {}) for o in objs]
+        unscored += sum(a not in sc for o, sc in zip(objs, scores) for a in o["attributes"])
+        per_sample.append({
+            "sample_id": sid, "split": split_of[sid], "objects": objs, "edges": edges,
+            "pairs": sorted(set(pairs)), "area_labels": labels, "scores": scores,
+            "node_texts": [node_text(o["label"], o["attributes"], sc, text_p)
+                           for o, sc in zip(objs, scores)],
+            "edge_texts": [hyperedge_text(lab, text_p) for lab in labels],
+        })
+    if embed is None:
+        from gala_core.embeddings import shared_embedder
+
+        embed = shared_embedder(text_model).encode
+    all_texts = [t for s in per_sample for t in s["node_texts"] + s["edge_texts"]]
+    vectors = encode_distinct(all_texts, embed)
+    in_dim = int(vectors.shape[1]) if vectors.ndim == 2 and vectors.shape[0] else 0
+    if in_dim == 0:
+        raise GalaError("no objects to encode (run detect and cluster first)", path=objects_path)
+    graphs, offset = [], 0
+    for s in per_sample:
+        n, m = len(s["node_texts"]), len(s["edge_texts"])
+        s["x"] = vectors[offset:offset + n]
+        s["e_attr"] = vectors[offset + n:offset + n + m]
+        offset += n + m
+        index = torch.tensor(s["pairs"], dtype=torch.long).reshape(-1, 2).T.contiguous()
+        graphs.append(make_graph(torch.from_numpy(np.ascontiguousarray(s["x"])),
+                                 torch.from_numpy(np.ascontiguousarray(s["e_attr"])), index))
+
+    # ------------------------------------------------------------------ train or load
+    ckpt_params = trained_params(cfg, text_model or DEFAULT_TEXT_MODEL, in_dim)
+    history: list[dict[str, float]] = []
+    train_idx = [k for k, s in enumerate(per_sample) if s["split"] in train_splits]
+    if checkpoint_in is not None:
+        model = load_checkpoint(checkpoint_in, ckpt_params)
+    else:
+        if not train_idx:
+            raise ConfigError(f"no instances in tricl.train_splits {train_splits} to train on "
+                              f"(splits present: {sorted({s['split'] for s in per_sample})})",
+                              path="params.yaml")
+        from dvclive import Live
+
+        live_dir = out_dir / "live"
+        with Live(dir=str(live_dir), save_dvc_exp=False, dvcyaml=None, report=None) as live:
+            def log_epoch(epoch: int, means: dict[str, float]) -> None:
+                for name in ("loss", *train_p.losses):
+                    live.log_metric(f"L_{name}" if name != "loss" else "L", means[name])
+                live.next_step()
+
+            model, history = train([graphs[k] for k in train_idx], in_dim, train_p,
+                                   log_epoch=log_epoch, progress=progress)
+        save_checkpoint(model, ckpt_params, out_dir / "encoder.pt")
+    encoded = encode(model, graphs, num_threads=train_p.num_threads)
+
+    # ------------------------------------------------------------------ artifacts
+    node_rows, edge_rows, member_rows, knowledge_rows = [], [], [], []
+    moved = merged = areas_before = areas_after = 0
+    for k, s in enumerate(tqdm(per_sample, desc="tricl-encode[knowledge]", unit="sample",
+                               disable=not progress)):
+        sid, objs, edges = s["sample_id"], s["objects"], s["edges"]
+        w = encoded.nodes[k].numpy()
+        d = encoded.hyperedges[k].numpy()
+        scores = encoded.membership[k].numpy()
+        member = {(i, j) for i, j in s["pairs"]}
+        for i, o in enumerate(objs):
+            node_rows.append({"sample_id": sid, "object_id": o["object_id"], "split": s["split"],
+                              "text": s["node_texts"][i], "text_emb": s["x"][i].tolist(),
+                              "node_emb": w[i].tolist()})
+            for j, e in enumerate(edges):
+                member_rows.append({"sample_id": sid, "object_id": o["object_id"],
+                                    "hyperedge_id": e["hyperedge_id"],
+                                    "member": (i, j) in member, "score": float(scores[i, j])})
+        for j, e in enumerate(edges):
+            edge_rows.append({"sample_id": sid, "hyperedge_id": e["hyperedge_id"],
+                              "area_label": s["area_labels"][j], "text": s["edge_texts"][j],
+                              "text_emb": s["e_attr"][j].tolist(), "hyperedge_emb": d[j].tolist()})
+        nodes = [ObjectNode(o["object_id"], o["label"],
+                            tuple(flagged_attributes(o["attributes"], sc, text_p)))
+                 for o, sc in zip(objs, s["scores"])]
+        areas = [Area(e["hyperedge_id"].rsplit("#", 1)[-1], s["area_labels"][j],
+                      sorted(i for i, jj in s["pairs"] if jj == j)) for j, e in enumerate(edges)]
+        result = refine(len(objs), areas, scores, d, know_p)
+        knowledge_rows.append({"sample_id": sid, "hypergraph_xml": to_xml(sid, nodes, areas),
+                               "knowledge_xml": to_xml(sid, nodes, result.areas),
+                               "n_areas": len(result.areas), "n_moved": result.n_moved,
+                               "n_merged": result.n_merged})
+        moved, merged = moved + result.n_moved, merged + result.n_merged
+        areas_before, areas_after = areas_before + len(areas), areas_after + len(result.areas)
+    covered = {r["sample_id"] for r in knowledge_rows}
+    for s in samples:  # instances without objects (excluded upstream) get an empty G_k
+        if s["sample_id"] not in covered:
+            empty = to_xml(s["sample_id"], [], [])
+            knowledge_rows.append({"sample_id": s["sample_id"], "hypergraph_xml": empty,
+                                   "knowledge_xml": empty, "n_areas": 0, "n_moved": 0,
+                                   "n_merged": 0})
+    order = {s["sample_id"]: i for i, s in enumerate(samples)}
+    knowledge_rows.sort(key=lambda r: order[r["sample_id"]])
+    dim, text_dim = train_p.hidden_dim, in_dim
+    write_table(node_rows, out_dir / "node_embeddings.parquet",
+                schema.node_embeddings_schema(dim, text_dim))
+    write_table(edge_rows, out_dir / "hyperedge_embeddings.parquet",
+                schema.hyperedge_embeddings_schema(dim, text_dim))
+    write_table(member_rows, out_dir / "membership.parquet", schema.MEMBERSHIP)
+    write_table(knowledge_rows, out_dir / "knowledge.parquet", schema.KNOWLEDGE)
+
+    # ------------------------------------------------------------------ probe and metrics
+    rooms_of = _reference_rooms(samples)
+    rooms = [rooms_of.get((r["sample_id"], r["object_id"])) for r in node_rows]
+    splits = [r["split"] for r in node_rows]
+    activity_of = {s["sample_id"]: s["activity"] for s in samples}
+    groups = [activity_of[r["sample_id"]] for r in node_rows]
+    probe_kw = {"C": probe_cfg.get("C", [0.01, 0.1, 1.0]),
+                "folds": int(probe_cfg.get("folds", 3)),
+                "max_iter": int(probe_cfg.get("max_iter", 300)),
+                "fit_split": train_splits[0]}
+    tricl_probe = probe_accuracy(np.array([r["node_emb"] for r in node_rows]), rooms, splits,
+                                 groups, **probe_kw)
+    text_probe = probe_accuracy(np.array([r["text_emb"] for r in node_rows]), rooms, splits,
+                                groups, **probe_kw)
+    probe = {split: {"tricl": tricl_probe[split]["accuracy"],
+                     "text": text_probe[split]["accuracy"], "n": tricl_probe[split]["n"],
+                     "C_tricl": tricl_probe[split]["C"], "C_text": text_probe[split]["C"]}
+             for split in tricl_probe}
+    metrics = {
+        "probe": probe,
+        "loss": {k: round(v, 6) for k, v in (history[-1] if history else {}).items()},
+        "knowledge": {"areas_before": areas_before, "areas_after": areas_after,
+                      "moved": moved, "merged": merged},
+        "instances": {"encoded": len(per_sample), "trained_on": len(train_idx)
+                      if checkpoint_in is None else 0},
+    }
+    if metrics_out:
+        write_json(metrics, metrics_out)
+    shown = ", ".join(f"{split} {v['tricl']} vs text {v['text']}" for split, v in probe.items()
+                      if split != probe_kw["fit_split"])
+    notes = []
+    if missing_area:
+        notes.append(f"{missing_area} hyperedges without an area label (text "
+                     f"{text_p.missing_area!r})")
+    if unscored:
+        notes.append(f"{unscored} attributes without a score (not flagged)")
+    source = (f"checkpoint {checkpoint_in}" if checkpoint_in is not None else
+              f"{train_p.epochs} epochs on {len(train_idx)} {'+'.join(train_splits)} instances")
+    final = (f", final L {history[-1]['loss']:.4f}" if history else "")
+    summary("tricl-encode", f"{len(per_sample)} instances encoded ({source}{final}); room "
+                            f"probe {shown or 'n/a'}; G_k: {areas_before} -> {areas_after} areas, "
+                            f"{moved} nodes moved, {merged} areas merged"
+                            + (f"; {'; '.join(notes)}" if notes else "")
+                            + f" ({time.perf_counter() - t0:.1f}s)")
+    return metrics

@@ -1,0 +1,26 @@
+"""DVC stage tricl-encode: Step 1's labelled hypergraphs -> TriCL embeddings, G_k, probe."""
+
+import argparse
+import sys
+
+from gala_core.config import load_params
+from gala_core.errors import run_guarded
+from gala_core.pipeline.tricl_encode import tricl_encode
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--objects", default="data/objects.parquet")
+    ap.add_argument("--hyperedges", default="data/hyperedges.parquet")
+    ap.add_argument("--incidence", default="data/incidence.parquet")
+    ap.add_argument("--areas", default="data/areas.parquet")
+    ap.add_argument("--scores", default="data/attribute_scores.parquet")
+    ap.add_argument("--samples", default="data/samples.parquet")
+    ap.add_argument("--out", default="data/tricl")
+    ap.add_argument("--summary", default="data/metrics/tricl.json")
+    ap.add_argument("--checkpoint", default=None,
+                    help="encode with this trained encoder instead of training (refused when "
+                         "it was trained with other tricl params)")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: tricl_encode(
+        load_params(), a.objects, a.hyperedges, a.incidence, a.areas, a.scores, a.samples,
+        a.out, a.summary, checkpoint_in=a.checkpoint)))

@@ -1,0 +1,509 @@
+"""TriCL (Step 2): losses against float64 references written from the equations, encoder and
+batching, training behaviour, edge cases, checkpoint refusal, G_k refinement and its XML,
+and the tricl-encode stage on a synthetic project."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gala_core.data import schema
+from gala_core.data.io import write_table
+from gala_core.errors import ConfigError, GalaError
+from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
+from gala_core.tricl.layers import add_self_loops
+from gala_core.tricl.losses import group_loss, membership_loss, node_loss, tricl_loss
+from gala_core.tricl.models import TriCL
+from gala_core.tricl.texts import (
+    TextParams,
+    encode_distinct,
+    hyperedge_text,
+    node_text,
+    readable_attribute,
+)
+from gala_core.tricl.train import (
+    TrainParams,
+    collate,
+    encode,
+    load_checkpoint,
+    loss_terms,
+    make_graph,
+    save_checkpoint,
+    train,
+    trained_params,
+)
+from gala_core.tricl.views import ViewParams, mask_features, mask_incidence
+
+SMALL = {"hidden_dim": 16, "proj_dim": 16, "epochs": 3, "batch_size": 8, "lr": 0.005}
+
+
+# ---------------------------------------------------------------- float64 references
+
+
+def ref_cos(a, b):
+    return float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+
+
+def ref_infonce_sym(u, v, tau):
+    """1/(2N) Σ_i [ℓ(u_i, v_i) + ℓ(v_i, u_i)], ℓ(a_i, b_i) = -log e^{s(a_i,b_i)/τ} /
+    Σ_k e^{s(a_i,b_k)/τ}, one term at a time."""
+    n = len(u)
+    total = 0.0
+    for a, b in ((u, v), (v, u)):
+        for i in range(n):
+            num = math.exp(ref_cos(a[i], b[i]) / tau)
+            den = sum(math.exp(ref_cos(a[i], b[k]) / tau) for k in range(n))
+            total += -math.log(num / den)
+    return total / (2 * n)
+
+
+def ref_D(z, y, W, b):
+    return 1.0 / (1.0 + math.exp(-(float(z @ W @ y) + b)))
+
+
+def ref_membership(z1, z2, y1, y2, W, b, H, tau):
+    """1/(2|H|) Σ_{h_ij=1} [ℓ_m(z_i^1, y_j^2) + ℓ_m(z_i^2, y_j^1)], negatives {k: h_ik = 0}."""
+    total, count = 0.0, 0
+    for i in range(H.shape[0]):
+        for j in range(H.shape[1]):
+            if not H[i, j]:
+                continue
+            count += 1
+            for z, y in ((z1, y2), (z2, y1)):
+                pos = math.exp(ref_D(z[i], y[j], W, b) / tau)
+                neg = sum(math.exp(ref_D(z[i], y[k], W, b) / tau)
+                          for k in range(H.shape[1]) if not H[i, k])
+                total += -math.log(pos / (pos + neg))
+    return total / (2 * count)
+
+
+def rel_err(a, b):
+    return abs(a - b) / max(abs(b), 1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("tau", [0.07, 0.5])
+def test_node_and_group_loss_match_reference(seed, tau):
+    rng = np.random.default_rng(seed)
+    u, v = rng.normal(size=(7, 5)), rng.normal(size=(7, 5))
+    ref = ref_infonce_sym(u, v, tau)
+    t = lambda a: torch.tensor(a, dtype=torch.float64)  # noqa: E731
+    assert rel_err(float(node_loss(t(u), t(v), tau)), ref) < 1e-6
+    assert rel_err(float(group_loss(t(u), t(v), tau)), ref) < 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("tau", [0.07, 0.5])
+def test_membership_loss_matches_reference(seed, tau):
+    rng = np.random.default_rng(seed)
+    n, m, d = 6, 4, 5
+    H = rng.random((n, m)) < 0.4
+    H[0] = True  # a node in every hyperedge: N_i^- empty, its terms are -log 1 = 0
+    H[1, :] = False
+    H[1, 2] = True
+    z1, z2, y1, y2 = (rng.normal(size=(k, d)) for k in (n, n, m, m))
+    model = TriCL(3, 4, d, 1).double()
+    W = model.disc.weight[0].detach().numpy()
+    b = float(model.disc.bias.detach())
+    t = lambda a: torch.tensor(a, dtype=torch.float64)  # noqa: E731
+    scores = model.membership_scores(t(z1), t(y2)).detach().numpy()
+    for i in range(n):
+        for j in range(m):
+            assert rel_err(scores[i, j], ref_D(z1[i], y2[j], W, b)) < 1e-9
+    index = torch.tensor(np.argwhere(H).T, dtype=torch.long)
+    got = membership_loss(model.membership_scores(t(z1), t(y2)),
+                          model.membership_scores(t(z2), t(y1)), index, tau)
+    assert rel_err(float(got.detach()), ref_membership(z1, z2, y1, y2, W, b, H, tau)) < 1e-6
+
+
+def test_total_loss_weights_and_switches():
+    terms = {"n": torch.tensor(1.0), "g": torch.tensor(2.0), "m": torch.tensor(4.0)}
+    assert float(tricl_loss(terms, ("n", "g", "m"), 0.5, 0.25)) == pytest.approx(3.0)
+    assert float(tricl_loss(terms, ("g", "m"), 0.5, 0.25)) == pytest.approx(2.0)
+    with pytest.raises(ConfigError, match="tricl.losses"):
+        TrainParams.from_dict({"losses": ["n", "x"]})
+    assert TrainParams.from_dict({"losses": ["m", "n"]}).losses == ("n", "m")
+
+
+# ---------------------------------------------------------------- synthetic hypergraphs
+
+
+def random_graph(rng: np.random.Generator, dim: int = 8, n: int | None = None,
+                 m: int | None = None):
+    n = int(rng.integers(1, 9)) if n is None else n
+    m = int(rng.integers(0, 4)) if m is None else m
+    pairs = [(i, int(rng.integers(0, m))) for i in range(n)] if m else []
+    index = torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).T.contiguous()
+    return make_graph(torch.tensor(rng.normal(size=(n, dim)), dtype=torch.float32),
+                      torch.tensor(rng.normal(size=(m, dim)), dtype=torch.float32), index)
+
+
+def clustered_graphs(count: int, dim: int = 8, seed: int = 0):
+    """Graphs whose hyperedges group nodes of one latent class (features = class + noise):
+    there is structure for every loss term to learn."""
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(4, dim)) * 2
+    graphs = []
+    for _ in range(count):
+        m = int(rng.integers(1, 4))
+        classes = rng.integers(0, 4, size=m)
+        edge_of = [j for j in range(m) for _ in range(int(rng.integers(1, 5)))]
+        x = np.stack([centres[classes[j]] + rng.normal(size=dim) * 0.5 for j in edge_of])
+        e = centres[classes] + rng.normal(size=(m, dim)) * 0.5
+        index = torch.tensor([list(range(len(edge_of))), edge_of], dtype=torch.long)
+        graphs.append(make_graph(torch.tensor(x, dtype=torch.float32),
+                                 torch.tensor(e, dtype=torch.float32), index))
+    return graphs
+
+
+def test_self_loops_append_one_hyperedge_per_node():
+    index = torch.tensor([[0, 1], [0, 0]])
+    looped, total = add_self_loops(index, num_nodes=3, num_edges=1)
+    assert total == 4
+    assert looped.tolist() == [[0, 1, 0, 1, 2], [0, 0, 1, 2, 3]]
+
+
+def test_views_mask_columns_and_incidences():
+    g = torch.Generator().manual_seed(0)
+    x = torch.ones(5, 200)
+    masked = mask_features(x, 0.3, g)
+    dropped = (masked == 0).all(dim=0)
+    assert ((masked == 0).any(dim=0) == dropped).all()  # whole columns, same for every row
+    assert 30 < int(dropped.sum()) < 90
+    index = torch.stack([torch.arange(1000), torch.zeros(1000, dtype=torch.long)])
+    assert 700 < mask_incidence(index, 0.2, g).size(1) < 900
+    assert torch.equal(mask_features(x, 0.0, g), x)
+    with pytest.raises(ConfigError, match="incidence_mask"):
+        ViewParams.from_dict({"incidence_mask": 1.0})
+
+
+def test_batched_encoding_equals_each_graph_alone():
+    """The block-diagonal batch does not leak between graphs."""
+    rng = np.random.default_rng(3)
+    graphs = [random_graph(rng) for _ in range(12)]
+    p = TrainParams.from_dict(SMALL)
+    model = TriCL(8, p.hidden_dim, p.proj_dim, p.layers)
+    together = encode(model, graphs, batch_size=64)
+    for k, g in enumerate(graphs):
+        alone = encode(model, [g], batch_size=1)
+        assert torch.allclose(together.nodes[k], alone.nodes[0], atol=1e-5)
+        assert torch.allclose(together.hyperedges[k], alone.hyperedges[0], atol=1e-5)
+        assert torch.allclose(together.membership[k], alone.membership[0], atol=1e-5)
+        assert together.membership[k].shape == (g.x.size(0), g.e_attr.size(0))
+
+
+def test_lone_node_keeps_its_signal():
+    model = TriCL(8, 16, 16, 2)
+    a = make_graph(torch.ones(1, 8), torch.zeros(0, 8), torch.zeros(2, 0, dtype=torch.long))
+    b = make_graph(-torch.ones(1, 8), torch.zeros(0, 8), torch.zeros(2, 0, dtype=torch.long))
+    out = encode(model, [a, b])
+    assert not torch.allclose(out.nodes[0], out.nodes[1])
+
+
+def test_gradients_are_finite():
+    rng = np.random.default_rng(0)
+    batch = collate([random_graph(rng) for _ in range(10)])
+    p = TrainParams.from_dict(SMALL)
+    model = TriCL(8, p.hidden_dim, p.proj_dim, p.layers)
+    terms = loss_terms(model, batch, p, torch.Generator().manual_seed(0))
+    tricl_loss(terms, p.losses, p.alpha_g, p.alpha_m).backward()
+    grads = [q.grad for q in model.parameters() if q.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads)
+    assert any(float(g.abs().sum()) > 0 for g in grads)
+
+
+def test_every_loss_term_falls_over_training():
+    graphs = clustered_graphs(48)
+    p = TrainParams.from_dict({**SMALL, "epochs": 40, "batch_size": 16, "hidden_dim": 32,
+                               "proj_dim": 32, "tau_n": 0.5, "tau_g": 0.5, "tau_m": 0.5})
+    _, history = train(graphs, 8, p, progress=False)
+    for term in ("n", "g", "m", "loss"):
+        first = np.mean([h[term] for h in history[:3]])
+        last = np.mean([h[term] for h in history[-3:]])
+        assert last < first * 0.97, f"L_{term}: {first:.4f} -> {last:.4f}"
+
+
+def test_ablation_trains_only_its_terms():
+    p = TrainParams.from_dict({**SMALL, "losses": ["g", "m"]})
+    _, history = train(clustered_graphs(8), 8, p, progress=False)
+    assert set(history[0]) == {"g", "m", "loss"}
+
+
+@pytest.mark.parametrize("case", ["one_node", "no_hyperedges", "empty_text", "empty_hyperedge"])
+def test_degenerate_graphs_train_and_encode_without_nan(case):
+    rng = np.random.default_rng(0)
+    if case == "one_node":
+        g = random_graph(rng, n=1, m=1)
+    elif case == "no_hyperedges":
+        g = random_graph(rng, n=4, m=0)
+    elif case == "empty_text":  # E_θ of an empty text may be all zeros
+        g = make_graph(torch.zeros(3, 8), torch.zeros(1, 8), torch.tensor([[0, 1, 2], [0, 0, 0]]))
+    else:  # a hyperedge with no member at all
+        g = make_graph(torch.randn(2, 8), torch.randn(2, 8), torch.tensor([[0, 1], [0, 0]]))
+    p = TrainParams.from_dict({**SMALL, "epochs": 4})
+    model, history = train([g], 8, p, progress=False)
+    assert all(math.isfinite(v) for h in history for v in h.values())
+    out = encode(model, [g])
+    for t in (out.nodes[0], out.hyperedges[0], out.membership[0]):
+        assert torch.isfinite(t).all()
+
+
+def test_training_is_deterministic():
+    graphs = clustered_graphs(16)
+    p = TrainParams.from_dict(SMALL)
+    a, ha = train(graphs, 8, p, progress=False)
+    b, hb = train(graphs, 8, p, progress=False)
+    assert ha == hb
+    for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(va, vb), k
+
+
+# ---------------------------------------------------------------- checkpoint
+
+
+def test_checkpoint_round_trip_and_refusal(tmp_path):
+    graphs = clustered_graphs(8)
+    cfg = {**SMALL, "knowledge": {"move_below": 0.5}}
+    p = TrainParams.from_dict(cfg)
+    model, _ = train(graphs, 8, p, progress=False)
+    params = trained_params(cfg, "all-MiniLM-L6-v2", 8)
+    path = tmp_path / "encoder.pt"
+    save_checkpoint(model, params, path)
+    loaded = load_checkpoint(path, params)
+    assert torch.equal(encode(loaded, graphs).nodes[0], encode(model, graphs).nodes[0])
+    # the post-hoc knowledge rule is not part of what a checkpoint must match
+    load_checkpoint(path, trained_params({**cfg, "knowledge": {"move_below": 0.1}},
+                                         "all-MiniLM-L6-v2", 8))
+    with pytest.raises(GalaError, match=r"tricl\.epochs \(3 in the checkpoint, 9 now\)"):
+        load_checkpoint(path, trained_params({**cfg, "epochs": 9}, "all-MiniLM-L6-v2", 8))
+    with pytest.raises(GalaError, match="text_model"):
+        load_checkpoint(path, trained_params(cfg, "other-model", 8))
+    with pytest.raises(GalaError, match="checkpoint not found"):
+        load_checkpoint(tmp_path / "missing.pt", params)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(GalaError, match="not a readable TriCL checkpoint"):
+        load_checkpoint(tmp_path / "junk.pt", params)
+
+
+# ---------------------------------------------------------------- texts
+
+
+def test_node_and_hyperedge_texts():
+    p = TextParams()
+    text = node_text("cookie", ["burnt", "ontop table.n.02_1"], {"burnt": 0.9,
+                                                                  "ontop table.n.02_1": 0.1}, p)
+    assert text == "cookie, burnt (counterfactual), ontop table"
+    assert node_text("cookie", ["burnt"], {"burnt": None}, p) == "cookie, burnt"  # unscored
+    assert node_text("cookie", [], {}, p) == "cookie"
+    assert node_text("", [], {}, p) == ""
+    assert hyperedge_text("kitchen counter", p) == "kitchen counter"
+    assert hyperedge_text(None, p) == ""
+    assert readable_attribute("inside cabinet.n.01_2") == "inside cabinet"
+    assert readable_attribute("not open") == "not open"
+    with pytest.raises(ConfigError, match="counterfactual_threshold"):
+        TextParams.from_dict({"counterfactual_threshold": 2})
+    with pytest.raises(ConfigError, match="hyperedge must contain"):
+        TextParams.from_dict({"hyperedge": "an area"})
+
+
+def test_each_distinct_text_is_encoded_once():
+    calls = []
+
+    def fake(texts):
+        calls.append(list(texts))
+        return np.array([[len(t), 1.0] for t in texts])
+
+    out = encode_distinct(["a", "bb", "a", ""], fake)
+    assert calls == [["", "a", "bb"]]
+    assert out.tolist() == [[1, 1], [2, 1], [1, 1], [0, 1]]
+
+
+# ---------------------------------------------------------------- knowledge G_k
+
+
+def test_refine_moves_merges_and_drops():
+    areas = [Area("e0", "kitchen", [0, 1]), Area("e1", "bath", [2]), Area("e2", "hall", [3])]
+    scores = np.array([[0.9, 0.1, 0.1],
+                       [0.2, 0.8, 0.1],   # low in its own area, much better in e1: moves
+                       [0.1, 0.9, 0.2],
+                       [0.1, 0.2, 0.9]])
+    emb = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])  # e1 and e2 coincide: merge
+    r = refine(4, areas, scores, emb, KnowledgeParams(move_below=0.5, move_margin=0.1,
+                                                      merge_cosine=0.95))
+    assert r.n_moved == 1 and r.n_merged == 1
+    assert [(a.area_id, a.label, a.members) for a in r.areas] == [
+        ("e0", "kitchen", [0]), ("e1+e2", "bath", [1, 2, 3])]
+    # without a margin to gain, nothing moves; nothing merges below the cosine
+    r = refine(4, areas, scores, emb, KnowledgeParams(move_margin=0.7, merge_cosine=1.01))
+    assert r.n_moved == 0 and r.n_merged == 0 and len(r.areas) == 3
+    # an area emptied by moves is dropped
+    r = refine(2, [Area("e0", "a", [0]), Area("e1", "b", [1])], np.array([[0.1, 0.9],
+                                                                           [0.1, 0.9]]),
+               np.eye(2), KnowledgeParams())
+    assert [a.area_id for a in r.areas] == ["e1"] and r.n_moved == 1
+    assert refine(3, [], np.zeros((3, 0)), np.zeros((0, 4)), KnowledgeParams()).areas == []
+
+
+_text = st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(_text, st.lists(st.tuples(_text, st.booleans()), max_size=3)),
+                min_size=0, max_size=5),
+       st.lists(st.one_of(st.none(), _text), min_size=1, max_size=3), st.data())
+def test_xml_round_trips_areas_objects_attributes(objects, labels, data):
+    nodes = [ObjectNode(f"obj_{i}", label, tuple(attrs)) for i, (label, attrs) in enumerate(objects)]
+    areas = [Area(f"e{j}", lab, data.draw(st.lists(st.integers(0, max(0, len(nodes) - 1)),
+                                                   unique=True)) if nodes else [])
+             for j, lab in enumerate(labels)]
+    root = ET.fromstring(to_xml("scene/act/0/sample_0", nodes, areas))
+    assert root.tag == "hypergraph" and root.get("sample") == "scene/act/0/sample_0"
+    assert [a.get("id") for a in root] == [a.area_id for a in areas]
+    for area_el, area in zip(root, areas):
+        assert area_el.get("label") == (area.label or None)
+        assert [o.get("id") for o in area_el] == [nodes[i].object_id for i in area.members]
+        for obj_el, i in zip(area_el, area.members):
+            assert obj_el.get("label") == nodes[i].label
+            got = [((a.text or ""), a.get("counterfactual") == "true") for a in obj_el]
+            assert got == [(t, f) for t, f in nodes[i].attributes]
+
+
+# ---------------------------------------------------------------- the stage
+
+
+BDDL = """(define (problem p_0) (:domain igibson)
+ (:objects table.n.02_1 - table.n.02 cookie.n.01_1 cookie.n.01_2 - cookie.n.01
+  sink.n.01_1 - sink.n.01 cup.n.01_1 - cup.n.01 agent.n.01_1 - agent.n.01)
+ (:init (inroom table.n.02_1 {r1}) (ontop cookie.n.01_1 table.n.02_1)
+  (ontop cookie.n.01_2 table.n.02_1) (burnt cookie.n.01_1) (inroom sink.n.01_1 {r2})
+  (inside cup.n.01_1 sink.n.01_1) (onfloor agent.n.01_1 floor.n.01_1))
+ (:goal (burnt ?cookie.n.01_1)))"""
+
+
+def synthetic_project(tmp_path, n_samples: int = 12):
+    """samples / objects / hyperedges / incidence / areas / attribute_scores for tiny scenes:
+    a table with two cookies and a sink with a cup, in rooms that vary per sample."""
+    rooms = ["kitchen", "bathroom", "garage"]
+    samples, objects, edges, incidence, areas, scores = [], [], [], [], [], []
+    for k in range(n_samples):
+        sid = f"scene_{k}/act_{k % 4}/0/sample_0"
+        split = "train" if k % 4 < 3 else "val"
+        r1, r2 = rooms[k % 3], rooms[(k + 1) % 3]
+        samples.append({c: None for c in schema.SAMPLES.names} | {
+            "sample_id": sid, "split": split, "split_source": "activities.txt",
+            "scene": f"scene_{k}", "activity": f"act_{k % 4}", "variant": "normal",
+            "variant_index": 0, "task": "", "frames": [], "gold_1": [], "gold_2": [],
+            "gpt4v_plan": [], "gemini_plan": [], "bddl_path": None,
+            "bddl": BDDL.format(r1=r1, r2=r2), "bddl_ok": True, "sources": [],
+            "warnings": [], "problems": []})
+        objs = [("table.n.02_1", "table", [f"inroom {r1}"]),
+                ("cookie.n.01_1", "cookie", ["ontop table.n.02_1", "burnt"]),
+                ("cookie.n.01_2", "cookie", ["ontop table.n.02_1"]),
+                ("sink.n.01_1", "sink", [f"inroom {r2}"]),
+                ("cup.n.01_1", "cup", ["inside sink.n.01_1"])]
+        for oid, label, attrs in objs:
+            objects.append({"sample_id": sid, "object_id": oid, "label": label,
+                            "category": None, "attributes": attrs, "frame": None, "bbox": None,
+                            "x": 0.0, "y": 0.0, "score": 1.0, "backend": "scene_graph"})
+            for a in attrs:
+                scores.append({"sample_id": sid, "object_id": oid, "attribute": a,
+                               "r": 0.9 if a == "burnt" else 0.0, "backend": "embedding",
+                               "problem": None})
+        groups = [[0, 1, 2], [3, 4]] if k % 2 else [[0, 1, 2], [3], [4]]
+        for j, members in enumerate(groups):
+            eid = f"{sid}#e{j}"
+            edges.append({"sample_id": sid, "hyperedge_id": eid, "cluster": j,
+                          "size": len(members), "centroid_x": 0.0, "centroid_y": 0.0,
+                          "member_ids": [objs[i][0] for i in members],
+                          "member_labels": [objs[i][1] for i in members], "is_noise": False})
+            incidence.extend({"sample_id": sid, "object_id": objs[i][0], "hyperedge_id": eid,
+                              "weight": 1.0} for i in members)
+            areas.append({"sample_id": sid, "hyperedge_id": eid,
+                          "area_label": None if j == 2 else f"{objs[members[0]][1]} area",
+                          "confidence": 1.0, "backend": "embedding", "prompt": None,
+                          "raw_output": None, "problem": None})
+    paths = {}
+    for name, rows in (("samples", samples), ("objects", objects), ("hyperedges", edges),
+                       ("incidence", incidence), ("areas", areas),
+                       ("attribute_scores", scores)):
+        paths[name] = tmp_path / f"{name}.parquet"
+        write_table(rows, paths[name], schema.ARTIFACTS[name])
+    return paths
+
+
+def hash_embed(texts):
+    """A deterministic stand-in for E_θ: bag of hashed words, the empty text -> zeros."""
+    out = np.zeros((len(texts), 32), dtype=np.float32)
+    for i, t in enumerate(texts):
+        for w in t.replace(",", " ").split():
+            out[i, sum(map(ord, w)) % 32] += 1.0
+    return out
+
+
+def run_stage(paths, out, params, checkpoint=None):
+    from gala_core.pipeline.tricl_encode import tricl_encode
+
+    return tricl_encode(params, paths["objects"], paths["hyperedges"], paths["incidence"],
+                        paths["areas"], paths["attribute_scores"], paths["samples"], out,
+                        out / "metrics.json", checkpoint_in=checkpoint, embed=hash_embed,
+                        progress=False)
+
+
+def stage_params(**over):
+    from gala_core.params import compose
+    from tests.conftest import REPO_ROOT
+
+    params = compose(REPO_ROOT / "conf")
+    params["tricl"].update({**SMALL, "epochs": 5, **over})
+    return params
+
+
+def test_stage_writes_every_artifact_and_is_deterministic(tmp_path):
+    paths = synthetic_project(tmp_path)
+    params = stage_params()
+    metrics = run_stage(paths, tmp_path / "a", params)
+    run_stage(paths, tmp_path / "b", params)
+    for name in ("node_embeddings", "hyperedge_embeddings", "membership", "knowledge"):
+        a = (tmp_path / "a" / f"{name}.parquet").read_bytes()
+        assert a == (tmp_path / "b" / f"{name}.parquet").read_bytes(), name
+    nodes = pq.read_table(tmp_path / "a" / "node_embeddings.parquet")
+    assert nodes.num_rows == 60 and nodes.schema.field("node_emb").type.list_size == 16
+    assert "cookie, ontop table, burnt (counterfactual)" in nodes.column("text").to_pylist()
+    membership = pq.read_table(tmp_path / "a" / "membership.parquet").to_pylist()
+    assert sum(r["member"] for r in membership) == 60  # every incidence
+    assert all(0.0 < r["score"] < 1.0 for r in membership)
+    knowledge = pq.read_table(tmp_path / "a" / "knowledge.parquet").to_pylist()
+    assert len(knowledge) == 12
+    root = ET.fromstring(knowledge[0]["hypergraph_xml"])
+    assert [a.get("label") for a in root] == ["table area", "sink area", None]
+    burnt = root.find(".//object[@id='cookie.n.01_1']/attribute[@counterfactual='true']")
+    assert burnt is not None and burnt.text == "burnt"
+    ET.fromstring(knowledge[0]["knowledge_xml"])
+    assert set(metrics["probe"]) == {"train", "val"}
+    assert {"tricl", "text", "n"} <= set(metrics["probe"]["val"])
+    assert metrics["probe"]["val"]["n"] == 15
+    assert set(metrics["loss"]) == {"n", "g", "m", "loss"}
+    live = tmp_path / "a" / "live" / "plots" / "metrics"
+    assert sorted(p.name for p in live.iterdir()) == ["L.tsv", "L_g.tsv", "L_m.tsv", "L_n.tsv"]
+    assert len((live / "L_m.tsv").read_text().splitlines()) == 1 + 5  # header + epochs
+
+
+def test_stage_encodes_from_checkpoint_and_refuses_other_params(tmp_path):
+    paths = synthetic_project(tmp_path)
+    params = stage_params()
+    run_stage(paths, tmp_path / "a", params)
+    ckpt = tmp_path / "a" / "encoder.pt"
+    run_stage(paths, tmp_path / "c", params, checkpoint=ckpt)
+    assert (tmp_path / "a" / "node_embeddings.parquet").read_bytes() == \
+        (tmp_path / "c" / "node_embeddings.parquet").read_bytes()
+    with pytest.raises(GalaError, match=r"tricl\.lr"):
+        run_stage(paths, tmp_path / "d", stage_params(lr=0.1), checkpoint=ckpt)
+    with pytest.raises(ConfigError, match="no instances in tricl.train_splits"):
+        run_stage(paths, tmp_path / "e", stage_params(train_splits=["test"]))
