@@ -470,9 +470,10 @@ def test_stage_writes_every_artifact_and_is_deterministic(tmp_path):
     params = stage_params()
     metrics = run_stage(paths, tmp_path / "a", params)
     run_stage(paths, tmp_path / "b", params)
-    for name in ("node_embeddings", "hyperedge_embeddings", "membership", "knowledge"):
-        a = (tmp_path / "a" / f"{name}.parquet").read_bytes()
-        assert a == (tmp_path / "b" / f"{name}.parquet").read_bytes(), name
+    for name in ("node_embeddings.parquet", "hyperedge_embeddings.parquet", "membership.parquet",
+                 "knowledge.parquet", "encoder.pt", "live/plots/metrics/L.tsv"):
+        a = (tmp_path / "a" / name).read_bytes()
+        assert a == (tmp_path / "b" / name).read_bytes(), name
     nodes = pq.read_table(tmp_path / "a" / "node_embeddings.parquet")
     assert nodes.num_rows == 60 and nodes.schema.field("node_emb").type.list_size == 16
     assert "cookie, ontop table, burnt (counterfactual)" in nodes.column("text").to_pylist()
@@ -486,7 +487,7 @@ def test_stage_writes_every_artifact_and_is_deterministic(tmp_path):
     burnt = root.find(".//object[@id='cookie.n.01_1']/attribute[@counterfactual='true']")
     assert burnt is not None and burnt.text == "burnt"
     ET.fromstring(knowledge[0]["knowledge_xml"])
-    assert set(metrics["probe"]) == {"train", "val"}
+    assert set(metrics["probe"]) == {"train", "train_cv", "val"}
     assert {"tricl", "text", "n"} <= set(metrics["probe"]["val"])
     assert metrics["probe"]["val"]["n"] == 15
     assert set(metrics["loss"]) == {"n", "g", "m", "loss"}
@@ -507,3 +508,31 @@ def test_stage_encodes_from_checkpoint_and_refuses_other_params(tmp_path):
         run_stage(paths, tmp_path / "d", stage_params(lr=0.1), checkpoint=ckpt)
     with pytest.raises(ConfigError, match="no instances in tricl.train_splits"):
         run_stage(paths, tmp_path / "e", stage_params(train_splits=["test"]))
+
+
+def test_probe_reads_rooms_from_informative_features_only():
+    from gala_core.tricl.probe import probe_accuracy
+
+    rng = np.random.default_rng(0)
+    n = 300
+    rooms = rng.choice(["kitchen", "bathroom", "garage"], size=n)
+    splits = np.where(np.arange(n) < 200, "train", "val")
+    groups = [f"act_{k % 10}" for k in range(n)]
+    onehot = (rooms[:, None] == np.array(["kitchen", "bathroom", "garage"])).astype(float)
+    informative = np.hstack([onehot, rng.normal(size=(n, 5))]) + rng.normal(size=(n, 8)) * 0.1
+    noise = rng.normal(size=(n, 8))
+    good = probe_accuracy(informative, list(rooms), list(splits), groups, C=[0.1, 1.0])
+    bad = probe_accuracy(noise, list(rooms), list(splits), groups, C=[0.1, 1.0])
+    assert good["val"]["accuracy"] > 0.95 and good["train_cv"]["accuracy"] > 0.95
+    assert bad["val"]["accuracy"] < 0.55
+    assert good["val"]["n"] == 100 and good["val"]["C"] in (0.1, 1.0)
+    missing = probe_accuracy(informative, [None] * n, list(splits), groups)
+    assert missing["val"]["accuracy"] is None
+    with pytest.raises(ConfigError, match="tricl.probe.C"):
+        probe_accuracy(informative, list(rooms), list(splits), groups, C=[0.0])
+
+
+def test_stage_rejects_unknown_params(tmp_path):
+    paths = synthetic_project(tmp_path, n_samples=4)
+    with pytest.raises(ConfigError, match="unknown parameter tricl.epoch"):
+        run_stage(paths, tmp_path / "x", stage_params(epoch=3))

@@ -32,15 +32,16 @@ def _fit(features: np.ndarray, labels: np.ndarray, C: float, max_iter: int):
 
 
 def choose_C(features: np.ndarray, labels: np.ndarray, groups: np.ndarray,
-             grid: Sequence[float], folds: int, max_iter: int) -> float:
-    """The C of ``grid`` with the best mean accuracy over activity-grouped folds (first on
-    ties); the only C when the grid has one or there are too few groups to fold."""
+             grid: Sequence[float], folds: int, max_iter: int) -> tuple[float, float | None]:
+    """(C, its mean held-out accuracy): the C of ``grid`` with the best mean accuracy over
+    activity-grouped folds (first on ties). With too few activities to fold, the first C
+    and no accuracy."""
     from sklearn.model_selection import GroupKFold
 
     grid = [float(c) for c in grid]
     n_groups = len(set(groups))
-    if len(grid) == 1 or n_groups < 2:
-        return grid[0]
+    if n_groups < 2:
+        return grid[0], None
     splitter = GroupKFold(n_splits=min(folds, n_groups))
     scores = []
     for C in grid:
@@ -50,15 +51,17 @@ def choose_C(features: np.ndarray, labels: np.ndarray, groups: np.ndarray,
                 continue
             model = _fit(features[fit_rows], labels[fit_rows], C, max_iter)
             accs.append(float(np.mean(model.predict(features[held_rows]) == labels[held_rows])))
-        scores.append(np.mean(accs) if accs else -1.0)
-    return grid[int(np.argmax(scores))]
+        scores.append(float(np.mean(accs)) if accs else -1.0)
+    best = int(np.argmax(scores))
+    return grid[best], (scores[best] if scores[best] >= 0 else None)
 
 
 def probe_accuracy(features: np.ndarray, rooms: Sequence[str | None], splits: Sequence[str],
                    groups: Sequence[str], C: Sequence[float] = (0.01, 0.1, 1.0), folds: int = 3,
                    max_iter: int = 300, fit_split: str = "train") -> dict[str, dict]:
-    """{split: {"accuracy": acc | None, "n": labelled nodes}} for every split (``fit_split``
-    included: its training accuracy), plus {"C": chosen C}."""
+    """{split: {"accuracy": acc | None, "n": labelled nodes, "C": chosen C}} for every split
+    (``fit_split`` included: its training accuracy), and ``<fit_split>_cv``: the grouped
+    cross-validated accuracy inside ``fit_split`` at the chosen C (val-free comparison)."""
     grid = [C] if isinstance(C, (int, float)) else list(C)
     if not grid or not all(isinstance(c, (int, float)) and c > 0 for c in grid):
         raise ConfigError(f"tricl.probe.C must be a positive number or a list of them, got {C!r}",
@@ -69,9 +72,9 @@ def probe_accuracy(features: np.ndarray, rooms: Sequence[str | None], splits: Se
     labelled = rooms_arr != ""
     fit = labelled & (splits_arr == fit_split)
     classes = sorted(set(rooms_arr[fit]))
-    model, chosen = None, None
+    model, chosen, cv_acc = None, None, None
     if len(classes) >= 2:
-        chosen = choose_C(features[fit], rooms_arr[fit], groups_arr[fit], grid, folds, max_iter)
+        chosen, cv_acc = choose_C(features[fit], rooms_arr[fit], groups_arr[fit], grid, folds, max_iter)
         model = _fit(features[fit], rooms_arr[fit], chosen, max_iter)
     out: dict[str, dict] = {}
     for split in sorted(set(splits_arr)):
@@ -84,4 +87,6 @@ def probe_accuracy(features: np.ndarray, rooms: Sequence[str | None], splits: Se
         else:
             acc = float(np.mean(model.predict(features[rows]) == rooms_arr[rows]))
         out[split] = {"accuracy": None if acc is None else round(acc, 4), "n": n, "C": chosen}
+    out[f"{fit_split}_cv"] = {"accuracy": None if cv_acc is None else round(cv_acc, 4),
+                              "n": int(fit.sum()), "C": chosen}
     return out

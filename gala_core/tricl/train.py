@@ -19,6 +19,7 @@ the current ones, naming each differing key, instead of encoding with a mismatch
 from __future__ import annotations
 
 import contextlib
+import io
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -236,9 +237,13 @@ def trained_params(cfg: dict, text_model: str, in_dim: int) -> dict[str, Any]:
 def save_checkpoint(model: TriCL, params: dict[str, Any], dest: str | Path) -> None:
     from gala_core.data.io import atomic_path
 
+    # torch.save names the zip's inner folder after the file it writes; saving to a buffer
+    # keeps that name fixed, so the same weights give the same bytes (atomic tmp names vary)
+    buffer = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, "params": params,
+                "state_dict": model.state_dict()}, buffer)
     with atomic_path(dest) as tmp:
-        torch.save({"format": CHECKPOINT_FORMAT, "params": params,
-                    "state_dict": model.state_dict()}, tmp)
+        tmp.write_bytes(buffer.getvalue())
 
 
 def _differences(stored: Any, current: Any, prefix: str = "") -> list[str]:
