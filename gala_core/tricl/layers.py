@@ -44,9 +44,11 @@ class HypergraphLayer(nn.Module):
         self.edge_to_node = nn.Linear(hidden, out)               # Θ_e, b_v
         self.edge_act = nn.PReLU()
 
-    def forward(self, x: torch.Tensor, e: torch.Tensor, hyperedge_index: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
-        """x: (|V|, node_in); e: (|E|, edge_in) incl. self-loops; index: (2, nnz) node, edge."""
+    def forward(self, x: torch.Tensor, e: torch.Tensor, hyperedge_index: torch.Tensor,
+                nonzero_edges: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """x: (|V|, node_in); e: (|E|, edge_in) incl. self-loops; index: (2, nnz) node, edge.
+        ``nonzero_edges``: rows of ``e`` after this many are known to be zero (the self-loops'
+        missing text in the first layer), so E Θ_z skips them."""
         node, edge = hyperedge_index[0], hyperedge_index[1]
         messages = self.node_to_edge(x)[node]
         pooled = scatter(messages, edge, dim=0, dim_size=e.size(0), reduce="mean")
@@ -55,7 +57,12 @@ class HypergraphLayer(nn.Module):
                              dim_size=e.size(0), reduce="sum") > 0
         bias = self.node_to_edge.bias.expand_as(pooled)
         pooled = torch.where(has_member[:, None], pooled, bias)
-        e_out = self.edge_act(pooled + self.edge_self(e))
+        if nonzero_edges is None or nonzero_edges >= e.size(0):
+            own = self.edge_self(e)
+        else:
+            real = self.edge_self(e[:nonzero_edges])
+            own = torch.cat([real, real.new_zeros(e.size(0) - nonzero_edges, real.size(1))])
+        e_out = self.edge_act(pooled + own)
         # D_v^-1 H (E Θ_e + b_v) = (D_v^-1 H E) Θ_e + b_v: aggregate first, so the matmul
         # runs over |V| rows instead of |E| + |V| (every node has a self-loop, D_v >= 1)
         x_out = self.edge_to_node(scatter(e_out[edge], node, dim=0, dim_size=x.size(0),

@@ -42,24 +42,29 @@ def _zero(t: torch.Tensor) -> torch.Tensor:
     return t.sum() * 0.0  # keeps the autograd graph, gradient exactly 0
 
 
-def _info_nce(a: torch.Tensor, b: torch.Tensor, tau: float) -> torch.Tensor:
-    """Mean over i of ℓ(a_i, b_i) = -log exp(s(a_i,b_i)/τ) / Σ_k exp(s(a_i,b_k)/τ)."""
+def _symmetric_info_nce(a: torch.Tensor, b: torch.Tensor, tau: float) -> torch.Tensor:
+    """1/(2N) Σ_i [ℓ(a_i, b_i) + ℓ(b_i, a_i)], ℓ(a_i, b_i) = -log exp(s(a_i,b_i)/τ) /
+    Σ_k exp(s(a_i,b_k)/τ). S[i, k] = s(a_i, b_k)/τ serves both directions: ℓ(a_i, b_i) reads
+    row i of S, ℓ(b_i, a_i) column i (s is symmetric), so S is computed once."""
     logits = F.normalize(a, dim=1) @ F.normalize(b, dim=1).T / tau
-    return (torch.logsumexp(logits, dim=1) - logits.diagonal()).mean()
+    diagonal = logits.diagonal()
+    forward = torch.logsumexp(logits, dim=1) - diagonal
+    backward = torch.logsumexp(logits, dim=0) - diagonal
+    return 0.5 * (forward.mean() + backward.mean())
 
 
 def node_loss(z1: torch.Tensor, z2: torch.Tensor, tau_n: float) -> torch.Tensor:
     """L_n = 1/(2|V|) Σ_i [ℓ_n(z_i^(1), z_i^(2)) + ℓ_n(z_i^(2), z_i^(1))] (module docstring)."""
     if z1.size(0) == 0:
         return _zero(z1)
-    return 0.5 * (_info_nce(z1, z2, tau_n) + _info_nce(z2, z1, tau_n))
+    return _symmetric_info_nce(z1, z2, tau_n)
 
 
 def group_loss(y1: torch.Tensor, y2: torch.Tensor, tau_g: float) -> torch.Tensor:
     """L_g = 1/(2|E|) Σ_j [ℓ_g(y_j^(1), y_j^(2)) + ℓ_g(y_j^(2), y_j^(1))], ℓ_g as ℓ_n with τ_g."""
     if y1.size(0) == 0:
         return _zero(y1)
-    return 0.5 * (_info_nce(y1, y2, tau_g) + _info_nce(y2, y1, tau_g))
+    return _symmetric_info_nce(y1, y2, tau_g)
 
 
 def _membership_term(scores: torch.Tensor, hyperedge_index: torch.Tensor, tau: float

@@ -33,8 +33,8 @@ class HypergraphEncoder(nn.Module):
         index, total = add_self_loops(hyperedge_index, num_nodes, num_edges)
         # self-loop hyperedges have no text: zero features
         e = torch.cat([e_attr, e_attr.new_zeros(total - num_edges, e_attr.size(1))])
-        for layer, act in zip(self.layers, self.acts):
-            x, e = layer(x, e, index)
+        for k, (layer, act) in enumerate(zip(self.layers, self.acts)):
+            x, e = layer(x, e, index, nonzero_edges=num_edges if k == 0 else None)
             x = act(x)
         return x, e[:num_edges]
 
