@@ -9,4 +9,5 @@ defaults:
   - evaluate: default
   - demo_data: default
   - render: default
+  - tricl: default
   - _self_
