@@ -69,10 +69,113 @@ stages:
       - data/metrics/cluster.json:
           cache: false
 
-  evaluate:
-    cmd: python stages/evaluate.py --samples data/samples.parquet --out data/eval
+  sft-build:
+    cmd: >-
+      python stages/sft_build.py --samples data/samples.parquet --objects data/objects.parquet
+      --knowledge data/tricl/knowledge.parquet --out data/sft
     deps:
       - data/samples.parquet
+      - data/objects.parquet
+      - data/tricl/knowledge.parquet
+      - stages/sft_build.py
+      - gala_core/config.py
+      - gala_core/data/io.py
+      - gala_core/data/plans.py
+      - gala_core/data/schema.py
+      - gala_core/errors.py
+      - gala_core/pipeline/common.py
+      - gala_core/pipeline/sft_build.py
+      - gala_core/planning/records.py
+    params:
+      - sft
+      - dataset.root
+    outs:
+      - data/sft
+
+  finetune:
+    cmd: >-
+      python stages/finetune.py --sft data/sft --out data/finetune
+      --metrics data/metrics/finetune.json
+    deps:
+      - data/sft
+      - conf/accelerate
+      - stages/finetune.py
+      - gala_core/config.py
+      - gala_core/data/bddl.py
+      - gala_core/data/io.py
+      - gala_core/data/plans.py
+      - gala_core/data/schema.py
+      - gala_core/embeddings.py
+      - gala_core/errors.py
+      - gala_core/pipeline/common.py
+      - gala_core/pipeline/finetune.py
+      - gala_core/planning/internvl.py
+      - gala_core/planning/records.py
+      - gala_core/planning/tiny.py
+      - gala_core/planning/train.py
+    params:
+      - finetune
+      - sft.target
+      - dataset.root
+    outs:
+      - data/finetune/model
+      - data/finetune/checkpoints:
+          cache: false
+          persist: true
+    metrics:
+      - data/metrics/finetune.json:
+          cache: false
+      - data/finetune/dvclive/metrics.json:
+          cache: false
+    plots:
+      - data/finetune/dvclive/plots/metrics:
+          x: step
+          cache: false
+
+  predict:
+    cmd: >-
+      python stages/predict.py --sft data/sft --objects data/objects.parquet
+      --model data/finetune/model --out data/predictions
+    deps:
+      - data/sft
+      - data/objects.parquet
+      - data/finetune/model
+      - stages/predict.py
+      - gala_core/config.py
+      - gala_core/data/bddl.py
+      - gala_core/data/io.py
+      - gala_core/data/plans.py
+      - gala_core/data/schema.py
+      - gala_core/embeddings.py
+      - gala_core/errors.py
+      - gala_core/evaluation/goals.py
+      - gala_core/evaluation/grounding.py
+      - gala_core/evaluation/simulator.py
+      - gala_core/pipeline/common.py
+      - gala_core/pipeline/predict.py
+      - gala_core/planning/decoding.py
+      - gala_core/planning/internvl.py
+      - gala_core/planning/records.py
+      - gala_core/planning/retrieval.py
+      - gala_core/planning/tiny.py
+    params:
+      - planner
+      - finetune.backend
+      - finetune.num_threads
+      - finetune.internvl
+      - dataset.root
+      - evaluate.simulator
+      - evaluate.grounding_threshold
+    outs:
+      - data/predictions
+
+  evaluate:
+    cmd: >-
+      python stages/evaluate.py --samples data/samples.parquet --out data/eval
+      --predictions data/predictions
+    deps:
+      - data/samples.parquet
+      - data/predictions
       - stages/evaluate.py
       - gala_core/pipeline/evaluate.py
       - gala_core/pipeline/common.py
@@ -97,6 +200,8 @@ stages:
           cache: false
     metrics:
       - data/eval/metrics.json:
+          cache: false
+      - data/eval/planner.json:
           cache: false
       - data/eval/agreement.json:
           cache: false

@@ -39,3 +39,54 @@ evaluate:
     clean_needs_tool: false
     slice_needs_tool: false
     max_steps: 20000
+sft:
+  knowledge: refined
+  target: gold_1
+  cot: false
+  cot_template: 'Areas: {areas}'
+  max_context_tokens: 8192
+  image_tokens: 256
+  tokenizer: null
+  prompt_template: '{images}{task}
+
+    The scene as a hypergraph of areas, objects and their attributes (G_k):
+
+    {knowledge}
+
+    Write the plan, one action(object) step per line.'
+  prompt_template_none: '{images}{task}
+
+    Write the plan, one action(object) step per line.'
+finetune:
+  backend: tiny
+  launcher: null
+  seed: 0
+  epochs: 40
+  lr: 0.001
+  weight_decay: 0.01
+  warmup_ratio: 0.05
+  global_batch_size: 16
+  per_device_batch_size: 16
+  max_grad_norm: 1.0
+  mixed_precision: 'no'
+  save_every_steps: 200
+  keep_checkpoints: 2
+  max_steps: 0
+  resume: auto
+  num_threads: 2
+  tiny:
+    d_model: 128
+    heads: 4
+    encoder_layers: 2
+    decoder_layers: 2
+    dropout: 0.1
+    max_task_tokens: 128
+    max_mentions: 128
+    max_target_tokens: 512
+    text_encoder: minilm
+planner:
+  max_new_tokens: 512
+  batch_size: 32
+  num_candidates: 8
+  temperature: 1.0
+  seed: 0

@@ -5,4 +5,7 @@ defaults:
   - detect: scene_graph
   - cluster: dbscan
   - evaluate: default
+  - sft: default
+  - finetune: tiny
+  - planner: default
   - _self_

@@ -11,5 +11,8 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--samples", default="data/samples.parquet")
     ap.add_argument("--out", default="data/eval")
+    ap.add_argument("--predictions", default=None,
+                    help="data/predictions: also score the planner's predictions per split")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: evaluate(load_params(), a.samples, a.out)))
+    sys.exit(run_guarded(lambda: evaluate(load_params(), a.samples, a.out,
+                                          predictions_dir=a.predictions)))

@@ -138,10 +138,47 @@ KNOWLEDGE = pa.schema(
     ]
 )
 
+# ------------------------------------------------------------ Step 3: the planner (SFT, predict)
+
+SFT_RECORDS = pa.schema(
+    [
+        _f("sample_id", pa.string(), "samples.sample_id"),
+        _f("split", pa.string(), "samples.split"),
+        _f("variant", pa.string(), "normal | counterfactual"),
+        _f("activity", pa.string(), "samples.activity"),
+        _f("task", pa.string(), "task description in the prompt (truncated when over budget)"),
+        _f("frames", _str_list, "frames of the prompt, relative to dataset.root (one <image> each)"),
+        _f("knowledge", pa.string(), "sft.knowledge: none | hypergraph | refined"),
+        _f("knowledge_xml", pa.string(), "G_k as XML in the prompt (empty for none; trailing "
+           "objects dropped when truncated)"),
+        _f("object_ids", _str_list, "objects.object_id of the perceived scene, in detection order"),
+        _f("object_labels", _str_list, "objects.label, aligned with object_ids"),
+        _f("prompt", pa.string(), "human turn: <image> per frame, task, G_k (InternVL chat format)"),
+        _f("target", pa.string(), "gpt turn: optional hypergraph CoT line, then one step per line"),
+        _f("target_plan", _plan, "the gold plan of the target, one step per element"),
+        _f("n_tokens", pa.int32(), "prompt + target tokens (sft.tokenizer, or the word-piece "
+           "estimate), images counted as sft.image_tokens each"),
+        _f("truncated", pa.bool_(), "the record was over sft.max_context_tokens and was cut"),
+        _f("problems", _str_list, "per-record problems (unparsable G_k, no gold plan, truncated)"),
+    ]
+)
+
 PREDICTIONS = pa.schema(
     [
         _f("sample_id", pa.string(), "samples.sample_id"),
-        _f("plan", _plan, "predicted plan, one step per element"),
+        _f("plan", _plan, "predicted plan, one step per element (empty when the output was "
+           "empty; unparsable text is kept as steps so that it is scored, never dropped)"),
+        _f("planner", pa.string(), "who planned: tiny | internvl | retrieval"),
+        _f("decoding", pa.string(), "greedy | verified (best of greedy + num_candidates samples "
+           "by simulated Exec on the perceived scene) | nearest_task (retrieval)"),
+        _f("problem", pa.string(), "'empty output' | 'unparsable: ...' | 'truncated at "
+           "max_new_tokens'; null when fine", True),
+        _f("raw_output", pa.string(), "the generated text before parsing", True),
+        _f("mean_logprob", pa.float64(), "mean token log-probability of the kept plan", True),
+        _f("perceived_exec", pa.float64(), "Exec of the kept plan on the perceived scene "
+           "(objects.parquet; never the BDDL goal); null when not simulated", True),
+        _f("n_candidates", pa.int32(), "plans the choice was made among (1 for greedy)"),
+        _f("source_id", pa.string(), "retrieval: the training sample whose plan was copied", True),
     ]
 )
 
@@ -175,6 +212,7 @@ ARTIFACTS: dict[str, pa.Schema] = {
     "areas": AREAS,
     "attribute_scores": ATTRIBUTE_SCORES,
     "knowledge": KNOWLEDGE,
+    "sft_records": SFT_RECORDS,
     "predictions": PREDICTIONS,
     "eval_samples": EVAL_SAMPLES,
 }

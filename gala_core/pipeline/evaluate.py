@@ -13,7 +13,7 @@ from gala_core.pipeline.common import summary
 
 
 def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Path,
-             progress: bool = True) -> dict:
+             progress: bool = True, predictions_dir: str | Path | None = None) -> dict:
     """Score every plan set of ``evaluate.plans``; Table 1, metrics and agreement under out_dir.
 
     Writes ``metrics.json`` ({source: {all|normal|counterfactual|splits: ...}}),
@@ -38,7 +38,17 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         write_table(src_rows, out_dir / "samples" / f"{names[src]}.parquet", schema.EVAL_SAMPLES)
     keyed = {names[src]: m for src, m in metrics.items()}
     write_json(keyed, out_dir / "metrics.json")
-    write_text(ev.table1_with_splits(keyed), out_dir / "table1.md")
+    table = ev.table1_with_splits(keyed)
+    if predictions_dir is not None and Path(predictions_dir).is_dir():
+        from gala_core.embeddings import shared_embedder
+        from gala_core.evaluation import planner_rows
+
+        planner_metrics, titled, planner_lines = planner_rows.score_predictions(
+            samples, predictions_dir, cfg, embedder=shared_embedder(), progress=progress)
+        write_json(planner_metrics, out_dir / "planner.json")
+        table += planner_rows.planner_table(keyed, titled)
+        lines.extend(planner_lines)
+    write_text(table, out_dir / "table1.md")
     report = rep.write_agreement(out_dir, samples, rows, cfg.get("agreement_fit_split", "train"))
     write_text(rep.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")

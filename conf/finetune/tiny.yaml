@@ -1,0 +1,28 @@
+# CPU default: the tiny pointer-decoder planner (gala_core/planning/tiny.py), nothing downloaded.
+backend: tiny
+# Launcher: null runs in this process; a conf/accelerate/*.yaml runs `accelerate launch` with it.
+launcher: null
+seed: 0
+epochs: 40
+lr: 0.001
+weight_decay: 0.01
+warmup_ratio: 0.05
+global_batch_size: 16
+per_device_batch_size: 16
+max_grad_norm: 1.0
+mixed_precision: "no"
+save_every_steps: 200
+keep_checkpoints: 2
+max_steps: 0
+resume: auto
+num_threads: 2
+tiny:
+  d_model: 128
+  heads: 4
+  encoder_layers: 2
+  decoder_layers: 2
+  dropout: 0.1
+  max_task_tokens: 128
+  max_mentions: 128
+  max_target_tokens: 512
+  text_encoder: minilm

@@ -1,0 +1,184 @@
+"""Stage finetune: data/sft/train.parquet -> the planner under data/finetune/ (tiny or internvl).
+
+``finetune.launcher`` picks how it runs: ``null`` trains in this process (CPU default); a path
+to an accelerate config (``conf/accelerate/*.yaml``) re-runs this stage's script under
+``accelerate launch --config_file <it>`` (DDP / DeepSpeed ZeRO-3, one or several nodes), with
+the node rank and the main node's address taken from the scheduler's environment.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from gala_core.config import require, section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_json
+from gala_core.errors import ConfigError, GalaError
+from gala_core.pipeline.common import summary
+
+BACKENDS = ("tiny", "internvl")
+LAUNCHED_ENV = "GALA_FINETUNE_LAUNCHED"
+
+
+def launcher_command(launcher: str, script_args: list[str], env: dict[str, str]) -> list[str]:
+    """``accelerate launch`` command for a config file, with multi-node ranks from env."""
+    if not Path(launcher).exists():
+        raise ConfigError(f"finetune.launcher: accelerate config not found: {launcher} "
+                          "(see conf/accelerate/)", path="params.yaml")
+    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file", launcher]
+    rank = env.get("GALA_MACHINE_RANK") or env.get("SLURM_NODEID") or env.get("NODE_RANK")
+    main_ip = env.get("GALA_MAIN_IP") or env.get("MASTER_ADDR")
+    if rank is not None:
+        cmd += ["--machine_rank", str(rank)]
+    if main_ip:
+        cmd += ["--main_process_ip", main_ip]
+    if env.get("MASTER_PORT"):
+        cmd += ["--main_process_port", env["MASTER_PORT"]]
+    return cmd + script_args
+
+
+def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
+             metrics_out: str | Path | None = None, script: str | None = None,
+             script_args: list[str] | None = None, progress: bool = True) -> dict:
+    cfg = section(params, "finetune")
+    backend = require(cfg, "backend", str, "finetune")
+    if backend not in BACKENDS:
+        raise ConfigError(f"finetune.backend must be one of {', '.join(BACKENDS)}, got "
+                          f"{backend!r}", path="params.yaml")
+    launcher = cfg.get("launcher")
+    if launcher and not os.environ.get(LAUNCHED_ENV):
+        if script is None:
+            raise ConfigError("finetune.launcher is set but no script to relaunch was given")
+        env = dict(os.environ, **{LAUNCHED_ENV: "1"})
+        cmd = launcher_command(str(launcher), [script, *(script_args or [])], env)
+        summary("finetune", "launching: " + " ".join(cmd))
+        rc = subprocess.call(cmd, env=env)
+        if rc != 0:
+            raise GalaError(f"accelerate launch exited with status {rc}; see the log above",
+                            path=launcher)
+        return {"launched": True}
+
+    import torch
+
+    threads = int(cfg.get("num_threads") or 0)
+    if threads:
+        torch.set_num_threads(threads)
+    train_path = Path(sft_dir) / "train.parquet"
+    records = read_table(train_path, schema.SFT_RECORDS).to_pylist()
+    usable = [r for r in records if r["target_plan"]]
+    if not usable:
+        raise GalaError("no training record with a gold plan; check dataset.root and the "
+                        "prepare stage", path=train_path)
+    t0 = time.perf_counter()
+    if backend == "tiny":
+        stats = _tiny(params, cfg, usable, Path(out_dir), progress)
+    else:
+        stats = _internvl(params, cfg, usable, Path(out_dir), progress)
+    stats["seconds"] = round(time.perf_counter() - t0, 1)
+    stats["records"] = len(usable)
+    stats["skipped_without_plan"] = len(records) - len(usable)
+    stats["sft_truncated"] = sum(r["truncated"] for r in records)
+    if stats.get("is_main", True):
+        stats.pop("is_main", None)
+        if metrics_out:
+            write_json(stats, metrics_out)
+        summary("finetune", f"{backend}: {stats['steps']} steps on {stats['records']} records "
+                            f"(world {stats['world_size']}, accumulation "
+                            f"{stats['gradient_accumulation']}), loss {stats['first_loss']:.3f}"
+                            f" -> {stats['final_loss']:.3f} in {stats['seconds']}s; "
+                            f"{stats['truncated_targets']} targets truncated, "
+                            f"{stats['sft_truncated']} SFT records truncated at sft-build"
+                            + (f", {stats['frame_failures']} frames failed to load"
+                               if stats.get("frame_failures") else "")
+                            + (f"; resumed from {stats['resumed_from']}"
+                               if stats.get("resumed_from") else ""))
+    return stats
+
+
+def _train_args(cfg: dict):
+    from gala_core.planning.train import TrainArgs
+
+    return TrainArgs.from_params(cfg)
+
+
+def _result_stats(result: dict) -> dict:
+    losses = result["losses"] or [float("nan")]
+    return {"steps": result["steps"], "first_loss": round(losses[0], 6),
+            "final_loss": round(losses[-1], 6), "world_size": result["world_size"],
+            "gradient_accumulation": result["gradient_accumulation"],
+            "per_device_batch_size": result["per_device_batch_size"],
+            "resumed_from": result["resumed_from"],
+            "is_main": result["accelerator"].is_main_process}
+
+
+def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress: bool) -> dict:
+    from accelerate.utils import set_seed
+
+    from gala_core.planning import tiny
+    from gala_core.planning.train import train
+
+    args = _train_args(cfg)
+    tcfg = tiny.TinyConfig.from_params(cfg.get("tiny") or {})
+    set_seed(args.seed)
+    encoder = tiny.text_encoder(tcfg.text_encoder)
+    examples = tiny.featurise(records, tcfg, encoder, progress=progress)
+    routes: dict[str, int] = {}
+    for e in examples:
+        for k, v in e.routes.items():
+            routes[k] = routes.get(k, 0) + v
+    set_seed(args.seed)
+    model = tiny.TinyPlanner(tcfg)
+    knowledge = records[0]["knowledge"]
+    result = train(model, examples, tiny.collate, lambda m, b: m(b), args,
+                   checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
+                   hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge},
+                   progress=progress)
+    stats = _result_stats(result)
+    stats["truncated_targets"] = sum(e.truncated for e in examples)
+    stats["argument_routes"] = dict(sorted(routes.items()))
+    stats["parameters"] = sum(p.numel() for p in result["model"].parameters())
+    if stats["is_main"]:
+        tiny.save_model(result["model"], out_dir / "model",
+                        {"knowledge": knowledge, "steps": result["steps"],
+                         "target": params.get("sft", {}).get("target", "gold_1")})
+    return stats
+
+
+def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
+              progress: bool) -> dict:
+    import torch
+    from accelerate.utils import set_seed
+
+    from gala_core.planning import internvl as ivl
+    from gala_core.planning.train import make_accelerator, train
+
+    args = _train_args(cfg)
+    opts = ivl.InternVLOptions.from_params(cfg.get("internvl") or {})
+    ivl.check_model_path(opts.model_path)
+    set_seed(args.seed)
+    acc = make_accelerator(args)
+    dtype = torch.bfloat16 if args.mixed_precision == "bf16" else torch.float32
+    model, tokenizer = ivl.load_model(opts.model_path, dtype, opts.attn_implementation)
+    planner = ivl.InternVLPlanner(model, tokenizer, opts,
+                                  image_root=section(params, "dataset").get("root", "."))
+    model = ivl.prepare_for_training(model, opts)
+    items = [planner.encode(r) for r in records]
+    frame_problems = [p for it in items for p in it["problems"] if p.startswith("frame")]
+    result = train(model, items, planner.collate, planner.loss, args,
+                   checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
+                   hash_extra={"backend": "internvl", "internvl": vars(opts)},
+                   accelerator=acc, progress=progress)
+    stats = _result_stats(result)
+    stats["truncated_targets"] = sum(it["truncated"] for it in items)
+    stats["frame_failures"] = len(frame_problems)
+    if frame_problems:
+        stats["first_frame_failure"] = frame_problems[0]
+    ivl.save_pretrained(acc, result["wrapped"], tokenizer, out_dir / "model",
+                        {"method": opts.method, "base_model": opts.model_path,
+                         "steps": result["steps"]})
+    return stats

@@ -1,0 +1,199 @@
+"""Stage predict: the finetuned planner (+ retrieval baseline) -> data/predictions/{split}.parquet.
+
+Every split of ``data/sft`` except train gets one file with, per instance: the planner's greedy
+plan (``decoding=greedy``), with ``planner.num_candidates`` > 1 the verifier-selected plan
+(``decoding=verified``, :mod:`gala_core.planning.decoding`), and the retrieval baseline's copied
+plan (``planner=retrieval``). An empty or unparsable output is kept with its ``problem`` so that
+evaluate scores it (Exec 0), never dropped.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from gala_core.config import require, section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_table
+from gala_core.errors import ConfigError, GalaError
+from gala_core.pipeline.common import summary
+
+
+def _row(sample_id: str, plan: list[str], planner: str, decoding: str, *, problem=None,
+         raw=None, logprob=None, perceived=None, n_candidates=1, source_id=None) -> dict:
+    return {"sample_id": sample_id, "plan": plan, "planner": planner, "decoding": decoding,
+            "problem": problem, "raw_output": raw, "mean_logprob": logprob,
+            "perceived_exec": perceived, "n_candidates": n_candidates, "source_id": source_id}
+
+
+def plan_problem(raw: str | None, plan: list[str], hit_limit: bool) -> str | None:
+    """Why an output is not a usable plan: empty, unparsable, or cut at max_new_tokens."""
+    from gala_core.data.plans import parse_step
+
+    if raw is not None and not raw.strip():
+        return "empty output"
+    if not plan:
+        return "empty output"
+    if not any(parse_step(s).verb for s in plan):
+        return "unparsable: no verb(args) step in the output"
+    if hit_limit:
+        return "truncated at max_new_tokens"
+    return None
+
+
+class TinyRunner:
+    """Greedy and sampled plans from the tiny planner, batched."""
+
+    name = "tiny"
+
+    def __init__(self, model_dir: Path, params: dict):
+        from gala_core.planning import tiny
+
+        self.tiny = tiny
+        self.model, self.meta = tiny.load_model(model_dir)
+        self.encoder = tiny.text_encoder(self.model.cfg.text_encoder)
+
+    def prepare(self, records: list[dict]) -> list:
+        return self.tiny.featurise(records, self.model.cfg, self.encoder, with_targets=False)
+
+    def run(self, items: list, max_new_tokens: int, temperature: float = 0.0,
+            generator=None) -> list[tuple[str, list[str], float, bool]]:
+        seqs, logps, hit = self.model.generate(self.tiny.collate(items), max_new_tokens,
+                                               temperature, generator)
+        out = []
+        for e, s, lp, h in zip(items, seqs, logps, hit):
+            plan = self.tiny.decode_tokens(s, e.mentions)
+            out.append(("\n".join(plan), plan, float(lp), bool(h)))
+        return out
+
+
+class InternVLRunner:
+    """Greedy and sampled plans from the finetuned InternVL (GPU when there is one)."""
+
+    name = "internvl"
+
+    def __init__(self, model_dir: Path, params: dict):
+        import torch
+
+        from gala_core.planning import internvl as ivl
+
+        self.device = "cuda" if torch.cuda.is_available() else "cpu"
+        dtype = torch.bfloat16 if self.device == "cuda" else torch.float32
+        model, tokenizer, _ = ivl.load_finetuned(model_dir, dtype)
+        opts = ivl.InternVLOptions.from_params(section(params, "finetune").get("internvl") or {})
+        self.planner = ivl.InternVLPlanner(model.to(self.device), tokenizer, opts,
+                                           image_root=section(params, "dataset").get("root", "."))
+
+    def prepare(self, records: list[dict]) -> list:
+        return records
+
+    def run(self, items: list, max_new_tokens: int, temperature: float = 0.0,
+            generator=None) -> list[tuple[str, list[str], float | None, bool]]:
+        from gala_core.data.plans import split_steps
+        from gala_core.planning.records import plan_from_text
+
+        texts = self.planner.generate(items, max_new_tokens, do_sample=temperature > 0,
+                                      temperature=temperature or 1.0, device=self.device)
+        out = []
+        for (text,) in texts:
+            plan = plan_from_text(text) or split_steps(text)  # unparsable text stays, scored
+            n_new = len(self.planner.tokenizer(text, add_special_tokens=False)["input_ids"])
+            out.append((text, plan, None, n_new >= max_new_tokens))
+        return out
+
+
+def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Path,
+            model_dir: str | Path, out_dir: str | Path, progress: bool = True) -> dict:
+    import torch
+
+    pcfg = section(params, "planner")
+    max_new = require(pcfg, "max_new_tokens", int, "planner")
+    n_cand = require(pcfg, "num_candidates", int, "planner")
+    batch_size = require(pcfg, "batch_size", int, "planner")
+    temperature = float(pcfg.get("temperature", 1.0))
+    if max_new < 1 or n_cand < 1 or batch_size < 1:
+        raise ConfigError("planner.max_new_tokens, num_candidates and batch_size must be >= 1",
+                          path="params.yaml")
+    backend = require(section(params, "finetune"), "backend", str, "finetune")
+    threads = int(section(params, "finetune").get("num_threads") or 0)
+    if threads:
+        torch.set_num_threads(threads)
+    sft_dir, model_dir = Path(sft_dir), Path(model_dir)
+    if not model_dir.exists():
+        raise GalaError("finetuned model folder not found; run `dvc repro finetune`",
+                        path=model_dir)
+    runner = (TinyRunner if backend == "tiny" else InternVLRunner)(model_dir, params)
+    splits = sorted(p.stem for p in sft_dir.glob("*.parquet") if p.stem != "train")
+    if not splits:
+        raise GalaError("no split besides train to predict for", path=sft_dir)
+    train_records = read_table(sft_dir / "train.parquet", schema.SFT_RECORDS).to_pylist()
+    objects_by: dict[str, list[dict]] = {}
+    for obj in read_table(objects_path, schema.OBJECTS).to_pylist():
+        objects_by.setdefault(obj["sample_id"], []).append(obj)
+
+    from gala_core.embeddings import shared_embedder
+    from gala_core.planning.decoding import perceived_problem, select_candidate, sim_config
+    from gala_core.planning.retrieval import nearest_plans
+
+    embedder = shared_embedder()
+    sim_cfg = sim_config(params)
+    stats: dict[str, Any] = {"backend": backend, "num_candidates": n_cand, "splits": {}}
+    generator = torch.Generator().manual_seed(int(pcfg.get("seed", 0)))
+    for split in splits:
+        t0 = time.perf_counter()
+        records = read_table(sft_dir / f"{split}.parquet", schema.SFT_RECORDS).to_pylist()
+        rows: list[dict] = []
+        problems: dict[str, int] = {}
+        exec_greedy, exec_kept = [], []
+        for i in tqdm(range(0, len(records), batch_size), desc=f"predict[{split}]",
+                      unit="batch", disable=not progress):
+            chunk = records[i:i + batch_size]
+            items = runner.prepare(chunk)
+            greedy = runner.run(items, max_new)
+            sampled = [runner.run(items, max_new, temperature, generator)
+                       for _ in range(n_cand)] if n_cand > 1 else []
+            for j, rec in enumerate(chunk):
+                sid = rec["sample_id"]
+                raw, plan, lp, hit = greedy[j]
+                problem = plan_problem(raw, plan, hit)
+                if problem:
+                    problems[problem.split(":")[0]] = problems.get(problem.split(":")[0], 0) + 1
+                rows.append(_row(sid, plan, runner.name, "greedy", problem=problem, raw=raw,
+                                 logprob=lp))
+                if n_cand > 1:
+                    cands = [greedy[j]] + [s[j] for s in sampled]
+                    scene = perceived_problem(sid, objects_by.get(sid, []))
+                    best, scores = select_candidate([(c[1], c[2] if c[2] is not None else 0.0)
+                                                     for c in cands], scene, sim_cfg, embedder)
+                    raw_b, plan_b, lp_b, hit_b = cands[best]
+                    rows[-1]["perceived_exec"] = scores[0]
+                    exec_greedy.append(scores[0])
+                    exec_kept.append(scores[best])
+                    rows.append(_row(sid, plan_b, runner.name, "verified",
+                                     problem=plan_problem(raw_b, plan_b, hit_b), raw=raw_b,
+                                     logprob=lp_b, perceived=scores[best],
+                                     n_candidates=len(cands)))
+        for r in nearest_plans(train_records, records, embedder, "target_plan"):
+            rows.append(_row(r["sample_id"], r["plan"], "retrieval", "nearest_task",
+                             problem=None if r["plan"] else "empty output",
+                             source_id=r["source_id"]))
+        rows.sort(key=lambda r: (r["planner"], r["decoding"], r["sample_id"]))
+        write_table(rows, Path(out_dir) / f"{split}.parquet", schema.PREDICTIONS)
+        info = {"records": len(records), "problems": dict(sorted(problems.items())),
+                "seconds": round(time.perf_counter() - t0, 1)}
+        if exec_greedy:
+            info["perceived_exec_greedy"] = round(sum(exec_greedy) / len(exec_greedy), 4)
+            info["perceived_exec_verified"] = round(sum(exec_kept) / len(exec_kept), 4)
+        stats["splits"][split] = info
+    for split, info in stats["splits"].items():
+        probs = ", ".join(f"{k} {v}" for k, v in info["problems"].items()) or "none"
+        verified = (f"; perceived Exec greedy {info['perceived_exec_greedy']:.3f} -> verified "
+                    f"{info['perceived_exec_verified']:.3f} (best of {n_cand + 1})"
+                    if "perceived_exec_greedy" in info else "")
+        summary("predict", f"{split}: {info['records']} instances planned by {backend}"
+                           f"{verified}; greedy problems: {probs}; retrieval baseline beside; "
+                           f"{info['seconds']}s")
+    return stats

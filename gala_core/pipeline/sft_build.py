@@ -1,0 +1,110 @@
+"""Stage sft-build: samples + perceived objects + G_k -> data/sft/{split}.parquet + InternVL chat files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from gala_core.config import require, section
+from gala_core.data import schema
+from gala_core.data.io import read_table, write_json, write_table, write_text
+from gala_core.errors import ConfigError, GalaError
+from gala_core.pipeline.common import summary
+
+
+def _tokenizer(path: str | None):
+    if not path:
+        return None
+    if not Path(path).is_dir():
+        raise GalaError("sft.tokenizer: folder not found; set it to a local tokenizer folder "
+                        "(e.g. the InternVL3 model folder) or null for the word-piece estimate",
+                        path=path)
+    from transformers import AutoTokenizer
+
+    return AutoTokenizer.from_pretrained(path, local_files_only=True, trust_remote_code=False)
+
+
+def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: str | Path,
+              knowledge_path: str | Path, out_dir: str | Path, progress: bool = True) -> dict:
+    from gala_core.planning.records import (
+        KNOWLEDGE_CHOICES,
+        KNOWLEDGE_COLUMN,
+        build_record,
+        internvl_chat_line,
+    )
+
+    cfg = dict(section(params, "sft"))
+    knowledge = require(cfg, "knowledge", str, "sft")
+    if knowledge not in KNOWLEDGE_CHOICES:
+        raise ConfigError(f"sft.knowledge must be one of {', '.join(KNOWLEDGE_CHOICES)}, got "
+                          f"{knowledge!r}", path="params.yaml")
+    if require(cfg, "target", str, "sft") not in ("gold_1", "gold_2"):
+        raise ConfigError(f"sft.target must be gold_1 or gold_2, got {cfg['target']!r}",
+                          path="params.yaml")
+    for key in ("prompt_template", "prompt_template_none"):
+        template = require(cfg, key, str, "sft")
+        for field in ("{images}", "{task}") + (("{knowledge}",) if key == "prompt_template"
+                                              else ()):
+            if field not in template:
+                raise ConfigError(f"sft.{key} must contain {field}", path="params.yaml")
+    require(cfg, "max_context_tokens", int, "sft")
+    tokenizer = _tokenizer(cfg.get("tokenizer"))
+    dataset_root = str(section(params, "dataset").get("root", ""))
+
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    objects_by: dict[str, list[dict]] = {}
+    for obj in read_table(objects_path, schema.OBJECTS).to_pylist():
+        objects_by.setdefault(obj["sample_id"], []).append(obj)
+    xml_by: dict[str, str] = {}
+    if knowledge != "none":
+        if not Path(knowledge_path).exists():
+            raise GalaError("G_k not found; run `dvc repro tricl-encode`, or set sft.knowledge="
+                            "none", path=knowledge_path)
+        column = KNOWLEDGE_COLUMN[knowledge]
+        for row in read_table(knowledge_path, schema.KNOWLEDGE).to_pylist():
+            xml_by[row["sample_id"]] = row[column] or ""
+
+    by_split: dict[str, list[dict]] = {}
+    missing_knowledge = 0
+    for s in tqdm(sorted(samples, key=lambda r: r["sample_id"]), desc="sft-build",
+                  unit="sample", disable=not progress):
+        xml = xml_by.get(s["sample_id"], "")
+        if knowledge != "none" and s["sample_id"] not in xml_by:
+            missing_knowledge += 1
+        record = build_record(s, objects_by.get(s["sample_id"], []), xml, cfg, tokenizer)
+        if knowledge != "none" and s["sample_id"] not in xml_by:
+            record["problems"].append("no G_k row for this sample in knowledge.parquet")
+        by_split.setdefault(s["split"], []).append(record)
+
+    out_dir = Path(out_dir)
+    meta: dict[str, dict] = {}
+    stats: dict[str, Any] = {"knowledge": knowledge, "splits": {}}
+    for split, records in sorted(by_split.items()):
+        write_table(records, out_dir / f"{split}.parquet", schema.SFT_RECORDS)
+        lines = [json.dumps(internvl_chat_line(r, dataset_root), ensure_ascii=False)
+                 for r in records]
+        write_text("\n".join(lines) + "\n", out_dir / "internvl" / f"{split}.jsonl")
+        meta[f"actplan1k_{split}"] = {"root": dataset_root,
+                                      "annotation": f"{out_dir.as_posix()}/internvl/{split}.jsonl",
+                                      "data_augment": False, "repeat_time": 1,
+                                      "length": len(records)}
+        stats["splits"][split] = {
+            "records": len(records),
+            "truncated": sum(r["truncated"] for r in records),
+            "with_frames": sum(1 for r in records if r["frames"]),
+            "without_plan": sum(1 for r in records if not r["target_plan"]),
+            "max_tokens": max((r["n_tokens"] for r in records), default=0),
+        }
+    write_json(meta, out_dir / "internvl" / "meta.json")
+    truncated = sum(v["truncated"] for v in stats["splits"].values())
+    stats["truncated"] = truncated
+    stats["missing_knowledge"] = missing_knowledge
+    parts = ", ".join(f"{k} {v['records']}" for k, v in stats["splits"].items())
+    summary("sft-build", f"{sum(len(v) for v in by_split.values())} records ({parts}); "
+                         f"knowledge={knowledge}; {truncated} truncated to sft.max_context_tokens="
+                         f"{cfg['max_context_tokens']}; {missing_knowledge} without a G_k row; "
+                         f"InternVL chat files in {out_dir / 'internvl'}")
+    return stats

@@ -1,0 +1,266 @@
+"""The ``internvl`` backend: InternVL3 through Hugging Face transformers, for GPU nodes.
+
+The model is loaded with ``AutoModelForImageTextToText`` from a local folder
+(``finetune.internvl.model_path``, e.g. OpenGVLab/InternVL3-8B-hf; nothing is downloaded, no
+remote code). Each SFT record becomes one ChatML conversation (InternVL3's language model is
+Qwen2.5): the human turn with every ``<image>`` expanded to ``<img>`` + ``image_seq_length`` x
+``<IMG_CONTEXT>`` + ``</img>``, the gpt turn as the assistant's answer. Loss is on the answer
+tokens only (prompt tokens are labelled -100). Frames are resized to ``image_size`` (448 x 448,
+one tile per frame, ImageNet normalisation as InternVL); a frame that fails to load is dropped
+from its record with the reason counted in the stage summary, the record stays (text-only is a
+valid sample). A record longer than ``max_length`` tokens keeps its answer and loses the head
+of its prompt, counted likewise.
+
+Training (``gala_core.planning.train``) is full fine-tuning or LoRA (``peft``) on the language
+model, bf16, gradient checkpointing, under ``accelerate launch`` with a config from
+``conf/accelerate/`` (DeepSpeed ZeRO-3 for the 8B model). The paper's recipe (30 epochs, Adam,
+lr 2e-5, no weight decay, global batch 128, at most 512 new tokens) is ``conf/finetune/internvl.yaml``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from gala_core.errors import GalaError
+from gala_core.planning.records import IMAGE_TOKEN
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+SYSTEM_PROMPT = ("You are a household robot planner. Answer with the plan only, one "
+                 "action(object) step per line.")
+
+
+@dataclass
+class InternVLOptions:
+    model_path: str = "models/InternVL3-8B-hf"
+    method: str = "full"  # full | lora
+    lora_r: int = 16
+    lora_alpha: int = 32
+    lora_dropout: float = 0.05
+    lora_target_modules: list[str] = field(default_factory=lambda: [
+        "q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"])
+    freeze_vision: bool = False
+    gradient_checkpointing: bool = True
+    image_size: int = 448
+    max_length: int = 8192
+    attn_implementation: str = "sdpa"
+
+    @classmethod
+    def from_params(cls, cfg: dict) -> "InternVLOptions":
+        known = set(cls.__dataclass_fields__)
+        opts = cls(**{k: v for k, v in (cfg or {}).items() if k in known})
+        if opts.method not in ("full", "lora"):
+            from gala_core.errors import ConfigError
+
+            raise ConfigError(f"finetune.internvl.method must be full or lora, got "
+                              f"{opts.method!r}", path="params.yaml")
+        return opts
+
+
+def check_model_path(path: str | Path) -> Path:
+    p = Path(path)
+    if not p.is_dir() or not (p / "config.json").exists():
+        raise GalaError("InternVL model folder not found (needs config.json and weights); "
+                        "download it once, e.g. `huggingface-cli download "
+                        "OpenGVLab/InternVL3-8B-hf --local-dir models/InternVL3-8B-hf`, and set "
+                        "finetune.internvl.model_path", path=p)
+    return p
+
+
+def load_model(path: str | Path, dtype: torch.dtype = torch.bfloat16,
+               attn_implementation: str = "sdpa"):
+    from transformers import AutoModelForImageTextToText, AutoTokenizer
+
+    p = check_model_path(path)
+    model = AutoModelForImageTextToText.from_pretrained(
+        str(p), dtype=dtype, attn_implementation=attn_implementation, local_files_only=True,
+        trust_remote_code=False)
+    tokenizer = AutoTokenizer.from_pretrained(str(p), local_files_only=True,
+                                              trust_remote_code=False)
+    return model, tokenizer
+
+
+class InternVLPlanner:
+    """Turns SFT records into model inputs, and back: loss and generation for one model."""
+
+    def __init__(self, model, tokenizer, opts: InternVLOptions, image_root: str | Path = "."):
+        self.model = model
+        self.tokenizer = tokenizer
+        self.opts = opts
+        self.image_root = Path(image_root)
+        cfg = model.config
+        self.image_seq_length = int(getattr(cfg, "image_seq_length", 256))
+        self.context_token = tokenizer.convert_ids_to_tokens(int(cfg.image_token_id))
+        self.start_image, self.end_image = "<img>", "</img>"
+        self.im_end_id = tokenizer.convert_tokens_to_ids("<|im_end|>")
+        if self.im_end_id is None or self.im_end_id == tokenizer.unk_token_id:
+            self.im_end_id = tokenizer.eos_token_id
+        self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None \
+            else self.im_end_id
+        self.vision_dtype = next(model.parameters()).dtype
+
+    # -- inputs --------------------------------------------------------------------------------
+
+    def load_frames(self, frames: list[str]) -> tuple[torch.Tensor | None, list[bool], list[str]]:
+        """(pixel_values (n, 3, S, S), loaded flags, problems) for the record's frames."""
+        from PIL import Image
+
+        size = self.opts.image_size
+        mean = torch.tensor(IMAGENET_MEAN).view(3, 1, 1)
+        std = torch.tensor(IMAGENET_STD).view(3, 1, 1)
+        pixels, ok, problems = [], [], []
+        for rel in frames:
+            path = self.image_root / rel
+            try:
+                with Image.open(path) as img:
+                    img = img.convert("RGB").resize((size, size), Image.BICUBIC)
+                    data = torch.frombuffer(bytearray(img.tobytes()), dtype=torch.uint8)
+                t = data.view(size, size, 3).permute(2, 0, 1).float() / 255.0
+                pixels.append((t - mean) / std)
+                ok.append(True)
+            except Exception as exc:  # noqa: BLE001 - PIL raises many types for bad files
+                ok.append(False)
+                problems.append(f"frame failed to load: {path}: {type(exc).__name__}: {exc}")
+        if not pixels:
+            return None, ok, problems
+        return torch.stack(pixels).to(self.vision_dtype), ok, problems
+
+    def _prompt_text(self, prompt: str, loaded: list[bool]) -> str:
+        parts = prompt.split(IMAGE_TOKEN)
+        text = parts[0]
+        for i, part in enumerate(parts[1:]):
+            if i < len(loaded) and loaded[i]:
+                text += (self.start_image + self.context_token * self.image_seq_length
+                         + self.end_image)
+            text += part
+        return (f"<|im_start|>system\n{SYSTEM_PROMPT}<|im_end|>\n<|im_start|>user\n{text}"
+                f"<|im_end|>\n<|im_start|>assistant\n")
+
+    def encode(self, record: dict, with_target: bool = True) -> dict[str, Any]:
+        """input_ids / labels / pixel_values of one record, with per-record problems."""
+        pixel_values, loaded, problems = self.load_frames(list(record["frames"] or []))
+        prompt = self._prompt_text(record["prompt"], loaded)
+        ids = self.tokenizer(prompt, add_special_tokens=False)["input_ids"]
+        answer = []
+        if with_target:
+            answer = self.tokenizer(record["target"], add_special_tokens=False)["input_ids"] \
+                + [self.im_end_id]
+        truncated = False
+        over = len(ids) + len(answer) - self.opts.max_length
+        if over > 0:  # keep the answer and the image blocks: drop text tokens at the prompt head
+            image_ids = {int(self.model.config.image_token_id)}
+            keep, dropped = [], 0
+            for t in ids:
+                if dropped < over and t not in image_ids:
+                    dropped += 1
+                    continue
+                keep.append(t)
+            ids, truncated = keep, True
+            problems.append(f"over max_length={self.opts.max_length}: prompt head truncated")
+        return {"input_ids": ids, "labels": [-100] * len(ids) + answer if with_target else None,
+                "answer": answer, "pixel_values": pixel_values, "problems": problems,
+                "truncated": truncated, "sample_id": record["sample_id"]}
+
+    def collate(self, items: list[dict], left_pad: bool = False) -> dict[str, Any]:
+        seqs = [it["input_ids"] + (it["answer"] if it["labels"] is not None else [])
+                for it in items]
+        width = max(len(s) for s in seqs)
+        ids = torch.full((len(items), width), self.pad_id, dtype=torch.long)
+        mask = torch.zeros((len(items), width), dtype=torch.long)
+        labels = torch.full((len(items), width), -100, dtype=torch.long)
+        for i, (it, s) in enumerate(zip(items, seqs)):
+            sl = slice(width - len(s), width) if left_pad else slice(0, len(s))
+            ids[i, sl] = torch.tensor(s)
+            mask[i, sl] = 1
+            if it["labels"] is not None:
+                labels[i, sl] = torch.tensor(it["labels"])
+        batch: dict[str, Any] = {"input_ids": ids, "attention_mask": mask}
+        if any(it["labels"] is not None for it in items):
+            batch["labels"] = labels
+        pixels = [it["pixel_values"] for it in items if it["pixel_values"] is not None]
+        if pixels:
+            batch["pixel_values"] = torch.cat(pixels)
+        return batch
+
+    # -- training and generation ----------------------------------------------------------------
+
+    @staticmethod
+    def loss(model, batch: dict[str, Any]) -> torch.Tensor:
+        return model(**batch).loss
+
+    @torch.no_grad()
+    def generate(self, records: list[dict], max_new_tokens: int = 512, do_sample: bool = False,
+                 temperature: float = 1.0, num_return_sequences: int = 1,
+                 device: str | torch.device = "cpu") -> list[list[str]]:
+        """Generated answer texts, ``num_return_sequences`` per record."""
+        items = [self.encode(r, with_target=False) for r in records]
+        batch = {k: v.to(device) for k, v in self.collate(items, left_pad=True).items()}
+        self.model.eval()
+        out = self.model.generate(**batch, max_new_tokens=max_new_tokens, do_sample=do_sample,
+                                  temperature=temperature if do_sample else None,
+                                  top_p=None, top_k=None,
+                                  num_return_sequences=num_return_sequences,
+                                  pad_token_id=self.pad_id, eos_token_id=self.im_end_id)
+        new = out[:, batch["input_ids"].shape[1]:]
+        texts = self.tokenizer.batch_decode(new, skip_special_tokens=True)
+        return [texts[i * num_return_sequences:(i + 1) * num_return_sequences]
+                for i in range(len(records))]
+
+
+def prepare_for_training(model, opts: InternVLOptions):
+    """LoRA or full fine-tuning, frozen vision tower if asked, gradient checkpointing."""
+    if opts.freeze_vision:
+        for name, p in model.named_parameters():
+            if "vision_tower" in name:
+                p.requires_grad_(False)
+    if opts.gradient_checkpointing:
+        model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+        model.config.use_cache = False
+    if opts.method == "lora":
+        from peft import LoraConfig, get_peft_model
+
+        targets = "|".join(opts.lora_target_modules)
+        lora = LoraConfig(r=opts.lora_r, lora_alpha=opts.lora_alpha,
+                          lora_dropout=opts.lora_dropout,
+                          target_modules=rf".*language_model.*\.({targets})")
+        model = get_peft_model(model, lora)
+    return model
+
+
+def save_pretrained(acc, model, tokenizer, out_dir: str | Path, extra: dict) -> None:
+    """Final weights (gathered under ZeRO-3) + tokenizer + a gala.json of how they were made."""
+    out_dir = Path(out_dir)
+    unwrapped = acc.unwrap_model(model)
+    state = acc.get_state_dict(model)
+    if acc.is_main_process:
+        unwrapped.save_pretrained(str(out_dir), state_dict=state, safe_serialization=True,
+                                  is_main_process=True)
+        tokenizer.save_pretrained(str(out_dir))
+        (out_dir / "gala.json").write_text(json.dumps({"backend": "internvl", **extra},
+                                                      indent=2, sort_keys=True) + "\n")
+    acc.wait_for_everyone()
+
+
+def load_finetuned(model_dir: str | Path, dtype: torch.dtype = torch.bfloat16):
+    """The finetune stage's output: a full model folder, or a LoRA adapter over its base."""
+    model_dir = Path(model_dir)
+    meta_path = model_dir / "gala.json"
+    if not meta_path.exists():
+        raise GalaError("no finetuned InternVL here (gala.json missing); run `dvc repro "
+                        "finetune` with finetune=internvl", path=model_dir)
+    meta = json.loads(meta_path.read_text())
+    if meta.get("method") == "lora":
+        from peft import PeftModel
+        from transformers import AutoTokenizer
+
+        base, _ = load_model(meta["base_model"], dtype)
+        model = PeftModel.from_pretrained(base, str(model_dir)).merge_and_unload()
+        tokenizer = AutoTokenizer.from_pretrained(str(model_dir), local_files_only=True)
+        return model, tokenizer, meta
+    model, tokenizer = load_model(model_dir, dtype)
+    return model, tokenizer, meta

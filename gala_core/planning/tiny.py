@@ -1,0 +1,602 @@
+"""The ``tiny`` planner: a small pointer-decoder transformer that learns on a CPU in minutes.
+
+What has to transfer to activities never seen in training is the mapping from task text and
+scene objects to action/object sequences, not the object vocabulary of the training scenes.
+So the planner writes a plan as tokens from two sets only:
+
+- the canonical verbs of the verb table (``gala_core.data.plans.VERB_TABLE``) and end-of-plan;
+- *mentions* of the scene as perceived: each object label (``cookie``), each instance of a label
+  with several (``basket_1`` .. ``basket_4``, in detection order), the rooms and floors G_k names.
+
+A step is ``verb arg [arg]``; the grammar mask allows one or two arguments after a verb and
+nothing else, so every generated plan parses and only names objects of the scene (constrained,
+copy-style decoding). Verb logits come from a linear head; mention logits are a pointer: the dot
+product of the decoder state with each mention's encoding.
+
+Inputs. The task text is encoded token by token by the frozen all-MiniLM-L6-v2 (the project's
+offline model, the only weights used). Each mention is the sum of projections of its label
+embedding, its instance index and kind, and, with ``sft.knowledge`` set, what G_k says about it:
+the embedding of its attributes (``stained``, ``inside cabinet``), of its area's label, and the
+share of its attributes flagged counterfactual. ``sft.knowledge: none`` zeroes those features,
+so the two rows of the paper's ablation differ only in G_k. A two-layer encoder lets the task
+tokens and the mentions attend to each other; a two-layer causal decoder with cross-attention
+to that memory writes the plan.
+
+Targets. Gold arguments are free text (``table_with_cookies``, ``basket1``); each is mapped to a
+mention by :func:`map_argument`: exact text, index suffix, head of a relational reference, then
+the nearest label embedding. The share of each route is reported by the finetune stage.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from gala_core.data.bddl import category_label
+from gala_core.data.plans import VERB_TABLE, parse_step
+from gala_core.planning.records import KnowledgeObject, parse_knowledge
+
+VERBS: tuple[str, ...] = tuple(VERB_TABLE)
+EOS = 0
+N_VERB_TOKENS = 1 + len(VERBS)  # EOS + verbs; mention j is token N_VERB_TOKENS + j
+KIND_OBJECT, KIND_ROOM, KIND_SUPPORT = 0, 1, 2
+# grammar states: what the next token may be
+NEED_VERB, NEED_ARG1, ARG2_OR_VERB, AFTER_ARG2 = 0, 1, 2, 3
+
+_INDEX_RE = re.compile(r"^(?P<base>.*?[a-z])_?(?P<k>\d+)$")
+_REL_RE = re.compile(r"^(?P<head>.+?)_(?:on_top_of|next_to|ontop|inside|into|in|on|from|at|"
+                     r"under|near|by|beside|with|of|containing)_(?P<other>.+)$")
+_INSTANCE_RE = re.compile(r"^.+\.n\.\d+_\d+$")
+
+
+@dataclass
+class TinyConfig:
+    """Architecture and input sizes of the tiny planner (``finetune.tiny`` in params)."""
+
+    d_model: int = 128
+    heads: int = 4
+    encoder_layers: int = 2
+    decoder_layers: int = 2
+    dropout: float = 0.1
+    text_dim: int = 384
+    max_task_tokens: int = 128
+    max_mentions: int = 128
+    max_target_tokens: int = 512
+    max_index: int = 16
+    text_encoder: str = "minilm"  # minilm | hashed (no model: bag of hashed character trigrams)
+
+    @classmethod
+    def from_params(cls, cfg: dict) -> "TinyConfig":
+        known = set(cls.__dataclass_fields__)
+        return cls(**{k: v for k, v in cfg.items() if k in known})
+
+
+# ------------------------------------------------------------------------------------ mentions
+
+
+@dataclass
+class Mention:
+    text: str  # what the plan writes: cookie, basket_2, kitchen
+    words: str  # what is embedded: "cookie", "basket", "kitchen"
+    index: int  # 0 for a label / room, k for the k-th instance of a label
+    kind: int
+    knowledge: str = ""  # G_k attributes, readable ("on top of table; stained")
+    area: str = ""
+    counterfactual: float = 0.0
+    object_ids: list[str] = field(default_factory=list)
+
+
+def _readable_attribute(attr: str) -> str:
+    words = []
+    for w in attr.split():
+        words.append(category_label(w.rsplit("_", 1)[0]) if _INSTANCE_RE.match(w) else w)
+    text = " ".join(words)
+    return text.replace("ontop", "on top of").replace("onfloor", "on floor").replace(
+        "inroom", "in room").replace("nextto", "next to").replace("_", " ")
+
+
+def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xml: str,
+                   use_knowledge: bool, max_mentions: int = 128) -> tuple[list[Mention], str | None]:
+    """The mentions a plan may name, from the perceived objects and (optionally) G_k."""
+    kobjs, problem = parse_knowledge(knowledge_xml) if use_knowledge else ([], None)
+    by_id: dict[str, KnowledgeObject] = {k.object_id: k for k in kobjs}
+    groups: dict[str, list[str]] = {}
+    for oid, label in zip(object_ids, object_labels):
+        groups.setdefault(label.strip().lower(), []).append(oid)
+    mentions: list[Mention] = []
+
+    def knowledge_of(ids: list[str]) -> tuple[str, str, float]:
+        attrs, flags, areas = [], [], []
+        for oid in ids:
+            k = by_id.get(oid)
+            if k is None:
+                continue
+            for a, f in zip(k.attributes, k.counterfactual):
+                text = _readable_attribute(a)
+                if text not in attrs:
+                    attrs.append(text)
+                    flags.append(f)
+            if k.area and k.area not in areas:
+                areas.append(k.area)
+        cf = float(np.mean(flags)) if flags else 0.0
+        return "; ".join(attrs[:8]), " ".join(areas[:2]).replace("_", " "), cf
+
+    for label, ids in groups.items():
+        base = "_".join(label.split())
+        know, area, cf = knowledge_of(ids)
+        mentions.append(Mention(base, label, 0, KIND_OBJECT, know, area, cf, list(ids)))
+        if len(ids) > 1:
+            for k, oid in enumerate(ids, 1):
+                know, area, cf = knowledge_of([oid])
+                mentions.append(Mention(f"{base}_{k}", label, k, KIND_OBJECT, know, area, cf,
+                                        [oid]))
+    present = {m.text for m in mentions}
+    extra: list[tuple[str, int]] = []
+    for k in kobjs:  # rooms and supports G_k names (inroom kitchen, onfloor floor.n.01_1)
+        for a in k.attributes:
+            parts = a.split()
+            if len(parts) != 2:
+                continue
+            if parts[0] == "inroom":
+                extra.append((parts[1], KIND_ROOM))
+            elif _INSTANCE_RE.match(parts[1]) and parts[1] not in by_id:
+                extra.append(("_".join(category_label(parts[1].rsplit("_", 1)[0]).split()),
+                              KIND_SUPPORT))
+    for text, kind in extra + [("floor", KIND_SUPPORT)]:
+        if text not in present:
+            present.add(text)
+            mentions.append(Mention(text, text.replace("_", " "), 0, kind))
+    for room in [m.text for m in mentions if m.kind == KIND_ROOM]:
+        text = f"{room}_floor"
+        if text not in present:
+            present.add(text)
+            mentions.append(Mention(text, text.replace("_", " "), 0, KIND_SUPPORT))
+    return mentions[:max_mentions], problem
+
+
+def map_argument(arg: str, mentions: list[Mention], embed) -> tuple[int, str]:
+    """(mention index, route) for a free-text gold argument; routes are counted in summaries."""
+    text = "_".join(arg.strip().lower().replace("-", "_").split())
+    index = {m.text: i for i, m in enumerate(mentions)}
+    if text in index:
+        return index[text], "exact"
+    m = _INDEX_RE.match(text)
+    if m and f"{m.group('base').rstrip('_')}_{m.group('k')}" in index:
+        return index[f"{m.group('base').rstrip('_')}_{m.group('k')}"], "index"
+    if m and m.group("base").rstrip("_") in index:
+        return index[m.group("base").rstrip("_")], "index"
+    r = _REL_RE.match(text)
+    if r and r.group("head") in index:
+        return index[r.group("head")], "head"
+    if text.endswith("s") and text[:-1] in index:
+        return index[text[:-1]], "plural"
+    vecs = embed([text.replace("_", " ")] + [mm.text.replace("_", " ") for mm in mentions])
+    sims = vecs[1:] @ vecs[0]
+    return int(np.argmax(sims)), "embedding"
+
+
+def encode_plan(plan: list[str], mentions: list[Mention], embed, max_tokens: int
+                ) -> tuple[list[int], dict[str, int], bool]:
+    """Target token ids (ending in EOS), argument-route counts, and whether it was truncated."""
+    verb_id = {v: 1 + i for i, v in enumerate(VERBS)}
+    tokens: list[int] = []
+    routes: dict[str, int] = {}
+    for raw in plan:
+        step = parse_step(raw)
+        if not step.known or step.verb not in verb_id or not step.args:
+            routes["dropped_step"] = routes.get("dropped_step", 0) + 1
+            continue
+        ids = [verb_id[step.verb]]
+        for arg in step.args[:2]:
+            j, route = map_argument(arg, mentions, embed)
+            routes[route] = routes.get(route, 0) + 1
+            ids.append(N_VERB_TOKENS + j)
+        tokens.extend(ids)
+    truncated = len(tokens) + 1 > max_tokens
+    if truncated:  # cut at a step boundary
+        tokens = tokens[:max_tokens - 1]
+        last_verb = max((i for i, t in enumerate(tokens) if 0 < t < N_VERB_TOKENS), default=0)
+        if len(tokens) - last_verb < 2:
+            tokens = tokens[:last_verb]
+    return tokens + [EOS], routes, truncated
+
+
+def decode_tokens(tokens: list[int], mentions: list[Mention]) -> list[str]:
+    """Plan steps ``verb(arg, arg)`` from generated token ids (stops at EOS)."""
+    steps: list[str] = []
+    verb, args = None, []
+    for t in tokens:
+        if t == EOS:
+            break
+        if t < N_VERB_TOKENS:
+            if verb:
+                steps.append(f"{verb}({', '.join(args)})")
+            verb, args = VERBS[t - 1], []
+        elif t - N_VERB_TOKENS < len(mentions):
+            args.append(mentions[t - N_VERB_TOKENS].text)
+    if verb:
+        steps.append(f"{verb}({', '.join(args)})")
+    return steps
+
+
+# ------------------------------------------------------------------------------- text features
+
+
+class HashedText:
+    """A model-free text encoder: L2-normalised bags of hashed character trigrams.
+
+    For tests and quick runs; ``minilm`` is the default. Deterministic across processes.
+    """
+
+    def __init__(self, dim: int = 384):
+        self.dim = dim
+
+    def _vec(self, text: str) -> np.ndarray:
+        v = np.zeros(self.dim, dtype=np.float32)
+        t = f"  {text.lower()}  "
+        for i in range(len(t) - 2):
+            h = int.from_bytes(hashlib.blake2b(t[i:i + 3].encode(), digest_size=4).digest(),
+                               "little")
+            v[h % self.dim] += 1.0
+        n = np.linalg.norm(v)
+        return v / n if n else v
+
+    def encode(self, texts: list[str]) -> np.ndarray:
+        return np.stack([self._vec(t) for t in texts]) if texts else \
+            np.zeros((0, self.dim), np.float32)
+
+    def token_states(self, texts: list[str], max_tokens: int) -> list[np.ndarray]:
+        out = []
+        for text in texts:
+            words = re.findall(r"\w+|[^\w\s]", text.lower())[:max_tokens] or [""]
+            out.append(self.encode(words))
+        return out
+
+
+class MiniLMText:
+    """all-MiniLM-L6-v2 (frozen): sentence embeddings and per-token last hidden states."""
+
+    def __init__(self):
+        from gala_core.embeddings import shared_embedder
+
+        self.embedder = shared_embedder()
+        self.dim = self.embedder.dim
+
+    def encode(self, texts: list[str]) -> np.ndarray:
+        return self.embedder.encode(texts)
+
+    @torch.no_grad()
+    def token_states(self, texts: list[str], max_tokens: int) -> list[np.ndarray]:
+        st = self.embedder.model
+        tok, bert = st.tokenizer, st[0].auto_model
+        out: list[np.ndarray] = []
+        for i in range(0, len(texts), 32):
+            batch = tok(texts[i:i + 32], padding=True, truncation=True, max_length=max_tokens,
+                        return_tensors="pt")
+            hidden = bert(**batch).last_hidden_state
+            for h, m in zip(hidden, batch["attention_mask"]):
+                out.append(h[m.bool()].numpy().astype(np.float32))
+        return out
+
+
+def text_encoder(name: str):
+    if name == "minilm":
+        return MiniLMText()
+    if name == "hashed":
+        return HashedText()
+    from gala_core.errors import ConfigError
+
+    raise ConfigError(f"finetune.tiny.text_encoder must be minilm or hashed, got {name!r}",
+                      path="params.yaml")
+
+
+@dataclass
+class Example:
+    """One featurised SFT record."""
+
+    sample_id: str
+    task: np.ndarray  # (T, text_dim)
+    mention_feats: np.ndarray  # (M, 3 * text_dim + 2)
+    mention_index: np.ndarray  # (M,)
+    mention_kind: np.ndarray  # (M,)
+    mentions: list[Mention]
+    target: list[int]
+    routes: dict[str, int]
+    truncated: bool
+    problems: list[str]
+
+
+def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool = True,
+              progress: bool = False) -> list[Example]:
+    """SFT rows -> examples: task token states, mention features and (optionally) targets."""
+    from tqdm import tqdm
+
+    tasks = encoder.token_states([r["task"] or "" for r in records], cfg.max_task_tokens)
+    all_mentions = []
+    texts: set[str] = set()
+    for r in records:
+        use = r["knowledge"] != "none"
+        ms, problem = scene_mentions(r["object_ids"], r["object_labels"], r["knowledge_xml"],
+                                     use, cfg.max_mentions)
+        all_mentions.append((ms, problem))
+        for m in ms:
+            texts.update(t for t in (m.words, m.knowledge, m.area) if t)
+    texts_sorted = sorted(texts)
+    vec_of = dict(zip(texts_sorted, encoder.encode(texts_sorted)))
+    zero = np.zeros(cfg.text_dim, np.float32)
+
+    def embed(strings: list[str]) -> np.ndarray:
+        missing = sorted({s for s in strings if s not in vec_of})
+        if missing:
+            vec_of.update(zip(missing, encoder.encode(missing)))
+        return np.stack([vec_of[s] for s in strings])
+
+    examples = []
+    for r, task, (ms, problem) in tqdm(list(zip(records, tasks, all_mentions)), desc="featurise",
+                                       unit="record", disable=not progress):
+        feats = np.stack([np.concatenate([
+            vec_of.get(m.words, zero), vec_of.get(m.knowledge, zero) if m.knowledge else zero,
+            vec_of.get(m.area, zero) if m.area else zero,
+            np.array([m.counterfactual, float(bool(m.knowledge))], np.float32)]) for m in ms])
+        target, routes, truncated = ([], {}, False)
+        if with_targets:
+            target, routes, truncated = encode_plan(list(r["target_plan"]), ms, embed,
+                                                    cfg.max_target_tokens)
+        examples.append(Example(r["sample_id"], task, feats,
+                                np.array([min(m.index, cfg.max_index) for m in ms]),
+                                np.array([m.kind for m in ms]), ms, target, routes, truncated,
+                                [problem] if problem else []))
+    return examples
+
+
+def collate(examples: list[Example]) -> dict[str, torch.Tensor]:
+    """Pad a batch; ``target`` is -100 past each plan's EOS."""
+    b = len(examples)
+    t_len = max(len(e.task) for e in examples)
+    m_len = max(len(e.mentions) for e in examples)
+    y_len = max(1, max(len(e.target) for e in examples))
+    dim = examples[0].task.shape[1]
+    fdim = examples[0].mention_feats.shape[1]
+    task = torch.zeros(b, t_len, dim)
+    task_mask = torch.zeros(b, t_len, dtype=torch.bool)
+    feats = torch.zeros(b, m_len, fdim)
+    mention_mask = torch.zeros(b, m_len, dtype=torch.bool)
+    index = torch.zeros(b, m_len, dtype=torch.long)
+    kind = torch.zeros(b, m_len, dtype=torch.long)
+    target = torch.full((b, y_len), -100, dtype=torch.long)
+    for i, e in enumerate(examples):
+        task[i, :len(e.task)] = torch.from_numpy(e.task)
+        task_mask[i, :len(e.task)] = True
+        n = len(e.mentions)
+        feats[i, :n] = torch.from_numpy(e.mention_feats)
+        mention_mask[i, :n] = True
+        index[i, :n] = torch.from_numpy(e.mention_index)
+        kind[i, :n] = torch.from_numpy(e.mention_kind)
+        if e.target:
+            target[i, :len(e.target)] = torch.tensor(e.target)
+    return {"task": task, "task_mask": task_mask, "mention_feats": feats,
+            "mention_mask": mention_mask, "mention_index": index, "mention_kind": kind,
+            "target": target}
+
+
+# ----------------------------------------------------------------------------------- the model
+
+
+def grammar_states(prev_tokens: torch.Tensor) -> torch.Tensor:
+    """Grammar state before each position, from the tokens before it (BOS = start)."""
+    b, n = prev_tokens.shape
+    states = torch.empty(b, n, dtype=torch.long)
+    state = torch.full((b,), NEED_VERB, dtype=torch.long)
+    for t in range(n):
+        states[:, t] = state
+        state = _next_state(state, prev_tokens[:, t])
+    return states
+
+
+def _next_state(state: torch.Tensor, token: torch.Tensor) -> torch.Tensor:
+    is_verb = (token > 0) & (token < N_VERB_TOKENS)
+    is_arg = token >= N_VERB_TOKENS
+    out = state.clone()
+    out[is_verb] = NEED_ARG1
+    out[is_arg & (state == NEED_ARG1)] = ARG2_OR_VERB
+    out[is_arg & (state == ARG2_OR_VERB)] = AFTER_ARG2
+    return out
+
+
+def grammar_mask(state: torch.Tensor, mention_mask: torch.Tensor) -> torch.Tensor:
+    """(B, N, V + M) allowed tokens for grammar states (B, N) and mention padding (B, M)."""
+    b, n = state.shape
+    m = mention_mask.shape[1]
+    verbs_ok = (state != NEED_ARG1).unsqueeze(-1).expand(b, n, N_VERB_TOKENS)
+    args_ok = ((state == NEED_ARG1) | (state == ARG2_OR_VERB)).unsqueeze(-1) \
+        & mention_mask.unsqueeze(1)
+    return torch.cat([verbs_ok, args_ok.expand(b, n, m)], dim=-1)
+
+
+class TinyPlanner(nn.Module):
+    def __init__(self, cfg: TinyConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.task_proj = nn.Linear(cfg.text_dim, d)
+        self.mention_proj = nn.Linear(3 * cfg.text_dim + 2, d)
+        self.index_emb = nn.Embedding(cfg.max_index + 1, d)
+        self.kind_emb = nn.Embedding(3, d)
+        self.segment_emb = nn.Embedding(2, d)
+        enc_layer = nn.TransformerEncoderLayer(d, cfg.heads, 4 * d, cfg.dropout, batch_first=True,
+                                               norm_first=True)
+        self.encoder = nn.TransformerEncoder(enc_layer, cfg.encoder_layers,
+                                             enable_nested_tensor=False)
+        self.token_emb = nn.Embedding(N_VERB_TOKENS + 1, d)  # EOS, verbs, BOS (last)
+        self.arg_in = nn.Linear(d, d)
+        self.pos_emb = nn.Embedding(cfg.max_target_tokens + 1, d)
+        self.state_emb = nn.Embedding(4, d)
+        dec_layer = nn.TransformerDecoderLayer(d, cfg.heads, 4 * d, cfg.dropout, batch_first=True,
+                                               norm_first=True)
+        self.decoder = nn.TransformerDecoder(dec_layer, cfg.decoder_layers)
+        self.norm = nn.LayerNorm(d)
+        self.verb_head = nn.Linear(d, N_VERB_TOKENS)
+        self.pointer = nn.Linear(d, d)
+
+    def encode(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        task = self.task_proj(batch["task"]) + self.segment_emb.weight[0]
+        ment = (self.mention_proj(batch["mention_feats"]) + self.index_emb(batch["mention_index"])
+                + self.kind_emb(batch["mention_kind"]) + self.segment_emb.weight[1])
+        memory = torch.cat([task, ment], dim=1)
+        pad = ~torch.cat([batch["task_mask"], batch["mention_mask"]], dim=1)
+        memory = self.encoder(memory, src_key_padding_mask=pad)
+        return memory, pad
+
+    def _embed(self, mentions: torch.Tensor, prev: torch.Tensor, states: torch.Tensor,
+               positions: torch.Tensor) -> torch.Tensor:
+        """Decoder inputs: previous token (verb / BOS embedding, or the pointed mention's
+        encoding), its position and the grammar state the next token is chosen in."""
+        b, n = prev.shape
+        is_arg = prev >= N_VERB_TOKENS
+        token_ids = torch.where(prev < 0, torch.full_like(prev, N_VERB_TOKENS),
+                                torch.where(is_arg, torch.zeros_like(prev), prev))
+        emb = self.token_emb(token_ids)
+        arg_idx = (prev - N_VERB_TOKENS).clamp(min=0, max=mentions.shape[1] - 1)
+        arg_vec = self.arg_in(torch.gather(mentions, 1, arg_idx.unsqueeze(-1).expand(
+            b, n, mentions.shape[-1])))
+        emb = torch.where(is_arg.unsqueeze(-1), arg_vec, emb)
+        pos = positions.clamp(max=self.cfg.max_target_tokens)
+        return emb + self.pos_emb(pos) + self.state_emb(states)
+
+    def _head(self, h: torch.Tensor, mentions: torch.Tensor, states: torch.Tensor,
+              mention_mask: torch.Tensor) -> torch.Tensor:
+        verb_logits = self.verb_head(h)
+        ptr = torch.einsum("bnd,bmd->bnm", self.pointer(h), mentions) / mentions.shape[-1] ** 0.5
+        logits = torch.cat([verb_logits, ptr], dim=-1)
+        return logits.masked_fill(~grammar_mask(states, mention_mask), float("-inf"))
+
+    def logits(self, batch: dict[str, torch.Tensor], memory: torch.Tensor, pad: torch.Tensor,
+               prev: torch.Tensor) -> torch.Tensor:
+        """Masked logits (B, N, V + M) for next tokens given previous tokens ``prev`` (B, N)."""
+        mentions = memory[:, batch["task"].shape[1]:]
+        n = prev.shape[1]
+        states = states_after(grammar_states(prev), prev)  # state each next token is chosen in
+        x = self._embed(mentions, prev, states, torch.arange(n))
+        causal = torch.triu(torch.ones(n, n, dtype=torch.bool), diagonal=1)
+        h = self.norm(self.decoder(x, memory, tgt_mask=causal, memory_key_padding_mask=pad))
+        return self._head(h, mentions, states, batch["mention_mask"])
+
+    def _step(self, x: torch.Tensor, caches: list, memory: torch.Tensor, pad: torch.Tensor
+              ) -> torch.Tensor:
+        """One incremental decoder position (B, 1, d): the pre-norm layer of
+        ``nn.TransformerDecoderLayer`` with the normed inputs of past positions cached."""
+        for i, layer in enumerate(self.decoder.layers):
+            h = layer.norm1(x)
+            caches[i] = h if caches[i] is None else torch.cat([caches[i], h], dim=1)
+            x = x + layer.dropout1(layer.self_attn(h, caches[i], caches[i],
+                                                   need_weights=False)[0])
+            h = layer.norm2(x)
+            x = x + layer.dropout2(layer.multihead_attn(h, memory, memory, key_padding_mask=pad,
+                                                        need_weights=False)[0])
+            h = layer.norm3(x)
+            x = x + layer.dropout3(layer.linear2(layer.dropout(layer.activation(
+                layer.linear1(h)))))
+        return self.norm(x)
+
+    def bos(self, b: int) -> torch.Tensor:
+        return torch.full((b, 1), -1, dtype=torch.long)  # BOS: embedded as token N_VERB_TOKENS
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Mean token cross-entropy of the batch's targets (teacher forcing)."""
+        memory, pad = self.encode(batch)
+        target = batch["target"]
+        prev = torch.cat([self.bos(target.shape[0]), target[:, :-1].clamp(min=0)], dim=1)
+        logits = self.logits(batch, memory, pad, prev)
+        valid = target != -100
+        logp = torch.log_softmax(logits.float(), dim=-1)
+        picked = torch.gather(logp, 2, target.clamp(min=0).unsqueeze(-1)).squeeze(-1)
+        picked = torch.where(valid, picked, torch.zeros_like(picked))
+        return -picked.sum() / valid.sum().clamp(min=1)
+
+    @torch.no_grad()
+    def generate(self, batch: dict[str, torch.Tensor], max_new_tokens: int = 512,
+                 temperature: float = 0.0, generator: torch.Generator | None = None
+                 ) -> tuple[list[list[int]], list[float], list[bool]]:
+        """Greedy (temperature 0) or sampled decoding with a KV cache.
+
+        Returns (token lists, mean token log-probs, hit max_new_tokens without EOS).
+        """
+        memory, pad = self.encode(batch)
+        mentions = memory[:, batch["task"].shape[1]:]
+        b = memory.shape[0]
+        prev = self.bos(b)
+        state = torch.full((b, 1), NEED_VERB, dtype=torch.long)
+        caches: list = [None] * len(self.decoder.layers)
+        done = torch.zeros(b, dtype=torch.bool)
+        out: list[torch.Tensor] = []
+        total, count = torch.zeros(b), torch.zeros(b)
+        for t in range(min(max_new_tokens, self.cfg.max_target_tokens)):
+            x = self._embed(mentions, prev, state, torch.tensor([t]))
+            h = self._step(x, caches, memory, pad)
+            logits = self._head(h, mentions, state, batch["mention_mask"])[:, -1]
+            logp = torch.log_softmax(logits, dim=-1)
+            if temperature > 0:
+                nxt = torch.multinomial(torch.softmax(logits / temperature, dim=-1), 1,
+                                        generator=generator).squeeze(-1)
+            else:
+                nxt = logp.argmax(-1)
+            nxt = torch.where(done, torch.zeros_like(nxt), nxt)
+            total += torch.where(done, torch.zeros(b), logp.gather(1, nxt[:, None]).squeeze(-1))
+            count += (~done).float()
+            out.append(nxt)
+            prev = nxt[:, None]
+            state = _next_state(state[:, 0], nxt)[:, None]
+            done |= nxt == EOS
+            if bool(done.all()):
+                break
+        seqs = torch.stack(out, 1).tolist() if out else [[] for _ in range(b)]
+        return seqs, (total / count.clamp(min=1)).tolist(), (~done).tolist()
+
+
+def states_after(states: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
+    """The grammar state for the token *at* each position: the state after ``prev`` there."""
+    return _next_state(states.reshape(-1), prev.reshape(-1)).reshape(states.shape)
+
+
+# ------------------------------------------------------------------------------ save and load
+
+
+def save_model(model: TinyPlanner, out_dir: str | Path, extra: dict) -> None:
+    from safetensors.torch import save_file
+
+    from gala_core.data.io import atomic_path, write_json
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    with atomic_path(out_dir / "model.safetensors") as tmp:
+        save_file(state, str(tmp), metadata={"format": "pt"})
+    write_json({"backend": "tiny", "config": asdict(model.cfg), "verbs": list(VERBS), **extra},
+               out_dir / "config.json")
+
+
+def load_model(model_dir: str | Path) -> tuple[TinyPlanner, dict]:
+    from safetensors.torch import load_file
+
+    from gala_core.errors import GalaError
+
+    model_dir = Path(model_dir)
+    cfg_path = model_dir / "config.json"
+    if not cfg_path.exists() or not (model_dir / "model.safetensors").exists():
+        raise GalaError("no tiny planner here (config.json + model.safetensors); run "
+                        "`dvc repro finetune` first", path=model_dir)
+    meta = json.loads(cfg_path.read_text())
+    if meta.get("verbs") != list(VERBS):
+        raise GalaError("checkpoint was trained with another verb table; retrain it",
+                        path=cfg_path)
+    model = TinyPlanner(TinyConfig(**meta["config"]))
+    model.load_state_dict(load_file(str(model_dir / "model.safetensors")))
+    model.eval()
+    return model, meta

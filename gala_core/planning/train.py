@@ -1,0 +1,218 @@
+"""The training entry point shared by the planner backends: one loop, any number of processes.
+
+The loop runs under ``accelerate`` (a plain ``python`` process is one CPU or GPU process;
+``accelerate launch`` with a config from ``conf/accelerate/`` gives DDP, DeepSpeed ZeRO-3 or FSDP
+on one or several nodes). Batching is explicit so that the same ``global_batch_size`` gives the
+same optimisation whatever the world size: each optimiser step draws one global batch from a
+seeded per-epoch permutation, process r takes the r-th shard, and splits it into
+``gradient_accumulation`` micro-batches (derived: global / (per-device x world)). Gradients are
+synchronised on the last micro-batch only.
+
+Checkpoints (``accelerator.save_state``: model, optimiser, scheduler and every RNG state, plus
+``meta.json`` with the position in the data and a hash of the training config) are written every
+``save_every_steps`` optimiser steps; ``resume: auto`` continues from the newest checkpoint whose
+config hash matches, so an interrupted job on a cluster picks up where it stopped, and the next
+step's loss is the one an uninterrupted run computes (a test checks it). Per-step loss and
+learning rate go to dvclive (no timestamps, so a rerun writes the same files).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import shutil
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from gala_core.errors import ConfigError
+
+
+@dataclass
+class TrainArgs:
+    epochs: int = 30
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    warmup_ratio: float = 0.03
+    global_batch_size: int = 16
+    per_device_batch_size: int = 16
+    max_grad_norm: float = 1.0
+    seed: int = 0
+    save_every_steps: int = 0  # 0: only at the end
+    keep_checkpoints: int = 2
+    max_steps: int = 0  # 0: epochs decide; >0 stops after that many optimiser steps
+    mixed_precision: str = "no"  # no | bf16 | fp16
+    resume: str = "auto"  # auto | never
+
+    @classmethod
+    def from_params(cls, cfg: dict) -> "TrainArgs":
+        known = set(cls.__dataclass_fields__)
+        args = cls(**{k: v for k, v in cfg.items() if k in known})
+        if args.global_batch_size < 1 or args.per_device_batch_size < 1 or args.epochs < 1:
+            raise ConfigError("finetune batch sizes and epochs must be >= 1", path="params.yaml")
+        if args.resume not in ("auto", "never"):
+            raise ConfigError(f"finetune.resume must be auto or never, got {args.resume!r}",
+                              path="params.yaml")
+        return args
+
+    def config_hash(self, extra: dict) -> str:
+        keep = {k: v for k, v in asdict(self).items() if k not in ("resume", "keep_checkpoints",
+                                                                    "save_every_steps")}
+        blob = json.dumps({"args": keep, "extra": extra}, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def batch_layout(args: TrainArgs, world: int) -> tuple[int, int]:
+    """(per-device micro-batch size, accumulation steps) for the global batch and world size."""
+    per_device = max(1, min(args.per_device_batch_size, args.global_batch_size // world))
+    accum = max(1, args.global_batch_size // (per_device * world))
+    return per_device, accum
+
+
+def _latest_checkpoint(ckpt_dir: Path, config_hash: str) -> tuple[Path, dict] | None:
+    best = None
+    for d in sorted(ckpt_dir.glob("step_*")):
+        meta_path = d / "meta.json"
+        if not meta_path.exists():
+            continue
+        meta = json.loads(meta_path.read_text())
+        if meta.get("config_hash") == config_hash:
+            best = (d, meta)
+    return best
+
+
+def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[Any]], dict],
+          loss_fn: Callable[[torch.nn.Module, dict], torch.Tensor], args: TrainArgs, *,
+          checkpoint_dir: str | Path, live_dir: str | Path | None, hash_extra: dict,
+          accelerator=None, progress: bool = True,
+          on_step: Callable[[int, float], None] | None = None) -> dict:
+    """Train ``model`` on ``dataset``; returns {steps, losses (per step), resumed_from, ...}.
+
+    ``model`` is unwrapped when it comes back (``accelerator.unwrap_model``) in the caller's
+    object; the caller saves the final weights from the main process.
+    """
+    from tqdm import tqdm
+
+    acc = accelerator or make_accelerator(args)
+    world, rank = acc.num_processes, acc.process_index
+    per_device, accum = batch_layout(args, world)
+    if acc.gradient_accumulation_steps != accum:
+        raise ConfigError(f"accelerator accumulates {acc.gradient_accumulation_steps} steps, "
+                          f"the batch layout needs {accum}; build it with make_accelerator()")
+    n = len(dataset)
+    if n == 0:
+        raise ConfigError("finetune: no training records (is the train split empty?)")
+    steps_per_epoch = max(1, math.ceil(n / args.global_batch_size))
+    total_steps = steps_per_epoch * args.epochs
+    if args.max_steps:
+        total_steps = min(total_steps, args.max_steps)
+    optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad],
+                                  lr=args.lr, weight_decay=args.weight_decay)
+    warmup = int(args.warmup_ratio * total_steps)
+
+    def schedule(step: int) -> float:  # linear warm-up, cosine decay (HF Trainer's default shape)
+        if step < warmup:
+            return (step + 1) / max(1, warmup)
+        progress_ = (step - warmup) / max(1, total_steps - warmup)
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, progress_)))
+
+    # The scheduler is stepped once per optimiser step by this loop, not by accelerate (which
+    # would step it once per process), and checkpointed alongside the prepared objects.
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, schedule)
+    model, optimizer = acc.prepare(model, optimizer)
+    acc.register_for_checkpointing(scheduler)
+    ckpt_dir = Path(checkpoint_dir)
+    config_hash = args.config_hash({**hash_extra, "n": n})
+    step, resumed_from = 0, None
+    found = _latest_checkpoint(ckpt_dir, config_hash) if args.resume == "auto" else None
+    if found is not None:
+        acc.load_state(str(found[0]))
+        step, resumed_from = int(found[1]["step"]), str(found[0])
+    elif acc.is_main_process and ckpt_dir.exists():
+        shutil.rmtree(ckpt_dir)  # checkpoints of another config: never mixed with this run
+    acc.wait_for_everyone()
+
+    live = None
+    if live_dir is not None and acc.is_main_process:
+        from dvclive import Live
+
+        live = Live(str(live_dir), save_dvc_exp=False, dvcyaml=None, resume=found is not None)
+    losses: list[float] = []
+    bar = tqdm(total=total_steps, initial=step, desc="finetune", unit="step",
+               disable=not (progress and acc.is_main_process))
+    model.train()
+    while step < total_steps:
+        epoch, in_epoch = divmod(step, steps_per_epoch)
+        g = torch.Generator().manual_seed(args.seed * 100003 + epoch)
+        order = torch.randperm(n, generator=g).tolist()
+        global_batch = order[in_epoch * args.global_batch_size:
+                             (in_epoch + 1) * args.global_batch_size]
+        shard = global_batch[rank::world]
+        # exactly `accum` micro-batches per step, so accelerate syncs on the last one; a rank
+        # short of samples in the epoch's last batch runs zero-weighted ones
+        micro = [shard[i * len(shard) // accum:(i + 1) * len(shard) // accum]
+                 for i in range(accum)]
+        step_loss = torch.zeros((), device=acc.device)
+        for idx in micro:
+            scale = 1.0 if idx else 0.0
+            idx = idx or (shard[:1] or global_batch[:1])
+            batch = {k: v.to(acc.device) if torch.is_tensor(v) else v
+                     for k, v in collate([dataset[j] for j in idx]).items()}
+            with acc.accumulate(model), acc.autocast():
+                loss = loss_fn(model, batch)
+                acc.backward(loss * scale)
+                if acc.sync_gradients and args.max_grad_norm:
+                    acc.clip_grad_norm_(model.parameters(), args.max_grad_norm)
+                optimizer.step()
+                optimizer.zero_grad(set_to_none=True)
+            step_loss += loss.detach() * scale / accum
+        scheduler.step()
+        step += 1
+        mean_loss = float(acc.reduce(step_loss, reduction="mean"))
+        losses.append(mean_loss)
+        if on_step:
+            on_step(step, mean_loss)
+        if live is not None:
+            live.log_metric("train/loss", mean_loss, timestamp=False)
+            live.log_metric("train/lr", float(scheduler.get_last_lr()[0]), timestamp=False)
+            live.next_step()
+        bar.update(1)
+        bar.set_postfix(loss=f"{mean_loss:.4f}")
+        if args.save_every_steps and step % args.save_every_steps == 0 and step < total_steps:
+            _save_checkpoint(acc, ckpt_dir, step, steps_per_epoch, config_hash,
+                             args.keep_checkpoints)
+    bar.close()
+    if live is not None:
+        live.end()
+    acc.wait_for_everyone()
+    return {"steps": step, "losses": losses, "resumed_from": resumed_from,
+            "world_size": world, "per_device_batch_size": per_device,
+            "gradient_accumulation": accum, "steps_per_epoch": steps_per_epoch,
+            "model": acc.unwrap_model(model), "wrapped": model, "accelerator": acc}
+
+
+def make_accelerator(args: TrainArgs):
+    """An Accelerator whose accumulation matches :func:`batch_layout` for this world size."""
+    from accelerate import Accelerator, PartialState
+
+    _, accum = batch_layout(args, PartialState().num_processes)
+    return Accelerator(mixed_precision=args.mixed_precision, gradient_accumulation_steps=accum)
+
+
+def _save_checkpoint(acc, ckpt_dir: Path, step: int, steps_per_epoch: int, config_hash: str,
+                     keep: int) -> None:
+    target = ckpt_dir / f"step_{step:07d}"
+    acc.save_state(str(target))
+    if acc.is_main_process:
+        (target / "meta.json").write_text(json.dumps(
+            {"step": step, "epoch": step // steps_per_epoch, "config_hash": config_hash},
+            indent=2, sort_keys=True) + "\n")
+        for old in sorted(ckpt_dir.glob("step_*"))[:-max(1, keep)]:
+            shutil.rmtree(old, ignore_errors=True)
+    acc.wait_for_everyone()
+
+

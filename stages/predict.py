@@ -1,0 +1,17 @@
+"""DVC stage predict: finetuned planner + retrieval baseline -> data/predictions/{split}.parquet."""
+
+import argparse
+import sys
+
+from gala_core.config import load_params
+from gala_core.errors import run_guarded
+from gala_core.pipeline.predict import predict
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sft", default="data/sft")
+    ap.add_argument("--objects", default="data/objects.parquet")
+    ap.add_argument("--model", default="data/finetune/model")
+    ap.add_argument("--out", default="data/predictions")
+    a = ap.parse_args()
+    sys.exit(run_guarded(lambda: predict(load_params(), a.sft, a.objects, a.model, a.out)))
