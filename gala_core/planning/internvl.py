@@ -264,3 +264,67 @@ def load_finetuned(model_dir: str | Path, dtype: torch.dtype = torch.bfloat16):
         return model, tokenizer, meta
     model, tokenizer = load_model(model_dir, dtype)
     return model, tokenizer, meta
+
+
+# ------------------------------------------------------------- random configs (tests, smoke)
+
+
+SPECIAL_TOKENS = ["<unk>", "<pad>", "<|im_start|>", "<|im_end|>", "<img>", "</img>",
+                  "<IMG_CONTEXT>"]
+
+
+def build_word_tokenizer(texts: list[str]):
+    """A word-level tokenizer built from ``texts`` (no download), with InternVL's special tokens.
+
+    For CPU proofs and the GPU smoke benchmark; real runs use the model folder's tokenizer.
+    """
+    from tokenizers import Tokenizer, models, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast
+
+    chat = [SYSTEM_PROMPT, "system user assistant"]
+    words = sorted({w for t in list(texts) + chat for w in _split_words(t)})
+    vocab = {tok: i for i, tok in enumerate(SPECIAL_TOKENS)}
+    for w in words:
+        vocab.setdefault(w, len(vocab))
+    tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
+    tok.pre_tokenizer = pre_tokenizers.Sequence([pre_tokenizers.WhitespaceSplit(),
+                                                 pre_tokenizers.Punctuation()])
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, unk_token="<unk>", pad_token="<pad>",
+                                   eos_token="<|im_end|>",
+                                   additional_special_tokens=SPECIAL_TOKENS[2:])
+    return fast
+
+
+def _split_words(text: str) -> list[str]:
+    import re
+
+    return re.findall(r"\w+|[^\w\s]", text)
+
+
+def random_config(vocab_size: int, image_token_id: int, size: str = "tiny"):
+    """An InternVLConfig with random-init sizes: ``tiny`` (CPU tests, ~0.1M parameters) or
+    ``mid`` (GPU smoke benchmark, ~0.5B: a 1024-wide vision tower and a 1536-wide, 16-layer
+    Qwen2 language model)."""
+    from transformers import InternVLConfig, InternVLVisionConfig, Qwen2Config
+
+    if size == "tiny":
+        vision = InternVLVisionConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2,
+                                      intermediate_size=64, image_size=56, patch_size=14)
+        text = Qwen2Config(vocab_size=vocab_size, hidden_size=32, num_hidden_layers=2,
+                           num_attention_heads=2, num_key_value_heads=1, intermediate_size=64,
+                           max_position_embeddings=2048, tie_word_embeddings=False)
+        image_size = 56
+    elif size == "mid":
+        vision = InternVLVisionConfig(hidden_size=1024, num_hidden_layers=12,
+                                      num_attention_heads=16, intermediate_size=4096,
+                                      image_size=448, patch_size=14)
+        text = Qwen2Config(vocab_size=vocab_size, hidden_size=1536, num_hidden_layers=16,
+                           num_attention_heads=12, num_key_value_heads=2, intermediate_size=8960,
+                           max_position_embeddings=8192, tie_word_embeddings=False)
+        image_size = 448
+    else:
+        raise ValueError(f"size must be tiny or mid, got {size!r}")
+    seq = (image_size // 14) ** 2 // 4  # pixel shuffle with downsample_ratio 0.5
+    return InternVLConfig(vision_config=vision, text_config=text, image_token_id=image_token_id,
+                          image_seq_length=seq, downsample_ratio=0.5,
+                          tie_word_embeddings=False), image_size

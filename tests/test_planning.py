@@ -1,0 +1,260 @@
+"""Step 3 on small synthetic fixtures: SFT records, the tiny planner, decoding, scoring."""
+
+from __future__ import annotations
+
+import json
+
+import pyarrow.parquet as pq
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gala_core.data import schema
+from gala_core.data.io import write_table
+from gala_core.planning import tiny
+from gala_core.planning.decoding import perceived_problem, select_candidate, sim_config
+from gala_core.planning.records import (build_record, internvl_chat_line, parse_knowledge,
+                                        plan_from_text, truncate_xml)
+
+XML = ('<hypergraph><area label="kitchen"><object id="cookie.n.01_1" label="cookie">'
+       '<attribute counterfactual="true">burnt</attribute>'
+       '<attribute counterfactual="false">ontop table.n.02_1</attribute></object>'
+       '<object id="table.n.02_1" label="table"><attribute counterfactual="false">inroom '
+       'kitchen</attribute></object></area><area label="living_room">'
+       '<object id="basket.n.01_1" label="basket"><attribute counterfactual="false">onfloor '
+       'floor.n.01_1</attribute></object><object id="basket.n.01_2" label="basket"/></area>'
+       '</hypergraph>')
+OBJECTS = [
+    {"object_id": "cookie.n.01_1", "label": "cookie", "category": "cookie.n.01",
+     "attributes": ["burnt", "ontop table.n.02_1"]},
+    {"object_id": "table.n.02_1", "label": "table", "category": "table.n.02",
+     "attributes": ["inroom kitchen"]},
+    {"object_id": "basket.n.01_1", "label": "basket", "category": "basket.n.01",
+     "attributes": ["onfloor floor.n.01_1"]},
+    {"object_id": "basket.n.01_2", "label": "basket", "category": "basket.n.01",
+     "attributes": ["onfloor floor.n.01_1", "not open"]},
+]
+GOLD = ["walk_to(table)", "grab(cookie)", "walk_to(basket_2)", "place_inside(basket_2, cookie)"]
+
+SFT_CFG = {"knowledge": "refined", "target": "gold_1", "cot": False, "cot_template": "Areas: {areas}",
+           "max_context_tokens": 4096, "image_tokens": 256,
+           "prompt_template": "{images}{task}\nG_k:\n{knowledge}\nPlan:",
+           "prompt_template_none": "{images}{task}\nPlan:"}
+
+
+def sample(sid="s/a/0/sample_0", split="train", frames=(), task="Put the cookie in a basket."):
+    return {"sample_id": sid, "split": split, "variant": "normal", "activity": "a", "task": task,
+            "frames": list(frames), "gold_1": GOLD, "gold_2": GOLD}
+
+
+def records(n=6, knowledge="refined", split="train"):
+    cfg = dict(SFT_CFG, knowledge=knowledge)
+    xml = XML if knowledge != "none" else ""
+    return [build_record(sample(f"s/a{i}/0/sample_0", split, task=f"Put cookie {i} in a basket."),
+                         OBJECTS, xml, cfg) for i in range(n)]
+
+
+# ----------------------------------------------------------------------------- SFT records
+
+
+def test_parse_knowledge_reads_areas_objects_and_counterfactual_flags():
+    objs, problem = parse_knowledge(XML)
+    assert problem is None
+    cookie = objs[0]
+    assert (cookie.object_id, cookie.area, cookie.attributes, cookie.counterfactual) == (
+        "cookie.n.01_1", "kitchen", ["burnt", "ontop table.n.02_1"], [True, False])
+    assert [o.area for o in objs] == ["kitchen", "kitchen", "living_room", "living_room"]
+    assert parse_knowledge("<hypergraph><area>")[1].startswith("knowledge XML unparsable")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.text(max_size=200))
+def test_parse_knowledge_never_raises(text):
+    objs, problem = parse_knowledge(text)
+    assert isinstance(objs, list) and (problem is None or isinstance(problem, str))
+
+
+def test_record_has_one_image_placeholder_per_frame_and_the_knowledge():
+    rec = build_record(sample(frames=["f/1.png", "f/2.png"]), OBJECTS, XML, SFT_CFG)
+    assert rec["prompt"].count("<image>") == 2
+    assert "<area label=\"kitchen\">" in rec["prompt"]
+    assert rec["target"].splitlines() == GOLD and not rec["truncated"]
+    line = internvl_chat_line(rec, "root")
+    assert line["image"] == ["f/1.png", "f/2.png"]
+    assert [c["from"] for c in line["conversations"]] == ["human", "gpt"]
+    text_only = internvl_chat_line(build_record(sample(), OBJECTS, XML, SFT_CFG), "root")
+    assert "image" not in text_only and "<image>" not in text_only["conversations"][0]["value"]
+    none = build_record(sample(), OBJECTS, "", dict(SFT_CFG, knowledge="none"))
+    assert "G_k" not in none["prompt"] and none["knowledge_xml"] == ""
+
+
+def test_cot_prefix_names_the_areas_and_is_dropped_when_parsing():
+    rec = build_record(sample(), OBJECTS, XML, dict(SFT_CFG, cot=True))
+    first = rec["target"].splitlines()[0]
+    assert first.startswith("Areas:") and "kitchen" in first and "living_room" in first
+    assert plan_from_text(rec["target"]) == GOLD
+
+
+def test_record_over_the_context_is_truncated_and_flagged():
+    cfg = dict(SFT_CFG, max_context_tokens=90, image_tokens=10)
+    rec = build_record(sample(frames=["f.png"]), OBJECTS, XML, cfg)
+    assert rec["truncated"] and rec["n_tokens"] <= 90
+    assert any("truncated" in p for p in rec["problems"])
+    assert rec["target"].splitlines() == GOLD  # the answer is never cut
+    assert rec["knowledge_xml"] == "" or parse_knowledge(rec["knowledge_xml"])[1] is None
+
+
+def test_truncate_xml_keeps_well_formed_xml():
+    cut = truncate_xml(XML, 40)
+    objs, problem = parse_knowledge(cut)
+    assert problem is None and len(objs) < 4
+
+
+# ----------------------------------------------------------------------------- tiny planner
+
+
+def test_mentions_cover_labels_instances_rooms_and_floor():
+    ms, _ = tiny.scene_mentions([o["object_id"] for o in OBJECTS], [o["label"] for o in OBJECTS],
+                                XML, use_knowledge=True)
+    texts = [m.text for m in ms]
+    assert texts[:5] == ["cookie", "table", "basket", "basket_1", "basket_2"]
+    assert {"kitchen", "floor", "kitchen_floor"} <= set(texts)
+    cookie = ms[0]
+    assert "burnt" in cookie.knowledge and cookie.area == "kitchen" and cookie.counterfactual == 0.5
+    bare, _ = tiny.scene_mentions([o["object_id"] for o in OBJECTS],
+                                  [o["label"] for o in OBJECTS], XML, use_knowledge=False)
+    assert all(m.knowledge == "" and m.area == "" for m in bare)
+
+
+def test_plan_round_trips_through_tokens():
+    enc = tiny.HashedText()
+    ms, _ = tiny.scene_mentions([o["object_id"] for o in OBJECTS], [o["label"] for o in OBJECTS],
+                                XML, True)
+    tokens, routes, truncated = tiny.encode_plan(GOLD + ["walk_to(table_with_cookie)"], ms,
+                                                 enc.encode, 512)
+    assert tokens[-1] == tiny.EOS and not truncated
+    assert tiny.decode_tokens(tokens, ms) == GOLD + ["walk_to(table)"]
+    assert routes == {"exact": 5, "head": 1}
+    short, _, cut = tiny.encode_plan(GOLD, ms, enc.encode, 6)
+    assert cut and tiny.decode_tokens(short, ms) == GOLD[:2]
+
+
+def test_grammar_mask_forces_verb_arg_structure():
+    torch.manual_seed(0)
+    cfg = tiny.TinyConfig(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    model = tiny.TinyPlanner(cfg).eval()
+    ex = tiny.featurise(records(2), cfg, tiny.HashedText(), with_targets=False)
+    seqs, logps, hit = model.generate(tiny.collate(ex), max_new_tokens=40, temperature=1.0,
+                                      generator=torch.Generator().manual_seed(1))
+    for seq, e, cut in zip(seqs, ex, hit):
+        steps = tiny.decode_tokens(seq, e.mentions)
+        for step in steps[:-1] if cut else steps:  # a cut plan may end in a bare verb
+            verb, args = step.split("(")[0], step[len(step.split("(")[0]) + 1:-1].split(", ")
+            assert verb in tiny.VERBS and 1 <= len(args) <= 2
+            assert set(args) <= {m.text for m in e.mentions}
+
+
+def test_incremental_decoding_matches_the_full_pass():
+    torch.manual_seed(0)
+    cfg = tiny.TinyConfig(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    model = tiny.TinyPlanner(cfg).eval()
+    ex = tiny.featurise(records(1), cfg, tiny.HashedText(), with_targets=False)
+    batch = tiny.collate(ex)
+    seqs, logps, _ = model.generate(batch, max_new_tokens=12)
+    y = torch.tensor([seqs[0]])
+    memory, pad = model.encode(batch)
+    prev = torch.cat([model.bos(1), y[:, :-1]], dim=1)
+    full = torch.log_softmax(model.logits(batch, memory, pad, prev), -1).gather(
+        2, y.unsqueeze(-1)).squeeze(-1)
+    n = seqs[0].index(0) + 1 if 0 in seqs[0] else len(seqs[0])
+    assert abs(full[0, :n].mean().item() - logps[0]) < 1e-5
+
+
+def test_tiny_planner_learns_the_training_plans(tmp_path):
+    """A few hundred steps on six records: the loss falls and greedy decoding writes the plan."""
+    from gala_core.planning.train import TrainArgs, train
+
+    torch.manual_seed(0)
+    cfg = tiny.TinyConfig(d_model=48, heads=2, dropout=0.0, text_encoder="hashed")
+    data = tiny.featurise(records(6), cfg, tiny.HashedText())
+    args = TrainArgs(epochs=60, lr=3e-3, global_batch_size=6, per_device_batch_size=6,
+                     warmup_ratio=0.0, resume="never")
+    result = train(tiny.TinyPlanner(cfg), data, tiny.collate, lambda m, b: m(b), args,
+                   checkpoint_dir=tmp_path / "ck", live_dir=tmp_path / "live", hash_extra={},
+                   progress=False)
+    assert result["losses"][-1] < 0.1 * result["losses"][0]
+    model = result["model"].eval()
+    seqs, _, _ = model.generate(tiny.collate(data[:1]))
+    assert tiny.decode_tokens(seqs[0], data[0].mentions) == GOLD
+    tiny.save_model(model, tmp_path / "model", {"knowledge": "refined"})
+    loaded, meta = tiny.load_model(tmp_path / "model")
+    again, _, _ = loaded.generate(tiny.collate(data[:1]))
+    assert again == seqs and meta["knowledge"] == "refined"
+    assert (tmp_path / "live" / "plots" / "metrics" / "train" / "loss.tsv").exists()
+
+
+def test_load_model_names_the_missing_folder(tmp_path):
+    from gala_core.errors import GalaError
+
+    with pytest.raises(GalaError, match="no tiny planner here"):
+        tiny.load_model(tmp_path / "nothing")
+
+
+# ------------------------------------------------------------------ verifier-guided selection
+
+
+def test_perceived_problem_and_selection_never_need_the_goal():
+    problem = perceived_problem("s", OBJECTS)
+    assert problem.objects["floor.n.01_1"] == "floor.n.01"
+    assert any(not lit.positive and lit.atom.predicate == "open" for lit in problem.init)
+    from gala_core.embeddings import shared_embedder
+
+    cfg = sim_config({"evaluate": {"simulator": {}, "grounding_threshold": 0.6}})
+    good = ["walk_to(table)", "grab(cookie)", "walk_to(basket_1)",
+            "place_inside(basket_1, cookie)"]
+    bad = ["grab(spaceship)", "walk_to(moon)"]
+    best, scores = select_candidate([(bad, -0.1), (good, -2.0)], problem, cfg, shared_embedder())
+    assert best == 1 and scores[1] > scores[0]
+
+
+# ----------------------------------------------------------------------- bad output, scoring
+
+
+def test_plan_problem_flags_empty_and_unparsable():
+    from gala_core.pipeline.predict import plan_problem
+
+    assert plan_problem("", [], False) == "empty output"
+    assert plan_problem("I cannot help", ["I cannot help"], False).startswith("unparsable")
+    assert plan_problem("grab(x)", ["grab(x)"], True) == "truncated at max_new_tokens"
+    assert plan_problem("grab(x)", ["grab(x)"], False) is None
+
+
+def test_empty_and_unparsable_predictions_are_scored_not_dropped(tmp_path, actplan_root):
+    """Rows with no plan or garbage get Exec 0 in the planner metrics, never vanish."""
+    from gala_core.data.datasets.actplan1k import load_instances
+    from gala_core.evaluation.planner_rows import score_predictions
+
+    samples, _ = load_instances(actplan_root, progress=False)
+    val = [s for s in samples if s["split"] == "val" and s["bddl_ok"]][:3]
+    rows = []
+    for s, plan, problem in zip(val, [[], ["I cannot help"], list(s_gold(val[2]))],
+                                ["empty output", "unparsable: no verb(args) step", None]):
+        rows.append({"sample_id": s["sample_id"], "plan": plan, "planner": "tiny",
+                     "decoding": "greedy", "problem": problem, "raw_output": None,
+                     "mean_logprob": None, "perceived_exec": None, "n_candidates": 1,
+                     "source_id": None})
+    write_table(rows, tmp_path / "val.parquet", schema.PREDICTIONS)
+    cfg = {"reference": "gold_1", "lcs_threshold": 0.8, "grounding_threshold": 0.6,
+           "simulator": {}}
+    metrics, titled, lines = score_predictions(val, tmp_path, cfg, progress=False)
+    cell = metrics["planner"]["val"]
+    assert cell["all"]["n"] == 3 and cell["with_problem"] == 2
+    assert 0 < cell["all"]["exec"] < 0.67  # two zeros and one gold plan
+    assert "planner.val" in lines[0]
+    assert pq.read_table(tmp_path / "val.parquet").num_rows == 3
+    json.dumps(metrics)
+
+
+def s_gold(s):
+    return s["gold_1"]

@@ -1,0 +1,105 @@
+"""CPU proofs of the internvl backend on a tiny randomly initialised InternVL config.
+
+The pattern of transformers' own InternVL tests: a config small enough for a CPU, random
+weights, and here a word-level tokenizer built from the records' text (nothing downloaded).
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from PIL import Image
+
+from gala_core.errors import GalaError
+from gala_core.planning import internvl as ivl
+from gala_core.planning.train import TrainArgs, train
+
+
+def _records(root):
+    Image.new("RGB", (80, 60), (180, 40, 40)).save(root / "frame0.png")
+    (root / "broken.png").write_bytes(b"not a png")
+    base = {"frames": [], "target": "walk_to(table)\ngrab(cookie)\nplace_inside(basket, cookie)"}
+    return [
+        {**base, "sample_id": "a", "frames": ["frame0.png"],
+         "prompt": "<image>\nPut the cookie in the basket.\n<hypergraph/>"},
+        {**base, "sample_id": "b", "frames": ["frame0.png", "broken.png", "gone.png"],
+         "prompt": "<image>\n<image>\n<image>\nPut the cookie in the basket."},
+        {**base, "sample_id": "c", "prompt": "Put the cookie in the basket (text only)."},
+    ]
+
+
+@pytest.fixture()
+def tiny_internvl(tmp_path):
+    from transformers import InternVLForConditionalGeneration
+
+    records = _records(tmp_path)
+    tok = ivl.build_word_tokenizer([r["prompt"] + " " + r["target"] for r in records])
+    cfg, size = ivl.random_config(len(tok), tok.convert_tokens_to_ids("<IMG_CONTEXT>"))
+    torch.manual_seed(0)
+    model = InternVLForConditionalGeneration(cfg)
+    opts = ivl.InternVLOptions(image_size=size, max_length=512, gradient_checkpointing=False)
+    return ivl.InternVLPlanner(model, tok, opts, image_root=tmp_path), records, tmp_path
+
+
+def test_one_training_step_and_one_generation(tiny_internvl):
+    planner, records, tmp = tiny_internvl
+    items = [planner.encode(r) for r in records]
+    assert [it["pixel_values"].shape[0] if it["pixel_values"] is not None else 0
+            for it in items] == [1, 1, 0]
+    # the answer alone is supervised: labels are -100 on every prompt token
+    first = items[0]
+    assert first["labels"][:len(first["input_ids"])] == [-100] * len(first["input_ids"])
+    assert first["labels"][len(first["input_ids"]):] == first["answer"]
+    n_context = first["input_ids"].count(planner.model.config.image_token_id)
+    assert n_context == planner.image_seq_length
+    before = {k: v.clone() for k, v in planner.model.state_dict().items()}
+    args = TrainArgs(epochs=1, lr=1e-3, global_batch_size=3, per_device_batch_size=3,
+                     max_steps=1, resume="never")
+    result = train(planner.model, items, planner.collate, planner.loss, args,
+                   checkpoint_dir=tmp / "ck", live_dir=None, hash_extra={}, progress=False)
+    assert result["steps"] == 1 and torch.isfinite(torch.tensor(result["losses"][0]))
+    changed = [k for k, v in planner.model.state_dict().items()
+               if not torch.equal(v, before[k])]
+    assert any("vision_tower" in k for k in changed) and any("language_model" in k
+                                                             for k in changed)
+    texts = planner.generate(records[:2], max_new_tokens=6)
+    assert len(texts) == 2 and all(isinstance(t[0], str) for t in texts)
+    sampled = planner.generate(records[:1], max_new_tokens=4, do_sample=True,
+                               num_return_sequences=2)
+    assert len(sampled[0]) == 2
+
+
+def test_frames_that_fail_to_load_are_dropped_with_the_reason(tiny_internvl):
+    planner, records, _ = tiny_internvl
+    item = planner.encode(records[1])
+    assert len(item["problems"]) == 2
+    assert "broken.png" in item["problems"][0] and "gone.png" in item["problems"][1]
+    assert all(p.startswith("frame failed to load") for p in item["problems"])
+    # one image block for the one frame that loaded, none for the two that failed
+    assert item["input_ids"].count(planner.model.config.image_token_id) == \
+        planner.image_seq_length
+
+
+def test_over_max_length_keeps_the_answer_and_says_so(tiny_internvl):
+    planner, records, _ = tiny_internvl
+    planner.opts.max_length = 30
+    item = planner.encode(records[2])
+    assert item["truncated"] and any("max_length" in p for p in item["problems"])
+    assert len(item["input_ids"]) + len(item["answer"]) <= 30
+    assert item["labels"][-len(item["answer"]):] == item["answer"]
+
+
+def test_lora_wraps_the_language_model_only(tiny_internvl):
+    planner, _, _ = tiny_internvl
+    opts = ivl.InternVLOptions(method="lora", lora_r=2, lora_alpha=4, gradient_checkpointing=False,
+                               lora_target_modules=["q_proj", "v_proj"])
+    model = ivl.prepare_for_training(planner.model, opts)
+    trainable = [n for n, p in model.named_parameters() if p.requires_grad]
+    assert trainable and all("lora_" in n and "language_model" in n for n in trainable)
+
+
+def test_missing_model_path_is_a_clear_error(tmp_path):
+    with pytest.raises(GalaError, match="InternVL model folder not found.*model_path"):
+        ivl.load_model(tmp_path / "InternVL3-8B-hf")
+    with pytest.raises(GalaError, match="gala.json missing"):
+        ivl.load_finetuned(tmp_path)
