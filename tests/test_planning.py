@@ -14,8 +14,13 @@ from gala_core.data import schema
 from gala_core.data.io import write_table
 from gala_core.planning import tiny
 from gala_core.planning.decoding import perceived_problem, select_candidate, sim_config
-from gala_core.planning.records import (build_record, internvl_chat_line, parse_knowledge,
-                                        plan_from_text, truncate_xml)
+from gala_core.planning.records import (
+    build_record,
+    internvl_chat_line,
+    parse_knowledge,
+    plan_from_text,
+    truncate_xml,
+)
 
 XML = ('<hypergraph><area label="kitchen"><object id="cookie.n.01_1" label="cookie">'
        '<attribute counterfactual="true">burnt</attribute>'
