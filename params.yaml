@@ -61,7 +61,7 @@ finetune:
   backend: tiny
   launcher: null
   seed: 0
-  epochs: 40
+  epochs: 20
   lr: 0.001
   weight_decay: 0.01
   warmup_ratio: 0.05

@@ -3,7 +3,7 @@ backend: tiny
 # Launcher: null runs in this process; a conf/accelerate/*.yaml runs `accelerate launch` with it.
 launcher: null
 seed: 0
-epochs: 40
+epochs: 20
 lr: 0.001
 weight_decay: 0.01
 warmup_ratio: 0.05

@@ -137,7 +137,7 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     result = train(model, examples, tiny.collate, lambda m, b: m(b), args,
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
                    hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge},
-                   progress=progress)
+                   progress=progress, lengths=[len(e.target) for e in examples])
     stats = _result_stats(result)
     stats["truncated_targets"] = sum(e.truncated for e in examples)
     stats["argument_routes"] = dict(sorted(routes.items()))

@@ -73,6 +73,22 @@ def batch_layout(args: TrainArgs, world: int) -> tuple[int, int]:
     return per_device, accum
 
 
+def epoch_batches(n: int, batch_size: int, seed: int, epoch: int,
+                  lengths: list[int] | None = None) -> list[list[int]]:
+    """The epoch's global batches: a seeded permutation, optionally length-bucketed."""
+    g = torch.Generator().manual_seed(seed * 100003 + epoch)
+    order = torch.randperm(n, generator=g).tolist()
+    if lengths is None:
+        return [order[i:i + batch_size] for i in range(0, n, batch_size)]
+    group = 8 * batch_size
+    batches = []
+    for i in range(0, n, group):
+        chunk = sorted(order[i:i + group], key=lambda j: (lengths[j], j))
+        batches += [chunk[k:k + batch_size] for k in range(0, len(chunk), batch_size)]
+    shuffle = torch.randperm(len(batches), generator=g).tolist()
+    return [batches[k] for k in shuffle]
+
+
 def _latest_checkpoint(ckpt_dir: Path, config_hash: str) -> tuple[Path, dict] | None:
     best = None
     for d in sorted(ckpt_dir.glob("step_*")):
@@ -88,10 +104,13 @@ def _latest_checkpoint(ckpt_dir: Path, config_hash: str) -> tuple[Path, dict] | 
 def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[Any]], dict],
           loss_fn: Callable[[torch.nn.Module, dict], torch.Tensor], args: TrainArgs, *,
           checkpoint_dir: str | Path, live_dir: str | Path | None, hash_extra: dict,
-          accelerator=None, progress: bool = True,
+          accelerator=None, progress: bool = True, lengths: list[int] | None = None,
           on_step: Callable[[int, float], None] | None = None) -> dict:
     """Train ``model`` on ``dataset``; returns {steps, losses (per step), resumed_from, ...}.
 
+    ``lengths`` (one per example) turns on length bucketing: each epoch's permutation is cut
+    into groups of 8 global batches, each group sorted by length and cut into batches, and the
+    batch order shuffled, so a batch pads to similar lengths (the same for any world size).
     ``model`` is unwrapped when it comes back (``accelerator.unwrap_model``) in the caller's
     object; the caller saves the final weights from the main process.
     """
@@ -147,10 +166,8 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     model.train()
     while step < total_steps:
         epoch, in_epoch = divmod(step, steps_per_epoch)
-        g = torch.Generator().manual_seed(args.seed * 100003 + epoch)
-        order = torch.randperm(n, generator=g).tolist()
-        global_batch = order[in_epoch * args.global_batch_size:
-                             (in_epoch + 1) * args.global_batch_size]
+        global_batch = epoch_batches(n, args.global_batch_size, args.seed, epoch,
+                                     lengths)[in_epoch]
         shard = global_batch[rank::world]
         # exactly `accum` micro-batches per step, so accelerate syncs on the last one; a rank
         # short of samples in the epoch's last batch runs zero-weighted ones
@@ -197,10 +214,16 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
 
 def make_accelerator(args: TrainArgs):
     """An Accelerator whose accumulation matches :func:`batch_layout` for this world size."""
+    import os
+
     from accelerate import Accelerator, PartialState
 
-    _, accum = batch_layout(args, PartialState().num_processes)
-    return Accelerator(mixed_precision=args.mixed_precision, gradient_accumulation_steps=accum)
+    # CPU when there is no GPU (or ACCELERATE_USE_CPU): several CPU processes then join by gloo
+    cpu = not torch.cuda.is_available() or \
+        os.environ.get("ACCELERATE_USE_CPU", "").lower() in ("1", "true", "yes")
+    _, accum = batch_layout(args, PartialState(cpu=cpu).num_processes)
+    return Accelerator(cpu=cpu, mixed_precision=args.mixed_precision,
+                       gradient_accumulation_steps=accum)
 
 
 def _save_checkpoint(acc, ckpt_dir: Path, step: int, steps_per_epoch: int, config_hash: str,
