@@ -160,9 +160,7 @@ stages:
       - gala_core/planning/tiny.py
     params:
       - planner
-      - finetune.backend
-      - finetune.num_threads
-      - finetune.internvl
+      - finetune
       - dataset.root
       - evaluate.simulator
       - evaluate.grounding_threshold

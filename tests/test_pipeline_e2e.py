@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -23,12 +24,39 @@ def _run(args, cwd, env, check=True):
     return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
 
 
+def _tiny_planner_sizes(dest, env):
+    """Step 3 at test sizes: a 1-epoch, 32-wide tiny planner, 2 sampled candidates; and, while
+    no stage writes G_k (branch tricl), an empty knowledge table as the source DVC expects."""
+    tiny_conf = dest / "conf/finetune/tiny.yaml"
+    cfg = yaml.safe_load(tiny_conf.read_text())
+    cfg.update(epochs=1, save_every_steps=0)
+    cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
+                       text_encoder="hashed")
+    tiny_conf.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    planner_conf = dest / "conf/planner/default.yaml"
+    planner = yaml.safe_load(planner_conf.read_text())
+    planner.update(num_candidates=2, max_new_tokens=128)
+    planner_conf.write_text(yaml.safe_dump(planner, sort_keys=False))
+    stages = yaml.safe_load((dest / "dvc.yaml").read_text())["stages"]
+    outs = [o if isinstance(o, str) else next(iter(o)) for st in stages.values()
+            for o in st.get("outs", [])]
+    if not any(o in ("data/tricl", "data/tricl/knowledge.parquet") for o in outs):
+        from gala_core.data import schema
+        from gala_core.data.io import write_table
+
+        write_table([], dest / "data/tricl/knowledge.parquet", schema.KNOWLEDGE)
+    run([sys.executable, "-m", "gala_core.params"], dest, env)
+    run(["git", "add", "-A", "conf", "params.yaml"], dest, env)
+    run(["git", "commit", "-qm", "test sizes for the planner"], dest, env)
+
+
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory, actplan_root):
     """A copy of the project's tracked files as a fresh git + DVC repo."""
     dest = tmp_path_factory.mktemp("e2e") / "project"
     env = make_scratch_project(dest, actplan_root)
     assert yaml.safe_load((dest / "params.yaml").read_text())["dataset"]["root"] == str(actplan_root)
+    _tiny_planner_sizes(dest, env)
     return dest, env
 
 
@@ -56,17 +84,44 @@ def test_repro_builds_every_artifact(repo):
     assert "| GPT-4V (shipped) |" in table and "Counterfactual Corr" in table
 
 
+def test_planner_stages_write_records_predictions_and_metrics(repo):
+    dest, _ = repo
+    sft = pl.read_parquet(dest / "data/sft/train.parquet")
+    assert sft.height == 240 and (sft["prompt"].str.contains("Write the plan")).all()
+    meta = json.loads((dest / "data/sft/internvl/meta.json").read_text())
+    assert set(meta) == {"actplan1k_train", "actplan1k_val"}
+    first = json.loads((dest / "data/sft/internvl/val.jsonl").read_text().splitlines()[0])
+    assert [c["from"] for c in first["conversations"]] == ["human", "gpt"]
+    assert (dest / "data/finetune/model/model.safetensors").exists()
+    preds = pl.read_parquet(dest / "data/predictions/val.parquet")
+    rows = preds.group_by("planner", "decoding").len().sort("planner", "decoding").rows()
+    assert rows == [("retrieval", "nearest_task", 81), ("tiny", "greedy", 81),
+                    ("tiny", "verified", 81)]
+    shown = _dvc(repo, "metrics", "show", "--json").stdout
+    assert "data/eval/planner.json" in shown and '"planner_verified"' in shown
+    planner = json.loads((dest / "data/eval/planner.json").read_text())
+    assert set(planner) == {"planner", "planner_verified", "retrieval"}
+    assert set(planner["retrieval"]["val"]) >= {"all", "normal", "counterfactual"}
+    assert planner["planner"]["val"]["all"]["n"] == 81  # every val instance is scored
+    table = (dest / "data/eval/table1.md").read_text()
+    assert "Planner (tiny, greedy)" in table and "Retrieval baseline" in table
+
+
 def test_second_repro_is_a_noop_and_deterministic(repo):
     dest, _ = repo
     before = {p: (dest / p).read_bytes() for p in ("data/samples.parquet",
                                                    "data/objects.parquet",
                                                    "data/hyperedges.parquet",
                                                    "data/eval/metrics.json",
-                                                   "data/eval/samples/gpt4v.parquet")}
+                                                   "data/eval/samples/gpt4v.parquet",
+                                                   "data/finetune/model/model.safetensors",
+                                                   "data/predictions/val.parquet",
+                                                   "data/eval/planner.json")}
     out = _dvc(repo, "repro").stdout
     assert "Running stage" not in out
     assert "up to date" in _dvc(repo, "status").stdout
-    _dvc(repo, "repro", "--force", "prepare", "detect", "cluster", "evaluate", "--single-item")
+    _dvc(repo, "repro", "--force", "prepare", "detect", "cluster", "sft-build", "finetune",
+         "predict", "evaluate", "--single-item")
     for path, data in before.items():
         assert (dest / path).read_bytes() == data, f"{path} changed on a forced rerun"
 

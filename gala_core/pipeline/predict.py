@@ -153,8 +153,10 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
             chunk = records[i:i + batch_size]
             items = runner.prepare(chunk)
             greedy = runner.run(items, max_new)
-            sampled = [runner.run(items, max_new, temperature, generator)
-                       for _ in range(n_cand)] if n_cand > 1 else []
+            sampled = []
+            if n_cand > 1:  # all samples of the batch in one decoding pass (B x N sequences)
+                flat = runner.run(items * n_cand, max_new, temperature, generator)
+                sampled = [flat[k * len(items):(k + 1) * len(items)] for k in range(n_cand)]
             for j, rec in enumerate(chunk):
                 sid = rec["sample_id"]
                 raw, plan, lp, hit = greedy[j]

@@ -204,7 +204,7 @@ class InternVLPlanner:
         out = self.model.generate(**batch, max_new_tokens=max_new_tokens, do_sample=do_sample,
                                   temperature=temperature if do_sample else None,
                                   top_p=None, top_k=None,
-                                  num_return_sequences=num_return_sequences,
+                                  num_return_sequences=num_return_sequences, use_cache=True,
                                   pad_token_id=self.pad_id, eos_token_id=self.im_end_id)
         new = out[:, batch["input_ids"].shape[1]:]
         texts = self.tokenizer.batch_decode(new, skip_special_tokens=True)

@@ -488,22 +488,30 @@ class TinyPlanner(nn.Module):
         h = self.norm(self.decoder(x, memory, tgt_mask=causal, memory_key_padding_mask=pad))
         return self._head(h, mentions, states, batch["mention_mask"])
 
-    def _step(self, x: torch.Tensor, caches: list, memory: torch.Tensor, pad: torch.Tensor
+    def _step(self, x: torch.Tensor, caches: list, memory_kv: list, pad: torch.Tensor
               ) -> torch.Tensor:
-        """One incremental decoder position (B, 1, d): the pre-norm layer of
-        ``nn.TransformerDecoderLayer`` with the normed inputs of past positions cached."""
+        """One incremental decoder position (B, 1, d): the pre-norm layers of
+        ``nn.TransformerDecoderLayer`` with projected keys / values cached (self-attention:
+        appended per position; cross-attention: the memory's, computed once)."""
         for i, layer in enumerate(self.decoder.layers):
             h = layer.norm1(x)
-            caches[i] = h if caches[i] is None else torch.cat([caches[i], h], dim=1)
-            x = x + layer.dropout1(layer.self_attn(h, caches[i], caches[i],
-                                                   need_weights=False)[0])
+            q, k, v = _project(layer.self_attn, h, h)
+            if caches[i] is not None:
+                k = torch.cat([caches[i][0], k], dim=2)
+                v = torch.cat([caches[i][1], v], dim=2)
+            caches[i] = (k, v)
+            x = x + layer.dropout1(_attend(layer.self_attn, q, k, v, None))
             h = layer.norm2(x)
-            x = x + layer.dropout2(layer.multihead_attn(h, memory, memory, key_padding_mask=pad,
-                                                        need_weights=False)[0])
+            q = _project(layer.multihead_attn, h, None)[0]
+            mk, mv = memory_kv[i]
+            x = x + layer.dropout2(_attend(layer.multihead_attn, q, mk, mv, pad))
             h = layer.norm3(x)
             x = x + layer.dropout3(layer.linear2(layer.dropout(layer.activation(
                 layer.linear1(h)))))
         return self.norm(x)
+
+    def _memory_kv(self, memory: torch.Tensor) -> list:
+        return [_project(layer.multihead_attn, None, memory)[1:] for layer in self.decoder.layers]
 
     def bos(self, b: int) -> torch.Tensor:
         return torch.full((b, 1), -1, dtype=torch.long)  # BOS: embedded as token N_VERB_TOKENS
@@ -534,12 +542,13 @@ class TinyPlanner(nn.Module):
         prev = self.bos(b)
         state = torch.full((b, 1), NEED_VERB, dtype=torch.long)
         caches: list = [None] * len(self.decoder.layers)
+        memory_kv = self._memory_kv(memory)
         done = torch.zeros(b, dtype=torch.bool)
         out: list[torch.Tensor] = []
         total, count = torch.zeros(b), torch.zeros(b)
         for t in range(min(max_new_tokens, self.cfg.max_target_tokens)):
             x = self._embed(mentions, prev, state, torch.tensor([t]))
-            h = self._step(x, caches, memory, pad)
+            h = self._step(x, caches, memory_kv, pad)
             logits = self._head(h, mentions, state, batch["mention_mask"])[:, -1]
             logp = torch.log_softmax(logits, dim=-1)
             if temperature > 0:
@@ -558,6 +567,32 @@ class TinyPlanner(nn.Module):
                 break
         seqs = torch.stack(out, 1).tolist() if out else [[] for _ in range(b)]
         return seqs, (total / count.clamp(min=1)).tolist(), (~done).tolist()
+
+
+def _project(mha: nn.MultiheadAttention, query: torch.Tensor | None,
+             source: torch.Tensor | None) -> tuple:
+    """(q, k, v) of ``nn.MultiheadAttention``'s packed input projection, heads split:
+    (B, heads, N, d_head); q from ``query``, k and v from ``source`` (None: not computed)."""
+    d = mha.embed_dim
+    w, b = mha.in_proj_weight, mha.in_proj_bias
+
+    def heads(t: torch.Tensor) -> torch.Tensor:
+        return t.view(t.shape[0], t.shape[1], mha.num_heads, d // mha.num_heads).transpose(1, 2)
+
+    q = heads(nn.functional.linear(query, w[:d], b[:d])) if query is not None else None
+    if source is None:
+        return q, None, None
+    k = heads(nn.functional.linear(source, w[d:2 * d], b[d:2 * d]))
+    v = heads(nn.functional.linear(source, w[2 * d:], b[2 * d:]))
+    return q, k, v
+
+
+def _attend(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
+            key_padding_mask: torch.Tensor | None) -> torch.Tensor:
+    mask = None if key_padding_mask is None else ~key_padding_mask[:, None, None, :]
+    out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+    b, _, n, _ = out.shape
+    return mha.out_proj(out.transpose(1, 2).reshape(b, n, mha.embed_dim))
 
 
 def states_after(states: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
