@@ -100,6 +100,17 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
     return stats
 
 
+def _digest(records: list[dict], modules: list) -> dict:
+    """What a checkpoint must match to be resumed: the training records and the code that
+    turns them into a loss (a checkpoint from other data or other code is never resumed)."""
+    import hashlib
+    import json
+
+    data = hashlib.sha256(json.dumps(records, sort_keys=True, default=str).encode()).hexdigest()
+    code = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in modules)).hexdigest()
+    return {"records": data[:16], "code": code[:16]}
+
+
 def _train_args(cfg: dict):
     from gala_core.planning.train import TrainArgs
 
@@ -120,6 +131,7 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     from accelerate.utils import set_seed
 
     from gala_core.planning import tiny
+    from gala_core.planning import train as train_module
     from gala_core.planning.train import train
 
     args = _train_args(cfg)
@@ -136,7 +148,8 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     knowledge = records[0]["knowledge"]
     result = train(model, examples, tiny.collate, lambda m, b: m(b), args,
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
-                   hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge},
+                   hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge,
+                               **_digest(records, [tiny, train_module])},
                    progress=progress, lengths=[len(e.target) for e in examples])
     stats = _result_stats(result)
     stats["truncated_targets"] = sum(e.truncated for e in examples)
@@ -155,6 +168,7 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
     from accelerate.utils import set_seed
 
     from gala_core.planning import internvl as ivl
+    from gala_core.planning import train as train_module
     from gala_core.planning.train import make_accelerator, train
 
     args = _train_args(cfg)
@@ -171,7 +185,8 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
     frame_problems = [p for it in items for p in it["problems"] if p.startswith("frame")]
     result = train(model, items, planner.collate, planner.loss, args,
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
-                   hash_extra={"backend": "internvl", "internvl": vars(opts)},
+                   hash_extra={"backend": "internvl", "internvl": vars(opts),
+                               **_digest(records, [ivl, train_module])},
                    accelerator=acc, progress=progress)
     stats = _result_stats(result)
     stats["truncated_targets"] = sum(it["truncated"] for it in items)
