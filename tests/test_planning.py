@@ -263,3 +263,72 @@ def test_empty_and_unparsable_predictions_are_scored_not_dropped(tmp_path, actpl
 
 def s_gold(s):
     return s["gold_1"]
+
+
+# ------------------------------------------------------------------ stages: bad input, summary
+
+
+def _sft_inputs(tmp_path):
+    samples = []
+    for i, split in enumerate(["train", "train", "val"]):
+        s = {f.name: None for f in schema.SAMPLES}
+        s.update(sample(f"sc/act{i}/0/sample_0", split), scene="sc", variant_index=0,
+                 split_source="activities.txt", gpt4v_plan=[], gemini_plan=[], bddl="",
+                 bddl_ok=True, sources=["jsonl"], warnings=[], problems=[],
+                 task="Put the cookie in a basket. " * (60 if i == 1 else 1))
+        samples.append(s)
+    write_table(samples, tmp_path / "samples.parquet", schema.SAMPLES)
+    objs = [{**o, "sample_id": s["sample_id"], "frame": None, "bbox": None, "x": 0.0, "y": 0.0,
+             "score": 1.0, "backend": "scene_graph"} for s in samples for o in OBJECTS]
+    write_table(objs, tmp_path / "objects.parquet", schema.OBJECTS)
+    know = [{"sample_id": s["sample_id"], "hypergraph_xml": XML, "knowledge_xml": XML,
+             "n_areas": 2, "n_moved": 0, "n_merged": 0} for s in samples]
+    write_table(know, tmp_path / "knowledge.parquet", schema.KNOWLEDGE)
+    params = {"dataset": {"root": str(tmp_path)}, "sft": dict(SFT_CFG, max_context_tokens=300)}
+    return params
+
+
+def test_sft_build_writes_records_chat_files_and_counts_truncation(tmp_path, capsys):
+    from gala_core.pipeline.sft_build import sft_build
+
+    params = _sft_inputs(tmp_path)
+    stats = sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+                      tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+    assert stats["splits"]["train"]["records"] == 2 and stats["truncated"] == 1
+    out = capsys.readouterr().out
+    assert "[sft-build]" in out and "1 truncated to sft.max_context_tokens=300" in out
+    meta = json.loads((tmp_path / "sft/internvl/meta.json").read_text())
+    assert meta["actplan1k_val"]["length"] == 1
+    lines = (tmp_path / "sft/internvl/train.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and json.loads(lines[0])["id"] == "sc/act0/0/sample_0"
+
+
+def test_sft_build_without_g_k_is_a_clear_error(tmp_path):
+    from gala_core.errors import GalaError
+    from gala_core.pipeline.sft_build import sft_build
+
+    params = _sft_inputs(tmp_path)
+    with pytest.raises(GalaError, match="G_k not found.*tricl-encode"):
+        sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+                  tmp_path / "nothing.parquet", tmp_path / "sft", progress=False)
+    params["sft"]["knowledge"] = "everything"
+    with pytest.raises(GalaError, match="sft.knowledge must be one of"):
+        sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+                  tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+
+
+def test_finetune_internvl_with_a_missing_model_path_says_how_to_fix_it(tmp_path):
+    from gala_core.errors import GalaError
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.sft_build import sft_build
+
+    params = _sft_inputs(tmp_path)
+    sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+              tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+    params["finetune"] = {"backend": "internvl", "launcher": None,
+                          "internvl": {"model_path": str(tmp_path / "InternVL3-8B-hf")}}
+    with pytest.raises(GalaError, match="InternVL model folder not found.*huggingface-cli"):
+        finetune(params, tmp_path / "sft", tmp_path / "ft", progress=False)
+    params["finetune"]["launcher"] = str(tmp_path / "no_such_accelerate.yaml")
+    with pytest.raises(GalaError, match="accelerate config not found"):
+        finetune(params, tmp_path / "sft", tmp_path / "ft", script="x.py", progress=False)

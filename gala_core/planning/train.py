@@ -142,6 +142,9 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     # The scheduler is stepped once per optimiser step by this loop, not by accelerate (which
     # would step it once per process), and checkpointed alongside the prepared objects.
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, schedule)
+    plugin = getattr(acc.state, "deepspeed_plugin", None)
+    if plugin is not None:  # no dataloader is prepared, so DeepSpeed cannot infer its "auto"
+        plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = per_device
     model, optimizer = acc.prepare(model, optimizer)
     acc.register_for_checkpointing(scheduler)
     ckpt_dir = Path(checkpoint_dir)
@@ -153,6 +156,8 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
         step, resumed_from = int(found[1]["step"]), str(found[0])
     elif acc.is_main_process and ckpt_dir.exists():
         shutil.rmtree(ckpt_dir)  # checkpoints of another config: never mixed with this run
+    if acc.is_main_process:
+        ckpt_dir.mkdir(parents=True, exist_ok=True)  # the stage declares it, even when empty
     acc.wait_for_everyone()
 
     live = None
