@@ -190,12 +190,13 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
             info["perceived_exec_greedy"] = round(sum(exec_greedy) / len(exec_greedy), 4)
             info["perceived_exec_verified"] = round(sum(exec_kept) / len(exec_kept), 4)
         stats["splits"][split] = info
+    parts = []
     for split, info in stats["splits"].items():
         probs = ", ".join(f"{k} {v}" for k, v in info["problems"].items()) or "none"
-        verified = (f"; perceived Exec greedy {info['perceived_exec_greedy']:.3f} -> verified "
+        verified = (f", perceived Exec greedy {info['perceived_exec_greedy']:.3f} -> verified "
                     f"{info['perceived_exec_verified']:.3f} (best of {n_cand + 1})"
                     if "perceived_exec_greedy" in info else "")
-        summary("predict", f"{split}: {info['records']} instances planned by {backend}"
-                           f"{verified}; greedy problems: {probs}; retrieval baseline beside; "
-                           f"{info['seconds']}s")
+        parts.append(f"{split}: {info['records']} instances{verified}, greedy problems: {probs},"
+                     f" {info['seconds']}s")
+    summary("predict", f"{backend} planner + retrieval baseline; " + "; ".join(parts))
     return stats
