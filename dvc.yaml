@@ -117,11 +117,10 @@ stages:
       - finetune
       - sft.target
       - dataset.root
+    # data/finetune/checkpoints/ (resume state, git-ignored) is deliberately not an out:
+    # DVC must not delete it before a rerun, and its contents never decide a result.
     outs:
       - data/finetune/model
-      - data/finetune/checkpoints:
-          cache: false
-          persist: true
     metrics:
       - data/metrics/finetune.json:
           cache: false
