@@ -175,97 +175,6 @@ stages:
     outs:
       - data/render
 
-  fit-judge:
-    cmd: >-
-      python stages/fit_judge.py --out gala_core/resources/corr_judge.json
-      --report data/metrics/fit_judge.json
-    deps:
-      - stages/fit_judge.py
-      - gala_core/pipeline/fit_judge.py
-      - gala_core/pipeline/common.py
-      - gala_core/config.py
-      - gala_core/errors.py
-      - gala_core/data/schema.py
-      - gala_core/data/io.py
-      - gala_core/data/datasets
-      - gala_core/data/bddl.py
-      - gala_core/data/plans.py
-      - gala_core/embeddings.py
-      - gala_core/evaluation/alfred.py
-      - gala_core/evaluation/goals.py
-      - gala_core/evaluation/grounding.py
-      - gala_core/evaluation/judge.py
-      - gala_core/evaluation/judge_fit.py
-      - gala_core/evaluation/lcs.py
-      - gala_core/evaluation/metrics.py
-      - gala_core/evaluation/reports.py
-      - gala_core/evaluation/simulator.py
-      - gala_core/scene/alfred_scene.py
-    params:
-      - evaluate.simulator
-      - evaluate.lcs_threshold
-      - evaluate.grounding_threshold
-      - evaluate.judge_fit
-    outs:
-      # committed (git keeps it): `gala evaluate` loads it in a fresh clone without DVC cache
-      - gala_core/resources/corr_judge.json:
-          cache: false
-    metrics:
-      - data/metrics/fit_judge.json:
-          cache: false
-
-  evaluate:
-    cmd: python stages/evaluate.py --samples data/samples.parquet --out data/eval
-    deps:
-      - data/samples.parquet
-      - stages/evaluate.py
-      - gala_core/pipeline/evaluate.py
-      - gala_core/pipeline/common.py
-      - gala_core/config.py
-      - gala_core/errors.py
-      - gala_core/data/schema.py
-      - gala_core/data/io.py
-      - gala_core/data/datasets
-      - gala_core/data/bddl.py
-      - gala_core/data/plans.py
-      - gala_core/embeddings.py
-      - gala_core/evaluation/alfred.py
-      - gala_core/evaluation/goals.py
-      - gala_core/evaluation/grounding.py
-      - gala_core/evaluation/judge.py
-      - gala_core/evaluation/lcs.py
-      - gala_core/evaluation/metrics.py
-      - gala_core/evaluation/reports.py
-      - gala_core/evaluation/simulator.py
-      - gala_core/resources/corr_judge.json
-      - gala_core/scene/alfred_scene.py
-    params:
-      - evaluate
-    outs:
-      - data/eval/samples
-      - data/eval/table1.md:
-          cache: false
-      - data/eval/agreement.md:
-          cache: false
-      - data/eval/gold_failures.md:
-          cache: false
-    metrics:
-      - data/eval/metrics.json:
-          cache: false
-      - data/eval/agreement.json:
-          cache: false
-      - data/eval/gold_failures.json:
-          cache: false
-      - data/eval/verb_coverage.json:
-          cache: false
-    plots:
-      - data/eval/agreement_pairs.csv:
-          template: confusion
-          x: human
-          y: judge
-          title: Corr (the judge) vs human correctness labels
-          cache: false
-
   tricl-encode:
     cmd: >-
       python stages/tricl_encode.py --objects data/objects.parquet
@@ -307,4 +216,198 @@ stages:
     plots:
       - data/tricl/live/plots/metrics:
           x: step
+          cache: false
+
+  sft-build:
+    cmd: >-
+      python stages/sft_build.py --samples data/samples.parquet --objects data/objects.parquet
+      --knowledge data/tricl/knowledge.parquet --out data/sft
+    deps:
+      - data/samples.parquet
+      - data/objects.parquet
+      - data/tricl/knowledge.parquet
+      - stages/sft_build.py
+      - gala_core/config.py
+      - gala_core/data/io.py
+      - gala_core/data/plans.py
+      - gala_core/data/schema.py
+      - gala_core/errors.py
+      - gala_core/pipeline/common.py
+      - gala_core/pipeline/sft_build.py
+      - gala_core/planning/records.py
+    params:
+      - sft
+      - dataset.root
+    outs:
+      - data/sft
+
+  finetune:
+    cmd: >-
+      python stages/finetune.py --sft data/sft --out data/finetune
+      --metrics data/metrics/finetune.json
+    deps:
+      - data/sft
+      - conf/accelerate
+      - stages/finetune.py
+      - gala_core/config.py
+      - gala_core/data/bddl.py
+      - gala_core/data/io.py
+      - gala_core/data/plans.py
+      - gala_core/data/schema.py
+      - gala_core/embeddings.py
+      - gala_core/errors.py
+      - gala_core/pipeline/common.py
+      - gala_core/pipeline/finetune.py
+      - gala_core/planning/internvl.py
+      - gala_core/planning/records.py
+      - gala_core/planning/tiny.py
+      - gala_core/planning/train.py
+    params:
+      - finetune
+      - sft.target
+      - dataset.root
+    # data/finetune/checkpoints/ (resume state, git-ignored) is deliberately not an out:
+    # DVC must not delete it before a rerun, and its contents never decide a result.
+    outs:
+      - data/finetune/model
+    metrics:
+      - data/metrics/finetune.json:
+          cache: false
+      - data/finetune/dvclive/metrics.json:
+          cache: false
+    plots:
+      - data/finetune/dvclive/plots/metrics:
+          x: step
+          cache: false
+
+  predict:
+    cmd: >-
+      python stages/predict.py --sft data/sft --objects data/objects.parquet
+      --model data/finetune/model --out data/predictions
+    deps:
+      - data/sft
+      - data/objects.parquet
+      - data/finetune/model
+      - stages/predict.py
+      - gala_core/config.py
+      - gala_core/data/bddl.py
+      - gala_core/data/io.py
+      - gala_core/data/plans.py
+      - gala_core/data/schema.py
+      - gala_core/embeddings.py
+      - gala_core/errors.py
+      - gala_core/evaluation/goals.py
+      - gala_core/evaluation/grounding.py
+      - gala_core/evaluation/simulator.py
+      - gala_core/pipeline/common.py
+      - gala_core/pipeline/predict.py
+      - gala_core/planning/decoding.py
+      - gala_core/planning/internvl.py
+      - gala_core/planning/records.py
+      - gala_core/planning/retrieval.py
+      - gala_core/planning/tiny.py
+    params:
+      - planner
+      - finetune
+      - dataset.root
+      - evaluate.simulator
+      - evaluate.grounding_threshold
+    outs:
+      - data/predictions
+
+  fit-judge:
+    cmd: >-
+      python stages/fit_judge.py --out gala_core/resources/corr_judge.json
+      --report data/metrics/fit_judge.json
+    deps:
+      - stages/fit_judge.py
+      - gala_core/pipeline/fit_judge.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/datasets
+      - gala_core/data/bddl.py
+      - gala_core/data/plans.py
+      - gala_core/embeddings.py
+      - gala_core/evaluation/alfred.py
+      - gala_core/evaluation/goals.py
+      - gala_core/evaluation/grounding.py
+      - gala_core/evaluation/judge.py
+      - gala_core/evaluation/judge_fit.py
+      - gala_core/evaluation/lcs.py
+      - gala_core/evaluation/metrics.py
+      - gala_core/evaluation/reports.py
+      - gala_core/evaluation/simulator.py
+      - gala_core/scene/alfred_scene.py
+    params:
+      - evaluate.simulator
+      - evaluate.lcs_threshold
+      - evaluate.grounding_threshold
+      - evaluate.judge_fit
+    outs:
+      # committed (git keeps it): `gala evaluate` loads it in a fresh clone without DVC cache
+      - gala_core/resources/corr_judge.json:
+          cache: false
+    metrics:
+      - data/metrics/fit_judge.json:
+          cache: false
+
+  evaluate:
+    cmd: >-
+      python stages/evaluate.py --samples data/samples.parquet --out data/eval
+      --predictions data/predictions
+    deps:
+      - data/samples.parquet
+      - data/predictions
+      - stages/evaluate.py
+      - gala_core/pipeline/evaluate.py
+      - gala_core/pipeline/common.py
+      - gala_core/config.py
+      - gala_core/errors.py
+      - gala_core/data/schema.py
+      - gala_core/data/io.py
+      - gala_core/data/datasets
+      - gala_core/data/bddl.py
+      - gala_core/data/plans.py
+      - gala_core/embeddings.py
+      - gala_core/evaluation/alfred.py
+      - gala_core/evaluation/goals.py
+      - gala_core/evaluation/grounding.py
+      - gala_core/evaluation/judge.py
+      - gala_core/evaluation/lcs.py
+      - gala_core/evaluation/metrics.py
+      - gala_core/evaluation/planner_rows.py
+      - gala_core/evaluation/reports.py
+      - gala_core/evaluation/simulator.py
+      - gala_core/resources/corr_judge.json
+      - gala_core/scene/alfred_scene.py
+    params:
+      - evaluate
+    outs:
+      - data/eval/samples
+      - data/eval/table1.md:
+          cache: false
+      - data/eval/agreement.md:
+          cache: false
+      - data/eval/gold_failures.md:
+          cache: false
+    metrics:
+      - data/eval/metrics.json:
+          cache: false
+      - data/eval/planner.json:
+          cache: false
+      - data/eval/agreement.json:
+          cache: false
+      - data/eval/gold_failures.json:
+          cache: false
+      - data/eval/verb_coverage.json:
+          cache: false
+    plots:
+      - data/eval/agreement_pairs.csv:
+          template: confusion
+          x: human
+          y: judge
+          title: Corr (the judge) vs human correctness labels
           cache: false

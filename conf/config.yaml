@@ -10,4 +10,7 @@ defaults:
   - demo_data: default
   - render: default
   - tricl: default
+  - sft: default
+  - finetune: tiny
+  - planner: default
   - _self_
