@@ -347,12 +347,15 @@ stages:
       - evaluate.grounding_threshold
       - evaluate.judge_fit
     outs:
-      # committed (git keeps it): `gala evaluate` loads it in a fresh clone without DVC cache
+      # committed (git keeps it): `gala evaluate` loads it in a fresh clone without DVC cache;
+      # persist: a refit that fails (no ActPlan-1K here) must not delete the shipped judge
       - gala_core/resources/corr_judge.json:
           cache: false
+          persist: true
     metrics:
       - data/metrics/fit_judge.json:
           cache: false
+          persist: true
 
   evaluate:
     cmd: >-

@@ -33,7 +33,8 @@ def make_scratch_project(dest: Path, dataset_root: Path | None = None,
     files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
                            check=True).stdout.decode().split("\0")
     for rel in filter(None, files):
-        if (REPO / rel).is_file() and not rel.startswith("data/"):
+        # data/: a clone has the tracked metrics too, which the committed lock records
+        if (REPO / rel).is_file() and (keep_lock or not rel.startswith("data/")):
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO / rel, dest / rel)
     (dest / "data").mkdir(exist_ok=True)
