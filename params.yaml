@@ -1,8 +1,8 @@
 # Composed from conf/ by `python -m gala_core.params` (Hydra). Stages read this file;
 # edit it directly for a one-off change, or edit conf/ and regenerate.
 dataset:
-  name: actplan1k
-  root: ../shared/actplan1k
+  name: demo
+  root: data/demo
   seed: 0
   fallback_split:
     train: 0.7

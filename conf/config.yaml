@@ -1,7 +1,8 @@
 # Hydra root config. params.yaml is this composition (regenerate: `python -m gala_core.params`);
-# `dvc exp run -S detect=ultralytics` composes it for one experiment.
+# `dvc exp run -S detect=ultralytics` composes it for one experiment. Default data: generated
+# households (dataset: demo), so a fresh clone runs end to end; `-S dataset=actplan1k` for the benchmark.
 defaults:
-  - dataset: actplan1k
+  - dataset: demo
   - detect: scene_graph
   - cluster: dbscan
   - area_label: embedding

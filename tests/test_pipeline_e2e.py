@@ -25,14 +25,21 @@ def _run(args, cwd, env, check=True):
 
 
 def _tiny_planner_sizes(dest, env):
-    """Step 3 at test sizes: a 1-epoch, 32-wide tiny planner, 2 sampled candidates; and, while
-    no stage writes G_k (branch tricl), an empty knowledge table as the source DVC expects."""
+    """Steps 2 and 3 at test sizes: a 2-epoch, 32-wide TriCL, a 1-epoch, 32-wide tiny planner,
+    2 sampled candidates; and, if no stage writes G_k, an empty knowledge table as the source
+    DVC expects."""
     tiny_conf = dest / "conf/finetune/tiny.yaml"
     cfg = yaml.safe_load(tiny_conf.read_text())
     cfg.update(epochs=1, save_every_steps=0)
     cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
                        text_encoder="hashed")
     tiny_conf.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    # TriCL at test sizes too: every `dvc exp run` below reruns it (cluster is upstream)
+    tricl_conf = dest / "conf/tricl/default.yaml"
+    tricl = yaml.safe_load(tricl_conf.read_text())
+    tricl.update(epochs=2, hidden_dim=32, proj_dim=32)
+    tricl["probe"].update(C=[0.1], folds=2, max_iter=100)
+    tricl_conf.write_text(yaml.safe_dump(tricl, sort_keys=False, allow_unicode=True))
     planner_conf = dest / "conf/planner/default.yaml"
     planner = yaml.safe_load(planner_conf.read_text())
     planner.update(num_candidates=2, max_new_tokens=128)
