@@ -126,9 +126,8 @@ def goal_holds(goal: Formula, objects: Mapping[str, str], holds: Holds) -> bool:
     return GoalEvaluator(objects, holds).evaluate(goal)
 
 
-def unsatisfied_conjuncts(goal: Formula, objects: Mapping[str, str], holds: Holds) -> list[str]:
-    """For a report: the top-level conjuncts of ``goal`` (flattening nested ``and``) that fail."""
-    ev = GoalEvaluator(objects, holds)
+def conjuncts(goal: Formula) -> list[Formula]:
+    """Top-level conjuncts of ``goal`` (nested ``and`` flattened)."""
     parts: list[Formula] = []
 
     def flatten(f: Formula) -> None:
@@ -139,7 +138,13 @@ def unsatisfied_conjuncts(goal: Formula, objects: Mapping[str, str], holds: Hold
             parts.append(f)
 
     flatten(goal)
-    return [_render(p) for p in parts if not ev.evaluate(p)]
+    return parts
+
+
+def unsatisfied_conjuncts(goal: Formula, objects: Mapping[str, str], holds: Holds) -> list[str]:
+    """For a report: the top-level conjuncts of ``goal`` (flattening nested ``and``) that fail."""
+    ev = GoalEvaluator(objects, holds)
+    return [_render(p) for p in conjuncts(goal) if not ev.evaluate(p)]
 
 
 def _render(f: Formula) -> str:

@@ -43,6 +43,7 @@ from pathlib import Path
 
 from gala_core.data.bddl import And, Atom, Formula, Imply, Not, Or, Quantifier
 from gala_core.errors import ConfigError
+from gala_core.evaluation.goals import conjuncts
 
 PLACEMENT_PREDICATES = frozenset({"ontop", "inside", "onfloor", "under", "nextto"})
 #: The fitted judge that ``corr`` uses by default: package data, found in any install.
@@ -89,21 +90,6 @@ def goal_literals(goal: Formula, objects: Mapping[str, str],
 
     walk(goal, {}, True)
     return list(out)
-
-
-def conjuncts(goal: Formula) -> list[Formula]:
-    """Top-level conjuncts (nested ``and`` flattened)."""
-    parts: list[Formula] = []
-
-    def flatten(f: Formula) -> None:
-        if isinstance(f, And):
-            for c in f.children:
-                flatten(c)
-        else:
-            parts.append(f)
-
-    flatten(goal)
-    return parts
 
 
 # -------------------------------------------------------------------------------- features
