@@ -10,7 +10,11 @@ stages:
       - gala_core/config.py
       - gala_core/errors.py
       - gala_core/data/io.py
-      - gala_core/data/demo
+      - gala_core/benchmarks/demo/frames.py
+      - gala_core/benchmarks/demo/generate.py
+      - gala_core/benchmarks/demo/planner.py
+      - gala_core/benchmarks/demo/scene.py
+      - gala_core/benchmarks/demo/templates.py
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
       - gala_core/evaluation/simulator.py
@@ -36,7 +40,10 @@ stages:
       - gala_core/errors.py
       - gala_core/data/schema.py
       - gala_core/data/io.py
-      - gala_core/data/datasets
+      - gala_core/benchmarks/registry.py
+      - gala_core/benchmarks/actplan1k/dataset.py
+      - gala_core/benchmarks/alfred/dataset.py
+      - gala_core/benchmarks/demo/dataset.py
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
     params:
@@ -63,7 +70,7 @@ stages:
       - gala_core/data/bddl.py
       - gala_core/scene/detect
       - gala_core/scene/layout.py
-      - gala_core/scene/alfred_scene.py
+      - gala_core/benchmarks/alfred/scene.py
     params:
       - detect
       - dataset.root
@@ -327,11 +334,14 @@ stages:
       - gala_core/errors.py
       - gala_core/data/schema.py
       - gala_core/data/io.py
-      - gala_core/data/datasets
+      - gala_core/benchmarks/registry.py
+      - gala_core/benchmarks/actplan1k/dataset.py
+      - gala_core/benchmarks/alfred/dataset.py
+      - gala_core/benchmarks/demo/dataset.py
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
       - gala_core/embeddings.py
-      - gala_core/evaluation/alfred.py
+      - gala_core/benchmarks/alfred/executor.py
       - gala_core/evaluation/goals.py
       - gala_core/evaluation/grounding.py
       - gala_core/evaluation/judge.py
@@ -340,7 +350,7 @@ stages:
       - gala_core/evaluation/metrics.py
       - gala_core/evaluation/reports.py
       - gala_core/evaluation/simulator.py
-      - gala_core/scene/alfred_scene.py
+      - gala_core/benchmarks/alfred/scene.py
     params:
       - evaluate.simulator
       - evaluate.lcs_threshold
@@ -371,11 +381,11 @@ stages:
       - gala_core/errors.py
       - gala_core/data/schema.py
       - gala_core/data/io.py
-      - gala_core/data/datasets
+      - gala_core/benchmarks/actplan1k/dataset.py
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
       - gala_core/embeddings.py
-      - gala_core/evaluation/alfred.py
+      - gala_core/benchmarks/alfred/executor.py
       - gala_core/evaluation/goals.py
       - gala_core/evaluation/grounding.py
       - gala_core/evaluation/judge.py
@@ -385,7 +395,7 @@ stages:
       - gala_core/evaluation/reports.py
       - gala_core/evaluation/simulator.py
       - gala_core/resources/corr_judge.json
-      - gala_core/scene/alfred_scene.py
+      - gala_core/benchmarks/alfred/scene.py
     params:
       - evaluate
     outs:

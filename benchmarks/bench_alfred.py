@@ -30,10 +30,10 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(args.threads)
+    from gala_core.benchmarks.alfred.executor import gold_failures
     from gala_core.data import schema
     from gala_core.data.io import read_table
     from gala_core.embeddings import shared_embedder
-    from gala_core.evaluation.alfred import gold_failures
     from gala_core.evaluation.metrics import score_samples
     from gala_core.params import compose
     from gala_core.pipeline.cluster import cluster

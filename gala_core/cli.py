@@ -42,13 +42,13 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     import time
     from pathlib import Path
 
+    from gala_core.benchmarks.actplan1k.dataset import LABELS
+    from gala_core.benchmarks.registry import load_dataset
     from gala_core.config import load_params
-    from gala_core.data.datasets import load_dataset
-    from gala_core.data.datasets.actplan1k import LABELS
     from gala_core.evaluation import metrics as ev
     from gala_core.evaluation import reports as rep
     cfg = load_params(params_path).get("evaluate", {}) if Path(params_path).exists() else {}
-    from gala_core.data.datasets import detect_dataset
+    from gala_core.benchmarks.registry import detect_dataset
 
     t0 = time.perf_counter()
     roots = [dataset] if isinstance(dataset, str) else list(dataset)
@@ -63,8 +63,8 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     rows, metrics, lines = ev.run_sources(samples, sources, cfg)
     ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
     if any(s.get("dataset") == "alfred" for s in samples):
+        from gala_core.benchmarks.alfred import executor as alfred
         from gala_core.data.io import write_json, write_text
-        from gala_core.evaluation import alfred
 
         write_text(alfred.table1_both({ev.source_key(plans): rows[plans]}, samples,
                                       ev.SOURCE_TITLES), Path(out) / "table1.md")
@@ -90,7 +90,7 @@ def demo_data_command(out: str, n: int, seed: int, frames: bool = True) -> None:
     """Write ``n`` generated instances (ActPlan-1K layout) under ``out``."""
     import time
 
-    from gala_core.data.demo.generate import generate
+    from gala_core.benchmarks.demo.generate import generate
 
     t0 = time.perf_counter()
     manifest = generate(out, n, seed, frames=frames)

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gala_core.data.datasets.alfred import is_alfred_root, load_instances
-from gala_core.evaluation.alfred import (
+from gala_core.benchmarks.alfred.dataset import is_alfred_root, load_instances
+from gala_core.benchmarks.alfred.executor import (
     APPLIANCE,
     ARITY,
     TASK_TYPES,
@@ -22,7 +22,7 @@ from gala_core.evaluation.alfred import (
     parse_step,
     score_sample,
 )
-from gala_core.scene.alfred_scene import object_rows, scene_things
+from gala_core.benchmarks.alfred.scene import object_rows, scene_things
 
 
 @pytest.fixture(scope="module")
@@ -284,7 +284,7 @@ def test_parse_step_never_raises(text):
 
 
 def test_table1_puts_alfred_beside_actplan():
-    from gala_core.evaluation.alfred import table1_both
+    from gala_core.benchmarks.alfred.executor import table1_both
 
     def row(sid, split, variant, value):
         return {"sample_id": sid, "split": split, "variant": variant, "exec": value,

@@ -9,10 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gala_core.cli import main
-from gala_core.data.bddl import parse_problem
-from gala_core.data.datasets import load_dataset
-from gala_core.data.demo.generate import (
+from gala_core.benchmarks.demo.generate import (
     build_instance,
     generate,
     household,
@@ -20,8 +17,11 @@ from gala_core.data.demo.generate import (
     template_order,
     template_splits,
 )
-from gala_core.data.demo.planner import check_plan
-from gala_core.data.demo.templates import TEMPLATES
+from gala_core.benchmarks.demo.planner import check_plan
+from gala_core.benchmarks.demo.templates import TEMPLATES
+from gala_core.benchmarks.registry import load_dataset
+from gala_core.cli import main
+from gala_core.data.bddl import parse_problem
 from gala_core.errors import DatasetError
 from gala_core.evaluation.grounding import Grounder
 from gala_core.evaluation.metrics import simulator_config

@@ -26,7 +26,7 @@ def embedder():
 
 @pytest.fixture(scope="module")
 def samples(actplan_root):
-    from gala_core.data.datasets.actplan1k import load_instances
+    from gala_core.benchmarks.actplan1k.dataset import load_instances
 
     rows, _ = load_instances(actplan_root, progress=False)
     return rows

@@ -142,7 +142,7 @@ def test_verdict_rules_veto_and_reference_match():
 
 @pytest.fixture(scope="module")
 def samples(actplan_root):
-    from gala_core.data.datasets.actplan1k import load_instances
+    from gala_core.benchmarks.actplan1k.dataset import load_instances
 
     rows, _ = load_instances(actplan_root, progress=False)
     return rows

@@ -237,7 +237,7 @@ def test_plan_problem_flags_empty_and_unparsable():
 
 def test_empty_and_unparsable_predictions_are_scored_not_dropped(tmp_path, actplan_root):
     """Rows with no plan or garbage get Exec 0 in the planner metrics, never vanish."""
-    from gala_core.data.datasets.actplan1k import load_instances
+    from gala_core.benchmarks.actplan1k.dataset import load_instances
     from gala_core.evaluation.planner_rows import score_predictions
 
     samples, _ = load_instances(actplan_root, progress=False)

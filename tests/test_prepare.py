@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from gala_core.benchmarks.actplan1k.dataset import fallback_split, load_instances
+from gala_core.benchmarks.registry import load_dataset
 from gala_core.data.bddl import parse_problem
-from gala_core.data.datasets import load_dataset
-from gala_core.data.datasets.actplan1k import fallback_split, load_instances
 from gala_core.errors import BddlError, ConfigError, DatasetError
 
 ANNOTATED = "Beechwood_0_int/assembling_gift_baskets"

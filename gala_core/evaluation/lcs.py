@@ -177,7 +177,7 @@ def finetuning_lcs_pairs(root: str | Path) -> list[LcsPair]:
     Instances without a gold plan or without a plan for that planner are skipped (upstream
     would have scored the plan against itself).
     """
-    from gala_core.data.datasets.actplan1k import LABELS, SHIPPED_SOURCES, load_instances
+    from gala_core.benchmarks.actplan1k.dataset import LABELS, SHIPPED_SOURCES, load_instances
 
     samples, _ = load_instances(root, progress=False)
     planners = {"gpt4v": "gpt", "gemini": "gemini"}

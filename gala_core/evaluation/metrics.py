@@ -30,9 +30,9 @@ from typing import Any
 
 from tqdm import tqdm
 
+from gala_core.benchmarks.actplan1k.dataset import SHIPPED_SOURCES, SOURCE_TITLES
 from gala_core.data import schema
 from gala_core.data.bddl import parse_problem
-from gala_core.data.datasets.actplan1k import SHIPPED_SOURCES, SOURCE_TITLES
 from gala_core.data.io import read_table, write_json, write_table, write_text
 from gala_core.data.plans import split_steps
 from gala_core.errors import BddlError, ConfigError, GalaError
@@ -181,8 +181,8 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                "trace": "[]", "excluded": None}
         plan = plans.get(sid)
         ref = references.get(sid) or []
-        if s.get("dataset") == "alfred":  # all ALFRED logic lives in evaluation/alfred.py
-            from gala_core.evaluation.alfred import score_sample as score_alfred
+        if s.get("dataset") == "alfred":  # all ALFRED logic lives in benchmarks/alfred/executor.py
+            from gala_core.benchmarks.alfred.executor import score_sample as score_alfred
 
             row.update(score_alfred(s, plan, cfg))
             # on ALFRED the task type's goal check is the benchmark's own success: judge = goal

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from gala_core.data.datasets.actplan1k import LABELS, SOURCE_TITLES
+from gala_core.benchmarks.actplan1k.dataset import LABELS, SOURCE_TITLES
 from gala_core.data.io import write_json, write_text
 
 JUDGE_TITLES = {"corr": "Corr (judge)", "goal": "Goal (strict BDDL)", "lcs_threshold": "LCS >= t"}

@@ -820,7 +820,7 @@ def execute_step(state: WorldState, step: Step, grounder: Grounder, config: SimC
 
     The record holds the step text, canonical verb, rule kind, grounding records, ``ok`` and,
     when the step failed (state unchanged), ``reason``. :func:`simulate` runs this per step; a
-    planner searching over states (``gala_core.data.demo.planner``) calls it on copies.
+    planner searching over states (``gala_core.benchmarks.demo.planner``) calls it on copies.
     """
     rec: dict[str, Any] = {"index": index, "raw": step.raw, "verb": step.verb,
                            "known": step.known}

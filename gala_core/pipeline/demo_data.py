@@ -12,7 +12,7 @@ from gala_core.pipeline.common import summary
 
 def demo_data(params: dict[str, Any], out: str | Path, summary_out: str | Path | None = None,
               progress: bool = True) -> dict:
-    from gala_core.data.demo.generate import generate
+    from gala_core.benchmarks.demo.generate import generate
 
     cfg = section(params, "demo_data")
     n = require(cfg, "n", int, "demo_data")

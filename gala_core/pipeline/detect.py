@@ -50,7 +50,7 @@ def detect(params: dict[str, Any], samples_path: str | Path, out: str | Path,
             if s["sample_id"] in parsed:
                 rows.extend(object_rows(s["sample_id"], parsed[s["sample_id"]], layout_params))
             elif s["sample_id"] in alfred and not problems[s["sample_id"]]:
-                from gala_core.scene.alfred_scene import object_rows as alfred_rows
+                from gala_core.benchmarks.alfred.scene import object_rows as alfred_rows
 
                 rows.extend(alfred_rows(s["sample_id"], json.loads(s["meta_json"])))
     else:

@@ -51,7 +51,7 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         table += planner_rows.planner_table(keyed, titled)
         lines.extend(planner_lines)
     write_text(table, out_dir / "table1.md")
-    from gala_core.evaluation import alfred
+    from gala_core.benchmarks.alfred import executor as alfred
 
     alfred_samples = [s for s in samples if s.get("dataset") == "alfred"]
     failures_text, failures = "", {}

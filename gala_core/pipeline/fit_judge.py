@@ -54,7 +54,7 @@ def fit_judge_stage(params: dict[str, Any], model_out: str | Path,
     fit_cfg = section(params, "evaluate.judge_fit")
     split = str(fit_cfg.get("split", "train"))
     t0 = time.perf_counter()
-    from gala_core.data.datasets import load_dataset
+    from gala_core.benchmarks.registry import load_dataset
 
     root = fit_cfg.get("root")
     if not isinstance(root, str) or not root:

@@ -17,7 +17,7 @@ log = logging.getLogger("gala")
 
 def prepare(params: dict[str, Any], out: str | Path, summary_out: str | Path | None = None,
             progress: bool = True) -> dict:
-    from gala_core.data.datasets import load_dataset
+    from gala_core.benchmarks.registry import load_dataset
 
     cfg = section(params, "dataset")
     name = require(cfg, "name", str, "dataset")

@@ -27,9 +27,9 @@ import heapq
 import itertools
 from collections.abc import Sequence
 
+from gala_core.benchmarks.demo.scene import compact_ref, ref
+from gala_core.benchmarks.demo.templates import Target
 from gala_core.data.bddl import Atom, BddlProblem
-from gala_core.data.demo.scene import compact_ref, ref
-from gala_core.data.demo.templates import Target
 from gala_core.data.plans import parse_step
 from gala_core.evaluation.grounding import Grounder
 from gala_core.evaluation.simulator import (

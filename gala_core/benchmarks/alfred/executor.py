@@ -2,7 +2,7 @@
 
 ALFRED plans are sequences of ten high-level actions over object *types* (``PickupObject(apple)``),
 the level of ALFWorld's PDDL domain (``reference/alfred.pddl``). The executor runs a plan from
-the trial's initial scene (:mod:`gala_core.scene.alfred_scene`: real positions, toggles) and
+the trial's initial scene (:mod:`gala_core.benchmarks.alfred.scene`: real positions, toggles) and
 scores it as on ActPlan-1K:
 
 - **Exec** = executable steps / steps. A step that cannot execute leaves the state unchanged
@@ -61,8 +61,7 @@ import re
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from gala_core.errors import ConfigError
-from gala_core.scene.alfred_scene import (
+from gala_core.benchmarks.alfred.scene import (
     CAN_CONTAIN,
     CLEANABLE,
     COOLABLE,
@@ -76,6 +75,7 @@ from gala_core.scene.alfred_scene import (
     scene_things,
     type_key,
 )
+from gala_core.errors import ConfigError
 
 # action -> number of arguments
 ARITY = {"GotoLocation": 1, "PickupObject": 1, "PutObject": 2, "OpenObject": 1,

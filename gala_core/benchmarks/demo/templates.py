@@ -22,7 +22,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from gala_core.data.demo.scene import ProblemBuilder, g, label, var
+from gala_core.benchmarks.demo.scene import ProblemBuilder, g, label, var
 
 NUMBER_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
 INSTRUCTION = ("Answer with the plan only: one action(object) step per line, no explanations. "

@@ -10,7 +10,7 @@ variant; an odd ``n`` ends on a lone normal one):
     <out>/manifest.json                     what was generated, with which seed
     <out>/README.md
 
-which :mod:`gala_core.data.datasets.actplan1k` reads unchanged. Pair ``j`` uses template
+which :mod:`gala_core.benchmarks.actplan1k.dataset` reads unchanged. Pair ``j`` uses template
 ``j mod T`` of a seeded order of the templates and lives in household ``j // 3`` (a household
 hosts three activities); every random draw comes from a ``random.Random`` seeded with
 ``(seed, household)`` or ``(seed, pair)``, so instance ``j`` is the same whatever ``n`` is, and
@@ -31,11 +31,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from gala_core.benchmarks.demo.frames import draw_frame
+from gala_core.benchmarks.demo.planner import check_plan, find_plan, second_style
+from gala_core.benchmarks.demo.scene import Household, ProblemBuilder
+from gala_core.benchmarks.demo.templates import TEMPLATES, Template
 from gala_core.data.bddl import parse_problem
-from gala_core.data.demo.frames import draw_frame
-from gala_core.data.demo.planner import check_plan, find_plan, second_style
-from gala_core.data.demo.scene import Household, ProblemBuilder
-from gala_core.data.demo.templates import TEMPLATES, Template
 from gala_core.errors import GalaError
 
 GENERATOR_VERSION = 1
@@ -44,7 +44,7 @@ SPLIT_SHARES = (("train", 0.6), ("val", 0.2), ("test", 0.2))
 VARIANTS = (0, 1)
 README = """# Generated households (GaLa demo data)
 
-Written by `gala demo-data` (gala_core/data/demo, generator version {version}) with seed {seed}:
+Written by `gala demo-data` (gala_core/benchmarks/demo, generator version {version}) with seed {seed}:
 {n} instances in the ActPlan-1K annotation layout, from procedurally built households and the
 project's own activity templates. No ActPlan-1K text is included. Every gold plan
 (`plan_gold_1.txt`, `plan_gold_2.txt`) was found by search over the project's simulator and

@@ -1,7 +1,7 @@
 """Generated-household adapter (``dataset.name=demo``).
 
 The data under ``dataset.root`` is written by the ``demo-data`` stage or ``gala demo-data``
-(:mod:`gala_core.data.demo`) in the ActPlan-1K annotation layout, so the ActPlan-1K reader does
+(:mod:`gala_core.benchmarks.demo`) in the ActPlan-1K annotation layout, so the ActPlan-1K reader does
 the reading; this adapter only checks that the root really is a generated dataset (its
 ``manifest.json``) and says how to make one when it is not.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from gala_core.data.datasets.actplan1k import load_instances as load_annotation_tree
+from gala_core.benchmarks.actplan1k.dataset import load_instances as load_annotation_tree
 from gala_core.errors import DatasetError
 
 MANIFEST = "manifest.json"

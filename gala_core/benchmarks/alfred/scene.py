@@ -1,7 +1,7 @@
 """The AI2-THOR scene of an ALFRED trial: every instance with its real position and affordances.
 
 One model of the scene serves two steps: detect (Step 1's nodes x_i = position, label,
-attributes) and the symbolic executor of :mod:`gala_core.evaluation.alfred`. It is built from
+attributes) and the symbolic executor of :mod:`gala_core.benchmarks.alfred.executor`. It is built from
 the trial's ``meta_json`` only (scene poses, toggles and layout files), never from the gold
 plan, whose ``planner_action`` ids would leak the answer.
 

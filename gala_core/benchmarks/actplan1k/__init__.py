@@ -1,0 +1,1 @@
+"""ActPlan-1K: reading the release (``dataset``)."""
