@@ -1,13 +1,18 @@
 # Composed from conf/ by `python -m gala_core.params` (Hydra). Stages read this file;
 # edit it directly for a one-off change, or edit conf/ and regenerate.
-dataset:
-  name: demo
-  root: data/demo
-  seed: 0
-  fallback_split:
-    train: 0.7
-    val: 0.15
-    test: 0.15
+human_labels: {}
+benchmarks:
+  demo:
+    root: data/households
+    prepare:
+      seed: 0
+      fallback_split:
+        train: 0.7
+        val: 0.15
+        test: 0.15
+      max_per_split: 0
+    cluster_eps: 1.0
+    executor: {}
 detect:
   backend: scene_graph
   layout:
@@ -15,7 +20,6 @@ detect:
     furniture_spacing: 3.0
     object_radius: 0.6
 cluster:
-  eps: 1.0
   min_samples: 2
   noise: singleton
 area_label:
@@ -110,7 +114,6 @@ evaluate:
   judge: learned
   judge_model: null
   judge_fit:
-    root: ../shared/actplan1k
     split: train
     C_grid:
     - 0.03
@@ -127,11 +130,6 @@ evaluate:
     folds: 5
     min_gold_acceptance: 0.6
     max_rate_gap: 0.08
-  alfred:
-    reach: anywhere
-    reach_radius: 1.5
-    implicit_open: true
-    check_affordances: true
 demo_data:
   n: 40
   seed: 0

@@ -44,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     from gala_core.evaluation.lcs import finetuning_lcs_pairs, lcs_scores
 
     try:
-        pairs = finetuning_lcs_pairs(args.root)
+        from gala_core.benchmarks.actplan1k.dataset import load_instances
+
+        pairs = finetuning_lcs_pairs(load_instances(args.root, progress=False)[0])
     except GalaError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,10 +1,11 @@
 """A scratch copy of this project as a fresh git + DVC repo, for end-to-end tests and benchmarks.
 
-``make_scratch_project(dest, dataset_root)`` copies the git-tracked files (no ``data/``
-artifacts; no ``dvc.lock`` unless ``keep_lock``), sets ``dataset.root`` (and the judge's
-labelled ActPlan-1K root) in ``conf/`` as a user would (an absolute path outside the repo),
-recomposes ``params.yaml`` (with Hydra ``overrides``, e.g.
-``["dataset=demo", "demo_data.n=12"]``) and commits, and returns the environment to run
+``make_scratch_project(dest, roots={"actplan1k": path})`` copies the git-tracked files (no
+``data/`` artifacts; no ``dvc.lock`` unless ``keep_lock``), sets each named benchmark's ``root``
+in ``conf/benchmark/<name>.yaml`` as a user would (an absolute path outside the repo) and makes
+those benchmarks the copy's default (``benchmark: [...]`` in ``conf/config.yaml``, so that
+``dvc exp run``, which recomposes ``conf/``, keeps them), recomposes ``params.yaml`` (with Hydra
+``overrides``, e.g. ``["demo_data.n=12"]``) and commits, and returns the environment to run
 ``python -m dvc`` with (this interpreter first on PATH, the copy on PYTHONPATH).
 """
 
@@ -27,9 +28,11 @@ def run(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Completed
     return proc
 
 
-def make_scratch_project(dest: Path, dataset_root: Path | None = None,
-                         overrides: tuple[str, ...] = (), keep_lock: bool = False
-                         ) -> dict[str, str]:
+def make_scratch_project(dest: Path, roots: dict[str, Path] | None = None,
+                         overrides: tuple[str, ...] = (), keep_lock: bool = False,
+                         default: bool = True) -> dict[str, str]:
+    """``default``: make the benchmarks of ``roots`` the copy's default (else the repository's
+    default stays, and a run names them: ``dvc exp run -S 'benchmark=[...]'``)."""
     files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
                            check=True).stdout.decode().split("\0")
     for rel in filter(None, files):
@@ -40,16 +43,17 @@ def make_scratch_project(dest: Path, dataset_root: Path | None = None,
     (dest / "data").mkdir(exist_ok=True)
     if not keep_lock:  # keep_lock: as a fresh clone has it (committed stages up to date)
         (dest / "dvc.lock").unlink(missing_ok=True)
-    if dataset_root is not None:
-        for name in ("conf/dataset/actplan1k.yaml", "conf/evaluate/default.yaml"):
-            conf = dest / name  # the dataset and the judge's labelled copy
-            conf.write_text(conf.read_text().replace("root: ../shared/actplan1k",
-                                                     f"root: {dataset_root}"))
-        # an ActPlan-1K root given: that is the copy's default dataset, also for `dvc exp run`
-        # (which recomposes conf/), whatever the repository's default is
-        root_conf = dest / "conf/config.yaml"
-        root_conf.write_text(root_conf.read_text().replace("  - dataset: demo\n",
-                                                           "  - dataset: actplan1k\n"))
+    if roots:
+        import re
+
+        for name, root in roots.items():
+            conf = dest / "conf" / "benchmark" / f"{name}.yaml"
+            conf.write_text(re.sub(r"(?m)^    root: .*$", f"    root: {root}",
+                                   conf.read_text(), count=1))
+        if default:
+            root_conf = dest / "conf/config.yaml"
+            root_conf.write_text(root_conf.read_text().replace(
+                "  - benchmark: [demo]\n", f"  - benchmark: [{', '.join(roots)}]\n"))
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
            "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t",
            "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}

@@ -1,8 +1,11 @@
 # Hydra root config. params.yaml is this composition (regenerate: `python -m gala_core.params`);
-# `dvc exp run -S detect=ultralytics` composes it for one experiment. Default data: generated
-# households (dataset: demo), so a fresh clone runs end to end; `-S dataset=actplan1k` for the benchmark.
+# `dvc exp run -S detect=ultralytics` composes it for one experiment.
+# benchmark: the benchmarks the DAG runs, each a `foreach` item of every per-benchmark stage
+# (conf/benchmark/<name>.yaml). Default: the generated households, so a fresh clone runs end to
+# end with nothing beside it; the paper's two: `dvc exp run -S 'benchmark=[actplan1k,alfred]'`.
 defaults:
-  - dataset: demo
+  - _self_
+  - benchmark: [demo]
   - detect: scene_graph
   - cluster: dbscan
   - area_label: embedding
@@ -14,4 +17,5 @@ defaults:
   - sft: default
   - finetune: tiny
   - planner: default
-  - _self_
+# benchmarks with human plan-correctness labels (fit-judge); conf/benchmark/actplan1k.yaml adds itself
+human_labels: {}

@@ -42,41 +42,51 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     import time
     from pathlib import Path
 
-    from gala_core.benchmarks.actplan1k.dataset import LABELS
-    from gala_core.benchmarks.registry import load_dataset
+    from gala_core.benchmarks.registry import detect_dataset, load_dataset
     from gala_core.config import load_params
+    from gala_core.data import schema
+    from gala_core.data.io import write_json, write_table, write_text
+    from gala_core.data.sources import LABELS
     from gala_core.evaluation import metrics as ev
     from gala_core.evaluation import reports as rep
-    cfg = load_params(params_path).get("evaluate", {}) if Path(params_path).exists() else {}
-    from gala_core.benchmarks.registry import detect_dataset
+    from gala_core.evaluation.table1 import benchmark_part, joint_table
+    from gala_core.pipeline.evaluate import benchmark_scoring
 
+    params = load_params(params_path) if Path(params_path).exists() else {}
+    cfg = params.get("evaluate", {})
     t0 = time.perf_counter()
     roots = [dataset] if isinstance(dataset, str) else list(dataset)
-    samples, notes = [], []
-    for root in roots:  # each root read by the adapter its layout calls for
+    by_benchmark: dict[str, list[dict]] = {}
+    notes: list[str] = []
+    for root in roots:  # each root read by the benchmark its layout calls for
         name = detect_dataset(root) if dataset_name == "auto" else dataset_name
-        extra = {"step_instructions": True} if name == "alfred" else {}
-        found, found_notes = load_dataset(name, root, progress=False, **extra)
-        samples.extend(found)
+        prepare_cfg = (((params.get("benchmarks") or {}).get(name) or {}).get("prepare")
+                       or {})
+        found, found_notes = load_dataset(name, root, prepare_cfg, progress=False)
+        by_benchmark.setdefault(name, []).extend(found)
         notes.extend(found_notes)
     sources = [plans] + ([s for s in LABELS if s != plans] if agreement else [])
-    rows, metrics, lines = ev.run_sources(samples, sources, cfg)
-    ev.write_source_outputs(out, plans, rows[plans], metrics[plans])
-    if any(s.get("dataset") == "alfred" for s in samples):
-        from gala_core.benchmarks.alfred import executor as alfred
-        from gala_core.data.io import write_json, write_text
-
-        write_text(alfred.table1_both({ev.source_key(plans): rows[plans]}, samples,
-                                      ev.SOURCE_TITLES), Path(out) / "table1.md")
-        by_dataset: dict[str, set[str]] = {}
-        for s in samples:
-            by_dataset.setdefault(s.get("dataset") or "actplan1k", set()).add(s["sample_id"])
-        if len(by_dataset) > 1:  # one metrics block per benchmark, never pooled
-            per = {name: ev.aggregate([r for r in rows[plans] if r["sample_id"] in ids])
-                   for name, ids in sorted(by_dataset.items())}
-            write_json(per, Path(out) / "metrics.json")
-            lines.extend(ev.summary_line(f"{plans} on {name}", m, 0.0).rsplit(";", 1)[0]
-                         for name, m in per.items())
+    rows: dict[str, list[dict]] = {src: [] for src in sources}
+    per: dict[str, dict] = {}
+    parts, lines = [], []
+    for name, group in sorted(by_benchmark.items()):  # one block per benchmark, never pooled
+        own = (params.get("benchmarks") or {}).get(name) or {}
+        bench_params = {**params, "dataset": {"name": name, **own}}
+        bench, executor, bench_cfg = benchmark_scoring(bench_params, cfg)
+        group_rows, group_metrics, group_lines = ev.run_sources(group, sources, bench_cfg,
+                                                                executor=executor)
+        for src in sources:
+            rows[src].extend(group_rows[src])
+        per[name] = group_metrics[plans]
+        parts.append(benchmark_part(bench.name, bench.title, bench.corr, bench.variants,
+                                    {ev.source_key(plans): group_metrics[plans]}, {}, "tiny"))
+        lines.extend(group_lines)
+    samples = [s for group in by_benchmark.values() for s in group]
+    write_table(rows[plans], Path(out) / "samples.parquet", schema.EVAL_SAMPLES)
+    # one metrics block per benchmark, never pooled (the block itself when there is one)
+    write_json(per if len(per) > 1 else next(iter(per.values())), Path(out) / "metrics.json")
+    write_text(joint_table(parts, splits=("val", "test", "train"), with_paper=False)[0],
+               Path(out) / "table1.md")
     if agreement:
         report = rep.write_agreement(out, samples, rows, cfg.get("agreement_fit_split", "train"))
         lines.append(rep.agreement_summary(report))

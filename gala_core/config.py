@@ -16,8 +16,29 @@ from gala_core.errors import ConfigError
 PARAMS_FILE = "params.yaml"
 
 
-def load_params(path: str | Path = PARAMS_FILE) -> dict[str, Any]:
-    path = Path(path)
+def load_params(path: str | Path = PARAMS_FILE, benchmark: str | None = None) -> dict[str, Any]:
+    """``params.yaml`` as a dict. With ``benchmark`` (a per-benchmark stage, ``prepare@alfred``),
+    its ``dataset`` key is that benchmark's section ``benchmarks.<name>`` plus ``name``: the one
+    benchmark the stage runs on."""
+    params = _read_params(Path(path))
+    return params if benchmark is None else select_benchmark(params, benchmark, path)
+
+
+def select_benchmark(params: dict[str, Any], benchmark: str,
+                     path: str | Path = PARAMS_FILE) -> dict[str, Any]:
+    """``params`` with ``dataset`` set to the enabled benchmark ``benchmarks.<benchmark>``."""
+    enabled = params.get("benchmarks")
+    if not isinstance(enabled, dict) or benchmark not in enabled:
+        raise ConfigError(f"benchmark {benchmark!r} is not enabled in 'benchmarks' (enabled: "
+                          f"{', '.join(enabled or {}) or 'none'}); enable it with "
+                          f"`dvc exp run -S 'benchmark=[{benchmark}]'`", path=path)
+    if not isinstance(enabled[benchmark], dict):
+        raise ConfigError(f"parameter 'benchmarks.{benchmark}' must be a mapping", path=path)
+    params = {**params, "dataset": {"name": benchmark, **enabled[benchmark]}}
+    return params
+
+
+def _read_params(path: Path) -> dict[str, Any]:
     if not path.exists():
         raise ConfigError("params file not found (run from the repository root)", path=path)
     try:
@@ -52,3 +73,74 @@ def require(cfg: dict[str, Any], key: str, type_: type | tuple[type, ...], where
         raise ConfigError(f"parameter '{where}.{key}' must be {names}, got {value!r}",
                           path=PARAMS_FILE)
     return value
+
+
+def check_keys(cfg: dict[str, Any], known: set[str] | tuple[str, ...], where: str,
+               path: str | Path = PARAMS_FILE) -> None:
+    """A ConfigError naming the first key of ``cfg`` that is not in ``known`` (and the file)."""
+    unknown = sorted(set(cfg) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown parameter '{where}.{unknown[0]}' (known: "
+                          f"{', '.join(sorted(known))})", path=path)
+
+
+def _type_name(value: Any) -> str:
+    return "a number" if isinstance(value, float) else type(value).__name__
+
+
+def _coerce(value: Any, default: Any, key: str, path: str | Path) -> Any:
+    """``value`` checked against the type of the field's default (None: any type)."""
+    if default is None or value is None:
+        return value
+    if isinstance(default, bool) or isinstance(value, bool):
+        if isinstance(default, bool) and isinstance(value, bool):
+            return value
+    elif isinstance(default, float) and isinstance(value, (int, float)):
+        return float(value)
+    elif isinstance(default, int) and isinstance(value, int):
+        return value
+    elif isinstance(default, (list, tuple)) and isinstance(value, (list, tuple)):
+        return type(default)(value)
+    elif isinstance(default, (str, dict)) and isinstance(value, type(default)):
+        return value
+    raise ConfigError(f"parameter '{key}' must be {_type_name(default)}, got {value!r}",
+                      path=path)
+
+
+def params_from(cls: type, cfg: dict[str, Any] | None, where: str,
+                path: str | Path = PARAMS_FILE, ignore: tuple[str, ...] = ()) -> Any:
+    """The params dataclass ``cls`` built from the config section ``where`` of ``path``.
+
+    The one way a config section becomes parameters: an unknown key is an error naming the key
+    and the file (a misspelled key must never silently fall back to its default), a missing key
+    takes the field's default, and each value must have its default's type (an int is accepted
+    for a float). Keys in ``ignore`` belong to a nested section that the caller reads itself.
+
+    Args:
+        cls: a dataclass whose fields all have defaults.
+        cfg: the section (``None`` is an empty section).
+        where: the section's dotted name, e.g. ``"finetune.tiny"``, used in messages.
+        path: the file the section comes from, used in messages.
+        ignore: keys of ``cfg`` that are not fields of ``cls``.
+    """
+    import dataclasses
+
+    if cfg is None:
+        cfg = {}
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"parameter '{where}' must be a mapping, got {cfg!r}", path=path)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    check_keys(cfg, set(fields) | set(ignore), where, path)
+    values = {}
+    for name, value in cfg.items():
+        if name not in fields:
+            continue
+        f = fields[name]
+        default = (f.default if f.default is not dataclasses.MISSING
+                   else f.default_factory() if f.default_factory is not dataclasses.MISSING
+                   else None)
+        values[name] = _coerce(value, default, f"{where}.{name}", path)
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"parameter '{where}': {exc}", path=path) from None

@@ -9,10 +9,11 @@ from gala_core.pipeline.area_label import area_label
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--samples", default="data/samples.parquet")
-    ap.add_argument("--hyperedges", default="data/hyperedges.parquet")
-    ap.add_argument("--out", default="data/areas.parquet")
-    ap.add_argument("--metrics", default="data/metrics/area_label.json")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--samples", default="data/demo/samples.parquet")
+    ap.add_argument("--hyperedges", default="data/demo/hyperedges.parquet")
+    ap.add_argument("--out", default="data/demo/areas.parquet")
+    ap.add_argument("--metrics", default="data/demo/metrics/area_label.json")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: area_label(load_params(), a.samples, a.hyperedges, a.out,
+    sys.exit(run_guarded(lambda: area_label(load_params(benchmark=a.benchmark), a.samples, a.hyperedges, a.out,
                                             a.metrics)))

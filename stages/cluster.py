@@ -9,10 +9,11 @@ from gala_core.pipeline.cluster import cluster
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--objects", default="data/objects.parquet")
-    ap.add_argument("--hyperedges", default="data/hyperedges.parquet")
-    ap.add_argument("--incidence", default="data/incidence.parquet")
-    ap.add_argument("--summary", default="data/metrics/cluster.json")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--objects", default="data/demo/objects.parquet")
+    ap.add_argument("--hyperedges", default="data/demo/hyperedges.parquet")
+    ap.add_argument("--incidence", default="data/demo/incidence.parquet")
+    ap.add_argument("--summary", default="data/demo/metrics/cluster.json")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: cluster(load_params(), a.objects, a.hyperedges, a.incidence,
+    sys.exit(run_guarded(lambda: cluster(load_params(benchmark=a.benchmark), a.objects, a.hyperedges, a.incidence,
                                          a.summary)))

@@ -9,10 +9,11 @@ from gala_core.pipeline.counterfactual_score import counterfactual_score
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--samples", default="data/samples.parquet")
-    ap.add_argument("--objects", default="data/objects.parquet")
-    ap.add_argument("--out", default="data/attribute_scores.parquet")
-    ap.add_argument("--metrics", default="data/metrics/counterfactual.json")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--samples", default="data/demo/samples.parquet")
+    ap.add_argument("--objects", default="data/demo/objects.parquet")
+    ap.add_argument("--out", default="data/demo/attribute_scores.parquet")
+    ap.add_argument("--metrics", default="data/demo/metrics/counterfactual.json")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: counterfactual_score(load_params(), a.samples, a.objects, a.out,
+    sys.exit(run_guarded(lambda: counterfactual_score(load_params(benchmark=a.benchmark), a.samples, a.objects, a.out,
                                                       a.metrics)))

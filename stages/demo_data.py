@@ -9,7 +9,7 @@ from gala_core.pipeline.demo_data import demo_data
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", default="data/demo")
+    ap.add_argument("--out", default="data/households")
     ap.add_argument("--summary", default="data/metrics/demo_data.json")
     a = ap.parse_args()
     sys.exit(run_guarded(lambda: demo_data(load_params(), a.out, a.summary)))

@@ -9,8 +9,9 @@ from gala_core.pipeline.detect import detect
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--samples", default="data/samples.parquet")
-    ap.add_argument("--out", default="data/objects.parquet")
-    ap.add_argument("--report", default="data/detect_report.parquet")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--samples", default="data/demo/samples.parquet")
+    ap.add_argument("--out", default="data/demo/objects.parquet")
+    ap.add_argument("--report", default="data/demo/detect_report.parquet")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: detect(load_params(), a.samples, a.out, a.report)))
+    sys.exit(run_guarded(lambda: detect(load_params(benchmark=a.benchmark), a.samples, a.out, a.report)))

@@ -9,10 +9,21 @@ from gala_core.pipeline.evaluate import evaluate
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--samples", default="data/samples.parquet")
-    ap.add_argument("--out", default="data/eval")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--samples", default="data/demo/samples.parquet")
+    ap.add_argument("--out", default="data/demo/eval")
     ap.add_argument("--predictions", default=None,
                     help="data/predictions: also score the planner's predictions per split")
+    ap.add_argument("--part", default=None, help="data/table1/<benchmark>.json (Table 1 cells)")
+    ap.add_argument("--headline", default=None, help="headline metrics JSON (dvc metrics)")
+    for kind in ("counterfactual", "tricl", "area_label"):
+        ap.add_argument(f"--{kind.replace('_', '-')}-metrics", default=None,
+                        help=f"the {kind} stage's metrics JSON, for the headline")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: evaluate(load_params(), a.samples, a.out,
-                                          predictions_dir=a.predictions)))
+    stage_metrics = {k: getattr(a, f"{k}_metrics") for k in ("counterfactual", "tricl",
+                                                             "area_label")
+                     if getattr(a, f"{k}_metrics")}
+    sys.exit(run_guarded(lambda: evaluate(load_params(benchmark=a.benchmark), a.samples, a.out,
+                                          predictions_dir=a.predictions,
+                                          part_out=a.part, headline_out=a.headline,
+                                          stage_metrics=stage_metrics)))

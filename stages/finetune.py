@@ -13,10 +13,11 @@ from gala_core.pipeline.finetune import finetune
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--sft", default="data/sft")
-    ap.add_argument("--out", default="data/finetune")
-    ap.add_argument("--metrics", default="data/metrics/finetune.json")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--sft", default="data/demo/sft")
+    ap.add_argument("--out", default="data/demo/finetune")
+    ap.add_argument("--metrics", default="data/demo/metrics/finetune.json")
     a = ap.parse_args()
     sys.exit(run_guarded(lambda: finetune(
-        load_params(), a.sft, a.out, a.metrics, script=__file__,
-        script_args=["--sft", a.sft, "--out", a.out, "--metrics", a.metrics])))
+        load_params(benchmark=a.benchmark), a.sft, a.out, a.metrics, script=__file__,
+        script_args=["--benchmark", a.benchmark, "--sft", a.sft, "--out", a.out, "--metrics", a.metrics])))

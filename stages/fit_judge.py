@@ -1,4 +1,4 @@
-"""DVC stage fit-judge: ActPlan-1K's labelled train plans (evaluate.judge_fit.root) -> gala_core/resources/corr_judge.json."""
+"""DVC stage fit-judge: ActPlan-1K's labelled train plans (its samples.parquet) -> gala_core/resources/corr_judge.json."""
 
 import argparse
 import sys
@@ -9,7 +9,8 @@ from gala_core.pipeline.fit_judge import fit_judge_stage
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--samples", default="data/actplan1k/samples.parquet")
     ap.add_argument("--out", default="gala_core/resources/corr_judge.json")
-    ap.add_argument("--report", default="data/metrics/fit_judge.json")
+    ap.add_argument("--report", default="data/actplan1k/metrics/fit_judge.json")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: fit_judge_stage(load_params(), a.out, a.report)))
+    sys.exit(run_guarded(lambda: fit_judge_stage(load_params(), a.samples, a.out, a.report)))

@@ -9,9 +9,10 @@ from gala_core.pipeline.predict import predict
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--sft", default="data/sft")
-    ap.add_argument("--objects", default="data/objects.parquet")
-    ap.add_argument("--model", default="data/finetune/model")
-    ap.add_argument("--out", default="data/predictions")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--sft", default="data/demo/sft")
+    ap.add_argument("--objects", default="data/demo/objects.parquet")
+    ap.add_argument("--model", default="data/demo/finetune/model")
+    ap.add_argument("--out", default="data/demo/predictions")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: predict(load_params(), a.sft, a.objects, a.model, a.out)))
+    sys.exit(run_guarded(lambda: predict(load_params(benchmark=a.benchmark), a.sft, a.objects, a.model, a.out)))

@@ -9,7 +9,8 @@ from gala_core.pipeline.prepare import prepare
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", default="data/samples.parquet")
-    ap.add_argument("--summary", default="data/metrics/prepare.json")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--out", default="data/demo/samples.parquet")
+    ap.add_argument("--summary", default="data/demo/metrics/prepare.json")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: prepare(load_params(), a.out, a.summary)))
+    sys.exit(run_guarded(lambda: prepare(load_params(benchmark=a.benchmark), a.out, a.summary)))

@@ -9,10 +9,11 @@ from gala_core.pipeline.sft_build import sft_build
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--samples", default="data/samples.parquet")
-    ap.add_argument("--objects", default="data/objects.parquet")
-    ap.add_argument("--knowledge", default="data/tricl/knowledge.parquet")
-    ap.add_argument("--out", default="data/sft")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--samples", default="data/demo/samples.parquet")
+    ap.add_argument("--objects", default="data/demo/objects.parquet")
+    ap.add_argument("--knowledge", default="data/demo/tricl/knowledge.parquet")
+    ap.add_argument("--out", default="data/demo/sft")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: sft_build(load_params(), a.samples, a.objects, a.knowledge,
+    sys.exit(run_guarded(lambda: sft_build(load_params(benchmark=a.benchmark), a.samples, a.objects, a.knowledge,
                                            a.out)))

@@ -9,18 +9,19 @@ from gala_core.pipeline.tricl_encode import tricl_encode
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--objects", default="data/objects.parquet")
-    ap.add_argument("--hyperedges", default="data/hyperedges.parquet")
-    ap.add_argument("--incidence", default="data/incidence.parquet")
-    ap.add_argument("--areas", default="data/areas.parquet")
-    ap.add_argument("--scores", default="data/attribute_scores.parquet")
-    ap.add_argument("--samples", default="data/samples.parquet")
-    ap.add_argument("--out", default="data/tricl")
-    ap.add_argument("--summary", default="data/metrics/tricl.json")
+    ap.add_argument("--benchmark", default=None, help="the benchmarks.<name> it runs on")
+    ap.add_argument("--objects", default="data/demo/objects.parquet")
+    ap.add_argument("--hyperedges", default="data/demo/hyperedges.parquet")
+    ap.add_argument("--incidence", default="data/demo/incidence.parquet")
+    ap.add_argument("--areas", default="data/demo/areas.parquet")
+    ap.add_argument("--scores", default="data/demo/attribute_scores.parquet")
+    ap.add_argument("--samples", default="data/demo/samples.parquet")
+    ap.add_argument("--out", default="data/demo/tricl")
+    ap.add_argument("--summary", default="data/demo/metrics/tricl.json")
     ap.add_argument("--checkpoint", default=None,
                     help="encode with this trained encoder instead of training (refused when "
                          "it was trained with other tricl params)")
     a = ap.parse_args()
     sys.exit(run_guarded(lambda: tricl_encode(
-        load_params(), a.objects, a.hyperedges, a.incidence, a.areas, a.scores, a.samples,
+        load_params(benchmark=a.benchmark), a.objects, a.hyperedges, a.incidence, a.areas, a.scores, a.samples,
         a.out, a.summary, checkpoint_in=a.checkpoint)))

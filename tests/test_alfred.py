@@ -257,7 +257,7 @@ def test_evaluate_cli_writes_alfred_columns(alfred_root, tmp_path):
     assert main(["evaluate", "--dataset", str(tree), "--plans", "gold", "--out", str(out),
                  "--params", str(tmp_path / "none.yaml")]) == 0
     table = Path(out / "table1.md").read_text()
-    assert "ALFRED Exec" in table and "ActPlan-1K" not in table
+    assert "| ALFRED Exec | ALFRED LCS | ALFRED Corr |" in table and "ActPlan-1K" not in table
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["all"]["n"] == 5 and metrics["all"]["lcs"] == 1.0
 
@@ -283,25 +283,6 @@ def test_parse_step_never_raises(text):
     assert action is not None or problem is not None
 
 
-def test_table1_puts_alfred_beside_actplan():
-    from gala_core.benchmarks.alfred.executor import table1_both
-
-    def row(sid, split, variant, value):
-        return {"sample_id": sid, "split": split, "variant": variant, "exec": value,
-                "lcs": value, "corr": value, "excluded": None}
-
-    samples = [{"sample_id": "a", "split": "val", "dataset": "actplan1k"},
-               {"sample_id": "b", "split": "val", "dataset": "alfred"},
-               {"sample_id": "c", "split": "val", "dataset": "alfred"}]
-    rows = {"gold": [row("a", "val", "normal", 0.5), row("b", "val", "normal", 1.0),
-                     row("c", "val", "normal", 0.0)]}
-    table = table1_both(rows, samples, {"gold": "Gold"})
-    line = next(ln for ln in table.splitlines() if ln.startswith("| Gold"))
-    cells = [c.strip() for c in line.strip("|").split("|")]
-    assert cells == ["Gold", "50.0", "50.0", "50.0", "–", "–", "–", "1",
-                     "50.0", "50.0", "50.0", "2"]
-
-
 def test_detect_and_cluster_alfred_in_3d(alfred_rows, tmp_path):
     from gala_core.data import schema
     from gala_core.data.io import read_table, write_table
@@ -310,7 +291,8 @@ def test_detect_and_cluster_alfred_in_3d(alfred_rows, tmp_path):
 
     write_table(alfred_rows[:3], tmp_path / "samples.parquet", schema.SAMPLES)
     params = {"detect": {"backend": "scene_graph"},
-              "cluster": {"eps": 0.5, "min_samples": 2, "noise": "singleton"}}
+              "cluster": {"min_samples": 2, "noise": "singleton"},
+              "dataset": {"name": "alfred", "cluster_eps": 0.5}}
     detect(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
            tmp_path / "report.parquet", progress=False)
     objects = read_table(tmp_path / "objects.parquet", schema.OBJECTS).to_pylist()

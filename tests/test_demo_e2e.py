@@ -1,4 +1,4 @@
-"""End to end on generated data: `dvc repro` with dataset=demo in a fresh git repo, no download.
+"""End to end on generated data: `dvc repro` (the default, benchmark=[demo]) in a fresh git repo.
 
 The DAG generates its own households (demo-data), reads them (prepare), builds and draws the
 hypergraphs and scores the gold plans: every gold plan must score Exec = 1 and Corr = 1 through
@@ -26,10 +26,9 @@ N = 12
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
     dest = tmp_path_factory.mktemp("demo_e2e") / "project"
-    # keep_lock: a fresh clone has dvc.lock, so the committed judge (fit-judge, which
-    # needs ActPlan-1K's human labels) is up to date and nothing beside the clone is read
-    env = make_scratch_project(dest, overrides=("dataset=demo", f"demo_data.n={N}"),
-                               keep_lock=True)
+    # keep_lock: as a fresh clone has dvc.lock and the tracked metrics; with the generated
+    # households alone there is no fit-judge stage, and nothing beside the clone is read
+    env = make_scratch_project(dest, overrides=(f"demo_data.n={N}",), keep_lock=True)
     return dest, env
 
 
@@ -41,44 +40,53 @@ def _dvc(repo, *args):
 def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
     dest, _ = repo
     params = yaml.safe_load((dest / "params.yaml").read_text())
-    assert params["dataset"]["name"] == "demo" and params["dataset"]["root"] == "data/demo"
+    assert list(params["benchmarks"]) == ["demo"] and params["human_labels"] == {}
+    assert params["benchmarks"]["demo"]["root"] == "data/households"
     out = _dvc(repo, "repro")
     assert f"[demo-data] wrote {N} instances" in out
     assert f"[prepare] {N} instances" in out and "no problems" in out
-    samples = pl.read_parquet(dest / "data/samples.parquet")
+    samples = pl.read_parquet(dest / "data/demo/samples.parquet")
     assert samples.height == N and samples["bddl_ok"].all()
     assert samples["frames"].list.len().min() == 1
-    metrics = json.loads((dest / "data/eval/metrics.json").read_text())
+    metrics = json.loads((dest / "data/demo/eval/metrics.json").read_text())
     for source in ("gold", "gold_2"):
         for variant in ("normal", "counterfactual"):
             m = metrics[source][variant]
             assert m["n"] == N // 2 and m["exec"] == 1.0 and m["corr"] == 1.0, (source, m)
-    assert len(list((dest / "data/render").glob("*.png"))) == N
-    assert (dest / "data/render/index.html").is_file()
+    assert len(list((dest / "data/demo/render").glob("*.png"))) == N
+    assert (dest / "data/demo/render/index.html").is_file()
+    # the report joins the enabled benchmarks: here the generated households alone
+    table = json.loads((dest / "data/report/table1.json").read_text())
+    assert set(table["benchmarks"]) == {"demo"}
+    gold = [c for c in table["cells"] if c["method"] == "gold" and c["variant"] == "normal"]
+    assert gold and all(c["exec"] == 1.0 for c in gold)
+    assert "Generated households Normal Exec" in (dest / "data/report/table1.md").read_text()
+    shown = json.loads(_dvc(repo, "metrics", "show", "--json"))
+    shown_files = {f for rev in shown.values() for f in rev["data"]}
+    assert shown_files == {"data/demo/metrics/headline.json"}
 
 
 def test_second_repro_is_a_noop_and_forced_rerun_is_byte_identical(repo):
     dest, _ = repo
-    paths = ["data/samples.parquet", "data/objects.parquet", "data/hyperedges.parquet",
-             "data/eval/metrics.json"]
-    pngs = sorted((dest / "data/render").glob("*.png"))
+    paths = ["data/demo/samples.parquet", "data/demo/objects.parquet", "data/demo/hyperedges.parquet",
+             "data/demo/eval/metrics.json"]
+    pngs = sorted((dest / "data/demo/render").glob("*.png"))
     before = {p: (dest / p).read_bytes() for p in paths}
-    before_demo = {p.relative_to(dest): p.read_bytes() for p in (dest / "data/demo").rglob("*")
+    before_demo = {p.relative_to(dest): p.read_bytes() for p in (dest / "data/households").rglob("*")
                    if p.is_file()}
     before_png = {p.name: p.read_bytes() for p in pngs}
     assert "Running stage" not in _dvc(repo, "repro")
-    _dvc(repo, "repro", "--force", "demo-data", "prepare", "render", "--single-item")
+    _dvc(repo, "repro", "--force", "demo-data", "prepare@demo", "render@demo", "--single-item")
     for p, data in before.items():
         assert (dest / p).read_bytes() == data, p
-    assert {p.relative_to(dest): p.read_bytes() for p in (dest / "data/demo").rglob("*")
+    assert {p.relative_to(dest): p.read_bytes() for p in (dest / "data/households").rglob("*")
             if p.is_file()} == before_demo
-    assert {p.name: p.read_bytes() for p in (dest / "data/render").glob("*.png")} == before_png
+    assert {p.name: p.read_bytes() for p in (dest / "data/demo/render").glob("*.png")} == before_png
 
 
 def test_render_param_reruns_only_render(repo):
     dest, _ = repo
-    out = _dvc(repo, "exp", "run", "-S", "dataset=demo", "-S", f"demo_data.n={N}",
-               "-S", "render.max_samples=3")
-    assert "Running stage 'render'" in out
-    assert "Running stage 'demo-data'" not in out and "Running stage 'prepare'" not in out
-    assert len(list((dest / "data/render").glob("*.png"))) == 3
+    out = _dvc(repo, "exp", "run", "-S", f"demo_data.n={N}", "-S", "render.max_samples=3")
+    assert "Running stage 'render@demo'" in out
+    assert "Running stage 'demo-data'" not in out and "Running stage 'prepare@demo'" not in out
+    assert len(list((dest / "data/demo/render").glob("*.png"))) == 3

@@ -234,7 +234,9 @@ def embedder():
 
 @lru_cache(maxsize=1)
 def _pairs(root: str):
-    return finetuning_lcs_pairs(root)
+    from gala_core.benchmarks.actplan1k.dataset import load_instances
+
+    return finetuning_lcs_pairs(load_instances(root, progress=False)[0])
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,11 @@
-"""End to end: `dvc repro` in a temporary git repo on the real data, caching, param tracking."""
+"""End to end on the real data: both benchmarks in one DAG, in a temporary git repo.
+
+The copy keeps the repository's default (the generated households) and turns on ActPlan-1K
+and ALFRED with the README's command, `dvc exp run -S 'benchmark=[actplan1k,alfred]'`; then
+caching, per-benchmark param tracking and Hydra composition. ActPlan-1K runs whole (fit-judge
+must reproduce the committed judge); ALFRED runs the first instances of each split, and TriCL
+and the planner run at test sizes (every `dvc exp run` below reruns them).
+"""
 
 from __future__ import annotations
 
@@ -16,6 +23,8 @@ sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 from scratch_project import make_scratch_project, run  # noqa: E402
 
 pytestmark = pytest.mark.slow
+BOTH = "benchmark=[actplan1k,alfred]"
+ALFRED_PER_SPLIT = 12
 
 
 def _run(args, cwd, env, check=True):
@@ -24,77 +33,94 @@ def _run(args, cwd, env, check=True):
     return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
 
 
-def _tiny_planner_sizes(dest, env):
-    """Steps 2 and 3 at test sizes: a 2-epoch, 32-wide TriCL, a 1-epoch, 32-wide tiny planner,
-    2 sampled candidates; and, if no stage writes G_k, an empty knowledge table as the source
-    DVC expects."""
-    tiny_conf = dest / "conf/finetune/tiny.yaml"
-    cfg = yaml.safe_load(tiny_conf.read_text())
-    cfg.update(epochs=1, save_every_steps=0)
-    cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
-                       text_encoder="hashed")
-    tiny_conf.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    # TriCL at test sizes too: every `dvc exp run` below reruns it (cluster is upstream)
-    tricl_conf = dest / "conf/tricl/default.yaml"
-    tricl = yaml.safe_load(tricl_conf.read_text())
-    tricl.update(epochs=2, hidden_dim=32, proj_dim=32)
-    tricl["probe"].update(C=[0.1], folds=2, max_iter=100)
-    tricl_conf.write_text(yaml.safe_dump(tricl, sort_keys=False, allow_unicode=True))
-    planner_conf = dest / "conf/planner/default.yaml"
-    planner = yaml.safe_load(planner_conf.read_text())
-    planner.update(num_candidates=2, max_new_tokens=128)
-    planner_conf.write_text(yaml.safe_dump(planner, sort_keys=False))
-    stages = yaml.safe_load((dest / "dvc.yaml").read_text())["stages"]
-    outs = [o if isinstance(o, str) else next(iter(o)) for st in stages.values()
-            for o in st.get("outs", [])]
-    if not any(o in ("data/tricl", "data/tricl/knowledge.parquet") for o in outs):
-        from gala_core.data import schema
-        from gala_core.data.io import write_table
+def _edit_yaml(path, update):
+    cfg = yaml.safe_load(path.read_text())
+    update(cfg)
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
 
-        write_table([], dest / "data/tricl/knowledge.parquet", schema.KNOWLEDGE)
+
+def _test_sizes(dest, env):
+    """Steps 2 and 3 at test sizes (a 2-epoch, 32-wide TriCL, a 1-epoch, 32-wide tiny planner,
+    2 sampled candidates) and the first ALFRED instances of each split, set in conf/ so that
+    every `dvc exp run` (which recomposes conf/) keeps them."""
+    def tiny(cfg):
+        cfg.update(epochs=1, save_every_steps=0)
+        cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
+                           text_encoder="hashed")
+
+    def tricl(cfg):
+        cfg.update(epochs=2, hidden_dim=32, proj_dim=32)
+        cfg["probe"].update(C=[0.1], folds=2, max_iter=100)
+
+    _edit_yaml(dest / "conf/finetune/tiny.yaml", tiny)
+    _edit_yaml(dest / "conf/tricl/default.yaml", tricl)
+    _edit_yaml(dest / "conf/planner/default.yaml",
+               lambda c: c.update(num_candidates=2, max_new_tokens=128))
+    alfred = dest / "conf/benchmark/alfred.yaml"
+    alfred.write_text(alfred.read_text().replace("max_per_split: 0 ",
+                                                 f"max_per_split: {ALFRED_PER_SPLIT} "))
     run([sys.executable, "-m", "gala_core.params"], dest, env)
     run(["git", "add", "-A", "conf", "params.yaml"], dest, env)
-    run(["git", "commit", "-qm", "test sizes for the planner"], dest, env)
+    run(["git", "commit", "-qm", "test sizes"], dest, env)
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory, actplan_root):
-    """A copy of the project's tracked files as a fresh git + DVC repo."""
+def repo(tmp_path_factory, actplan_root, alfred_root):
+    """A copy of the project's tracked files as a fresh git + DVC repo, both benchmarks on."""
     dest = tmp_path_factory.mktemp("e2e") / "project"
-    env = make_scratch_project(dest, actplan_root)
-    assert yaml.safe_load((dest / "params.yaml").read_text())["dataset"]["root"] == str(actplan_root)
-    _tiny_planner_sizes(dest, env)
-    return dest, env
+    env = make_scratch_project(dest, {"actplan1k": actplan_root, "alfred": alfred_root},
+                               default=False)
+    _test_sizes(dest, env)
+    out = _run([sys.executable, "-m", "dvc", "exp", "run", "-S", BOTH], dest, env).stdout
+    return dest, env, out
 
 
 def _dvc(repo, *args, check=True):
-    dest, env = repo
+    dest, env, _ = repo
     return _run([sys.executable, "-m", "dvc", *args], dest, env, check=check)
 
 
-def test_repro_builds_every_artifact(repo):
-    dest, _ = repo
-    out = _dvc(repo, "repro").stdout
+def test_readme_command_runs_both_benchmarks_into_table1(repo):
+    dest, _, out = repo
+    params = yaml.safe_load((dest / "params.yaml").read_text())
+    assert list(params["benchmarks"]) == ["actplan1k", "alfred"]
     assert "[prepare] 321 instances (train 240, val 81; counterfactual 98, normal 223)" in out
-    samples = pl.read_parquet(dest / "data/samples.parquet")
+    for stage in ("evaluate@actplan1k", "evaluate@alfred", "fit-judge@actplan1k", "report"):
+        assert f"Running stage '{stage}'" in out, stage
+    assert "Running stage 'prepare@demo'" not in out
+    samples = pl.read_parquet(dest / "data/actplan1k/samples.parquet")
     assert samples.height == 321
-    objects = pl.read_parquet(dest / "data/objects.parquet")
+    objects = pl.read_parquet(dest / "data/actplan1k/objects.parquet")
     assert objects.height > 3000 and objects["sample_id"].n_unique() == 318
-    edges = pl.read_parquet(dest / "data/hyperedges.parquet")
-    incidence = pl.read_parquet(dest / "data/incidence.parquet")
-    # every object is covered by exactly one hyperedge (noise -> singletons by default)
-    assert incidence.height == objects.height
-    assert edges["size"].sum() == objects.height
-    metrics = _dvc(repo, "metrics", "show", "--json").stdout
-    assert "instances" in metrics and "hyperedges" in metrics and "gpt4v" in metrics
-    table = (dest / "data/eval/table1.md").read_text()
-    assert "| GPT-4V (shipped) |" in table and "Counterfactual Corr" in table
-    assert "Counterfactual Goal" in table
-    # fit-judge reran from scratch on the train split: the committed judge is what it makes
-    import json
+    incidence = pl.read_parquet(dest / "data/actplan1k/incidence.parquet")
+    assert incidence.height == objects.height  # noise -> singletons: every object covered
+    alfred = pl.read_parquet(dest / "data/alfred/samples.parquet")
+    assert alfred.group_by("split").len().sort("split").rows() == [
+        ("train", ALFRED_PER_SPLIT), ("val", ALFRED_PER_SPLIT)]
+    table = json.loads((dest / "data/report/table1.json").read_text())
+    assert set(table["benchmarks"]) == {"actplan1k", "alfred"}
+    cells = table["cells"]
 
+    def cell(benchmark, method, decoding, variant, split="val"):
+        found = [c for c in cells if (c["benchmark"], c["method"], c["decoding"], c["variant"],
+                                      c["split"]) == (benchmark, method, decoding, variant, split)]
+        assert len(found) == 1, (benchmark, method, decoding, variant, split)
+        return found[0]
+
+    for variant in ("normal", "counterfactual"):
+        for method, decoding in (("retrieval", None), ("tiny", "greedy"), ("tiny", "verified")):
+            assert cell("actplan1k", method, decoding, variant)["n"] > 0
+    for method, decoding in (("retrieval", None), ("tiny", "greedy"), ("tiny", "verified")):
+        c = cell("alfred", method, decoding, "all")
+        assert c["n"] == ALFRED_PER_SPLIT and 0.0 <= c["corr"] <= 1.0 and c["goal"] == c["corr"]
+    # ALFRED's gold plans reach their task type's goal (the executor is not lenient: a random
+    # plan scores near 0; measured 99 % on the whole splits)
+    assert cell("alfred", "gold", None, "all")["corr"] >= 0.9
+    markdown = (dest / "data/report/table1.md").read_text()
+    assert "ActPlan-1K Counterfactual Corr" in markdown and "ALFRED Corr" in markdown
+    assert "GaLa (quoted from the paper, test split)" in markdown
+    # fit-judge reran from scratch on the ActPlan-1K train split: it makes the committed judge
     judge = "gala_core/resources/corr_judge.json"
-    assert "Running stage 'fit-judge'" in out
     refit, committed = (json.loads((root / judge).read_text()) for root in (dest, REPO_ROOT))
     assert refit["features"] == committed["features"]
     assert refit["threshold"] == committed["threshold"]
@@ -102,95 +128,104 @@ def test_repro_builds_every_artifact(repo):
         assert refit[key] == pytest.approx(committed[key], abs=1e-5), key
 
 
+def test_metrics_show_prints_the_headline_only(repo):
+    shown = json.loads(_dvc(repo, "metrics", "show", "--json").stdout)
+    files = {f for rev in shown.values() for f in rev["data"]}
+    assert files == {"data/actplan1k/metrics/headline.json", "data/alfred/metrics/headline.json"}
+    for rev in shown.values():
+        for data in rev["data"].values():
+            flat = json.dumps(data["data"])
+            assert '"tiny_greedy"' in flat and '"retrieval"' in flat
+
+
 def test_planner_stages_write_records_predictions_and_metrics(repo):
-    dest, _ = repo
-    sft = pl.read_parquet(dest / "data/sft/train.parquet")
+    dest, _, _ = repo
+    sft = pl.read_parquet(dest / "data/actplan1k/sft/train.parquet")
     assert sft.height == 240 and (sft["prompt"].str.contains("Write the plan")).all()
-    meta = json.loads((dest / "data/sft/internvl/meta.json").read_text())
+    meta = json.loads((dest / "data/actplan1k/sft/internvl/meta.json").read_text())
     assert set(meta) == {"actplan1k_train", "actplan1k_val"}
-    first = json.loads((dest / "data/sft/internvl/val.jsonl").read_text().splitlines()[0])
-    assert [c["from"] for c in first["conversations"]] == ["human", "gpt"]
-    assert (dest / "data/finetune/model/model.safetensors").exists()
-    preds = pl.read_parquet(dest / "data/predictions/val.parquet")
+    assert (dest / "data/actplan1k/finetune/model/model.safetensors").exists()
+    preds = pl.read_parquet(dest / "data/actplan1k/predictions/val.parquet")
     rows = preds.group_by("planner", "decoding").len().sort("planner", "decoding").rows()
     assert rows == [("retrieval", "nearest_task", 81), ("tiny", "greedy", 81),
                     ("tiny", "verified", 81)]
-    shown = _dvc(repo, "metrics", "show", "--json").stdout
-    assert "data/eval/planner.json" in shown and '"planner_verified"' in shown
-    planner = json.loads((dest / "data/eval/planner.json").read_text())
+    planner = json.loads((dest / "data/actplan1k/eval/planner.json").read_text())
     assert set(planner) == {"planner", "planner_verified", "retrieval"}
-    assert set(planner["retrieval"]["val"]) >= {"all", "normal", "counterfactual"}
     assert planner["planner"]["val"]["all"]["n"] == 81  # every val instance is scored
-    table = (dest / "data/eval/table1.md").read_text()
-    assert "Planner (tiny, greedy)" in table and "Retrieval baseline" in table
+    alfred = pl.read_parquet(dest / "data/alfred/predictions/val.parquet")
+    assert alfred.height == 3 * ALFRED_PER_SPLIT
 
 
 def test_second_repro_is_a_noop_and_deterministic(repo):
-    dest, _ = repo
-    before = {p: (dest / p).read_bytes() for p in ("data/samples.parquet",
-                                                   "data/objects.parquet",
-                                                   "data/hyperedges.parquet",
-                                                   "data/eval/metrics.json",
-                                                   "data/eval/samples/gpt4v.parquet",
-                                                   "data/finetune/model/model.safetensors",
-                                                   "data/predictions/val.parquet",
-                                                   "data/eval/planner.json")}
+    dest, _, _ = repo
+    before = {p: (dest / p).read_bytes() for p in (
+        "data/actplan1k/samples.parquet", "data/actplan1k/objects.parquet",
+        "data/actplan1k/hyperedges.parquet", "data/actplan1k/eval/metrics.json",
+        "data/actplan1k/eval/samples/gpt4v.parquet",
+        "data/actplan1k/finetune/model/model.safetensors",
+        "data/actplan1k/predictions/val.parquet", "data/alfred/predictions/val.parquet",
+        "data/report/table1.json")}
     out = _dvc(repo, "repro").stdout
     assert "Running stage" not in out
     assert "up to date" in _dvc(repo, "status").stdout
-    _dvc(repo, "repro", "--force", "prepare", "detect", "cluster", "sft-build", "finetune",
-         "predict", "evaluate", "--single-item")
+    _dvc(repo, "repro", "--force", "--single-item", "prepare@actplan1k", "detect@actplan1k",
+         "cluster@actplan1k", "sft-build@actplan1k", "finetune@actplan1k", "predict@actplan1k",
+         "evaluate@actplan1k", "predict@alfred", "report")
     for path, data in before.items():
         assert (dest / path).read_bytes() == data, f"{path} changed on a forced rerun"
 
 
-def test_editing_a_cluster_param_reruns_only_cluster(repo):
-    dest, _ = repo
+def test_a_benchmarks_own_param_reruns_only_its_stages(repo):
+    dest, _, _ = repo
     params_path = dest / "params.yaml"
     original = params_path.read_text()
     params = yaml.safe_load(original)
-    params["cluster"]["eps"] = 2.5
+    params["benchmarks"]["alfred"]["cluster_eps"] = 0.75
     params_path.write_text(yaml.safe_dump(params, sort_keys=False))
     try:
         status = _dvc(repo, "status").stdout
-        assert "cluster:" in status
-        assert "prepare:" not in status and "detect:" not in status
-        assert "evaluate:" not in status
+        assert "cluster@alfred:" in status
+        for other in ("cluster@actplan1k:", "prepare@alfred:", "detect@alfred:"):
+            assert other not in status, status
     finally:
         params_path.write_text(original)
     assert "up to date" in _dvc(repo, "status").stdout
 
 
 def test_hydra_composition_through_dvc_exp_run(repo):
-    dest, _ = repo
-    out = _dvc(repo, "exp", "run", "-S", "cluster.eps=3.0", "-S", "cluster.noise=nearest").stdout
-    assert "Running stage 'cluster'" in out
-    assert "Running stage 'prepare'" not in out and "Running stage 'detect'" not in out
+    dest, _, _ = repo
+    out = _dvc(repo, "exp", "run", "-S", BOTH, "-S", "cluster.noise=nearest").stdout
+    assert "Running stage 'cluster@actplan1k'" in out and "Running stage 'cluster@alfred'" in out
+    assert "Running stage 'prepare@actplan1k'" not in out
+    assert "Running stage 'detect@alfred'" not in out
     composed = yaml.safe_load((dest / "params.yaml").read_text())
-    assert composed["cluster"] == {"eps": 3.0, "min_samples": 2, "noise": "nearest"}
+    assert composed["cluster"] == {"min_samples": 2, "noise": "nearest"}
     assert composed["detect"]["backend"] == "scene_graph"
-    edges = pl.read_parquet(dest / "data/hyperedges.parquet")
+    edges = pl.read_parquet(dest / "data/actplan1k/hyperedges.parquet")
     assert not edges["is_noise"].any()
 
 
 def test_dvc_exp_run_switches_detect_backend_to_ultralytics(repo):
-    dest, _ = repo
-    out = _dvc(repo, "exp", "run", "-S", "detect=ultralytics", "-S", "detect.weights=yolov8n.yaml",
-               "-S", "detect.conf=0.0", "-S", "detect.imgsz=64", "-S",
-               "detect.filter_to_classes=false").stdout
-    assert "Running stage 'detect'" in out and "Running stage 'prepare'" not in out
-    assert yaml.safe_load((dest / "params.yaml").read_text())["detect"]["backend"] == "ultralytics"
-    objects = pl.read_parquet(dest / "data/objects.parquet")
+    dest, _, _ = repo
+    # ActPlan-1K alone: the trimmed ALFRED copy ships no frames to detect on
+    out = _dvc(repo, "exp", "run", "-S", "benchmark=[actplan1k]", "-S", "detect=ultralytics",
+               "-S", "detect.weights=yolov8n.yaml", "-S", "detect.conf=0.0",
+               "-S", "detect.imgsz=64", "-S", "detect.filter_to_classes=false").stdout
+    assert "Running stage 'detect@actplan1k'" in out
+    assert "Running stage 'prepare@actplan1k'" not in out
+    composed = yaml.safe_load((dest / "params.yaml").read_text())
+    assert composed["detect"]["backend"] == "ultralytics"
+    objects = pl.read_parquet(dest / "data/actplan1k/objects.parquet")
     assert set(objects["backend"]) == {"ultralytics"}
     # Only the annotated pair ships frames; every other sample is reported, not dropped.
     assert objects["sample_id"].n_unique() == 2
-    report = pl.read_parquet(dest / "data/detect_report.parquet")
+    report = pl.read_parquet(dest / "data/actplan1k/detect_report.parquet")
     assert report.height == 321
     assert report.filter(pl.col("n_objects") == 0)["problems"].list.len().min() >= 1
 
 
 def test_editing_an_area_label_param_reruns_only_area_label(repo):
-    dest, _ = repo
+    dest, _, _ = repo
     params_path = dest / "params.yaml"
     original = params_path.read_text()
     params = yaml.safe_load(original)
@@ -198,8 +233,9 @@ def test_editing_an_area_label_param_reruns_only_area_label(repo):
     params_path.write_text(yaml.safe_dump(params, sort_keys=False))
     try:
         status = _dvc(repo, "status").stdout
-        assert "area-label:" in status
-        for earlier in ("prepare:", "detect:", "cluster:", "counterfactual-score:", "evaluate:"):
+        assert "area-label@actplan1k:" in status
+        for earlier in ("prepare@", "detect@", "cluster@", "counterfactual-score@",
+                        "evaluate@"):
             assert earlier not in status, status
     finally:
         params_path.write_text(original)

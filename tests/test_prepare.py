@@ -75,7 +75,7 @@ def test_missing_and_empty_root(tmp_path):
     assert str(tmp_path / "nope") in str(info.value)
     with pytest.raises(DatasetError, match="no ActPlan-1K instances"):
         load_instances(tmp_path, progress=False)
-    with pytest.raises(ConfigError, match="unknown dataset.name"):
+    with pytest.raises(ConfigError, match="unknown benchmark 'alfred2'"):
         load_dataset("alfred2", tmp_path)
 
 

@@ -117,7 +117,8 @@ def test_pick_samples_spreads_evenly():
 
 
 def test_render_stage_script_reports_missing_input_in_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, str(REPO_ROOT / "stages" / "render.py"), "--samples",
+    proc = subprocess.run([sys.executable, str(REPO_ROOT / "stages" / "render.py"),
+                           "--benchmark", "demo", "--samples",
                            str(tmp_path / "none.parquet"), "--out", str(tmp_path / "r")],
                           cwd=REPO_ROOT, capture_output=True, text=True)
     assert proc.returncode == 2

@@ -349,8 +349,10 @@ def _tiny_inputs(tmp_path, frames=()):
 
 
 def _params(tmp_path, **overrides):
+    from gala_core.config import select_benchmark
+
     params = compose(REPO_ROOT / "conf", [f"{k}={v}" for k, v in overrides.items()])
-    return params
+    return select_benchmark(params, "demo")
 
 
 def test_area_label_llm_end_to_end(tmp_path):

@@ -4,6 +4,12 @@ A stage whose ``deps`` miss a module it imports would not rerun when that module
 (stale cache); a listed module it never imports reruns it for nothing. The closure follows
 every ``import`` of a ``gala_core`` module, also those inside functions (lazy imports still
 run), so this test fails as soon as an edit adds an import that dvc.yaml does not declare.
+
+A ``foreach`` stage (``prepare@alfred``) is checked for every benchmark the registry knows, not
+only the enabled ones: the registry imports a benchmark's package by name
+(``gala_core/benchmarks/<name>/``), which the stage declares as ``gala_core/benchmarks/${key}``.
+Its template must cover each benchmark's closure (nothing missing for any), and every entry must
+be used by some benchmark (the own package counts as used when any file of it runs).
 """
 
 from __future__ import annotations
@@ -81,29 +87,74 @@ def _declared_code(deps: list[str]) -> set[str]:
     return out
 
 
+REGISTRY = "gala_core/benchmarks/registry.py"
+BENCHMARK_DIR = "gala_core/benchmarks/${key}"
+
+
+def _benchmarks() -> tuple[str, ...]:
+    from gala_core.benchmarks.registry import BENCHMARKS
+
+    return BENCHMARKS
+
+
 def _stages() -> dict[str, dict]:
     return yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
 
 
 def _entry_script(stage: dict) -> Path:
-    cmd = stage["cmd"].split()
+    body = stage.get("do", stage)
+    cmd = body["cmd"].split()
     script = next(tok for tok in cmd if tok.startswith("stages/") and tok.endswith(".py"))
     return REPO / script
+
+
+def _closure_for(entry: Path, key: str | None) -> set[str]:
+    """The stage's closure when it runs on benchmark ``key`` (the registry imports its package)."""
+    closure = import_closure(entry)
+    if key is not None and REGISTRY in closure:
+        closure |= import_closure(REPO / "gala_core" / "benchmarks" / key / "benchmark.py")
+    return closure
 
 
 @pytest.mark.parametrize("name", sorted(_stages()))
 def test_stage_code_deps_are_the_import_closure(name):
     stage = _stages()[name]
     entry = _entry_script(stage)
-    closure = import_closure(entry)
-    declared = _declared_code(stage.get("deps", []))
-    missing = sorted(closure - declared)
-    unused = sorted(declared - closure)
-    assert not missing, f"dvc.yaml stage {name!r} imports but does not depend on {missing}"
+    template = stage.get("do", stage).get("deps", [])
+    keys = _benchmarks() if "foreach" in stage else (None,)
+    used: set[str] = set()
+    for key in keys:
+        deps = [d.replace("${key}", key) for d in template] if key else template
+        closure = _closure_for(entry, key)
+        missing = sorted(closure - _declared_code(deps))
+        assert not missing, (f"dvc.yaml stage {name!r} imports but does not depend on {missing}"
+                             + (f" (benchmark {key})" if key else ""))
+        used |= closure
+        if key and BENCHMARK_DIR in template:
+            used |= _declared_code([BENCHMARK_DIR.replace("${key}", key)])
+    declared = set()
+    for key in keys:
+        declared |= _declared_code([d.replace("${key}", key) for d in template] if key
+                                   else template)
+    unused = sorted(declared - used)
     assert not unused, f"dvc.yaml stage {name!r} depends on code it never imports: {unused}"
-    for dep in stage.get("deps", []):
+    for dep in template:
         if dep.startswith(("gala_core", "stages")):
-            assert (REPO / dep).exists(), f"dvc.yaml stage {name!r}: dep {dep} does not exist"
+            for key in keys:
+                path = dep.replace("${key}", key) if key else dep
+                assert (REPO / path).exists(), f"dvc.yaml stage {name!r}: dep {path} does not exist"
+
+
+def test_foreach_stages_cover_every_benchmark_package():
+    """A stage that asks the registry must declare the benchmark's own package."""
+    checked = 0
+    for name, stage in _stages().items():
+        if "foreach" not in stage:
+            continue
+        if REGISTRY in import_closure(_entry_script(stage)):
+            assert BENCHMARK_DIR in stage["do"]["deps"], name
+            checked += 1
+    assert checked >= 3  # prepare, detect, evaluate at least
 
 
 def test_closure_follows_lazy_imports(tmp_path):

@@ -457,10 +457,11 @@ def run_stage(paths, out, params, checkpoint=None):
 
 
 def stage_params(**over):
+    from gala_core.config import select_benchmark
     from gala_core.params import compose
     from tests.conftest import REPO_ROOT
 
-    params = compose(REPO_ROOT / "conf")
+    params = select_benchmark(compose(REPO_ROOT / "conf"), "demo")
     params["tricl"].update({**SMALL, "epochs": 5, **over})
     return params
 
@@ -534,5 +535,5 @@ def test_probe_reads_rooms_from_informative_features_only():
 
 def test_stage_rejects_unknown_params(tmp_path):
     paths = synthetic_project(tmp_path, n_samples=4)
-    with pytest.raises(ConfigError, match="unknown parameter tricl.epoch"):
+    with pytest.raises(ConfigError, match="unknown parameter 'tricl.epoch'"):
         run_stage(paths, tmp_path / "x", stage_params(epoch=3))

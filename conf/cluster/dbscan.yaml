@@ -1,5 +1,4 @@
-# DBSCAN D(P, eps, MinPts) over object positions; noise: singleton | nearest
-# eps: the dataset's own unit when it sets dataset.cluster_eps (ALFRED: metres), else 1.0
-eps: ${oc.select:dataset.cluster_eps,1.0}
+# DBSCAN D(P, eps, MinPts) over object positions; noise: singleton | nearest.
+# eps is each benchmark's own (benchmarks.<name>.cluster_eps: its unit, e.g. metres on ALFRED).
 min_samples: 2
 noise: singleton

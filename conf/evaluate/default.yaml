@@ -30,8 +30,6 @@ judge: learned
 judge_model: null
 # Stage fit-judge: everything is chosen by activity-grouped cross-validation inside `split`.
 judge_fit:
-  # the ActPlan-1K copy with the human labels (read by fit-judge only; see its docstring)
-  root: ../shared/actplan1k
   split: train
   C_grid: [0.03, 0.1, 0.3]
   gold_weights: [0.0, 0.25, 0.5, 1.0]
@@ -43,9 +41,3 @@ judge_fit:
   # default puts agreement first; 0.85 is one `dvc exp run -S` away.
   min_gold_acceptance: 0.6
   max_rate_gap: 0.08
-# ALFRED executor (gala_core/evaluation/alfred.py); on ALFRED, corr is the task type's goal.
-alfred:
-  reach: anywhere        # objects pickable from anywhere | nearby (within reach_radius)
-  reach_radius: 1.5      # metres: AI2-THOR's interaction distance
-  implicit_open: true    # high-level actions open / close receptacles (ALFRED); false: ALFWorld
-  check_affordances: true

@@ -87,6 +87,17 @@ def write_json(obj: Any, dest: str | Path) -> None:
         tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, ensure_ascii=False) + "\n")
 
 
+def read_json(path: str | Path) -> Any:
+    """A JSON artifact, or a GalaError naming the file (missing or not JSON)."""
+    path = Path(path)
+    if not path.is_file():
+        raise GalaError("file not found", path=path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise GalaError(f"not valid JSON: {exc}", path=path) from None
+
+
 def write_text(text: str, dest: str | Path) -> None:
     with atomic_path(dest) as tmp:
         tmp.write_text(text, encoding="utf-8")

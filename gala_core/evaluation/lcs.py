@@ -40,7 +40,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -170,16 +169,15 @@ class LcsPair:
     reference: list[str]
 
 
-def finetuning_lcs_pairs(root: str | Path) -> list[LcsPair]:
-    """The shipped (plan, gold) step-list pairs of an ActPlan-1K root, read by the dataset
-    adapter and paired by the evaluation convention (GPT-4V vs gold style 1, Gemini vs 2).
+def finetuning_lcs_pairs(samples: list[dict]) -> list[LcsPair]:
+    """The shipped (plan, gold) step-list pairs of ActPlan-1K samples rows, paired by the
+    evaluation convention (GPT-4V vs gold style 1, Gemini vs 2).
 
     Instances without a gold plan or without a plan for that planner are skipped (upstream
     would have scored the plan against itself).
     """
-    from gala_core.benchmarks.actplan1k.dataset import LABELS, SHIPPED_SOURCES, load_instances
+    from gala_core.data.sources import LABELS, SHIPPED_SOURCES
 
-    samples, _ = load_instances(root, progress=False)
     planners = {"gpt4v": "gpt", "gemini": "gemini"}
     pairs: list[LcsPair] = []
     for s in samples:

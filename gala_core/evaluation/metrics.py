@@ -24,17 +24,16 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Iterable
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from gala_core.benchmarks.actplan1k.dataset import SHIPPED_SOURCES, SOURCE_TITLES
 from gala_core.data import schema
 from gala_core.data.bddl import parse_problem
 from gala_core.data.io import read_table, write_json, write_table, write_text
 from gala_core.data.plans import split_steps
+from gala_core.data.sources import SHIPPED_SOURCES, SOURCE_TITLES
 from gala_core.errors import BddlError, ConfigError, GalaError
 
 VARIANTS = ("normal", "counterfactual")
@@ -51,17 +50,9 @@ CROSS_GOLD_TITLES = {"gold_2_vs_1": "Gold style 2 vs style-1 reference",
 
 def simulator_config(cfg: dict[str, Any]):
     """``evaluate.simulator`` (+ ``evaluate.grounding_threshold``) -> SimConfig, checked."""
-    from gala_core.evaluation.simulator import SimConfig
+    from gala_core.evaluation.simulator import sim_config_from
 
-    known = {f.name for f in fields(SimConfig)}
-    sim = dict(cfg.get("simulator") or {})
-    unknown = sorted(set(sim) - known)
-    if unknown:
-        raise ConfigError(f"unknown evaluate.simulator keys {unknown}; known: {sorted(known)}",
-                          path="params.yaml")
-    if "grounding_threshold" in cfg:
-        sim["grounding_threshold"] = float(cfg["grounding_threshold"])
-    return SimConfig(**sim)
+    return sim_config_from(cfg)
 
 
 # ------------------------------------------------------------------------------------- plans
@@ -146,9 +137,11 @@ def plans_for(samples: list[dict], source: str, reference: str = "gold_1"
 def score_samples(samples: list[dict], plans: dict[str, list[str]],
                   references: dict[str, list[str]], cfg: dict[str, Any], *, embedder=None,
                   progress: bool = True, desc: str = "evaluate", judge=None,
-                  ref_cache: dict | None = None) -> list[dict]:
+                  ref_cache: dict | None = None, executor=None) -> list[dict]:
     """One EVAL_SAMPLES row per sample (excluded ones with their reason).
 
+    ``executor``: ``(sample, plan) -> EVAL_SAMPLES fields`` of a benchmark with its own
+    executor and goal check (ALFRED; ``Benchmark.score_sample``); ``None``: the BDDL simulator.
     ``judge``: the fitted :class:`gala_core.evaluation.judge.Judge` for ``evaluate.judge:
     learned`` (default: loaded from ``evaluate.judge_model`` or the shipped file).
     ``ref_cache``: simulations of reference plans, shared between plan sources.
@@ -181,12 +174,8 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                "trace": "[]", "excluded": None}
         plan = plans.get(sid)
         ref = references.get(sid) or []
-        if s.get("dataset") == "alfred":  # all ALFRED logic lives in benchmarks/alfred/executor.py
-            from gala_core.benchmarks.alfred.executor import score_sample as score_alfred
-
-            row.update(score_alfred(s, plan, cfg))
-            # on ALFRED the task type's goal check is the benchmark's own success: judge = goal
-            row["goal"] = row["corr"]
+        if executor is not None:  # the benchmark's own executor scores Exec, Goal and Corr
+            row.update(executor(s, plan))
             if row["excluded"] is None and ref:
                 lcs_jobs.append((len(rows), plan, ref))
         elif plan is None:
@@ -352,12 +341,12 @@ def table1(results: dict[str, dict], split: str | None = None) -> str:
 
 
 def evaluate_source(samples: list[dict], source: str, cfg: dict[str, Any], *, embedder=None,
-                    progress: bool = True, judge=None, ref_cache: dict | None = None
-                    ) -> tuple[list[dict], dict, list[str]]:
+                    progress: bool = True, judge=None, ref_cache: dict | None = None,
+                    executor=None) -> tuple[list[dict], dict, list[str]]:
     plans, refs, notes = plans_for(samples, source, cfg.get("reference", "gold_1"))
     rows = score_samples(samples, plans, refs, cfg, embedder=embedder, progress=progress,
                          desc=f"evaluate[{Path(source).name}]", judge=judge,
-                         ref_cache=ref_cache)
+                         ref_cache=ref_cache, executor=executor)
     return rows, aggregate(rows), notes
 
 
@@ -392,7 +381,10 @@ def summary_line(source: str, metrics: dict, seconds: float) -> str:
 
 
 def run_sources(samples: list[dict], sources: list[str], cfg: dict[str, Any], *,
-                progress: bool = True) -> tuple[dict[str, list[dict]], dict[str, dict], list[str]]:
+                progress: bool = True, executor=None
+                ) -> tuple[dict[str, list[dict]], dict[str, dict], list[str]]:
+    """Every plan source scored on ``samples`` (one benchmark's; ``executor`` as in
+    :func:`score_samples`): (rows by source, metrics by source, summary lines)."""
     from gala_core.embeddings import shared_embedder
     from gala_core.evaluation.judge import load_judge
 
@@ -404,7 +396,7 @@ def run_sources(samples: list[dict], sources: list[str], cfg: dict[str, Any], *,
         t0 = time.perf_counter()
         rows, metrics, notes = evaluate_source(samples, source, cfg, embedder=embedder,
                                                progress=progress, judge=judge,
-                                               ref_cache=ref_cache)
+                                               ref_cache=ref_cache, executor=executor)
         all_rows[source], all_metrics[source] = rows, metrics
         lines.extend(notes)
         lines.append(summary_line(source, metrics, time.perf_counter() - t0))

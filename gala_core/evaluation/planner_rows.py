@@ -54,9 +54,11 @@ def prediction_sets(pred_dir: str | Path) -> dict[tuple[str, str], dict]:
 
 
 def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, Any], *,
-                      embedder=None, progress: bool = True
+                      embedder=None, progress: bool = True, executor=None
                       ) -> tuple[dict[str, dict], dict[str, dict], list[str]]:
-    """(metrics {row: {split: {all|normal|counterfactual: ...}}}, aggregates by title, lines)."""
+    """(metrics {row: {split: {all|normal|counterfactual: ...}}}, aggregates by title, lines).
+
+    ``executor``: the benchmark's own executor, as in :func:`metrics.score_samples`."""
     from gala_core.evaluation import metrics as ev
 
     ref_col = cfg.get("reference", "gold_1")
@@ -67,7 +69,8 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
     for (key, split), entry in prediction_sets(pred_dir).items():
         subset = [s for s in samples if s["split"] == split]
         rows = ev.score_samples(subset, entry["plans"], refs, cfg, embedder=embedder,
-                                progress=progress, desc=f"evaluate[{key}.{split}]")
+                                progress=progress, desc=f"evaluate[{key}.{split}]",
+                                executor=executor)
         agg = ev.aggregate(rows)
         metrics.setdefault(key, {})[split] = {k: agg[k] for k in ("all", "normal",
                                                                    "counterfactual")}

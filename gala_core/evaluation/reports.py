@@ -22,8 +22,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from gala_core.benchmarks.actplan1k.dataset import LABELS, SOURCE_TITLES
 from gala_core.data.io import write_json, write_text
+from gala_core.data.sources import LABELS, SOURCE_TITLES
 
 JUDGE_TITLES = {"corr": "Corr (judge)", "goal": "Goal (strict BDDL)", "lcs_threshold": "LCS >= t"}
 GOLD_EXEC_MIN = 0.95  # the gold-vs-gold check counts instances the simulator executes

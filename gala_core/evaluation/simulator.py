@@ -177,6 +177,17 @@ class SimConfig:
                               path="params.yaml")
 
 
+def sim_config_from(evaluate_cfg: dict[str, Any]) -> SimConfig:
+    """``evaluate.simulator`` (+ ``evaluate.grounding_threshold``) as a checked SimConfig: the
+    one reading that both scoring and verifier-guided decoding use, so their rules agree."""
+    from gala_core.config import params_from
+
+    sim = dict(evaluate_cfg.get("simulator") or {})
+    if "grounding_threshold" in evaluate_cfg:
+        sim["grounding_threshold"] = evaluate_cfg["grounding_threshold"]
+    return params_from(SimConfig, sim, "evaluate.simulator")
+
+
 @dataclass
 class WorldState:
     """Mutable symbolic state. ``facts`` holds ``(pred, a)`` and ``(pred, a, b)`` tuples."""

@@ -14,7 +14,7 @@ import collections
 from pathlib import Path
 from typing import Any
 
-from gala_core.config import require, section
+from gala_core.config import check_keys, require, section
 from gala_core.data import schema
 from gala_core.data.io import read_table, write_json, write_table
 from gala_core.errors import ConfigError
@@ -23,6 +23,12 @@ from gala_core.pipeline.common import summary
 BACKENDS = ("embedding", "llm")
 CV_FOLDS = 5
 
+
+# the keys of the area_label section each backend reads (any other key is an error)
+_COMMON_KEYS = ("backend", "taxonomy", "fit_split")
+EMBEDDING_KEYS = _COMMON_KEYS + ("anchor_template", "temperature", "zero_shot_weight",
+                                 "neighbours", "neighbour_temperature", "prior_weight")
+LLM_STAGE_KEYS = _COMMON_KEYS + ("prompt", "retry_suffix", "free_text")
 
 def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
         list[str | None], dict[str, list[tuple[str, str | None]]]]:
@@ -58,6 +64,7 @@ def _embedding_labeller(cfg: dict, taxonomy):
     from gala_core.scene.areas import EmbeddingAreaLabeller
 
     w = "area_label"
+    check_keys(cfg, EMBEDDING_KEYS, w)
     return EmbeddingAreaLabeller(
         taxonomy, shared_embedder(),
         anchor_template=require(cfg, "anchor_template", str, w),
@@ -132,7 +139,7 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
         template = require(cfg, "prompt", str, "area_label")
         retry = require(cfg, "retry_suffix", str, "area_label")
         free_text = bool(cfg.get("free_text", False))
-        generator = load_generator(cfg, "area_label")
+        generator = load_generator(cfg, "area_label", LLM_STAGE_KEYS)
         areas = ", ".join(a.replace("_", " ") for a in taxonomy.areas)
         try:
             prompts = [template.format(labels=labels_text(labels), areas=areas)

@@ -7,7 +7,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from gala_core.config import require, section
+from gala_core.config import params_from, require, section
 from gala_core.data import schema
 from gala_core.data.io import read_table, write_json, write_table
 from gala_core.pipeline.common import summary
@@ -19,9 +19,9 @@ def cluster(params: dict[str, Any], objects_path: str | Path, hyperedges_out: st
     from gala_core.scene.hypergraph import ClusterParams, build_hyperedges
 
     cfg = section(params, "cluster")
-    cp = ClusterParams(eps=require(cfg, "eps", float, "cluster"),
-                       min_samples=require(cfg, "min_samples", int, "cluster"),
-                       noise=require(cfg, "noise", str, "cluster"))
+    # eps is the benchmark's own: its positions' unit (layout units, or metres on ALFRED)
+    eps = require(section(params, "dataset"), "cluster_eps", float, "benchmarks.<name>")
+    cp = params_from(ClusterParams, {**cfg, "eps": eps}, "cluster")
     objects = read_table(objects_path, schema.OBJECTS).to_pylist()
     by_sample: dict[str, list[dict]] = {}
     for obj in objects:

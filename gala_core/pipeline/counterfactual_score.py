@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from gala_core.config import require, section
+from gala_core.config import check_keys, require, section
 from gala_core.data import schema
 from gala_core.data.io import read_table, write_json, write_table
 from gala_core.errors import ConfigError
@@ -24,6 +24,11 @@ from gala_core.pipeline.common import summary
 BACKENDS = ("embedding", "llm")
 CV_FOLDS = 5
 
+
+# the keys of the counterfactual section each backend reads (any other key is an error)
+EMBEDDING_KEYS = ("backend", "fit_split", "C", "goal_markers", "additive_cues",
+                  "abnormal_anchors", "normal_anchors")
+LLM_STAGE_KEYS = ("backend", "fit_split", "prompt", "retry_suffix", "use_frames")
 
 def _truth_by_sample(samples: list[dict]) -> tuple[dict[str, dict], dict[str, Any]]:
     """sample_id -> {object_id: ObjectTruth} for counterfactual instances with a normal one,
@@ -143,6 +148,8 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
         raise ConfigError(f"parameter 'counterfactual.backend' must be one of {list(BACKENDS)}, "
                           f"got {backend!r} (choose with `dvc exp run -S counterfactual=llm`)",
                           path="params.yaml")
+    if backend == "embedding":
+        check_keys(cfg, EMBEDDING_KEYS, "counterfactual")
     fit_split = cfg.get("fit_split")
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     objects = read_table(objects_path, schema.OBJECTS).to_pylist()
@@ -193,7 +200,7 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
 
         template = require(cfg, "prompt", str, "counterfactual")
         retry = require(cfg, "retry_suffix", str, "counterfactual")
-        generator = load_generator(cfg, "counterfactual")
+        generator = load_generator(cfg, "counterfactual", LLM_STAGE_KEYS)
         try:
             prompts = [template.format(task=task.strip(), object=label,
                                        attribute=attribute_phrase(attribute, f"the {label}"))

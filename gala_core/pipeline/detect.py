@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import collections
-import json
 from pathlib import Path
 from typing import Any
 
@@ -26,9 +25,15 @@ def detect(params: dict[str, Any], samples_path: str | Path, out: str | Path,
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     problems: dict[str, list[str]] = {s["sample_id"]: [] for s in samples}
     parsed = {}
-    alfred = {s["sample_id"]: s for s in samples if s.get("dataset") == "alfred"}
+    from gala_core.benchmarks import registry
+
+    own_scene = {}  # samples of a benchmark with its own scene (no BDDL), e.g. ALFRED's poses
+    for name, group in registry.of_samples(samples).items():
+        object_rows_of = registry.get(name).object_rows
+        if object_rows_of is not None:
+            own_scene.update({s["sample_id"]: object_rows_of for s in group})
     for s in samples:
-        if s["sample_id"] in alfred:  # no BDDL: the AI2-THOR scene is in meta_json
+        if s["sample_id"] in own_scene:
             if s["problems"] or not s.get("meta_json"):
                 problems[s["sample_id"]].append("excluded: " + "; ".join(s["problems"]))
             continue
@@ -49,10 +54,8 @@ def detect(params: dict[str, Any], samples_path: str | Path, out: str | Path,
         for s in tqdm(samples, desc="detect[scene_graph]", unit="sample", disable=not progress):
             if s["sample_id"] in parsed:
                 rows.extend(object_rows(s["sample_id"], parsed[s["sample_id"]], layout_params))
-            elif s["sample_id"] in alfred and not problems[s["sample_id"]]:
-                from gala_core.benchmarks.alfred.scene import object_rows as alfred_rows
-
-                rows.extend(alfred_rows(s["sample_id"], json.loads(s["meta_json"])))
+            elif s["sample_id"] in own_scene and not problems[s["sample_id"]]:
+                rows.extend(own_scene[s["sample_id"]](s))
     else:
         from gala_core.scene.detect.scene_graph import activity_classes
         from gala_core.scene.detect.ultralytics_backend import detect_samples

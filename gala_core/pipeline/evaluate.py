@@ -13,7 +13,9 @@ from gala_core.pipeline.common import summary
 
 
 def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Path,
-             progress: bool = True, predictions_dir: str | Path | None = None) -> dict:
+             progress: bool = True, predictions_dir: str | Path | None = None,
+             part_out: str | Path | None = None, headline_out: str | Path | None = None,
+             stage_metrics: dict[str, str | Path] | None = None) -> dict:
     """Score every plan set of ``evaluate.plans``; Table 1, metrics and agreement under out_dir.
 
     Corr is the verdict of ``evaluate.judge`` (the fitted judge of ``evaluate.judge_model``,
@@ -21,55 +23,60 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     Writes ``metrics.json`` ({source: {all|normal|counterfactual|splits: ...}}),
     ``samples/<source>.parquet`` (per-sample scores and traces), ``table1.md``,
     ``agreement.json`` / ``agreement.md`` and ``agreement_pairs.csv`` (for ``dvc plots``).
+    ``part_out``: this benchmark's Table 1 cells for the ``report`` stage; ``headline_out``: the
+    few numbers ``dvc metrics show`` prints, with the semantics AUROC and the room probe read
+    from ``stage_metrics`` (``{"counterfactual": path, "tricl": path}``) where given.
     """
     from gala_core.data.io import write_text
     from gala_core.evaluation import metrics as ev
     from gala_core.evaluation import reports as rep
+    from gala_core.evaluation.table1 import headline, joint_table
 
     cfg = section(params, "evaluate")
+    bench, executor, cfg = benchmark_scoring(params, cfg)
     sources = cfg.get("plans")
     if isinstance(sources, str):
         sources = [sources]
     if not sources or not all(isinstance(s, str) for s in sources):
         raise ConfigError("evaluate.plans must be a list of plan sources", path="params.yaml")
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
-    rows, metrics, lines = ev.run_sources(samples, list(sources), cfg, progress=progress)
+    rows, metrics, lines = ev.run_sources(samples, list(sources), cfg, progress=progress,
+                                          executor=executor)
     out_dir = Path(out_dir)
     names = {src: ev.source_key(src) for src in sources}
     for src, src_rows in rows.items():
         write_table(src_rows, out_dir / "samples" / f"{names[src]}.parquet", schema.EVAL_SAMPLES)
     keyed = {names[src]: m for src, m in metrics.items()}
     write_json(keyed, out_dir / "metrics.json")
-    table = ev.table1_with_splits(keyed)
+    planner_metrics: dict = {}
     if predictions_dir is not None and Path(predictions_dir).is_dir():
         from gala_core.embeddings import shared_embedder
         from gala_core.evaluation import planner_rows
 
         planner_metrics, titled, planner_lines = planner_rows.score_predictions(
-            samples, predictions_dir, cfg, embedder=shared_embedder(), progress=progress)
+            samples, predictions_dir, cfg, embedder=shared_embedder(), progress=progress,
+            executor=executor)
         write_json(planner_metrics, out_dir / "planner.json")
-        table += planner_rows.planner_table(keyed, titled)
         lines.extend(planner_lines)
-    write_text(table, out_dir / "table1.md")
-    from gala_core.benchmarks.alfred import executor as alfred
-
-    alfred_samples = [s for s in samples if s.get("dataset") == "alfred"]
+    part = _table1_part(params, bench, keyed, planner_metrics)
+    write_text(joint_table([part], splits=("val", "test", "train"), with_paper=False)[0],
+               out_dir / "table1.md")
+    if part_out:
+        write_json(part, part_out)
     failures_text, failures = "", {}
-    if alfred_samples:  # ALFRED's columns beside ActPlan-1K's, its own gold-failure list
-        ids = alfred.alfred_ids(alfred_samples)
-        write_text(alfred.table1_both({names[src]: r for src, r in rows.items()}, samples,
-                                      ev.SOURCE_TITLES), out_dir / "table1.md")
+    if bench.gold_failures is not None:  # an own executor lists its own gold failures
         if "gold" in rows:
-            text, counts = alfred.gold_failures(
-                alfred_samples, [r for r in rows["gold"] if r["sample_id"] in ids])
-            failures_text, failures["alfred"] = "## ALFRED gold plans that fail\n\n" + text, counts
-            lines.append("alfred gold: " + ", ".join(
+            text, counts = bench.gold_failures(samples, rows["gold"])
+            failures_text = f"## {bench.title} gold plans that fail\n\n" + text
+            failures[bench.name] = counts
+            lines.append(f"{bench.name} gold: " + ", ".join(
                 f"{sp} exec {c['exec']:.4f} goal {c['goal']:.4f} ({c['goal_failed']}/"
                 f"{c['plans']} fail the goal)" for sp, c in counts.items()))
-        samples = [s for s in samples if s["sample_id"] not in ids]
-        rows = {src: [r for r in src_rows if r["sample_id"] not in ids]
-                for src, src_rows in rows.items()}
+        # agreement with people and the BDDL gold report are about BDDL-simulated plans
+        samples, rows = [], {src: [] for src in rows}
     report = rep.write_agreement(out_dir, samples, rows, cfg.get("agreement_fit_split", "train"))
+    if headline_out:
+        write_json(headline(part, _headline_extra(report, stage_metrics or {})), headline_out)
     write_text(rep.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")
     from gala_core.data.plans import verb_coverage
@@ -94,3 +101,60 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         summary("evaluate", line)
     summary("evaluate", rep.agreement_summary(report))
     return keyed
+
+
+def benchmark_scoring(params: dict[str, Any], cfg: dict[str, Any]):
+    """(benchmark, its own executor or None, the evaluate section it is scored with).
+
+    A benchmark with its own executor (ALFRED) scores Exec / Goal / Corr itself, configured by
+    ``benchmarks.<name>.executor``; one whose Corr is its exact goal check (``corr: goal``)
+    gets the goal as its verdict instead of the learned judge.
+    """
+    from functools import partial
+
+    from gala_core.benchmarks import registry
+
+    name = section(params, "dataset").get("name", "actplan1k")
+    bench = registry.get(name)
+    executor = None
+    if bench.score_sample is not None:
+        executor_cfg = section(params, "dataset").get("executor") or {}
+        executor = partial(_own_executor, bench.score_sample, executor_cfg)
+    elif bench.corr == "goal":
+        cfg = {**cfg, "judge": "goal"}
+    return bench, executor, cfg
+
+
+def _own_executor(score_sample, executor_cfg, sample, plan):
+    return score_sample(sample, plan, executor_cfg)
+
+
+def _table1_part(params, bench, source_metrics, planner_metrics) -> dict:
+    """This benchmark's Table 1 cells (what the ``report`` stage joins)."""
+    from gala_core.evaluation.table1 import benchmark_part
+
+    backend = str((params.get("finetune") or {}).get("backend", "tiny"))
+    return benchmark_part(bench.name, bench.title, bench.corr, bench.variants, source_metrics,
+                          planner_metrics, backend)
+
+
+def _headline_extra(agreement: dict | None, stage_metrics: dict[str, str | Path]) -> dict:
+    """The judge's agreement with people and the Step 1-2 evidence on val, for the headline."""
+    from gala_core.data.io import read_json
+
+    extra: dict[str, Any] = {}
+    pooled = (agreement or {}).get("pooled") or {}
+    if pooled.get("n"):
+        extra["judge"] = {"mcc": pooled["corr"]["mcc"], "auroc": pooled["corr"]["auroc"],
+                          "n": pooled["n"]}
+    for kind, path in stage_metrics.items():
+        data = read_json(path)
+        val = data.get("val") or {}
+        if kind == "counterfactual" and "object" in val:
+            extra["counterfactual_auroc_val"] = val["object"].get("auroc")
+        elif kind == "tricl" and "val" in (data.get("probe") or {}):
+            probe = data["probe"]["val"]
+            extra["room_probe_val"] = {"tricl": probe.get("tricl"), "text": probe.get("text")}
+        elif kind == "area_label" and "accuracy" in val:
+            extra["area_accuracy_val"] = val["accuracy"]
+    return extra

@@ -1,10 +1,10 @@
 """Stage fit-judge: ActPlan-1K's labelled train plans -> the committed Corr judge (JSON).
 
-The judge is fitted on human correctness labels, which only ActPlan-1K ships, so this stage
-reads its own ActPlan-1K root (``evaluate.judge_fit.root``) whatever ``dataset`` the rest of the
-DAG runs on. The root is a param, not a DVC dep: the fitted file is committed and its dvc.lock
-entry with it, so on a machine without ActPlan-1K (a fresh clone on generated data) the stage is
-up to date and skipped; it reruns, and then needs the root, only when its code or params change.
+The judge is fitted on human correctness labels, which only ActPlan-1K ships, so the stage
+exists for the benchmarks listed under ``human_labels`` (``fit-judge@actplan1k``, present when
+ActPlan-1K is enabled) and reads that benchmark's ``samples.parquet``. The fitted file is
+committed: with the generated households alone (a fresh clone) the stage does not exist and
+``evaluate`` reads the shipped judge.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def training_rows(samples: list[dict], cfg: dict[str, Any], split: str = "train"
     return labelled, gold
 
 
-def fit_judge_stage(params: dict[str, Any], model_out: str | Path,
+def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out: str | Path,
                     report_out: str | Path | None = None, progress: bool = True) -> dict:
     """Fit the judge on ``evaluate.judge_fit.split``; write the model JSON and the CV report."""
     from gala_core.evaluation.judge_fit import fit_judge
@@ -54,13 +54,10 @@ def fit_judge_stage(params: dict[str, Any], model_out: str | Path,
     fit_cfg = section(params, "evaluate.judge_fit")
     split = str(fit_cfg.get("split", "train"))
     t0 = time.perf_counter()
-    from gala_core.benchmarks.registry import load_dataset
+    from gala_core.data import schema
+    from gala_core.data.io import read_table
 
-    root = fit_cfg.get("root")
-    if not isinstance(root, str) or not root:
-        raise ConfigError("evaluate.judge_fit.root must name an ActPlan-1K root (the human "
-                          "labels the judge is fitted on)", path="params.yaml")
-    samples, _ = load_dataset("actplan1k", root, progress=progress)
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     labelled, gold = training_rows(samples, cfg, split, progress)
     try:
         judge, cv = fit_judge(

@@ -1,4 +1,4 @@
-"""Stage prepare: dataset.root -> samples.parquet."""
+"""Stage prepare: a benchmark's release (benchmarks.<name>.root) -> samples.parquet."""
 
 from __future__ import annotations
 
@@ -21,12 +21,12 @@ def prepare(params: dict[str, Any], out: str | Path, summary_out: str | Path | N
 
     cfg = section(params, "dataset")
     name = require(cfg, "name", str, "dataset")
-    root = require(cfg, "root", str, "dataset")
-    seed = require(cfg, "seed", int, "dataset")
-    fractions = cfg.get("fallback_split") or None
-    extra = {k: cfg[k] for k in ("step_instructions", "annotation") if k in cfg}
-    rows, notes = load_dataset(name, root, seed=seed, fallback_fractions=fractions,
-                               progress=progress, **extra)
+    root = require(cfg, "root", str, f"benchmarks.{name}")
+    prepare_cfg = section(params, "dataset.prepare")
+    limit = require(prepare_cfg, "max_per_split", int, f"benchmarks.{name}.prepare")
+    rows, notes = load_dataset(name, root, prepare_cfg, progress=progress)
+    if limit > 0:  # test sizes: the first instances of each split, in sample_id order
+        rows = first_per_split(rows, limit)
     for note in notes:
         log.warning(note)
     write_table(rows, out, schema.SAMPLES)
@@ -47,3 +47,14 @@ def prepare(params: dict[str, Any], out: str | Path, summary_out: str | Path | N
                         f"{counts['with_frames']} with frames; {counts['with_repairs']} repaired; "
                         f"{summarise_problems({r['sample_id']: r['problems'] for r in rows})}")
     return counts
+
+
+def first_per_split(rows: list[dict], limit: int) -> list[dict]:
+    """The first ``limit`` rows of each split, in sample_id order (deterministic subsets)."""
+    kept: collections.Counter = collections.Counter()
+    out = []
+    for row in sorted(rows, key=lambda r: r["sample_id"]):
+        if kept[row["split"]] < limit:
+            kept[row["split"]] += 1
+            out.append(row)
+    return out

@@ -84,11 +84,6 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
 
     t0 = time.perf_counter()
     cfg = section(params, "tricl")
-    known = set(TrainParams.__dataclass_fields__) | {"texts", "knowledge", "probe",
-                                                     "train_splits", "text_model"}
-    if set(cfg) - known:
-        raise ConfigError(f"unknown parameter tricl.{sorted(set(cfg) - known)[0]} (known: "
-                          f"{', '.join(sorted(known))})", path="params.yaml")
     text_p = TextParams.from_dict(cfg.get("texts") or {})
     train_p = TrainParams.from_dict(cfg)
     know_p = KnowledgeParams.from_dict(cfg.get("knowledge") or {})

@@ -72,16 +72,6 @@ def select_candidate(candidates: list[tuple[list[str], float]], problem: BddlPro
 def sim_config(params: dict[str, Any]):
     """The evaluate stage's simulator settings (``evaluate.simulator`` and
     ``evaluate.grounding_threshold``), so that selection and scoring agree on the rules."""
-    from dataclasses import fields
+    from gala_core.evaluation.simulator import sim_config_from
 
-    from gala_core.errors import ConfigError
-    from gala_core.evaluation.simulator import SimConfig
-
-    cfg = params.get("evaluate") or {}
-    sim = dict(cfg.get("simulator") or {})
-    unknown = sorted(set(sim) - {f.name for f in fields(SimConfig)})
-    if unknown:
-        raise ConfigError(f"unknown evaluate.simulator keys {unknown}", path="params.yaml")
-    if "grounding_threshold" in cfg:
-        sim["grounding_threshold"] = float(cfg["grounding_threshold"])
-    return SimConfig(**sim)
+    return sim_config_from(params.get("evaluate") or {})

@@ -52,8 +52,9 @@ class InternVLOptions:
 
     @classmethod
     def from_params(cls, cfg: dict) -> "InternVLOptions":
-        known = set(cls.__dataclass_fields__)
-        opts = cls(**{k: v for k, v in (cfg or {}).items() if k in known})
+        from gala_core.config import params_from
+
+        opts = params_from(cls, cfg, "finetune.internvl")
         if opts.method not in ("full", "lora"):
             from gala_core.errors import ConfigError
 

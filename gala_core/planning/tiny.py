@@ -74,8 +74,9 @@ class TinyConfig:
 
     @classmethod
     def from_params(cls, cfg: dict) -> "TinyConfig":
-        known = set(cls.__dataclass_fields__)
-        return cls(**{k: v for k, v in cfg.items() if k in known})
+        from gala_core.config import params_from
+
+        return params_from(cls, cfg, "finetune.tiny")
 
 
 # ------------------------------------------------------------------------------------ mentions

@@ -31,6 +31,9 @@ import torch
 
 from gala_core.errors import ConfigError
 
+# keys of the finetune section that the stage and the backends read, not TrainArgs fields
+FINETUNE_STAGE_KEYS = ("backend", "launcher", "num_threads", "tiny", "internvl")
+
 
 @dataclass
 class TrainArgs:
@@ -50,8 +53,9 @@ class TrainArgs:
 
     @classmethod
     def from_params(cls, cfg: dict) -> "TrainArgs":
-        known = set(cls.__dataclass_fields__)
-        args = cls(**{k: v for k, v in cfg.items() if k in known})
+        from gala_core.config import params_from
+
+        args = params_from(cls, cfg, "finetune", ignore=FINETUNE_STAGE_KEYS)
         if args.global_batch_size < 1 or args.per_device_batch_size < 1 or args.epochs < 1:
             raise ConfigError("finetune batch sizes and epochs must be >= 1", path="params.yaml")
         if args.resume not in ("auto", "never"):

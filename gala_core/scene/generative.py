@@ -105,22 +105,19 @@ class GenerationParams:
     trust_remote_code: bool = False
 
     @classmethod
-    def from_dict(cls, cfg: dict, where: str) -> GenerationParams:
-        kind = cfg.get("kind", "auto")
-        if kind not in KINDS:
+    def from_dict(cls, cfg: dict, where: str, stage_keys: tuple[str, ...] = ()) -> GenerationParams:
+        """``stage_keys``: the keys of the section that the calling stage reads itself."""
+        from gala_core.config import params_from
+
+        p = params_from(cls, cfg, where, ignore=stage_keys)
+        if p.kind not in KINDS:
             raise ConfigError(f"parameter '{where}.kind' must be one of {list(KINDS)}, got "
-                              f"{kind!r}", path="params.yaml")
+                              f"{p.kind!r}", path="params.yaml")
         for key in ("max_new_tokens", "batch_size"):
-            value = cfg.get(key, getattr(cls, key))
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            if getattr(p, key) < 1:
                 raise ConfigError(f"parameter '{where}.{key}' must be a positive integer, got "
-                                  f"{value!r}", path="params.yaml")
-        return cls(model=cfg.get("model"), kind=kind,
-                   max_new_tokens=cfg.get("max_new_tokens", cls.max_new_tokens),
-                   batch_size=cfg.get("batch_size", cls.batch_size),
-                   device=str(cfg.get("device", cls.device)), dtype=str(cfg.get("dtype", "auto")),
-                   chat_template=bool(cfg.get("chat_template", True)),
-                   trust_remote_code=bool(cfg.get("trust_remote_code", False)))
+                                  f"{getattr(p, key)!r}", path="params.yaml")
+        return p
 
 
 def _first_line(exc: BaseException) -> str:
@@ -243,9 +240,10 @@ class Generator:
         return [self._cache[k] for k in keys]
 
 
-def load_generator(cfg: dict, where: str) -> Generator:
-    """A :class:`Generator` from a params section (``area_label`` / ``counterfactual``)."""
-    return Generator(GenerationParams.from_dict(cfg, where), where)
+def load_generator(cfg: dict, where: str, stage_keys: tuple[str, ...] = ()) -> Generator:
+    """A :class:`Generator` from a params section (``area_label`` / ``counterfactual``) whose
+    other keys, ``stage_keys``, the calling stage reads itself."""
+    return Generator(GenerationParams.from_dict(cfg, where, stage_keys), where)
 
 
 def generate_parsed(generator: Generator, prompts: Sequence[str],

@@ -33,9 +33,9 @@ class LayoutParams:
 
     @classmethod
     def from_dict(cls, cfg: dict) -> "LayoutParams":
-        return cls(float(cfg.get("room_gap", cls.room_gap)),
-                   float(cfg.get("furniture_spacing", cls.furniture_spacing)),
-                   float(cfg.get("object_radius", cls.object_radius)))
+        from gala_core.config import params_from
+
+        return params_from(cls, cfg, "detect.layout")
 
 
 def anchors(problem: BddlProblem) -> dict[str, str]:

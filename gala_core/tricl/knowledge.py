@@ -34,8 +34,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gala_core.errors import ConfigError
-
 
 @dataclass(frozen=True)
 class KnowledgeParams:
@@ -45,15 +43,9 @@ class KnowledgeParams:
 
     @classmethod
     def from_dict(cls, cfg: dict) -> KnowledgeParams:
-        known = set(cls.__dataclass_fields__)
-        if set(cfg) - known:
-            raise ConfigError(f"unknown parameter tricl.knowledge.{sorted(set(cfg) - known)[0]}"
-                              f" (known: {', '.join(sorted(known))})", path="params.yaml")
-        try:
-            return cls(**{k: float(v) for k, v in cfg.items()})
-        except (TypeError, ValueError):
-            raise ConfigError(f"tricl.knowledge values must be numbers, got {cfg!r}",
-                              path="params.yaml") from None
+        from gala_core.config import params_from
+
+        return params_from(cls, cfg, "tricl.knowledge")
 
 
 @dataclass(frozen=True)

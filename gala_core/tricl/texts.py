@@ -40,12 +40,9 @@ class TextParams:
 
     @classmethod
     def from_dict(cls, cfg: dict) -> TextParams:
-        known = set(cls.__dataclass_fields__)
-        unknown = set(cfg) - known
-        if unknown:
-            raise ConfigError(f"unknown parameters tricl.texts.{sorted(unknown)[0]} (known: "
-                              f"{', '.join(sorted(known))})", path="params.yaml")
-        p = cls(**cfg)
+        from gala_core.config import params_from
+
+        p = params_from(cls, cfg, "tricl.texts")
         for name, field in (("attribute", "{attribute}"),
                             ("counterfactual_attribute", "{attribute}"), ("hyperedge", "{area}")):
             if field not in getattr(p, name):

@@ -21,7 +21,7 @@ from __future__ import annotations
 import contextlib
 import io
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,8 @@ from gala_core.tricl.models import TriCL
 from gala_core.tricl.views import ViewParams, make_view
 
 CHECKPOINT_FORMAT = 1
+# keys of the tricl section that are not TrainParams fields (read by the tricl-encode stage)
+TRICL_SECTIONS = ("texts", "knowledge", "probe", "train_splits", "text_model")
 
 
 @dataclass(frozen=True)
@@ -64,14 +66,7 @@ class TrainParams:
 
     @classmethod
     def from_dict(cls, cfg: dict) -> TrainParams:
-        def get(key, type_, default):
-            value = cfg.get(key, default)
-            if type_ is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if not isinstance(value, type_) or isinstance(value, bool):
-                raise ConfigError(f"parameter 'tricl.{key}' must be {type_.__name__}, got "
-                                  f"{value!r}", path="params.yaml")
-            return value
+        from gala_core.config import params_from
 
         losses = cfg.get("losses", list(LOSS_TERMS))
         if isinstance(losses, str):
@@ -79,13 +74,11 @@ class TrainParams:
         if not isinstance(losses, list) or not losses or any(t not in LOSS_TERMS for t in losses):
             raise ConfigError(f"tricl.losses must be a non-empty list of {', '.join(LOSS_TERMS)}"
                               f" (e.g. [g, m] for w/o L_n), got {losses!r}", path="params.yaml")
-        d = cls()
-        p = cls(**{k: get(k, type(getattr(d, k)), getattr(d, k))
-                   for k in ("layers", "hidden_dim", "proj_dim", "tau_n", "tau_g", "tau_m",
-                             "alpha_g", "alpha_m", "epochs", "lr", "weight_decay",
-                             "batch_size", "seed", "num_threads")},
-                losses=tuple(t for t in LOSS_TERMS if t in losses),
-                views=ViewParams.from_dict(cfg.get("views") or {}))
+        # the sibling sections of tricl are read by the tricl-encode stage itself
+        scalars = {k: v for k, v in cfg.items() if k not in ("losses", "views")}
+        p = replace(params_from(cls, scalars, "tricl", ignore=TRICL_SECTIONS),
+                    losses=tuple(t for t in LOSS_TERMS if t in losses),
+                    views=ViewParams.from_dict(cfg.get("views") or {}))
         for key in ("layers", "hidden_dim", "proj_dim", "batch_size", "num_threads"):
             if getattr(p, key) < 1:
                 raise ConfigError(f"tricl.{key} must be >= 1, got {getattr(p, key)}",

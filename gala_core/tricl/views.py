@@ -32,12 +32,10 @@ class ViewParams:
 
     @classmethod
     def from_dict(cls, cfg: dict) -> ViewParams:
-        known = set(cls.__dataclass_fields__)
-        if set(cfg) - known:
-            raise ConfigError(f"unknown parameter tricl.views.{sorted(set(cfg) - known)[0]} "
-                              f"(known: {', '.join(sorted(known))})", path="params.yaml")
-        p = cls(**{k: float(v) for k, v in cfg.items()})
-        for name in known:
+        from gala_core.config import params_from
+
+        p = params_from(cls, cfg, "tricl.views")
+        for name in cls.__dataclass_fields__:
             if not 0.0 <= getattr(p, name) < 1.0:
                 raise ConfigError(f"tricl.views.{name} must be in [0, 1), got "
                                   f"{getattr(p, name)!r}", path="params.yaml")

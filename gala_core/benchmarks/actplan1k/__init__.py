@@ -1,1 +1,2 @@
-"""ActPlan-1K: reading the release (``dataset``)."""
+"""ActPlan-1K: reading the public release (``dataset``); plans run in the shared BDDL simulator
+and Corr is the learned judge fitted on its human labels."""

@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from gala_core.data.bddl import parse_problem
 from gala_core.data.plans import split_steps
+from gala_core.data.sources import LABELS, SHIPPED_SOURCES, SOURCE_TITLES  # noqa: F401 (re-exported)
 from gala_core.errors import BddlError, DatasetError
 
 log = logging.getLogger(__name__)
@@ -36,17 +37,6 @@ ANNOTATION = Path("annotation")
 FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
 SPLITS = ("train", "val", "test")
 
-# The plan sets the release ships, as evaluation sources.
-# source name -> (samples column holding the plan, samples column of the reference gold plan)
-SHIPPED_SOURCES = {
-    "gold": ("gold_1", "gold_1"),
-    "gold_2": ("gold_2", "gold_2"),
-    "gpt4v": ("gpt4v_plan", "gold_1"),
-    "gemini": ("gemini_plan", "gold_2"),
-}
-LABELS = {"gpt4v": "gpt4v_correct", "gemini": "gemini_correct"}
-SOURCE_TITLES = {"gold": "Gold plan (style 1)", "gold_2": "Gold plan (style 2)",
-                 "gpt4v": "GPT-4V (shipped)", "gemini": "Gemini-Pro-1.5 (shipped)"}
 
 
 def variant_name(index: int) -> str:

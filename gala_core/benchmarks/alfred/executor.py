@@ -58,7 +58,7 @@ import copy
 import json
 import math
 import re
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 from gala_core.benchmarks.alfred.scene import (
@@ -102,18 +102,14 @@ class AlfredConfig:
 
     @classmethod
     def from_dict(cls, cfg: dict | None) -> AlfredConfig:
-        cfg = dict(cfg or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(cfg) - known)
-        if unknown:
-            raise ConfigError(f"unknown evaluate.alfred keys {unknown}; known: {sorted(known)}",
-                              path="params.yaml")
-        out = cls(**cfg)
+        from gala_core.config import params_from
+
+        out = params_from(cls, cfg, "benchmarks.alfred.executor")
         if out.reach not in ("nearby", "anywhere"):
-            raise ConfigError(f"evaluate.alfred.reach must be nearby or anywhere, got "
+            raise ConfigError(f"benchmarks.alfred.executor.reach must be nearby or anywhere, got "
                               f"{out.reach!r}", path="params.yaml")
         if not out.reach_radius > 0:
-            raise ConfigError(f"evaluate.alfred.reach_radius must be > 0, got "
+            raise ConfigError(f"benchmarks.alfred.executor.reach_radius must be > 0, got "
                               f"{out.reach_radius!r}", path="params.yaml")
         return out
 
@@ -633,12 +629,13 @@ def execute_plan(meta: dict, plan: list[str], cfg: AlfredConfig | None = None,
     return AlfredResult(executable, trace, goal)
 
 
-def score_sample(sample: dict, plan: list[str] | None, cfg: dict[str, Any]) -> dict:
+def score_sample(sample: dict, plan: list[str] | None, executor_cfg: dict[str, Any]) -> dict:
     """The EVAL_SAMPLES fields of one ALFRED sample (``excluded`` set when it cannot be scored).
 
-    ``cfg`` is the ``evaluate`` section; its ``alfred`` mapping configures the executor.
+    ``executor_cfg`` is ``benchmarks.alfred.executor``. The task type's goal check is ALFRED's
+    own success criterion, so it is both ``goal`` and ``corr``.
     """
-    alfred_cfg = AlfredConfig.from_dict(cfg.get("alfred"))
+    alfred_cfg = AlfredConfig.from_dict(executor_cfg)
     meta_text = sample.get("meta_json")
     if not meta_text or sample.get("problems"):
         return {"excluded": "; ".join(sample.get("problems") or []) or "unreadable trajectory"}
@@ -652,6 +649,7 @@ def score_sample(sample: dict, plan: list[str] | None, cfg: dict[str, Any]) -> d
         "n_steps": n,
         "exec": sum(result.executable) / n if n else 0.0,
         "corr": float(result.goal_satisfied),
+        "goal": float(result.goal_satisfied),
         "first_failure_step": first[0] if first else None,
         "first_failure_reason": first[1] if first else ("empty plan" if not n else None),
         "unknown_verbs": sorted({t["text"].split("(")[0].strip() for t in result.trace
@@ -665,15 +663,6 @@ def score_sample(sample: dict, plan: list[str] | None, cfg: dict[str, Any]) -> d
 # ------------------------------------------------------------------------------- reporting
 
 
-def _pct(value: float | None) -> str:
-    return "–" if value is None else f"{100 * value:.1f}"
-
-
-def alfred_ids(samples: list[dict]) -> set[str]:
-    """sample_ids of the ALFRED samples."""
-    return {s["sample_id"] for s in samples if s.get("dataset") == "alfred"}
-
-
 def cell(rows: list[dict]) -> dict:
     scored = [r for r in rows if r["excluded"] is None]
 
@@ -682,46 +671,6 @@ def cell(rows: list[dict]) -> dict:
         return round(sum(vals) / len(vals), 6) if vals else None
 
     return {"exec": mean("exec"), "lcs": mean("lcs"), "corr": mean("corr"), "n": len(scored)}
-
-
-def table1_both(rows_by_source: dict[str, list[dict]], samples: list[dict],
-                titles: dict[str, str] | None = None) -> str:
-    """Table 1 with ActPlan-1K's normal / counterfactual columns and ALFRED's beside them
-    (values in %); a benchmark without samples is left out. One block per split as well."""
-    ids = alfred_ids(samples)
-    has_actplan = len(ids) < len(samples)
-    has_alfred = bool(ids)
-    splits = sorted({s["split"] for s in samples})
-    text = ""
-    for split in [None] + (splits if len(splits) > 1 else []):
-        head = ["Method"]
-        if has_actplan:
-            head += [f"ActPlan-1K {v} {m}" for v in ("Normal", "Counterfactual")
-                     for m in ("Exec", "LCS", "Corr")] + ["ActPlan-1K n"]
-        if has_alfred:
-            head += ["ALFRED Exec", "ALFRED LCS", "ALFRED Corr (goal)", "ALFRED n"]
-        title = f" ({split} split)" if split else ""
-        lines = [f"Plans scored{title}. Exec, LCS and Corr in %; n = scored instances; on "
-                 "ALFRED Corr is the task type's goal check.", "",
-                 "| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
-        for source, rows in rows_by_source.items():
-            rows = [r for r in rows if split is None or r["split"] == split]
-            name = (titles or {}).get(source, source)
-            if source == "gold" and not has_actplan:
-                name = "Gold plan (expert high_pddl)"  # ALFRED has one expert plan per trial
-            cells = [name]
-            if has_actplan:
-                ap = [r for r in rows if r["sample_id"] not in ids]
-                for v in ("normal", "counterfactual"):
-                    c = cell([r for r in ap if r["variant"] == v])
-                    cells += [_pct(c["exec"]), _pct(c["lcs"]), _pct(c["corr"])]
-                cells.append(str(cell(ap)["n"]))
-            if has_alfred:
-                c = cell([r for r in rows if r["sample_id"] in ids])
-                cells += [_pct(c["exec"]), _pct(c["lcs"]), _pct(c["corr"]), str(c["n"])]
-            lines.append("| " + " | ".join(cells) + " |")
-        text += ("\n" if text else "") + "\n".join(lines) + "\n"
-    return text
 
 
 def gold_failures(samples: list[dict], rows: list[dict]) -> tuple[str, dict]:

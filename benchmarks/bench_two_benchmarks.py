@@ -1,0 +1,110 @@
+"""The paper's two benchmarks through the whole DAG, timed, and Table 1 as a results file.
+
+Makes a scratch copy of the project (a fresh git + DVC repo, nothing cached), runs the README's
+command ``dvc exp run -S 'benchmark=[actplan1k,alfred]'`` in it, times every stage from DVC's
+own output, checks that a second ``dvc repro`` is a no-op, and writes
+
+- ``results/table1.md`` and ``results/table1.json``: the report stage's Table 1 with the git
+  revision of this checkout, the params hash and the wall times;
+- ``results/two_benchmarks_timing.json``: wall seconds per stage and in all.
+
+    python benchmarks/bench_two_benchmarks.py            # ~30-45 min on 2 cores
+    python benchmarks/bench_two_benchmarks.py --keep /tmp/gala-both   # keep the scratch repo
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from scratch_project import make_scratch_project  # noqa: E402
+
+
+def git_revision() -> str:
+    rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
+                         text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+                           capture_output=True, text=True).stdout.strip()
+    return rev + ("-dirty" if dirty else "")
+
+
+def timed_dvc(args: list[str], cwd: Path, env: dict[str, str]) -> tuple[dict[str, float], float]:
+    """Run ``python -m dvc ARGS``; (wall seconds per stage, total), from its output."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    stages: dict[str, float] = {}
+    current, started = None, t0
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        sys.stdout.write(line)
+        if line.startswith("Running stage '"):
+            now = time.perf_counter()
+            if current:
+                stages[current] = round(now - started, 1)
+            current, started = line.split("'")[1], now
+    proc.wait()
+    total = time.perf_counter() - t0
+    if current:
+        stages[current] = round(time.perf_counter() - started, 1)
+    if proc.returncode != 0:
+        raise SystemExit(f"dvc {' '.join(args)} failed ({proc.returncode})")
+    return stages, round(total, 1)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--actplan1k", default=str(REPO.parent / "shared" / "actplan1k"))
+    ap.add_argument("--alfred", default=str(REPO.parent / "shared" / "alfred"))
+    ap.add_argument("--keep", default=None, help="folder for the scratch repo (kept)")
+    ap.add_argument("--out", default=str(REPO / "results"))
+    args = ap.parse_args()
+    dest = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="gala-both-"))
+    if dest.exists() and any(dest.iterdir()):
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    try:
+        env = make_scratch_project(dest, {"actplan1k": Path(args.actplan1k).resolve(),
+                                          "alfred": Path(args.alfred).resolve()}, default=False)
+        env = {**env, "HF_HUB_OFFLINE": "1", "YOLO_OFFLINE": "true"}
+        stages, total = timed_dvc(["exp", "run", "-S", "benchmark=[actplan1k,alfred]"], dest,
+                                  env)
+        noop = subprocess.run([sys.executable, "-m", "dvc", "repro"], cwd=dest, env=env,
+                              capture_output=True, text=True)
+        second_is_noop = noop.returncode == 0 and "Running stage" not in noop.stdout
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        table = json.loads((dest / "data/report/table1.json").read_text())
+        meta = {"git_revision": git_revision(), "params_hash": table["params_hash"],
+                "command": "dvc exp run -S 'benchmark=[actplan1k,alfred]'",
+                "machine": f"{os.cpu_count()} cores", "wall_seconds": total,
+                "second_repro_is_noop": second_is_noop,
+                "written_by": "benchmarks/bench_two_benchmarks.py"}
+        (out / "table1.json").write_text(json.dumps({**table, "meta": meta}, indent=2,
+                                                    sort_keys=True) + "\n")
+        md = (dest / "data/report/table1.md").read_text()
+        (out / "table1.md").write_text(
+            md + f"\nMade by `{meta['written_by']}` at git revision {meta['git_revision']} "
+            f"({meta['command']}, params hash {meta['params_hash']}, {total / 60:.1f} min wall "
+            f"on {meta['machine']}; second `dvc repro` a no-op: {second_is_noop}).\n")
+        (out / "two_benchmarks_timing.json").write_text(json.dumps(
+            {"stages_seconds": stages, **meta}, indent=2, sort_keys=True) + "\n")
+        print(f"whole DAG {total / 60:.1f} min; second repro no-op: {second_is_noop}; "
+              f"wrote {out}/table1.md")
+        return 0 if second_is_noop else 1
+    finally:
+        if not args.keep:
+            shutil.rmtree(dest, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,18 @@
+# @package _global_
+# ActPlan-1K (HKUST-KnowComp/ActPlan-1K, MIT), either public layout.
+benchmarks:
+  actplan1k:
+    # relative to the repo root, or absolute
+    root: ../shared/actplan1k
+    prepare:
+      # seed of the activity-level fallback split for activities missing from activities.txt
+      seed: 0
+      fallback_split: {train: 0.7, val: 0.15, test: 0.15}
+      max_per_split: 0          # 0: every instance; N: the first N of each split (tests)
+    # DBSCAN eps in the layout's units (gala_core/scene/layout.py)
+    cluster_eps: 1.0
+    # the shared BDDL simulator (evaluate.simulator) executes the plans
+    executor: {}
+# ActPlan-1K ships human correctness labels: fit-judge@actplan1k fits the Corr judge on them
+human_labels:
+  actplan1k: {}

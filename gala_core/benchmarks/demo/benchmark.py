@@ -1,0 +1,25 @@
+"""What the generated households hand the pipeline
+(:class:`~gala_core.benchmarks.registry.Benchmark`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from gala_core.benchmarks.registry import Benchmark
+
+
+def _recognises(root):
+    from gala_core.benchmarks.demo.dataset import MANIFEST
+
+    return (Path(root) / MANIFEST).is_file()
+
+
+def _load(root, cfg, progress):
+    from gala_core.benchmarks.demo.dataset import load_instances
+
+    return load_instances(root, seed=int(cfg.get("seed", 0)),
+                          fallback_fractions=cfg.get("fallback_split"), progress=progress)
+
+
+BENCHMARK = Benchmark(name="demo", title="Generated households", load=_load,
+                      recognises=_recognises, corr="judge")
