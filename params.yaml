@@ -236,3 +236,6 @@ planner:
   num_candidates: 8
   temperature: 1.0
   seed: 0
+  internvl:
+    batch_size: 4
+    max_sequences: 16

@@ -10,7 +10,6 @@ deepspeed_config:
   zero3_save_16bit_model: true
   offload_optimizer_device: none
   offload_param_device: none
-  gradient_accumulation_steps: auto
   gradient_clipping: 1.0
   deepspeed_multinode_launcher: standard
 mixed_precision: bf16

@@ -164,7 +164,6 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
 
 def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
               progress: bool) -> dict:
-    import torch
     from accelerate.utils import set_seed
 
     from gala_core.planning import internvl as ivl
@@ -173,10 +172,13 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
 
     args = _train_args(cfg)
     opts = ivl.InternVLOptions.from_params(cfg.get("internvl") or {})
+    if opts.method == "lora":
+        args.lr = opts.lora_lr  # LoRA has its own learning rate (finetune.internvl.lora_lr)
     ivl.check_model_path(opts.model_path)
     set_seed(args.seed)
     acc = make_accelerator(args)
-    dtype = torch.bfloat16 if args.mixed_precision == "bf16" else torch.float32
+    deepspeed = getattr(acc.state, "deepspeed_plugin", None) is not None
+    dtype = ivl.weights_dtype(opts.method, args.mixed_precision, deepspeed)
     model, tokenizer = ivl.load_model(opts.model_path, dtype, opts.attn_implementation)
     planner = ivl.InternVLPlanner(model, tokenizer, opts,
                                   image_root=section(params, "dataset").get("root", "."))
@@ -195,5 +197,7 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
         stats["first_frame_failure"] = frame_problems[0]
     ivl.save_pretrained(acc, result["wrapped"], tokenizer, out_dir / "model",
                         {"method": opts.method, "base_model": opts.model_path,
-                         "steps": result["steps"]})
+                         "steps": result["steps"]}, base_path=opts.model_path)
+    stats["weights_dtype"] = str(dtype).removeprefix("torch.")
+    stats["checkpoints_written"] = result["checkpoints_written"]
     return stats

@@ -71,7 +71,13 @@ class TinyRunner:
 
 
 class InternVLRunner:
-    """Greedy and sampled plans from the finetuned InternVL (GPU when there is one)."""
+    """Greedy and sampled plans from the finetuned InternVL (GPU when there is one).
+
+    Its own batching (``planner.internvl``): the stage hands it ``batch_size`` records at a
+    time, and each ``generate`` call holds at most ``max_sequences`` sequences (records x
+    candidates are cut into chunks), which bounds the KV cache (conf/planner/default.yaml states
+    the memory). Sampling is seeded per chunk from the stage's generator (``planner.seed``).
+    """
 
     name = "internvl"
 
@@ -80,6 +86,7 @@ class InternVLRunner:
 
         from gala_core.planning import internvl as ivl
 
+        self.batch_size, self.max_sequences = internvl_batching(section(params, "planner"))
         self.device = "cuda" if torch.cuda.is_available() else "cpu"
         dtype = torch.bfloat16 if self.device == "cuda" else torch.float32
         model, tokenizer, _ = ivl.load_finetuned(model_dir, dtype)
@@ -92,17 +99,37 @@ class InternVLRunner:
 
     def run(self, items: list, max_new_tokens: int, temperature: float = 0.0,
             generator=None) -> list[tuple[str, list[str], float | None, bool]]:
+        import torch
+
         from gala_core.data.plans import split_steps
         from gala_core.planning.records import plan_from_text
 
-        texts = self.planner.generate(items, max_new_tokens, do_sample=temperature > 0,
-                                      temperature=temperature or 1.0, device=self.device)
+        texts = []
+        for i in range(0, len(items), self.max_sequences):
+            seed = None
+            if temperature > 0:  # one draw per chunk from the stage's seeded generator
+                seed = int(torch.randint(0, 2**31 - 1, (1,), generator=generator)) \
+                    if generator is not None else 0
+            texts += self.planner.generate(items[i:i + self.max_sequences], max_new_tokens,
+                                           do_sample=temperature > 0,
+                                           temperature=temperature or 1.0, device=self.device,
+                                           seed=seed)
         out = []
         for (text,) in texts:
             plan = plan_from_text(text) or split_steps(text)  # unparsable text stays, scored
             n_new = len(self.planner.tokenizer(text, add_special_tokens=False)["input_ids"])
             out.append((text, plan, None, n_new >= max_new_tokens))
         return out
+
+
+def internvl_batching(pcfg: dict) -> tuple[int, int]:
+    """(records per batch, sequences per ``generate`` call) of the internvl backend."""
+    cfg = pcfg.get("internvl") or {}
+    batch_size, max_sequences = int(cfg.get("batch_size", 4)), int(cfg.get("max_sequences", 16))
+    if batch_size < 1 or max_sequences < 1:
+        raise ConfigError("planner.internvl.batch_size and max_sequences must be >= 1",
+                          path="params.yaml")
+    return batch_size, max_sequences
 
 
 def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Path,
@@ -126,6 +153,7 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
         raise GalaError("finetuned model folder not found; run `dvc repro finetune`",
                         path=model_dir)
     runner = (TinyRunner if backend == "tiny" else InternVLRunner)(model_dir, params)
+    batch_size = getattr(runner, "batch_size", batch_size)  # internvl: planner.internvl
     splits = sorted(p.stem for p in sft_dir.glob("*.parquet") if p.stem != "train")
     if not splits:
         raise GalaError("no split besides train to predict for", path=sft_dir)
@@ -154,7 +182,7 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
             items = runner.prepare(chunk)
             greedy = runner.run(items, max_new)
             sampled = []
-            if n_cand > 1:  # all samples of the batch in one decoding pass (B x N sequences)
+            if n_cand > 1:  # B x N sequences; the internvl runner cuts them into chunks
                 flat = runner.run(items * n_cand, max_new, temperature, generator)
                 sampled = [flat[k * len(items):(k + 1) * len(items)] for k in range(n_cand)]
             for j, rec in enumerate(chunk):

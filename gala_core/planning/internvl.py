@@ -8,13 +8,27 @@ Qwen2.5): the human turn with every ``<image>`` expanded to ``<img>`` + ``image_
 tokens only (prompt tokens are labelled -100). Frames are resized to ``image_size`` (448 x 448,
 one tile per frame, ImageNet normalisation as InternVL); a frame that fails to load is dropped
 from its record with the reason counted in the stage summary, the record stays (text-only is a
-valid sample). A record longer than ``max_length`` tokens keeps its answer and loses the head
-of its prompt, counted likewise.
+valid sample). A training micro-batch without any image still runs the vision tower, on one
+dummy image whose block sits in the padding (attention mask 0, labels -100, after every real
+token): its gradient is exactly zero, but every rank runs the same modules, so ZeRO-3's
+parameter gathers stay in step and DDP sees no unused parameter (InternVL's own trainer feeds a
+dummy image for text-only items for the same reason).
+
+A record longer than ``max_length`` tokens is cut inside the user turn only, in this order: the
+tail of the knowledge text (G_k), then the tail of the task text, then any other user text;
+the system turn, the chat headers, every ``<img>`` / ``<IMG_CONTEXT>`` / ``</img>`` token and the
+answer are kept. Only when images, chat structure and answer alone exceed ``max_length`` is the
+answer's tail cut. Both are counted in the stage summary.
 
 Training (``gala_core.planning.train``) is full fine-tuning or LoRA (``peft``) on the language
-model, bf16, gradient checkpointing, under ``accelerate launch`` with a config from
-``conf/accelerate/`` (DeepSpeed ZeRO-3 for the 8B model). The paper's recipe (30 epochs, Adam,
-lr 2e-5, no weight decay, global batch 128, at most 512 new tokens) is ``conf/finetune/internvl.yaml``.
+model (the ViT frozen by default, as InternVL's reference fine-tune), gradient checkpointing,
+under ``accelerate launch`` with a config from ``conf/accelerate/`` (DeepSpeed ZeRO-1 for the 8B
+model by default). Weights are loaded in bf16 only where something keeps an fp32 master copy
+(DeepSpeed's bf16 optimiser) or nothing is updated in bf16 (LoRA over a frozen base, whose
+adapters peft keeps in fp32); otherwise in fp32, with bf16 autocast for the compute
+(:func:`weights_dtype`), since AdamW updates of size lr 2e-5 mostly round away on bf16 weights.
+The paper's recipe (30 epochs, Adam, lr 2e-5, no weight decay, global batch 128, at most 512
+new tokens) is ``conf/finetune/internvl.yaml``.
 """
 
 from __future__ import annotations
@@ -39,6 +53,7 @@ SYSTEM_PROMPT = ("You are a household robot planner. Answer with the plan only, 
 class InternVLOptions:
     model_path: str = "models/InternVL3-8B-hf"
     method: str = "full"  # full | lora
+    lora_lr: float = 4e-5  # LoRA's learning rate (finetune.lr is full fine-tuning's)
     lora_r: int = 16
     lora_alpha: int = 32
     lora_dropout: float = 0.05
@@ -72,6 +87,25 @@ def check_model_path(path: str | Path) -> Path:
     return p
 
 
+def weights_dtype(method: str, mixed_precision: str, deepspeed: bool) -> torch.dtype:
+    """The dtype to load trainable weights in, so that no optimiser update is lost to rounding.
+
+    Args:
+        method (str): ``full`` or ``lora``.
+        mixed_precision (str): ``no``, ``bf16`` or ``fp16`` (``finetune.mixed_precision``).
+        deepspeed (bool): whether DeepSpeed runs the optimiser (its bf16 mode keeps fp32 master
+            weights and Adam states, so bf16 weights are safe there).
+
+    Returns:
+        torch.dtype: bf16 under DeepSpeed with bf16, or for LoRA with bf16 (the frozen base in
+        bf16, the adapters in fp32); fp32 otherwise (full fine-tuning under DDP / one process:
+        fp32 master weights, bf16 autocast for the compute).
+    """
+    if mixed_precision == "bf16" and (deepspeed or method == "lora"):
+        return torch.bfloat16
+    return torch.float32
+
+
 def load_model(path: str | Path, dtype: torch.dtype = torch.bfloat16,
                attn_implementation: str = "sdpa"):
     from transformers import AutoModelForImageTextToText, AutoTokenizer
@@ -97,6 +131,8 @@ class InternVLPlanner:
         self.image_seq_length = int(getattr(cfg, "image_seq_length", 256))
         self.context_token = tokenizer.convert_ids_to_tokens(int(cfg.image_token_id))
         self.start_image, self.end_image = "<img>", "</img>"
+        self.image_token_id = int(cfg.image_token_id)
+        self.feed_dummy_image = True  # training collate: see the module docstring
         self.im_end_id = tokenizer.convert_tokens_to_ids("<|im_end|>")
         if self.im_end_id is None or self.im_end_id == tokenizer.unk_token_id:
             self.im_end_id = tokenizer.eos_token_id
@@ -130,38 +166,56 @@ class InternVLPlanner:
             return None, ok, problems
         return torch.stack(pixels).to(self.vision_dtype), ok, problems
 
-    def _prompt_text(self, prompt: str, loaded: list[bool]) -> str:
-        parts = prompt.split(IMAGE_TOKEN)
-        text = parts[0]
-        for i, part in enumerate(parts[1:]):
-            if i < len(loaded) and loaded[i]:
-                text += (self.start_image + self.context_token * self.image_seq_length
-                         + self.end_image)
-            text += part
-        return (f"<|im_start|>system\n{SYSTEM_PROMPT}<|im_end|>\n<|im_start|>user\n{text}"
-                f"<|im_end|>\n<|im_start|>assistant\n")
+    def _ids(self, text: str) -> list[int]:
+        return self.tokenizer(text, add_special_tokens=False)["input_ids"] if text else []
+
+    def image_block(self) -> list[int]:
+        """``<img>`` + ``image_seq_length`` x ``<IMG_CONTEXT>`` + ``</img>`` as token ids."""
+        return (self._ids(self.start_image) + [self.image_token_id] * self.image_seq_length
+                + self._ids(self.end_image))
+
+    def _prompt_segments(self, record: dict, loaded: list[bool]) -> list[tuple[list[int], int]]:
+        """The prompt as (token ids, cut priority) segments; priority 0 is never cut.
+
+        Cut first: knowledge text (3), then task text (2), then other user text (1). Segments are
+        tokenized apart, so a cut never splits a special token.
+        """
+        head = f"<|im_start|>system\n{SYSTEM_PROMPT}<|im_end|>\n<|im_start|>user\n"
+        segments: list[tuple[list[int], int]] = [(self._ids(head), 0)]
+        spans = [(record.get("knowledge_xml") or "", 3), (record.get("task") or "", 2)]
+        parts = (record["prompt"] or "").split(IMAGE_TOKEN)
+        for i, part in enumerate(parts):
+            if i > 0 and i - 1 < len(loaded) and loaded[i - 1]:
+                segments.append((self.image_block(), 0))
+            for text, priority in _split_spans(part, spans):
+                segments.append((self._ids(text), priority))
+        segments.append((self._ids("<|im_end|>\n<|im_start|>assistant\n"), 0))
+        return segments
 
     def encode(self, record: dict, with_target: bool = True) -> dict[str, Any]:
         """input_ids / labels / pixel_values of one record, with per-record problems."""
         pixel_values, loaded, problems = self.load_frames(list(record["frames"] or []))
-        prompt = self._prompt_text(record["prompt"], loaded)
-        ids = self.tokenizer(prompt, add_special_tokens=False)["input_ids"]
+        segments = self._prompt_segments(record, loaded)
         answer = []
         if with_target:
-            answer = self.tokenizer(record["target"], add_special_tokens=False)["input_ids"] \
-                + [self.im_end_id]
-        truncated = False
-        over = len(ids) + len(answer) - self.opts.max_length
-        if over > 0:  # keep the answer and the image blocks: drop text tokens at the prompt head
-            image_ids = {int(self.model.config.image_token_id)}
-            keep, dropped = [], 0
-            for t in ids:
-                if dropped < over and t not in image_ids:
-                    dropped += 1
-                    continue
-                keep.append(t)
-            ids, truncated = keep, True
-            problems.append(f"over max_length={self.opts.max_length}: prompt head truncated")
+            answer = self._ids(record["target"]) + [self.im_end_id]
+        over = sum(len(s) for s, _ in segments) + len(answer) - self.opts.max_length
+        truncated = over > 0
+        if over > 0:  # cut user text only, tail first, knowledge before task before the rest
+            for priority in (3, 2, 1):
+                for k in reversed(range(len(segments))):
+                    ids, prio = segments[k]
+                    if prio != priority or over <= 0:
+                        continue
+                    cut = min(over, len(ids))
+                    segments[k] = (ids[:len(ids) - cut], prio)
+                    over -= cut
+            problems.append(f"over max_length={self.opts.max_length}: user text truncated")
+        if over > 0 and answer:  # images + chat structure + answer alone do not fit
+            answer = answer[:max(1, len(answer) - over)]
+            problems.append(f"over max_length={self.opts.max_length} without any user text: "
+                            "answer truncated")
+        ids = [t for s, _ in segments for t in s]
         return {"input_ids": ids, "labels": [-100] * len(ids) + answer if with_target else None,
                 "answer": answer, "pixel_values": pixel_values, "problems": problems,
                 "truncated": truncated, "sample_id": record["sample_id"]}
@@ -170,6 +224,15 @@ class InternVLPlanner:
         seqs = [it["input_ids"] + (it["answer"] if it["labels"] is not None else [])
                 for it in items]
         width = max(len(s) for s in seqs)
+        pixels = [it["pixel_values"] for it in items if it["pixel_values"] is not None]
+        dummy_row = None
+        training = not left_pad and any(it["labels"] is not None for it in items)
+        if training and not pixels and self.feed_dummy_image:
+            # no image in this micro-batch: a dummy image block in the padding of the shortest
+            # row, after its last real token (causal attention: no real token reads it)
+            block = self.image_block()
+            dummy_row = min(range(len(seqs)), key=lambda i: (len(seqs[i]), i))
+            width = max(width, len(seqs[dummy_row]) + len(block))
         ids = torch.full((len(items), width), self.pad_id, dtype=torch.long)
         mask = torch.zeros((len(items), width), dtype=torch.long)
         labels = torch.full((len(items), width), -100, dtype=torch.long)
@@ -179,10 +242,14 @@ class InternVLPlanner:
             mask[i, sl] = 1
             if it["labels"] is not None:
                 labels[i, sl] = torch.tensor(it["labels"])
+        if dummy_row is not None:
+            start = len(seqs[dummy_row])
+            ids[dummy_row, start:start + len(block)] = torch.tensor(block)
+            size = self.opts.image_size
+            pixels = [torch.zeros((1, 3, size, size), dtype=self.vision_dtype)]
         batch: dict[str, Any] = {"input_ids": ids, "attention_mask": mask}
         if any(it["labels"] is not None for it in items):
             batch["labels"] = labels
-        pixels = [it["pixel_values"] for it in items if it["pixel_values"] is not None]
         if pixels:
             batch["pixel_values"] = torch.cat(pixels)
         return batch
@@ -196,11 +263,17 @@ class InternVLPlanner:
     @torch.no_grad()
     def generate(self, records: list[dict], max_new_tokens: int = 512, do_sample: bool = False,
                  temperature: float = 1.0, num_return_sequences: int = 1,
-                 device: str | torch.device = "cpu") -> list[list[str]]:
-        """Generated answer texts, ``num_return_sequences`` per record."""
+                 device: str | torch.device = "cpu", seed: int | None = None) -> list[list[str]]:
+        """Generated answer texts, ``num_return_sequences`` per record.
+
+        ``seed`` seeds the sampler (``generate`` draws from torch's global generators, CPU and
+        CUDA): the same records, seed and settings give the same samples.
+        """
         items = [self.encode(r, with_target=False) for r in records]
         batch = {k: v.to(device) for k, v in self.collate(items, left_pad=True).items()}
         self.model.eval()
+        if seed is not None:
+            torch.manual_seed(seed)  # seeds every CUDA device too
         out = self.model.generate(**batch, max_new_tokens=max_new_tokens, do_sample=do_sample,
                                   temperature=temperature if do_sample else None,
                                   top_p=None, top_k=None,
@@ -232,8 +305,39 @@ def prepare_for_training(model, opts: InternVLOptions):
     return model
 
 
-def save_pretrained(acc, model, tokenizer, out_dir: str | Path, extra: dict) -> None:
-    """Final weights (gathered under ZeRO-3) + tokenizer + a gala.json of how they were made."""
+# Files of a model folder that belong to its processor (image processor, chat template, ...),
+# copied from the base folder so that the fine-tuned folder loads on its own.
+_PROCESSOR_SUFFIXES = (".json", ".jinja", ".txt", ".model", ".tiktoken")
+_NOT_PROCESSOR = ("config.json", "generation_config.json", "gala.json", "adapter_config.json")
+
+
+def copy_processor_files(base: str | Path, out_dir: str | Path) -> list[str]:
+    """Copy the processor / chat-template files of ``base`` that ``out_dir`` lacks.
+
+    Args:
+        base (str | Path): the base model folder (``finetune.internvl.model_path``).
+        out_dir (str | Path): the saved model folder.
+
+    Returns:
+        list[str]: the names copied (weights, their index and the model config never are).
+    """
+    import shutil
+
+    base, out_dir = Path(base), Path(out_dir)
+    copied = []
+    for f in sorted(base.iterdir()) if base.is_dir() else []:
+        if (f.is_file() and f.name.endswith(_PROCESSOR_SUFFIXES) and f.name not in _NOT_PROCESSOR
+                and ".safetensors" not in f.name and not f.name.startswith("pytorch_model")
+                and not (out_dir / f.name).exists()):
+            shutil.copyfile(f, out_dir / f.name)
+            copied.append(f.name)
+    return copied
+
+
+def save_pretrained(acc, model, tokenizer, out_dir: str | Path, extra: dict,
+                    base_path: str | Path | None = None) -> None:
+    """Final weights (gathered under ZeRO-3) + tokenizer + the base folder's processor files
+    (image processor, chat template) + a gala.json of how they were made."""
     out_dir = Path(out_dir)
     unwrapped = acc.unwrap_model(model)
     state = acc.get_state_dict(model)
@@ -241,6 +345,8 @@ def save_pretrained(acc, model, tokenizer, out_dir: str | Path, extra: dict) -> 
         unwrapped.save_pretrained(str(out_dir), state_dict=state, safe_serialization=True,
                                   is_main_process=True)
         tokenizer.save_pretrained(str(out_dir))
+        if base_path is not None:
+            copy_processor_files(base_path, out_dir)
         (out_dir / "gala.json").write_text(json.dumps({"backend": "internvl", **extra},
                                                       indent=2, sort_keys=True) + "\n")
     acc.wait_for_everyone()
@@ -293,6 +399,25 @@ def build_word_tokenizer(texts: list[str]):
                                    eos_token="<|im_end|>",
                                    additional_special_tokens=SPECIAL_TOKENS[2:])
     return fast
+
+
+def _split_spans(text: str, spans: list[tuple[str, int]]) -> list[tuple[str, int]]:
+    """``text`` cut into pieces: the first occurrence of each span's text gets the span's
+    priority, everything else priority 1; empty pieces are dropped."""
+    pieces = [(text, 1)]
+    for span, priority in spans:
+        if not span.strip():
+            continue
+        out, found = [], False
+        for piece, prio in pieces:
+            k = piece.find(span) if prio == 1 and not found else -1
+            if k < 0:
+                out.append((piece, prio))
+                continue
+            found = True
+            out += [(piece[:k], 1), (span, priority), (piece[k + len(span):], 1)]
+        pieces = out
+    return [(p, prio) for p, prio in pieces if p]
 
 
 def _split_words(text: str) -> list[str]:

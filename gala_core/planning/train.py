@@ -6,7 +6,11 @@ on one or several nodes). Batching is explicit so that the same ``global_batch_s
 same optimisation whatever the world size: each optimiser step draws one global batch from a
 seeded per-epoch permutation, process r takes the r-th shard, and splits it into
 ``gradient_accumulation`` micro-batches (derived: global / (per-device x world)). Gradients are
-synchronised on the last micro-batch only.
+synchronised on the last micro-batch only. The Accelerator owns the accumulation count (an
+accelerate config that sets ``gradient_accumulation_steps`` must agree with it, and DeepSpeed's
+value is filled from it). Each micro-batch's mean loss is weighted by its share of the global
+batch, so a short last batch (or a rank with empty micro-batches) still gives the gradient of the
+mean loss over the examples it has, not one scaled down by the empty ones.
 
 Checkpoints (``accelerator.save_state``: model, optimiser, scheduler and every RNG state, plus
 ``meta.json`` with the position in the data and a hash of the training config) are written every
@@ -22,6 +26,7 @@ import hashlib
 import json
 import math
 import shutil
+import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -144,7 +149,7 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, schedule)
     plugin = getattr(acc.state, "deepspeed_plugin", None)
     if plugin is not None:  # no dataloader is prepared, so DeepSpeed cannot infer its "auto"
-        plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = per_device
+        configure_deepspeed(plugin.deepspeed_config, per_device, accum, args.max_grad_norm)
     model, optimizer = acc.prepare(model, optimizer)
     acc.register_for_checkpointing(scheduler)
     ckpt_dir = Path(checkpoint_dir)
@@ -166,6 +171,11 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
 
         live = Live(str(live_dir), save_dvc_exp=False, dvcyaml=None, resume=found is not None)
     losses: list[float] = []
+    checkpoints_written = 0
+    if args.save_every_steps and args.save_every_steps >= total_steps and acc.is_main_process:
+        print(f"finetune: save_every_steps={args.save_every_steps} >= the run's {total_steps} "
+              "optimiser steps: no resumable checkpoint is written before the end",
+              file=sys.stderr)
     bar = tqdm(total=total_steps, initial=step, desc="finetune", unit="step",
                disable=not (progress and acc.is_main_process))
     model.train()
@@ -180,7 +190,9 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
                  for i in range(accum)]
         step_loss = torch.zeros((), device=acc.device)
         for idx in micro:
-            scale = 1.0 if idx else 0.0
+            share = len(idx) / len(global_batch)  # this micro-batch's part of the global mean
+            # accelerate divides by accum and DDP / DeepSpeed average over ranks: undo both
+            scale = share * accum * world
             idx = idx or (shard[:1] or global_batch[:1])
             batch = {k: v.to(acc.device) if torch.is_tensor(v) else v
                      for k, v in collate([dataset[j] for j in idx]).items()}
@@ -191,10 +203,10 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
                     acc.clip_grad_norm_(model.parameters(), args.max_grad_norm)
                 optimizer.step()
                 optimizer.zero_grad(set_to_none=True)
-            step_loss += loss.detach() * scale / accum
+            step_loss += loss.detach() * share
         scheduler.step()
         step += 1
-        mean_loss = float(acc.reduce(step_loss, reduction="mean"))
+        mean_loss = float(acc.reduce(step_loss, reduction="sum"))
         losses.append(mean_loss)
         if on_step:
             on_step(step, mean_loss)
@@ -207,6 +219,7 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
         if args.save_every_steps and step % args.save_every_steps == 0 and step < total_steps:
             _save_checkpoint(acc, ckpt_dir, step, steps_per_epoch, config_hash,
                              args.keep_checkpoints)
+            checkpoints_written += 1
     bar.close()
     if live is not None:
         live.end()
@@ -214,11 +227,22 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     return {"steps": step, "losses": losses, "resumed_from": resumed_from,
             "world_size": world, "per_device_batch_size": per_device,
             "gradient_accumulation": accum, "steps_per_epoch": steps_per_epoch,
-            "model": acc.unwrap_model(model), "wrapped": model, "accelerator": acc}
+            "checkpoints_written": checkpoints_written, "model": acc.unwrap_model(model), "wrapped": model, "accelerator": acc}
+
+
+ACCUM_ENV = "ACCELERATE_GRADIENT_ACCUMULATION_STEPS"
+MIXED_PRECISION_ENV = "ACCELERATE_MIXED_PRECISION"
 
 
 def make_accelerator(args: TrainArgs):
-    """An Accelerator whose accumulation matches :func:`batch_layout` for this world size."""
+    """An Accelerator whose accumulation matches :func:`batch_layout` for this world size.
+
+    ``accelerate launch`` exports an accelerate config's ``gradient_accumulation_steps`` and
+    ``mixed_precision`` as environment variables, which ``Accelerator()`` prefers over its
+    arguments: a number that disagrees with the batch layout, or a precision that disagrees with
+    ``finetune.mixed_precision``, is refused here, naming both; ``auto`` (which ``Accelerator()``
+    cannot parse) is dropped, since the layout decides.
+    """
     import os
 
     from accelerate import Accelerator, PartialState
@@ -226,9 +250,43 @@ def make_accelerator(args: TrainArgs):
     # CPU when there is no GPU (or ACCELERATE_USE_CPU): several CPU processes then join by gloo
     cpu = not torch.cuda.is_available() or \
         os.environ.get("ACCELERATE_USE_CPU", "").lower() in ("1", "true", "yes")
-    _, accum = batch_layout(args, PartialState(cpu=cpu).num_processes)
+    world = PartialState(cpu=cpu).num_processes
+    per_device, accum = batch_layout(args, world)
+    env_accum = os.environ.get(ACCUM_ENV)
+    if env_accum is not None and env_accum.strip().lower() == "auto":
+        del os.environ[ACCUM_ENV]
+    elif env_accum is not None and (not env_accum.strip().isdigit() or int(env_accum) != accum):
+        raise ConfigError(f"the accelerate config sets gradient_accumulation_steps={env_accum}, "
+                          f"but global_batch_size {args.global_batch_size} / (per_device_batch_"
+                          f"size {per_device} x {world} processes) needs {accum}; remove the key "
+                          "from the accelerate config (the trainer derives it)")
+    env_mp = os.environ.get(MIXED_PRECISION_ENV)
+    if env_mp is not None and env_mp.lower() != args.mixed_precision.lower():
+        raise ConfigError(f"the accelerate config sets mixed_precision={env_mp}, finetune."
+                          f"mixed_precision is {args.mixed_precision}; make them agree",
+                          path="params.yaml")
     return Accelerator(cpu=cpu, mixed_precision=args.mixed_precision,
                        gradient_accumulation_steps=accum)
+
+
+def configure_deepspeed(ds_config: dict, per_device: int, accum: int,
+                        max_grad_norm: float) -> dict:
+    """Fill DeepSpeed's micro-batch, accumulation and clipping from the trainer's layout.
+
+    No dataloader is prepared, so DeepSpeed cannot infer its ``auto`` values; a number the
+    config already holds must equal the layout's (else DeepSpeed would step at another boundary
+    than the loop), and gradient clipping is ``finetune.max_grad_norm`` (DeepSpeed clips, not
+    the loop).
+    """
+    for key, value in (("train_micro_batch_size_per_gpu", per_device),
+                       ("gradient_accumulation_steps", accum)):
+        have = ds_config.get(key, "auto")
+        if have != "auto" and int(have) != value:
+            raise ConfigError(f"DeepSpeed config {key}={have}, the trainer's batch layout needs "
+                              f"{value}; set it to auto or remove it")
+        ds_config[key] = value
+    ds_config["gradient_clipping"] = float(max_grad_norm or 0.0)
+    return ds_config
 
 
 def _save_checkpoint(acc, ckpt_dir: Path, step: int, steps_per_epoch: int, config_hash: str,
