@@ -82,10 +82,12 @@ def test_frames_that_fail_to_load_are_dropped_with_the_reason(tiny_internvl):
 
 def test_over_max_length_keeps_the_answer_and_says_so(tiny_internvl):
     planner, records, _ = tiny_internvl
-    planner.opts.max_length = 30
+    full = planner.encode(records[2])
+    planner.opts.max_length = len(full["input_ids"]) + len(full["answer"]) - 3
     item = planner.encode(records[2])
     assert item["truncated"] and any("max_length" in p for p in item["problems"])
-    assert len(item["input_ids"]) + len(item["answer"]) <= 30
+    assert len(item["input_ids"]) + len(item["answer"]) == planner.opts.max_length
+    assert item["answer"] == full["answer"]
     assert item["labels"][-len(item["answer"]):] == item["answer"]
 
 

@@ -1,0 +1,63 @@
+"""Helper for tests/test_planning_gpu_path.py (not a test): train a tiny random InternVL for
+two steps on one record with a frame and one without, under ``accelerate launch`` (each rank
+gets one of them), and write each rank's view as JSON: its losses, whether its micro-batches
+had a real image, the local gradient norm its vision tower received, and a checksum of the
+vision weights after the steps (equal on every rank when the gradients were reduced).
+
+    python tests/internvl_mixed_batch_script.py OUT_DIR [--no-dummy-image]
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import torch
+from PIL import Image
+
+from gala_core.planning import internvl as ivl
+from gala_core.planning.train import TrainArgs, train
+
+if __name__ == "__main__":
+    out = Path(sys.argv[1])
+    torch.set_num_threads(1)
+    out.mkdir(parents=True, exist_ok=True)
+    Image.new("RGB", (64, 64), (10, 200, 30)).save(out / "frame.png")
+    target = "walk_to(table)\ngrab(cookie)"
+    records = [{"sample_id": "with_frame", "frames": ["frame.png"], "target": target,
+                "prompt": "<image>\nPut the cookie on the table."},
+               {"sample_id": "text_only", "frames": [], "target": target,
+                "prompt": "Put the cookie on the table."}]
+    tok = ivl.build_word_tokenizer([r["prompt"] + " " + r["target"] for r in records])
+    cfg, size = ivl.random_config(len(tok), tok.convert_tokens_to_ids("<IMG_CONTEXT>"))
+    torch.manual_seed(0)
+    from transformers import InternVLForConditionalGeneration
+
+    model = InternVLForConditionalGeneration(cfg)
+    opts = ivl.InternVLOptions(image_size=size, max_length=512, gradient_checkpointing=False,
+                               freeze_vision=False)
+    planner = ivl.InternVLPlanner(model, tok, opts, image_root=out)
+    planner.feed_dummy_image = "--no-dummy-image" not in sys.argv
+    items = [planner.encode(r) for r in records]
+    vision = [p for n, p in model.named_parameters() if "vision_tower" in n]
+    grad_norms: list[float] = []
+    for p in vision:  # fires with this rank's local gradient, before DDP reduces it
+        p.register_hook(lambda g: grad_norms.append(float(g.norm())) or g)
+    seen_image: list[bool] = []
+
+    def collate(batch_items):
+        seen_image.append(any(it["pixel_values"] is not None for it in batch_items))
+        return planner.collate(batch_items)
+
+    args = TrainArgs(epochs=2, lr=1e-2, global_batch_size=2, per_device_batch_size=1,
+                     warmup_ratio=0.0, resume="never")
+    result = train(model, items, collate, planner.loss, args, checkpoint_dir=out / "ck",
+                   live_dir=None, hash_extra={}, progress=False)
+    acc = result["accelerator"]
+    checksum = float(sum(p.detach().double().sum() for p in vision))
+    (out / f"rank{acc.process_index}.json").write_text(json.dumps(
+        {"world": result["world_size"], "losses": result["losses"], "seen_image": seen_image,
+         "vision_grad_calls": len(grad_norms), "vision_params": len(vision),
+         # one local gradient norm per step: each backward fires one hook per vision parameter
+         "vision_grad_norm_per_step": [sum(grad_norms[k:k + len(vision)])
+                                       for k in range(0, len(grad_norms), len(vision))],
+         "vision_checksum": checksum}))
