@@ -1,7 +1,9 @@
 """DVC stage finetune: data/sft/train.parquet -> data/finetune/ (tiny on CPU, internvl on GPUs).
 
 With finetune.launcher set to an accelerate config, the stage re-runs this script under
-`accelerate launch` (one node x N GPUs, or several nodes with DeepSpeed ZeRO-3).
+`accelerate launch` (one node x N GPUs, or several nodes with DeepSpeed ZeRO-3). On several
+nodes, node 0 runs `dvc exp run` and every other node `python stages/finetune.py --worker`
+(waits for node 0's launch, then joins it; docs/gpu.md).
 """
 
 import argparse
@@ -9,14 +11,20 @@ import sys
 
 from gala_core.config import load_params
 from gala_core.errors import run_guarded
-from gala_core.pipeline.finetune import finetune
+from gala_core.pipeline.finetune import finetune, run_worker
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sft", default="data/sft")
     ap.add_argument("--out", default="data/finetune")
     ap.add_argument("--metrics", default="data/metrics/finetune.json")
+    ap.add_argument("--worker", action="store_true",
+                    help="a non-main node of a multi-node run: wait for node 0, then join it")
+    ap.add_argument("--wait", type=float, default=6 * 3600,
+                    help="--worker: seconds to wait for node 0's launch")
     a = ap.parse_args()
+    if a.worker:
+        sys.exit(run_guarded(lambda: run_worker(a.out, __file__, a.wait)))
     sys.exit(run_guarded(lambda: finetune(
         load_params(), a.sft, a.out, a.metrics, script=__file__,
         script_args=["--sft", a.sft, "--out", a.out, "--metrics", a.metrics])))

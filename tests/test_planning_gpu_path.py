@@ -421,3 +421,63 @@ def test_internvl_predict_chunks_records_times_candidates(tmp_path, monkeypatch)
     assert [o[0] for o in again] == [o[0] for o in first]
     with pytest.raises(ConfigError, match="planner.internvl"):
         predict_stage.internvl_batching({"internvl": {"max_sequences": 0}})
+
+
+# ---------------------------------------------------------- multi-node: DVC on node 0 only
+
+
+def test_multi_node_finetune_runs_dvc_side_on_node_0_and_workers_join_it(tmp_path):
+    """Two 'nodes' on this machine (2 machines x 1 CPU process, gloo): node 0 runs the stage
+    script as DVC would, node 1 runs `stages/finetune.py --worker`, which waits for node 0's
+    launch and joins it. One model and one metrics file come out, trained by world size 2."""
+    import socket
+
+    from gala_core.data import schema
+    from gala_core.data.io import write_table
+    from tests.test_planning import records
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    launcher = tmp_path / "two_nodes.yaml"
+    launcher.write_text(yaml.safe_dump({
+        "compute_environment": "LOCAL_MACHINE", "distributed_type": "MULTI_GPU",
+        "mixed_precision": "no", "num_machines": 2, "num_processes": 2, "machine_rank": 0,
+        "main_process_port": port, "rdzv_backend": "static", "same_network": True,
+        "main_training_function": "main", "use_cpu": False}))
+    tiny_cfg = {**FINETUNE_CONFIGS["tiny"], "launcher": str(launcher), "epochs": 1,
+                "global_batch_size": 4, "per_device_batch_size": 2, "num_threads": 1,
+                "tiny": {**FINETUNE_CONFIGS["tiny"]["tiny"], "text_encoder": "hashed",
+                         "d_model": 32, "heads": 2}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump({"finetune": tiny_cfg,
+                                                          "sft": {"target": "gold_1"}}))
+    write_table(records(8), tmp_path / "data" / "sft" / "train.parquet", schema.SFT_RECORDS)
+    script = str(REPO_ROOT / "stages" / "finetune.py")
+    args = ["--sft", "data/sft", "--out", "data/finetune", "--metrics", "m.json"]
+    env = _cpu_env(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    env.pop("GALA_FINETUNE_LAUNCHED", None)
+    worker = subprocess.Popen([sys.executable, script, "--worker", "--out", "data/finetune",
+                               "--wait", "200"], cwd=tmp_path, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True,
+                              env={**env, "GALA_MACHINE_RANK": "1"})
+    try:
+        main = subprocess.run([sys.executable, script, *args], cwd=tmp_path, text=True,
+                              capture_output=True, env={**env, "GALA_MACHINE_RANK": "0"},
+                              timeout=300)
+        worker_log = worker.communicate(timeout=120)[0]
+    finally:
+        worker.kill()
+    assert main.returncode == 0, main.stderr[-3000:]
+    assert worker.returncode == 0, worker_log[-3000:]
+    assert "--machine_rank 1" in worker_log and "waiting for" in worker_log
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    assert metrics["world_size"] == 2 and metrics["steps"] == 2
+    assert (tmp_path / "data" / "finetune" / "model").is_dir()
+    assert not (tmp_path / "data" / "finetune" / ".launch.json").exists()
+
+
+def test_a_worker_on_node_0_is_refused(tmp_path):
+    from gala_core.pipeline.finetune import run_worker
+
+    with pytest.raises(ConfigError, match="node 0 runs `dvc exp run`"):
+        run_worker(tmp_path, "stages/finetune.py", env={"SLURM_NODEID": "0"})

@@ -2,8 +2,16 @@
 
 ``finetune.launcher`` picks how it runs: ``null`` trains in this process (CPU default); a path
 to an accelerate config (``conf/accelerate/*.yaml``) re-runs this stage's script under
-``accelerate launch --config_file <it>`` (DDP / DeepSpeed ZeRO-3, one or several nodes), with
+``accelerate launch --config_file <it>`` (DDP / DeepSpeed ZeRO-1/3, one or several nodes), with
 the node rank and the main node's address taken from the scheduler's environment.
+
+Several nodes: DVC runs on node 0 only (concurrent DVC runs in one repository would race on its
+lock, cache and outputs). The other nodes run ``python stages/finetune.py --worker``, which
+waits for node 0's stage to publish its launch (``<out>/.launch.json``: the accelerate config and
+the script arguments, written just before node 0's ``accelerate launch`` and removed after it),
+then starts the same launch with its own node rank, so that every node joins one rendezvous.
+Only the global main process writes the model, metrics and dvclive files, so the outputs land
+once; the repository (and ``<out>/checkpoints``) must be on a file system all nodes share.
 """
 
 from __future__ import annotations
@@ -23,6 +31,15 @@ from gala_core.pipeline.common import summary
 
 BACKENDS = ("tiny", "internvl")
 LAUNCHED_ENV = "GALA_FINETUNE_LAUNCHED"
+LAUNCH_FILE = ".launch.json"
+
+
+def launcher_machines(launcher: str) -> int:
+    """``num_machines`` of an accelerate config (1 when absent)."""
+    import yaml
+
+    with open(launcher) as f:
+        return int((yaml.safe_load(f) or {}).get("num_machines") or 1)
 
 
 def launcher_command(launcher: str, script_args: list[str], env: dict[str, str]) -> list[str]:
@@ -57,7 +74,16 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
         env = dict(os.environ, **{LAUNCHED_ENV: "1"})
         cmd = launcher_command(str(launcher), [script, *(script_args or [])], env)
         summary("finetune", "launching: " + " ".join(cmd))
-        rc = subprocess.call(cmd, env=env)
+        launch_file = Path(out_dir) / LAUNCH_FILE
+        multi_node = launcher_machines(str(launcher)) > 1
+        if multi_node:  # the other nodes' `stages/finetune.py --worker` wait for this file
+            write_json({"launcher": str(launcher), "script_args": list(script_args or []),
+                        "created": time.time(), "pid": os.getpid()}, launch_file)
+        try:
+            rc = subprocess.call(cmd, env=env)
+        finally:
+            if multi_node:
+                launch_file.unlink(missing_ok=True)
         if rc != 0:
             raise GalaError(f"accelerate launch exited with status {rc}; see the log above",
                             path=launcher)
@@ -98,6 +124,56 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
                             + (f"; resumed from {stats['resumed_from']}"
                                if stats.get("resumed_from") else ""))
     return stats
+
+
+def run_worker(out_dir: str | Path, script: str, wait_s: float = 6 * 3600,
+               poll_s: float = 5.0, env: dict[str, str] | None = None) -> int:
+    """A non-main node of a multi-node finetune: wait for node 0's launch, then join it.
+
+    Args:
+        out_dir (str | Path): the stage's output folder (``--out``), shared with node 0.
+        script (str): this stage's script (``stages/finetune.py``).
+        wait_s (float): how long to wait for node 0's stage to reach its launch (default 6 h:
+            node 0 runs the CPU stages before finetune first).
+        poll_s (float): seconds between looks at the launch file.
+        env (dict, optional): the environment (default ``os.environ``); its ``SLURM_NODEID`` /
+            ``GALA_MACHINE_RANK`` / ``NODE_RANK`` and ``MASTER_ADDR`` / ``GALA_MAIN_IP`` give
+            this node's rank and the main node's address.
+
+    Returns:
+        int: the exit status of this node's ``accelerate launch``.
+    """
+    import json
+
+    env = dict(os.environ if env is None else env)
+    rank = env.get("GALA_MACHINE_RANK") or env.get("SLURM_NODEID") or env.get("NODE_RANK")
+    if rank is None or str(rank) == "0":
+        raise ConfigError("finetune --worker runs on the nodes other than node 0 (set "
+                          "SLURM_NODEID or GALA_MACHINE_RANK); node 0 runs `dvc exp run`")
+    launch_file = Path(out_dir) / LAUNCH_FILE
+    started = time.time()
+    summary("finetune", f"worker (machine rank {rank}): waiting for {launch_file}")
+    while True:
+        if launch_file.exists():
+            try:
+                launch = json.loads(launch_file.read_text())
+            except (OSError, ValueError):
+                launch = None  # being written: look again
+            # a file older than this worker is a crashed run's leftover (60 s clock slack)
+            if launch is not None and float(launch.get("created", 0)) >= started - 60:
+                break
+        if time.time() - started > wait_s:
+            raise GalaError(f"no launch from node 0 within {wait_s:.0f}s (did its `dvc exp "
+                            "run` reach the finetune stage?)", path=launch_file)
+        time.sleep(poll_s)
+    env[LAUNCHED_ENV] = "1"
+    cmd = launcher_command(launch["launcher"], [script, *launch["script_args"]], env)
+    summary("finetune", "worker launching: " + " ".join(cmd))
+    rc = subprocess.call(cmd, env=env)
+    if rc != 0:
+        raise GalaError(f"accelerate launch exited with status {rc} on machine rank {rank}; "
+                        "see the log above", path=launch["launcher"])
+    return rc
 
 
 def _digest(records: list[dict], modules: list) -> dict:
