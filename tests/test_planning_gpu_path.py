@@ -481,3 +481,62 @@ def test_a_worker_on_node_0_is_refused(tmp_path):
 
     with pytest.raises(ConfigError, match="node 0 runs `dvc exp run`"):
         run_worker(tmp_path, "stages/finetune.py", env={"SLURM_NODEID": "0"})
+
+
+# ------------------------------------------- the finetune and predict stages, internvl backend
+
+
+def test_internvl_stages_train_save_and_predict_on_cpu(tmp_path):
+    """`finetune` and `predict` with finetune.backend=internvl on a tiny random model folder:
+    full fine-tuning keeps fp32 weights off DeepSpeed, LoRA trains at lora_lr, the saved folder
+    carries the processor files, and predict writes greedy + verified rows for every record."""
+    from gala_core.data import schema
+    from gala_core.data.io import read_table, write_table
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.predict import predict
+    from gala_core.planning.records import build_record
+    from tests.test_planning import OBJECTS, SFT_CFG, XML, sample
+
+    Image.new("RGB", (64, 64), (200, 100, 0)).save(tmp_path / "f.png")
+    recs = {split: [build_record(sample(f"s/{split}{i}/0/sample_0", split,
+                                        frames=["f.png"] if i % 2 else []), OBJECTS, XML, SFT_CFG)
+                    for i in range(n)] for split, n in (("train", 4), ("val", 2))}
+    for split, rows in recs.items():
+        write_table(rows, tmp_path / "sft" / f"{split}.parquet", schema.SFT_RECORDS)
+    write_table([{**o, "sample_id": r["sample_id"], "frame": None, "bbox": None, "x": 0.0,
+                  "y": 0.0, "z": None, "score": 1.0, "backend": "scene_graph"}
+                 for r in recs["val"] for o in OBJECTS], tmp_path / "objects.parquet",
+                schema.OBJECTS)
+    planner = _planner(tmp_path, [r["prompt"] + " " + r["target"] for r in recs["train"]])
+    base = tmp_path / "base"
+    planner.model.save_pretrained(base)
+    planner.tokenizer.save_pretrained(base)
+    (base / "chat_template.jinja").write_text("{{ messages }}")
+    internvl = {"model_path": str(base), "image_size": planner.opts.image_size,
+                "max_length": 512, "gradient_checkpointing": False, "freeze_vision": True,
+                "lora_r": 2, "lora_alpha": 4, "lora_target_modules": ["q_proj", "v_proj"]}
+    params = {"dataset": {"root": str(tmp_path)}, "sft": {"target": "gold_1"},
+              "finetune": {**FINETUNE_CONFIGS["internvl"], "launcher": None, "epochs": 1,
+                           "global_batch_size": 2, "per_device_batch_size": 1,
+                           "mixed_precision": "no", "num_threads": 1, "save_every_steps": 1,
+                           "internvl": {**FINETUNE_CONFIGS["internvl"]["internvl"],
+                                        **internvl}},
+              "planner": {"max_new_tokens": 4, "batch_size": 32, "num_candidates": 2,
+                          "temperature": 1.0, "seed": 0,
+                          "internvl": {"batch_size": 2, "max_sequences": 3}},
+              "evaluate": {"simulator": {}, "grounding_threshold": 0.6}}
+    stats = finetune(params, tmp_path / "sft", tmp_path / "ft", progress=False)
+    assert stats["steps"] == 2 and stats["weights_dtype"] == "float32"
+    assert stats["checkpoints_written"] == 1  # step 1 of 2 (the last step is the model)
+    assert (tmp_path / "ft" / "model" / "chat_template.jinja").exists()
+    out = predict(params, tmp_path / "sft", tmp_path / "objects.parquet",
+                  tmp_path / "ft" / "model", tmp_path / "pred", progress=False)
+    rows = read_table(tmp_path / "pred" / "val.parquet").to_pylist()
+    assert out["splits"]["val"]["records"] == 2
+    assert sorted((r["planner"], r["decoding"]) for r in rows) == sorted(
+        [("internvl", "greedy")] * 2 + [("internvl", "verified")] * 2 + [
+            ("retrieval", "nearest_task")] * 2)
+    params["finetune"]["internvl"]["method"] = "lora"
+    params["finetune"]["mixed_precision"] = "no"
+    lora = finetune(params, tmp_path / "sft", tmp_path / "ft_lora", progress=False)
+    assert lora["lr"] == params["finetune"]["internvl"]["lora_lr"] != params["finetune"]["lr"]

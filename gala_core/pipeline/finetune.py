@@ -275,5 +275,6 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
                         {"method": opts.method, "base_model": opts.model_path,
                          "steps": result["steps"]}, base_path=opts.model_path)
     stats["weights_dtype"] = str(dtype).removeprefix("torch.")
+    stats["lr"] = args.lr
     stats["checkpoints_written"] = result["checkpoints_written"]
     return stats
