@@ -185,6 +185,8 @@ def test_a_micro_batch_without_images_still_runs_the_vision_tower_for_zero_gradi
     assert int(batch["attention_mask"][row, first:].sum()) == 0
     model = planner.model
     loss = planner.loss(model, batch)
+    # the answer-only logits give the model's own full-sequence loss
+    assert torch.allclose(loss, model(**batch).loss, atol=1e-5)
     loss.backward()
     vision = [p for n, p in model.named_parameters() if "vision_tower" in n]
     assert vision and all(p.grad is not None for p in vision)
@@ -540,3 +542,19 @@ def test_internvl_stages_train_save_and_predict_on_cpu(tmp_path):
     params["finetune"]["mixed_precision"] = "no"
     lora = finetune(params, tmp_path / "sft", tmp_path / "ft_lora", progress=False)
     assert lora["lr"] == params["finetune"]["internvl"]["lora_lr"] != params["finetune"]["lr"]
+
+
+def test_the_gpu_smoke_script_runs_its_plain_phase_on_cpu():
+    """The smoke script a GPU node runs (tiny size, one step): it must not be broken when the
+    allocation comes. Its DeepSpeed phases need a GPU and are skipped here."""
+    run = subprocess.run([sys.executable, str(REPO_ROOT / "benchmarks" / "gpu_smoke_internvl.py"),
+                          "--size", "tiny", "--steps", "1", "--warmup", "0", "--batch", "4",
+                          "--micro-batch", "2", "--gen-sequences", "2", "--gen-tokens", "4"],
+                         env=_cpu_env(), cwd=REPO_ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    plain = next(json.loads(line.split(" ", 1)[1]) for line in run.stdout.splitlines()
+                 if line.startswith("[plain] {"))
+    assert plain["ok"] and plain["weights_dtype"] == "float32"
+    assert plain["text_only_micro_batches"] == 1 and plain["tokens_per_s"] > 0
+    assert "[zero1] skipped" in run.stdout and "failed phases: none" in run.stdout

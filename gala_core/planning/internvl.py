@@ -258,7 +258,31 @@ class InternVLPlanner:
 
     @staticmethod
     def loss(model, batch: dict[str, Any]) -> torch.Tensor:
-        return model(**batch).loss
+        """Mean next-token cross-entropy over the answer tokens (the model's own loss).
+
+        Logits are computed only from the first supervised position on (``logits_to_keep``):
+        the prompt's logits are never needed, and over a 150k vocabulary they are the largest
+        activation of a step (8192 tokens x 4 sequences x 151,674 x 10 bytes in bf16 + fp32
+        loss copy + its gradient = ~50 GB per GPU; the answers are a few hundred tokens).
+
+        Args:
+            model: the (wrapped) InternVL model.
+            batch (dict): ``input_ids`` (B, L), ``attention_mask`` (B, L), ``labels`` (B, L)
+                with -100 on unsupervised tokens, optional ``pixel_values`` (N, 3, S, S).
+
+        Returns:
+            torch.Tensor: the scalar loss.
+        """
+        labels = batch["labels"]
+        supervised = (labels != -100).any(dim=0).nonzero()
+        width = labels.shape[1]
+        first = max(0, int(supervised[0]) - 1) if len(supervised) else width - 1
+        inputs = {k: v for k, v in batch.items() if k != "labels"}
+        logits = model(**inputs, logits_to_keep=width - first).logits  # (B, L - first, V)
+        # position p predicts token p + 1: logits first..L-2 against labels first+1..L-1
+        return torch.nn.functional.cross_entropy(
+            logits[:, :-1].float().reshape(-1, logits.shape[-1]),
+            labels[:, first + 1:].reshape(-1), ignore_index=-100)
 
     @torch.no_grad()
     def generate(self, records: list[dict], max_new_tokens: int = 512, do_sample: bool = False,
