@@ -15,7 +15,7 @@ import torch
 from PIL import Image
 
 from gala_core.planning import internvl as ivl
-from gala_core.planning.train import TrainArgs, train
+from gala_core.planning.train import TrainArgs, train, world_and_rank
 
 if __name__ == "__main__":
     out = Path(sys.argv[1])
@@ -53,9 +53,17 @@ if __name__ == "__main__":
     result = train(model, items, collate, planner.loss, args, checkpoint_dir=out / "ck",
                    live_dir=None, hash_extra={}, progress=False)
     acc = result["accelerator"]
-    checksum = float(sum(p.detach().double().sum() for p in vision))
-    (out / f"rank{acc.process_index}.json").write_text(json.dumps(
+    if getattr(acc.state, "deepspeed_plugin", None) is not None and \
+            acc.state.deepspeed_plugin.zero_stage == 3:  # partitioned: gather to compare
+        import deepspeed
+
+        with deepspeed.zero.GatheredParameters(vision):
+            checksum = float(sum(p.detach().double().sum() for p in vision))
+    else:
+        checksum = float(sum(p.detach().double().sum() for p in vision))
+    (out / f"rank{world_and_rank(acc)[1]}.json").write_text(json.dumps(
         {"world": result["world_size"], "losses": result["losses"], "seen_image": seen_image,
+         "distributed_type": str(acc.distributed_type),
          "vision_grad_calls": len(grad_norms), "vision_params": len(vision),
          # one local gradient norm per step: each backward fires one hook per vision parameter
          "vision_grad_norm_per_step": [sum(grad_norms[k:k + len(vision)])

@@ -81,6 +81,9 @@ def test_every_accelerate_config_builds_an_accelerator_from_its_launch_environme
     """One CPU process with the config's exported variables builds the trainer's Accelerator
     with the accumulation the batch layout needs (the world size is the config's)."""
     env, args = launch_env(config)
+    # Accelerator() calls int() on this variable before anything else (`auto` crashed every rank)
+    accum_env = env.get("ACCELERATE_GRADIENT_ACCUMULATION_STEPS")
+    assert accum_env is None or accum_env.isdigit(), accum_env
     mixed = env["ACCELERATE_MIXED_PRECISION"]
     recipe = FINETUNE_CONFIGS["internvl"] if mixed == "bf16" else FINETUNE_CONFIGS["tiny"]
     train_args = TrainArgs.from_params({**recipe, "mixed_precision": mixed})
@@ -118,7 +121,9 @@ def test_deepspeed_configs_parse_and_agree_with_the_trainer(config, monkeypatch)
     plugin = DeepSpeedPlugin()
     recipe = TrainArgs.from_params(FINETUNE_CONFIGS["internvl"])
     per_device, accum = batch_layout(recipe, _world(args))
-    ds = configure_deepspeed(plugin.deepspeed_config, per_device, accum, recipe.max_grad_norm)
+    ds = configure_deepspeed(plugin.deepspeed_config, per_device, accum, recipe.max_grad_norm,
+                             _world(args))
+    assert ds["train_batch_size"] == recipe.global_batch_size
     assert ds["gradient_accumulation_steps"] == accum
     assert ds["train_micro_batch_size_per_gpu"] == per_device
     assert ds["gradient_clipping"] == recipe.max_grad_norm
@@ -199,22 +204,46 @@ def test_a_micro_batch_without_images_still_runs_the_vision_tower_for_zero_gradi
     assert torch.allclose(planner.loss(model, plain), loss, atol=1e-5)
 
 
-def _mixed_run(tmp_path, *flags, port):
+def _mixed_run(tmp_path, *flags, port, config=None):
+    """The mixed-batch script on 2 CPU processes: DDP over gloo, or DeepSpeed through a
+    shipped config (DeepSpeed's CPU accelerator)."""
+    env = _cpu_env()
+    launch = ["--multi_gpu"]
+    if config is not None:
+        env.pop("ACCELERATE_USE_CPU")
+        launch = ["--config_file", str(REPO_ROOT / "conf" / "accelerate" / config)]
     return subprocess.run(
-        [sys.executable, "-m", "accelerate.commands.launch", "--multi_gpu", "--num_processes",
-         "2", "--num_machines", "1", "--mixed_precision", "no", "--dynamo_backend", "no",
+        [sys.executable, "-m", "accelerate.commands.launch", *launch, "--num_processes", "2",
+         "--num_machines", "1", "--mixed_precision", "no", "--dynamo_backend", "no",
          "--main_process_port", str(port), MIXED_SCRIPT, str(tmp_path), *flags],
-        env=_cpu_env(), cwd=REPO_ROOT, capture_output=True, text=True, timeout=240)
+        env=env, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
 
 
-def test_two_ranks_train_a_mixed_batch_one_record_with_frames_one_without(tmp_path):
-    """2 gloo processes, full fine-tuning with the vision tower trainable, two steps: each rank
-    trains once with its image and once without; no hang, no DDP unused-parameter error, the
-    image-less rank's vision tower gets a zero local gradient, and the weights agree."""
-    run = _mixed_run(tmp_path, port=29543)
+def _has_deepspeed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("deepspeed") is not None
+
+
+@pytest.mark.parametrize("config", [
+    None,
+    pytest.param("zero1_single_node.yaml", marks=pytest.mark.skipif(
+        not _has_deepspeed(), reason="deepspeed not installed (pip install -e '.[gpu]')")),
+    pytest.param("zero3_single_node.yaml", marks=pytest.mark.skipif(
+        not _has_deepspeed(), reason="deepspeed not installed (pip install -e '.[gpu]')"))],
+    ids=["ddp", "zero1", "zero3"])
+def test_two_ranks_train_a_mixed_batch_one_record_with_frames_one_without(tmp_path, config):
+    """2 CPU processes (DDP over gloo, or DeepSpeed ZeRO-1 / ZeRO-3 through the shipped
+    configs), full fine-tuning with the vision tower trainable, two steps: each rank trains once
+    with its image and once without; no hang, no collective mismatch, the image-less rank's
+    vision tower gets a zero local gradient, and the ranks agree on losses and weights."""
+    port = {None: 29543, "zero1_single_node.yaml": 29547,
+            "zero3_single_node.yaml": 29549}[config]
+    run = _mixed_run(tmp_path, port=port, config=config)
     assert run.returncode == 0, run.stderr[-3000:]
     ranks = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1)]
     assert [r["world"] for r in ranks] == [2, 2]
+    assert ("DEEPSPEED" in ranks[0]["distributed_type"]) == (config is not None)
     assert ranks[0]["losses"] == ranks[1]["losses"] and len(ranks[0]["losses"]) == 2
     assert ranks[0]["vision_checksum"] == ranks[1]["vision_checksum"]
     for r in ranks:

@@ -122,7 +122,7 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     from tqdm import tqdm
 
     acc = accelerator or make_accelerator(args)
-    world, rank = acc.num_processes, acc.process_index
+    world, rank = world_and_rank(acc)
     per_device, accum = batch_layout(args, world)
     if acc.gradient_accumulation_steps != accum:
         raise ConfigError(f"accelerator accumulates {acc.gradient_accumulation_steps} steps, "
@@ -149,7 +149,8 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, schedule)
     plugin = getattr(acc.state, "deepspeed_plugin", None)
     if plugin is not None:  # no dataloader is prepared, so DeepSpeed cannot infer its "auto"
-        configure_deepspeed(plugin.deepspeed_config, per_device, accum, args.max_grad_norm)
+        configure_deepspeed(plugin.deepspeed_config, per_device, accum, args.max_grad_norm,
+                            world)
     model, optimizer = acc.prepare(model, optimizer)
     acc.register_for_checkpointing(scheduler)
     ckpt_dir = Path(checkpoint_dir)
@@ -206,7 +207,9 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
             step_loss += loss.detach() * share
         scheduler.step()
         step += 1
-        mean_loss = float(acc.reduce(step_loss, reduction="sum"))
+        if world > 1:
+            torch.distributed.all_reduce(step_loss)  # sum of the ranks' weighted shares
+        mean_loss = float(step_loss)
         losses.append(mean_loss)
         if on_step:
             on_step(step, mean_loss)
@@ -247,10 +250,14 @@ def make_accelerator(args: TrainArgs):
 
     from accelerate import Accelerator, PartialState
 
-    # CPU when there is no GPU (or ACCELERATE_USE_CPU): several CPU processes then join by gloo
-    cpu = not torch.cuda.is_available() or \
-        os.environ.get("ACCELERATE_USE_CPU", "").lower() in ("1", "true", "yes")
-    world = PartialState(cpu=cpu).num_processes
+    # CPU with ACCELERATE_USE_CPU, or when there is no GPU: several CPU processes then join by
+    # gloo. Without a GPU, a DeepSpeed launch still runs DeepSpeed (its CPU accelerator), unless
+    # ACCELERATE_USE_CPU asks for plain CPU processes.
+    deepspeed = os.environ.get("ACCELERATE_USE_DEEPSPEED", "").lower() == "true"
+    forced_cpu = os.environ.get("ACCELERATE_USE_CPU", "").lower() in ("1", "true", "yes")
+    cpu = forced_cpu or (not torch.cuda.is_available() and not deepspeed)
+    state = PartialState(cpu=cpu)
+    world = world_and_rank(state)[0]
     per_device, accum = batch_layout(args, world)
     env_accum = os.environ.get(ACCUM_ENV)
     if env_accum is not None and env_accum.strip().lower() == "auto":
@@ -269,17 +276,28 @@ def make_accelerator(args: TrainArgs):
                        gradient_accumulation_steps=accum)
 
 
+def world_and_rank(state) -> tuple[int, int]:
+    """(world size, rank) of an Accelerator / PartialState, from torch.distributed when it is
+    initialised (accelerate reports one process for DeepSpeed on CPU although DeepSpeed runs
+    them all; on GPUs both agree)."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_world_size(), torch.distributed.get_rank()
+    return state.num_processes, state.process_index
+
+
 def configure_deepspeed(ds_config: dict, per_device: int, accum: int,
-                        max_grad_norm: float) -> dict:
+                        max_grad_norm: float, world: int = 1) -> dict:
     """Fill DeepSpeed's micro-batch, accumulation and clipping from the trainer's layout.
 
     No dataloader is prepared, so DeepSpeed cannot infer its ``auto`` values; a number the
     config already holds must equal the layout's (else DeepSpeed would step at another boundary
     than the loop), and gradient clipping is ``finetune.max_grad_norm`` (DeepSpeed clips, not
-    the loop).
+    the loop). ``train_batch_size`` = micro x accumulation x ``world`` (the global batch when
+    it divides evenly).
     """
     for key, value in (("train_micro_batch_size_per_gpu", per_device),
-                       ("gradient_accumulation_steps", accum)):
+                       ("gradient_accumulation_steps", accum),
+                       ("train_batch_size", per_device * accum * world)):
         have = ds_config.get(key, "auto")
         if have != "auto" and int(have) != value:
             raise ConfigError(f"DeepSpeed config {key}={have}, the trainer's batch layout needs "
