@@ -587,3 +587,28 @@ def test_the_gpu_smoke_script_runs_its_plain_phase_on_cpu():
     assert plain["ok"] and plain["weights_dtype"] == "float32"
     assert plain["text_only_micro_batches"] == 1 and plain["tokens_per_s"] > 0
     assert "[zero1] skipped" in run.stdout and "failed phases: none" in run.stdout
+
+
+def test_the_readme_gpu_commands_compose_to_what_these_tests_check():
+    """The README's GPU commands: their `-S` overrides compose (Hydra, as `dvc exp run` does)
+    to the internvl recipe on ActPlan-1K with a shipped launcher; the multi-node one starts the
+    worker this file tests, and the smoke script is the one tested above."""
+    import re
+    import shlex
+
+    from gala_core.params import compose
+
+    readme = (REPO_ROOT / "README.md").read_text()
+    section = readme[readme.index("## Fine-tuning on a GPU cluster"):]
+    block = section[section.index("```bash"):section.index("```", section.index("```bash") + 7)]
+    runs = re.findall(r"dvc exp run ([^;\n]+)", block)
+    assert len(runs) == 2
+    for run in runs:
+        words = shlex.split(run)
+        overrides = [words[k + 1] for k, w in enumerate(words) if w == "-S"]
+        params = compose(REPO_ROOT / "conf", overrides)
+        assert params["dataset"]["name"] == "actplan1k"
+        assert params["finetune"]["backend"] == "internvl"
+        assert (REPO_ROOT / params["finetune"]["launcher"]) in ACCELERATE_CONFIGS
+    assert "python stages/finetune.py --worker" in block
+    assert "python benchmarks/gpu_smoke_internvl.py" in block

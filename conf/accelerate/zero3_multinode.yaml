@@ -1,7 +1,9 @@
-# accelerate launch config: several nodes x 8 GPUs, DeepSpeed ZeRO-3. The stage fills in
-# machine_rank, main_process_ip and main_process_port from the scheduler's environment
-# (SLURM_NODEID / MASTER_ADDR / MASTER_PORT, or GALA_MACHINE_RANK / GALA_MAIN_IP); set
-# num_machines and num_processes (= all GPUs of all nodes) for your allocation.
+# accelerate launch config: several nodes x 8 GPUs, DeepSpeed ZeRO-3. DVC runs on node 0 only;
+# every other node runs `python stages/finetune.py --worker` (README, "Fine-tuning on a GPU
+# cluster"). The stage fills in machine_rank, main_process_ip and main_process_port from the
+# scheduler's environment (SLURM_NODEID / MASTER_ADDR / MASTER_PORT, or GALA_MACHINE_RANK /
+# GALA_MAIN_IP); set num_machines and num_processes (= all GPUs of all nodes) for your
+# allocation. Accumulation is not set here: the Accelerator owns it.
 compute_environment: LOCAL_MACHINE
 distributed_type: DEEPSPEED
 deepspeed_config:
