@@ -224,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-gradient-checkpointing", action="store_true")
     ap.add_argument("--peak-tflops", type=float, default=None,
                     help="dense bf16 peak of the card (default: from its name)")
-    ap.add_argument("--phase-timeout", type=int, default=240, help="seconds per phase")
+    ap.add_argument("--phase-timeout", type=int, default=200,
+                    help="seconds per phase (3 phases stay under 10 minutes)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
 
