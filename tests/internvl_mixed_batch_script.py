@@ -4,7 +4,7 @@ gets one of them), and write each rank's view as JSON: its losses, whether its m
 had a real image, the local gradient norm its vision tower received, and a checksum of the
 vision weights after the steps (equal on every rank when the gradients were reduced).
 
-    python tests/internvl_mixed_batch_script.py OUT_DIR [--no-dummy-image]
+    python tests/internvl_mixed_batch_script.py OUT_DIR [--no-dummy-image] [--bf16]
 """
 
 import json
@@ -49,7 +49,8 @@ if __name__ == "__main__":
         return planner.collate(batch_items)
 
     args = TrainArgs(epochs=2, lr=1e-2, global_batch_size=2, per_device_batch_size=1,
-                     warmup_ratio=0.0, resume="never")
+                     warmup_ratio=0.0, resume="never",
+                     mixed_precision="bf16" if "--bf16" in sys.argv else "no")
     result = train(model, items, collate, planner.loss, args, checkpoint_dir=out / "ck",
                    live_dir=None, hash_extra={}, progress=False)
     acc = result["accelerator"]

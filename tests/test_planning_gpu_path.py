@@ -208,13 +208,14 @@ def _mixed_run(tmp_path, *flags, port, config=None):
     """The mixed-batch script on 2 CPU processes: DDP over gloo, or DeepSpeed through a
     shipped config (DeepSpeed's CPU accelerator)."""
     env = _cpu_env()
-    launch = ["--multi_gpu"]
-    if config is not None:
+    launch = ["--multi_gpu", "--mixed_precision", "no"]
+    if config is not None:  # the config as shipped: bf16, DeepSpeed's fp32 master weights
         env.pop("ACCELERATE_USE_CPU")
         launch = ["--config_file", str(REPO_ROOT / "conf" / "accelerate" / config)]
+        flags = (*flags, "--bf16")
     return subprocess.run(
         [sys.executable, "-m", "accelerate.commands.launch", *launch, "--num_processes", "2",
-         "--num_machines", "1", "--mixed_precision", "no", "--dynamo_backend", "no",
+         "--num_machines", "1", "--dynamo_backend", "no",
          "--main_process_port", str(port), MIXED_SCRIPT, str(tmp_path), *flags],
         env=env, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
 
@@ -234,7 +235,7 @@ def _has_deepspeed() -> bool:
     ids=["ddp", "zero1", "zero3"])
 def test_two_ranks_train_a_mixed_batch_one_record_with_frames_one_without(tmp_path, config):
     """2 CPU processes (DDP over gloo, or DeepSpeed ZeRO-1 / ZeRO-3 through the shipped
-    configs), full fine-tuning with the vision tower trainable, two steps: each rank trains once
+    configs, bf16 as shipped), full fine-tuning with the vision tower trainable, two steps: each rank trains once
     with its image and once without; no hang, no collective mismatch, the image-less rank's
     vision tower gets a zero local gradient, and the ranks agree on losses and weights."""
     port = {None: 29543, "zero1_single_node.yaml": 29547,

@@ -182,7 +182,8 @@ class InternVLPlanner:
         """
         head = f"<|im_start|>system\n{SYSTEM_PROMPT}<|im_end|>\n<|im_start|>user\n"
         segments: list[tuple[list[int], int]] = [(self._ids(head), 0)]
-        spans = [(record.get("knowledge_xml") or "", 3), (record.get("task") or "", 2)]
+        spans = [((record.get("knowledge_xml") or "").strip(), 3),
+                 ((record.get("task") or "").strip(), 2)]
         parts = (record["prompt"] or "").split(IMAGE_TOKEN)
         for i, part in enumerate(parts):
             if i > 0 and i - 1 < len(loaded) and loaded[i - 1]:
@@ -278,6 +279,9 @@ class InternVLPlanner:
         width = labels.shape[1]
         first = max(0, int(supervised[0]) - 1) if len(supervised) else width - 1
         inputs = {k: v for k, v in batch.items() if k != "labels"}
+        if "pixel_values" in inputs:  # DeepSpeed casts the weights to bf16 itself, no autocast
+            weight_dtype = next(p.dtype for p in model.parameters() if p.is_floating_point())
+            inputs["pixel_values"] = inputs["pixel_values"].to(weight_dtype)
         logits = model(**inputs, logits_to_keep=width - first).logits  # (B, L - first, V)
         # position p predicts token p + 1: logits first..L-2 against labels first+1..L-1
         return torch.nn.functional.cross_entropy(
