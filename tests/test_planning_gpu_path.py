@@ -142,6 +142,14 @@ def test_an_accumulation_number_that_disagrees_is_refused_naming_both(monkeypatc
         configure_deepspeed({"gradient_accumulation_steps": 2}, 1, 4, 1.0)
 
 
+def test_a_global_batch_the_gpus_cannot_make_exactly_is_refused():
+    recipe = TrainArgs.from_params(FINETUNE_CONFIGS["internvl"])
+    assert batch_layout(recipe, 8) == (4, 4) and batch_layout(recipe, 16) == (4, 2)
+    with pytest.raises(ConfigError, match="global_batch_size 128 is not per_device_batch_size 4"
+                                          " x 6 processes"):
+        batch_layout(recipe, 6)
+
+
 def test_the_recipe_writes_resumable_checkpoints_and_launches_what_it_asks_for():
     recipe = FINETUNE_CONFIGS["internvl"]
     # even a train set of one global batch (1 step per epoch) gets >= 2 checkpoints

@@ -72,9 +72,19 @@ class TrainArgs:
 
 
 def batch_layout(args: TrainArgs, world: int) -> tuple[int, int]:
-    """(per-device micro-batch size, accumulation steps) for the global batch and world size."""
+    """(per-device micro-batch size, accumulation steps) for the global batch and world size.
+
+    Refused when per-device x world x accumulation cannot make the global batch exactly (e.g.
+    128 over 6 GPUs x 4): the loop would then feed micro-batches larger than
+    ``per_device_batch_size`` (memory) and DeepSpeed would count another batch size.
+    """
     per_device = max(1, min(args.per_device_batch_size, args.global_batch_size // world))
     accum = max(1, args.global_batch_size // (per_device * world))
+    if per_device * world * accum != args.global_batch_size:
+        raise ConfigError(f"finetune.global_batch_size {args.global_batch_size} is not "
+                          f"per_device_batch_size {per_device} x {world} processes x an "
+                          "accumulation count; pick sizes whose product is the global batch",
+                          path="params.yaml")
     return per_device, accum
 
 
