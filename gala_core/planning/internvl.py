@@ -129,7 +129,6 @@ class InternVLPlanner:
         self.image_root = Path(image_root)
         cfg = model.config
         self.image_seq_length = int(getattr(cfg, "image_seq_length", 256))
-        self.context_token = tokenizer.convert_ids_to_tokens(int(cfg.image_token_id))
         self.start_image, self.end_image = "<img>", "</img>"
         self.image_token_id = int(cfg.image_token_id)
         self.feed_dummy_image = True  # training collate: see the module docstring
