@@ -580,6 +580,11 @@ def test_internvl_stages_train_save_and_predict_on_cpu(tmp_path):
     params["finetune"]["mixed_precision"] = "no"
     lora = finetune(params, tmp_path / "sft", tmp_path / "ft_lora", progress=False)
     assert lora["lr"] == params["finetune"]["internvl"]["lora_lr"] != params["finetune"]["lr"]
+    assert json.loads((tmp_path / "ft_lora" / "model" / "gala.json").read_text())["method"] == \
+        "lora"
+    out = predict(params, tmp_path / "sft", tmp_path / "objects.parquet",
+                  tmp_path / "ft_lora" / "model", tmp_path / "pred_lora", progress=False)
+    assert out["splits"]["val"]["records"] == 2
 
 
 def test_the_gpu_smoke_script_runs_its_plain_phase_on_cpu():
