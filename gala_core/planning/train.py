@@ -6,7 +6,11 @@ on one or several nodes). Batching is explicit so that the same ``global_batch_s
 same optimisation whatever the world size: each optimiser step draws one global batch from a
 seeded per-epoch permutation, process r takes the r-th shard, and splits it into
 ``gradient_accumulation`` micro-batches (derived: global / (per-device x world)). Gradients are
-synchronised on the last micro-batch only.
+synchronised on the last micro-batch only. The Accelerator owns the accumulation count (an
+accelerate config that sets ``gradient_accumulation_steps`` must agree with it, and DeepSpeed's
+value is filled from it). Each micro-batch's mean loss is weighted by its share of the global
+batch, so a short last batch (or a rank with empty micro-batches) still gives the gradient of the
+mean loss over the examples it has, not one scaled down by the empty ones.
 
 Checkpoints (``accelerator.save_state``: model, optimiser, scheduler and every RNG state, plus
 ``meta.json`` with the position in the data and a hash of the training config) are written every
@@ -22,6 +26,7 @@ import hashlib
 import json
 import math
 import shutil
+import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -71,9 +76,19 @@ class TrainArgs:
 
 
 def batch_layout(args: TrainArgs, world: int) -> tuple[int, int]:
-    """(per-device micro-batch size, accumulation steps) for the global batch and world size."""
+    """(per-device micro-batch size, accumulation steps) for the global batch and world size.
+
+    Refused when per-device x world x accumulation cannot make the global batch exactly (e.g.
+    128 over 6 GPUs x 4): the loop would then feed micro-batches larger than
+    ``per_device_batch_size`` (memory) and DeepSpeed would count another batch size.
+    """
     per_device = max(1, min(args.per_device_batch_size, args.global_batch_size // world))
     accum = max(1, args.global_batch_size // (per_device * world))
+    if per_device * world * accum != args.global_batch_size:
+        raise ConfigError(f"finetune.global_batch_size {args.global_batch_size} is not "
+                          f"per_device_batch_size {per_device} x {world} processes x an "
+                          "accumulation count; pick sizes whose product is the global batch",
+                          path="params.yaml")
     return per_device, accum
 
 
@@ -121,7 +136,7 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     from tqdm import tqdm
 
     acc = accelerator or make_accelerator(args)
-    world, rank = acc.num_processes, acc.process_index
+    world, rank = world_and_rank(acc)
     per_device, accum = batch_layout(args, world)
     if acc.gradient_accumulation_steps != accum:
         raise ConfigError(f"accelerator accumulates {acc.gradient_accumulation_steps} steps, "
@@ -148,7 +163,8 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, schedule)
     plugin = getattr(acc.state, "deepspeed_plugin", None)
     if plugin is not None:  # no dataloader is prepared, so DeepSpeed cannot infer its "auto"
-        plugin.deepspeed_config["train_micro_batch_size_per_gpu"] = per_device
+        configure_deepspeed(plugin.deepspeed_config, per_device, accum, args.max_grad_norm,
+                            world)
     model, optimizer = acc.prepare(model, optimizer)
     acc.register_for_checkpointing(scheduler)
     ckpt_dir = Path(checkpoint_dir)
@@ -170,6 +186,11 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
 
         live = Live(str(live_dir), save_dvc_exp=False, dvcyaml=None, resume=found is not None)
     losses: list[float] = []
+    checkpoints_written = 0
+    if args.save_every_steps and args.save_every_steps >= total_steps and acc.is_main_process:
+        print(f"finetune: save_every_steps={args.save_every_steps} >= the run's {total_steps} "
+              "optimiser steps: no resumable checkpoint is written before the end",
+              file=sys.stderr)
     bar = tqdm(total=total_steps, initial=step, desc="finetune", unit="step",
                disable=not (progress and acc.is_main_process))
     model.train()
@@ -184,7 +205,9 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
                  for i in range(accum)]
         step_loss = torch.zeros((), device=acc.device)
         for idx in micro:
-            scale = 1.0 if idx else 0.0
+            share = len(idx) / len(global_batch)  # this micro-batch's part of the global mean
+            # accelerate divides by accum and DDP / DeepSpeed average over ranks: undo both
+            scale = share * accum * world
             idx = idx or (shard[:1] or global_batch[:1])
             batch = {k: v.to(acc.device) if torch.is_tensor(v) else v
                      for k, v in collate([dataset[j] for j in idx]).items()}
@@ -195,10 +218,12 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
                     acc.clip_grad_norm_(model.parameters(), args.max_grad_norm)
                 optimizer.step()
                 optimizer.zero_grad(set_to_none=True)
-            step_loss += loss.detach() * scale / accum
+            step_loss += loss.detach() * share
         scheduler.step()
         step += 1
-        mean_loss = float(acc.reduce(step_loss, reduction="mean"))
+        if world > 1:
+            torch.distributed.all_reduce(step_loss)  # sum of the ranks' weighted shares
+        mean_loss = float(step_loss)
         losses.append(mean_loss)
         if on_step:
             on_step(step, mean_loss)
@@ -211,6 +236,7 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
         if args.save_every_steps and step % args.save_every_steps == 0 and step < total_steps:
             _save_checkpoint(acc, ckpt_dir, step, steps_per_epoch, config_hash,
                              args.keep_checkpoints)
+            checkpoints_written += 1
     bar.close()
     if live is not None:
         live.end()
@@ -218,21 +244,81 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     return {"steps": step, "losses": losses, "resumed_from": resumed_from,
             "world_size": world, "per_device_batch_size": per_device,
             "gradient_accumulation": accum, "steps_per_epoch": steps_per_epoch,
-            "model": acc.unwrap_model(model), "wrapped": model, "accelerator": acc}
+            "checkpoints_written": checkpoints_written, "model": acc.unwrap_model(model), "wrapped": model, "accelerator": acc}
+
+
+ACCUM_ENV = "ACCELERATE_GRADIENT_ACCUMULATION_STEPS"
+MIXED_PRECISION_ENV = "ACCELERATE_MIXED_PRECISION"
 
 
 def make_accelerator(args: TrainArgs):
-    """An Accelerator whose accumulation matches :func:`batch_layout` for this world size."""
+    """An Accelerator whose accumulation matches :func:`batch_layout` for this world size.
+
+    ``accelerate launch`` exports an accelerate config's ``gradient_accumulation_steps`` and
+    ``mixed_precision`` as environment variables, which ``Accelerator()`` prefers over its
+    arguments: a number that disagrees with the batch layout, or a precision that disagrees with
+    ``finetune.mixed_precision``, is refused here, naming both; ``auto`` (which ``Accelerator()``
+    cannot parse) is dropped, since the layout decides.
+    """
     import os
 
     from accelerate import Accelerator, PartialState
 
-    # CPU when there is no GPU (or ACCELERATE_USE_CPU): several CPU processes then join by gloo
-    cpu = not torch.cuda.is_available() or \
-        os.environ.get("ACCELERATE_USE_CPU", "").lower() in ("1", "true", "yes")
-    _, accum = batch_layout(args, PartialState(cpu=cpu).num_processes)
+    # CPU with ACCELERATE_USE_CPU, or when there is no GPU: several CPU processes then join by
+    # gloo. Without a GPU, a DeepSpeed launch still runs DeepSpeed (its CPU accelerator), unless
+    # ACCELERATE_USE_CPU asks for plain CPU processes.
+    deepspeed = os.environ.get("ACCELERATE_USE_DEEPSPEED", "").lower() == "true"
+    forced_cpu = os.environ.get("ACCELERATE_USE_CPU", "").lower() in ("1", "true", "yes")
+    cpu = forced_cpu or (not torch.cuda.is_available() and not deepspeed)
+    state = PartialState(cpu=cpu)
+    world = world_and_rank(state)[0]
+    per_device, accum = batch_layout(args, world)
+    env_accum = os.environ.get(ACCUM_ENV)
+    if env_accum is not None and env_accum.strip().lower() == "auto":
+        del os.environ[ACCUM_ENV]
+    elif env_accum is not None and (not env_accum.strip().isdigit() or int(env_accum) != accum):
+        raise ConfigError(f"the accelerate config sets gradient_accumulation_steps={env_accum}, "
+                          f"but global_batch_size {args.global_batch_size} / (per_device_batch_"
+                          f"size {per_device} x {world} processes) needs {accum}; remove the key "
+                          "from the accelerate config (the trainer derives it)")
+    env_mp = os.environ.get(MIXED_PRECISION_ENV)
+    if env_mp is not None and env_mp.lower() != args.mixed_precision.lower():
+        raise ConfigError(f"the accelerate config sets mixed_precision={env_mp}, finetune."
+                          f"mixed_precision is {args.mixed_precision}; make them agree",
+                          path="params.yaml")
     return Accelerator(cpu=cpu, mixed_precision=args.mixed_precision,
                        gradient_accumulation_steps=accum)
+
+
+def world_and_rank(state) -> tuple[int, int]:
+    """(world size, rank) of an Accelerator / PartialState, from torch.distributed when it is
+    initialised (accelerate reports one process for DeepSpeed on CPU although DeepSpeed runs
+    them all; on GPUs both agree)."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_world_size(), torch.distributed.get_rank()
+    return state.num_processes, state.process_index
+
+
+def configure_deepspeed(ds_config: dict, per_device: int, accum: int,
+                        max_grad_norm: float, world: int = 1) -> dict:
+    """Fill DeepSpeed's micro-batch, accumulation and clipping from the trainer's layout.
+
+    No dataloader is prepared, so DeepSpeed cannot infer its ``auto`` values; a number the
+    config already holds must equal the layout's (else DeepSpeed would step at another boundary
+    than the loop), and gradient clipping is ``finetune.max_grad_norm`` (DeepSpeed clips, not
+    the loop). ``train_batch_size`` = micro x accumulation x ``world`` (the global batch when
+    it divides evenly).
+    """
+    for key, value in (("train_micro_batch_size_per_gpu", per_device),
+                       ("gradient_accumulation_steps", accum),
+                       ("train_batch_size", per_device * accum * world)):
+        have = ds_config.get(key, "auto")
+        if have != "auto" and int(have) != value:
+            raise ConfigError(f"DeepSpeed config {key}={have}, the trainer's batch layout needs "
+                              f"{value}; set it to auto or remove it")
+        ds_config[key] = value
+    ds_config["gradient_clipping"] = float(max_grad_norm or 0.0)
+    return ds_config
 
 
 def _save_checkpoint(acc, ckpt_dir: Path, step: int, steps_per_epoch: int, config_hash: str,
