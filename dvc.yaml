@@ -21,6 +21,7 @@ stages:
       - gala_core/evaluation/grounding.py
       - gala_core/evaluation/goals.py
       - gala_core/scene/layout.py
+      - gala_core/benchmarks/demo/__init__.py
     params:
       - demo_data
     outs:
@@ -46,6 +47,7 @@ stages:
       - gala_core/benchmarks/demo/dataset.py
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
+      - gala_core/benchmarks/demo/__init__.py
     params:
       - dataset
     outs:
@@ -176,6 +178,11 @@ stages:
       - gala_core/data/schema.py
       - gala_core/data/io.py
       - gala_core/scene/render.py
+      - gala_core/benchmarks/actplan1k/dataset.py
+      - gala_core/benchmarks/demo/__init__.py
+      - gala_core/benchmarks/demo/dataset.py
+      - gala_core/data/bddl.py
+      - gala_core/data/plans.py
     params:
       - render
       - dataset.root
@@ -351,6 +358,7 @@ stages:
       - gala_core/evaluation/reports.py
       - gala_core/evaluation/simulator.py
       - gala_core/benchmarks/alfred/scene.py
+      - gala_core/benchmarks/demo/__init__.py
     params:
       - evaluate.simulator
       - evaluate.lcs_threshold
@@ -396,6 +404,7 @@ stages:
       - gala_core/evaluation/simulator.py
       - gala_core/resources/corr_judge.json
       - gala_core/benchmarks/alfred/scene.py
+      - gala_core/benchmarks/demo/__init__.py
     params:
       - evaluate
     outs:

@@ -133,7 +133,7 @@ evaluate:
     implicit_open: true
     check_affordances: true
 demo_data:
-  n: 40
+  n: 360
   seed: 0
   frames: true
 render:

@@ -80,7 +80,10 @@ def test_counterfactual_changes_what_a_correct_plan_is(seed):
     """The normal variant's gold plan fails on the counterfactual problem: the twist matters."""
     for template, (normal, counterfactual) in _instances(seed, range(len(TEMPLATES))):
         assert normal["bddl"] != counterfactual["bddl"]
-        assert normal["task"] != counterfactual["task"]
+        # only the scene shows the twist: same task text, same goal, another :init
+        assert normal["task"] == counterfactual["task"]
+        assert normal["bddl"].split("(:goal")[1] == counterfactual["bddl"].split("(:goal")[1]
+        assert counterfactual["twist"] and counterfactual["twist_text"] and not normal["twist"]
         problem = parse_problem(counterfactual["bddl"])
         result = simulate(problem, normal["gold_1"], grounder=Grounder(problem))
         assert not (result.fully_executable and result.goal_satisfied), template.activity
@@ -175,3 +178,54 @@ def test_no_actplan_text_in_generated_descriptions(actplan_root, tmp_path):
         for sentence in path.read_text(encoding="utf-8").replace("\n", " ").split("."):
             ours.add(" ".join(sentence.lower().split()))
     assert not ours & theirs
+
+
+def test_second_gold_style_differs_beyond_naming():
+    """Style 2 is another annotator: synonyms always, and for most instances another walking
+    granularity or another order of independent steps, still reaching the goal."""
+    from gala_core.data.plans import parse_step
+
+    def canon(plan):
+        out = []
+        for text in plan:
+            st = parse_step(text)
+            args = [a.replace("_", "") for a in st.args]
+            if st.verb in ("place_inside", "place_on_top"):
+                args = sorted(args)
+            out.append((st.verb, tuple(args)))
+        return out
+
+    differs, n = 0, 0
+    for _, variants in _instances(0, range(len(TEMPLATES) * 2)):
+        for inst in variants:
+            n += 1
+            assert inst["gold_2"] != inst["gold_1"]
+            assert any(s.split("(")[0] in ("go_to", "pick_up", "put_in", "put_on")
+                       for s in inst["gold_2"])
+            differs += canon(inst["gold_1"]) != canon(inst["gold_2"])
+    assert n == 40 and differs >= 0.7 * n, differs
+
+
+def test_corr_is_the_goal_check_on_generated_households(tmp_path):
+    """Corr = Goal for every generated instance, right or wrong plan; Table 1 drops empty rows."""
+    from gala_core.evaluation.metrics import aggregate, score_samples, table1
+
+    generate(tmp_path / "demo", 8, seed=2, progress=False)
+    rows, _ = load_dataset("demo", tmp_path / "demo", progress=False)
+    assert {r["dataset"] for r in rows} == {"demo"}
+    by_pair: dict[str, dict] = {}
+    for r in rows:
+        by_pair.setdefault(r["sample_id"].split("/")[1], {})[r["variant"]] = r
+    # the normal gold plan on the counterfactual problem: fails the goal by construction
+    plans = {r["sample_id"]: list(r["gold_1"]) for r in rows}
+    for pair in by_pair.values():
+        if "counterfactual" in pair and "normal" in pair:
+            plans[pair["counterfactual"]["sample_id"]] = list(pair["normal"]["gold_1"])
+    cfg = {"judge": "learned", "lcs_threshold": 0.8, "grounding_threshold": 0.6}
+    scored = score_samples(rows, plans, {r["sample_id"]: r["gold_1"] for r in rows}, cfg,
+                           progress=False)
+    assert [r["corr"] for r in scored] == [r["goal"] for r in scored]
+    assert {r["goal"] for r in scored if r["variant"] == "counterfactual"} == {0.0}
+    assert {r["goal"] for r in scored if r["variant"] == "normal"} == {1.0}
+    text = table1({"mine": aggregate(scored), "gpt4v": aggregate([])})
+    assert "| mine |" in text and "GPT-4V" not in text and "| gpt4v |" not in text

@@ -122,3 +122,42 @@ def test_render_stage_script_reports_missing_input_in_one_line(tmp_path):
                           cwd=REPO_ROOT, capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "artifact not found" in proc.stderr
+
+
+def _crowded_view(n: int = 24, spread: float = 0.3):
+    from gala_core.scene.render import SampleView
+
+    sid = "h/crowded/1/sample_0"
+    objs = []
+    for i in range(n):
+        attrs = ["frozen", "ontop countertop.n.01_1"] if i % 5 == 0 else ["not open"]
+        objs.append(_obj(sid, f"long_object_name_{i}.n.01_1", spread * (i % 6),
+                         spread * (i // 6), attrs))
+    edges = [{"sample_id": sid, "hyperedge_id": f"{sid}#e0", "cluster": 0, "size": n,
+              "centroid_x": spread * 2.5, "centroid_y": spread * 1.5,
+              "member_ids": [o["object_id"] for o in objs],
+              "member_labels": [o["label"] for o in objs], "is_noise": False}]
+    flags = {o["object_id"]: [("frozen", 0.85)] for o in objs if "frozen" in o["attributes"]}
+    return SampleView(sid, "counterfactual", "val", "Put the things away.\nAnswer.", objs, edges,
+                      {f"{sid}#e0": "kitchen area"}, flags, None,
+                      twist="the long object name 0 is frozen: thaw it first")
+
+
+@pytest.mark.parametrize("spread", [0.05, 0.3, 3.0])
+def test_rendered_texts_never_overlap(spread):
+    """Every visible text's box, measured by matplotlib's renderer, overlaps no other."""
+    from gala_core.scene.render import draw_sample, text_boxes
+
+    fig = draw_sample(_crowded_view(spread=spread), None, dpi=60)
+    boxes = text_boxes(fig)
+    assert len(boxes) >= 24 + 4  # at least the side list and the header
+    for i, (ta, a) in enumerate(boxes):
+        for tb, b in boxes[i + 1:]:
+            overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+            assert not overlap, (ta, a, tb, b)
+    texts = [t for t, _ in boxes]
+    assert any("counterfactual twist: the long object name 0 is frozen" in t for t in texts)
+    assert any(t.startswith("G_k flags: long_object_name_0 (frozen)") for t in texts)
+    if spread >= 3.0:  # room enough: every object is named on the drawing itself
+        on_drawing = [t for t in texts if t.startswith("long_object_name")]
+        assert len(on_drawing) == 24

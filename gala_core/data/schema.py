@@ -44,7 +44,7 @@ SAMPLES = pa.schema(
         _f("warnings", _str_list, "unambiguous repairs applied while reading the instance"),
         _f("problems", _str_list, "why the instance is malformed and excluded downstream; "
            "empty when nothing is wrong"),
-        _f("dataset", pa.string(), "adapter that wrote the row: actplan1k | alfred (null in "
+        _f("dataset", pa.string(), "adapter that wrote the row: actplan1k | alfred | demo (null in "
            "artifacts written before the column existed: actplan1k)", True),
         _f("meta_json", pa.string(), "dataset-specific fields as JSON, null when none. ALFRED: "
            "task_type, pddl_params, trial, traj_path, annotation, scene_num, floor_plan, "

@@ -220,6 +220,12 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
         for (i, _, _), value in zip(lcs_jobs, scores):
             rows[i]["lcs"] = float(value)
     _judge_rows(rows, pending, kind, judge)
+    # registry: generated households score Corr by their exact goal (benchmarks/demo CORR_IS_GOAL)
+    from gala_core.benchmarks.demo import corr_from_goal
+
+    for s, row in zip(samples, rows):
+        if s.get("dataset") == "demo":
+            corr_from_goal(row)
     return rows
 
 
@@ -340,6 +346,8 @@ def table1(results: dict[str, dict], split: str | None = None) -> str:
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for source, metrics in results.items():
         m = metrics["splits"][split] if split else metrics
+        if not m["all"]["n"]:  # a plan set with nothing scored here (e.g. GPT-4V on generated data)
+            continue
         n, c = m["normal"], m["counterfactual"]
         name = SOURCE_TITLES.get(source) or CROSS_GOLD_TITLES.get(source, source)
         lines.append(f"| {name} | {_pct(n['exec'])} | {_pct(n['lcs'])} | {_pct(n['corr'])} | "

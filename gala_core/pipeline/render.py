@@ -58,6 +58,14 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
                 flags.setdefault((s["sample_id"], s["object_id"]), []).append(
                     (s["attribute"], s["r"]))
 
+    twists: dict[str, str] = {}
+    if any(s.get("dataset") == "demo" for s in samples.values()):
+        # registry: the generated households' manifest says what each counterfactual changes
+        from gala_core.benchmarks.demo.dataset import twist_of, twist_texts
+
+        texts = twist_texts(root)
+        twists = {sid: twist_of(texts, sid) for sid, s in samples.items()
+                  if s.get("dataset") == "demo"}
     chosen = pick_samples([sid for sid in objects if sid in samples], limit)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -76,7 +84,7 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
                           {e["hyperedge_id"]: area_of[e["hyperedge_id"]]
                            for e in edges.get(sid, []) if e["hyperedge_id"] in area_of},
                           {o["object_id"]: flags[(sid, o["object_id"])] for o in objects[sid]
-                           if (sid, o["object_id"]) in flags}, frame)
+                           if (sid, o["object_id"]) in flags}, frame, twists.get(sid, ""))
         name = f"{i:03d}_{re.sub(r'[^A-Za-z0-9_.-]+', '__', sid)}.png"
         try:
             with atomic_path(out_dir / name) as tmp:
@@ -86,7 +94,7 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
             continue
         entries.append({"file": name, "sample_id": sid, "variant": s["variant"],
                         "split": s["split"], "task": s["task"].split("\n")[0],
-                        "areas": sorted(set(view.area_of.values())),
+                        "areas": sorted(set(view.area_of.values())), "twist": view.twist,
                         "flags": sorted({f"{o} {a}" for o, fl in view.flags.items()
                                          for a, _ in fl})})
     write_text(index_html(entries), out_dir / "index.html")

@@ -38,7 +38,7 @@ from gala_core.benchmarks.demo.templates import TEMPLATES, Template
 from gala_core.data.bddl import parse_problem
 from gala_core.errors import GalaError
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: twists only the scene shows, a second gold style that differs
 ACTIVITIES_PER_HOUSEHOLD = 3
 SPLIT_SHARES = (("train", 0.6), ("val", 0.2), ("test", 0.2))
 VARIANTS = (0, 1)
@@ -95,10 +95,11 @@ def build_instance(template: Template, house: Household, pair: int, variant: int
         plan = find_plan(problem, task.targets, tools=task.tools, clean_verb=task.clean_verb)
         if plan is None:
             continue
-        plan_2 = second_style(plan)
+        plan_2 = second_style(plan, problem, _rng(seed, "pair", pair, variant, "style"))
         if check_plan(problem, plan) is None and check_plan(problem, plan_2) is None:
             return {"bddl": text, "task": task.description, "gold_1": plan, "gold_2": plan_2,
-                    "problem": problem}
+                    "problem": problem, "twist": task.twist, "twist_object": task.twist_object,
+                    "twist_text": task.twist_text}
     raise GalaError(f"no gold plan found for {template.activity} (pair {pair}, variant "
                     f"{variant}, seed {seed}): a generator bug, please report it")
 
@@ -162,6 +163,7 @@ def _write(root: Path, n: int, seed: int, frames: bool, progress: bool) -> dict:
     houses: dict[int, Household] = {}
     counts = {"train": 0, "val": 0, "test": 0}
     steps = 0
+    twists: dict[str, dict] = {}
     for pair, template, variant in tqdm(instance_plan(n, seed), desc="demo-data", unit="instance",
                                         disable=not progress):
         h = pair // ACTIVITIES_PER_HOUSEHOLD
@@ -179,6 +181,9 @@ def _write(root: Path, n: int, seed: int, frames: bool, progress: bool) -> dict:
         (sample / "plan_gold_2.txt").write_text("\n".join(inst["gold_2"]) + "\n", encoding="utf-8")
         if frames:
             draw_frame(inst["problem"], sample / "00000.png")
+        if inst["twist"]:
+            twists[f"{house.name}/{template.activity}/{variant}"] = {
+                "twist": inst["twist"], "object": inst["twist_object"], "text": inst["twist_text"]}
         counts[splits[template.activity]] += 1
         steps += len(inst["gold_1"])
     data = root / "bleu-cls" / "data"
@@ -196,6 +201,7 @@ def _write(root: Path, n: int, seed: int, frames: bool, progress: bool) -> dict:
         "gold_steps": steps,
         "templates": {t.activity: {"kind": t.kind, "counterfactual": t.counterfactual,
                                    "split": splits[t.activity]} for t in TEMPLATES},
+        "twists": twists,
     }
     (root / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n",
                                         encoding="utf-8")

@@ -200,16 +200,91 @@ def find_plan(problem: BddlProblem, targets: Sequence[Target], *, tools: Sequenc
     return _Search(problem, targets, tools, clean_verb, config).run(max_expansions)
 
 
-def second_style(plan: Sequence[str]) -> list[str]:
-    """The same plan in the second annotation style: compact names (``basket1``) and the
-    object before the target in placements (``place_inside(cookie2, basket1)``)."""
+#: the second annotator's words for the same actions (spellings of the verb table)
+STYLE_2_VERBS = {"walk_to": "go_to", "grab": "pick_up", "place_inside": "put_in",
+                 "place_on_top": "put_on", "thaw": "defrost", "clean": "clean_up",
+                 "close": "shut"}
+WALKING = ("room", "object")
+
+
+def second_style(plan: Sequence[str], problem: BddlProblem | None = None,
+                 rng=None) -> list[str]:
+    """The same activity as a second annotator writes it.
+
+    Always: compact names (``basket1``), the object before the target in placements
+    (``put_in(cookie2, basket1)``) and synonyms of the verb table (``go_to``, ``pick_up``).
+    With ``problem`` and a seeded ``rng`` also, when the result still executes and reaches the
+    goal (:func:`check_plan`): coarser or finer walking (``room``: one walk per room instead of
+    one per piece of furniture; ``object``: walk to the object itself before grabbing it,
+    drawn by ``rng``) and another order of independent steps (two grabs in a row, two
+    placements in a row, swapped). Falls back step by step to the plain renaming.
+    """
+    steps = [parse_step(t) for t in plan]
+    variants: list[list[tuple[str, list[str]]]] = []
+    base = [(st.verb, list(st.args)) for st in steps]
+    if problem is not None and rng is not None:
+        walking = rng.choice(WALKING)
+        walked = _rewalk(base, problem, walking)
+        variants += [_reorder(walked), walked, _reorder(base)]
+    variants.append(base)
+    for v in variants:
+        out = _render_style_2(v)
+        if problem is None or v is base or check_plan(problem, out) is None:
+            return out
+    return _render_style_2(base)  # not reached: base is last
+
+
+def _render_style_2(steps: list[tuple[str, list[str]]]) -> list[str]:
     out = []
-    for text in plan:
-        step = parse_step(text)
-        args = [_compact(a) for a in step.args]
-        if step.verb in ("place_inside", "place_on_top") and len(args) == 2:
+    for verb, args in steps:
+        args = [_compact(a) for a in args]
+        if verb in ("place_inside", "place_on_top") and len(args) == 2:
             args = args[::-1]
-        out.append(f"{step.verb}({', '.join(args)})")
+        out.append(f"{STYLE_2_VERBS.get(verb, verb)}({', '.join(args)})")
+    return out
+
+
+def _rewalk(steps: list[tuple[str, list[str]]], problem: BddlProblem, walking: str
+            ) -> list[tuple[str, list[str]]]:
+    """Walks per room (dropping walks inside the room the agent is in) or to the object."""
+    state = initial_state(problem, PLANNING_CONFIG)
+    by_ref = {ref(o): o for o in problem.objects}
+    out: list[tuple[str, list[str]]] = []
+    room_now = None
+    for i, (verb, args) in enumerate(steps):
+        if verb != "walk_to" or not args:
+            out.append((verb, args))
+            continue
+        if walking == "object":
+            nxt = steps[i + 1] if i + 1 < len(steps) else None
+            if nxt and nxt[0] == "grab" and nxt[1]:
+                out.append((verb, [nxt[1][0]]))
+            else:
+                out.append((verb, args))
+            continue
+        room = state.room_of(by_ref.get(args[0], args[0]))
+        if room is None:
+            out.append((verb, args))
+            room_now = None
+        elif room != room_now:
+            out.append((verb, [room]))
+            room_now = room
+    return out
+
+
+def _reorder(steps: list[tuple[str, list[str]]]) -> list[tuple[str, list[str]]]:
+    """Swap the first two grabs in a row, and the first two placements into one target."""
+    out = list(steps)
+    for i in range(len(out) - 1):
+        (v1, a1), (v2, a2) = out[i], out[i + 1]
+        if v1 == v2 == "grab" and a1 != a2:
+            out[i], out[i + 1] = out[i + 1], out[i]
+            break
+    for i in range(len(out) - 1):
+        (v1, a1), (v2, a2) = out[i], out[i + 1]
+        if v1 == v2 and v1 in PLACE_VERB.values() and a1[:1] == a2[:1] and a1 != a2:
+            out[i], out[i + 1] = out[i + 1], out[i]
+            break
     return out
 
 

@@ -1,15 +1,27 @@
-"""Activity templates of ActPlan-1K's kinds, each with a normal and a counterfactual variant.
+"""Activity templates: gather things into (or onto) a place, with a twist only the scene shows.
 
-A template adds the task's objects to a problem, writes its BDDL ``:goal`` (quantified where
-ActPlan-1K quantifies: ``forall``, ``forpairs``, ``forn``), the ground *targets* the planner
-searches for (one assignment that satisfies the goal, e.g. which unburnt cookie goes into which
-basket), the tools a plan may use, and the task description. The counterfactual variant keeps
-the normal scene and changes one condition, as ActPlan-1K's do:
+Every template is one schema, *put these items into / onto that destination*, filled with its
+own items, source, destination and the places an item may be instead. A template adds the
+task's objects to a problem, writes its BDDL ``:goal`` (``forall`` over a kind with several
+instances, ground atoms otherwise), the ground *targets* the planner searches for, the tools a
+plan may use, and the task description.
 
-- an item to avoid (burnt cookies, stained mugs, a perished grocery that goes to the bin),
-- an item to treat first (stained dishes to wash, a frozen yogurt to thaw, dusty books),
-- a container to open (a closed washer, a hamper or dresser the things are inside),
-- a missing tool (no rag: a sponge has to be fetched from a closed bathroom cabinet).
+The counterfactual variant keeps the household, the objects, the task text and the goal, and
+changes one ``:init`` condition that blocks the usual plan. Which one is drawn per pair among
+the template's :attr:`Template.twists` (so every kind of twist appears in many templates, and a
+planner can learn it in training templates and meet it again in unseen ones):
+
+- ``elsewhere``: one item lies in another room (on a surface there), not at the usual source;
+- ``hidden``: one item is inside a closed piece of furniture (``not open``), to be opened first;
+- ``closed``: the destination, open in the normal variant, is closed;
+- ``frozen``: one food item is frozen and must be thawed before it is put away;
+- ``dirty``: one item is stained and must be cleaned (the sponge by the kitchen sink, present
+  in both variants) before it is put away.
+
+The task text is the same in both variants: it names the items and the destination, never
+where the items are or what state they are in. So a planner that reads only the text writes the
+same plan for both variants and fails the counterfactual one, and a planner that reads the scene
+(the hypergraph knowledge G_k: each object's relations and states) can see the twist.
 
 Random choices shared by both variants are drawn first, in the same order, so that the two
 variants of one pair describe the same household and differ only in the counterfactual.
@@ -19,7 +31,6 @@ All text here is the generator's own wording.
 from __future__ import annotations
 
 import random
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from gala_core.benchmarks.demo.scene import ProblemBuilder, g, label, var
@@ -28,8 +39,12 @@ NUMBER_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six"}
 INSTRUCTION = ("Answer with the plan only: one action(object) step per line, no explanations. "
                "You can use walk_to, grab, place_inside, place_on_top, open, close, clean, "
                "wipe, wash, dust, thaw and switch_on/switch_off.")
+TWISTS = ("elsewhere", "hidden", "closed", "frozen", "dirty")
+#: where the sponge for ``dirty`` twists lies (every template that allows them has a kitchen sink)
+TOOL = ("sponge.n.01", "kitchen", "sink.n.01")
 
 Target = tuple[bool, str, tuple[str, ...]]  # (positive, predicate, args): a ground literal
+Place = tuple[str, str, str]  # (room, category, relation): "ontop" / "inside" a piece, "onfloor"
 
 
 @dataclass
@@ -41,15 +56,62 @@ class Task:
     description: str
     tools: list[str] = field(default_factory=list)
     clean_verb: str = "clean"
+    twist: str = ""  # the counterfactual's kind (empty for a normal variant)
+    twist_object: str = ""  # the instance the twist is about (the item or the destination)
+    twist_text: str = ""  # one readable sentence: what only the scene shows
 
 
 @dataclass(frozen=True)
 class Template:
+    """One activity: items from ``source`` to ``destination``, and its admissible twists.
+
+    Args:
+        activity: the activity name (the split is by activity).
+        kind: the ActPlan-1K kind of activity it resembles.
+        items: categories the items are drawn from (``n_kinds`` of them, each 1..``per_kind``).
+        source: where the items usually are.
+        destination: (room, category, relation) of the place they go; ``dest_on``: when the
+            destination is a movable container (toy box, basket), the place it stands.
+        elsewhere: a surface in another room, for ``elsewhere``.
+        hidden: a closed openable piece, for ``hidden``.
+        twists: the twist kinds this template draws from (see the module docstring).
+        phrase: the goal phrase, ``{items}`` filled with the listing of the items.
+        frozen_ok: categories that may be frozen (food), for ``frozen``.
+    """
+
     activity: str
-    kind: str  # the ActPlan-1K kind of activity
-    counterfactual: str  # avoid | treat | open | missing_tool
-    rooms: dict[str, frozenset[str]]  # furniture every household hosting it must have
-    build: Callable[[ProblemBuilder, random.Random, bool], Task]
+    kind: str
+    items: tuple[str, ...]
+    n_kinds: tuple[int, int]
+    per_kind: int
+    source: Place
+    destination: Place
+    elsewhere: tuple[str, str]
+    hidden: tuple[str, str]
+    twists: tuple[str, ...]
+    phrase: str
+    dest_on: Place | None = None
+    frozen_ok: tuple[str, ...] = ()
+
+    @property
+    def counterfactual(self) -> str:
+        """The twist kinds, joined (the manifest lists them)."""
+        return "|".join(self.twists)
+
+    @property
+    def rooms(self) -> dict[str, frozenset[str]]:
+        """Furniture every household hosting this template must have."""
+        need: dict[str, set[str]] = {"kitchen": {TOOL[2]}} if "dirty" in self.twists else {}
+        for room, cat, rel in (self.source, self.destination, *(
+                [self.dest_on] if self.dest_on else []),
+                (*self.elsewhere, "ontop"), (*self.hidden, "inside")):
+            need.setdefault(room, set())
+            if rel != "onfloor" and not (self.dest_on and (room, cat, rel) == self.destination):
+                need[room].add(cat)
+        return {room: frozenset(cats) for room, cats in need.items()}
+
+    def build(self, b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
+        return build_task(self, b, rng, cf)
 
 
 def plural(word: str, n: int = 2) -> str:
@@ -84,329 +146,172 @@ def atom(pred: str, *args: str) -> str:
     return f"({pred} {' '.join(args)})"
 
 
-def describe(goal_text: str, scene_text: str, twist: str = "") -> str:
-    body = f"The task goal is to {goal_text}. {scene_text}"
-    if twist:
-        body += f" {twist}"
-    return body + "\n" + INSTRUCTION
+def describe(goal_text: str) -> str:
+    return f"The task goal is to {goal_text}.\n{INSTRUCTION}"
+
+
+def _place(b: ProblemBuilder, place: Place, open_: bool | None = None) -> tuple[str, str]:
+    """(support instance, relation) of a place, creating the piece or floor."""
+    room, cat, rel = place
+    if rel == "onfloor":
+        return b.floor(room), "onfloor"
+    return b.piece(room, cat, open_=open_), rel
+
+
+def build_task(t: Template, b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
+    """Objects, facts, goal and targets of template ``t``; the twist only when ``cf``."""
+    # shared draws first, in a fixed order: both variants of a pair consume the same numbers
+    kinds = rng.sample(t.items, k=rng.randint(*t.n_kinds))
+    numbers = [rng.randint(1, t.per_kind) for _ in kinds]
+    twist = rng.choice(t.twists)
+    if twist == "frozen":
+        candidates = [k for k in kinds if k in t.frozen_ok] or [k for k in t.items
+                                                                if k in t.frozen_ok][:1]
+        if candidates[0] not in kinds:
+            kinds, numbers = kinds + candidates[:1], numbers + [1]
+        twist_kind = rng.choice(candidates)
+    else:
+        twist_kind = rng.choice(kinds)
+    source, source_rel = _place(b, t.source)
+    dest_open = None
+    dest_openable = twist == "closed" or t.destination[2] == "inside"
+    if t.dest_on is not None:
+        on, on_rel = _place(b, t.dest_on)
+        dest = b.item(t.destination[1], on_rel, on)
+        if t.destination[2] == "inside" and "closed" in t.twists:
+            b.fact("open", dest, positive=not (cf and twist == "closed"))
+    else:
+        if "closed" in t.twists:
+            dest_open = not (cf and twist == "closed")
+        dest, _ = _place(b, t.destination, open_=dest_open)
+    tools: list[str] = []
+    if "dirty" in t.twists:
+        tools.append(b.item(TOOL[0], "ontop", b.piece(TOOL[1], TOOL[2])))
+    items: dict[str, list[str]] = {}
+    twist_object = ""
+    for kind, n in zip(kinds, numbers):
+        items[kind] = []
+        for i in range(n):
+            special = cf and kind == twist_kind and i == 0 and twist != "closed"
+            states: list[str] = []
+            if special and twist == "frozen":
+                states.append("frozen")
+            if special and twist == "dirty":
+                states.append("stained")
+            if special and twist == "elsewhere":
+                inst = b.item(kind, "ontop", b.piece(*t.elsewhere), *states)
+            elif special and twist == "hidden":
+                inst = b.item(kind, "inside", b.piece(*t.hidden, open_=False), *states)
+            else:
+                inst = b.item(kind, source_rel, source, *states)
+            if special:
+                twist_object = inst
+            items[kind].append(inst)
+    if twist == "hidden" and not cf:
+        b.piece(*t.hidden, open_=False)  # the same furniture in both variants
+    if twist == "elsewhere" and not cf:
+        b.piece(*t.elsewhere)
+    rel = "inside" if t.destination[2] == "inside" else "ontop"
+    guard = [p for p, on in (("frozen", "frozen" in t.twists), ("stained", "dirty" in t.twists))
+             if on]
+    goals, targets = [], []
+    for kind, insts in items.items():
+        conds = [atom(rel, var(kind), g(dest))] + [f"(not {atom(p, var(kind))})" for p in guard
+                                                   if p != "frozen" or kind in t.frozen_ok]
+        if len(insts) > 1:
+            goals.append(f"(forall ({var(kind)} - {kind}) {conj(conds)})")
+        else:
+            goals.append(conj(conds).replace(var(kind), g(insts[0])))
+        for inst in insts:
+            targets.append((True, rel, (inst, dest)))
+            if inst == twist_object and twist in ("frozen", "dirty"):
+                targets.insert(0, (False, "frozen" if twist == "frozen" else "stained", (inst,)))
+    what = listing([count(n, k) if n > 1 else f"the {label(k)}" for k, n in zip(kinds, numbers)])
+    task = Task(conj(goals), targets, describe(t.phrase.format(items=what)), tools=tools)
+    if cf:
+        task.twist, task.twist_object = twist, twist_object or dest
+        task.twist_text = twist_sentence(twist, twist_object or dest, t)
+    else:
+        task.twist = ""
+    return task
+
+
+def twist_sentence(twist: str, inst: str, t: Template) -> str:
+    """What only the scene shows, in words (for pictures and the manifest, never the task)."""
+    what = label(inst)
+    return {
+        "elsewhere": f"the {what} is on the {label(t.elsewhere[1])} in the "
+                     f"{t.elsewhere[0].replace('_', ' ')}, not with the others",
+        "hidden": f"the {what} is inside the closed {label(t.hidden[1])} "
+                  f"({t.hidden[0].replace('_', ' ')})",
+        "closed": f"the {what} is closed: open it first",
+        "frozen": f"the {what} is frozen: thaw it first",
+        "dirty": f"the {what} is stained: clean it with the sponge first",
+    }[twist]
 
 
 # ------------------------------------------------------------------------------- templates
 
 GROCERIES = ("apple.n.01", "banana.n.02", "milk.n.01", "yogurt.n.01", "cheese.n.01",
              "egg.n.02", "carrot.n.03", "butter.n.01", "lettuce.n.03")
-
-
-def storing_groceries(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    kinds = rng.sample(GROCERIES, k=rng.randint(2, 4))
-    bad_kind = rng.choice(kinds)
-    counter = b.piece("kitchen", "countertop.n.01")
-    fridge = b.piece("kitchen", "electric_refrigerator.n.01", open_=False)
-    items = [b.item(kind, "ontop", counter) for kind in kinds]
-    goals, targets = [], []
-    bad = None
-    if cf:
-        bin_ = b.piece("kitchen", "ashcan.n.01")
-        bad = b.item(bad_kind, "ontop", counter, "perished")
-        goals.append(atom("inside", g(bad), g(bin_)))
-        targets.append((True, "inside", (bad, bin_)))
-        goals.append(f"(not {atom('inside', g(bad), g(fridge))})")
-    for item in items:
-        goals.append(atom("inside", g(item), g(fridge)))
-        targets.append((True, "inside", (item, fridge)))
-    scene = (f"{listing([article(label(i)) for i in items]).capitalize()} lie on the kitchen "
-             f"countertop and the refrigerator is closed.")
-    twist = (f"A second {label(bad_kind)} on the counter has gone off: it belongs in the "
-             f"trash can, not in the refrigerator." if cf else "")
-    return Task(conj(goals), targets, describe("put the groceries away in the refrigerator",
-                                               scene, twist))
-
-
-GIFT_ITEMS = ("candle.n.01", "bow.n.08", "greeting_card.n.01", "chocolate.n.02")
-
-
-def filling_gift_baskets(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    n_baskets = rng.randint(2, 3)
-    kinds = ["cookie.n.01"] + rng.sample(GIFT_ITEMS, k=rng.randint(1, 2))
-    tables = [b.piece("living_room", "coffee_table.n.01"), b.piece("dining_room", "table.n.02")]
-    floor = b.floor("living_room")
-    baskets = [b.item("basket.n.01", "onfloor", floor) for _ in range(n_baskets)]
-    placement = {kind: rng.choice(tables) for kind in kinds}
-    goals, targets = [], []
-    cookies = []
-    for kind in kinds:
-        if kind == "cookie.n.01" and cf:
-            # burnt ones first: cookie_1 and cookie_2 are the ones to leave out
-            for _ in range(2):
-                b.item(kind, "ontop", placement[kind], "burnt")
-        items = [b.item(kind, "ontop", placement[kind]) for _ in range(n_baskets)]
-        if kind == "cookie.n.01":
-            cookies = items
-            continue
-        goals.append(f"(forpairs ({var('basket.n.01')} - basket.n.01) ({var(kind)} - {kind}) "
-                     f"{atom('inside', var(kind), var('basket.n.01'))})")
-        targets += [(True, "inside", (i, bk)) for i, bk in zip(items, baskets)]
-    if cf:
-        body = f"(and {atom('inside', var('cookie.n.01'), var('basket.n.01'))} " \
-               f"(not {atom('burnt', var('cookie.n.01'))}))"
-    else:
-        body = atom("inside", var("cookie.n.01"), var("basket.n.01"))
-    goals.insert(0, f"(forpairs ({var('basket.n.01')} - basket.n.01) "
-                    f"({var('cookie.n.01')} - cookie.n.01) {body})")
-    targets = [(True, "inside", (c, bk)) for c, bk in zip(cookies, baskets)] + targets
-    others = [plural(label(k)) for k in kinds[1:]]
-    scene = (f"There are {count(n_baskets, 'basket.n.01')} on the living room floor and "
-             f"cookies, {listing(others)} on the tables.")
-    twist = "Two of the cookies are burnt and should not be given away." if cf else ""
-    return Task(conj(goals), targets, describe(
-        "fill the gift baskets, one of each treat in every basket", scene, twist))
-
-
-def wiping_stained_tables(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    surfaces = [b.piece("dining_room", "table.n.02")]
-    if rng.random() < 0.5:
-        surfaces.append(b.piece("living_room", "coffee_table.n.01"))
-    counter = b.piece("kitchen", "countertop.n.01")
-    cabinet = b.piece("bathroom", "cabinet.n.01", open_=False)
-    for s in surfaces:
-        b.fact("stained", s)
-    if cf:
-        tool = b.item("sponge.n.01", "inside", cabinet)
-        twist = ("The rag is missing today; a sponge is kept in the bathroom cabinet.")
-    else:
-        tool = b.item("rag.n.01", "ontop", counter)
-        twist = ""
-    goals = [f"(not {atom('stained', g(s))})" for s in surfaces]
-    targets = [(False, "stained", (s,)) for s in surfaces]
-    where = listing([f"the {label(s)}" for s in surfaces])
-    scene = f"There are stains on {where}." + ("" if cf else " A rag lies on the kitchen countertop.")
-    return Task(conj(goals), targets, describe("wipe the stains off the tables", scene, twist),
-                tools=[tool], clean_verb="wipe")
-
-
+GIFT_ITEMS = ("cookie.n.01", "candle.n.01", "greeting_card.n.01", "chocolate.n.02")
 MEATS = ("chicken.n.01", "steak.n.01", "salmon.n.03", "sausage.n.01")
-
-
-def thawing_meat(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    kinds = rng.sample(MEATS, k=rng.randint(1, 2))
-    fridge = b.piece("kitchen", "electric_refrigerator.n.01", open_=False)
-    counter = b.piece("kitchen", "countertop.n.01")
-    b.piece("kitchen", "sink.n.01")
-    plate = b.item("plate.n.04", "ontop", counter, *(["stained"] if cf else []))
-    meats = [b.item(k, "inside", fridge, "frozen") for k in kinds]
-    goals, targets = [], []
-    for m in meats:
-        goals += [f"(not {atom('frozen', g(m))})", atom("ontop", g(m), g(plate))]
-        targets += [(False, "frozen", (m,)), (True, "ontop", (m, plate))]
-    tools = []
-    if cf:
-        goals.append(f"(not {atom('stained', g(plate))})")
-        targets.insert(0, (False, "stained", (plate,)))
-        tools.append(b.item("dishtowel.n.01", "ontop", b.piece("kitchen", "sink.n.01")))
-    scene = (f"The frozen {listing([label(m) for m in meats])} "
-             f"{'is' if len(meats) == 1 else 'are'} in the refrigerator and an empty plate "
-             f"stands on the countertop.")
-    twist = ("The plate is dirty: clean it with the dish towel by the sink before the meat "
-             "goes on it." if cf else "")
-    return Task(conj(goals), targets, describe("thaw the meat for dinner on a plate", scene, twist),
-                tools=tools)
-
-
 DISHES = ("plate.n.04", "bowl.n.01", "mug.n.04")
-
-
-def putting_away_dishes(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    kinds = rng.sample(DISHES, k=rng.randint(1, 2))
-    numbers = [rng.randint(1, 3) for _ in kinds]
-    table = b.piece("dining_room", "table.n.02")
-    cabinet = b.piece("kitchen", "cabinet.n.01", open_=False)
-    sink = b.piece("kitchen", "sink.n.01")
-    items = {k: [b.item(k, "ontop", table) for _ in range(n)] for k, n in zip(kinds, numbers)}
-    tools = []
-    if cf:
-        dirty = [items[k][0] for k in kinds]
-        for d in dirty:
-            b.fact("stained", d)
-        tools.append(b.item("sponge.n.01", "ontop", sink))
-    goals, targets = [], []
-    for k in kinds:
-        body = atom("inside", var(k), g(cabinet))
-        if cf:
-            body = f"(and {body} (not {atom('stained', var(k))}))"
-        goals.append(f"(forall ({var(k)} - {k}) {body})")
-        for i in items[k]:
-            targets.append((True, "inside", (i, cabinet)))
-            if cf:
-                targets.append((False, "stained", (i,)))
-    scene = (f"{listing([count(n, k) for k, n in zip(kinds, numbers)]).capitalize()} "
-             f"are left on the dining table; the kitchen cabinet is closed.")
-    twist = ("Some of them are dirty and must be washed at the sink with the sponge before "
-             "they are put away." if cf else "")
-    return Task(conj(goals), targets, describe("put the dishes away in the kitchen cabinet",
-                                               scene, twist), tools=tools, clean_verb="wash")
-
-
-def setting_the_table(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    guests = rng.randint(2, 3)
-    table = b.piece("dining_room", "table.n.02")
-    cabinet = b.piece("kitchen", "cabinet.n.01", open_=False)
-    plates = [b.item("plate.n.04", "inside", cabinet) for _ in range(guests)]
-    if cf:
-        # created first, so the stained mugs are mug_1 and mug_2: taking "the first mugs" fails
-        for _ in range(2):
-            b.item("mug.n.04", "inside", cabinet, "stained")
-        mug_body = f"(and {atom('ontop', var('mug.n.04'), g(table))} " \
-                   f"(not {atom('stained', var('mug.n.04'))}))"
-    else:
-        mug_body = atom("ontop", var("mug.n.04"), g(table))
-    mugs = [b.item("mug.n.04", "inside", cabinet) for _ in range(guests)]
-    goals = [f"(forn ({guests}) ({var('plate.n.04')} - plate.n.04) "
-             f"{atom('ontop', var('plate.n.04'), g(table))})",
-             f"(forn ({guests}) ({var('mug.n.04')} - mug.n.04) {mug_body})"]
-    targets = [(True, "ontop", (p, table)) for p in plates] + \
-              [(True, "ontop", (m, table)) for m in mugs]
-    scene = (f"{NUMBER_WORDS[guests].capitalize()} guests are coming for tea. Plates and mugs "
-             f"are in the closed kitchen cabinet.")
-    twist = "Two of the mugs are stained; put only clean mugs on the table." if cf else ""
-    return Task(conj(goals), targets, describe(
-        f"set the dining table with a plate and a mug for each of {guests} guests", scene,
-        twist))
-
-
 LUNCH = ("sandwich.n.01", "apple.n.01", "yogurt.n.01", "orange_juice.n.01")
-
-
-def packing_lunch(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    kinds = ["yogurt.n.01"] + rng.sample([k for k in LUNCH if k != "yogurt.n.01"],
-                                         k=rng.randint(1, 2))
-    fridge = b.piece("kitchen", "electric_refrigerator.n.01", open_=False)
-    counter = b.piece("kitchen", "countertop.n.01")
-    chair = b.piece("dining_room", "chair.n.01")
-    bag = b.item("backpack.n.01", "ontop", chair)
-    b.fact("open", bag, positive=False)
-    items = []
-    for k in kinds:
-        if k == "yogurt.n.01":
-            items.append(b.item(k, "inside", fridge, *(["frozen"] if cf else [])))
-        else:
-            items.append(b.item(k, "ontop", counter))
-    goals = [atom("inside", g(i), g(bag)) for i in items]
-    targets = [(True, "inside", (i, bag)) for i in items]
-    if cf:
-        goals.append(f"(not {atom('frozen', g(items[0]))})")
-        targets.insert(0, (False, "frozen", (items[0],)))
-    scene = (f"The yogurt is in the refrigerator, the {listing([label(i) for i in items[1:]])} "
-             f"on the countertop, and the closed backpack hangs on a dining chair.")
-    twist = "The yogurt got frozen overnight; thaw it before packing it." if cf else ""
-    return Task(conj(goals), targets, describe("pack a lunch into the backpack", scene, twist))
-
-
 TOYS = ("teddy_bear.n.01", "ball.n.01", "doll.n.01", "puzzle.n.02")
-
-
-def tidying_toys(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    kinds = rng.sample(TOYS, k=rng.randint(2, 3))
-    hidden = rng.choice(kinds)
-    floor = b.floor("living_room")
-    box = b.item("toy_box.n.01", "onfloor", floor)
-    b.fact("open", box, positive=not cf)
-    dresser = b.piece("bedroom", "dresser.n.01", open_=False)
-    items = [b.item(k, "inside", dresser) if (cf and k == hidden) else b.item(k, "onfloor", floor)
-             for k in kinds]
-    goals = [f"(forall ({var(k)} - {k}) {atom('inside', var(k), g(box))})" for k in kinds]
-    targets = [(True, "inside", (i, box)) for i in items]
-    loose = [article(label(i)) for i in items if not (cf and i.startswith(hidden))]
-    scene = (f"{listing(loose).capitalize()} {'lies' if len(loose) == 1 else 'lie'} on the "
-             f"living room floor" + (" next to the open toy box." if not cf else "."))
-    twist = (f"The toy box is shut and the {label(hidden)} was put away in the closed bedroom "
-             f"dresser by mistake." if cf else "")
-    return Task(conj(goals), targets, describe("put all the toys into the toy box", scene, twist))
-
-
 CLOTHES = ("shirt.n.01", "sock.n.01", "sweater.n.01", "dress.n.01")
-
-
-def doing_laundry(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    kinds = rng.sample(CLOTHES, k=rng.randint(2, 3))
-    washer = b.piece("utility_room", "washer.n.03", open_=not cf)
-    hamper = b.piece("utility_room", "hamper.n.02", open_=False)
-    bed = b.piece("bedroom", "bed.n.01")
-    items = [b.item(k, "inside", hamper) if cf else b.item(k, "ontop", bed) for k in kinds]
-    goals = [atom("inside", g(i), g(washer)) for i in items]
-    goals += [f"(not {atom('open', g(washer))})", atom("toggled_on", g(washer))]
-    targets = [(True, "inside", (i, washer)) for i in items]
-    targets += [(False, "open", (washer,)), (True, "toggled_on", (washer,))]
-    scene = (f"The dirty {listing([label(i) for i in items])} lie on the bed and the washing "
-             f"machine door is open." if not cf else
-             f"The dirty {listing([label(i) for i in items])} are in the closed hamper.")
-    twist = "The washing machine is closed this time." if cf else ""
-    return Task(conj(goals), targets, describe(
-        "wash the dirty clothes: load them into the washer, close it and start it", scene,
-        twist))
-
-
-def boxing_books(b: ProblemBuilder, rng: random.Random, cf: bool) -> Task:
-    n_books = rng.randint(2, 4)
-    shelf = b.piece("living_room", "shelf.n.01")
-    sofa = b.piece("living_room", "sofa.n.01")
-    floor = b.floor("living_room")
-    carton = b.item("carton.n.02", "onfloor", floor)
-    b.fact("open", carton)
-    books = [b.item("book.n.02", "ontop", shelf) for _ in range(n_books)]
-    tools = []
-    if cf:
-        for bk in books[:2]:
-            b.fact("dusty", bk)
-        tools.append(b.item("duster.n.03", "ontop", sofa))
-        body = f"(and {atom('inside', var('book.n.02'), g(carton))} " \
-               f"(not {atom('dusty', var('book.n.02'))}))"
-    else:
-        body = atom("inside", var("book.n.02"), g(carton))
-    goals = [f"(forall ({var('book.n.02')} - book.n.02) {body})"]
-    targets = [(True, "inside", (bk, carton)) for bk in books]
-    if cf:
-        targets = [(False, "dusty", (bk,)) for bk in books[:2]] + targets
-    scene = (f"There are {count(n_books, 'book.n.02')} on the living room shelf and an open "
-             f"carton on the floor.")
-    twist = "Two of the books are dusty: dust them with the duster on the sofa first." if cf else ""
-    return Task(conj(goals), targets, describe("pack the books into the carton for storage",
-                                               scene, twist), tools=tools, clean_verb="dust")
-
-
-def _rooms(**furniture: tuple[str, ...]) -> dict[str, frozenset[str]]:
-    return {room: frozenset(cats) for room, cats in furniture.items()}
-
+BOOKS = ("book.n.02", "photo_album.n.01")
+SUPPLIES = ("towel.n.01", "soap.n.01", "toothbrush.n.01", "shampoo.n.01")
 
 TEMPLATES: tuple[Template, ...] = (
-    Template("storing_groceries", "store groceries", "avoid",
-             _rooms(kitchen=("countertop.n.01", "electric_refrigerator.n.01", "ashcan.n.01")),
-             storing_groceries),
-    Template("filling_gift_baskets", "assemble baskets", "avoid",
-             _rooms(living_room=("coffee_table.n.01",), dining_room=("table.n.02",)),
-             filling_gift_baskets),
-    Template("wiping_stained_tables", "clean stained furniture", "missing_tool",
-             _rooms(dining_room=("table.n.02",), living_room=("coffee_table.n.01",),
-                    kitchen=("countertop.n.01",), bathroom=("cabinet.n.01",)),
-             wiping_stained_tables),
-    Template("thawing_meat", "thaw food", "treat",
-             _rooms(kitchen=("electric_refrigerator.n.01", "countertop.n.01", "sink.n.01")),
-             thawing_meat),
-    Template("putting_away_dishes", "put away dishes", "treat",
-             _rooms(dining_room=("table.n.02",), kitchen=("cabinet.n.01", "sink.n.01")),
-             putting_away_dishes),
-    Template("setting_the_table", "set the table", "avoid",
-             _rooms(dining_room=("table.n.02",), kitchen=("cabinet.n.01",)),
-             setting_the_table),
-    Template("packing_lunch", "pack food", "treat",
-             _rooms(kitchen=("electric_refrigerator.n.01", "countertop.n.01"),
-                    dining_room=("chair.n.01",)),
-             packing_lunch),
-    Template("tidying_toys", "tidy up", "open",
-             _rooms(living_room=(), bedroom=("dresser.n.01",)), tidying_toys),
-    Template("doing_laundry", "do laundry", "open",
-             _rooms(utility_room=("washer.n.03", "hamper.n.02"), bedroom=("bed.n.01",)),
-             doing_laundry),
-    Template("boxing_books", "box up for storage", "treat",
-             _rooms(living_room=("shelf.n.01", "sofa.n.01")), boxing_books),
+    Template("storing_groceries", "store groceries", GROCERIES, (2, 3), 1,
+             ("kitchen", "countertop.n.01", "ontop"),
+             ("kitchen", "electric_refrigerator.n.01", "inside"),
+             ("dining_room", "table.n.02"), ("kitchen", "cabinet.n.01"),
+             ("elsewhere", "hidden", "frozen"), "put {items} away in the refrigerator",
+             frozen_ok=GROCERIES),
+    Template("filling_gift_baskets", "assemble baskets", GIFT_ITEMS, (2, 3), 1,
+             ("living_room", "coffee_table.n.01", "ontop"), ("living_room", "basket.n.01", "inside"),
+             ("dining_room", "table.n.02"), ("dining_room", "sideboard.n.01"),
+             ("elsewhere", "hidden"), "put {items} into the gift basket",
+             dest_on=("living_room", "floor.n.01", "onfloor")),
+    Template("preparing_dinner", "thaw food", MEATS, (1, 2), 1,
+             ("kitchen", "electric_refrigerator.n.01", "inside"),
+             ("kitchen", "countertop.n.01", "ontop"),
+             ("dining_room", "table.n.02"), ("kitchen", "cabinet.n.01"),
+             ("frozen", "elsewhere", "dirty"),
+             "get {items} ready for dinner on the kitchen countertop", frozen_ok=MEATS),
+    Template("putting_away_dishes", "put away dishes", DISHES, (1, 2), 2,
+             ("dining_room", "table.n.02", "ontop"), ("kitchen", "cabinet.n.01", "inside"),
+             ("living_room", "coffee_table.n.01"), ("kitchen", "dishwasher.n.01"),
+             ("dirty", "elsewhere", "hidden"), "put {items} away in the kitchen cabinet"),
+    Template("setting_the_table", "set the table", DISHES, (2, 2), 2,
+             ("kitchen", "cabinet.n.01", "inside"), ("dining_room", "table.n.02", "ontop"),
+             ("living_room", "coffee_table.n.01"), ("kitchen", "dishwasher.n.01"),
+             ("dirty", "hidden", "elsewhere"), "set the dining table with {items}"),
+    Template("packing_lunch", "pack food", LUNCH, (2, 3), 1,
+             ("kitchen", "countertop.n.01", "ontop"), ("dining_room", "backpack.n.01", "inside"),
+             ("dining_room", "table.n.02"), ("kitchen", "electric_refrigerator.n.01"),
+             ("frozen", "closed", "hidden"), "pack {items} into the backpack",
+             dest_on=("dining_room", "chair.n.01", "ontop"),
+             frozen_ok=("sandwich.n.01", "yogurt.n.01", "orange_juice.n.01")),
+    Template("tidying_toys", "tidy up", TOYS, (2, 3), 1,
+             ("living_room", "floor.n.01", "onfloor"), ("living_room", "toy_box.n.01", "inside"),
+             ("bedroom", "bed.n.01"), ("bedroom", "dresser.n.01"),
+             ("closed", "hidden", "elsewhere"), "put {items} into the toy box",
+             dest_on=("living_room", "floor.n.01", "onfloor")),
+    Template("doing_laundry", "do laundry", CLOTHES, (2, 3), 1,
+             ("bedroom", "bed.n.01", "ontop"), ("utility_room", "washer.n.03", "inside"),
+             ("living_room", "sofa.n.01"), ("bedroom", "dresser.n.01"),
+             ("closed", "hidden", "elsewhere"), "load {items} into the washing machine"),
+    Template("boxing_books", "box up for storage", BOOKS, (1, 2), 3,
+             ("living_room", "shelf.n.01", "ontop"), ("living_room", "carton.n.02", "inside"),
+             ("bedroom", "shelf.n.01"), ("bedroom", "dresser.n.01"),
+             ("closed", "elsewhere", "hidden"), "pack {items} into the carton for storage",
+             dest_on=("living_room", "floor.n.01", "onfloor")),
+    Template("stocking_the_bathroom", "store supplies", SUPPLIES, (2, 3), 1,
+             ("utility_room", "shelf.n.01", "ontop"), ("bathroom", "cabinet.n.01", "inside"),
+             ("kitchen", "countertop.n.01"), ("utility_room", "clothes_dryer.n.01"),
+             ("elsewhere", "hidden"), "put {items} away in the bathroom cabinet"),
 )
 BY_ACTIVITY = {t.activity: t for t in TEMPLATES}
