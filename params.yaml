@@ -166,7 +166,7 @@ tricl:
   tau_m: 0.07
   alpha_g: 0.5
   alpha_m: 0.5
-  epochs: 100
+  epochs: 30
   lr: 0.0005
   weight_decay: 0.0
   batch_size: 64
@@ -231,7 +231,7 @@ finetune:
     max_target_tokens: 512
     text_encoder: minilm
 planner:
-  max_new_tokens: 512
+  max_new_tokens: 160
   batch_size: 32
   num_candidates: 8
   temperature: 1.0

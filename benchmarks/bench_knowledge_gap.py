@@ -82,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", default="val")
     ap.add_argument("--n-boot", type=int, default=10_000)
     ap.add_argument("--out", default=str(REPO_ROOT / "results" / "demo_knowledge_gap.json"))
+    ap.add_argument("--knowledge", nargs="+", default=list(KNOWLEDGE), choices=KNOWLEDGE)
+    ap.add_argument("--keep", default=None, help="keep records, models and predictions here")
     args = ap.parse_args(argv)
     data = Path(args.data)
     params = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
@@ -90,8 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     goals: dict[str, dict[int, dict[str, float]]] = {k: {} for k in KNOWLEDGE}
     with tempfile.TemporaryDirectory(prefix="gala-gap-") as tmp:
-        tmp = Path(tmp)
-        for knowledge in KNOWLEDGE:
+        tmp = Path(args.keep or tmp)
+        for knowledge in args.knowledge:
             p = copy.deepcopy(params)
             p["sft"]["knowledge"] = knowledge
             sft_dir = tmp / f"sft_{knowledge}"
@@ -116,6 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"git_revision": git_revision(), "params_hash": params_hash(params),
                     "split": args.split, "seeds": args.seeds, "metric": "goal (greedy)",
                     "n_boot": args.n_boot, "per_variant": {}}
+    if set(args.knowledge) != set(KNOWLEDGE):
+        print(json.dumps({k: {sd: sum(g.values()) / len(g) for sd, g in v.items()}
+                          for k, v in goals.items()}))
+        return 0
     for variant in ("counterfactual", "normal", "all"):
         ids = sorted(s["sample_id"] for s in samples
                      if variant == "all" or s["variant"] == variant)

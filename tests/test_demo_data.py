@@ -111,9 +111,10 @@ def test_generation_is_deterministic_and_prefix_stable(tmp_path):
 
 
 def test_generated_root_reads_through_the_adapter(tmp_path):
-    manifest = generate(tmp_path / "demo", 20, seed=1, progress=False)
+    manifest = generate(tmp_path / "demo", 40, seed=1, progress=False)  # 20 pairs: every template
     rows, notes = load_dataset("demo", tmp_path / "demo", progress=False)
-    assert notes == [] and len(rows) == 20 == manifest["n"]
+    assert notes == [] and len(rows) == 40 == manifest["n"]
+    assert manifest["version"] == 2 and len(manifest["twists"]) == 20
     for row in rows:
         assert row["bddl_ok"] and row["problems"] == [] and row["warnings"] == []
         assert row["gold_1"] and row["gold_2"] and row["task"] and len(row["frames"]) == 1
@@ -131,7 +132,7 @@ def test_splits_are_by_template_60_20_20(seed):
     splits = template_splits(seed)
     assert set(splits) == {t.activity for t in TEMPLATES}
     counts = {s: sum(v == s for v in splits.values()) for s in ("train", "val", "test")}
-    assert counts == {"train": 6, "val": 2, "test": 2}
+    assert counts == {"train": 12, "val": 4, "test": 4}
     plan = instance_plan(40, seed)
     assert [v for _, _, v in plan[:4]] == [0, 1, 0, 1]
     assert len({t.activity for _, t, _ in plan}) == len(TEMPLATES)
@@ -203,7 +204,7 @@ def test_second_gold_style_differs_beyond_naming():
             assert any(s.split("(")[0] in ("go_to", "pick_up", "put_in", "put_on")
                        for s in inst["gold_2"])
             differs += canon(inst["gold_1"]) != canon(inst["gold_2"])
-    assert n == 40 and differs >= 0.7 * n, differs
+    assert n == 4 * len(TEMPLATES) and differs >= 0.7 * n, differs
 
 
 def test_corr_is_the_goal_check_on_generated_households(tmp_path):

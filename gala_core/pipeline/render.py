@@ -52,8 +52,12 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
             if a["area_label"]:
                 area_of[a["hyperedge_id"]] = a["area_label"]
     flags: dict[tuple[str, str], list[tuple[str, float]]] = {}
+    top: dict[str, tuple[str, str, float]] = {}  # sample -> (object, attribute, r), relations aside
     if attribute_scores_path is not None:
         for s in read_table(attribute_scores_path, schema.ATTRIBUTE_SCORES).to_pylist():
+            if s["r"] is not None and " " not in s["attribute"].removeprefix("not ") and (
+                    s["sample_id"] not in top or s["r"] > top[s["sample_id"]][2]):
+                top[s["sample_id"]] = (s["object_id"], s["attribute"], s["r"])
             if s["r"] is not None and s["r"] >= threshold:
                 flags.setdefault((s["sample_id"], s["object_id"]), []).append(
                     (s["attribute"], s["r"]))
@@ -85,6 +89,10 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
                            for e in edges.get(sid, []) if e["hyperedge_id"] in area_of},
                           {o["object_id"]: flags[(sid, o["object_id"])] for o in objects[sid]
                            if (sid, o["object_id"]) in flags}, frame, twists.get(sid, ""))
+        if sid in top:
+            label = next((o["label"] for o in objects[sid] if o["object_id"] == top[sid][0]),
+                         top[sid][0])
+            view.top_score = (label, top[sid][1], top[sid][2])
         name = f"{i:03d}_{re.sub(r'[^A-Za-z0-9_.-]+', '__', sid)}.png"
         try:
             with atomic_path(out_dir / name) as tmp:

@@ -54,6 +54,12 @@ _INDEX_RE = re.compile(r"^(?P<base>.*?[a-z])_?(?P<k>\d+)$")
 _REL_RE = re.compile(r"^(?P<head>.+?)_(?:on_top_of|next_to|ontop|inside|into|in|on|from|at|"
                      r"under|near|by|beside|with|of|containing)_(?P<other>.+)$")
 _INSTANCE_RE = re.compile(r"^.+\.n\.\d+_\d+$")
+#: G_k states and relation kinds read as explicit 0/1 features of a mention (with knowledge):
+#: what blocks a usual step (frozen, stained, closed) and where a thing is
+STATE_WORDS = ("frozen", "stained", "dusty", "burnt", "not open", "open", "toggled_on",
+               "cooked", "sliced", "soaked")
+RELATION_WORDS = ("ontop", "inside", "onfloor", "inroom", "nextto", "under")
+N_FLAGS = len(STATE_WORDS) + len(RELATION_WORDS)
 
 
 @dataclass
@@ -91,6 +97,8 @@ class Mention:
     area: str = ""
     counterfactual: float = 0.0
     object_ids: list[str] = field(default_factory=list)
+    flags: list[float] = field(default_factory=list)  # STATE_WORDS / RELATION_WORDS present
+    support: str = ""  # text of the mention this one stands on / in (G_k relation), "" if none
 
 
 def _readable_attribute(attr: str) -> str:
@@ -112,8 +120,10 @@ def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xm
         groups.setdefault(label.strip().lower(), []).append(oid)
     mentions: list[Mention] = []
 
-    def knowledge_of(ids: list[str]) -> tuple[str, str, float]:
+    def knowledge_of(ids: list[str]) -> tuple[str, str, float, list[float], str]:
         attrs, flags, areas = [], [], []
+        present: set[str] = set()
+        support = ""
         for oid in ids:
             k = by_id.get(oid)
             if k is None:
@@ -123,20 +133,30 @@ def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xm
                 if text not in attrs:
                     attrs.append(text)
                     flags.append(f)
+                words = " ".join(a.split())
+                present.add(words if words in STATE_WORDS else words.split(" ")[0])
+                head, _, rest = words.partition(" ")
+                if head in ("ontop", "inside", "onfloor", "nextto", "under") and rest \
+                        and not support:
+                    support = rest
             if k.area and k.area not in areas:
                 areas.append(k.area)
         cf = float(np.mean(flags)) if flags else 0.0
-        return "; ".join(attrs[:8]), " ".join(areas[:2]).replace("_", " "), cf
+        bits = [float(w in present) for w in STATE_WORDS + RELATION_WORDS] if ids and any(
+            i in by_id for i in ids) else []
+        return ("; ".join(attrs[:8]), " ".join(areas[:2]).replace("_", " "), cf, bits,
+                _support_text(support))
 
     for label, ids in groups.items():
         base = "_".join(label.split())
-        know, area, cf = knowledge_of(ids)
-        mentions.append(Mention(base, label, 0, KIND_OBJECT, know, area, cf, list(ids)))
+        know, area, cf, bits, sup = knowledge_of(ids)
+        mentions.append(Mention(base, label, 0, KIND_OBJECT, know, area, cf, list(ids), bits,
+                                sup))
         if len(ids) > 1:
             for k, oid in enumerate(ids, 1):
-                know, area, cf = knowledge_of([oid])
+                know, area, cf, bits, sup = knowledge_of([oid])
                 mentions.append(Mention(f"{base}_{k}", label, k, KIND_OBJECT, know, area, cf,
-                                        [oid]))
+                                        [oid], bits, sup))
     present = {m.text for m in mentions}
     extra: list[tuple[str, int]] = []
     for k in kobjs:  # rooms and supports G_k names (inroom kitchen, onfloor floor.n.01_1)
@@ -159,6 +179,50 @@ def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xm
             present.add(text)
             mentions.append(Mention(text, text.replace("_", " "), 0, KIND_SUPPORT))
     return mentions[:max_mentions], problem
+
+
+def _support_text(rest: str) -> str:
+    """Mention text of a relation's other end: ``countertop.n.01_1`` or ``countertop`` ->
+    ``countertop``; a room or floor keeps its name."""
+    word = rest.split()[0] if rest.split() else ""
+    if _INSTANCE_RE.match(word):
+        word = category_label(word.rsplit("_", 1)[0])
+    return "_".join(word.replace("_", " ").split())
+
+
+_WORD_RE = re.compile(r"[a-z]+")
+
+
+def _stem(word: str) -> str:
+    return word[:-2] if word.endswith("ies") else word[:-1] if word.endswith("s") and \
+        not word.endswith("ss") else word
+
+
+def task_ranks(task: str, mentions: list[Mention], max_rank: int = 8) -> list[int]:
+    """Per mention, 1 + the order in which the task text first names its label's head word
+    (``electric refrigerator`` is named by "refrigerator", ``mug`` by "mugs"), 0 when the text
+    does not name it. Read from the text alone (no G_k), so both ablation rows have it: it
+    lets the pointer learn "the things the task names, in the order it names them", which
+    transfers to labels never seen in training."""
+    words = [_stem(w) for w in _WORD_RE.findall((task or "").split("\n")[0].lower())]
+    first: dict[str, int] = {}
+    for i, w in enumerate(words):
+        first.setdefault(w, i)
+    heads = [(_stem(m.words.split()[-1]) if m.words.split() else "") for m in mentions]
+    positions = sorted({first[h] for h, m in zip(heads, mentions)
+                        if h in first and m.kind == KIND_OBJECT})
+    rank = {pos: r for r, pos in enumerate(positions, 1)}
+    return [min(max_rank, rank[first[h]]) if h in first and m.kind == KIND_OBJECT else 0
+            for h, m in zip(heads, mentions)]
+
+
+def support_indices(mentions: list[Mention]) -> list[int]:
+    """Per mention, the index of the mention it stands on or in (-1: none or unknown)."""
+    first: dict[str, int] = {}
+    for i, m in enumerate(mentions):
+        first.setdefault(m.text, i)
+    return [first.get(m.support, -1) if m.support and first.get(m.support, -1) != i else -1
+            for i, m in enumerate(mentions)]
 
 
 def map_argument(arg: str, mentions: list[Mention], embed) -> tuple[int, str]:
@@ -303,9 +367,11 @@ class Example:
 
     sample_id: str
     task: np.ndarray  # (T, text_dim)
-    mention_feats: np.ndarray  # (M, 3 * text_dim + 2)
+    mention_feats: np.ndarray  # (M, 3 * text_dim + 2 + N_FLAGS)
     mention_index: np.ndarray  # (M,)
     mention_kind: np.ndarray  # (M,)
+    mention_support: np.ndarray  # (M,) index of the supporting mention, -1 for none
+    mention_rank: np.ndarray  # (M,) task_ranks: order the task text names it in, 0 if not
     mentions: list[Mention]
     target: list[int]
     routes: dict[str, int]
@@ -344,14 +410,17 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
         feats = np.stack([np.concatenate([
             vec_of.get(m.words, zero), vec_of.get(m.knowledge, zero) if m.knowledge else zero,
             vec_of.get(m.area, zero) if m.area else zero,
-            np.array([m.counterfactual, float(bool(m.knowledge))], np.float32)]) for m in ms])
+            np.array([m.counterfactual, float(bool(m.knowledge))], np.float32),
+            np.array(m.flags or [0.0] * N_FLAGS, np.float32)]) for m in ms])
         target, routes, truncated = ([], {}, False)
         if with_targets:
             target, routes, truncated = encode_plan(list(r["target_plan"]), ms, embed,
                                                     cfg.max_target_tokens)
         examples.append(Example(r["sample_id"], task, feats,
                                 np.array([min(m.index, cfg.max_index) for m in ms]),
-                                np.array([m.kind for m in ms]), ms, target, routes, truncated,
+                                np.array([m.kind for m in ms]), np.array(support_indices(ms)),
+                                np.array(task_ranks(r["task"], ms)), ms, target, routes,
+                                truncated,
                                 [problem] if problem else []))
     return examples
 
@@ -370,6 +439,8 @@ def collate(examples: list[Example]) -> dict[str, torch.Tensor]:
     mention_mask = torch.zeros(b, m_len, dtype=torch.bool)
     index = torch.zeros(b, m_len, dtype=torch.long)
     kind = torch.zeros(b, m_len, dtype=torch.long)
+    support = torch.full((b, m_len), -1, dtype=torch.long)
+    rank = torch.zeros(b, m_len, dtype=torch.long)
     target = torch.full((b, y_len), -100, dtype=torch.long)
     for i, e in enumerate(examples):
         task[i, :len(e.task)] = torch.from_numpy(e.task)
@@ -379,11 +450,13 @@ def collate(examples: list[Example]) -> dict[str, torch.Tensor]:
         mention_mask[i, :n] = True
         index[i, :n] = torch.from_numpy(e.mention_index)
         kind[i, :n] = torch.from_numpy(e.mention_kind)
+        support[i, :n] = torch.from_numpy(e.mention_support)
+        rank[i, :n] = torch.from_numpy(e.mention_rank)
         if e.target:
             target[i, :len(e.target)] = torch.tensor(e.target)
     return {"task": task, "task_mask": task_mask, "mention_feats": feats,
             "mention_mask": mention_mask, "mention_index": index, "mention_kind": kind,
-            "target": target}
+            "mention_support": support, "mention_rank": rank, "target": target}
 
 
 # ----------------------------------------------------------------------------------- the model
@@ -426,7 +499,16 @@ class TinyPlanner(nn.Module):
         self.cfg = cfg
         d = cfg.d_model
         self.task_proj = nn.Linear(cfg.text_dim, d)
-        self.mention_proj = nn.Linear(3 * cfg.text_dim + 2, d)
+        self.mention_proj = nn.Linear(3 * cfg.text_dim + 2 + N_FLAGS, d)
+        # one message-passing step over G_k's support relation before the encoder: a thing
+        # hears what it stands on / in, a place hears what it holds
+        self.from_support = nn.Linear(d, d)
+        self.from_contents = nn.Linear(d, d)
+        self.rank_emb = nn.Embedding(9, d)  # task_ranks (0: not named by the task)
+        # pointer state of each mention (pointer_state): times already named in the plan
+        # (0..3+) x where the agent last went (that mention, or on / in it) x whether it holds
+        # a named thing not yet moved; the last two come from G_k's relations only
+        self.coverage_emb = nn.Embedding(16, d)
         self.index_emb = nn.Embedding(cfg.max_index + 1, d)
         self.kind_emb = nn.Embedding(3, d)
         self.segment_emb = nn.Embedding(2, d)
@@ -449,10 +531,27 @@ class TinyPlanner(nn.Module):
         task = self.task_proj(batch["task"]) + self.segment_emb.weight[0]
         ment = (self.mention_proj(batch["mention_feats"]) + self.index_emb(batch["mention_index"])
                 + self.kind_emb(batch["mention_kind"]) + self.segment_emb.weight[1])
+        ment = ment + self._relations(ment, batch.get("mention_support"))
+        if "mention_rank" in batch:
+            ment = ment + self.rank_emb(batch["mention_rank"])
         memory = torch.cat([task, ment], dim=1)
         pad = ~torch.cat([batch["task_mask"], batch["mention_mask"]], dim=1)
         memory = self.encoder(memory, src_key_padding_mask=pad)
         return memory, pad
+
+    def _relations(self, ment: torch.Tensor, support: torch.Tensor | None) -> torch.Tensor:
+        """Messages along the support relation (B, M, d): from each mention's support, and the
+        mean over the mentions it supports. Zero where G_k gives no relation (``none``)."""
+        if support is None:
+            return torch.zeros_like(ment)
+        b, m, d = ment.shape
+        has = support >= 0
+        idx = support.clamp(min=0)
+        up = torch.gather(ment, 1, idx.unsqueeze(-1).expand(b, m, d)) * has.unsqueeze(-1)
+        adj = nn.functional.one_hot(idx, m).float() * has.unsqueeze(-1)  # (B, child, parent)
+        adj = adj.transpose(1, 2)  # (B, parent, child)
+        down = adj @ ment / adj.sum(-1, keepdim=True).clamp(min=1)
+        return self.from_support(up) + self.from_contents(down)
 
     def _embed(self, mentions: torch.Tensor, prev: torch.Tensor, states: torch.Tensor,
                positions: torch.Tensor) -> torch.Tensor:
@@ -471,9 +570,15 @@ class TinyPlanner(nn.Module):
         return emb + self.pos_emb(pos) + self.state_emb(states)
 
     def _head(self, h: torch.Tensor, mentions: torch.Tensor, states: torch.Tensor,
-              mention_mask: torch.Tensor) -> torch.Tensor:
+              mention_mask: torch.Tensor, coverage: torch.Tensor | None = None) -> torch.Tensor:
+        """Masked logits; ``coverage`` (B, N, M): times each mention was pointed at before."""
         verb_logits = self.verb_head(h)
-        ptr = torch.einsum("bnd,bmd->bnm", self.pointer(h), mentions) / mentions.shape[-1] ** 0.5
+        q = self.pointer(h)
+        ptr = torch.einsum("bnd,bmd->bnm", q, mentions)
+        if coverage is not None:  # q . E[code]: the query decides which pointer state it wants
+            per_code = torch.einsum("bnd,cd->bnc", q, self.coverage_emb.weight)
+            ptr = ptr + torch.gather(per_code, 2, coverage)
+        ptr = ptr / mentions.shape[-1] ** 0.5
         logits = torch.cat([verb_logits, ptr], dim=-1)
         return logits.masked_fill(~grammar_mask(states, mention_mask), float("-inf"))
 
@@ -486,7 +591,8 @@ class TinyPlanner(nn.Module):
         x = self._embed(mentions, prev, states, torch.arange(n))
         causal = torch.triu(torch.ones(n, n, dtype=torch.bool), diagonal=1)
         h = self.norm(self.decoder(x, memory, tgt_mask=causal, memory_key_padding_mask=pad))
-        return self._head(h, mentions, states, batch["mention_mask"])
+        return self._head(h, mentions, states, batch["mention_mask"],
+                          pointer_state(prev, batch, mentions.shape[1]))
 
     def _step(self, x: torch.Tensor, caches: list, memory_kv: list, pad: torch.Tensor
               ) -> torch.Tensor:
@@ -546,10 +652,15 @@ class TinyPlanner(nn.Module):
         done = torch.zeros(b, dtype=torch.bool)
         out: list[torch.Tensor] = []
         total, count = torch.zeros(b), torch.zeros(b)
+        n_m = mentions.shape[1]
+        counts = torch.zeros(b, n_m, dtype=torch.long)
+        last = torch.full((b,), -1, dtype=torch.long)
+        after_move = torch.zeros(b, dtype=torch.bool)
         for t in range(min(max_new_tokens, self.cfg.max_target_tokens)):
             x = self._embed(mentions, prev, state, torch.tensor([t]))
             h = self._step(x, caches, memory_kv, pad)
-            logits = self._head(h, mentions, state, batch["mention_mask"])[:, -1]
+            cover = _pointer_code(counts, last, batch, n_m).unsqueeze(1)
+            logits = self._head(h, mentions, state, batch["mention_mask"], cover)[:, -1]
             logp = torch.log_softmax(logits, dim=-1)
             if temperature > 0:
                 nxt = torch.multinomial(torch.softmax(logits / temperature, dim=-1), 1,
@@ -562,6 +673,7 @@ class TinyPlanner(nn.Module):
             out.append(nxt)
             prev = nxt[:, None]
             state = _next_state(state[:, 0], nxt)[:, None]
+            counts, last, after_move = _advance(counts, last, after_move, nxt, n_m)
             done |= nxt == EOS
             if bool(done.all()):
                 break
@@ -593,6 +705,67 @@ def _attend(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: tor
     out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=mask)
     b, _, n, _ = out.shape
     return mha.out_proj(out.transpose(1, 2).reshape(b, n, mha.embed_dim))
+
+
+MOVE_VERBS = tuple(1 + VERBS.index(v) for v in ("walk_to", "open") if v in VERBS)
+
+
+def _advance(counts: torch.Tensor, last: torch.Tensor, after_move: torch.Tensor,
+             token: torch.Tensor, n_mentions: int):
+    """Pointer bookkeeping after one token (B,): per-mention counts, the last place the agent
+    walked to or opened (-1: none yet) and whether the next argument is such a place."""
+    is_arg = token >= N_VERB_TOKENS
+    idx = (token - N_VERB_TOKENS).clamp(min=0, max=max(0, n_mentions - 1))
+    counts = counts + nn.functional.one_hot(idx, max(1, n_mentions)) * is_arg.unsqueeze(-1)
+    last = torch.where(is_arg & after_move, idx, last)
+    is_verb = (token > 0) & (token < N_VERB_TOKENS)
+    moving = torch.zeros_like(is_verb)
+    for v in MOVE_VERBS:
+        moving |= token == v
+    after_move = torch.where(is_verb, moving, after_move & ~is_arg)
+    return counts, last, after_move
+
+
+def _pointer_code(counts: torch.Tensor, last: torch.Tensor, batch: dict, n_mentions: int
+                  ) -> torch.Tensor:
+    """(B, M) index into ``coverage_emb``: count (0..3) + 4 * at_last_place + 8 * holds_pending.
+
+    ``at_last_place``: the mention is the place last walked to / opened, or stands on or in
+    it; ``holds_pending``: something the task names and the plan has not named yet stands on
+    or in it. Both read G_k's support relation (``mention_support``), so both are 0 without
+    knowledge."""
+    b = counts.shape[0]
+    support = batch.get("mention_support")
+    if support is None:
+        support = torch.full((b, n_mentions), -1, dtype=torch.long)
+    support = support[:, :n_mentions]
+    rank = batch.get("mention_rank")
+    rank = torch.zeros_like(support) if rank is None else rank[:, :n_mentions]
+    arange = torch.arange(n_mentions).unsqueeze(0)
+    has_last = (last >= 0).unsqueeze(-1)
+    at = has_last & ((arange == last.unsqueeze(-1)) | (support == last.unsqueeze(-1)))
+    pending_child = (rank > 0) & (counts == 0) & (support >= 0)
+    parent = nn.functional.one_hot(support.clamp(min=0), n_mentions) * pending_child.unsqueeze(-1)
+    holds = parent.sum(1) > 0
+    return counts.clamp(max=3) + 4 * at.long() + 8 * holds.long()
+
+
+def pointer_state(prev: torch.Tensor, batch: dict, n_mentions: int) -> torch.Tensor:
+    """(B, N, M) :func:`_pointer_code` before the token chosen at each position, from the
+    previous tokens ``prev`` (BOS first)."""
+    b, n = prev.shape
+    counts = torch.zeros(b, n_mentions, dtype=torch.long)
+    last = torch.full((b,), -1, dtype=torch.long)
+    after_move = torch.zeros(b, dtype=torch.bool)
+    out = []
+    for t in range(n):
+        tok = prev[:, t]
+        if t > 0 or bool((tok >= 0).any()):
+            counts, last, after_move = _advance(counts, last, after_move,
+                                                torch.where(tok < 0, torch.zeros_like(tok), tok)
+                                                if t == 0 else tok, n_mentions)
+        out.append(_pointer_code(counts, last, batch, n_mentions))
+    return torch.stack(out, 1)
 
 
 def states_after(states: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:

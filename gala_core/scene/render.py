@@ -50,6 +50,7 @@ class SampleView:
     flags: dict[str, list[tuple[str, float]]] = field(default_factory=dict)  # object -> [(attr, r)]
     frame: Path | None = None
     twist: str = ""  # what the counterfactual changes, in words ("" when not known)
+    top_score: tuple[str, str, float] | None = None  # (object label, attribute, r): highest r
 
 
 def states_of(obj: dict) -> list[str]:
@@ -170,7 +171,9 @@ def draw_sample(view: SampleView, path: Path | None, dpi: int = 90):
               view.task.split("\n")[0][:150]]
     if view.variant == "counterfactual" or view.twist:
         header.append("counterfactual twist: " + (view.twist or "not recorded"))
-    header.append("G_k flags: " + (", ".join(flagged)[:160] if flagged else "none"))
+    top = (f"; highest r: {view.top_score[0]} {view.top_score[1]} ({view.top_score[2]:.2f})"
+           if view.top_score and not flagged else "")
+    header.append("G_k flags: " + (", ".join(flagged)[:160] if flagged else "none") + top)
     y_px = fig.bbox.height - 6
     for j, line in enumerate(header):
         t = fig.text(0.01, y_px / fig.bbox.height, line, fontsize=10 if j == 0 else 8.5,

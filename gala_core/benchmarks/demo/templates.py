@@ -303,7 +303,7 @@ TEMPLATES: tuple[Template, ...] = (
     Template("doing_laundry", "do laundry", CLOTHES, (2, 3), 1,
              ("bedroom", "bed.n.01", "ontop"), ("utility_room", "washer.n.03", "inside"),
              ("living_room", "sofa.n.01"), ("bedroom", "dresser.n.01"),
-             ("closed", "hidden", "elsewhere"), "load {items} into the washing machine"),
+             ("closed", "hidden", "elsewhere"), "load {items} into the washer"),
     Template("boxing_books", "box up for storage", BOOKS, (1, 2), 3,
              ("living_room", "shelf.n.01", "ontop"), ("living_room", "carton.n.02", "inside"),
              ("bedroom", "shelf.n.01"), ("bedroom", "dresser.n.01"),
@@ -314,4 +314,59 @@ TEMPLATES: tuple[Template, ...] = (
              ("kitchen", "countertop.n.01"), ("utility_room", "clothes_dryer.n.01"),
              ("elsewhere", "hidden"), "put {items} away in the bathroom cabinet"),
 )
+BY_ACTIVITY = {t.activity: t for t in TEMPLATES}
+
+SNACKS = ("cookie.n.01", "chocolate.n.02", "apple.n.01", "cheese.n.01")
+LEFTOVERS = ("chicken.n.01", "salmon.n.03", "cheese.n.01", "sandwich.n.01")
+SCHOOL = ("book.n.02", "pencil_box.n.01", "sandwich.n.01")
+
+#: ten more of the same schema: more kinds of source, destination and hiding place seen in
+#: training, so that the planner has to read them rather than remember one template's route
+MORE_TEMPLATES: tuple[Template, ...] = (
+    Template("clearing_the_table", "clear the table", DISHES, (1, 2), 2,
+             ("dining_room", "table.n.02", "ontop"), ("kitchen", "dishwasher.n.01", "inside"),
+             ("living_room", "coffee_table.n.01"), ("kitchen", "cabinet.n.01"),
+             ("elsewhere", "hidden", "dirty"), "load {items} into the dishwasher"),
+    Template("putting_toys_on_the_bed", "tidy up", TOYS, (2, 3), 1,
+             ("living_room", "coffee_table.n.01", "ontop"), ("bedroom", "bed.n.01", "ontop"),
+             ("dining_room", "table.n.02"), ("bedroom", "dresser.n.01"),
+             ("elsewhere", "hidden"), "put {items} on the bed"),
+    Template("serving_snacks", "serve food", SNACKS, (2, 3), 1,
+             ("kitchen", "cabinet.n.01", "inside"), ("living_room", "coffee_table.n.01", "ontop"),
+             ("dining_room", "table.n.02"), ("kitchen", "electric_refrigerator.n.01"),
+             ("frozen", "elsewhere", "hidden"), "serve {items} on the coffee table",
+             frozen_ok=("chocolate.n.02", "apple.n.01", "cheese.n.01")),
+    Template("packing_the_school_bag", "pack a bag", SCHOOL, (2, 3), 1,
+             ("bedroom", "shelf.n.01", "ontop"), ("bedroom", "backpack.n.01", "inside"),
+             ("living_room", "sofa.n.01"), ("bedroom", "dresser.n.01"),
+             ("closed", "elsewhere", "hidden"), "pack {items} into the backpack",
+             dest_on=("bedroom", "bed.n.01", "ontop")),
+    Template("storing_leftovers", "store food", LEFTOVERS, (2, 3), 1,
+             ("dining_room", "table.n.02", "ontop"),
+             ("kitchen", "electric_refrigerator.n.01", "inside"),
+             ("living_room", "coffee_table.n.01"), ("dining_room", "sideboard.n.01"),
+             ("elsewhere", "hidden"), "put {items} away in the refrigerator"),
+    Template("putting_away_clothes", "put away clothes", CLOTHES, (2, 3), 1,
+             ("bedroom", "bed.n.01", "ontop"), ("bedroom", "dresser.n.01", "inside"),
+             ("living_room", "sofa.n.01"), ("utility_room", "clothes_dryer.n.01"),
+             ("elsewhere", "hidden"), "put {items} away in the dresser"),
+    Template("stocking_the_pantry", "store groceries", GROCERIES, (2, 3), 1,
+             ("dining_room", "table.n.02", "ontop"), ("kitchen", "cabinet.n.01", "inside"),
+             ("living_room", "coffee_table.n.01"), ("dining_room", "sideboard.n.01"),
+             ("elsewhere", "hidden", "frozen"), "put {items} away in the kitchen cabinet",
+             frozen_ok=GROCERIES),
+    Template("collecting_laundry", "do laundry", CLOTHES, (2, 3), 1,
+             ("living_room", "sofa.n.01", "ontop"), ("utility_room", "hamper.n.02", "inside"),
+             ("bedroom", "bed.n.01"), ("bedroom", "dresser.n.01"),
+             ("closed", "elsewhere", "hidden"), "put {items} into the hamper"),
+    Template("shelving_books", "tidy up", BOOKS, (1, 2), 3,
+             ("living_room", "coffee_table.n.01", "ontop"), ("living_room", "shelf.n.01", "ontop"),
+             ("bedroom", "bed.n.01"), ("bedroom", "dresser.n.01"),
+             ("elsewhere", "hidden"), "put {items} back on the shelf"),
+    Template("setting_out_bath_supplies", "prepare a bath", SUPPLIES, (2, 3), 1,
+             ("bathroom", "cabinet.n.01", "inside"), ("bathroom", "bathtub.n.01", "ontop"),
+             ("bedroom", "bed.n.01"), ("utility_room", "clothes_dryer.n.01"),
+             ("elsewhere", "hidden", "dirty"), "set out {items} by the bathtub"),
+)
+TEMPLATES = TEMPLATES + MORE_TEMPLATES
 BY_ACTIVITY = {t.activity: t for t in TEMPLATES}
