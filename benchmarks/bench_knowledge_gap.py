@@ -99,6 +99,9 @@ def main(argv: list[str] | None = None) -> int:
             sft_dir = tmp / f"sft_{knowledge}"
             sft_build(p, data / "samples.parquet", data / "objects.parquet",
                       data / "tricl" / "knowledge.parquet", sft_dir, progress=False)
+            for other in sft_dir.glob("*.parquet"):  # predict decodes every split but train
+                if other.stem not in ("train", args.split):
+                    other.unlink()
             for seed in args.seeds:
                 ps = copy.deepcopy(p)
                 ps["finetune"]["seed"] = seed
