@@ -17,10 +17,17 @@ Inputs. The task text is encoded token by token by the frozen all-MiniLM-L6-v2 (
 offline model, the only weights used). Each mention is the sum of projections of its label
 embedding, its instance index and kind, and, with ``sft.knowledge`` set, what G_k says about it:
 the embedding of its attributes (``stained``, ``inside cabinet``), of its area's label, and the
-share of its attributes flagged counterfactual. ``sft.knowledge: none`` zeroes those features,
-so the two rows of the paper's ablation differ only in G_k. A two-layer encoder lets the task
-tokens and the mentions attend to each other; a two-layer causal decoder with cross-attention
-to that memory writes the plan.
+share of its attributes flagged counterfactual, 0/1 features of its states and relation kinds
+(:data:`STATE_WORDS`, :data:`RELATION_WORDS`: frozen, stained, not open, ontop, inside, ...)
+and one message-passing step along G_k's support relation (a thing hears what it stands on or
+in, a place hears the mean of what it holds). ``sft.knowledge: none`` zeroes all of those, so
+the two rows of the paper's ablation differ only in G_k. From the task text alone, each mention
+also carries the order in which the text names it (:func:`task_ranks`). A two-layer encoder
+lets the task tokens and the mentions attend to each other; a two-layer causal decoder with
+cross-attention to that memory writes the plan. The pointer also sees each mention's *pointer
+state* (:func:`pointer_state`): how often the plan already named it, whether it is (on / in)
+the place the agent last walked to or opened, and whether it holds a named thing not yet moved
+(the last two from G_k's relations, so again 0 without knowledge).
 
 Targets. Gold arguments are free text (``table_with_cookies``, ``basket1``); each is mapped to a
 mention by :func:`map_argument`: exact text, index suffix, head of a relational reference, then
