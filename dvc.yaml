@@ -191,9 +191,15 @@ stages:
         - data/${key}/hyperedges.parquet
         - data/${key}/areas.parquet
         - data/${key}/attribute_scores.parquet
+        - gala_core/benchmarks/actplan1k/dataset.py
+        - gala_core/benchmarks/registry.py
+        - gala_core/benchmarks/${key}
         - gala_core/config.py
+        - gala_core/data/bddl.py
         - gala_core/data/io.py
+        - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/data/sources.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/render.py
@@ -242,6 +248,7 @@ stages:
         - stages/tricl_encode.py
       params:
         - tricl
+        - benchmarks.${key}.tricl
       outs:
         - data/${key}/tricl/node_embeddings.parquet
         - data/${key}/tricl/hyperedge_embeddings.parquet
@@ -308,6 +315,7 @@ stages:
         - stages/finetune.py
       params:
         - finetune
+        - benchmarks.${key}.finetune
         - sft.target
         - benchmarks.${key}.root
       outs:
@@ -355,6 +363,7 @@ stages:
       params:
         - planner
         - finetune
+        - benchmarks.${key}.finetune
         - benchmarks.${key}.root
         - evaluate.simulator
         - evaluate.grounding_threshold
@@ -445,6 +454,7 @@ stages:
       params:
         - evaluate
         - finetune.backend
+        - benchmarks.${key}.finetune
         - benchmarks.${key}.executor
       outs:
         - data/${key}/eval/samples

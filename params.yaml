@@ -13,6 +13,9 @@ benchmarks:
       max_per_split: 0
     cluster_eps: 1.0
     executor: {}
+    tricl:
+      epochs: 30
+    finetune: {}
 detect:
   backend: scene_graph
   layout:
@@ -131,7 +134,7 @@ evaluate:
     min_gold_acceptance: 0.6
     max_rate_gap: 0.08
 demo_data:
-  n: 40
+  n: 360
   seed: 0
   frames: true
 render:
@@ -229,7 +232,7 @@ finetune:
     max_target_tokens: 512
     text_encoder: minilm
 planner:
-  max_new_tokens: 512
+  max_new_tokens: 160
   batch_size: 32
   num_candidates: 8
   temperature: 1.0

@@ -24,9 +24,15 @@ def load_params(path: str | Path = PARAMS_FILE, benchmark: str | None = None) ->
     return params if benchmark is None else select_benchmark(params, benchmark, path)
 
 
+# Shared sections a benchmark may give its own values of (``benchmarks.<name>.tricl: {epochs:
+# 2}``): its stages read the shared section with those keys replaced.
+BENCHMARK_OVERRIDES = ("tricl", "finetune")
+
+
 def select_benchmark(params: dict[str, Any], benchmark: str,
                      path: str | Path = PARAMS_FILE) -> dict[str, Any]:
-    """``params`` with ``dataset`` set to the enabled benchmark ``benchmarks.<benchmark>``."""
+    """``params`` with ``dataset`` set to the enabled benchmark ``benchmarks.<benchmark>``, and
+    the shared sections of :data:`BENCHMARK_OVERRIDES` updated by the benchmark's own values."""
     enabled = params.get("benchmarks")
     if not isinstance(enabled, dict) or benchmark not in enabled:
         raise ConfigError(f"benchmark {benchmark!r} is not enabled in 'benchmarks' (enabled: "
@@ -34,8 +40,29 @@ def select_benchmark(params: dict[str, Any], benchmark: str,
                           f"`dvc exp run -S 'benchmark=[{benchmark}]'`", path=path)
     if not isinstance(enabled[benchmark], dict):
         raise ConfigError(f"parameter 'benchmarks.{benchmark}' must be a mapping", path=path)
-    params = {**params, "dataset": {"name": benchmark, **enabled[benchmark]}}
+    own = enabled[benchmark]
+    params = {**params, "dataset": {"name": benchmark, **own}}
+    for name in BENCHMARK_OVERRIDES:
+        values = own.get(name) or {}
+        if not isinstance(values, dict):
+            raise ConfigError(f"parameter 'benchmarks.{benchmark}.{name}' must be a mapping",
+                              path=path)
+        if values:
+            params[name] = _merged(params.get(name) or {}, values, f"benchmarks.{benchmark}.{name}",
+                                   path)
     return params
+
+
+def _merged(base: dict[str, Any], values: dict[str, Any], where: str,
+            path: str | Path) -> dict[str, Any]:
+    """``base`` with ``values`` put in, nested mappings merged; a key ``base`` lacks is an error
+    (an override of a setting that does not exist is a misspelling)."""
+    check_keys(values, set(base), where, path)
+    out = dict(base)
+    for key, value in values.items():
+        out[key] = (_merged(base[key], value, f"{where}.{key}", path)
+                    if isinstance(value, dict) and isinstance(base[key], dict) else value)
+    return out
 
 
 def _read_params(path: Path) -> dict[str, Any]:

@@ -80,7 +80,10 @@ def test_counterfactual_changes_what_a_correct_plan_is(seed):
     """The normal variant's gold plan fails on the counterfactual problem: the twist matters."""
     for template, (normal, counterfactual) in _instances(seed, range(len(TEMPLATES))):
         assert normal["bddl"] != counterfactual["bddl"]
-        assert normal["task"] != counterfactual["task"]
+        # only the scene shows the twist: same task text, same goal, another :init
+        assert normal["task"] == counterfactual["task"]
+        assert normal["bddl"].split("(:goal")[1] == counterfactual["bddl"].split("(:goal")[1]
+        assert counterfactual["twist"] and counterfactual["twist_text"] and not normal["twist"]
         problem = parse_problem(counterfactual["bddl"])
         result = simulate(problem, normal["gold_1"], grounder=Grounder(problem))
         assert not (result.fully_executable and result.goal_satisfied), template.activity
@@ -108,9 +111,10 @@ def test_generation_is_deterministic_and_prefix_stable(tmp_path):
 
 
 def test_generated_root_reads_through_the_adapter(tmp_path):
-    manifest = generate(tmp_path / "demo", 20, seed=1, progress=False)
+    manifest = generate(tmp_path / "demo", 40, seed=1, progress=False)  # 20 pairs: every template
     rows, notes = load_dataset("demo", tmp_path / "demo", progress=False)
-    assert notes == [] and len(rows) == 20 == manifest["n"]
+    assert notes == [] and len(rows) == 40 == manifest["n"]
+    assert manifest["version"] == 2 and len(manifest["twists"]) == 20
     for row in rows:
         assert row["bddl_ok"] and row["problems"] == [] and row["warnings"] == []
         assert row["gold_1"] and row["gold_2"] and row["task"] and len(row["frames"]) == 1
@@ -128,7 +132,7 @@ def test_splits_are_by_template_60_20_20(seed):
     splits = template_splits(seed)
     assert set(splits) == {t.activity for t in TEMPLATES}
     counts = {s: sum(v == s for v in splits.values()) for s in ("train", "val", "test")}
-    assert counts == {"train": 6, "val": 2, "test": 2}
+    assert counts == {"train": 12, "val": 4, "test": 4}
     plan = instance_plan(40, seed)
     assert [v for _, _, v in plan[:4]] == [0, 1, 0, 1]
     assert len({t.activity for _, t, _ in plan}) == len(TEMPLATES)
@@ -175,3 +179,54 @@ def test_no_actplan_text_in_generated_descriptions(actplan_root, tmp_path):
         for sentence in path.read_text(encoding="utf-8").replace("\n", " ").split("."):
             ours.add(" ".join(sentence.lower().split()))
     assert not ours & theirs
+
+
+def test_second_gold_style_differs_beyond_naming():
+    """Style 2 is another annotator: synonyms always, and for most instances another walking
+    granularity or another order of independent steps, still reaching the goal."""
+    from gala_core.data.plans import parse_step
+
+    def canon(plan):
+        out = []
+        for text in plan:
+            st = parse_step(text)
+            args = [a.replace("_", "") for a in st.args]
+            if st.verb in ("place_inside", "place_on_top"):
+                args = sorted(args)
+            out.append((st.verb, tuple(args)))
+        return out
+
+    differs, n = 0, 0
+    for _, variants in _instances(0, range(len(TEMPLATES) * 2)):
+        for inst in variants:
+            n += 1
+            assert inst["gold_2"] != inst["gold_1"]
+            assert any(s.split("(")[0] in ("go_to", "pick_up", "put_in", "put_on")
+                       for s in inst["gold_2"])
+            differs += canon(inst["gold_1"]) != canon(inst["gold_2"])
+    assert n == 4 * len(TEMPLATES) and differs >= 0.7 * n, differs
+
+
+def test_corr_is_the_goal_check_on_generated_households(tmp_path):
+    """Corr = Goal for every generated instance, right or wrong plan; Table 1 drops empty rows."""
+    from gala_core.evaluation.metrics import aggregate, score_samples, table1
+
+    generate(tmp_path / "demo", 8, seed=2, progress=False)
+    rows, _ = load_dataset("demo", tmp_path / "demo", progress=False)
+    assert {r["dataset"] for r in rows} == {"demo"}
+    by_pair: dict[str, dict] = {}
+    for r in rows:
+        by_pair.setdefault(r["sample_id"].split("/")[1], {})[r["variant"]] = r
+    # the normal gold plan on the counterfactual problem: fails the goal by construction
+    plans = {r["sample_id"]: list(r["gold_1"]) for r in rows}
+    for pair in by_pair.values():
+        if "counterfactual" in pair and "normal" in pair:
+            plans[pair["counterfactual"]["sample_id"]] = list(pair["normal"]["gold_1"])
+    cfg = {"judge": "learned", "lcs_threshold": 0.8, "grounding_threshold": 0.6}
+    scored = score_samples(rows, plans, {r["sample_id"]: r["gold_1"] for r in rows}, cfg,
+                           progress=False)
+    assert [r["corr"] for r in scored] == [r["goal"] for r in scored]
+    assert {r["goal"] for r in scored if r["variant"] == "counterfactual"} == {0.0}
+    assert {r["goal"] for r in scored if r["variant"] == "normal"} == {1.0}
+    text = table1({"mine": aggregate(scored), "gpt4v": aggregate([])})
+    assert "| mine |" in text and "GPT-4V" not in text and "| gpt4v |" not in text

@@ -104,3 +104,14 @@ def test_report_joins_enabled_benchmarks_only(tmp_path):
     with pytest.raises(GalaError, match="run `dvc repro evaluate@demo`"):
         report({"benchmarks": {"demo": {}}}, parts, tmp_path / "out2")
     assert not (tmp_path / "out2").exists()
+
+
+def test_a_benchmark_overrides_shared_settings_and_a_misspelled_override_is_an_error():
+    params = {"tricl": {"epochs": 100, "lr": 0.1, "probe": {"C": [1.0], "folds": 5}},
+              "benchmarks": {"alfred": {"tricl": {"epochs": 2, "probe": {"folds": 2}}},
+                             "demo": {"tricl": {"epoch": 2}}}}
+    alfred = select_benchmark(params, "alfred")
+    assert alfred["tricl"] == {"epochs": 2, "lr": 0.1, "probe": {"C": [1.0], "folds": 2}}
+    assert params["tricl"]["epochs"] == 100  # the shared section itself is untouched
+    with pytest.raises(ConfigError, match="unknown parameter 'benchmarks.demo.tricl.epoch'"):
+        select_benchmark(params, "demo")

@@ -13,6 +13,9 @@ benchmarks:
     cluster_eps: 1.0
     # the shared BDDL simulator (evaluate.simulator) executes the plans
     executor: {}
+    # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES)
+    tricl: {}
+    finetune: {}
 # ActPlan-1K ships human correctness labels: fit-judge@actplan1k fits the Corr judge on them
 human_labels:
   actplan1k: {}

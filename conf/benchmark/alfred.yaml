@@ -21,3 +21,6 @@ benchmarks:
       reach_radius: 1.5      # metres: AI2-THOR's interaction distance
       implicit_open: true    # high-level actions open / close receptacles (ALFRED); false: ALFWorld
       check_affordances: true
+    # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES)
+    tricl: {}
+    finetune: {}

@@ -14,3 +14,7 @@ benchmarks:
     cluster_eps: 1.0
     # the shared BDDL simulator (evaluate.simulator) executes the plans
     executor: {}
+    # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES):
+    # TriCL on the generated households: 100 epochs moved no node and merged 1 area (30 used)
+    tricl: {epochs: 30}
+    finetune: {}

@@ -41,6 +41,8 @@ class Benchmark:
         variants: whether its instances come as normal / counterfactual variants (Table 1
             gives both columns) or not (one column).
         gold_failures: ``(samples, gold rows) -> (markdown, counts)`` for an own executor.
+        twists: ``(root, sample_ids) -> {sample_id: what its counterfactual changes}``, where
+            the benchmark knows it (the generated households' manifest); render prints it.
     """
 
     name: str
@@ -52,6 +54,7 @@ class Benchmark:
     corr: str = "judge"
     variants: bool = True
     gold_failures: Callable[[list[dict], list[dict]], tuple[str, dict]] | None = None
+    twists: Callable[[str | Path, list[str]], dict[str, str]] | None = None
 
     def __post_init__(self):
         if self.corr not in CORR_KINDS:

@@ -329,6 +329,8 @@ def table1(results: dict[str, dict], split: str | None = None) -> str:
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for source, metrics in results.items():
         m = metrics["splits"][split] if split else metrics
+        if not m["all"]["n"]:  # a plan set with nothing scored here (e.g. GPT-4V on generated data)
+            continue
         n, c = m["normal"], m["counterfactual"]
         name = SOURCE_TITLES.get(source) or CROSS_GOLD_TITLES.get(source, source)
         lines.append(f"| {name} | {_pct(n['exec'])} | {_pct(n['lcs'])} | {_pct(n['corr'])} | "

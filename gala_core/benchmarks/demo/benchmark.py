@@ -21,5 +21,14 @@ def _load(root, cfg, progress):
                           fallback_fractions=cfg.get("fallback_split"), progress=progress)
 
 
+def _twists(root, sample_ids):
+    from gala_core.benchmarks.demo.dataset import twist_of, twist_texts
+
+    texts = twist_texts(root)
+    return {sid: twist_of(texts, sid) for sid in sample_ids}
+
+
+# Corr is the exact goal check: a generated household's goal is true by construction, so there
+# is nothing for a judge to estimate (the learned judge stays ActPlan-1K's)
 BENCHMARK = Benchmark(name="demo", title="Generated households", load=_load,
-                      recognises=_recognises, corr="judge")
+                      recognises=_recognises, corr="goal", twists=_twists)
