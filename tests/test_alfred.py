@@ -44,9 +44,11 @@ def meta(row):
     return json.loads(row["meta_json"])
 
 
-def first(by_type, task_type, sliced=None):
+def first(by_type, task_type, sliced=None, having=()):
     for r in by_type[task_type]:
         m = meta(r)
+        if having and not set(having) <= set(AlfredState.initial(m).by_key):
+            continue
         if sliced is None or bool(m["pddl_params"]["object_sliced"]) == sliced:
             if execute_plan(m, r["gold_1"]).goal_satisfied:
                 return r
@@ -102,6 +104,18 @@ def test_scene_objects_have_real_positions(alfred_rows):
     match = [o for o in rows if o["category"] == pose["name"].split("_")[0]
              and o["x"] == pose["x"] and o["y"] == pose["z"] and o["z"] == pose["y"]]
     assert match, "object rows carry THOR x, z as x, y and the height as z"
+    # height is z: in some trial an upper cabinet hangs over the counter top below it (near in
+    # x, y, far apart in z); THOR's y (height) and z (depth) swapped would split nothing
+    stacked = 0
+    for trial in alfred_rows:
+        objs = object_rows(trial["sample_id"], meta(trial))
+        cabinets = [o for o in objs if o["category"] == "Cabinet"]
+        counters = [o for o in objs if o["category"] == "CounterTop"]
+        stacked += any(abs(c["x"] - t["x"]) < 0.6 and abs(c["y"] - t["y"]) < 0.6
+                       and c["z"] - t["z"] > 0.5 for c in cabinets for t in counters)
+        if stacked >= 5:
+            break
+    assert stacked >= 5, "no upper cabinet above a counter: is the height in z?"
     receptacles = [o for o in rows if "receptacle" in o["attributes"] and
                    "pickupable" not in o["attributes"]]
     assert receptacles and all(o["object_id"] in m["receptacles"] for o in receptacles)
@@ -162,7 +176,8 @@ def test_open_close_and_closed_receptacles(by_type):
 
 
 def test_slice_needs_a_knife_and_heat_cool_clean_need_their_appliance(by_type):
-    r = first(by_type, "pick_heat_then_place_in_recep", sliced=True)
+    r = first(by_type, "pick_heat_then_place_in_recep", sliced=True,
+              having=("fridge", "sinkbasin"))
     m = meta(r)
     target = m["pddl_params"]["object_target"].lower()
     state = AlfredState.initial(m)
@@ -179,12 +194,12 @@ def test_slice_needs_a_knife_and_heat_cool_clean_need_their_appliance(by_type):
     assert not res.ok and "microwave" in res.reason
     assert run(state, "GotoLocation(microwave)").ok and run(state, f"HeatObject({target})").ok
     assert state.holding in state.hot
-    if "fridge" in state.by_key:
-        assert run(state, "GotoLocation(fridge)").ok and run(state, f"CoolObject({target})").ok
-        assert state.holding in state.cool and state.holding not in state.hot
-    if "sinkbasin" in state.by_key:
-        assert run(state, "GotoLocation(sinkbasin)").ok and run(state, f"CleanObject({target})").ok
-        assert state.holding in state.clean
+    # the trial was chosen with a fridge and a sink basin in its scene: both checks always run
+    assert {"fridge", "sinkbasin"} <= set(state.by_key), sorted(state.by_key)
+    assert run(state, "GotoLocation(fridge)").ok and run(state, f"CoolObject({target})").ok
+    assert state.holding in state.cool and state.holding not in state.hot
+    assert run(state, "GotoLocation(sinkbasin)").ok and run(state, f"CleanObject({target})").ok
+    assert state.holding in state.clean
 
 
 def test_toggle_flips_the_lamp(by_type):

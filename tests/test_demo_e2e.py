@@ -53,6 +53,12 @@ def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
         for variant in ("normal", "counterfactual"):
             m = metrics[source][variant]
             assert m["n"] == N // 2 and m["exec"] == 1.0 and m["corr"] == 1.0, (source, m)
+            # every gold plan reaches its BDDL goal (the strict check), not only the judge's
+            assert m["goal"] == 1.0, (source, m)
+    rows = pl.read_parquet(dest / "data/eval/samples/gold.parquet")
+    assert rows.height == N and rows["excluded"].is_null().all()
+    assert (rows["exec"] == 1.0).all() and (rows["goal"] == 1.0).all()
+    assert (rows["n_steps"] > 0).all() and (rows["first_failure_step"].is_null()).all()
     assert len(list((dest / "data/render").glob("*.png"))) == N
     assert (dest / "data/render/index.html").is_file()
 

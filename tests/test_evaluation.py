@@ -123,6 +123,8 @@ def test_unknown_simulator_key_is_a_config_error():
 
 
 def test_bad_plans_score_with_a_reason(samples, embedder):
+    from gala_core.data.plans import CUT_MARK, MAX_PLAN_STEPS
+
     sample = next(s for s in samples if s["sample_id"] == ANNOTATED)
     malformed = next(s for s in samples if not s["bddl_ok"])
     long_plan = ["walk_to(table)", "grab(cookie)", "place_inside(basket_1, cookie)"] * 3334
@@ -157,7 +159,10 @@ def test_bad_plans_score_with_a_reason(samples, embedder):
             assert len(trace) == row["n_steps"] and all("reason" in t for t in trace
                                                         if not t["ok"])
         else:
-            assert row["n_steps"] == len(long_plan)
+            # bounded: the first MAX_PLAN_STEPS steps and one failing step recording the cut
+            assert row["n_steps"] == MAX_PLAN_STEPS + 1 < len(long_plan)
+            last = json.loads(row["trace"])[-1]
+            assert last["raw"].startswith(CUT_MARK) and not last["ok"], last
     assert "teleport" in ev.score_samples([sample], {ANNOTATED: cases["unknown"]},
                                           {ANNOTATED: []}, {}, embedder=embedder,
                                           progress=False)[0]["unknown_verbs"]

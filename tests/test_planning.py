@@ -152,12 +152,16 @@ def test_grammar_mask_forces_verb_arg_structure():
     ex = tiny.featurise(records(2), cfg, tiny.HashedText(), with_targets=False)
     seqs, logps, hit = model.generate(tiny.collate(ex), max_new_tokens=40, temperature=1.0,
                                       generator=torch.Generator().manual_seed(1))
+    checked = 0
     for seq, e, cut in zip(seqs, ex, hit):
         steps = tiny.decode_tokens(seq, e.mentions)
         for step in steps[:-1] if cut else steps:  # a cut plan may end in a bare verb
             verb, args = step.split("(")[0], step[len(step.split("(")[0]) + 1:-1].split(", ")
             assert verb in tiny.VERBS and 1 <= len(args) <= 2
             assert set(args) <= {m.text for m in e.mentions}
+            checked += 1
+    # an immediate end-of-plan would skip every check above: each sequence must bring steps
+    assert checked >= 2 * len(seqs), (checked, [len(s) for s in seqs])
 
 
 def test_incremental_decoding_matches_the_full_pass():
@@ -173,6 +177,7 @@ def test_incremental_decoding_matches_the_full_pass():
     full = torch.log_softmax(model.logits(batch, memory, pad, prev), -1).gather(
         2, y.unsqueeze(-1)).squeeze(-1)
     n = seqs[0].index(0) + 1 if 0 in seqs[0] else len(seqs[0])
+    assert n >= 6, seqs[0]  # several decoded tokens are compared, not only an end-of-plan
     assert abs(full[0, :n].mean().item() - logps[0]) < 1e-5
 
 

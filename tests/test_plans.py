@@ -27,7 +27,7 @@ def test_parse_step_basic_and_spellings():
         assert normalise_verb(spelling) == ("place_on_top", True)
     assert normalise_verb("put_inside") == ("place_inside", True)
     assert normalise_verb("place_in") == ("place_inside", True)
-    assert normalise_verb("chop") == ("slice", True)
+    assert normalise_verb("cut") == ("slice", True)
     assert normalise_verb("defrost") == ("thaw", True)
 
 
@@ -92,3 +92,80 @@ def test_verb_coverage_on_gold_plans(actplan_root):
     assert cov["steps"] > 10000
     assert cov["occurrence_share"] >= 0.99
     assert cov["distinct_share"] >= 0.85
+
+
+
+def _hostile_plans() -> dict[str, str]:
+    import random
+
+    rng = random.Random(0)
+    return {
+        "one_line_100k_word": "a" * 100_000,
+        "one_line_100k_unclosed_calls": "walk_to(" + "table " * 16_666,
+        "ten_thousand_lines": "\n".join(f"grab(object_{i})" for i in range(10_000)),
+        "binary_bytes": bytes(rng.randrange(256) for _ in range(50_000)).decode("latin-1"),
+        "emoji": "\U0001F34E(\U0001F34C) " * 5_000,
+        "unbalanced_brackets": "walk_to(" * 10_000 + ")" * 7 + "((((]]]]" * 2_000,
+    }
+
+
+def test_hostile_plans_parse_to_a_bounded_recorded_result():
+    """Huge, binary, emoji and unbalanced input: the parse is bounded and records each cut."""
+    from gala_core.data.plans import (CUT_MARK, MAX_PLAN_CHARS, MAX_PLAN_STEPS,
+                                      MAX_STEP_CHARS, split_steps)
+
+    for name, text in _hostile_plans().items():
+        raw = split_steps(text)
+        steps = parse_plan(text)
+        assert 0 < len(steps) <= MAX_PLAN_STEPS + 2, name
+        assert [s.raw for s in steps] == raw, name
+        assert all(len(s.raw) <= MAX_STEP_CHARS + 80 for s in steps), name
+        assert all(len(a) <= MAX_STEP_CHARS for s in steps for a in s.args), name
+        cuts = [s for s in steps if s.raw.startswith(CUT_MARK)]
+        assert all(not s.known and s.verb == "" for s in cuts), name
+        if len(text) > MAX_PLAN_CHARS:  # every one of these is longer than the plan bound
+            assert any("plan characters" in s.raw and f"of {len(text)}>" in s.raw
+                       for s in cuts), name
+        assert parse_plan(raw) == steps, name  # bounding is idempotent
+    lines = parse_plan(_hostile_plans()["ten_thousand_lines"])
+    assert [s.verb for s in lines[:MAX_PLAN_STEPS]] == ["grab"] * MAX_PLAN_STEPS
+    assert f"steps: kept {MAX_PLAN_STEPS}" in lines[MAX_PLAN_STEPS].raw
+    word = parse_plan("a" * 100_000)
+    assert word[0].raw.startswith("a" * MAX_STEP_CHARS + " " + CUT_MARK)
+    assert f"step characters: kept 500 of {MAX_PLAN_CHARS}>" in word[0].raw
+
+
+def test_verb_table_holds_train_spellings_only_and_val_is_covered(actplan_root):
+    """Every table spelling is written in some train plan; val plans (held out) are covered
+    through the generic rules."""
+    import re
+
+    from gala_core.benchmarks.actplan1k.dataset import load_instances
+    from gala_core.data.plans import _BARE_RE, _CALL_RE
+
+    rows, _ = load_instances(actplan_root, progress=False)
+    written: dict[str, set[str]] = {"train": set(), "val": set()}
+    plans: dict[str, list] = {"train": [], "val": []}
+    for r in rows:
+        for col in ("gold_1", "gold_2", "gpt4v_plan", "gemini_plan"):
+            if r.get(col):
+                plans[r["split"]].append(r[col])
+                for step in parse_plan(r[col]):
+                    m = _CALL_RE.match(step.raw) or _BARE_RE.match(step.raw)
+                    verb = (m.group(1) if m and m.groups() else (m.group(0) if m else ""))
+                    written[r["split"]].add(re.sub(r"[\s\-]+", "_", verb.lower()).strip("_"))
+    spellings = {s for vs in VERB_TABLE.values() for s in vs}
+    assert spellings and spellings <= written["train"], sorted(spellings - written["train"])
+    val = verb_coverage(plans["val"])
+    assert val["steps"] > 1000 and val["occurrence_share"] >= 0.99, val["unknown"]
+
+
+def test_unseen_spellings_reach_their_verb_by_the_generic_rules():
+    # typos (edit distance), a known prefix, synonyms (MiniLM): none of these is in the table
+    for spelling, verb in (("plcae_inside", "place_inside"), ("swtich_off", "switch_off"),
+                           ("sweep_to", "sweep"), ("apply_soap", "apply"),
+                           ("put_inside", "place_inside"), ("dip_into", "soak")):
+        assert spelling not in {s for vs in VERB_TABLE.values() for s in vs}
+        assert normalise_verb(spelling) == (verb, True), spelling
+    assert normalise_verb("levitate") == ("levitate", False)
+    assert normalise_verb("x" * 10_000)[1] is False

@@ -91,8 +91,15 @@ def test_bad_input_never_crashes(kitchen):
 
 
 def test_ten_thousand_steps_bounded_time(kitchen):
-    steps = parse_plan(["walk_to(countertop)", "grab(apple)", "walk_to(cabinet)", "open(cabinet)",
-                        "place_inside(cabinet, apple)", "close(cabinet)", "fly(x)", "grab(zz)"] * 1250)
+    from gala_core.data.plans import CUT_MARK, MAX_PLAN_STEPS, parse_step
+
+    raw = ["walk_to(countertop)", "grab(apple)", "walk_to(cabinet)", "open(cabinet)",
+           "place_inside(cabinet, apple)", "close(cabinet)", "fly(x)", "grab(zz)"] * 1250
+    parsed = parse_plan(raw)  # the parser bounds the plan and records the cut
+    assert len(parsed) == MAX_PLAN_STEPS + 1 and parsed[-1].raw.startswith(CUT_MARK)
+    r = simulate(kitchen, parsed)
+    assert len(r.executable) == MAX_PLAN_STEPS + 1 and not r.executable[-1]
+    steps = [parse_step(s, i) for i, s in enumerate(raw)]  # Step lists bypass the parser
     t = time.perf_counter()
     r = simulate(kitchen, steps, config=SimConfig(max_steps=20000))
     assert len(r.executable) == 10000

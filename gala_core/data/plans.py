@@ -6,96 +6,171 @@ one line separated by spaces (``finetuning_data.jsonl``: ``walk_to(x) grab(y) ..
 
 from __future__ import annotations
 
+import difflib
+import functools
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Union
 
+import numpy as np
+
+#: Bounds applied before any regex sees plan text, so that no input can stall scoring: a plan
+#: longer than :data:`MAX_PLAN_CHARS` is cut there, one with more than :data:`MAX_PLAN_STEPS`
+#: steps keeps the first ones, and a step longer than :data:`MAX_STEP_CHARS` is kept cut (it
+#: then fails as "not an action"). Every cut is recorded as a trailing step (see
+#: :func:`split_steps`), so a bounded plan never scores as if it were the whole text. The
+#: shipped ActPlan-1K plans stay well inside them (longest: 91 steps, 65 characters a step,
+#: 2,172 characters a plan).
+MAX_PLAN_CHARS = 3_000
+MAX_PLAN_STEPS = 150
+MAX_STEP_CHARS = 500
+#: The raw text of the step that records a cut starts with this.
+CUT_MARK = "<plan cut:"
+
 # verb(args) with no nested parentheses; the verb may hold letters, digits, '_' and '-'.
-_STEP_RE = re.compile(r"[A-Za-z_][\w\-]*\s*\([^()]*\)")
+# Linear: a match starts only where a word starts (the look-behind), and every part is a
+# disjoint class, so a failed start costs its own word and never backtracks across others.
+_STEP_RE = re.compile(r"(?<![\w\-])[A-Za-z_][\w\-]*\s*\([^()]*\)")
+
+
+def _cut_step(kind: str, kept: int, total: int) -> str:
+    return f"{CUT_MARK} {kind}: kept {kept} of {total}>"
+
+
+def _bound_step(step: str) -> str:
+    """One step whitespace-normalised, cut to MAX_STEP_CHARS plus a note of the cut."""
+    text = " ".join(str(step).split())
+    if len(text) <= MAX_STEP_CHARS:
+        return text
+    mark = text.rfind(" " + CUT_MARK)
+    if 0 <= mark <= MAX_STEP_CHARS and len(text) - mark <= 80:
+        return text  # already bounded (idempotent)
+    head = text[:MAX_STEP_CHARS].rstrip()
+    return f"{head} {_cut_step('step characters', MAX_STEP_CHARS, len(text))}"
+
+
+def bound_steps(steps: Sequence[str]) -> list[str]:
+    """Raw steps, each bounded and non-empty, at most MAX_PLAN_STEPS of them; a cut of the
+    step count is appended as a step of its own (see :func:`split_steps`). Idempotent: cut
+    records already at the end are kept, not counted as steps."""
+    body = list(steps)
+    marks: list[str] = []
+    while body and len(marks) < 3 and str(body[-1]).startswith(CUT_MARK):
+        marks.insert(0, str(body.pop())[:MAX_STEP_CHARS])
+    kept = [b for b in (_bound_step(s) for s in body[:MAX_PLAN_STEPS]) if b]
+    if len(body) > MAX_PLAN_STEPS:
+        kept.append(_cut_step("steps", MAX_PLAN_STEPS, len(body)))
+    return kept + marks
 
 
 def split_steps(text: str) -> list[str]:
-    """Split plan text into raw step strings, whitespace-normalised.
+    """Split plan text into raw step strings, whitespace-normalised and bounded.
 
     Lines are steps when the text has several non-empty lines; otherwise ``verb(...)`` calls
     are steps. Text between calls that is not a call is kept as its own step, so garbage is
-    scored as a failing step rather than silently dropped.
+    scored as a failing step rather than silently dropped. Text beyond :data:`MAX_PLAN_CHARS`,
+    steps beyond :data:`MAX_PLAN_STEPS` and step text beyond :data:`MAX_STEP_CHARS` are cut
+    before any regex runs; each cut appends a step starting with :data:`CUT_MARK` that names
+    what was cut (it scores as a failing step).
     """
+    text = str(text)
+    cut_chars = len(text) > MAX_PLAN_CHARS
+    total_chars = len(text)
+    if cut_chars:
+        text = text[:MAX_PLAN_CHARS]
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    if len(lines) > 1 and all(len(_STEP_RE.findall(ln)) <= 1 for ln in lines):
-        return [" ".join(ln.split()) for ln in lines]
-    steps: list[str] = []
-    flat = " ".join(text.split())
-    pos = 0
-    for match in _STEP_RE.finditer(flat):
-        gap = flat[pos:match.start()].strip(" ,;.")
-        if gap:
-            steps.append(gap)
-        steps.append(" ".join(match.group(0).split()))
-        pos = match.end()
-    tail = flat[pos:].strip(" ,;.")
-    if tail:
-        steps.append(tail)
+    if len(lines) > 1 and all(len(ln) > MAX_STEP_CHARS or len(_STEP_RE.findall(ln)) <= 1
+                              for ln in lines):
+        steps = bound_steps(lines)
+    else:
+        raw: list[str] = []
+        flat = " ".join(text.split())
+        pos = 0
+        for match in _STEP_RE.finditer(flat):
+            gap = flat[pos:match.start()].strip(" ,;.")
+            if gap:
+                raw.append(gap)
+            raw.append(" ".join(match.group(0).split()))
+            pos = match.end()
+            if len(raw) > MAX_PLAN_STEPS:
+                break
+        tail = flat[pos:].strip(" ,;.")
+        if tail and len(raw) <= MAX_PLAN_STEPS:
+            raw.append(tail)
+        steps = bound_steps(raw)
+    if cut_chars:
+        steps.append(_cut_step("plan characters", MAX_PLAN_CHARS, total_chars))
     return steps
 
 
 # --------------------------------------------------------------------------------------------
 # Step parsing and verb normalisation
 
-#: canonical verb -> spellings seen in ActPlan-1K plans (after lower-casing, '-' -> '_').
-#: The canonical name is itself always accepted. Keep canonical verbs in sync with
+#: canonical verb -> the other spellings written in ActPlan-1K *train* plans (after
+#: lower-casing, '-' -> '_'); the canonical name is itself always accepted. Spellings seen only
+#: in val plans stay out (val is held out), and so do synonyms no plan writes: any other
+#: spelling reaches its verb through :func:`normalise_verb`'s generic rules (known prefix, edit
+#: distance, MiniLM nearest spelling). Keep canonical verbs in sync with
 #: ``gala_core.evaluation.simulator.RULES`` (every canonical verb has exactly one rule there).
 VERB_TABLE: dict[str, tuple[str, ...]] = {
-    "walk_to": ("walk", "walkto", "go_to", "goto", "move_to", "navigate_to", "walk_towards",
-                "approach"),
-    "grab": ("pick_up", "pickup", "pick", "take", "grasp", "get", "collect", "remove",
-             "pick_up_from", "take_out"),
-    "place_inside": ("put_inside", "place_in", "put_in", "place_into", "put_into", "insert",
-                     "place_inside_", "drop_in", "store_in", "pack"),
-    "place_on_top": ("place_ontop", "put_on_top", "place_on", "put_on", "place_op_top",
-                     "place_on_top_of", "put_on_top_of", "on_top", "place_onto", "place_back",
-                     "place", "put", "hang", "set_on"),
-    "place_next_to": ("put_next_to", "place_nextto", "next_to", "place_beside", "place_near",
-                      "place_touching", "put_beside"),
-    "place_under": ("put_under", "place_underneath", "place_beneath", "place_under_table",
-                    "put_underneath"),
-    "place_on_floor": ("put_on_floor", "place_onfloor", "drop", "put_down", "release",
-                       "place_on_the_floor"),
-    "open": ("open_door", "unlock", "cut_open"),
-    "close": ("shut", "close_door", "lock"),
-    "switch_on": ("turn_on", "toggle_on", "switch_in", "power_on", "plug_in", "start"),
-    "switch_off": ("turn_off", "toggle_off", "power_off", "unplug", "stop"),
-    "clean": ("clean_items", "clean_up", "tidy"),
-    "wipe": ("wipe_inside", "wipe_interior", "wipe_left", "wipe_right", "wipe_down",
-             "wipe_water", "mop_floor"),
-    "scrub": ("scrape", "scrap", "scrape_ice", "rub", "scour"),
-    "rinse": ("rinse_off",),
-    "wash": ("wash_up",),
-    "brush": ("brush_lint", "brush_lint_off", "brush_off_lint", "shake_off", "lint_roll"),
-    "polish": ("wax", "buff", "shine"),
-    "dust": ("dust_off",),
+    "walk_to": (),
+    "grab": ("collect",),
+    "place_inside": (),
+    "place_on_top": ("place_op_top", "on_top", "place_back", "place", "hang"),
+    "place_next_to": ("next_to", "place_touching"),
+    "place_under": ("place_underneath", "place_under_table"),
+    "place_on_floor": (),
+    "open": ("cut_open",),
+    "close": (),
+    "switch_on": ("turn_on", "switch_in"),
+    "switch_off": ("turn_off",),
+    "clean": ("clean_items",),
+    "wipe": ("wipe_inside", "wipe_interior", "wipe_left", "wipe_right", "wipe_water"),
+    "scrub": ("scrape", "scrap", "scrape_ice", "rub"),
+    "rinse": (),
+    "wash": (),
+    "brush": ("brush_lint", "brush_lint_off", "brush_off_lint", "shake_off"),
+    "polish": ("wax",),
+    "dust": (),
     "mop": (),
-    "sweep": ("sweep_to", "vacuum"),
-    "dry": ("dry_items", "wring", "wring_out", "towel_dry"),
-    "slice": ("chop", "cut", "dice", "cut_up", "carve", "halve"),
-    "cook": ("heat", "boil", "bake", "fry", "microwave", "toast", "grill", "roast"),
-    "soak": ("wet", "dip", "dip_in", "dip_into", "dip_in_water", "fill_with_water", "fill", "moisten",
-             "water", "dampen", "submerge"),
-    "pour": ("pour_into", "pour_in", "spray"),
-    "empty": ("empty_out", "dump"),
-    "freeze": ("chill",),
-    "thaw": ("defrost", "unfreeze"),
+    "sweep": (),
+    "dry": ("dry_items", "wring", "wring_out"),
+    "slice": ("cut",),
+    "cook": (),
+    "soak": ("wet", "dip", "dip_in", "fill_with_water", "fill", "water"),
+    "pour": ("pour_into",),
+    "empty": (),
+    "freeze": (),
+    "thaw": ("defrost",),
     "fold": (),
-    "unfold": ("unwrap", "tear", "tear_open"),
+    "unfold": ("tear",),
     "iron": (),
-    "apply": ("apply_to", "apply_soap", "apply_detergent", "apply_agent", "use"),
+    "apply": ("apply_to", "apply_detergent", "use"),
     "wait": ("wait_for", "wait_until"),
     "flush": (),
-    "stir": ("mix",),
-    "assemble": ("attach", "connect", "install"),
-    "disassemble": ("detach", "disconnect"),
+    "stir": (),
+    "assemble": (),
+    "disassemble": (),
 }
+
+#: Generic rules for a spelling not in the table (tests/test_plans.py measures them):
+#: difflib ratio to a known spelling (typos: ``plcae_inside``), then the cosine of the MiniLM
+#: embeddings of the spelling and its nearest known spelling (``put_inside`` -> ``place_inside``).
+#: The cosine bound was chosen on train alone, by leaving each train spelling out of the table
+#: in turn (the prefix and edit-distance rules first): 33 of 47 reach their verb, 6 a wrong one,
+#: at any bound from 0.6 to 0.7; 30 / 3 at 0.8.
+VERB_EDIT_RATIO = 0.9
+VERB_EMBED_COSINE = 0.7
+#: A known placing prefix followed by one of these words takes the relation's verb.
+_RELATION_WORDS = {
+    **dict.fromkeys(("in", "into", "inside"), "place_inside"),
+    **dict.fromkeys(("on", "onto", "ontop"), "place_on_top"),
+    **dict.fromkeys(("under", "underneath", "beneath", "below"), "place_under"),
+    **dict.fromkeys(("next", "nextto", "beside", "near", "by"), "place_next_to"),
+}
+#: Longer verbs are not compared (they are garbage, and comparing them would cost).
+_MAX_VERB_CHARS = 40
 
 _ALIASES: dict[str, str] = {}
 for _canon, _spellings in VERB_TABLE.items():
@@ -124,8 +199,15 @@ class Step:
 
 
 def normalise_verb(verb: str) -> tuple[str, bool]:
-    """``Switch-On`` -> (``switch_on``, True); an unknown verb -> (lower-cased verb, False)."""
-    key = re.sub(r"[\s\-]+", "_", verb.strip().lower())
+    """``Switch-On`` -> (``switch_on``, True); an unknown verb -> (lower-cased verb, False).
+
+    A spelling not in :data:`VERB_TABLE` is mapped by generic rules, in order: the longest known
+    spelling it starts with (``wipe_down`` -> ``wipe``), a known spelling within
+    :data:`VERB_EDIT_RATIO` (typos), the known spelling whose MiniLM embedding is nearest when
+    the cosine is at least :data:`VERB_EMBED_COSINE` (synonyms; skipped when the model is not
+    installed).
+    """
+    key = re.sub(r"[\s\-]+", "_", verb.strip().lower()[:4 * _MAX_VERB_CHARS])
     if key in _ALIASES:
         return _ALIASES[key], True
     stripped = key.strip("_")
@@ -136,8 +218,56 @@ def normalise_verb(verb: str) -> tuple[str, bool]:
     for n in range(len(parts) - 1, 0, -1):
         prefix = "_".join(parts[:n])
         if prefix in _ALIASES and len(prefix) >= 3:
+            if parts[n] in _RELATION_WORDS:
+                # "place_in" is not "place" (on top): a placing verb takes its relation's verb
+                if _ALIASES[prefix].startswith("place_"):
+                    return _RELATION_WORDS[parts[n]], True
+                break
             return _ALIASES[prefix], True
+    canon = _generic_verb(stripped)
+    if canon is not None:
+        return canon, True
     return key, False
+
+
+@functools.lru_cache(maxsize=4096)
+def _generic_verb(spelling: str) -> str | None:
+    """The canonical verb of an unseen spelling by edit distance or MiniLM, or None."""
+    if not spelling or len(spelling) > _MAX_VERB_CHARS or not re.fullmatch(r"[a-z_]+", spelling):
+        return None
+    close = difflib.get_close_matches(spelling, list(_ALIASES), n=1, cutoff=VERB_EDIT_RATIO)
+    if close:
+        return _ALIASES[close[0]]
+    table = _alias_embeddings()
+    if table is None:
+        return None
+    model, names, matrix = table
+    vec = np.asarray(model.encode([spelling.replace("_", " ")], show_progress_bar=False)[0],
+                     dtype=np.float64)
+    vec = vec / (np.linalg.norm(vec) or 1.0)
+    sims = matrix @ vec
+    best = int(np.argmax(sims))
+    return _ALIASES[names[best]] if float(sims[best]) >= VERB_EMBED_COSINE else None
+
+
+@functools.lru_cache(maxsize=1)
+def _alias_embeddings():
+    """(MiniLM model, known spellings, their unit embeddings), or None without the model.
+
+    The model is called directly, not through the shared embedder's text cache: verb
+    spellings must not decide the vectors that grounding and LCS later read for the same text.
+    """
+    try:
+        from gala_core.embeddings import shared_embedder
+
+        model = shared_embedder().model
+        names = sorted(_ALIASES)
+        matrix = np.asarray(model.encode([n.replace("_", " ") for n in names],
+                                         show_progress_bar=False), dtype=np.float64)
+    except Exception:  # noqa: BLE001 - no model installed: the generic rule stops at edit distance
+        return None
+    matrix = matrix / np.maximum(np.linalg.norm(matrix, axis=1, keepdims=True), 1e-12)
+    return model, names, matrix
 
 
 def parse_step(raw: str, index: int = 0) -> Step:
@@ -146,7 +276,7 @@ def parse_step(raw: str, index: int = 0) -> Step:
     Text that is not a call becomes a step with ``verb=""``, no args and ``known=False``.
     Arguments are split on commas; surrounding quotes and whitespace are stripped.
     """
-    text = " ".join(str(raw).split())
+    text = _bound_step(raw)  # bounded before any regex sees it
     m = _CALL_RE.match(text)
     if not m:
         if _BARE_RE.match(text):  # "wait": a verb with no parentheses
@@ -163,11 +293,13 @@ def parse_step(raw: str, index: int = 0) -> Step:
 def parse_plan(plan: Union[str, Sequence[str]]) -> list[Step]:
     """Parse a plan given as text (either ActPlan-1K style) or as a list of raw steps.
 
-    Steps are re-indexed from 0 in order. ``None``/empty input gives ``[]``.
+    Steps are re-indexed from 0 in order. ``None``/empty input gives ``[]``. The plan is
+    bounded first (:data:`MAX_PLAN_STEPS`, :data:`MAX_STEP_CHARS`, :data:`MAX_PLAN_CHARS`),
+    every cut recorded as a trailing step whose raw text starts with :data:`CUT_MARK`.
     """
     if plan is None:
         return []
-    raws = split_steps(plan) if isinstance(plan, str) else [str(s) for s in plan]
+    raws = split_steps(plan) if isinstance(plan, str) else bound_steps([str(s) for s in plan])
     return [parse_step(raw, i) for i, raw in enumerate(raws)]
 
 

@@ -61,6 +61,11 @@ _REL_WORDS = {
     "of": ("has",),
     "containing": ("has",),
 }
+#: Distinct texts one Grounder (one plan's simulation) may ground by embedding; later ones
+#: are not grounded ("no-match"). The shipped plans (all four sources, train + val) need at
+#: most 10, 0.7 on average.
+MAX_EMBEDDED_TEXTS = 24
+
 _REL_RE = re.compile(
     r"^(?P<head>.+?)_(?P<rel>on_top_of|next_to|ontop|inside|into|in|on|from|at|under|near|by|"
     r"beside|with|of|containing)_(?P<other>.+)$"
@@ -165,8 +170,11 @@ class Grounder:
     Results are cached per (text, role, state-fingerprint) only for stateless lookups.
     """
 
-    def __init__(self, problem: BddlProblem, *, embedder: Any = None, threshold: float = 0.6):
+    def __init__(self, problem: BddlProblem, *, embedder: Any = None, threshold: float = 0.6,
+                 max_embedded_texts: int | None = MAX_EMBEDDED_TEXTS):
         self.problem = problem
+        self.max_embedded_texts = max_embedded_texts
+        self.embedded_texts = 0
         self.embedder = embedder
         self.threshold = float(threshold)
         self.by_category: dict[str, list[str]] = {}
@@ -226,6 +234,10 @@ class Grounder:
             return [c for key, c in scored if key[:3] == best], "lemma-parts", None
         if self.embedder is None or not self.categories:
             return [], "no-match", None
+        if self.max_embedded_texts is not None and self.embedded_texts >= self.max_embedded_texts:
+            # bounded cost per plan: each lookup is one MiniLM pass (tens of ms on a CPU)
+            return [], "no-match (embedding budget of this plan spent)", None
+        self.embedded_texts += 1
         if self._label_vecs is None:
             self._label_vecs = self.embedder.encode([category_label(c) for c in self.categories])
         vec = self.embedder.encode([text.replace("_", " ")])[0]

@@ -92,6 +92,13 @@ def _normalised_score(length: int, n_cand: int, n_ref: int) -> float:
     return length / max(n_cand, n_ref)
 
 
+#: See :func:`lcs_scores`: longer step texts are embedded apart from the others.
+LONG_STEP_CHARS = 120
+#: Distinct texts of one pair whose near-threshold cells are rechecked with one-string encodes
+#: (each a MiniLM pass). Shipped pairs need at most 2; a hostile plan would need hundreds.
+MAX_EXACT_TEXTS = 32
+
+
 class _ExactCosine:
     """Upstream's cosine for one string pair: one-string encodes, ``util.cos_sim``."""
 
@@ -131,6 +138,13 @@ def lcs_scores(pairs: Sequence[tuple[Sequence[str], Sequence[str]]], embedder,
                for c, r in pairs]
     distinct = sorted({s for c, r in checked for s in (*c, *r)})
     index = {s: i for i, s in enumerate(distinct)}
+    # Texts longer than any real step (the longest shipped one has 65 characters) are embedded
+    # in a call of their own first: in one batch, one 500-character step pads every other
+    # step to its length (a hostile plan then costs seconds). The embedder caches them, so
+    # the call below reuses their vectors, and real plans keep their single batch.
+    long_texts = [s for s in distinct if len(s) > LONG_STEP_CHARS]
+    if long_texts and len(long_texts) < len(distinct):
+        embedder.encode(long_texts)
     vecs = np.asarray(embedder.encode(distinct), dtype=np.float32) if distinct else None
     exact = _exact_cosine_for(embedder) if boundary_margin > 0 else None
     thr = np.float32(threshold)
@@ -145,7 +159,12 @@ def lcs_scores(pairs: Sequence[tuple[Sequence[str], Sequence[str]]], embedder,
         sim = vecs[ci] @ vecs[ri].T
         match = sim >= thr
         if exact is not None:
+            rechecked: set[str] = set()
             for i, j in zip(*np.nonzero(np.abs(sim - thr) <= boundary_margin)):
+                new = {cand[i], ref[j]} - rechecked
+                if len(rechecked) + len(new) > MAX_EXACT_TEXTS:
+                    break  # bounded cost: the batch cosine stands for the remaining cells
+                rechecked |= new
                 match[i, j] = exact(cand[i], ref[j]) >= thr
         scores.append(_normalised_score(lcs_length(match), len(cand), len(ref)))
     return scores

@@ -34,7 +34,7 @@ from gala_core.benchmarks.actplan1k.dataset import SHIPPED_SOURCES, SOURCE_TITLE
 from gala_core.data import schema
 from gala_core.data.bddl import parse_problem
 from gala_core.data.io import read_table, write_json, write_table, write_text
-from gala_core.data.plans import split_steps
+from gala_core.data.plans import bound_steps, split_steps
 from gala_core.errors import BddlError, ConfigError, GalaError
 
 VARIANTS = ("normal", "counterfactual")
@@ -86,7 +86,7 @@ def read_predictions(path: str | Path) -> tuple[dict[str, list[str]], list[str]]
         elif isinstance(plan, str):
             plans[sample_id] = split_steps(plan)
         elif isinstance(plan, (list, tuple)) and all(isinstance(s, str) for s in plan):
-            plans[sample_id] = [" ".join(s.split()) for s in plan if s.strip()]
+            plans[sample_id] = bound_steps(plan)
         else:
             notes.append(f"{where}: 'plan' must be a string or a list of strings; skipped")
 
@@ -97,7 +97,7 @@ def read_predictions(path: str | Path) -> tuple[dict[str, list[str]], list[str]]
         for i, row in enumerate(table.select(["sample_id", "plan"]).to_pylist()):
             add(f"{path}:row {i}", row["sample_id"], row["plan"])
     elif path.suffix in (".jsonl", ".json"):
-        for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        for lineno, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
             if not line.strip():
                 continue
             try:
@@ -180,6 +180,9 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                "unsatisfied": [], "goal_progress": None, "judge_features": None,
                "trace": "[]", "excluded": None}
         plan = plans.get(sid)
+        # bounded before anything (parser, executor regexes, LCS embeddings) sees it; a cut
+        # is a recorded, failing step (gala_core.data.plans.bound_steps)
+        plan = bound_steps(plan) if plan is not None else None
         ref = references.get(sid) or []
         if s.get("dataset") == "alfred":  # all ALFRED logic lives in benchmarks/alfred/executor.py
             from gala_core.benchmarks.alfred.executor import score_sample as score_alfred
