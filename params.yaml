@@ -107,11 +107,13 @@ evaluate:
     slice_needs_tool: false
     max_steps: 20000
     max_step_chars: 500
+    reading: strict
   judge: learned
   judge_model: null
   judge_fit:
     root: ../shared/actplan1k
     split: train
+    allow_non_train_split: false
     C_grid:
     - 0.03
     - 0.1

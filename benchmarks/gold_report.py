@@ -4,11 +4,17 @@ Scores the shipped gold plans (both styles) and the human-labelled GPT-4V / Gemi
 the evaluate stage's own code, under ``params.yaml``'s ``evaluate`` section with overrides:
 
     python benchmarks/gold_report.py [--root DATA] [--set proximity=room] [--set hand_capacity=2]
-        [--failures] [--json]
+        [--failures] [--json] [--goal-out results/gold_goal.json]
 
 Prints gold Exec (mean step share, share of fully executable plans), Goal (strict) and Corr
 (the judge) per style, the agreement of Corr, Goal and the "LCS >= t" judge with the human
 labels (t fit on train), and the failing gold plans grouped by cause (``--failures`` lists each one).
+
+``--goal-out FILE`` instead measures the goal check itself: the share of gold plans (both
+styles) that reach their BDDL goal per split under each ``evaluate.simulator.reading``
+(strict, faithful), and the train failures of the faithful reading grouped by the kind of goal
+literal left unsatisfied (``gold_failures``); written with the git revision. Val is measured,
+never tuned on.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -44,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
                          "grounding_threshold / lcs_threshold)")
     ap.add_argument("--failures", action="store_true", help="list every failing gold plan")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--goal-out", default=None, metavar="FILE",
+                    help="measure gold goal reach per reading and split; write FILE")
     a = ap.parse_args(argv)
     cfg = yaml.safe_load(Path(a.params).read_text())["evaluate"]
     cfg["simulator"] = dict(cfg.get("simulator") or {})
@@ -52,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
         target = cfg if key in ("grounding_threshold", "lcs_threshold") else cfg["simulator"]
         target[key] = _value(value)
     samples, _ = load_dataset("actplan1k", a.root, progress=False)
+    if a.goal_out:
+        return goal_report(samples, cfg, Path(a.goal_out))
     rows, metrics, _ = ev.run_sources(samples, ["gold", "gold_2", "gpt4v", "gemini"], cfg,
                                       progress=False)
     report = rep.agreement(samples, rows, fit_split=cfg.get("agreement_fit_split", "train"))
@@ -78,6 +89,65 @@ def main(argv: list[str] | None = None) -> int:
         print()
         print(failures_md)
     return 0
+
+
+def _literal_kind(conjunct: str) -> str:
+    """``(forall (?x - cat) (inside ?x bin.n.01_1))`` -> ``forall inside``: the cause class."""
+    words = re.findall(r"\((not |forall|exists|forpairs|fornpairs|forn|or|and|imply)?\s*\(?([a-z_]+)",
+                       conjunct)
+    head = conjunct[1:].split(" ", 1)[0]
+    preds = [p for _, p in words if p not in ("not", "forall", "exists", "forpairs", "fornpairs",
+                                               "forn", "or", "and", "imply")]
+    negated = conjunct.startswith("(not ")
+    pred = preds[0] if preds else head
+    return (f"{head} " if head in ("forall", "exists", "forpairs", "fornpairs", "forn", "or",
+                                     "imply") else "") + ("not " if negated else "") + pred
+
+
+def goal_report(samples: list[dict], cfg: dict, out: Path) -> int:
+    """Gold goal reach per reading and split, train failures of the faithful one by cause."""
+    from collections import Counter
+
+    report: dict = {"git_revision": _git_revision(), "readings": {}, "target":
+                    "both gold styles reach their goal in >= 85 % of train instances"}
+    for reading in ("strict", "faithful"):
+        run_cfg = {**cfg, "judge": "goal",
+                   "simulator": {**cfg["simulator"], "reading": reading}}
+        rows, _, _ = ev.run_sources(samples, ["gold", "gold_2"], run_cfg, progress=False)
+        block: dict = {}
+        for src, src_rows in rows.items():
+            for split in sorted({r["split"] for r in src_rows}):
+                scored = [r for r in src_rows if r["split"] == split and r["excluded"] is None]
+                block.setdefault(src, {})[split] = {
+                    "n": len(scored),
+                    "goal_reached": round(sum(r["goal"] for r in scored) / len(scored), 4)}
+        causes: Counter = Counter()
+        failing: Counter = Counter()
+        for src, src_rows in rows.items():
+            for r in src_rows:
+                if r["split"] == "train" and r["excluded"] is None and not r["goal"]:
+                    failing[src] += 1
+                    for conj in r["unsatisfied"]:
+                        causes[_literal_kind(conj)] += 1
+        report["readings"][reading] = {
+            "goal": block,
+            "gold_failures": {"train_failing_plans": dict(failing),
+                              "unsatisfied_literals_by_kind": dict(causes.most_common())}}
+        print(reading, json.dumps(block))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+def _git_revision() -> str:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
 
 
 if __name__ == "__main__":

@@ -308,3 +308,19 @@ def test_gala_evaluate_on_a_root_with_only_unseen_activities(actplan_root, tmp_p
     assert agreement["split_test"]["corr"]["n"] > 0
     assert "Corr" in (out / "table1.md").read_text()
     assert "agreement with human labels" in capsys.readouterr().out
+
+
+def test_fit_judge_refuses_a_split_other_than_train(params, tmp_path):
+    """val is measured, never fitted on: fitting there needs an explicit override."""
+    from gala_core.errors import ConfigError
+    from gala_core.pipeline.fit_judge import fit_judge_stage
+
+    bad = {**params, "evaluate": {**params["evaluate"], "judge_fit": {
+        **params["evaluate"]["judge_fit"], "split": "val", "root": ""}}}
+    with pytest.raises(ConfigError, match="fitted on train only.*allow_non_train_split"):
+        fit_judge_stage(bad, tmp_path / "judge.json", progress=False)
+    # the override passes this check (and stops at the next one: no root given)
+    bad["evaluate"]["judge_fit"]["allow_non_train_split"] = True
+    with pytest.raises(ConfigError, match="judge_fit.root"):
+        fit_judge_stage(bad, tmp_path / "judge.json", progress=False)
+    assert not (tmp_path / "judge.json").exists()

@@ -182,3 +182,44 @@ def test_spatial_place_targets(kitchen):
     assert all(r.executable) and ("nextto", "rag.n.01_1", "table.n.02_1") in r.final_state.facts
     r = simulate(kitchen, "walk_to(countertop) grab(knife) place_on_top(knife, floor_next_to_stove)")
     assert r.executable[-1] is False and "not within reach" in r.trace[-1]["reason"]
+
+
+PAIRS = """(define (problem p) (:domain igibson)
+  (:objects bowl.n.01_1 bowl.n.01_2 - bowl.n.01 table.n.02_1 - table.n.02
+            countertop.n.01_1 - countertop.n.01 shelf.n.01_1 - shelf.n.01
+            chicken.n.01_1 - chicken.n.01 electric_refrigerator.n.01_1 - electric_refrigerator.n.01
+            rag.n.01_1 - rag.n.01 floor.n.01_1 - floor.n.01 agent.n.01_1 - agent.n.01)
+  (:init (ontop bowl.n.01_1 countertop.n.01_1) (ontop bowl.n.01_2 countertop.n.01_1)
+         (ontop chicken.n.01_1 countertop.n.01_1) (ontop rag.n.01_1 countertop.n.01_1)
+         (dusty shelf.n.01_1) (open electric_refrigerator.n.01_1)
+         (inroom table.n.02_1 kitchen) (inroom countertop.n.01_1 kitchen)
+         (inroom shelf.n.01_1 kitchen) (inroom electric_refrigerator.n.01_1 kitchen)
+         (inroom floor.n.01_1 kitchen) (onfloor agent.n.01_1 floor.n.01_1))
+  (:goal (and (ontop bowl.n.01_2 table.n.02_1) (frozen chicken.n.01_1)
+              (not (dusty shelf.n.01_1)))))"""
+
+
+def test_faithful_reading_rules_and_strict_default():
+    """Generic faithful rules: goal tie-break, side by side, cold containers, a rag laid on X."""
+    problem = parse_problem(PAIRS, "pairs")
+    plan = ("walk_to(countertop) grab(bowl) walk_to(table) place_on_top(table, bowl) "
+            "walk_to(countertop) grab(chicken) walk_to(electric_refrigerator) "
+            "place_inside(electric_refrigerator, chicken) walk_to(countertop) grab(rag) "
+            "walk_to(shelf) place_on_top(shelf, rag)")
+    strict = simulate(problem, plan)
+    assert SimConfig().reading == "strict" and all(strict.executable)
+    assert not strict.goal_satisfied and len(strict.unsatisfied) == 3  # bowl_1, not frozen, dusty
+    faithful = simulate(problem, plan, config=SimConfig(reading="faithful"))
+    assert all(faithful.executable) and faithful.goal_satisfied, faithful.unsatisfied
+    grabbed = faithful.trace[1]["args"][0]["instance"]
+    assert grabbed == "bowl.n.01_2"  # "bowl" cannot tell them apart: the one the goal needs
+    # side by side: one bowl on the table, one on the floor by it, put down from one spot
+    side = ("walk_to(countertop) grab(bowl_1) grab(bowl_2) walk_to(table) "
+            "place_on_top(table, bowl_1) place_on_floor(bowl_2)")
+    two = simulate(problem, side, config=SimConfig(reading="faithful"))
+    assert all(two.executable) and two.final_state.relation("nextto", "bowl.n.01_1",
+                                                            "bowl.n.01_2")
+    assert not simulate(problem, side).final_state.relation("nextto", "bowl.n.01_1",
+                                                            "bowl.n.01_2")
+    with pytest.raises(Exception, match="reading"):
+        SimConfig(reading="lenient")

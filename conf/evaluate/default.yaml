@@ -22,6 +22,11 @@ simulator:
   slice_needs_tool: false
   max_steps: 20000
   max_step_chars: 500          # a longer step fails unparsed (bounded cost per step)
+  # strict: today's rules (the `goal` column, Table 1). faithful: the reading a person gives a
+  # plan (goal tie-break among instances the text cannot tell apart, nextto for things put down
+  # side by side, room reach, cold containers freeze, a cleaning tool laid on X cleans X);
+  # measured by benchmarks/gold_report.py --goal-out results/gold_goal.json
+  reading: strict
 # Corr: which judge Table 1 reports. learned: the fitted judge (gala_core/evaluation/judge.py);
 # relative_goal: the reference-relative goal rule alone; goal: the strict BDDL-goal check.
 judge: learned
@@ -33,6 +38,8 @@ judge_fit:
   # the ActPlan-1K copy with the human labels (read by fit-judge only; see its docstring)
   root: ../shared/actplan1k
   split: train
+  # anything but train is refused unless this is true (val / test are measured, never fitted)
+  allow_non_train_split: false
   C_grid: [0.03, 0.1, 0.3]
   gold_weights: [0.0, 0.25, 0.5, 1.0]
   feature_sets: [all, semantic]

@@ -173,6 +173,9 @@ class Grounder:
     def __init__(self, problem: BddlProblem, *, embedder: Any = None, threshold: float = 0.6,
                  max_embedded_texts: int | None = MAX_EMBEDDED_TEXTS):
         self.problem = problem
+        #: (atom, wanted truth) of the goal, for :meth:`_goal_need`; empty = no goal tie-break
+        #: (the strict reading). Set by the simulator under ``reading: faithful``.
+        self.goal_literals: list = []
         self.max_embedded_texts = max_embedded_texts
         self.embedded_texts = 0
         self.embedder = embedder
@@ -403,26 +406,53 @@ class Grounder:
             return Grounding(raw, inst, how + note, category=self.problem.objects[inst],
                              score=score)
         order = {inst: k for k, inst in enumerate(candidates)}
+        need = self._goal_need(candidates, state, role)
         held = set(state.held)
         agent_room = state.room_of(state.agent_at) if state.agent_at else None
 
         def key(inst: str) -> tuple:
             if role == "held":
-                return (inst not in held, not state.can_reach(inst), order[inst])
+                return (inst not in held, not state.can_reach(inst), need[inst], order[inst])
             if role == "grab":
                 return (inst in held, inst in state.placed, not state.can_reach(inst),
-                        order[inst])
+                        need[inst], order[inst])
             if role == "target":
-                return (state.agent_at != inst, not state.can_reach(inst),
+                return (state.agent_at != inst, not state.can_reach(inst), need[inst],
                         state.room_of(inst) != agent_room, order[inst])
             return (state.agent_at != inst, inst in state.placed, not state.can_reach(inst),
-                    order[inst])
+                    need[inst], order[inst])
 
         inst = min(candidates, key=key)
         if len(candidates) > 1:
             note += "+nearest-free" if role in ("grab", "any") else (
                 "+held" if role == "held" and inst in held else "+nearest")
         return Grounding(raw, inst, how + note, category=self.problem.objects[inst], score=score)
+
+    def _goal_need(self, candidates: Sequence[str], state: StateView, role: str
+                   ) -> dict[str, int]:
+        """0 for the candidates the goal still needs, 1 otherwise (all 0 without goal literals).
+
+        Only a tie-break among instances the step's text cannot tell apart (same category, no
+        index): a wanted goal literal that is false now and names the candidate (for a target,
+        together with something in hand) marks it as needed; the ALFRED executor breaks the
+        same ties with its goal.
+        """
+        if not self.goal_literals or len(candidates) < 2:
+            return dict.fromkeys(candidates, 0)
+        held = set(state.held)
+        need: dict[str, int] = {}
+        for inst in candidates:
+            needed = False
+            for atom, want in self.goal_literals:
+                if inst not in atom.args or state.holds(atom) == want:
+                    continue
+                others = [a for a in atom.args if a != inst]
+                if role == "target" and held and not any(o in held for o in others):
+                    continue
+                needed = True
+                break
+            need[inst] = 0 if needed else 1
+        return need
 
     @staticmethod
     def _related(state: StateView, rels: tuple[str, ...], inst: str, other: str) -> bool:

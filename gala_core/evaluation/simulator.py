@@ -140,6 +140,10 @@ RULES: dict[str, Rule] = {
 }
 
 
+READINGS = ("strict", "faithful")
+COLD_WORDS = frozenset({"refrigerator", "fridge", "freezer"})
+
+
 @dataclass
 class SimConfig:
     """Simulator parameters (``params.yaml: evaluate``)."""
@@ -162,12 +166,18 @@ class SimConfig:
     # cannot cost minutes (grounding regexes and embeddings grow with the text). The longest
     # step in the shipped plans has 94 characters.
     max_step_chars: int = 500
+    # How a plan is read. "strict": today's rules (the `goal` column). "faithful": the reading a
+    # person gives it, generic rules only: a step naming a category binds, among instances the
+    # text cannot tell apart, to the one the goal still needs; things put down while the agent
+    # stands at one spot, or resting on / in one support, are next to each other; putting
+    # something in a refrigerator / freezer freezes it. See docs/evaluation.md.
+    reading: str = "strict"
 
     def __post_init__(self):
         from gala_core.errors import ConfigError
 
         choices = {"proximity": ("spot", "room", "any"),
-                   "closed_default": ("explicit", "openable")}
+                   "closed_default": ("explicit", "openable"), "reading": READINGS}
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"evaluate.simulator.{key} must be one of {', '.join(allowed)}"
@@ -194,6 +204,8 @@ class WorldState:
     spot_relation: tuple[str, str] | None = None  # set by walk_to(under_X) / walk_to(near_X)
     agent_spot: str | None = None  # the furniture the agent walked to (fixed until it walks)
     extra_spots: tuple[str, ...] = ()  # walk_to(cabinets): every cabinet is at hand
+    faithful: bool = False  # SimConfig.reading == "faithful": the derived nextto below
+    placed_at: dict[str, str] = field(default_factory=dict)  # object -> agent's spot then
 
     @classmethod
     def from_problem(cls, problem: BddlProblem) -> "WorldState":
@@ -227,7 +239,7 @@ class WorldState:
         return WorldState(self.objects, self.fixture_room, set(self.facts), self.agent_at,
                           self.agent_room, list(self.held), set(self.placed), self.rooms,
                           self.openable, self.toggleable, self.spot_relation, self.agent_spot,
-                          self.extra_spots)
+                          self.extra_spots, self.faithful, dict(self.placed_at))
 
     # -- queries ------------------------------------------------------------------------------
 
@@ -290,6 +302,8 @@ class WorldState:
         """
         if obj in self.held or proximity == "any":
             return True
+        if self.faithful and proximity == "spot":
+            proximity = "room"  # a person reads walk_to(table_1) grab(x) as getting x nearby
         if self.objects.get(obj) == "floor.n.01":
             return True
         if any(a in self.held for a in self.ancestors(obj)):
@@ -342,7 +356,11 @@ class WorldState:
             if sa is not None and sb is not None and sa == sb:
                 return True
             # on / in it is also next to it (the bowl in the sink is by the sink)
-            return b in self.ancestors(a) or a in self.ancestors(b)
+            if b in self.ancestors(a) or a in self.ancestors(b):
+                return True
+            if self.faithful:
+                return self._side_by_side(a, b)
+            return False
         if rel == "touching":
             return (("touching", a, b) in self.facts or ("touching", b, a) in self.facts
                     or ("ontop", a, b) in self.facts or ("ontop", b, a) in self.facts
@@ -350,6 +368,18 @@ class WorldState:
         if rel == "inroom":
             return self.room_of(a) == b
         return (rel, a, b) in self.facts
+
+    def _side_by_side(self, a: str, b: str) -> bool:
+        """Faithful reading of ``nextto``: both rest on / in one support (any relation), both
+        sit at one piece of furniture, or the plan put both down while standing at one spot."""
+        sa, sb = self.support(a), self.support(b)
+        if sa is not None and sb is not None and sa[1] == sb[1]:
+            return True
+        spot_a, spot_b = self.spot(a), self.spot(b)
+        if spot_a == spot_b and self.objects.get(spot_a) != "floor.n.01" and spot_a != "<agent>":
+            return True
+        pa, pb = self.placed_at.get(a), self.placed_at.get(b)
+        return pa is not None and pa == pb and a not in self.held and b not in self.held
 
     def _inside_chain(self, a: str, b: str) -> bool:
         """True when the link of ``a``'s support chain that arrives at ``b`` is ``inside``."""
@@ -389,6 +419,14 @@ class WorldState:
         self.facts.add((rel, obj, target))
         self.__dict__["_support"] = None
         self.placed.add(obj)
+        if self.faithful:
+            self.placed_at[obj] = self.agent_spot or self.agent_at or target
+            if rel == "inside" and _has_word(self.objects.get(target, ""), COLD_WORDS):
+                self.facts.add(("frozen", obj))
+            if _has_word(self.objects.get(obj, ""), CLEANER_WORDS) and target in self.objects:
+                # "place the rag on the high chair": the annotators' way of writing a wipe
+                self.facts.discard(("dusty", target))
+                self.facts.discard(("stained", target))
 
     def floor_of_room(self, room: str | None) -> str | None:
         floors = [o for o, c in self.objects.items() if c == "floor.n.01"]
@@ -855,6 +893,7 @@ def execute_step(state: WorldState, step: Step, grounder: Grounder, config: SimC
 def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
     """The ``:init`` state as :func:`simulate` starts from it (``closed_default`` applied)."""
     state = WorldState.from_problem(problem)
+    state.faithful = config.reading == "faithful"
     if config.closed_default == "explicit":
         explicit = {lit.atom.args[0] for lit in problem.init
                     if lit.atom.predicate == "open" and lit.atom.args}
@@ -876,6 +915,10 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     cfg = config or SimConfig()
     steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
     grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
+    if cfg.reading == "faithful" and not grounder.goal_literals:
+        from gala_core.evaluation.judge import goal_literals
+
+        grounder.goal_literals = goal_literals(problem.goal, problem.objects)
     state = initial_state(problem, cfg)
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []

@@ -53,6 +53,13 @@ def fit_judge_stage(params: dict[str, Any], model_out: str | Path,
     cfg = section(params, "evaluate")
     fit_cfg = section(params, "evaluate.judge_fit")
     split = str(fit_cfg.get("split", "train"))
+    if split != "train" and fit_cfg.get("allow_non_train_split") is not True:
+        # val (and test) are measured, never fitted on: a judge fitted there would make every
+        # Corr figure on them optimistic
+        raise ConfigError(f"evaluate.judge_fit.split is {split!r}: the judge is fitted on train "
+                          "only; set evaluate.judge_fit.allow_non_train_split: true to fit on "
+                          "another split on purpose (its figures are then not held out)",
+                          path="params.yaml")
     t0 = time.perf_counter()
     from gala_core.benchmarks.registry import load_dataset
 
