@@ -176,6 +176,10 @@ class Grounder:
         #: (atom, wanted truth) of the goal, for :meth:`_goal_need`; empty = no goal tie-break
         #: (the strict reading). Set by the simulator under ``reading: faithful``.
         self.goal_literals: list = []
+        #: categories a bare category name stands for as a whole ("grab(plate)" = the plates):
+        #: set by the simulator under ``reading: faithful`` to the categories with several
+        #: instances that the plan never tells apart (no index, no instance name)
+        self.group_categories: set[str] = set()
         self.max_embedded_texts = max_embedded_texts
         self.embedded_texts = 0
         self.embedder = embedder
@@ -279,11 +283,15 @@ class Grounder:
             g = self._choose(raw, exact, "lemma", state, role)
             last = text.split("_")[-1]
             members = [i for c in exact for i in self.by_category[c]]
-            if singular(last) != last and len(members) > 1:
+            as_group = bool(set(exact) & self.group_categories) and role != "target"
+            if (singular(last) != last or as_group) and len(members) > 1:
                 if role == "held" and state is not None and any(m in state.held for m in members):
                     members = [m for m in members if m in state.held]
+                if as_group and role == "grab" and state is not None:
+                    # the plan's "grab(plate)" again after placing one: the plates not yet placed
+                    members = [m for m in members if m not in state.placed] or members
                 g.group = tuple(members)
-                g.how += "+plural"
+                g.how += "+plural" if singular(last) != last else "+category"
             return g
         mr = _REL_RE.match(text)
         if mr:

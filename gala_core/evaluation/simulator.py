@@ -743,6 +743,11 @@ def _bind_spatial_target(args: list[str], gs: list[Grounding], state: WorldState
             continue
         head = m.group("head")
         others = [g for i, g in enumerate(gs) if i != ti]
+        if (others and head and c.config.reading == "faithful" and gs[ti].instance in state.held
+                and not any(g.instance in state.held for g in others)):
+            # place_on_top(table_2, gym_shoe_under_table): the held shoe, named by where it
+            # was, is the object; the other argument is the target
+            continue
         if others:
             obj = others[0] if others[0].instance in state.held or not any(
                 g.instance in state.held for g in others) else next(
@@ -890,6 +895,29 @@ def execute_step(state: WorldState, step: Step, grounder: Grounder, config: SimC
     return rec
 
 
+def _untold_categories(problem: BddlProblem, steps: Sequence[Step], grounder: Grounder
+                       ) -> set[str]:
+    """Categories with several instances that no argument of the plan tells apart (by an
+    index or an instance name) and that the plan grabs fewer times than there are instances:
+    their bare name stands for all of them (faithful reading)."""
+    counts: dict[str, int] = {}
+    for cat in problem.objects.values():
+        counts[cat] = counts.get(cat, 0) + 1
+    told: set[str] = set()
+    grabs: dict[str, int] = {}
+    for step in steps[:500]:
+        for arg in step.args:
+            g = grounder.resolve(arg, None, role="any")
+            if g.instance is None or g.category is None:
+                continue
+            if step.verb == "grab":
+                grabs[g.category] = grabs.get(g.category, 0) + 1
+            if "index" in g.how or g.how.startswith("instance") or "synset" in g.how:
+                told.add(g.category)
+    # "grab(cookie)" once per cookie is one cookie a step; fewer grabs than cookies: all of them
+    return {c for c, n in grabs.items() if c not in told and n < counts.get(c, 0)}
+
+
 def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
     """The ``:init`` state as :func:`simulate` starts from it (``closed_default`` applied)."""
     state = WorldState.from_problem(problem)
@@ -919,6 +947,7 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
         from gala_core.evaluation.judge import goal_literals
 
         grounder.goal_literals = goal_literals(problem.goal, problem.objects)
+        grounder.group_categories = _untold_categories(problem, steps, grounder)
     state = initial_state(problem, cfg)
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []
