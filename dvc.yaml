@@ -17,6 +17,7 @@ stages:
       - gala_core/benchmarks/demo/templates.py
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
+      - gala_core/embeddings.py
       - gala_core/evaluation/simulator.py
       - gala_core/evaluation/grounding.py
       - gala_core/evaluation/goals.py
@@ -46,6 +47,7 @@ stages:
       - gala_core/benchmarks/demo/dataset.py
       - gala_core/data/bddl.py
       - gala_core/data/plans.py
+      - gala_core/embeddings.py
     params:
       - dataset
     outs:
@@ -237,6 +239,7 @@ stages:
       - gala_core/config.py
       - gala_core/data/io.py
       - gala_core/data/plans.py
+      - gala_core/embeddings.py
       - gala_core/data/schema.py
       - gala_core/errors.py
       - gala_core/pipeline/common.py

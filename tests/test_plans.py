@@ -111,8 +111,13 @@ def _hostile_plans() -> dict[str, str]:
 
 def test_hostile_plans_parse_to_a_bounded_recorded_result():
     """Huge, binary, emoji and unbalanced input: the parse is bounded and records each cut."""
-    from gala_core.data.plans import (CUT_MARK, MAX_PLAN_CHARS, MAX_PLAN_STEPS,
-                                      MAX_STEP_CHARS, split_steps)
+    from gala_core.data.plans import (
+        CUT_MARK,
+        MAX_PLAN_CHARS,
+        MAX_PLAN_STEPS,
+        MAX_STEP_CHARS,
+        split_steps,
+    )
 
     for name, text in _hostile_plans().items():
         raw = split_steps(text)

@@ -41,55 +41,14 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from gala_core.data.bddl import And, Atom, Formula, Imply, Not, Or, Quantifier
+from gala_core.data.bddl import Atom, Formula
 from gala_core.errors import ConfigError
-from gala_core.evaluation.goals import conjuncts
+from gala_core.evaluation.goals import MAX_LITERALS, conjuncts, goal_literals  # noqa: F401
 
 PLACEMENT_PREDICATES = frozenset({"ontop", "inside", "onfloor", "under", "nextto"})
 #: The fitted judge that ``corr`` uses by default: package data, found in any install.
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "resources" / "corr_judge.json"
 JUDGES = ("learned", "goal", "relative_goal")
-MAX_LITERALS = 20000  # bound on a goal's ground literals (a forpairs over big domains)
-
-
-# ------------------------------------------------------------------------- ground literals
-
-
-def goal_literals(goal: Formula, objects: Mapping[str, str],
-                  limit: int = MAX_LITERALS) -> list[tuple[Atom, bool]]:
-    """Every ground literal the goal mentions, as (atom, wanted truth), in order, unique.
-
-    Quantifiers range over all instances of their category; ``not`` flips the wanted truth,
-    so does the antecedent of ``imply``. ``or`` / ``exists`` keep all alternatives: the
-    literals say what the goal is about, not one way to satisfy it.
-    """
-    by_category: dict[str, list[str]] = {}
-    for inst, cat in objects.items():
-        by_category.setdefault(cat, []).append(inst)
-    out: dict[tuple[Atom, bool], None] = {}
-
-    def walk(f: Formula, b: dict[str, str], want: bool) -> None:
-        if len(out) >= limit:
-            return
-        if isinstance(f, Atom):
-            out.setdefault((Atom(f.predicate, tuple(b.get(a, a) for a in f.args)), want))
-        elif isinstance(f, Not):
-            walk(f.child, b, not want)
-        elif isinstance(f, (And, Or)):
-            for c in f.children:
-                walk(c, b, want)
-        elif isinstance(f, Imply):
-            walk(f.antecedent, b, not want)
-            walk(f.consequent, b, want)
-        elif isinstance(f, Quantifier):
-            bindings: list[dict[str, str]] = [dict(b)]
-            for var, cat in f.variables:
-                bindings = [{**x, var: inst} for x in bindings for inst in by_category.get(cat, [])]
-            for x in bindings:
-                walk(f.body, x, want)
-
-    walk(goal, {}, True)
-    return list(out)
 
 
 # -------------------------------------------------------------------------------- features

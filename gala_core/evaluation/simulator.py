@@ -944,7 +944,7 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
     grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
     if cfg.reading == "faithful" and not grounder.goal_literals:
-        from gala_core.evaluation.judge import goal_literals
+        from gala_core.evaluation.goals import goal_literals
 
         grounder.goal_literals = goal_literals(problem.goal, problem.objects)
         grounder.group_categories = _untold_categories(problem, steps, grounder)
