@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 import random
-import subprocess
 import sys
 import tempfile
 import time
@@ -34,6 +33,9 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 
+sys.path.insert(0, str(REPO / "benchmarks"))
+from gold_report import git_revision  # noqa: E402
+
 
 def hostile_plans() -> dict[str, str]:
     """Name -> plan text. Deterministic."""
@@ -46,14 +48,6 @@ def hostile_plans() -> dict[str, str]:
         "emoji": "\U0001F34E(\U0001F34C) " * 5_000 + "walk_to(\U0001F3E0)\n" * 100,
         "unbalanced_brackets": "walk_to(" * 10_000 + ")" * 7 + "((((]]]]" * 2_000,
     }
-
-
-def _git_revision() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -99,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     ok = all(r["within_2s"] for r in results.values())
     print("all within 2 s of the ordinary plan" if ok else "SOME HOSTILE PLAN COSTS > 2 s MORE")
     if a.json:
-        Path(a.json).write_text(json.dumps({"git_revision": _git_revision(),
+        Path(a.json).write_text(json.dumps({"git_revision": git_revision(),
                                             "sample_id": sample["sample_id"],
                                             "results": results}, indent=1, sort_keys=True)
                                 + "\n")

@@ -108,7 +108,7 @@ def goal_report(samples: list[dict], cfg: dict, out: Path) -> int:
     """Gold goal reach per reading and split, train failures of the faithful one by cause."""
     from collections import Counter
 
-    report: dict = {"git_revision": _git_revision(), "readings": {}, "target":
+    report: dict = {"git_revision": git_revision(), "readings": {}, "target":
                     "both gold styles reach their goal in >= 85 % of train instances"}
     for reading in ("strict", "faithful"):
         run_cfg = {**cfg, "judge": "goal",
@@ -140,7 +140,8 @@ def goal_report(samples: list[dict], cfg: dict, out: Path) -> int:
     return 0
 
 
-def _git_revision() -> str:
+def git_revision() -> str:
+    """HEAD of this checkout (results files name the code that made them)."""
     import subprocess
 
     try:

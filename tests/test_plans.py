@@ -96,17 +96,15 @@ def test_verb_coverage_on_gold_plans(actplan_root):
 
 
 def _hostile_plans() -> dict[str, str]:
-    import random
+    """The benchmark's hostile plans (benchmarks/bench_hostile_plans.py), one definition."""
+    import sys
 
-    rng = random.Random(0)
-    return {
-        "one_line_100k_word": "a" * 100_000,
-        "one_line_100k_unclosed_calls": "walk_to(" + "table " * 16_666,
-        "ten_thousand_lines": "\n".join(f"grab(object_{i})" for i in range(10_000)),
-        "binary_bytes": bytes(rng.randrange(256) for _ in range(50_000)).decode("latin-1"),
-        "emoji": "\U0001F34E(\U0001F34C) " * 5_000,
-        "unbalanced_brackets": "walk_to(" * 10_000 + ")" * 7 + "((((]]]]" * 2_000,
-    }
+    from tests.conftest import REPO_ROOT
+
+    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+    from bench_hostile_plans import hostile_plans
+
+    return hostile_plans()
 
 
 def test_hostile_plans_parse_to_a_bounded_recorded_result():
