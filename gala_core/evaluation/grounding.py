@@ -283,7 +283,7 @@ class Grounder:
             g = self._choose(raw, exact, "lemma", state, role)
             last = text.split("_")[-1]
             members = [i for c in exact for i in self.by_category[c]]
-            as_group = bool(set(exact) & self.group_categories) and role != "target"
+            as_group = bool(set(exact) & self.group_categories)
             if (singular(last) != last or as_group) and len(members) > 1:
                 if role == "held" and state is not None and any(m in state.held for m in members):
                     members = [m for m in members if m in state.held]
@@ -441,8 +441,8 @@ class Grounder:
         """0 for the candidates the goal still needs, 1 otherwise (all 0 without goal literals).
 
         Only a tie-break among instances the step's text cannot tell apart (same category, no
-        index): a wanted goal literal that is false now and names the candidate (for a target,
-        together with something in hand) marks it as needed; the ALFRED executor breaks the
+        index): a wanted goal literal that is false now and names the candidate (for a target of
+        a relation, together with something in hand) marks it as needed; the ALFRED executor breaks the
         same ties with its goal.
         """
         if not self.goal_literals or len(candidates) < 2:
@@ -455,7 +455,7 @@ class Grounder:
                 if inst not in atom.args or state.holds(atom) == want:
                     continue
                 others = [a for a in atom.args if a != inst]
-                if role == "target" and held and not any(o in held for o in others):
+                if role == "target" and held and others and not any(o in held for o in others):
                     continue
                 needed = True
                 break

@@ -898,24 +898,29 @@ def execute_step(state: WorldState, step: Step, grounder: Grounder, config: SimC
 def _untold_categories(problem: BddlProblem, steps: Sequence[Step], grounder: Grounder
                        ) -> set[str]:
     """Categories with several instances that no argument of the plan tells apart (by an
-    index or an instance name) and that the plan grabs fewer times than there are instances:
-    their bare name stands for all of them (faithful reading)."""
+    index or an instance name) and that no verb of the plan acts on as often as there are
+    instances: their bare name stands for all of them (faithful reading)."""
     counts: dict[str, int] = {}
     for cat in problem.objects.values():
         counts[cat] = counts.get(cat, 0) + 1
     told: set[str] = set()
-    grabs: dict[str, int] = {}
+    uses: dict[tuple[str, str], int] = {}
     for step in steps[:500]:
+        if step.verb in ("walk_to", ""):
+            continue
         for arg in step.args:
             g = grounder.resolve(arg, None, role="any")
             if g.instance is None or g.category is None:
                 continue
-            if step.verb == "grab":
-                grabs[g.category] = grabs.get(g.category, 0) + 1
+            uses[(g.category, step.verb)] = uses.get((g.category, step.verb), 0) + 1
             if "index" in g.how or g.how.startswith("instance") or "synset" in g.how:
                 told.add(g.category)
-    # "grab(cookie)" once per cookie is one cookie a step; fewer grabs than cookies: all of them
-    return {c for c, n in grabs.items() if c not in told and n < counts.get(c, 0)}
+    # "grab(cookie)" once per cookie is one cookie a step; a verb used on a category fewer
+    # times than it has instances ("clean(plate)" once, four plates): all of them
+    most: dict[str, int] = {}
+    for (cat, _verb), n in uses.items():
+        most[cat] = max(most.get(cat, 0), n)
+    return {c for c, n in most.items() if c not in told and n < counts.get(c, 0)}
 
 
 def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
