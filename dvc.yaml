@@ -16,6 +16,7 @@ stages:
       - gala_core/data/bddl.py
       - gala_core/data/io.py
       - gala_core/data/plans.py
+      - gala_core/embeddings.py
       - gala_core/errors.py
       - gala_core/evaluation/goals.py
       - gala_core/evaluation/grounding.py
@@ -48,6 +49,7 @@ stages:
         - gala_core/data/plans.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
+        - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/prepare.py
@@ -77,6 +79,7 @@ stages:
         - gala_core/data/plans.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
+        - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/detect.py
@@ -200,6 +203,7 @@ stages:
         - gala_core/data/plans.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
+        - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/render.py
@@ -279,6 +283,7 @@ stages:
         - gala_core/data/io.py
         - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/sft_build.py

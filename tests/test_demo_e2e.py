@@ -53,13 +53,19 @@ def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
         for variant in ("normal", "counterfactual"):
             m = metrics[source][variant]
             assert m["n"] == N // 2 and m["exec"] == 1.0 and m["corr"] == 1.0, (source, m)
+            # every gold plan reaches its BDDL goal (the strict check), not only the judge's
+            assert m["goal"] == 1.0, (source, m)
+    rows = pl.read_parquet(dest / "data/demo/eval/samples/gold.parquet")
+    assert rows.height == N and rows["excluded"].is_null().all()
+    assert (rows["exec"] == 1.0).all() and (rows["goal"] == 1.0).all()
+    assert (rows["n_steps"] > 0).all() and (rows["first_failure_step"].is_null()).all()
     assert len(list((dest / "data/demo/render").glob("*.png"))) == N
     assert (dest / "data/demo/render/index.html").is_file()
     # the report joins the enabled benchmarks: here the generated households alone
     table = json.loads((dest / "data/report/table1.json").read_text())
     assert set(table["benchmarks"]) == {"demo"}
     gold = [c for c in table["cells"] if c["method"] == "gold" and c["variant"] == "normal"]
-    assert gold and all(c["exec"] == 1.0 for c in gold)
+    assert gold and all(c["exec"] == 1.0 and c["goal"] == 1.0 for c in gold)
     assert "Generated households Normal Exec" in (dest / "data/report/table1.md").read_text()
     shown = json.loads(_dvc(repo, "metrics", "show", "--json"))
     shown_files = {f for rev in shown.values() for f in rev["data"]}

@@ -61,6 +61,11 @@ _REL_WORDS = {
     "of": ("has",),
     "containing": ("has",),
 }
+#: Distinct texts one Grounder (one plan's simulation) may ground by embedding; later ones
+#: are not grounded ("no-match"). The shipped plans (all four sources, train + val) need at
+#: most 10, 0.7 on average.
+MAX_EMBEDDED_TEXTS = 24
+
 _REL_RE = re.compile(
     r"^(?P<head>.+?)_(?P<rel>on_top_of|next_to|ontop|inside|into|in|on|from|at|under|near|by|"
     r"beside|with|of|containing)_(?P<other>.+)$"
@@ -165,8 +170,18 @@ class Grounder:
     Results are cached per (text, role, state-fingerprint) only for stateless lookups.
     """
 
-    def __init__(self, problem: BddlProblem, *, embedder: Any = None, threshold: float = 0.6):
+    def __init__(self, problem: BddlProblem, *, embedder: Any = None, threshold: float = 0.6,
+                 max_embedded_texts: int | None = MAX_EMBEDDED_TEXTS):
         self.problem = problem
+        #: (atom, wanted truth) of the goal, for :meth:`_goal_need`; empty = no goal tie-break
+        #: (the strict reading). Set by the simulator under ``reading: faithful``.
+        self.goal_literals: list = []
+        #: categories a bare category name stands for as a whole ("grab(plate)" = the plates):
+        #: set by the simulator under ``reading: faithful`` to the categories with several
+        #: instances that the plan never tells apart (no index, no instance name)
+        self.group_categories: set[str] = set()
+        self.max_embedded_texts = max_embedded_texts
+        self.embedded_texts = 0
         self.embedder = embedder
         self.threshold = float(threshold)
         self.by_category: dict[str, list[str]] = {}
@@ -226,6 +241,10 @@ class Grounder:
             return [c for key, c in scored if key[:3] == best], "lemma-parts", None
         if self.embedder is None or not self.categories:
             return [], "no-match", None
+        if self.max_embedded_texts is not None and self.embedded_texts >= self.max_embedded_texts:
+            # bounded cost per plan: each lookup is one MiniLM pass (tens of ms on a CPU)
+            return [], "no-match (embedding budget of this plan spent)", None
+        self.embedded_texts += 1
         if self._label_vecs is None:
             self._label_vecs = self.embedder.encode([category_label(c) for c in self.categories])
         vec = self.embedder.encode([text.replace("_", " ")])[0]
@@ -264,11 +283,15 @@ class Grounder:
             g = self._choose(raw, exact, "lemma", state, role)
             last = text.split("_")[-1]
             members = [i for c in exact for i in self.by_category[c]]
-            if singular(last) != last and len(members) > 1:
+            as_group = bool(set(exact) & self.group_categories)
+            if (singular(last) != last or as_group) and len(members) > 1:
                 if role == "held" and state is not None and any(m in state.held for m in members):
                     members = [m for m in members if m in state.held]
+                if as_group and role == "grab" and state is not None:
+                    # the plan's "grab(plate)" again after placing one: the plates not yet placed
+                    members = [m for m in members if m not in state.placed] or members
                 g.group = tuple(members)
-                g.how += "+plural"
+                g.how += "+plural" if singular(last) != last else "+category"
             return g
         mr = _REL_RE.match(text)
         if mr:
@@ -391,26 +414,53 @@ class Grounder:
             return Grounding(raw, inst, how + note, category=self.problem.objects[inst],
                              score=score)
         order = {inst: k for k, inst in enumerate(candidates)}
+        need = self._goal_need(candidates, state, role)
         held = set(state.held)
         agent_room = state.room_of(state.agent_at) if state.agent_at else None
 
         def key(inst: str) -> tuple:
             if role == "held":
-                return (inst not in held, not state.can_reach(inst), order[inst])
+                return (inst not in held, not state.can_reach(inst), need[inst], order[inst])
             if role == "grab":
                 return (inst in held, inst in state.placed, not state.can_reach(inst),
-                        order[inst])
+                        need[inst], order[inst])
             if role == "target":
-                return (state.agent_at != inst, not state.can_reach(inst),
+                return (state.agent_at != inst, not state.can_reach(inst), need[inst],
                         state.room_of(inst) != agent_room, order[inst])
             return (state.agent_at != inst, inst in state.placed, not state.can_reach(inst),
-                    order[inst])
+                    need[inst], order[inst])
 
         inst = min(candidates, key=key)
         if len(candidates) > 1:
             note += "+nearest-free" if role in ("grab", "any") else (
                 "+held" if role == "held" and inst in held else "+nearest")
         return Grounding(raw, inst, how + note, category=self.problem.objects[inst], score=score)
+
+    def _goal_need(self, candidates: Sequence[str], state: StateView, role: str
+                   ) -> dict[str, int]:
+        """0 for the candidates the goal still needs, 1 otherwise (all 0 without goal literals).
+
+        Only a tie-break among instances the step's text cannot tell apart (same category, no
+        index): a wanted goal literal that is false now and names the candidate (for a target of
+        a relation, together with something in hand) marks it as needed; the ALFRED executor breaks the
+        same ties with its goal.
+        """
+        if not self.goal_literals or len(candidates) < 2:
+            return dict.fromkeys(candidates, 0)
+        held = set(state.held)
+        need: dict[str, int] = {}
+        for inst in candidates:
+            needed = False
+            for atom, want in self.goal_literals:
+                if inst not in atom.args or state.holds(atom) == want:
+                    continue
+                others = [a for a in atom.args if a != inst]
+                if role == "target" and held and others and not any(o in held for o in others):
+                    continue
+                needed = True
+                break
+            need[inst] = 0 if needed else 1
+        return need
 
     @staticmethod
     def _related(state: StateView, rels: tuple[str, ...], inst: str, other: str) -> bool:
