@@ -83,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-boot", type=int, default=10_000)
     ap.add_argument("--out", default=str(REPO_ROOT / "results" / "demo_knowledge_gap.json"))
     ap.add_argument("--knowledge", nargs="+", default=list(KNOWLEDGE), choices=KNOWLEDGE)
-    ap.add_argument("--keep", default=None, help="keep records, models and predictions here")
+    ap.add_argument("--keep", default=None, help="keep records, models and predictions "
+                    "here; a knowledge setting whose predictions are all there is reused")
     args = ap.parse_args(argv)
     data = Path(args.data)
     params = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
@@ -97,6 +98,12 @@ def main(argv: list[str] | None = None) -> int:
             p = copy.deepcopy(params)
             p["sft"]["knowledge"] = knowledge
             sft_dir = tmp / f"sft_{knowledge}"
+            done = {sd: tmp / f"pred_{knowledge}_{sd}" / f"{args.split}.parquet"
+                    for sd in args.seeds}
+            if args.keep and all(path.is_file() for path in done.values()):
+                for seed, path in done.items():  # --keep: a finished run is reused
+                    goals[knowledge][seed] = goal_by_sample(samples, path, p)
+                continue
             sft_build(p, data / "samples.parquet", data / "objects.parquet",
                       data / "tricl" / "knowledge.parquet", sft_dir, progress=False)
             for other in sft_dir.glob("*.parquet"):  # predict decodes every split but train
