@@ -174,7 +174,6 @@ def build_task(t: Template, b: ProblemBuilder, rng: random.Random, cf: bool) -> 
         twist_kind = rng.choice(kinds)
     source, source_rel = _place(b, t.source)
     dest_open = None
-    dest_openable = twist == "closed" or t.destination[2] == "inside"
     if t.dest_on is not None:
         on, on_rel = _place(b, t.dest_on)
         dest = b.item(t.destination[1], on_rel, on)
