@@ -121,6 +121,7 @@ stages:
       - gala_core/scene/rooms.py
       - gala_core/scene/layout.py
       - gala_core/scene/generative.py
+      - gala_core/benchmarks/alfred/dataset.py
     params:
       - area_label
     outs:
@@ -148,6 +149,7 @@ stages:
       - gala_core/embeddings.py
       - gala_core/scene/counterfactual.py
       - gala_core/scene/generative.py
+      - gala_core/benchmarks/alfred/scene.py
     params:
       - counterfactual
       - dataset.root

@@ -115,7 +115,8 @@ AREAS = pa.schema(
            "(a taxonomy entry, or free text with area_label.free_text); null when unparsable", True),
         _f("confidence", pa.float64(), "labeller confidence in [0, 1] (softmax over the taxonomy "
            "for the embedding backend)", True),
-        _f("backend", pa.string(), "embedding | llm"),
+        _f("backend", pa.string(), "embedding | llm | rule (a benchmark's fixed rule: "
+           "ALFRED has no variants, r = 0)"),
         _f("prompt", pa.string(), "the prompt P filled with the members' labels (llm backend)", True),
         _f("raw_output", pa.string(), "the model's raw generation (llm backend)", True),
         _f("problem", pa.string(), "why no label was produced (e.g. unparsable output after a "
@@ -130,7 +131,8 @@ ATTRIBUTE_SCORES = pa.schema(
         _f("attribute", pa.string(), "one element of objects.attributes, exactly as detect wrote it"),
         _f("r", pa.float64(), "counterfactual score r_j in [0, 1]: near 0 normal, near 1 "
            "counterfactual; null when unparsable", True),
-        _f("backend", pa.string(), "embedding | llm"),
+        _f("backend", pa.string(), "embedding | llm | rule (a benchmark's fixed rule: "
+           "ALFRED has no variants, r = 0)"),
         _f("problem", pa.string(), "why no score was produced; null when fine", True),
     ]
 )

@@ -35,7 +35,13 @@ def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
     by_text: dict[str, tuple[dict[str, str | None], list[tuple[str, str | None]]]] = {}
     rooms_of: dict[str, dict[str, str | None]] = {}
     scene: dict[str, list[tuple[str, str | None]]] = {}
+    whole_room: dict[str, str | None] = {}  # samples whose scene is one room (no BDDL)
     for s in samples:
+        if s.get("dataset") == "alfred":  # registry: area_truth (the FloorPlan's room)
+            from gala_core.benchmarks.alfred.dataset import area_truth
+
+            whole_room[s["sample_id"]] = area_truth(s)
+            continue
         if not s["bddl_ok"]:
             continue
         if s["bddl"] not in by_text:
@@ -48,8 +54,13 @@ def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
                 by_text[s["bddl"]] = (rooms, [(o.label, rooms.get(o.name))
                                               for o in problem.scene_objects()])
         rooms_of[s["sample_id"]], scene[s["sample_id"]] = by_text[s["bddl"]]
-    ref = [majority_room(rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"])
+    ref = [whole_room[e["sample_id"]] if e["sample_id"] in whole_room else
+           majority_room(rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"])
            for e in edges]
+    for e in edges:  # a one-room scene: every perceived object is in that room
+        if e["sample_id"] in whole_room:
+            room = whole_room[e["sample_id"]]
+            scene.setdefault(e["sample_id"], []).extend((lab, room) for lab in e["member_labels"])
     return ref, scene
 
 

@@ -6,6 +6,8 @@ Scores every object attribute as detect wrote it (``embedding`` or ``llm`` backe
 baselines computed the same way: a predicate prior fitted on the fit split and the label's
 best cosine to a task sentence. ``train_cv`` is the embedding scorer's leave-activity-out
 cross-validation on the fit split (how it does on activities it was not fitted on).
+ALFRED instances have no variants: their attributes are set by the benchmark's rule
+(:func:`gala_core.benchmarks.alfred.scene.attribute_scores`, r = 0), not scored.
 """
 
 from __future__ import annotations
@@ -146,6 +148,23 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
     fit_split = cfg.get("fit_split")
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     objects = read_table(objects_path, schema.OBJECTS).to_pylist()
+    ruled = {s["sample_id"] for s in samples if s.get("dataset") == "alfred"}
+    ruled_rows: list[dict] = []
+    if ruled:  # registry: attribute_scores (ALFRED's fixed rule: no variants, r = 0)
+        from gala_core.benchmarks.alfred.scene import ATTRIBUTE_RULE_TEXT, attribute_scores
+
+        ruled_rows = attribute_scores([o for o in objects if o["sample_id"] in ruled])
+        samples = [s for s in samples if s["sample_id"] not in ruled]
+        objects = [o for o in objects if o["sample_id"] not in ruled]
+        if not samples:
+            write_table(ruled_rows, out, schema.ATTRIBUTE_SCORES)
+            metrics = {"backend": "rule", "rule": ATTRIBUTE_RULE_TEXT,
+                       "attributes": len(ruled_rows), "unscored": 0}
+            if metrics_out:
+                write_json(metrics, metrics_out)
+            summary("counterfactual-score", f"{len(ruled_rows)} attributes of {len(ruled)} "
+                                            f"instances set by rule ({ATTRIBUTE_RULE_TEXT})")
+            return metrics
     by_id = {s["sample_id"]: s for s in samples}
     truth, problems_of = _truth_by_sample(samples)
 
@@ -214,7 +233,7 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
 
     out_rows = [{**row, "r": None if np.isnan(r) else round(float(r), 6), "backend": backend,
                  "problem": p} for row, r, p in zip(rows, scores, problems)]
-    write_table(out_rows, out, schema.ATTRIBUTE_SCORES)
+    write_table(out_rows + ruled_rows, out, schema.ATTRIBUTE_SCORES)
 
     prior = PredicatePrior().fit([r["attribute"] for r in fit_rows], fit_y) if fit_rows else None
     prior_scores = prior.predict([r["attribute"] for r in rows]) if prior else None
@@ -232,6 +251,8 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
         metrics[split] = m
     unscored = sum(p is not None for p in problems)
     metrics["attributes"] = len(rows)
+    if ruled_rows:
+        metrics["by_rule"] = {"attributes": len(ruled_rows), "rule": ATTRIBUTE_RULE_TEXT}
     metrics["unscored"] = unscored
     if metrics_out:
         write_json(metrics, metrics_out)

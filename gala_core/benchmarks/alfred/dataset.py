@@ -206,3 +206,25 @@ def meta(sample: dict) -> dict | None:
     """The parsed ``meta_json`` of an ALFRED samples row (None when the trial was unreadable)."""
     text = sample.get("meta_json")
     return json.loads(text) if text else None
+
+
+# AI2-THOR numbers its FloorPlans by room type: the hundreds give the room, 1-30 each
+# (1-30 kitchens, 201-230 living rooms, 301-330 bedrooms, 401-430 bathrooms). Room names are the
+# area-label taxonomy's (``area_label.taxonomy``: living_room -> "living room").
+FLOORPLAN_ROOMS = {0: "kitchen", 2: "living_room", 3: "bedroom", 4: "bathroom"}
+FLOORPLANS_PER_ROOM = 30
+
+
+def scene_room(scene_num: int) -> str | None:
+    """The room of AI2-THOR's ``FloorPlan<scene_num>`` (None outside the four numbered ranges)."""
+    hundreds, index = divmod(int(scene_num), 100)
+    if 1 <= index <= FLOORPLANS_PER_ROOM:
+        return FLOORPLAN_ROOMS.get(hundreds)
+    return None
+
+
+def area_truth(sample: dict) -> str | None:
+    """The reference room of every object of an ALFRED trial: its scene's FloorPlan room
+    (an AI2-THOR scene is one room), or None when the trial is unreadable."""
+    m = meta(sample)
+    return scene_room(m["scene_num"]) if m and "scene_num" in m else None

@@ -174,3 +174,18 @@ def object_rows(sample_id: str, meta: dict) -> list[dict]:
             "backend": "scene_graph",
         })
     return rows
+
+
+# counterfactual-score's rule on ALFRED. An ALFRED trial is AI2-THOR's real initial state of
+# its scene and the benchmark has no counterfactual variants, so there is no ground truth to fit
+# or measure a scorer on: every attribute is normal (r = 0) and nothing is flagged in G_k.
+ATTRIBUTE_RULE = "rule"
+ATTRIBUTE_RULE_TEXT = ("ALFRED: no counterfactual variants; every attribute is the scene's real "
+                       "initial state, r = 0")
+
+
+def attribute_scores(objects: list[dict]) -> list[dict]:
+    """ATTRIBUTE_SCORES rows for ALFRED objects under that rule (one per attribute)."""
+    return [{"sample_id": o["sample_id"], "object_id": o["object_id"], "attribute": a,
+             "r": 0.0, "backend": ATTRIBUTE_RULE, "problem": None}
+            for o in objects for a in o["attributes"]]
