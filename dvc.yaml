@@ -209,6 +209,7 @@ stages:
       - gala_core/scene/layout.py
       - gala_core/scene/rooms.py
       - gala_core/tricl
+      - gala_core/benchmarks/alfred/dataset.py
     params:
       - tricl
     outs:
@@ -244,6 +245,9 @@ stages:
       - gala_core/pipeline/common.py
       - gala_core/pipeline/sft_build.py
       - gala_core/planning/records.py
+      - gala_core/benchmarks/alfred/planner.py
+      - gala_core/benchmarks/alfred/executor.py
+      - gala_core/benchmarks/alfred/scene.py
     params:
       - sft
       - dataset.root
@@ -315,12 +319,18 @@ stages:
       - gala_core/planning/records.py
       - gala_core/planning/retrieval.py
       - gala_core/planning/tiny.py
+      - gala_core/benchmarks/alfred/planner.py
+      - gala_core/benchmarks/alfred/executor.py
+      - gala_core/benchmarks/alfred/scene.py
     params:
       - planner
       - finetune
       - dataset.root
+      - dataset.name
+      - dataset.retrieval_query
       - evaluate.simulator
       - evaluate.grounding_threshold
+      - evaluate.alfred
     outs:
       - data/predictions
 
@@ -398,6 +408,7 @@ stages:
       - gala_core/evaluation/simulator.py
       - gala_core/resources/corr_judge.json
       - gala_core/benchmarks/alfred/scene.py
+      - gala_core/benchmarks/alfred/planner.py
     params:
       - evaluate
     outs:

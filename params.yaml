@@ -8,6 +8,7 @@ dataset:
     train: 0.7
     val: 0.15
     test: 0.15
+  retrieval_query: task
 detect:
   backend: scene_graph
   layout:

@@ -7,3 +7,5 @@ fallback_split:
   train: 0.7
   val: 0.15
   test: 0.15
+# Retrieval baseline's query: the whole task text (goal: ALFRED only).
+retrieval_query: task

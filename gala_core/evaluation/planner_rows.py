@@ -54,9 +54,12 @@ def prediction_sets(pred_dir: str | Path) -> dict[tuple[str, str], dict]:
 
 
 def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, Any], *,
-                      embedder=None, progress: bool = True
+                      embedder=None, progress: bool = True, scored: dict | None = None
                       ) -> tuple[dict[str, dict], dict[str, dict], list[str]]:
-    """(metrics {row: {split: {all|normal|counterfactual: ...}}}, aggregates by title, lines)."""
+    """(metrics {row: {split: {all|normal|counterfactual: ...}}}, aggregates by title, lines).
+
+    ``scored``, when given, receives ``{(row, split): (plans by sample_id, EVAL_SAMPLES rows)}``.
+    """
     from gala_core.evaluation import metrics as ev
 
     ref_col = cfg.get("reference", "gold_1")
@@ -68,6 +71,8 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
         subset = [s for s in samples if s["split"] == split]
         rows = ev.score_samples(subset, entry["plans"], refs, cfg, embedder=embedder,
                                 progress=progress, desc=f"evaluate[{key}.{split}]")
+        if scored is not None:
+            scored[(key, split)] = (entry["plans"], rows)
         agg = ev.aggregate(rows)
         metrics.setdefault(key, {})[split] = {k: agg[k] for k in ("all", "normal",
                                                                    "counterfactual")}

@@ -45,8 +45,20 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         from gala_core.embeddings import shared_embedder
         from gala_core.evaluation import planner_rows
 
+        scored: dict = {}
         planner_metrics, titled, planner_lines = planner_rows.score_predictions(
-            samples, predictions_dir, cfg, embedder=shared_embedder(), progress=progress)
+            samples, predictions_dir, cfg, embedder=shared_embedder(), progress=progress,
+            scored=scored)
+        for (key, split), (plans, pred_rows) in scored.items():
+            write_table(pred_rows, out_dir / "samples" / f"{key}.{split}.parquet",
+                        schema.EVAL_SAMPLES)
+            if any(s.get("dataset") == "alfred" for s in samples):  # registry: failure_causes
+                from gala_core.benchmarks.alfred.planner import failure_causes
+
+                causes = failure_causes(samples, plans, pred_rows)
+                planner_metrics[key][split]["failure_causes"] = causes
+                planner_lines.append(f"{key}.{split} misses the goal: " + (", ".join(
+                    f"{c} {n}" for c, n in list(causes.items())[:5]) or "never"))
         write_json(planner_metrics, out_dir / "planner.json")
         table += planner_rows.planner_table(keyed, titled)
         lines.extend(planner_lines)

@@ -3,8 +3,11 @@
 Every split of ``data/sft`` except train gets one file with, per instance: the planner's greedy
 plan (``decoding=greedy``), with ``planner.num_candidates`` > 1 the verifier-selected plan
 (``decoding=verified``, :mod:`gala_core.planning.decoding`), and the retrieval baseline's copied
-plan (``planner=retrieval``). An empty or unparsable output is kept with its ``problem`` so that
-evaluate scores it (Exec 0), never dropped.
+plan (``planner=retrieval``; its query is ``dataset.retrieval_query``: the whole task text, or
+on ALFRED its goal sentence alone). On ALFRED the planners' canonical steps are written back as
+ALFRED's actions and the verifier is ALFRED's executor on the perceived scene
+(:mod:`gala_core.benchmarks.alfred.planner`). An empty or unparsable output is kept with its
+``problem`` so that evaluate scores it (Exec 0), never dropped.
 """
 
 from __future__ import annotations
@@ -140,6 +143,27 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
 
     embedder = shared_embedder()
     sim_cfg = sim_config(params)
+    dcfg = section(params, "dataset")
+    query = dcfg.get("retrieval_query", "task")
+    if query not in ("task", "goal"):
+        raise ConfigError(f"dataset.retrieval_query must be task or goal, got {query!r}",
+                          path="params.yaml")
+    output, select, query_text = None, None, None
+    if dcfg.get("name") == "alfred":  # registry: planner_output (ALFRED actions, its executor)
+        from gala_core.benchmarks.alfred import planner as alfred
+
+        output = alfred.from_canonical
+        acfg = alfred.executor_config(params)
+
+        def select(rec, cands):
+            meta = alfred.perceived_meta(rec, objects_by.get(rec["sample_id"], []))
+            return alfred.select_candidate(cands, meta, acfg)
+
+        query_text = alfred.goal_sentence if query == "goal" else None
+    elif query == "goal":
+        raise ConfigError("dataset.retrieval_query: goal needs a benchmark whose task text has "
+                          "a separate goal sentence (ALFRED); use task", path="params.yaml")
+    output = output or list
     stats: dict[str, Any] = {"backend": backend, "num_candidates": n_cand, "splits": {}}
     generator = torch.Generator().manual_seed(int(pcfg.get("seed", 0)))
     for split in splits:
@@ -160,16 +184,21 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
             for j, rec in enumerate(chunk):
                 sid = rec["sample_id"]
                 raw, plan, lp, hit = greedy[j]
+                plan = output(plan)
                 problem = plan_problem(raw, plan, hit)
                 if problem:
                     problems[problem.split(":")[0]] = problems.get(problem.split(":")[0], 0) + 1
                 rows.append(_row(sid, plan, runner.name, "greedy", problem=problem, raw=raw,
                                  logprob=lp))
                 if n_cand > 1:
-                    cands = [greedy[j]] + [s[j] for s in sampled]
-                    scene = perceived_problem(sid, objects_by.get(sid, []))
-                    best, scores = select_candidate([(c[1], c[2] if c[2] is not None else 0.0)
-                                                     for c in cands], scene, sim_cfg, embedder)
+                    cands = [(c[0], output(c[1]), c[2], c[3])
+                             for c in [greedy[j]] + [s[j] for s in sampled]]
+                    scored = [(c[1], c[2] if c[2] is not None else 0.0) for c in cands]
+                    if select is not None:
+                        best, scores = select(rec, scored)
+                    else:
+                        scene = perceived_problem(sid, objects_by.get(sid, []))
+                        best, scores = select_candidate(scored, scene, sim_cfg, embedder)
                     raw_b, plan_b, lp_b, hit_b = cands[best]
                     rows[-1]["perceived_exec"] = scores[0]
                     exec_greedy.append(scores[0])
@@ -178,8 +207,8 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
                                      problem=plan_problem(raw_b, plan_b, hit_b), raw=raw_b,
                                      logprob=lp_b, perceived=scores[best],
                                      n_candidates=len(cands)))
-        for r in nearest_plans(train_records, records, embedder, "target_plan"):
-            rows.append(_row(r["sample_id"], r["plan"], "retrieval", "nearest_task",
+        for r in nearest_plans(train_records, records, embedder, "target_plan", query_text):
+            rows.append(_row(r["sample_id"], output(r["plan"]), "retrieval", "nearest_task",
                              problem=None if r["plan"] else "empty output",
                              source_id=r["source_id"]))
         rows.sort(key=lambda r: (r["planner"], r["decoding"], r["sample_id"]))

@@ -74,7 +74,12 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
         xml = xml_by.get(s["sample_id"], "")
         if knowledge != "none" and s["sample_id"] not in xml_by:
             missing_knowledge += 1
-        record = build_record(s, objects_by.get(s["sample_id"], []), xml, cfg, tokenizer)
+        objects = objects_by.get(s["sample_id"], [])
+        if s.get("dataset") == "alfred":  # registry: planner_inputs (canonical verbs, fixtures)
+            from gala_core.benchmarks.alfred.planner import planner_inputs
+
+            s, objects = planner_inputs(s, objects, cfg["target"])
+        record = build_record(s, objects, xml, cfg, tokenizer)
         if knowledge != "none" and s["sample_id"] not in xml_by:
             record["problems"].append("no G_k row for this sample in knowledge.parquet")
         by_split.setdefault(s["split"], []).append(record)

@@ -36,13 +36,19 @@ def _group(rows: list[dict], key: str = "sample_id") -> dict[str, list[dict]]:
 
 
 def _reference_rooms(samples: list[dict]) -> dict[tuple[str, str], str | None]:
-    """(sample_id, instance) -> reference room, for samples whose BDDL parsed."""
+    """(sample_id, instance) -> reference room, for samples whose BDDL parsed; (sample_id, None)
+    -> the room of a one-room scene (ALFRED: its FloorPlan's room) for every object in it."""
     from gala_core.data.bddl import parse_problem
     from gala_core.errors import BddlError
     from gala_core.scene.rooms import object_rooms
 
     out: dict[tuple[str, str], str | None] = {}
     for s in samples:
+        if s.get("dataset") == "alfred":  # registry: area_truth (one room per scene)
+            from gala_core.benchmarks.alfred.dataset import area_truth
+
+            out[(s["sample_id"], None)] = area_truth(s)
+            continue
         if not s["bddl_ok"] or not s["bddl"]:
             continue
         try:
@@ -241,7 +247,8 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
 
     # ------------------------------------------------------------------ probe and metrics
     rooms_of = _reference_rooms(samples)
-    rooms = [rooms_of.get((r["sample_id"], r["object_id"])) for r in node_rows]
+    rooms = [rooms_of.get((r["sample_id"], r["object_id"]), rooms_of.get((r["sample_id"], None)))
+             for r in node_rows]
     splits = [r["split"] for r in node_rows]
     activity_of = {s["sample_id"]: s["activity"] for s in samples}
     groups = [activity_of[r["sample_id"]] for r in node_rows]
