@@ -110,6 +110,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(args.out or tmp)
         d.mkdir(parents=True, exist_ok=True)
+        import yaml
+
+        (d / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
         cwd = os.getcwd()
         os.chdir(REPO)  # dataset.root and model paths resolve as under `dvc repro`
         try:

@@ -83,3 +83,101 @@ def test_counterfactual_score_sets_alfred_attributes_by_rule(small):
     objects = read_table(d / "objects.parquet", schema.OBJECTS).to_pylist()
     assert len(scores) == sum(len(o["attributes"]) for o in objects) == metrics["attributes"]
     assert {r["r"] for r in scores} == {0.0} and {r["backend"] for r in scores} == {"rule"}
+
+
+# ---------------------------------------------------------------------------------- planner
+
+
+def test_canonical_round_trip_is_exact_on_every_trial(alfred_rows):
+    from gala_core.benchmarks.alfred.planner import from_canonical, to_canonical
+    from gala_core.data.plans import parse_step
+
+    for r in alfred_rows:
+        canonical = to_canonical(list(r["gold_1"]), json.loads(r["meta_json"]))
+        assert all(parse_step(s).known for s in canonical), canonical
+        assert from_canonical(canonical) == list(r["gold_1"])
+
+
+def test_planner_inputs_name_every_gold_argument_once_per_type(small):
+    from gala_core.benchmarks.alfred.planner import planner_inputs
+    from gala_core.data import schema
+    from gala_core.data.io import read_table
+    from gala_core.data.plans import parse_step
+
+    d, picked = small
+    objects = read_table(d / "objects.parquet", schema.OBJECTS).to_pylist()
+    n_fixtures = 0
+    for s in picked:
+        objs = [o for o in objects if o["sample_id"] == s["sample_id"]]
+        sample, named = planner_inputs(s, objs, "gold_1")
+        labels = [o["label"] for o in named]
+        assert len(labels) == len(set(labels))  # one mention per type
+        mentions = {"_".join(lab.split()) for lab in labels}
+        args = {a for step in sample["gold_1"] for a in parse_step(step).args}
+        assert args and args <= mentions, args - mentions
+        n_fixtures += sum(1 for o in named if o["object_id"] not in {x["object_id"] for x in objs})
+    assert n_fixtures > 0  # lamps, stove burners: named although detect gives them no node
+
+
+def test_verifier_on_the_perceived_scene_runs_gold_plans(small):
+    from gala_core.benchmarks.alfred.executor import AlfredConfig
+    from gala_core.benchmarks.alfred.planner import (
+        perceived_exec,
+        perceived_meta,
+        planner_inputs,
+        select_candidate,
+    )
+    from gala_core.data import schema
+    from gala_core.data.io import read_table
+
+    d, picked = small
+    objects = read_table(d / "objects.parquet", schema.OBJECTS).to_pylist()
+    cfg = AlfredConfig()
+    scores = []
+    for s in picked:
+        objs = [o for o in objects if o["sample_id"] == s["sample_id"]]
+        _, named = planner_inputs(s, objs, "gold_1")
+        meta = perceived_meta({"object_ids": [o["object_id"] for o in named]}, objs)
+        assert "pddl_params" not in meta and "task_type" not in meta
+        scores.append(perceived_exec(meta, list(s["gold_1"]), cfg))
+        broken = ["PutObject(apple, fridge)"] + list(s["gold_1"])
+        best, cand = select_candidate([(broken, 0.0), (list(s["gold_1"]), -1.0)], meta, cfg)
+        assert best == 1 and cand[1] > cand[0]
+    assert sum(scores) / len(scores) > 0.95
+
+
+def test_failure_causes_name_the_wrong_part(alfred_rows):
+    from gala_core.benchmarks.alfred.executor import score_sample
+    from gala_core.benchmarks.alfred.planner import failure_cause
+
+    r = next(x for x in alfred_rows if json.loads(x["meta_json"])["task_type"]
+             == "pick_and_place_simple")
+    meta = json.loads(r["meta_json"])
+    gold = list(r["gold_1"])
+    assert failure_cause(meta, gold, score_sample(r, gold, {})) is None
+    no_put = [s for s in gold if not s.startswith("PutObject")]
+    assert failure_cause(meta, no_put, score_sample(r, no_put, {})) == \
+        "executes; wrong receptacle"
+    ghost = gold[:1] + ["PickupObject(nosuchthing)"]
+    assert failure_cause(meta, ghost, score_sample(r, ghost, {})) == \
+        "step fails: step names an object the scene lacks"
+
+
+def test_retrieval_query_can_be_the_goal_sentence():
+    from gala_core.benchmarks.alfred.planner import goal_sentence
+    from gala_core.planning.retrieval import nearest_plans
+
+    class Words:  # bag of words: shared words decide the nearest task
+        vocab = ["apple", "fridge", "walk", "left", "mug"]
+
+        def encode(self, texts):
+            import numpy as np
+
+            return np.array([[t.lower().count(w) for w in self.vocab] for t in texts], float)
+
+    train = [{"sample_id": "a", "task": "Put an apple in the fridge", "plan": ["A"]},
+             {"sample_id": "b", "task": "Put a mug away\nStep 1: walk left walk left walk left",
+              "plan": ["B"]}]
+    query = [{"sample_id": "q", "task": "Chill an apple\nStep 1: walk left walk left"}]
+    assert nearest_plans(train, query, Words(), "plan")[0]["plan"] == ["B"]
+    assert nearest_plans(train, query, Words(), "plan", goal_sentence)[0]["plan"] == ["A"]
