@@ -35,6 +35,8 @@ def main() -> int:
     ap.add_argument("--every", type=int, default=7, help="hold out every k-th activity")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variants", nargs="*", default=["step", "goal"])
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="Hydra override on top of dataset=alfred (repeatable)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -67,9 +69,9 @@ def main() -> int:
     params = compose(REPO / "conf", ["dataset=alfred", f"dataset.root={Path(args.root).resolve()}",
                                      f"finetune.epochs={args.epochs}",
                                      f"finetune.num_threads={args.threads}",
-                                     "planner.num_candidates=1"])
+                                     "planner.num_candidates=1", *args.set])
     embedder = shared_embedder()
-    report: dict = {"fit_records": len(fit), "held_records": len(held),
+    report: dict = {"overrides": args.set, "fit_records": len(fit), "held_records": len(held),
                     "held_activities": len(held_acts), "activities": len(activities),
                     "epochs": args.epochs, "variants": {}}
     cwd = os.getcwd()

@@ -1,8 +1,12 @@
 name: alfred
 # ALFRED json_2.1.0 tree (this trimmed copy or the full release); relative to the repo root.
 root: ../shared/alfred
-# The paper's L = {l_goal, l_1, ..., l_m}: append the annotation's step instructions to the goal.
-step_instructions: true
+# The paper's L = {l_goal, l_1, ..., l_m}: true appends the annotation's step instructions to the
+# goal sentence. false (the goal sentence alone), decided on train: on an activity-held-out part
+# of train the tiny planner scores Exec / LCS / Corr 83.4 / 0.228 / 0.8 % without them and 83.3 /
+# 0.209 / 0.3 % with them (results/alfred_step_instructions.json, from
+# benchmarks/alfred_step_instructions.py); valid_seen was not read.
+step_instructions: false
 # Which turk annotation of a trial gives the task text (0 = the first; falls back to 0).
 annotation: 0
 # DBSCAN eps in metres (AI2-THOR x, y, z). 0.5 chosen on train (one trial per scene): the
@@ -12,6 +16,15 @@ seed: 0
 # Retrieval baseline's query: goal = the goal sentence alone (step instructions lower its LCS and
 # Corr: README, ALFRED), task = the whole task text L.
 retrieval_query: goal
-# TriCL epochs on ALFRED (tricl.epochs reads it): an epoch over its 2,435 train instances takes
-# about 100 s on 2 shared cores, so the default 100 would take hours; 2 keeps the DAG in budget.
-tricl_epochs: 2
+# ALFRED's own values of shared training settings (tricl.epochs and finetune.{epochs, lr,
+# global_batch_size, per_device_batch_size} read them; other benchmarks keep the groups'
+# defaults). A TriCL epoch over the 2,435 train instances takes about 100 s on 2 shared cores,
+# so TriCL's default 100 would take hours; the tiny planner trains in batches of 64 (per-step
+# overhead dominates on 2 cores at 16).
+tricl:
+  epochs: 2
+finetune:
+  epochs: 15
+  lr: 0.002
+  global_batch_size: 64
+  per_device_batch_size: 64

@@ -3,12 +3,13 @@ backend: tiny
 # Launcher: null runs in this process; a conf/accelerate/*.yaml runs `accelerate launch` with it.
 launcher: null
 seed: 0
-epochs: 20
-lr: 0.001
+# epochs, lr and batch sizes: a benchmark may set its own (dataset.finetune; ALFRED does)
+epochs: ${oc.select:dataset.finetune.epochs,20}
+lr: ${oc.select:dataset.finetune.lr,0.001}
 weight_decay: 0.01
 warmup_ratio: 0.05
-global_batch_size: 16
-per_device_batch_size: 16
+global_batch_size: ${oc.select:dataset.finetune.global_batch_size,16}
+per_device_batch_size: ${oc.select:dataset.finetune.per_device_batch_size,16}
 max_grad_norm: 1.0
 mixed_precision: "no"
 save_every_steps: 200

@@ -22,7 +22,7 @@ tau_g: 0.07
 tau_m: 0.07
 alpha_g: 0.5                # L = L_n + α_g L_g + α_m L_m
 alpha_m: 0.5
-epochs: ${oc.select:dataset.tricl_epochs,100}  # a dataset may set its own (ALFRED: 2)
+epochs: ${oc.select:dataset.tricl.epochs,100}  # a benchmark may set its own (ALFRED: 2)
 lr: 0.0005
 weight_decay: 0.0
 batch_size: 64              # instance hypergraphs per mini-batch (one block-diagonal PyG Batch)
