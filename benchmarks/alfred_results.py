@@ -1,7 +1,7 @@
 """ALFRED's planner rows from an evaluated workspace -> results/alfred_planner.{json,md}.
 
 Reads ``<data>/eval/planner.json`` (retrieval, tiny greedy, tiny verified), ``<data>/eval/
-metrics.json`` (the expert plans) and, when given, the stage timings of
+metrics.json`` (the expert plans), ``<data>/metrics/{area_label,tricl}.json`` and, when given, the stage timings of
 ``benchmarks/bench_alfred_dag.py --json``, and writes every row per split (val = valid_seen,
 test = valid_unseen when the release has it) with Exec / LCS / Corr / Goal as fractions, the
 planner's failing val plans by cause, the git revision and a hash of the params the run used
@@ -77,6 +77,13 @@ def main() -> int:
         "paper_rows_quoted": {k: dict(zip(("exec_pct", "lcs", "corr_pct"), v))
                               for k, v in PAPER.items()},
     }
+    metrics_dir = data / "metrics"
+    if (metrics_dir / "area_label.json").exists():  # accuracy against the FloorPlan's room
+        area = json.loads((metrics_dir / "area_label.json").read_text())
+        result["area_label"] = {k: area[k] for k in ("train", "val", "test", "train_cv")
+                                if k in area}
+    if (metrics_dir / "tricl.json").exists():  # room probe, TriCL vs text embeddings
+        result["tricl_probe"] = json.loads((metrics_dir / "tricl.json").read_text())["probe"]
     if args.timings:
         result["timings"] = json.loads(Path(args.timings).read_text())
     out = Path(args.out)
