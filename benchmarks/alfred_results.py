@@ -83,7 +83,9 @@ def main() -> int:
         result["area_label"] = {k: area[k] for k in ("train", "val", "test", "train_cv")
                                 if k in area}
     if (metrics_dir / "tricl.json").exists():  # room probe, TriCL vs text embeddings
-        result["tricl_probe"] = json.loads((metrics_dir / "tricl.json").read_text())["probe"]
+        probe = json.loads((metrics_dir / "tricl.json").read_text()).get("probe") or {}
+        if any(v.get("tricl") is not None for v in probe.values()):
+            result["tricl_probe"] = probe
     if args.timings:
         result["timings"] = json.loads(Path(args.timings).read_text())
     out = Path(args.out)
