@@ -131,10 +131,15 @@ stages:
       deps:
         - data/${key}/samples.parquet
         - data/${key}/hyperedges.parquet
+        - gala_core/benchmarks/actplan1k/dataset.py
+        - gala_core/benchmarks/registry.py
+        - gala_core/benchmarks/${key}
         - gala_core/config.py
         - gala_core/data/bddl.py
         - gala_core/data/io.py
+        - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/data/sources.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/area_label.py
@@ -161,10 +166,15 @@ stages:
       deps:
         - data/${key}/samples.parquet
         - data/${key}/objects.parquet
+        - gala_core/benchmarks/actplan1k/dataset.py
+        - gala_core/benchmarks/registry.py
+        - gala_core/benchmarks/${key}
         - gala_core/config.py
         - gala_core/data/bddl.py
         - gala_core/data/io.py
+        - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/data/sources.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
@@ -231,10 +241,15 @@ stages:
         - data/${key}/areas.parquet
         - data/${key}/attribute_scores.parquet
         - data/${key}/samples.parquet
+        - gala_core/benchmarks/actplan1k/dataset.py
+        - gala_core/benchmarks/registry.py
+        - gala_core/benchmarks/${key}
         - gala_core/config.py
         - gala_core/data/bddl.py
         - gala_core/data/io.py
+        - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/data/sources.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
@@ -279,10 +294,15 @@ stages:
         - data/${key}/samples.parquet
         - data/${key}/objects.parquet
         - data/${key}/tricl/knowledge.parquet
+        - gala_core/benchmarks/actplan1k/dataset.py
+        - gala_core/benchmarks/registry.py
+        - gala_core/benchmarks/${key}
         - gala_core/config.py
+        - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/data/sources.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
@@ -347,11 +367,15 @@ stages:
         - data/${key}/sft
         - data/${key}/objects.parquet
         - data/${key}/finetune/model
+        - gala_core/benchmarks/actplan1k/dataset.py
+        - gala_core/benchmarks/registry.py
+        - gala_core/benchmarks/${key}
         - gala_core/config.py
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/data/sources.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
@@ -370,6 +394,8 @@ stages:
         - finetune
         - benchmarks.${key}.finetune
         - benchmarks.${key}.root
+        - benchmarks.${key}.retrieval_query
+        - benchmarks.${key}.executor
         - evaluate.simulator
         - evaluate.grounding_threshold
       outs:

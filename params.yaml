@@ -13,6 +13,7 @@ benchmarks:
       max_per_split: 0
     cluster_eps: 1.0
     executor: {}
+    retrieval_query: task
     tricl:
       epochs: 30
     finetune: {}

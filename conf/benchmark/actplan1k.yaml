@@ -13,6 +13,9 @@ benchmarks:
     cluster_eps: 1.0
     # the shared BDDL simulator (evaluate.simulator) executes the plans
     executor: {}
+    # the retrieval baseline's query: the whole task text (goal: a benchmark with a separate
+    # goal sentence, ALFRED)
+    retrieval_query: task
     # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES)
     tricl: {}
     finetune: {}

@@ -6,8 +6,13 @@ benchmarks:
     root: ../shared/alfred
     prepare:
       seed: 0
-      # the paper's L = {l_goal, l_1, ..., l_m}: append the annotation's step instructions
-      step_instructions: true
+      # The paper's L = {l_goal, l_1, ..., l_m}: true appends the annotation's step
+      # instructions to the goal sentence. false (the goal sentence alone), decided on train: on
+      # an activity-held-out part of train the tiny planner scores Exec / LCS / Corr 83.4 /
+      # 0.228 / 0.8 % without them and 83.3 / 0.209 / 0.3 % with them
+      # (results/alfred_step_instructions.json, benchmarks/alfred_step_instructions.py);
+      # valid_seen was not read.
+      step_instructions: false
       # which turk annotation of a trial gives the task text (0 = the first; falls back to 0)
       annotation: 0
       max_per_split: 0          # 0: every instance; N: the first N of each split (tests)
@@ -21,6 +26,12 @@ benchmarks:
       reach_radius: 1.5      # metres: AI2-THOR's interaction distance
       implicit_open: true    # high-level actions open / close receptacles (ALFRED); false: ALFWorld
       check_affordances: true
-    # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES)
-    tricl: {}
-    finetune: {}
+    # the retrieval baseline's query: goal = the goal sentence alone (step instructions lower
+    # its LCS and Corr: docs/benchmarks/alfred.md), task = the whole task text L
+    retrieval_query: goal
+    # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES): a
+    # TriCL epoch over the 2,435 train instances takes about 100 s on 2 shared cores, so the
+    # default 100 would take hours; the tiny planner trains in batches of 64 (per-step overhead
+    # dominates on 2 cores at 16)
+    tricl: {epochs: 2}
+    finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64}

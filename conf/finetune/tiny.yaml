@@ -3,6 +3,7 @@ backend: tiny
 # Launcher: null runs in this process; a conf/accelerate/*.yaml runs `accelerate launch` with it.
 launcher: null
 seed: 0
+# epochs, lr and batch sizes: a benchmark may set its own (benchmarks.<name>.finetune; ALFRED does)
 epochs: 20
 lr: 0.001
 weight_decay: 0.01

@@ -23,6 +23,26 @@ CORR_KINDS = ("judge", "goal")
 
 
 @dataclass(frozen=True)
+class PlannerHooks:
+    """How the planner reads and writes a benchmark with its own action language.
+
+    Args:
+        inputs: ``(sample, objects, sft.target) -> (sample, objects)`` as the planner sees them
+            (plans in the planner's canonical verbs, mentions it may name).
+        output: ``canonical plan -> the benchmark's plan``.
+        select: ``(sft record, its perceived objects, [(plan, logprob)], params) -> (best index,
+            perceived Exec per candidate)``: the verifier on the perceived scene.
+        goal_sentence: ``task text -> its goal sentence`` (the retrieval query ``goal``).
+    """
+
+    inputs: Callable[[dict, list[dict], str], tuple[dict, list[dict]]]
+    output: Callable[[list[str]], list[str]]
+    select: Callable[[dict, list[dict], list[tuple[list[str], float]], dict[str, Any]],
+                     tuple[int, list[float]]]
+    goal_sentence: Callable[[str], str]
+
+
+@dataclass(frozen=True)
 class Benchmark:
     """What one benchmark hands the pipeline.
 
@@ -43,6 +63,14 @@ class Benchmark:
         gold_failures: ``(samples, gold rows) -> (markdown, counts)`` for an own executor.
         twists: ``(root, sample_ids) -> {sample_id: what its counterfactual changes}``, where
             the benchmark knows it (the generated households' manifest); render prints it.
+        area_truth: ``sample -> room`` for a benchmark whose whole scene is one room (ALFRED's
+            FloorPlan numbering); ``None``: rooms come from the BDDL scene.
+        attribute_rule: ``(objects rows -> ATTRIBUTE_SCORES rows, the rule in words)`` for a
+            benchmark without counterfactual variants, whose attributes are set by rule.
+        planner: the planner's hooks for a benchmark with its own action language
+            (:class:`PlannerHooks`); ``None``: plans are the BDDL-style steps as written.
+        failure_causes: ``(samples, plans, EVAL_SAMPLES rows) -> {cause: count}`` of the
+            planner's plans that miss the goal.
     """
 
     name: str
@@ -55,6 +83,10 @@ class Benchmark:
     variants: bool = True
     gold_failures: Callable[[list[dict], list[dict]], tuple[str, dict]] | None = None
     twists: Callable[[str | Path, list[str]], dict[str, str]] | None = None
+    area_truth: Callable[[dict], str | None] | None = None
+    attribute_rule: tuple[Callable[[list[dict]], list[dict]], str] | None = None
+    planner: PlannerHooks | None = None
+    failure_causes: Callable[[list[dict], dict, list[dict]], dict] | None = None
 
     def __post_init__(self):
         if self.corr not in CORR_KINDS:
@@ -67,6 +99,11 @@ def get(name: str) -> Benchmark:
         raise ConfigError(f"unknown benchmark {name!r}; known: {', '.join(BENCHMARKS)}",
                           path="params.yaml")
     return importlib.import_module(f"gala_core.benchmarks.{name}.benchmark").BENCHMARK
+
+
+def of_sample(sample: dict) -> Benchmark:
+    """The benchmark a samples row belongs to (its ``dataset`` column)."""
+    return get(sample.get("dataset") or "actplan1k")
 
 
 def of_samples(samples: list[dict]) -> dict[str, list[dict]]:

@@ -54,11 +54,14 @@ def prediction_sets(pred_dir: str | Path) -> dict[tuple[str, str], dict]:
 
 
 def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, Any], *,
-                      embedder=None, progress: bool = True, executor=None
+                      embedder=None, progress: bool = True, executor=None,
+                      scored: dict | None = None
                       ) -> tuple[dict[str, dict], dict[str, dict], list[str]]:
     """(metrics {row: {split: {all|normal|counterfactual: ...}}}, aggregates by title, lines).
 
-    ``executor``: the benchmark's own executor, as in :func:`metrics.score_samples`."""
+    ``executor``: the benchmark's own executor, as in :func:`metrics.score_samples`.
+    ``scored``, when given, receives ``{(row, split): (plans by sample_id, EVAL_SAMPLES rows)}``.
+    """
     from gala_core.evaluation import metrics as ev
 
     ref_col = cfg.get("reference", "gold_1")
@@ -71,6 +74,8 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
         rows = ev.score_samples(subset, entry["plans"], refs, cfg, embedder=embedder,
                                 progress=progress, desc=f"evaluate[{key}.{split}]",
                                 executor=executor)
+        if scored is not None:
+            scored[(key, split)] = (entry["plans"], rows)
         agg = ev.aggregate(rows)
         metrics.setdefault(key, {})[split] = {k: agg[k] for k in ("all", "normal",
                                                                    "counterfactual")}

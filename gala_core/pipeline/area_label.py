@@ -34,6 +34,7 @@ def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
         list[str | None], dict[str, list[tuple[str, str | None]]]]:
     """Per hyperedge its reference room; per sample (label, room) of every BDDL scene object
     (what the labeller is fitted on, whichever detect backend made the hyperedges)."""
+    from gala_core.benchmarks import registry
     from gala_core.data.bddl import parse_problem
     from gala_core.errors import BddlError
     from gala_core.scene.rooms import majority_room, object_rooms
@@ -41,7 +42,12 @@ def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
     by_text: dict[str, tuple[dict[str, str | None], list[tuple[str, str | None]]]] = {}
     rooms_of: dict[str, dict[str, str | None]] = {}
     scene: dict[str, list[tuple[str, str | None]]] = {}
+    whole_room: dict[str, str | None] = {}  # samples whose scene is one room (no BDDL)
     for s in samples:
+        area_truth = registry.of_sample(s).area_truth
+        if area_truth is not None:  # the benchmark knows the one room of its scene
+            whole_room[s["sample_id"]] = area_truth(s)
+            continue
         if not s["bddl_ok"]:
             continue
         if s["bddl"] not in by_text:
@@ -54,8 +60,13 @@ def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
                 by_text[s["bddl"]] = (rooms, [(o.label, rooms.get(o.name))
                                               for o in problem.scene_objects()])
         rooms_of[s["sample_id"]], scene[s["sample_id"]] = by_text[s["bddl"]]
-    ref = [majority_room(rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"])
+    ref = [whole_room[e["sample_id"]] if e["sample_id"] in whole_room else
+           majority_room(rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"])
            for e in edges]
+    for e in edges:  # a one-room scene: every perceived object is in that room
+        if e["sample_id"] in whole_room:
+            room = whole_room[e["sample_id"]]
+            scene.setdefault(e["sample_id"], []).extend((lab, room) for lab in e["member_labels"])
     return ref, scene
 
 

@@ -29,6 +29,7 @@ def _tokenizer(path: str | None):
 
 def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: str | Path,
               knowledge_path: str | Path, out_dir: str | Path, progress: bool = True) -> dict:
+    from gala_core.benchmarks import registry
     from gala_core.planning.records import (
         KNOWLEDGE_CHOICES,
         KNOWLEDGE_COLUMN,
@@ -74,7 +75,11 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
         xml = xml_by.get(s["sample_id"], "")
         if knowledge != "none" and s["sample_id"] not in xml_by:
             missing_knowledge += 1
-        record = build_record(s, objects_by.get(s["sample_id"], []), xml, cfg, tokenizer)
+        objects = objects_by.get(s["sample_id"], [])
+        hooks = registry.of_sample(s).planner
+        if hooks is not None:  # the benchmark's own action language, as the planner reads it
+            s, objects = hooks.inputs(s, objects, cfg["target"])
+        record = build_record(s, objects, xml, cfg, tokenizer)
         if knowledge != "none" and s["sample_id"] not in xml_by:
             record["problems"].append("no G_k row for this sample in knowledge.parquet")
         by_split.setdefault(s["split"], []).append(record)

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from gala_core.benchmarks.registry import Benchmark
+from gala_core.benchmarks.alfred.scene import ATTRIBUTE_RULE_TEXT
+from gala_core.benchmarks.registry import Benchmark, PlannerHooks
 
 
 def _recognises(root):
@@ -38,6 +39,53 @@ def _gold_failures(samples, rows):
     return gold_failures(samples, rows)
 
 
+def _area_truth(sample):
+    from gala_core.benchmarks.alfred.dataset import area_truth
+
+    return area_truth(sample)
+
+
+def _attribute_scores(objects):
+    from gala_core.benchmarks.alfred.scene import attribute_scores
+
+    return attribute_scores(objects)
+
+
+def _planner_inputs(sample, objects, target):
+    from gala_core.benchmarks.alfred.planner import planner_inputs
+
+    return planner_inputs(sample, objects, target)
+
+
+def _from_canonical(plan):
+    from gala_core.benchmarks.alfred.planner import from_canonical
+
+    return from_canonical(plan)
+
+
+def _select(record, objects, candidates, params):
+    from gala_core.benchmarks.alfred import planner
+
+    meta = planner.perceived_meta(record, objects)
+    return planner.select_candidate(candidates, meta, planner.executor_config(params))
+
+
+def _goal_sentence(task):
+    from gala_core.benchmarks.alfred.planner import goal_sentence
+
+    return goal_sentence(task)
+
+
+def _failure_causes(samples, plans, rows):
+    from gala_core.benchmarks.alfred.planner import failure_causes
+
+    return failure_causes(samples, plans, rows)
+
+
 BENCHMARK = Benchmark(name="alfred", title="ALFRED", load=_load, recognises=_recognises,
                       object_rows=_object_rows, score_sample=_score_sample, corr="goal",
-                      variants=False, gold_failures=_gold_failures)
+                      variants=False, gold_failures=_gold_failures, area_truth=_area_truth,
+                      attribute_rule=(_attribute_scores, ATTRIBUTE_RULE_TEXT),
+                      planner=PlannerHooks(inputs=_planner_inputs, output=_from_canonical,
+                                           select=_select, goal_sentence=_goal_sentence),
+                      failure_causes=_failure_causes)
