@@ -17,7 +17,7 @@ from gala_core.benchmarks.demo.generate import (
     template_order,
     template_splits,
 )
-from gala_core.benchmarks.demo.planner import check_plan
+from gala_core.benchmarks.demo.planner import STYLE_2_VERBS, check_plan
 from gala_core.benchmarks.demo.templates import TEMPLATES
 from gala_core.benchmarks.registry import load_dataset
 from gala_core.cli import main
@@ -201,10 +201,19 @@ def test_second_gold_style_differs_beyond_naming():
         for inst in variants:
             n += 1
             assert inst["gold_2"] != inst["gold_1"]
-            assert any(s.split("(")[0] in ("go_to", "pick_up", "put_in", "put_on")
-                       for s in inst["gold_2"])
+            assert any(s.split("(")[0] in STYLE_2_VERBS.values() for s in inst["gold_2"])
             differs += canon(inst["gold_1"]) != canon(inst["gold_2"])
     assert n == 4 * len(TEMPLATES) and differs >= 0.7 * n, differs
+
+
+def test_style_2_spellings_are_ones_the_evaluator_knows():
+    """The second style's other spellings are train spellings of the verb table, so a correct
+    style-2 plan is read as the same actions (an unknown spelling would fail its first step)."""
+    from gala_core.data.plans import VERB_TABLE
+
+    assert STYLE_2_VERBS
+    for verb, spelling in STYLE_2_VERBS.items():
+        assert spelling in VERB_TABLE[verb], (verb, spelling)
 
 
 def test_corr_is_the_goal_check_on_generated_households(tmp_path):

@@ -200,10 +200,11 @@ def find_plan(problem: BddlProblem, targets: Sequence[Target], *, tools: Sequenc
     return _Search(problem, targets, tools, clean_verb, config).run(max_expansions)
 
 
-#: the second annotator's words for the same actions (spellings of the verb table)
-STYLE_2_VERBS = {"walk_to": "go_to", "grab": "pick_up", "place_inside": "put_in",
-                 "place_on_top": "put_on", "thaw": "defrost", "clean": "clean_up",
-                 "close": "shut"}
+#: the second annotator's words for the same actions: other spellings the verb table holds
+#: (annotators wrote them in train plans), so the evaluator reads them as the same action; a
+#: verb the table lists no other spelling for (walk_to, place_inside, close) keeps its own
+STYLE_2_VERBS = {"grab": "collect", "place_on_top": "place", "thaw": "defrost",
+                 "clean": "clean_items"}
 WALKING = ("room", "object")
 
 
@@ -212,7 +213,7 @@ def second_style(plan: Sequence[str], problem: BddlProblem | None = None,
     """The same activity as a second annotator writes it.
 
     Always: compact names (``basket1``), the object before the target in placements
-    (``put_in(cookie2, basket1)``) and synonyms of the verb table (``go_to``, ``pick_up``).
+    (``place_inside(cookie2, basket1)``) and other spellings of the verb table (``collect``).
     With ``problem`` and a seeded ``rng`` also, when the result still executes and reaches the
     goal (:func:`check_plan`): coarser or finer walking (``room``: one walk per room instead of
     one per piece of furniture; ``object``: walk to the object itself before grabbing it,
