@@ -4,33 +4,35 @@
 # runs one; `dvc exp run -S 'benchmark=[actplan1k,alfred]'` runs the paper's two.
 stages:
   demo-data:
-    cmd: >-
-      python stages/demo_data.py --out data/households --summary data/metrics/demo_data.json
-    deps:
-      - gala_core/benchmarks/demo/frames.py
-      - gala_core/benchmarks/demo/generate.py
-      - gala_core/benchmarks/demo/planner.py
-      - gala_core/benchmarks/demo/scene.py
-      - gala_core/benchmarks/demo/templates.py
-      - gala_core/config.py
-      - gala_core/data/bddl.py
-      - gala_core/data/io.py
-      - gala_core/data/plans.py
-      - gala_core/embeddings.py
-      - gala_core/errors.py
-      - gala_core/evaluation/goals.py
-      - gala_core/evaluation/grounding.py
-      - gala_core/evaluation/simulator.py
-      - gala_core/pipeline/common.py
-      - gala_core/pipeline/demo_data.py
-      - gala_core/scene/layout.py
-      - stages/demo_data.py
-    params:
-      - demo_data
-    outs:
-      - data/households
-      - data/metrics/demo_data.json:
-          cache: false
+    foreach: ${generated}
+    do:
+      cmd: >-
+        python stages/demo_data.py --out data/households --summary data/metrics/demo_data.json
+      deps:
+        - gala_core/benchmarks/demo/frames.py
+        - gala_core/benchmarks/demo/generate.py
+        - gala_core/benchmarks/demo/planner.py
+        - gala_core/benchmarks/demo/scene.py
+        - gala_core/benchmarks/demo/templates.py
+        - gala_core/config.py
+        - gala_core/data/bddl.py
+        - gala_core/data/io.py
+        - gala_core/data/plans.py
+        - gala_core/embeddings.py
+        - gala_core/errors.py
+        - gala_core/evaluation/goals.py
+        - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/simulator.py
+        - gala_core/pipeline/common.py
+        - gala_core/pipeline/demo_data.py
+        - gala_core/scene/layout.py
+        - stages/demo_data.py
+      params:
+        - demo_data
+      outs:
+        - data/households
+        - data/metrics/demo_data.json:
+            cache: false
 
   prepare:
     foreach: ${benchmarks}

@@ -1,6 +1,8 @@
 # Composed from conf/ by `python -m gala_core.params` (Hydra). Stages read this file;
 # edit it directly for a one-off change, or edit conf/ and regenerate.
 human_labels: {}
+generated:
+  demo: {}
 benchmarks:
   demo:
     root: data/households

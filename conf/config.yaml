@@ -19,3 +19,5 @@ defaults:
   - planner: default
 # benchmarks with human plan-correctness labels (fit-judge); conf/benchmark/actplan1k.yaml adds itself
 human_labels: {}
+# benchmarks the pipeline generates (demo-data); conf/benchmark/demo.yaml adds itself
+generated: {}

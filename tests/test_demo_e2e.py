@@ -41,6 +41,7 @@ def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
     dest, _ = repo
     params = yaml.safe_load((dest / "params.yaml").read_text())
     assert list(params["benchmarks"]) == ["demo"] and params["human_labels"] == {}
+    assert params["generated"] == {"demo": {}}
     assert params["benchmarks"]["demo"]["root"] == "data/households"
     out = _dvc(repo, "repro")
     assert f"[demo-data] wrote {N} instances" in out
@@ -82,7 +83,7 @@ def test_second_repro_is_a_noop_and_forced_rerun_is_byte_identical(repo):
                    if p.is_file()}
     before_png = {p.name: p.read_bytes() for p in pngs}
     assert "Running stage" not in _dvc(repo, "repro")
-    _dvc(repo, "repro", "--force", "demo-data", "prepare@demo", "render@demo", "--single-item")
+    _dvc(repo, "repro", "--force", "demo-data@demo", "prepare@demo", "render@demo", "--single-item")
     for p, data in before.items():
         assert (dest / p).read_bytes() == data, p
     assert {p.relative_to(dest): p.read_bytes() for p in (dest / "data/households").rglob("*")
@@ -94,5 +95,6 @@ def test_render_param_reruns_only_render(repo):
     dest, _ = repo
     out = _dvc(repo, "exp", "run", "-S", f"demo_data.n={N}", "-S", "render.max_samples=3")
     assert "Running stage 'render@demo'" in out
-    assert "Running stage 'demo-data'" not in out and "Running stage 'prepare@demo'" not in out
+    assert "Running stage 'demo-data@demo'" not in out
+    assert "Running stage 'prepare@demo'" not in out
     assert len(list((dest / "data/demo/render").glob("*.png"))) == 3

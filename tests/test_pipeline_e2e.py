@@ -87,7 +87,8 @@ def test_readme_command_runs_both_benchmarks_into_table1(repo):
     assert "[prepare] 321 instances (train 240, val 81; counterfactual 98, normal 223)" in out
     for stage in ("evaluate@actplan1k", "evaluate@alfred", "fit-judge@actplan1k", "report"):
         assert f"Running stage '{stage}'" in out, stage
-    assert "Running stage 'prepare@demo'" not in out
+    # the generated households are not enabled: neither generated nor read
+    assert "Running stage 'prepare@demo'" not in out and "demo-data" not in out
     samples = pl.read_parquet(dest / "data/actplan1k/samples.parquet")
     assert samples.height == 321
     objects = pl.read_parquet(dest / "data/actplan1k/objects.parquet")

@@ -21,3 +21,6 @@ benchmarks:
     # TriCL on the generated households: 100 epochs moved no node and merged 1 area (30 used)
     tricl: {epochs: 30}
     finetune: {}
+# the demo-data stage generates it (demo-data@demo exists only when demo is enabled)
+generated:
+  demo: {}
