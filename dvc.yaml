@@ -397,6 +397,7 @@ stages:
         - gala_core/evaluation/judge_fit.py
         - gala_core/evaluation/lcs.py
         - gala_core/evaluation/metrics.py
+        - gala_core/evaluation/negatives.py
         - gala_core/evaluation/reports.py
         - gala_core/evaluation/simulator.py
         - gala_core/pipeline/common.py

@@ -135,6 +135,17 @@ evaluate:
     folds: 5
     min_gold_acceptance: 0.6
     max_rate_gap: 0.08
+    negatives:
+      kinds:
+      - cut_short
+      - no_placing
+      - broken_order
+      - swapped_objects
+      - other_activity
+      weights:
+      - 0.0
+      seed: 0
+      min_unfinished_rejection: 0.0
 demo_data:
   n: 360
   seed: 0

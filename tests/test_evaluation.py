@@ -12,7 +12,7 @@ from gala_core.cli import main
 from gala_core.errors import ConfigError, GalaError
 from gala_core.evaluation import metrics as ev
 from gala_core.evaluation import reports
-from gala_core.evaluation.judge import FEATURES
+from gala_core.evaluation.judge import ALL_FEATURES
 
 ANNOTATED = "Beechwood_0_int/assembling_gift_baskets/0/sample_0"
 
@@ -148,7 +148,7 @@ def test_bad_plans_score_with_a_reason(samples, embedder):
         assert row["excluded"] is None, name
         assert 0.0 <= row["exec"] <= 1.0 and row["corr"] in (0.0, 1.0)
         assert row["goal"] in (0.0, 1.0) and 0.0 < row["judge_score"] < 1.0
-        assert set(ev.features_of(row)) == set(FEATURES)
+        assert set(ev.features_of(row)) == set(ALL_FEATURES)
         if name == "empty":
             assert row["exec"] == 0.0 and row["lcs"] == 0.0 and row["corr"] == 0.0
             assert row["first_failure_reason"] == "empty plan"

@@ -48,3 +48,14 @@ judge_fit:
   # default puts agreement first; 0.85 is one `dvc exp run -S` away.
   min_gold_acceptance: 0.6
   max_rate_gap: 0.08
+  # Synthetic negatives from the split's gold plans (gala_core/evaluation/negatives.py), each
+  # scored against the other gold style. weights: the grid of their sample weight searched by
+  # the CV ([0.0] = off: none are made and the fit is the committed one). Features:
+  # `unfinished` / `unfinished_semantic` add the judge's UNFINISHED_FEATURES.
+  negatives:
+    kinds: [cut_short, no_placing, broken_order, swapped_objects, other_activity]
+    weights: [0.0]
+    seed: 0
+    # out-of-fold constraint: cut-short and no-placing negatives judged incorrect where their
+    # whole gold pair is judged correct (issue 15's target is 0.9)
+    min_unfinished_rejection: 0.0

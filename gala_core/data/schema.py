@@ -264,7 +264,7 @@ EVAL_SAMPLES = pa.schema(
         _f("unsatisfied", _str_list, "top-level goal conjuncts false in the final state"),
         _f("goal_progress", pa.float64(), "graded goal satisfaction in [0, 1] (1 = Goal)", True),
         _f("judge_features", pa.string(), "JSON object: the judge's input features "
-           "(gala_core.evaluation.judge.FEATURES)", True),
+           "(gala_core.evaluation.judge.ALL_FEATURES)", True),
         _f("trace", pa.string(), "per-step JSON trace: step, verb, grounding, ok, reason"),
         _f("excluded", pa.string(), "why the sample was not simulated (malformed BDDL: LCS "
            "only; no plan: nothing)", True),

@@ -37,7 +37,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,6 +62,16 @@ FEATURES = (
     "object_precision", "glcs", "glcs_recall", "glcs_precision", "lcs", "lcs_recall",
     "lcs_precision", "log_length_ratio", "counterfactual",
 )
+#: Features that see what an unfinished plan breaks (:func:`unfinished_features`): the share
+#: of the objects the goal names that the plan touches, the share of the reference's placing
+#: steps (verb, object, target categories, counted) the plan also executes, of its last
+#: placing steps, and of all the reference's grounded steps (counted, in any order).
+UNFINISHED_FEATURES = ("goal_object_recall", "ref_place_recall", "ref_last_place_recall",
+                       "ref_step_recall")
+#: Every feature :func:`judge_features` computes; the committed judge reads a subset.
+ALL_FEATURES = FEATURES + UNFINISHED_FEATURES
+#: How many of the reference's last placing steps ``ref_last_place_recall`` looks at.
+LAST_PLACINGS = 3
 _UNGROUNDED = ("unknown object", "unknown target", "unknown verb", "not an action", "no object")
 
 
@@ -109,6 +120,51 @@ def grounded_lcs(a: list[tuple], b: list[tuple]) -> int:
     return lcs_length(ia[:, None] == ib[None, :])
 
 
+def _placings(trace: Iterable[dict], objects: Mapping[str, str]) -> list[tuple]:
+    """(verb, object category, target category) of every executed placing step, in order."""
+    out = []
+    for rec in trace:
+        verb = rec.get("verb", "")
+        if rec.get("ok") and verb.startswith("place"):
+            cats = tuple(objects.get(a.get("instance") or "", a.get("instance") or "")
+                         for a in (rec.get("args") or [])[:2])
+            out.append((verb, *cats))
+    return out
+
+
+def unfinished_features(problem, lits, plan_result, ref_result) -> dict[str, float]:
+    """:data:`UNFINISHED_FEATURES` of one plan (cheap: read from the two traces).
+
+    Args:
+        problem: the instance's parsed BDDL problem.
+        lits: its goal literals (:func:`goal_literals`).
+        plan_result: the plan's simulation result.
+        ref_result: the reference's simulation result, or None (the reference-relative
+            features are then 0).
+    """
+    _, plan_cats = _touched(plan_result.trace, problem.objects)
+    goal_cats = {problem.objects[a] for atom, _ in lits for a in atom.args
+                 if a in problem.objects and not problem.objects[a].startswith(("floor", "agent"))}
+    out = {"goal_object_recall": _share(len(goal_cats & plan_cats), len(goal_cats)),
+           "ref_place_recall": 0.0, "ref_last_place_recall": 0.0, "ref_step_recall": 0.0}
+    if ref_result is None:
+        return out
+    # multisets: a plan that puts one of two cups in the box has done half of it
+    plan_places = Counter(_placings(plan_result.trace, problem.objects))
+    ref_places = _placings(ref_result.trace, problem.objects)
+    out["ref_place_recall"] = _multiset_recall(plan_places, ref_places)
+    out["ref_last_place_recall"] = _multiset_recall(plan_places, ref_places[-LAST_PLACINGS:])
+    out["ref_step_recall"] = _multiset_recall(
+        Counter(grounded_steps(plan_result.trace, problem.objects)),
+        grounded_steps(ref_result.trace, problem.objects))
+    return out
+
+
+def _multiset_recall(plan: Counter, ref: Sequence[tuple]) -> float:
+    """Share of ``ref``'s items (with multiplicity) that ``plan`` also holds; 1 when empty."""
+    return _share(sum((Counter(ref) & plan).values()), len(ref))
+
+
 def _share(part: float, whole: float, empty: float = 1.0) -> float:
     return part / whole if whole else empty
 
@@ -153,7 +209,7 @@ def _state_features(problem, lits, init_ok, parts, plan_result, ref_result) -> d
 
 def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_plan: int,
                    n_ref: int, variant: str) -> dict[str, float]:
-    """The judge's inputs (:data:`FEATURES`) for one plan.
+    """The judge's inputs (:data:`ALL_FEATURES`) for one plan.
 
     ``plan_result`` / ``ref_result``: the plan's and its reference's simulation results.
     ``ref_result`` may be None (no reference plan): the reference-relative features then
@@ -202,7 +258,8 @@ def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_pla
         for k in ("action_recall", "action_precision", "object_recall", "object_precision",
                   "glcs", "glcs_recall", "glcs_precision"):
             f[k] = 0.0
-    return {k: float(f[k]) for k in FEATURES}
+    f.update(unfinished_features(problem, lits, plan_result, ref_result))
+    return {k: float(f[k]) for k in ALL_FEATURES}
 
 
 def _safe_eval(ev, formula: Formula) -> bool:
@@ -258,10 +315,10 @@ class Judge:
     def from_json(cls, data: dict, path: str | Path = "<judge>") -> "Judge":
         try:
             feats = tuple(data["features"])
-            unknown = sorted(set(feats) - set(FEATURES))
+            unknown = sorted(set(feats) - set(ALL_FEATURES))
             if unknown:
                 raise ConfigError(f"judge uses unknown features {unknown}; known: "
-                                  f"{list(FEATURES)}", path=path)
+                                  f"{list(ALL_FEATURES)}", path=path)
             j = cls(feats, tuple(map(float, data["mean"])), tuple(map(float, data["scale"])),
                     tuple(map(float, data["coef"])), float(data["intercept"]),
                     float(data["threshold"]), dict(data.get("meta", {})))

@@ -19,13 +19,18 @@ closest to meeting them wins. Nothing of the val split, and no label outside tra
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from gala_core.evaluation.judge import FEATURES, Judge, matches_reference, never_places
+from gala_core.evaluation.judge import (
+    FEATURES,
+    UNFINISHED_FEATURES,
+    Judge,
+    matches_reference,
+    never_places,
+)
 
 #: Features that read the plan's wording (its text or step order against the reference):
 #: the "semantic" set leaves them out, so that a correct plan in another style is not
@@ -33,16 +38,37 @@ from gala_core.evaluation.judge import FEATURES, Judge, matches_reference, never
 WORDING_FEATURES = ("lcs", "lcs_recall", "lcs_precision", "glcs", "glcs_recall",
                     "glcs_precision", "log_length_ratio")
 FEATURE_SETS = {"all": FEATURES,
-                "semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)}
+                "semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES),
+                "unfinished": FEATURES + UNFINISHED_FEATURES,
+                "unfinished_semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)
+                + UNFINISHED_FEATURES}
+#: Negative kinds whose rejection is reported (and constrained) where the whole gold plan is
+#: judged correct: issue 15's "unfinished plan" targets.
+UNFINISHED_KINDS = ("cut_short", "no_placing")
 
 
 def _mcc(pred: np.ndarray, gold: np.ndarray) -> float:
-    tp = float(np.sum(pred & gold))
-    tn = float(np.sum(~pred & ~gold))
-    fp = float(np.sum(pred & ~gold))
-    fn = float(np.sum(~pred & gold))
-    denom = math.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
-    return (tp * tn - fp * fn) / denom if denom else 0.0
+    from sklearn.metrics import matthews_corrcoef
+
+    return float(matthews_corrcoef(gold.astype(bool), pred.astype(bool)))
+
+
+def _auroc(score: np.ndarray, gold: np.ndarray) -> float | None:
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(gold, score)) if 0 < gold.sum() < len(gold) else None
+
+
+def unfinished_rejection(pred_neg: np.ndarray, neg_rows: Sequence[dict],
+                         accepted_gold: set[tuple[str, str]]) -> dict[str, float | None]:
+    """Per :data:`UNFINISHED_KINDS`: the share of negatives judged incorrect among those whose
+    whole gold pair (``(source, sample_id)`` in ``accepted_gold``) is judged correct."""
+    out: dict[str, float | None] = {}
+    for kind in UNFINISHED_KINDS:
+        idx = [i for i, r in enumerate(neg_rows) if r["kind"] == kind
+               and (r.get("source"), r.get("sample_id")) in accepted_gold]
+        out[kind] = float(np.mean(~pred_neg[idx])) if idx else None
+    return out
 
 
 def _fit_lr(X: np.ndarray, y: np.ndarray, w: np.ndarray, C: float):
@@ -54,6 +80,19 @@ def _fit_lr(X: np.ndarray, y: np.ndarray, w: np.ndarray, C: float):
     model = LogisticRegression(C=C, max_iter=5000, solver="lbfgs")
     model.fit((X - mean) / scale, y, sample_weight=w)
     return mean, scale, model.coef_[0], float(model.intercept_[0])
+
+
+def _training_set(X: np.ndarray, y: np.ndarray, G: np.ndarray, gold_weight: float,
+                  N: np.ndarray, negative_weight: float):
+    """(X, y, sample weights): the labelled rows, plus the gold pairs as positives and the
+    negatives as negatives at their weights (a weight of 0 leaves them out)."""
+    parts = [(X, y, np.ones(len(y)))]
+    if gold_weight > 0 and len(G):
+        parts.append((G, np.ones(len(G), bool), np.full(len(G), gold_weight)))
+    if negative_weight > 0 and len(N):
+        parts.append((N, np.zeros(len(N), bool), np.full(len(N), negative_weight)))
+    return (np.vstack([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] for p in parts]))
 
 
 def _prob(X: np.ndarray, params) -> np.ndarray:
@@ -73,12 +112,21 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
               gold_weights: Sequence[float] = (0.0, 0.25, 0.5, 1.0),
               feature_sets: Sequence[str] = ("all", "semantic"),
               n_folds: int = 5, min_gold_acceptance: float = 0.85,
-              max_rate_gap: float = 0.08) -> tuple[Judge, dict[str, Any]]:
+              max_rate_gap: float = 0.08, negatives: Sequence[dict] = (),
+              negative_weights: Sequence[float] = (0.0,),
+              min_unfinished_rejection: float = 0.0) -> tuple[Judge, dict[str, Any]]:
     """Fit the judge; returns it and the cross-validation report.
 
     ``labelled``: rows with the :data:`FEATURES`, ``label`` (bool), ``activity`` and
     ``source`` (the plan source: each source's judged rate is checked against its human rate);
-    ``gold_pairs``: rows with the features, ``activity`` and ``exec`` (label True).
+    ``gold_pairs``: rows with the features, ``activity`` and ``exec`` (label True), and
+    ``source`` / ``sample_id`` when ``negatives`` are given;
+    ``negatives``: synthetic negatives (:mod:`gala_core.evaluation.negatives`) scored like the
+    gold pairs, rows with the features, ``activity``, ``kind``, ``source`` (the gold pair they
+    were made from) and ``sample_id`` (label False), weighted by each of ``negative_weights``
+    in turn (0: left out of the fit, still measured);
+    ``min_unfinished_rejection``: out-of-fold constraint on the share of cut-short and
+    no-placing negatives judged incorrect where their whole gold pair is judged correct.
     """
     if not labelled:
         raise ValueError("no labelled train pairs to fit the judge on")
@@ -87,33 +135,40 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
     sources = np.array([r["source"] for r in labelled])
     g_groups = [r["activity"] for r in gold_pairs]
     g_exec = np.array([float(r["exec"]) >= 0.95 for r in gold_pairs], dtype=bool)
+    negatives = list(negatives)
+    n_groups = [r["activity"] for r in negatives]
     folds = _folds(groups, n_folds)
     # the reference-relative rule is part of the verdict: its acceptances count in the search
     rule = np.array([matches_reference(r) for r in labelled], dtype=bool)
     g_rule = np.array([matches_reference(r) for r in gold_pairs], dtype=bool)
     vetoed = np.array([never_places(r) for r in labelled], dtype=bool)
     g_vetoed = np.array([never_places(r) for r in gold_pairs], dtype=bool)
+    n_rule = np.array([matches_reference(r) for r in negatives], dtype=bool)
+    n_vetoed = np.array([never_places(r) for r in negatives], dtype=bool)
+    g_keys = [(r.get("source"), r.get("sample_id")) for r in gold_pairs]
+    weights = [(gw, nw) for gw in gold_weights for nw in (negative_weights if negatives else [0.0])]
     thresholds = np.round(np.arange(0.05, 0.951, 0.01), 2)
     candidates = []
     for set_name in feature_sets:
         names = FEATURE_SETS[set_name]
         X = np.array([[float(r[f]) for f in names] for r in labelled])
         G = np.array([[float(r[f]) for f in names] for r in gold_pairs]).reshape(-1, len(names))
+        N = np.array([[float(r[f]) for f in names] for r in negatives]).reshape(-1, len(names))
         for C in C_grid:
-            for gw in gold_weights:
+            for gw, nw in weights:
                 oof = np.zeros(len(y))
                 g_oof = np.zeros(len(gold_pairs))
+                n_oof = np.zeros(len(negatives))
                 for held in folds:
                     tr = np.array([g not in held for g in groups])
                     gtr = np.array([g not in held for g in g_groups], dtype=bool)
-                    Xa = np.vstack([X[tr], G[gtr]]) if gw > 0 else X[tr]
-                    ya = np.concatenate([y[tr], np.ones(int(gtr.sum()), bool)]) if gw > 0 else y[tr]
-                    wa = np.concatenate([np.ones(int(tr.sum())), np.full(int(gtr.sum()), gw)]) \
-                        if gw > 0 else np.ones(int(tr.sum()))
-                    params = _fit_lr(Xa, ya, wa, C)
+                    ntr = np.array([g not in held for g in n_groups], dtype=bool)
+                    params = _fit_lr(*_training_set(X[tr], y[tr], G[gtr], gw, N[ntr], nw), C)
                     oof[~tr] = _prob(X[~tr], params)
                     if len(gold_pairs):
                         g_oof[~gtr] = _prob(G[~gtr], params)
+                    if len(negatives):
+                        n_oof[~ntr] = _prob(N[~ntr], params)
                 for t in thresholds:
                     pred = ((oof >= t) | rule) & ~vetoed
                     g_pred = ((g_oof >= t) | g_rule) & ~g_vetoed
@@ -122,26 +177,40 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
                               for s in sorted(set(sources)))
                     shortfall = max(0.0, min_gold_acceptance - gold_ok) + max(
                         0.0, gap - max_rate_gap)
+                    rejection: dict[str, float | None] = {}
+                    if negatives:
+                        n_pred = ((n_oof >= t) | n_rule) & ~n_vetoed
+                        accepted = {k for k, ok in zip(g_keys, g_pred) if ok}
+                        rejection = unfinished_rejection(n_pred, negatives, accepted)
+                        shortfall += sum(max(0.0, min_unfinished_rejection - (v or 0.0))
+                                         for v in rejection.values())
                     candidates.append((round(shortfall, 9), -round(_mcc(pred, y), 9), set_name,
-                                       C, gw, float(t), gold_ok, gap))
-    candidates.sort(key=lambda c: (c[0], c[1], c[2], c[3], c[4], c[5]))
-    shortfall, neg_mcc, set_name, C, gw, t, gold_ok, gap = candidates[0]
+                                       C, gw, float(t), gold_ok, gap, nw, rejection,
+                                       oof if t == thresholds[0] else None))
+    candidates.sort(key=lambda c: (c[0], c[1], c[2], c[3], c[4], c[8], c[5]))
+    shortfall, neg_mcc, set_name, C, gw, t, gold_ok, gap, nw, rejection, _ = candidates[0]
     names = FEATURE_SETS[set_name]
     X = np.array([[float(r[f]) for f in names] for r in labelled])
     G = np.array([[float(r[f]) for f in names] for r in gold_pairs]).reshape(-1, len(names))
-    Xa = np.vstack([X, G]) if gw > 0 else X
-    ya = np.concatenate([y, np.ones(len(G), bool)]) if gw > 0 else y
-    wa = np.concatenate([np.ones(len(y)), np.full(len(G), gw)]) if gw > 0 else np.ones(len(y))
-    mean, scale, coef, intercept = _fit_lr(Xa, ya, wa, C)
+    N = np.array([[float(r[f]) for f in names] for r in negatives]).reshape(-1, len(names))
+    mean, scale, coef, intercept = _fit_lr(*_training_set(X, y, G, gw, N, nw), C)
+    oof_score = next(c[10] for c in candidates if c[2:5] == (set_name, C, gw) and c[8] == nw
+                     and c[10] is not None)
 
     def r6(v) -> tuple[float, ...]:
         return tuple(round(float(x), 6) for x in v)
 
+    auroc = _auroc(oof_score, y)
     cv = {"feature_set": set_name, "C": C, "gold_weight": gw, "threshold": round(t, 6),
-          "oof_mcc": round(-neg_mcc, 6), "oof_gold_acceptance": round(gold_ok, 6),
+          "oof_mcc": round(-neg_mcc, 6),
+          "oof_auroc": round(auroc, 6) if auroc is not None else None, "oof_gold_acceptance": round(gold_ok, 6),
           "oof_max_rate_gap": round(float(gap), 6), "constraints_met": shortfall == 0.0,
           "n_labelled": len(labelled), "n_gold_pairs": len(gold_pairs), "folds": n_folds,
           "candidates": len(candidates)}
+    if negatives:
+        cv.update({"negative_weight": nw, "n_negatives": len(negatives),
+                   "oof_unfinished_rejection": {k: (round(v, 6) if v is not None else None)
+                                                for k, v in rejection.items()}})
     judge = Judge(tuple(names), r6(mean), r6(scale), r6(coef), round(intercept, 6),
                   round(t, 6), {"fit": cv})
     return judge, cv

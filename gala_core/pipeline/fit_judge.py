@@ -45,6 +45,36 @@ def training_rows(samples: list[dict], cfg: dict[str, Any], split: str = "train"
     return labelled, gold
 
 
+def negative_rows(samples: list[dict], cfg: dict[str, Any], split: str = "train", *,
+                  kinds: list[str] | None = None, seed: int = 0, progress: bool = True
+                  ) -> list[dict]:
+    """Synthetic negatives (:mod:`gala_core.evaluation.negatives`) of the ``split`` gold plans,
+    each scored against the other gold style as its cross-style gold pair is: rows of judge
+    features plus ``kind`` / ``activity`` / ``source`` (that gold pair) / ``sample_id``."""
+    from gala_core.embeddings import shared_embedder
+    from gala_core.evaluation import metrics as ev
+    from gala_core.evaluation.negatives import KINDS, make_negatives
+
+    subset = [s for s in samples if s["split"] == split]
+    score_cfg = {**cfg, "judge": "goal"}
+    embedder = shared_embedder()
+    out: list[dict] = []
+    for source, (plan_col, ref_col) in ev.CROSS_GOLD.items():
+        negs = make_negatives(subset, plan_col, seed=seed, kinds=kinds or KINDS)
+        refs = {s["sample_id"]: s[ref_col] for s in subset}
+        ref_cache: dict = {}
+        for kind in (kinds or KINDS):
+            chosen = [n for n in negs if n["kind"] == kind]
+            plans = {n["sample_id"]: n["plan"] for n in chosen}
+            rows = ev.score_samples([s for s in subset if s["sample_id"] in plans], plans, refs,
+                                    score_cfg, embedder=embedder, progress=progress,
+                                    desc=f"negatives {source} {kind}", ref_cache=ref_cache)
+            out.extend({**ev.features_of(r), "activity": r["activity"], "kind": kind,
+                        "source": source, "sample_id": r["sample_id"]}
+                       for r in rows if r["excluded"] is None and r["lcs"] is not None)
+    return out
+
+
 def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out: str | Path,
                     report_out: str | Path | None = None, progress: bool = True) -> dict:
     """Fit the judge on ``evaluate.judge_fit.split``; write the model JSON and the CV report."""
@@ -66,6 +96,12 @@ def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out:
 
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     labelled, gold = training_rows(samples, cfg, split, progress)
+    neg_cfg = fit_cfg.get("negatives") or {}
+    negative_weights = [float(w) for w in neg_cfg.get("weights", [0.0])]
+    # off by default (weights [0]): no negatives are made, the fit is today's
+    negatives = (negative_rows(samples, cfg, split, kinds=list(neg_cfg.get("kinds") or []),
+                               seed=int(neg_cfg.get("seed", 0)), progress=progress)
+                 if any(w > 0 for w in negative_weights) else [])
     try:
         judge, cv = fit_judge(
             labelled, gold,
@@ -74,7 +110,9 @@ def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out:
             feature_sets=list(fit_cfg.get("feature_sets", ["all", "semantic"])),
             n_folds=int(fit_cfg.get("folds", 5)),
             min_gold_acceptance=float(fit_cfg.get("min_gold_acceptance", 0.85)),
-            max_rate_gap=float(fit_cfg.get("max_rate_gap", 0.08)))
+            max_rate_gap=float(fit_cfg.get("max_rate_gap", 0.08)),
+            negatives=negatives, negative_weights=negative_weights,
+            min_unfinished_rejection=float(neg_cfg.get("min_unfinished_rejection", 0.0)))
     except (KeyError, ValueError) as exc:
         raise ConfigError(f"evaluate.judge_fit: {exc}", path="params.yaml") from None
     data = judge.to_json()

@@ -1,0 +1,102 @@
+"""Synthetic negatives (gala_core/evaluation/negatives.py) and the judge's unfinished-plan
+features (gala_core/evaluation/judge.py: UNFINISHED_FEATURES)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gala_core.data.bddl import parse_problem
+from gala_core.data.plans import parse_step
+from gala_core.evaluation.goals import goal_literals
+from gala_core.evaluation.judge import ALL_FEATURES, UNFINISHED_FEATURES, unfinished_features
+from gala_core.evaluation.judge_fit import unfinished_rejection
+from gala_core.evaluation.negatives import (
+    KINDS,
+    PLACING_VERBS,
+    broken_order,
+    cut_short,
+    make_negatives,
+    no_placing,
+)
+from gala_core.evaluation.simulator import simulate
+
+TOY = """(define (problem toy) (:domain igibson)
+  (:objects cup.n.01_1 cup.n.01_2 - cup.n.01 box.n.01_1 - box.n.01 plate.n.01_1 - plate.n.01
+            table.n.02_1 - table.n.02 floor.n.01_1 - floor.n.01 agent.n.01_1 - agent.n.01)
+  (:init (ontop cup.n.01_1 table.n.02_1) (ontop cup.n.01_2 table.n.02_1)
+         (onfloor box.n.01_1 floor.n.01_1) (ontop plate.n.01_1 table.n.02_1)
+         (inroom table.n.02_1 kitchen) (inroom floor.n.01_1 kitchen)
+         (onfloor agent.n.01_1 floor.n.01_1))
+  (:goal (and (inside cup.n.01_1 box.n.01_1) (inside cup.n.01_2 box.n.01_1))))"""
+
+GOLD = ["walk_to(table.n.02_1)", "grab(cup.n.01_1)", "walk_to(box.n.01_1)",
+        "place_inside(box.n.01_1, cup.n.01_1)", "walk_to(table.n.02_1)",
+        "grab(cup.n.01_2)", "walk_to(box.n.01_1)", "place_inside(box.n.01_1, cup.n.01_2)"]
+
+
+def _sample(sid: str, activity: str, plan: list[str]) -> dict:
+    return {"sample_id": sid, "activity": activity, "bddl": TOY, "bddl_ok": True,
+            "bddl_path": None, "gold_2": plan}
+
+
+def test_each_kind_breaks_the_plan_the_way_it_says():
+    assert cut_short(GOLD) == GOLD[:4]
+    assert no_placing(GOLD) and all(parse_step(s).verb not in PLACING_VERBS
+                                    for s in no_placing(GOLD))
+    assert len(no_placing(GOLD)) == len(GOLD) - 2
+    broken = broken_order(GOLD)
+    assert sorted(broken) == sorted(GOLD) and broken != GOLD
+    # each cup is now placed before it is grasped
+    for cup in ("cup.n.01_1", "cup.n.01_2"):
+        assert broken.index(f"place_inside(box.n.01_1, {cup})") < broken.index(f"grab({cup})")
+    # no pair to swap: the plan comes back reversed
+    assert broken_order(["open(box.n.01_1)", "close(box.n.01_1)"]) == [
+        "close(box.n.01_1)", "open(box.n.01_1)"]
+
+
+def test_make_negatives_is_deterministic_and_generic():
+    samples = [_sample("b", "act_b", GOLD[::-1][:5] + GOLD[:2]), _sample("a", "act_a", GOLD)]
+    negs = make_negatives(samples, seed=3)
+    assert negs == make_negatives(list(reversed(samples)), seed=3)
+    got = {(n["sample_id"], n["kind"]): n["plan"] for n in negs}
+    assert {k for s, k in got if s == "a"} == set(KINDS)
+    # the moved cups became the one scene object the goal does not name
+    swapped = got[("a", "swapped_objects")]
+    assert "place_inside(box.n.01_1, plate.n.01_1)" in swapped
+    assert not any("cup.n.01" in s for s in swapped)
+    # another activity's gold plan, never the sample's own
+    assert got[("a", "other_activity")] == samples[0]["gold_2"]
+    assert all(n["plan"] != s["gold_2"] for n in negs for s in samples
+               if s["sample_id"] == n["sample_id"])
+    with pytest.raises(ValueError, match="unknown negative kinds"):
+        make_negatives(samples, kinds=["shuffled"])
+
+
+def test_unfinished_features_fall_when_the_plan_stops_early():
+    problem = parse_problem(TOY)
+    lits = goal_literals(problem.goal, problem.objects)
+    ref = simulate(problem, GOLD)
+    whole = unfinished_features(problem, lits, simulate(problem, GOLD), ref)
+    assert set(whole) == set(UNFINISHED_FEATURES) and set(UNFINISHED_FEATURES) < set(ALL_FEATURES)
+    assert all(v == pytest.approx(1.0) for v in whole.values()), whole
+    half = unfinished_features(problem, lits, simulate(problem, cut_short(GOLD)), ref)
+    assert half["ref_place_recall"] == pytest.approx(0.5)
+    assert half["ref_step_recall"] == pytest.approx(0.5)
+    assert half["ref_last_place_recall"] == pytest.approx(0.5)
+    one = unfinished_features(problem, lits, simulate(problem, GOLD[:2]), ref)
+    assert one["goal_object_recall"] == pytest.approx(0.5)  # the box is never touched
+    unplaced = unfinished_features(problem, lits, simulate(problem, no_placing(GOLD)), ref)
+    assert unplaced["ref_place_recall"] == 0.0 and unplaced["ref_last_place_recall"] == 0.0
+    no_ref = unfinished_features(problem, lits, simulate(problem, GOLD), None)
+    assert no_ref["ref_place_recall"] == 0.0 and no_ref["goal_object_recall"] == 1.0
+
+
+def test_unfinished_rejection_counts_only_where_the_whole_gold_is_accepted():
+    rows = [{"kind": "cut_short", "source": "g", "sample_id": "a"},
+            {"kind": "cut_short", "source": "g", "sample_id": "b"},
+            {"kind": "no_placing", "source": "g", "sample_id": "a"}]
+    pred = np.array([False, True, True])
+    out = unfinished_rejection(pred, rows, {("g", "a")})
+    assert out == {"cut_short": 1.0, "no_placing": 0.0}
+    assert unfinished_rejection(pred, rows, set()) == {"cut_short": None, "no_placing": None}
