@@ -407,6 +407,7 @@ stages:
         - evaluate.simulator
         - evaluate.lcs_threshold
         - evaluate.grounding_threshold
+        - evaluate.judge_faithful_pass
         - evaluate.judge_fit
       outs:
         # committed (git keeps it): `gala evaluate` and evaluate@* load it in a fresh clone

@@ -117,6 +117,7 @@ evaluate:
     reading: strict
   judge: learned
   judge_model: null
+  judge_faithful_pass: false
   judge_fit:
     split: train
     allow_non_train_split: false
@@ -132,6 +133,8 @@ evaluate:
     feature_sets:
     - all
     - semantic
+    - unfinished
+    - unfinished_semantic
     folds: 5
     min_gold_acceptance: 0.6
     max_rate_gap: 0.08
@@ -144,6 +147,9 @@ evaluate:
       - other_activity
       weights:
       - 0.0
+      - 0.1
+      - 0.25
+      - 0.5
       seed: 0
       min_unfinished_rejection: 0.0
 demo_data:

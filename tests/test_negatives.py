@@ -100,3 +100,21 @@ def test_unfinished_rejection_counts_only_where_the_whole_gold_is_accepted():
     out = unfinished_rejection(pred, rows, {("g", "a")})
     assert out == {"cut_short": 1.0, "no_placing": 0.0}
     assert unfinished_rejection(pred, rows, set()) == {"cut_short": None, "no_placing": None}
+
+
+def test_faithful_features_read_the_second_pass():
+    from gala_core.evaluation.judge import judge_features
+    from gala_core.evaluation.simulator import SimConfig
+
+    problem = parse_problem(TOY)
+    strict, ref = simulate(problem, GOLD), simulate(problem, GOLD)
+    kwargs = dict(lcs=1.0, n_plan=len(GOLD), n_ref=len(GOLD), variant="normal")
+    same = judge_features(problem, strict, ref, **kwargs)
+    assert set(same) == set(ALL_FEATURES)
+    assert same["faithful_goal"] == same["goal"] == 1.0
+    assert same["faithful_achieved_recall"] == same["achieved_recall"] == 1.0
+    # a faithful pass of a plan that stops early is what the faithful features read
+    half = simulate(problem, cut_short(GOLD), config=SimConfig(reading="faithful"))
+    f = judge_features(problem, strict, ref, faithful=(half, ref), **kwargs)
+    assert f["goal"] == 1.0 and f["faithful_goal"] == 0.0
+    assert f["faithful_achieved_recall"] == pytest.approx(0.5)

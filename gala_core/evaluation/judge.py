@@ -68,8 +68,13 @@ FEATURES = (
 #: placing steps, and of all the reference's grounded steps (counted, in any order).
 UNFINISHED_FEATURES = ("goal_object_recall", "ref_place_recall", "ref_last_place_recall",
                        "ref_step_recall")
+#: The goal-state features again, with both plans read the way a person reads them
+#: (``evaluate.simulator.reading: faithful``, a second simulator pass; the strict pass above
+#: stays the ``goal`` column).
+FAITHFUL_FEATURES = ("faithful_goal", "faithful_goal_progress", "faithful_achieved_recall",
+                     "faithful_placement_recall")
 #: Every feature :func:`judge_features` computes; the committed judge reads a subset.
-ALL_FEATURES = FEATURES + UNFINISHED_FEATURES
+ALL_FEATURES = FEATURES + UNFINISHED_FEATURES + FAITHFUL_FEATURES
 #: How many of the reference's last placing steps ``ref_last_place_recall`` looks at.
 LAST_PLACINGS = 3
 _UNGROUNDED = ("unknown object", "unknown target", "unknown verb", "not an action", "no object")
@@ -208,12 +213,15 @@ def _state_features(problem, lits, init_ok, parts, plan_result, ref_result) -> d
 
 
 def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_plan: int,
-                   n_ref: int, variant: str) -> dict[str, float]:
+                   n_ref: int, variant: str, faithful: tuple | None = None) -> dict[str, float]:
     """The judge's inputs (:data:`ALL_FEATURES`) for one plan.
 
     ``plan_result`` / ``ref_result``: the plan's and its reference's simulation results.
     ``ref_result`` may be None (no reference plan): the reference-relative features then
     take their neutral values and ``ref_achieved_none`` is 1.
+    ``faithful``: (plan result, reference result) under the faithful reading, for
+    :data:`FAITHFUL_FEATURES`; None: the results above are read again (they are faithful
+    already, or no second pass was run).
     """
     from gala_core.evaluation.simulator import WorldState
 
@@ -259,6 +267,12 @@ def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_pla
                   "glcs", "glcs_recall", "glcs_precision"):
             f[k] = 0.0
     f.update(unfinished_features(problem, lits, plan_result, ref_result))
+    f_plan, f_ref = faithful if faithful is not None else (plan_result, ref_result)
+    ff = _state_features(problem, lits, init_ok, conjuncts(problem.goal), f_plan, f_ref)
+    f.update({"faithful_goal": float(f_plan.goal_satisfied),
+              "faithful_goal_progress": ff["goal_progress"],
+              "faithful_achieved_recall": ff["achieved_recall"],
+              "faithful_placement_recall": ff["placement_recall"]})
     return {k: float(f[k]) for k in ALL_FEATURES}
 
 

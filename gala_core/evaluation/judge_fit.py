@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from gala_core.evaluation.judge import (
+    FAITHFUL_FEATURES,
     FEATURES,
     UNFINISHED_FEATURES,
     Judge,
@@ -41,7 +42,10 @@ FEATURE_SETS = {"all": FEATURES,
                 "semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES),
                 "unfinished": FEATURES + UNFINISHED_FEATURES,
                 "unfinished_semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)
-                + UNFINISHED_FEATURES}
+                + UNFINISHED_FEATURES,
+                "faithful": FEATURES + UNFINISHED_FEATURES + FAITHFUL_FEATURES,
+                "faithful_semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)
+                + UNFINISHED_FEATURES + FAITHFUL_FEATURES}
 #: Negative kinds whose rejection is reported (and constrained) where the whole gold plan is
 #: judged correct: issue 15's "unfinished plan" targets.
 UNFINISHED_KINDS = ("cut_short", "no_placing")
@@ -204,7 +208,7 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
     cv = {"feature_set": set_name, "C": C, "gold_weight": gw, "threshold": round(t, 6),
           "oof_mcc": round(-neg_mcc, 6),
           "oof_auroc": round(auroc, 6) if auroc is not None else None, "oof_gold_acceptance": round(gold_ok, 6),
-          "oof_max_rate_gap": round(float(gap), 6), "constraints_met": shortfall == 0.0,
+          "oof_max_rate_gap": round(float(gap), 6), "constraints_met": bool(shortfall == 0.0),
           "n_labelled": len(labelled), "n_gold_pairs": len(gold_pairs), "folds": n_folds,
           "candidates": len(candidates)}
     if negatives:

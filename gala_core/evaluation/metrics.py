@@ -21,6 +21,7 @@ still count in the LCS mean, ``n_lcs``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections.abc import Iterable
@@ -152,6 +153,11 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
     from gala_core.evaluation.lcs import lcs_scores
 
     sim_cfg = simulator_config(cfg)
+    # the judge's FAITHFUL_FEATURES from a second pass under the faithful reading
+    # (evaluate.judge_faithful_pass; off: they re-read the first pass, at no cost)
+    faithful_cfg = (dataclasses.replace(sim_cfg, reading="faithful")
+                    if cfg.get("judge_faithful_pass") and sim_cfg.reading != "faithful"
+                    else None)
     lcs_threshold = float(cfg.get("lcs_threshold", 0.8))
     kind = judge_kind(cfg)
     if judge is None and kind == "learned":
@@ -163,7 +169,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
     ref_cache = {} if ref_cache is None else ref_cache
     rows: list[dict] = []
     lcs_jobs: list[tuple[int, list[str], list[str]]] = []
-    pending: list[tuple[int, Any, Any, Any, str, int, int]] = []
+    pending: list[tuple[int, Any, Any, Any, str, int, int, Any]] = []
     for s in tqdm(samples, desc=desc, unit="sample", disable=not progress):
         sid = s["sample_id"]
         row = {"sample_id": sid, "split": s["split"], "scene": s["scene"],
@@ -204,8 +210,15 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                     if key not in ref_cache:
                         ref_cache[key] = _simulate(problem, ref, sim_cfg, embedder)
                     ref_result = ref_cache[key]
+                faithful = None
+                if faithful_cfg is not None:
+                    f_key = ("faithful", sid, tuple(ref))
+                    if ref and f_key not in ref_cache:
+                        ref_cache[f_key] = _simulate(problem, ref, faithful_cfg, embedder)
+                    faithful = (_simulate(problem, plan, faithful_cfg, embedder),
+                                ref_cache.get(f_key))
                 pending.append((len(rows), problem, result, ref_result, s["variant"],
-                                len(plan), len(ref)))
+                                len(plan), len(ref), faithful))
         rows.append(row)
     if lcs_jobs:
         scores = lcs_scores([(p, r) for _, p, r in lcs_jobs], embedder, threshold=lcs_threshold)
@@ -230,10 +243,10 @@ def _judge_rows(rows: list[dict], pending: list, kind: str, judge) -> None:
     """Features and verdict of every simulated row (LCS is known by now)."""
     from gala_core.evaluation.judge import judge_features, verdict
 
-    for i, problem, result, ref_result, variant, n_plan, n_ref in pending:
+    for i, problem, result, ref_result, variant, n_plan, n_ref, faithful in pending:
         row = rows[i]
         feats = judge_features(problem, result, ref_result, lcs=row["lcs"], n_plan=n_plan,
-                               n_ref=n_ref, variant=variant)
+                               n_ref=n_ref, variant=variant, faithful=faithful)
         row["corr"], row["judge_score"] = verdict(kind, feats, judge)
         row["judge_features"] = json.dumps({k: round(v, 6) for k, v in feats.items()},
                                            sort_keys=True)
