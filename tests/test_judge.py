@@ -17,6 +17,7 @@ from gala_core.evaluation import metrics as ev
 from gala_core.evaluation import reports
 from gala_core.evaluation.goals import goal_holds, goal_progress
 from gala_core.evaluation.judge import (
+    ALL_FEATURES,
     DEFAULT_MODEL,
     FEATURES,
     Judge,
@@ -85,7 +86,7 @@ def test_goal_literals_expand_quantifiers_and_polarity():
 
 
 def _features(**kw) -> dict[str, float]:
-    base = {k: 0.5 for k in FEATURES}
+    base = {k: 0.5 for k in ALL_FEATURES}
     base.update(exec=1.0, ref_achieved_none=0.0, ref_places=1.0, placement_recall=1.0)
     base.update(kw)
     return base
@@ -93,7 +94,7 @@ def _features(**kw) -> dict[str, float]:
 
 def test_judge_file_round_trip_and_bad_files(tmp_path):
     judge = load_judge()
-    assert DEFAULT_MODEL.is_file() and set(judge.features) <= set(FEATURES)
+    assert DEFAULT_MODEL.is_file() and set(judge.features) <= set(ALL_FEATURES)
     again = Judge.from_json(json.loads(json.dumps(judge.to_json())))
     assert again == judge
     x = _features()
@@ -181,19 +182,27 @@ def test_training_rows_read_only_the_fit_split(samples, params):
 def test_committed_judge_is_the_deterministic_refit_on_train(samples, scored, params):
     """The committed file is what `dvc repro fit-judge` produces from the train split."""
     from gala_core.evaluation.judge_fit import fit_judge
+    from gala_core.pipeline.fit_judge import negative_rows
 
     train = {s["sample_id"] for s in samples if s["split"] == "train"}
     labelled = [{**ev.features_of(r), "label": label, "activity": r["activity"], "source": src}
                 for src, r, label in reports.labelled_rows(samples, scored)
                 if r["sample_id"] in train]
-    gold = [{**ev.features_of(r), "activity": r["activity"]} for src in ev.CROSS_GOLD
+    gold = [{**ev.features_of(r), "activity": r["activity"], "source": src,
+             "sample_id": r["sample_id"]} for src in ev.CROSS_GOLD
             for r in scored[src] if r["sample_id"] in train and r["excluded"] is None
             and r["lcs"] is not None]
     fit_cfg = params["evaluate"]["judge_fit"]
+    neg_cfg = fit_cfg["negatives"]
+    negatives = negative_rows(samples, params["evaluate"], "train", kinds=neg_cfg["kinds"],
+                              seed=neg_cfg["seed"], progress=False)
+    assert {r["sample_id"] for r in negatives} <= train
     kwargs = dict(C_grid=fit_cfg["C_grid"], gold_weights=fit_cfg["gold_weights"],
                   feature_sets=fit_cfg["feature_sets"], n_folds=fit_cfg["folds"],
                   min_gold_acceptance=fit_cfg["min_gold_acceptance"],
-                  max_rate_gap=fit_cfg["max_rate_gap"])
+                  max_rate_gap=fit_cfg["max_rate_gap"], negatives=negatives,
+                  negative_weights=neg_cfg["weights"],
+                  min_unfinished_rejection=neg_cfg["min_unfinished_rejection"])
     judge, cv = fit_judge(labelled, gold, **kwargs)
     committed = load_judge()
     assert judge.features == committed.features
@@ -204,6 +213,8 @@ def test_committed_judge_is_the_deterministic_refit_on_train(samples, scored, pa
     assert committed.meta["fit"]["n_labelled"] == len(labelled)
     assert committed.meta["fit_split"] == "train"
     assert cv["oof_mcc"] > 0.3  # out-of-fold, activity-grouped: better than chance by far
+    assert cv["oof_mcc"] == committed.meta["fit"]["oof_mcc"]
+    assert cv["n_negatives"] == committed.meta["fit"]["n_negatives"] > 1000
 
 
 def test_agreement_on_the_shipped_plans(samples, scored):
