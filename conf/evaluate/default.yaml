@@ -35,7 +35,7 @@ judge: learned
 judge_model: null
 # A second simulator pass under the faithful reading for the judge's FAITHFUL_FEATURES
 # (doubles the simulator's cost). Off: those features re-read the strict pass. With it on, the
-# faithful feature sets measured no out-of-fold gain (results/judge_fit.json, notes).
+# faithful feature sets measured no out-of-fold gain (docs/evaluation.md, part 2).
 judge_faithful_pass: false
 # Stage fit-judge: everything is chosen by activity-grouped cross-validation inside `split`.
 judge_fit:

@@ -6,14 +6,17 @@ regression on standardised features, its coefficients written to a JSON file.
 
 Training pairs: the shipped GPT-4V and Gemini plans of the **train split** with their human
 labels, plus the two gold styles scored against each other (style 2 against style-1 references
-and the reverse) as extra positive pairs, weighted by ``gold_weight``.
+and the reverse) as extra positive pairs, weighted by ``gold_weight``, and synthetic negatives
+made from the train gold plans (:mod:`gala_core.evaluation.negatives`: cut short, no placing,
+broken order, swapped objects, another activity's plan), weighted by ``negative_weight``.
 
 Everything is chosen by cross-validation inside the train split, grouped by activity (the
 acceptance check runs on activities never seen): the regularisation ``C``, the gold pairs'
-weight, the feature set and the decision threshold. The objective is the out-of-fold MCC on the
+and the negatives' weights, the feature set and the decision threshold. The objective is the out-of-fold MCC on the
 labelled pairs, subject to the out-of-fold gold acceptance (gold pairs with Exec >= 0.95
 judged correct) reaching ``min_gold_acceptance`` and each model's judged-correct rate staying
-within ``max_rate_gap`` of its human rate; when no candidate meets the constraints, the one
+within ``max_rate_gap`` of its human rate (and, when asked, the unfinished negatives' rejection
+reaching ``min_unfinished_rejection``); when no candidate meets the constraints, the one
 closest to meeting them wins. Nothing of the val split, and no label outside train, is read.
 """
 
