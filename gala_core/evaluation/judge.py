@@ -22,7 +22,11 @@ simulator, so that what the simulator or the BDDL gets wrong costs both plans al
   plans with their wording removed);
 - **trace and text**: Exec, where the first failure happens, the share of steps naming nothing
   in the scene, LCS (ActPlan-1K's) with its alignment split into recall and precision, and the
-  length ratio.
+  length ratio;
+- **unfinished plans** (:data:`UNFINISHED_FEATURES`): the goal's objects the plan touches and
+  the reference's placing / grounded steps it executes, counted (a half plan does half);
+  :data:`FAITHFUL_FEATURES`: the goal-state features again under the faithful reading (a second
+  simulator pass, ``evaluate.judge_faithful_pass``).
 
 :func:`judge_features` computes these from two simulation results; :class:`Judge` turns
 them into a probability (logistic regression, the fitted coefficients in a small committed
