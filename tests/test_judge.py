@@ -323,10 +323,8 @@ def test_gala_evaluate_on_a_root_with_only_unseen_activities(actplan_root, tmp_p
 
 def test_fit_judge_refuses_a_split_other_than_train(params, tmp_path):
     """val is measured, never fitted on: fitting there needs an explicit override."""
-    from gala_core.errors import ConfigError
+    from gala_core.errors import ConfigError, GalaError
     from gala_core.pipeline.fit_judge import fit_judge_stage
-
-    from gala_core.errors import GalaError
 
     bad = {**params, "evaluate": {**params["evaluate"], "judge_fit": {
         **params["evaluate"]["judge_fit"], "split": "val"}}}
