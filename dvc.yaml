@@ -425,6 +425,7 @@ stages:
         - gala_core/evaluation/judge_fit.py
         - gala_core/evaluation/lcs.py
         - gala_core/evaluation/metrics.py
+        - gala_core/evaluation/negatives.py
         - gala_core/evaluation/reports.py
         - gala_core/evaluation/simulator.py
         - gala_core/pipeline/common.py
@@ -434,6 +435,7 @@ stages:
         - evaluate.simulator
         - evaluate.lcs_threshold
         - evaluate.grounding_threshold
+        - evaluate.judge_faithful_pass
         - evaluate.judge_fit
       outs:
         # committed (git keeps it): `gala evaluate` and evaluate@* load it in a fresh clone

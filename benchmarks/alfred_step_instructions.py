@@ -78,7 +78,7 @@ def main() -> int:
     os.chdir(REPO)
     try:
         for variant in args.variants:
-            def text(r):
+            def text(r, variant=variant):
                 return r["task"] if variant == "step" else goal_sentence(r["task"])
 
             with tempfile.TemporaryDirectory() as tmp:
