@@ -3,7 +3,7 @@
 The paper's L is {l_goal, l_1, ..., l_m}; whether the step instructions help the tiny planner is
 measured here on a held-out part of ALFRED's *train* split (valid_seen is never read): the
 training records of an existing ALFRED workspace (``data/sft/train.parquet``, built with
-``dataset.step_instructions: true``) are split by activity (every ``--every``-th activity, in
+``benchmarks.alfred.prepare.step_instructions: true``) are split by activity (every ``--every``-th activity, in
 sorted order, held out, so no goal specification is on both sides), the planner is trained on
 the rest with each task text (``step``: goal sentence + step instructions; ``goal``: the goal
 sentence alone), and its greedy plans on the held-out part are scored by ALFRED's executor,
@@ -36,7 +36,7 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variants", nargs="*", default=["step", "goal"])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="Hydra override on top of dataset=alfred (repeatable)")
+                    help="Hydra override on top of benchmark=[alfred] (repeatable)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -49,7 +49,7 @@ def main() -> int:
     from gala_core.data.io import read_table, write_table
     from gala_core.embeddings import shared_embedder
     from gala_core.evaluation.planner_rows import score_predictions
-    from gala_core.params import compose
+    from gala_core.params import benchmark_params
     from gala_core.pipeline.finetune import finetune
     from gala_core.pipeline.predict import predict
 
@@ -57,7 +57,7 @@ def main() -> int:
     records = read_table(data / "sft" / "train.parquet", schema.SFT_RECORDS).to_pylist()
     if not any("\nStep 1:" in (r["task"] or "") for r in records):
         raise SystemExit(f"{data}/sft/train.parquet has no step instructions; build it with "
-                         "dataset.step_instructions: true")
+                         "benchmarks.alfred.prepare.step_instructions: true")
     activities = sorted({r["activity"] for r in records})
     held_acts = set(activities[::args.every])
     fit = [r for r in records if r["activity"] not in held_acts]
@@ -66,10 +66,10 @@ def main() -> int:
     held_ids = {r["sample_id"] for r in held}
     samples = [dict(s, split="held") for s in samples if s["sample_id"] in held_ids]
 
-    params = compose(REPO / "conf", ["dataset=alfred", f"dataset.root={Path(args.root).resolve()}",
-                                     f"finetune.epochs={args.epochs}",
-                                     f"finetune.num_threads={args.threads}",
-                                     "planner.num_candidates=1", *args.set])
+    params = benchmark_params("alfred", [f"benchmarks.alfred.root={Path(args.root).resolve()}",
+                                         f"benchmarks.alfred.finetune.epochs={args.epochs}",
+                                         f"finetune.num_threads={args.threads}",
+                                         "planner.num_candidates=1", *args.set], REPO / "conf")
     embedder = shared_embedder()
     report: dict = {"overrides": args.set, "fit_records": len(fit), "held_records": len(held),
                     "held_activities": len(held_acts), "activities": len(activities),

@@ -1,7 +1,7 @@
 """ALFRED at full scale: prepare -> detect -> cluster on train + val, then the val gold plans.
 
 Runs the stage functions (as ``dvc repro`` does, without DVC's own overhead) with
-``dataset=alfred`` composed from conf/, in a scratch folder, and prints each time against the
+the ALFRED benchmark composed from conf/, in a scratch folder, and prints each time against the
 issue's budget (prepare -> cluster <= 120 s; 242 val gold plans evaluated <= 30 s, LCS with
 all-MiniLM-L6-v2 included, model load excluded), with the gold Exec / goal per split under
 both reach settings. Usage:
@@ -35,12 +35,13 @@ def main() -> int:
     from gala_core.data.io import read_table
     from gala_core.embeddings import shared_embedder
     from gala_core.evaluation.metrics import score_samples
-    from gala_core.params import compose
+    from gala_core.params import benchmark_params
     from gala_core.pipeline.cluster import cluster
     from gala_core.pipeline.detect import detect
     from gala_core.pipeline.prepare import prepare
 
-    params = compose(REPO / "conf", ["dataset=alfred", f"dataset.root={Path(args.root).resolve()}"])
+    params = benchmark_params("alfred", [f"benchmarks.alfred.root={Path(args.root).resolve()}"],
+                              REPO / "conf")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         times = {}
@@ -63,7 +64,11 @@ def main() -> int:
     val = [s for s in samples if s["split"] == "val"]
     gold = {s["sample_id"]: s["gold_1"] for s in samples}
     t0 = time.perf_counter()
-    score_samples(val, gold, gold, params["evaluate"], embedder=embedder, progress=False)
+    from gala_core.pipeline.evaluate import benchmark_scoring
+
+    _, executor, eval_cfg = benchmark_scoring(params, params["evaluate"])
+    score_samples(val, gold, gold, eval_cfg, embedder=embedder, progress=False,
+                  executor=executor)
     times[f"evaluate {len(val)} val gold"] = time.perf_counter() - t0
     for name, budget in (("prepare->cluster", 120.0), (f"evaluate {len(val)} val gold", 30.0)):
         print(f"{name:28s} {times[name]:7.2f}s  budget {budget:5.0f}s  ratio "
@@ -72,9 +77,12 @@ def main() -> int:
         print(f"  {name:26s} {times[name]:7.2f}s")
 
     for reach in ("anywhere", "nearby"):
-        cfg = dict(params["evaluate"], alfred=dict(params["evaluate"]["alfred"], reach=reach))
+        reach_params = {**params, "dataset": {**params["dataset"], "executor": {
+            **params["dataset"]["executor"], "reach": reach}}}
+        _, executor, eval_cfg = benchmark_scoring(reach_params, params["evaluate"])
         t0 = time.perf_counter()
-        rows = score_samples(samples, gold, {}, cfg, embedder=embedder, progress=False)
+        rows = score_samples(samples, gold, {}, eval_cfg, embedder=embedder, progress=False,
+                             executor=executor)
         _, counts = gold_failures(samples, rows)
         print(f"reach={reach}: all {len(rows)} gold plans executed in "
               f"{time.perf_counter() - t0:.1f}s (no LCS)")

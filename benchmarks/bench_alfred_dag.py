@@ -1,7 +1,7 @@
-"""Every DAG stage on ALFRED, timed: prepare -> ... -> evaluate with ``dataset=alfred``.
+"""Every DAG stage on ALFRED, timed: prepare -> ... -> evaluate with ``benchmark=[alfred]``.
 
 Runs the stage functions in dvc.yaml's order (as ``dvc repro`` does, without DVC's own
-overhead) on the ``dataset=alfred`` composition of conf/ plus any ``--set`` overrides, in
+overhead) on the ``benchmark=[alfred]`` composition of conf/ plus any ``--set`` overrides, in
 ``--out`` (a scratch folder by default), and prints wall and CPU seconds per stage; with
 ``--json`` it also writes them. ``--stages`` runs a suffix or subset of the DAG on an existing
 ``--out`` (the earlier stages' artifacts must be there). Usage:
@@ -92,7 +92,7 @@ def main() -> int:
     ap.add_argument("--out", default=None, help="artifact folder (default: a scratch folder)")
     ap.add_argument("--stages", nargs="*", default=list(STAGES))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="Hydra override on top of dataset=alfred (repeatable)")
+                    help="Hydra override on top of benchmark=[alfred] (repeatable)")
     ap.add_argument("--json", default=None, help="write the timings here")
     args = ap.parse_args()
 
@@ -100,10 +100,10 @@ def main() -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    from gala_core.params import compose
+    from gala_core.params import benchmark_params
 
-    params = compose(REPO / "conf", ["dataset=alfred",
-                                     f"dataset.root={Path(args.root).resolve()}", *args.set])
+    params = benchmark_params("alfred", [f"benchmarks.alfred.root={Path(args.root).resolve()}",
+                                         *args.set], REPO / "conf")
     # the stages' own thread settings follow the budget
     params["finetune"]["num_threads"] = args.threads
     times: dict[str, dict] = {}

@@ -1,7 +1,7 @@
 """Scale: generated instances through the pipeline's stages, time and peak memory per stage.
 
 For each size (default 1,000 and 10,000 instances) a scratch folder gets a ``params.yaml``
-composed with ``dataset=demo`` pointing at its own ``data/demo``, and every stage of
+composed with ``benchmark=[demo]`` (its households under ``data/households``), and every stage of
 ``--stages`` runs with its exact ``dvc.yaml`` command (DVC itself left out, so the numbers are
 the stages' own). Peak memory is the child's maximum resident set size (``os.wait4``).
 The last table compares sizes: time ratio against the instance ratio (<= 1.0 means the stage
@@ -54,7 +54,7 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int) -> list[dict]:
     env = {**os.environ, "PYTHONPATH": str(REPO), "HF_HUB_OFFLINE": "1", "YOLO_OFFLINE": "true",
            "TQDM_DISABLE": "1"}
     subprocess.run([sys.executable, "-m", "gala_core.params", "--conf", str(REPO / "conf"),
-                    "--out", str(workdir / "params.yaml"), "dataset=demo",
+                    "--out", str(workdir / "params.yaml"), "benchmark=[demo]",
                     f"demo_data.n={size}", f"demo_data.seed={seed}"],
                    cwd=REPO, env=env, check=True, capture_output=True)
     dvc_stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
@@ -62,7 +62,9 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int) -> list[dict]:
     for stage in stages:
         if stage not in dvc_stages:
             raise SystemExit(f"dvc.yaml has no stage {stage!r}; known: {', '.join(dvc_stages)}")
-        seconds, cpu, peak, line = run_stage(dvc_stages[stage]["cmd"], workdir, env)
+        # a foreach stage's command for the generated households (prepare@demo, ...)
+        body = dvc_stages[stage].get("do", dvc_stages[stage])
+        seconds, cpu, peak, line = run_stage(body["cmd"].replace("${key}", "demo"), workdir, env)
         rows.append({"stage": stage, "n": size, "seconds": round(seconds, 2),
                      "cpu_seconds": round(cpu, 2), "peak_mb": round(peak, 1), "summary": line})
         print(f"n={size:>6} {stage:<22} {seconds:8.1f} s wall {cpu:8.1f} s CPU {peak:8.0f} MB  "

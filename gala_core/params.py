@@ -29,6 +29,15 @@ def compose(conf_dir: str | Path = "conf", overrides: Sequence[str] = ()) -> dic
     return OmegaConf.to_container(cfg, resolve=True)
 
 
+def benchmark_params(name: str, overrides: Sequence[str] = (),
+                     conf_dir: str | Path = "conf") -> dict:
+    """``conf/`` composed with benchmark ``name`` alone enabled, as its stages see it
+    (``dataset`` = its section): what a script runs stage functions with outside DVC."""
+    from gala_core.config import select_benchmark
+
+    return select_benchmark(compose(conf_dir, [f"benchmark=[{name}]", *overrides]), name)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. detect=ultralytics")
