@@ -195,12 +195,17 @@ def test_a_benchmarks_own_param_reruns_only_its_stages(repo):
 
 def test_hydra_composition_through_dvc_exp_run(repo):
     dest, _, _ = repo
-    out = _dvc(repo, "exp", "run", "-S", BOTH, "-S", "cluster.noise=nearest").stdout
+    # a shared key (cluster.noise) and one benchmark's own (its DBSCAN eps), in one exp run
+    out = _dvc(repo, "exp", "run", "-S", BOTH, "-S", "cluster.noise=nearest",
+               "-S", "benchmarks.actplan1k.cluster_eps=3.0").stdout
     assert "Running stage 'cluster@actplan1k'" in out and "Running stage 'cluster@alfred'" in out
     assert "Running stage 'prepare@actplan1k'" not in out
     assert "Running stage 'detect@alfred'" not in out
     composed = yaml.safe_load((dest / "params.yaml").read_text())
     assert composed["cluster"] == {"min_samples": 2, "noise": "nearest"}
+    assert composed["benchmarks"]["actplan1k"]["cluster_eps"] == 3.0
+    assert composed["benchmarks"]["alfred"]["cluster_eps"] == 0.5
+    # nearest: every noise point joins its nearest hyperedge (at eps 3 every scene has one)
     assert composed["detect"]["backend"] == "scene_graph"
     edges = pl.read_parquet(dest / "data/actplan1k/hyperedges.parquet")
     assert not edges["is_noise"].any()
