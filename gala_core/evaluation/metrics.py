@@ -30,9 +30,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from gala_core.data import schema
 from gala_core.data.bddl import parse_problem
-from gala_core.data.io import read_table, write_json, write_table, write_text
+from gala_core.data.io import read_table
 from gala_core.data.plans import bound_steps, split_steps
 from gala_core.data.sources import SHIPPED_SOURCES, SOURCE_TITLES
 from gala_core.errors import BddlError, ConfigError, GalaError
@@ -366,22 +365,6 @@ def evaluate_source(samples: list[dict], source: str, cfg: dict[str, Any], *, em
                          desc=f"evaluate[{Path(source).name}]", judge=judge,
                          ref_cache=ref_cache, executor=executor)
     return rows, aggregate(rows), notes
-
-
-def write_source_outputs(out_dir: str | Path, source: str, rows: list[dict], metrics: dict
-                         ) -> None:
-    out_dir = Path(out_dir)
-    write_table(rows, out_dir / "samples.parquet", schema.EVAL_SAMPLES)
-    write_json(metrics, out_dir / "metrics.json")
-    write_text(table1_with_splits({source_key(source): metrics}), out_dir / "table1.md")
-
-
-def table1_with_splits(results: dict[str, dict]) -> str:
-    """Table 1 over all instances, then one per split (the splits of the first source)."""
-    text = table1(results)
-    for split in next(iter(results.values())).get("splits", {}):
-        text += "\n" + table1(results, split)
-    return text
 
 
 def source_key(source: str) -> str:

@@ -92,19 +92,3 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
 
 def _pct(v: float | None) -> str:
     return "–" if v is None else f"{100 * v:.1f}"
-
-
-def planner_table(shipped: dict[str, dict], titled: dict[str, dict]) -> str:
-    """Table 1 per predicted split: shipped plan sets on that split, then the planner rows."""
-    from gala_core.evaluation import metrics as ev
-
-    text = ""
-    for split in sorted({t.rsplit("[", 1)[1].rstrip("]") for t in titled}):
-        block = {src: m["splits"][split] for src, m in shipped.items()
-                 if split in m.get("splits", {})}
-        block.update({t.rsplit(" [", 1)[0]: m for t, m in titled.items()
-                      if t.endswith(f"[{split}]")})
-        text += "\n" + ev.table1(block).replace("Plans scored on ActPlan-1K.",
-                                                 f"Planner rows, {split} split (activities "
-                                                 "never seen in training).", 1)
-    return text
