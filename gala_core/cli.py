@@ -138,7 +138,56 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--out", required=True, help="output folder (replaced)")
     p.add_argument("--no-frames", action="store_true", help="skip the floor-plan PNGs")
+    _add_ablations(sub)
     return parser
+
+
+def _add_ablations(sub) -> None:
+    from gala_core.evaluation.ablations import ROWS
+    from gala_core.pipeline.ablations import DEFAULT_PREFIX
+
+    p = sub.add_parser("ablations", help="Table 2: the paper's ablation rows x seeds as DVC "
+                                          "experiments, and their table")
+    p.add_argument("action", choices=("run", "queue", "report"),
+                   help="run: queue the grid, run it, write the table; queue: only queue it "
+                        "(run later with `dvc exp run --run-all`); report: the table from the "
+                        "finished experiments")
+    p.add_argument("--rows", nargs="+", default=[r.key for r in ROWS],
+                   choices=[r.key for r in ROWS], help="rows (default: all five)")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2],
+                   help="seeds of tricl, finetune and planner (default: 0 1 2)")
+    p.add_argument("--benchmark", action="append", default=None,
+                   help="benchmarks to run on (repeat; default: params.yaml's, i.e. conf/)")
+    p.add_argument("-S", "--set", dest="overrides", action="append", default=[],
+                   help="extra Hydra override for every experiment (repeat)")
+    p.add_argument("--prefix", default=DEFAULT_PREFIX,
+                   help=f"experiment name prefix (default: {DEFAULT_PREFIX})")
+    p.add_argument("--split", default="val", help="split the table reports (default: val)")
+    p.add_argument("--out", default="data/report", help="folder of table2.* (default: "
+                                                        "data/report)")
+    p.add_argument("--n-boot", type=int, default=10_000, help="bootstrap resamples "
+                                                              "(default: 10000)")
+    p.add_argument("--jobs", type=int, default=1, help="experiments at a time (default: 1)")
+
+
+def ablations_command(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from gala_core.pipeline import ablations
+
+    extra = list(args.overrides)
+    if args.benchmark:
+        extra.insert(0, f"benchmark=[{','.join(args.benchmark)}]")
+    if args.action == "report":
+        ablations.report(Path.cwd(), args.out, args.prefix, args.split, args.n_boot)
+    elif args.action == "queue":
+        cells = ablations.grid(args.rows, args.seeds, args.prefix, extra)
+        queued = ablations.queue(cells, Path.cwd())
+        print(f"[ablations] queued {len(queued)} of {len(cells)} experiments; run them with "
+              "`dvc exp run --run-all`, then `gala ablations report`")
+    else:
+        ablations.run_grid(Path.cwd(), args.rows, args.seeds, extra, args.prefix, args.jobs,
+                           args.out, args.split, args.n_boot)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -151,6 +200,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "demo-data":
         return run_guarded(lambda: demo_data_command(args.out, args.n, args.seed,
                                                      frames=not args.no_frames))
+    if args.command == "ablations":
+        return run_guarded(lambda: ablations_command(args))
     return 1  # pragma: no cover - argparse rejects unknown commands
 
 

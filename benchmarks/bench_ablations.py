@@ -1,0 +1,112 @@
+"""Table 2 on the real benchmarks, from a clean workspace, timed: `gala ablations run` in a scratch copy.
+
+Copies the project's tracked files into a fresh git + DVC repo (``--dest``), points the
+benchmarks at their data (``ACTPLAN1K_ROOT`` / ``ALFRED_ROOT``, else ``../shared/<name>``),
+and runs the paper's five rows x ``--seeds`` as DVC experiments, one at a time, with the
+default params (the same ones `dvc repro` uses); then copies the report to
+``results/table2_<benchmarks>.{md,json,png}`` with the git revision, the params hash and the
+grid's wall time (2 cores here).
+
+    python benchmarks/bench_ablations.py --benchmark actplan1k            # ActPlan-1K val
+    python benchmarks/bench_ablations.py --benchmark alfred --seeds 0     # ALFRED valid_seen
+
+An interrupted run resumes: rerun with the same ``--dest`` (finished cells are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO_ROOT))
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+
+from scratch_project import make_scratch_project  # noqa: E402
+
+
+def git_revision() -> str:
+    rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
+                         text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                           cwd=REPO_ROOT, capture_output=True, text=True).stdout.strip()
+    return (rev or "unknown") + ("+dirty" if dirty else "")
+
+
+def data_root(name: str) -> Path:
+    env = os.environ.get(f"{name.upper()}_ROOT")
+    return Path(env) if env else (REPO_ROOT.parent / "shared" / name).resolve()
+
+
+def main(argv: list[str] | None = None) -> int:
+    import yaml
+
+    from gala_core.evaluation.ablations import ROWS
+    from gala_core.pipeline.report import params_hash
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--benchmark", action="append", required=True)
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--rows", nargs="+", default=[r.key for r in ROWS])
+    ap.add_argument("--dest", default="/tmp/gala-table2")
+    ap.add_argument("--results", default=str(REPO_ROOT / "results"))
+    ap.add_argument("-S", "--set", dest="overrides", action="append", default=[],
+                    help="extra Hydra override for every experiment (e.g. a smaller run)")
+    args = ap.parse_args(argv)
+
+    dest = Path(args.dest) / "project"
+    roots = {name: data_root(name) for name in args.benchmark}
+    for name, root in roots.items():
+        if not root.is_dir():
+            print(f"{name}: no data at {root} (set {name.upper()}_ROOT)", file=sys.stderr)
+            return 2
+    if not (dest / ".git").is_dir():
+        shutil.rmtree(dest, ignore_errors=True)
+        dest.mkdir(parents=True)
+        env = make_scratch_project(dest, roots)
+    else:  # resume: same scratch project, same experiments
+        env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
+               "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1"}
+    cmd = [sys.executable, "-m", "gala_core.cli", "ablations", "run", "--rows", *args.rows,
+           "--seeds", *map(str, args.seeds), "--out", "data/report"]
+    for override in args.overrides:
+        cmd += ["-S", override]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=dest, env=env)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        print(f"gala ablations run failed ({proc.returncode}); the scratch project is {dest}",
+              file=sys.stderr)
+        return proc.returncode
+
+    params = yaml.safe_load((dest / "params.yaml").read_text())
+    tag = "_".join(args.benchmark)
+    out = Path(args.results)
+    out.mkdir(parents=True, exist_ok=True)
+    data = json.loads((dest / "data/report/table2.json").read_text())
+    data.update({"git_revision": git_revision(), "params_hash": params_hash(params),
+                 "params_hash_of": "params.yaml of the scratch project (conf/ at that revision "
+                                   "with the benchmarks' roots)",
+                 "wall_s_this_call": round(wall, 1), "cpus": os.cpu_count(),
+                 "overrides": args.overrides, "command": " ".join(["python",
+                                                                    *sys.argv])})
+    (out / f"table2_{tag}.json").write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    md = (dest / "data/report/table2.md").read_text()
+    (out / f"table2_{tag}.md").write_text(
+        md + f"\nMade by `{data['command']}` at {data['git_revision']} (params hash "
+        f"{data['params_hash']}); grid wall time {data.get('grid_wall_s')} s on "
+        f"{data['cpus']} CPUs.\n")
+    if (dest / "data/report/table2.png").is_file():
+        shutil.copy2(dest / "data/report/table2.png", out / f"table2_{tag}.png")
+    print(f"wrote {out}/table2_{tag}.{{md,json,png}} ({wall:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

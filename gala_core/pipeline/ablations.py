@@ -1,0 +1,312 @@
+"""``gala ablations``: the paper's Table 2 as a grid of DVC experiments, and its report.
+
+``queue`` stages one experiment per (row, seed) with ``dvc exp run --queue`` (each row's
+settings and the seed as ``-S`` overrides, :mod:`gala_core.evaluation.ablations`), named
+``<prefix>-<row>-s<seed>``; a cell whose experiment already exists or is queued is skipped, so
+an interrupted grid resumes. ``run`` queues, runs the queue one experiment at a time
+(``dvc exp run --run-all -j 1``: each in its own temporary workspace; DVC's run cache restores
+every stage whose deps and params an ablation does not touch, so dropping L_g reruns TriCL and
+what follows it, never detect or cluster) and writes the report. ``report`` reads the finished
+experiments of the current commit (``dvc exp show --json``), each one's per-instance scores
+(``data/<benchmark>/eval/samples/planner*.<split>.parquet``, through ``dvc.api`` at the
+experiment's revision) and its predictions' hash (its ``dvc.lock``), and writes
+``table2.{md,json}``, ``table2_diffs.csv`` (the plot's data) and ``table2.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from gala_core.data.io import write_json, write_text
+from gala_core.errors import GalaError
+from gala_core.evaluation.ablations import (
+    PAPER_BENCHMARK,
+    ROWS,
+    ROWS_BY_KEY,
+    SEED_KEYS,
+    Run,
+    benchmark_table,
+    diff_rows,
+    markdown,
+    row_of,
+    seed_of,
+    seed_overrides,
+)
+from gala_core.pipeline.common import summary
+
+DEFAULT_PREFIX = "abl"
+DECODINGS = {"greedy": "planner", "verified": "planner_verified"}  # eval/samples file stems
+# params that may differ between the experiments of one table: the row and the seed
+GRID_KEYS = ("sft.knowledge", "tricl.losses", *SEED_KEYS)
+
+
+@dataclass(frozen=True)
+class GridCell:
+    row: str
+    seed: int
+    name: str
+    overrides: tuple[str, ...]
+
+
+def grid(rows: Sequence[str], seeds: Sequence[int], prefix: str = DEFAULT_PREFIX,
+         extra: Sequence[str] = ()) -> list[GridCell]:
+    """One cell per (row, seed), rows in the paper's order; ``extra`` overrides go to every
+    cell (``benchmark=[actplan1k,alfred]``, test sizes, ...)."""
+    unknown = [r for r in rows if r not in ROWS_BY_KEY]
+    if unknown:
+        raise GalaError(f"unknown Table 2 row(s) {', '.join(unknown)}; rows are "
+                        f"{', '.join(ROWS_BY_KEY)}")
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise GalaError(f"seeds must be distinct and at least one, got {list(seeds)}")
+    ordered = [r for r in ROWS if r.key in rows]
+    return [GridCell(r.key, int(s), f"{prefix}-{r.key}-s{int(s)}",
+                     (*r.overrides(), *seed_overrides(s), *extra))
+            for r in ordered for s in seeds]
+
+
+def _dvc(args: Sequence[str], cwd: Path, capture: bool = True) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "-m", "dvc", *args], cwd=cwd, text=True,
+                          capture_output=capture)
+    if proc.returncode != 0:
+        detail = (proc.stderr or proc.stdout or "").strip()[-2000:] if capture else ""
+        raise GalaError(f"`dvc {' '.join(args)}` failed ({proc.returncode}): {detail}",
+                        path=cwd)
+    return proc
+
+
+def experiments(cwd: Path) -> list[dict[str, Any]]:
+    """The experiments of the current commit: ``{"name", "rev", "state", "params"}`` each
+    (``state``: ``success`` | ``queued`` | ``running`` | ``failed``; ``params``: its
+    params.yaml, empty until it ran)."""
+    shown = json.loads(_dvc(["exp", "show", "--json"], cwd).stdout or "[]")
+    out = []
+    for baseline in shown:
+        for exp in baseline.get("experiments") or []:
+            for rev in exp.get("revs") or []:
+                data = rev.get("data") or {}
+                params = ((data.get("params") or {}).get("params.yaml") or {}).get("data") or {}
+                state = (exp.get("executor") or {}).get("state") or ("failed" if rev.get("error")
+                                                                     else "success")
+                out.append({"name": rev.get("name") or exp.get("name"), "rev": rev.get("rev"),
+                            "state": state, "params": params,
+                            "metrics": data.get("metrics") or {}})
+    return out
+
+
+def queue(cells: Sequence[GridCell], cwd: Path) -> list[str]:
+    """Queue the cells not yet run or queued; returns the names queued."""
+    have = {e["name"] for e in experiments(cwd) if e["state"] != "failed"}
+    queued = []
+    for cell in cells:
+        if cell.name in have:
+            continue
+        args = ["exp", "run", "--queue", "-n", cell.name]
+        for override in cell.overrides:
+            args += ["-S", override]
+        _dvc(args, cwd)
+        queued.append(cell.name)
+    return queued
+
+
+def run_queue(cwd: Path, jobs: int = 1) -> None:
+    """Run every queued experiment, ``jobs`` at a time, and wait for them (DVC prints each
+    stage's progress)."""
+    _dvc(["exp", "run", "--run-all", "-j", str(jobs)], cwd, capture=False)
+
+
+def _grid_fingerprint(params: dict[str, Any]) -> str:
+    """The params of an experiment with its row and seed keys blanked: experiments of one
+    table must agree on everything else."""
+    blanked = json.loads(json.dumps(params))
+    for key in GRID_KEYS:
+        section, name = key.split(".")
+        (blanked.get(section) or {}).pop(name, None)
+    return json.dumps(blanked, sort_keys=True)
+
+
+def _read_parquet_at(cwd: Path, path: str, rev: str) -> list[dict[str, Any]] | None:
+    import dvc.api
+    import pyarrow.parquet as pq
+
+    try:
+        with dvc.api.open(path, repo=str(cwd), rev=rev, mode="rb") as handle:
+            return pq.read_table(io.BytesIO(handle.read())).to_pylist()
+    except FileNotFoundError:
+        return None
+
+
+def _predictions_hash(cwd: Path, rev: str, benchmark: str) -> str | None:
+    """md5 of ``data/<benchmark>/predictions`` in the experiment's dvc.lock."""
+    proc = subprocess.run(["git", "show", f"{rev}:dvc.lock"], cwd=cwd, capture_output=True,
+                          text=True)
+    if proc.returncode != 0:
+        return None
+    lock = yaml.safe_load(proc.stdout) or {}
+    stage = (lock.get("stages") or {}).get(f"predict@{benchmark}") or {}
+    return next((o.get("md5") for o in stage.get("outs") or []
+                 if o.get("path") == f"data/{benchmark}/predictions"), None)
+
+
+def collect_runs(cwd: Path, prefix: str, split: str) -> tuple[dict, list[str], dict]:
+    """Every finished grid experiment's per-instance scores.
+
+    Returns:
+        ``({benchmark: {decoding: [Run, ...]}}, notes, {experiment: {benchmark: md5 of its
+        predictions}})``; an experiment outside the grid (no
+        Table 2 row, no shared seed) or without scores is left out with a note.
+
+    Raises:
+        GalaError: when the experiments disagree on a setting other than the row and seed
+            (their differences would not be the ablation's alone).
+    """
+    runs: dict[str, dict[str, list[Run]]] = {}
+    notes: list[str] = []
+    fingerprints: dict[str, list[str]] = {}
+    hashes: dict[str, dict[str, str | None]] = {}
+    for exp in experiments(cwd):
+        name = exp["name"] or exp["rev"]
+        if not str(name).startswith(f"{prefix}-"):
+            continue
+        if exp["state"] != "success":
+            notes.append(f"{name}: {exp['state']}, left out")
+            continue
+        row, seed = row_of(exp["params"]), seed_of(exp["params"])
+        if row is None or seed is None:
+            notes.append(f"{name}: not a Table 2 row with one seed (sft.knowledge, tricl.losses, "
+                         f"{', '.join(SEED_KEYS)}), left out")
+            continue
+        fingerprints.setdefault(_grid_fingerprint(exp["params"]), []).append(name)
+        for benchmark in exp["params"].get("benchmarks") or {}:
+            headline = ((exp["metrics"].get(f"data/{benchmark}/metrics/headline.json") or {})
+                        .get("data") or {})
+            probe = headline.get("room_probe_val")
+            hashes.setdefault(name, {})[benchmark] = _predictions_hash(cwd, exp["rev"],
+                                                                       benchmark)
+            for decoding, stem in DECODINGS.items():
+                rows = _read_parquet_at(
+                    cwd, f"data/{benchmark}/eval/samples/{stem}.{split}.parquet", exp["rev"])
+                if rows is None:
+                    notes.append(f"{name}: no {decoding} scores on {benchmark} {split}")
+                    continue
+                scores = {r["sample_id"]: {k: r[k] for k in ("variant", "exec", "lcs", "corr")}
+                          for r in rows if r.get("excluded") is None}
+                runs.setdefault(benchmark, {}).setdefault(decoding, []).append(
+                    Run(row.key, seed, name, scores, probe))
+    if len(fingerprints) > 1:
+        groups = "; ".join(", ".join(sorted(names)) for names in fingerprints.values())
+        raise GalaError(f"the {prefix}-* experiments differ in settings other than the row and "
+                        f"the seed ({groups}); give each grid its own --prefix")
+    return runs, notes, hashes
+
+
+def _plot(diffs: list[dict], out: Path) -> None:
+    """Each row's difference from GaLa with its interval, one panel per benchmark and metric."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    greedy = [d for d in diffs if d["decoding"] == "greedy"]
+    panels = sorted({(d["benchmark"], d["metric"]) for d in greedy},
+                    key=lambda p: (p[0], ("exec", "lcs", "corr").index(p[1])))
+    if not panels:
+        return
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8), squeeze=False)
+    for ax, (benchmark, metric) in zip(axes[0], panels):
+        cells = [d for d in greedy if d["benchmark"] == benchmark and d["metric"] == metric]
+        labels = [f"{d['row']} ({d['variant'][:2]})" for d in cells]
+        y = range(len(cells))
+        ax.errorbar([d["diff"] for d in cells], y, fmt="o", color="tab:blue",
+                    xerr=[[d["diff"] - d["low"] for d in cells],
+                          [d["high"] - d["diff"] for d in cells]], capsize=3)
+        ax.axvline(0, color="grey", lw=0.8)
+        ax.set_yticks(list(y), labels, fontsize=7)
+        ax.set_title(f"{benchmark}: {metric} vs GaLa", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+
+
+def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
+           prefix: str = DEFAULT_PREFIX, split: str = "val", n_boot: int = 10_000,
+           titles: dict[str, str] | None = None, variants: dict[str, list[str]] | None = None,
+           provenance: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Table 2 from the finished ``<prefix>-*`` experiments -> ``out_dir/table2.{md,json}``.
+
+    Args:
+        titles / variants: each benchmark's name in the table and its variants (default:
+            the registry's).
+        provenance: extra keys for the JSON (git revision, params hash, wall time).
+    """
+    from gala_core.benchmarks import registry
+
+    cwd, out_dir = Path(cwd), Path(out_dir)
+    runs, notes, hashes = collect_runs(cwd, prefix, split)
+    if not runs:
+        raise GalaError(f"no finished {prefix}-* experiment with scores on {split}; run "
+                        "`gala ablations run` (or queue and run them: `gala ablations queue`, "
+                        "`dvc exp run --run-all`)", path=cwd)
+    tables, sections, diffs = {}, [], []
+    for benchmark in sorted(runs):
+        spec = registry.get(benchmark)
+        title = (titles or {}).get(benchmark, spec.title)
+        shown = (variants or {}).get(benchmark) or (["counterfactual", "normal"] if spec.variants
+                                                    else ["all"])
+        tables[benchmark] = {"title": title, "split": split, "variants": shown}
+        for decoding, decoding_runs in runs[benchmark].items():
+            rows = benchmark_table(decoding_runs, shown, n_boot=n_boot,
+                                   with_paper=benchmark == PAPER_BENCHMARK)
+            tables[benchmark][decoding] = rows
+            sections.append(markdown(f"{title}, {split}, tiny planner ({decoding})", rows,
+                                     shown, with_probe=decoding == "greedy"))
+            diffs += diff_rows(benchmark, decoding, rows)
+    data = {"split": split, "n_boot": n_boot, "interval": "95 % paired bootstrap over "
+            "instances, seeds pooled (gala_core.evaluation.ablations.compare_rows)",
+            "benchmarks": tables, "predictions_md5": hashes, "notes": notes,
+            **(provenance or {})}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(data, out_dir / "table2.json")
+    write_text("# Table 2: ablations\n\nMean over seeds; in brackets each row's difference from "
+               "GaLa with its 95 % interval (paired bootstrap over instances, seeds pooled). "
+               "Exec and Corr in %, LCS in [0, 1].\n\n" + "\n\n".join(sections) + "\n"
+               + ("\nNotes: " + "; ".join(notes) + "\n" if notes else ""),
+               out_dir / "table2.md")
+    with open(out_dir / "table2_diffs.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=["benchmark", "decoding", "variant",
+                                                    "metric", "row", "diff", "low", "high", "n"])
+        writer.writeheader()
+        writer.writerows(diffs)
+    _plot(diffs, out_dir / "table2.png")
+    summary("ablations", f"Table 2 over {', '.join(sorted(runs))}: "
+                         f"{sum(len(t.get('greedy', [])) for t in tables.values())} rows -> "
+                         f"{out_dir}/table2.md" + (f"; {len(notes)} note(s)" if notes else ""))
+    return data
+
+
+def run_grid(cwd: str | Path, rows: Sequence[str], seeds: Sequence[int],
+             extra: Sequence[str] = (), prefix: str = DEFAULT_PREFIX, jobs: int = 1,
+             out_dir: str | Path = "data/report", split: str = "val",
+             n_boot: int = 10_000) -> dict[str, Any]:
+    """Queue the grid, run it, write Table 2; the JSON records the wall time."""
+    cwd = Path(cwd)
+    t0 = time.perf_counter()
+    cells = grid(rows, seeds, prefix, extra)
+    queued = queue(cells, cwd)
+    print(f"[ablations] {len(cells)} cells, {len(queued)} queued "
+          f"({len(cells) - len(queued)} already run)", flush=True)
+    if queued:
+        run_queue(cwd, jobs)
+    return report(cwd, out_dir, prefix, split, n_boot,
+                  provenance={"grid_wall_s": round(time.perf_counter() - t0, 1),
+                              "cells": [c.name for c in cells]})

@@ -1,0 +1,134 @@
+"""Table 2's arithmetic: rows from params, seeds pooled, paired intervals with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gala_core.evaluation.ablations import (
+    ROWS,
+    ROWS_BY_KEY,
+    Run,
+    benchmark_table,
+    compare_rows,
+    diff_rows,
+    markdown,
+    row_of,
+    seed_of,
+    seed_overrides,
+)
+from gala_core.evaluation.intervals import paired_bootstrap_diff
+
+
+def _params(knowledge="refined", losses=("n", "g", "m"), seed=0):
+    return {"sft": {"knowledge": knowledge}, "tricl": {"losses": list(losses), "seed": seed},
+            "finetune": {"seed": seed}, "planner": {"seed": seed}}
+
+
+def _runs(row, values_by_seed, variants=None):
+    """Runs of ``row``: ``values_by_seed[s][i]`` is instance i's exec = lcs = corr."""
+    out = []
+    for seed, values in values_by_seed.items():
+        scores = {f"s{i:03d}": {"variant": (variants[i] if variants else "normal"),
+                                "exec": v, "lcs": v, "corr": v} for i, v in enumerate(values)}
+        out.append(Run(row, seed, f"abl-{row}-s{seed}", scores, {"tricl": 0.5, "text": 0.4}))
+    return out
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r.key for r in ROWS])
+def test_each_rows_overrides_select_that_row_and_only_it(row):
+    params = _params()
+    for override in row.overrides():
+        key, value = override.split("=")
+        section, name = key.split(".")
+        params[section][name] = (value.strip("[]").split(",") if value.startswith("[")
+                                 else value)
+    assert row_of(params) is row
+    assert [r for r in ROWS if r.matches(params)] == [row]
+
+
+def test_a_params_set_outside_the_grid_is_no_row_and_mixed_seeds_are_no_seed():
+    assert row_of(_params(knowledge="raw")) is None
+    assert row_of(_params(losses=("n",))) is None
+    assert seed_of(_params(seed=2)) == 2
+    mixed = _params(seed=1)
+    mixed["planner"]["seed"] = 0
+    assert seed_of(mixed) is None
+    assert seed_overrides(3) == ["tricl.seed=3", "finetune.seed=3", "planner.seed=3"]
+
+
+def test_a_constant_difference_has_that_difference_as_its_zero_width_interval():
+    gala = _runs("gala", {0: [0.5, 0.2, 1.0, 0.0], 1: [0.4, 0.6, 0.8, 0.2]})
+    other = _runs("no_lg", {0: [0.4, 0.1, 0.9, -0.1], 1: [0.3, 0.5, 0.7, 0.1]})  # -0.1 each
+    out = compare_rows(gala, other, "normal", "exec", n_boot=500)
+    assert out == {"diff": -10.0, "low": -10.0, "high": -10.0, "n": 4, "seeds": [0, 1]}
+    assert compare_rows(gala, other, "normal", "lcs", n_boot=500)["diff"] == pytest.approx(-0.1)
+
+
+def test_seeds_are_paired_by_value_and_pooled_per_instance():
+    rng = np.random.default_rng(0)
+    g = {s: rng.integers(0, 2, 40).astype(float).tolist() for s in (0, 1, 2)}
+    o = {s: rng.integers(0, 2, 40).astype(float).tolist() for s in (2, 0, 1)}
+    out = compare_rows(_runs("gala", g), _runs("no_hyper", o), "normal", "corr", n_boot=2000)
+    # the same bootstrap on the (instances x seeds) matrices, seed s against seed s
+    a = np.array([o[s] for s in (0, 1, 2)]).T * 100
+    b = np.array([g[s] for s in (0, 1, 2)]).T * 100
+    ref = paired_bootstrap_diff(a, b, n_boot=2000, seed=0)
+    assert out["diff"] == pytest.approx(ref["diff"], abs=0.01)
+    assert (out["low"], out["high"]) == pytest.approx((ref["low"], ref["high"]), abs=0.01)
+    assert out["diff"] == pytest.approx((a - b).mean(), abs=0.01)
+    # a seed only one row ran is left out of the pairing
+    fewer = compare_rows(_runs("gala", g), _runs("no_hyper", {0: o[0]}), "normal", "corr",
+                         n_boot=200)
+    assert fewer["seeds"] == [0]
+    assert fewer["diff"] == pytest.approx(100 * (np.mean(o[0]) - np.mean(g[0])), abs=0.01)
+
+
+def test_a_real_difference_is_an_interval_that_excludes_zero_and_noise_one_that_covers_it():
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0.2, 0.8, 300)
+    noise = {s: (base + rng.normal(0, 0.05, 300)).tolist() for s in (0, 1, 2)}
+    worse = {s: (base - 0.05 + rng.normal(0, 0.05, 300)).tolist() for s in (0, 1, 2)}
+    same = {s: (base + rng.normal(0, 0.05, 300)).tolist() for s in (0, 1, 2)}
+    gala = _runs("gala", noise)
+    drop = compare_rows(gala, _runs("no_lm", worse), "normal", "lcs", n_boot=4000)
+    tie = compare_rows(gala, _runs("no_ln", same), "normal", "lcs", n_boot=4000)
+    assert drop["high"] < 0 and drop["diff"] == pytest.approx(-0.05, abs=0.01)
+    assert tie["low"] < 0 < tie["high"]
+
+
+def test_benchmark_table_means_over_seeds_splits_variants_and_quotes_the_paper():
+    variants = ["counterfactual", "normal"] * 2
+    gala = _runs("gala", {0: [1.0, 1.0, 0.0, 1.0], 1: [1.0, 0.0, 0.0, 1.0]}, variants)
+    nohyper = _runs("no_hyper", {0: [0.0, 1.0, 0.0, 0.0], 1: [0.0, 0.0, 0.0, 1.0]}, variants)
+    rows = benchmark_table(gala + nohyper, ["counterfactual", "normal"], n_boot=500,
+                           with_paper=True)
+    assert [r["row"] for r in rows] == ["gala", "no_hyper"]
+    g, h = rows
+    # counterfactual instances are 0 and 2: GaLa's exec per seed (1+0)/2, (1+0)/2
+    assert g["cells"]["counterfactual"]["exec"] == {"mean": 50.0, "per_seed": [50.0, 50.0],
+                                                    "n": 2}
+    assert g["cells"]["normal"]["corr"]["mean"] == 75.0
+    assert "vs_gala" not in g["cells"]["normal"]["corr"]
+    # normal instances 1 and 3: GaLa 0.75, w/o Hyper (1+0+0+1)/4 = 0.5
+    assert h["cells"]["normal"]["corr"]["vs_gala"]["diff"] == -25.0
+    assert h["cells"]["counterfactual"]["exec"]["vs_gala"]["diff"] == -50.0
+    assert g["paper"]["counterfactual"] == {"exec": 55.1, "lcs": 0.59, "corr": 37.2}
+    assert g["probe"] == {"tricl": 0.5, "text": 0.4}
+    text = markdown("ActPlan-1K, val, greedy", rows, ["counterfactual", "normal"])
+    assert "| GaLa | 2 | 50.0 | 0.500 | 50.0 | 75.0 | 0.750 | 75.0 |" in text
+    assert "| w/o Hyper | 2 | 0.0 (−50.0 [" in text
+    assert "| w/o Hyper | 51.7 | 0.560 | 32.2 | 61.5 | 0.620 | 44.3 |" in text
+    flat = diff_rows("actplan1k", "greedy", rows)
+    assert len(flat) == 6 and {f["row"] for f in flat} == {ROWS_BY_KEY["no_hyper"].title}
+
+
+def test_an_ambiguous_grid_or_one_without_gala_is_an_error():
+    twice = _runs("gala", {0: [1.0]}) + [Run("gala", 0, "abl-gala-s0-again", {"s000": {
+        "variant": "normal", "exec": 1.0, "lcs": 1.0, "corr": 1.0}})]
+    with pytest.raises(ValueError, match="two runs with one seed"):
+        benchmark_table(twice, ["normal"])
+    with pytest.raises(ValueError, match="no GaLa run"):
+        benchmark_table(_runs("no_lg", {0: [1.0]}), ["normal"])
+    with pytest.raises(ValueError, match="share no seed"):
+        compare_rows(_runs("gala", {0: [1.0]}), _runs("no_lg", {1: [1.0]}), "normal", "exec")
