@@ -1,0 +1,148 @@
+"""Table 2 end to end on generated households: `gala ablations run` as DVC queued experiments.
+
+A scratch copy of the project at test sizes (24 instances; 2-epoch TriCL, 1-epoch tiny
+planner) runs `dvc repro` (the workspace: GaLa, seed 0), then the five rows with seed 0, then
+resumes the grid with a second seed for GaLa and w/o Hyper: the table must have every row,
+pool the seeds, agree with each experiment's own headline metric, and GaLa's seed 0 must give
+the workspace's predictions byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import polars as pl
+import pytest
+import yaml
+
+from tests.conftest import REPO_ROOT
+
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+from scratch_project import make_scratch_project, run  # noqa: E402
+
+pytestmark = pytest.mark.slow
+N = 24
+
+
+def _edit_yaml(path, update):
+    cfg = yaml.safe_load(path.read_text())
+    update(cfg)
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory):
+    dest = tmp_path_factory.mktemp("ablations") / "project"
+    env = make_scratch_project(dest)
+
+    def tiny(cfg):
+        cfg.update(epochs=1, save_every_steps=0)
+        cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
+                           text_encoder="hashed")
+
+    def tricl(cfg):
+        cfg.update(epochs=2, hidden_dim=32, proj_dim=32)
+        cfg["probe"].update(C=[0.1], folds=2, max_iter=100)
+
+    # test sizes in conf/, so that every experiment (which recomposes conf/) keeps them
+    _edit_yaml(dest / "conf/finetune/tiny.yaml", tiny)
+    _edit_yaml(dest / "conf/tricl/default.yaml", tricl)
+    _edit_yaml(dest / "conf/planner/default.yaml",
+               lambda c: c.update(num_candidates=2, max_new_tokens=96))
+    _edit_yaml(dest / "conf/demo_data/default.yaml", lambda c: c.update(n=N))
+    _edit_yaml(dest / "conf/render/default.yaml", lambda c: c.update(max_samples=1))
+    run([sys.executable, "-m", "gala_core.params"], dest, env)
+    run([sys.executable, "-m", "dvc", "repro"], dest, env)
+    run(["git", "add", "-A"], dest, env)
+    run(["git", "commit", "-qm", "test sizes, reproduced"], dest, env)
+    gala = [sys.executable, "-m", "gala_core.cli", "ablations", "run", "--n-boot", "500"]
+    first = run([*gala, "--seeds", "0"], dest, env).stdout
+    second = run([*gala, "--rows", "gala", "no_hyper", "--seeds", "0", "1"], dest, env).stdout
+    table = json.loads((dest / "data/report/table2.json").read_text())
+    return dest, env, first, second, table
+
+
+def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
+    dest, _, first, second, table = repo
+    assert "5 cells, 5 queued (0 already run)" in first
+    assert "4 cells, 2 queued (2 already run)" in second
+    samples = pl.read_parquet(dest / "data/demo/samples.parquet")
+    n_val = samples.filter(pl.col("split") == "val").height
+    assert n_val > 0
+    demo = table["benchmarks"]["demo"]
+    assert demo["variants"] == ["counterfactual", "normal"]
+    for decoding in ("greedy", "verified"):
+        rows = {r["row"]: r for r in demo[decoding]}
+        assert list(rows) == ["gala", "no_hyper", "no_ln", "no_lg", "no_lm"]
+        assert rows["gala"]["seeds"] == [0, 1] and rows["no_lg"]["seeds"] == [0]
+        counts = [rows["gala"]["cells"][v]["exec"]["n"] for v in demo["variants"]]
+        assert sum(counts) == n_val and min(counts) > 0
+        pooled = rows["no_hyper"]["cells"]["normal"]["corr"]["vs_gala"]
+        assert pooled["seeds"] == [0, 1] and pooled["low"] <= pooled["diff"] <= pooled["high"]
+        single = rows["no_lm"]["cells"]["counterfactual"]["lcs"]["vs_gala"]
+        assert single["seeds"] == [0]
+        # the difference is the difference of the two rows' means on the seeds they share
+        means = [rows[k]["cells"]["counterfactual"]["lcs"]["per_seed"][0]
+                 for k in ("no_lm", "gala")]
+        assert single["diff"] == pytest.approx(means[0] - means[1], abs=2e-3)
+    md = (dest / "data/report/table2.md").read_text()
+    assert "| w/o L_g | 1 |" in md and "| GaLa | 2 |" in md and "Room probe on val" in md
+    diffs = pl.read_csv(dest / "data/report/table2_diffs.csv")
+    assert diffs.height == 4 * 2 * 3 * 2  # rows vs GaLa x variants x metrics x decodings
+    assert (dest / "data/report/table2.png").stat().st_size > 0
+
+
+def test_the_table_agrees_with_each_experiments_own_headline_metric(repo):
+    dest, env, _, _, table = repo
+    shown = json.loads(run([sys.executable, "-m", "dvc", "exp", "show", "--json"], dest,
+                           env).stdout)
+    headline = {}
+    for baseline in shown:
+        for exp in baseline.get("experiments") or []:
+            rev = exp["revs"][0]
+            headline[rev["name"]] = rev["data"]["metrics"][
+                "data/demo/metrics/headline.json"]["data"]["val"]["tiny_greedy"]
+    rows = {r["row"]: r for r in table["benchmarks"]["demo"]["greedy"]}
+    for key, row in rows.items():
+        for seed, name in zip(row["seeds"], row["experiments"]):
+            assert name == f"abl-{key}-s{seed}"
+            cells = row["cells"]
+            i = row["seeds"].index(seed)
+            n = [cells[v]["exec"]["n"] for v in ("counterfactual", "normal")]
+            pooled = sum(cells[v]["exec"]["per_seed"][i] * k
+                         for v, k in zip(("counterfactual", "normal"), n)) / sum(n)
+            assert pooled == pytest.approx(100 * headline[name]["exec"], abs=0.05), name
+
+
+def test_same_seed_same_predictions_and_an_ablation_reruns_only_what_it_touches(repo):
+    dest, env, _, _, table = repo
+    lock = yaml.safe_load((dest / "dvc.lock").read_text())
+    workspace = next(o["md5"] for o in lock["stages"]["predict@demo"]["outs"]
+                     if o["path"] == "data/demo/predictions")
+    assert table["predictions_md5"]["abl-gala-s0"]["demo"] == workspace
+    log = run([sys.executable, "-m", "dvc", "queue", "logs", "abl-no_lg-s0"], dest, env).stdout
+    for stage in ("prepare", "detect", "cluster", "area-label", "counterfactual-score"):
+        assert f"Running stage '{stage}@demo'" not in log, stage
+    assert "Running stage 'tricl-encode@demo'" in log
+    hyper = run([sys.executable, "-m", "dvc", "queue", "logs", "abl-no_hyper-s0"], dest,
+                env).stdout
+    # w/o Hyper changes the prompt only: TriCL (seed 0) is the workspace's
+    assert "Running stage 'tricl-encode@demo'" not in hyper
+    assert "Running stage 'sft-build@demo'" in hyper
+
+
+def test_report_without_a_grid_says_what_to_run(tmp_path):
+    from gala_core.cli import main
+
+    (tmp_path / "empty").mkdir()
+    import os
+
+    cwd = os.getcwd()
+    try:
+        os.chdir(REPO_ROOT)
+        assert main(["ablations", "report", "--prefix", "no-such-grid", "--out",
+                     str(tmp_path / "out")]) == 2
+    finally:
+        os.chdir(cwd)
+    assert not (tmp_path / "out").exists()
