@@ -542,6 +542,15 @@ stages:
       - data/report/table1.json:
           cache: false
 
+# Table 2 (`gala ablations run`): written from the finished experiments, not by a stage
+plots:
+  - data/report/table2_diffs.csv:
+      template: bar_horizontal
+      x: diff
+      y: row
+      title: Table 2, each row minus GaLa (val; columns of table2_diffs.csv give the interval)
+  - data/report/table2.png
+
 artifacts:
   planner:
     path: data/demo/finetune/model

@@ -47,21 +47,11 @@ sys.path.insert(0, str(REPO))
 from gala_core.planning import internvl as ivl  # noqa: E402
 from gala_core.planning.train import TrainArgs, train  # noqa: E402
 
-PEAK_BF16_TFLOPS = {"H200": 989.0, "H100": 989.0, "A100": 312.0, "L40S": 362.0, "A10": 125.0}
 PHASE_CONFIGS = {"plain": None, "zero1": "conf/accelerate/zero1_single_node.yaml",
                  "zero3": "conf/accelerate/zero3_single_node.yaml"}
 VERBS = ["walk_to", "grab", "place_inside", "place_on_top", "open", "close", "switch_on"]
 WORDS = [f"w{i}" for i in range(3000)]
 RESULT_TAG = "SMOKE_RESULT "
-
-
-def peak_tflops(override: float | None) -> float | None:
-    if override:
-        return override
-    if not torch.cuda.is_available():
-        return None
-    name = torch.cuda.get_device_name()
-    return next((v for k, v in PEAK_BF16_TFLOPS.items() if k in name), None)
 
 
 def synthetic_records(n: int, frames: int, prompt_words: int, plan_steps: int, root: Path,
@@ -167,10 +157,10 @@ def run_phase(a: argparse.Namespace, phase: str) -> dict:
     train_mem = torch.cuda.max_memory_allocated() / 2**30 if cuda else None
     step_time = statistics.median(times) if times else float("nan")
     tokens_per_step = a.batch * tokens_per_seq
-    vision_factor = 2 if a.freeze_vision else 6
-    flops_per_step = 6 * n_lm * tokens_per_step + vision_factor * n_vision * a.batch * \
-        images_per_seq * patches_per_image
-    peak = peak_tflops(a.peak_tflops)
+    flops_per_step = ivl.training_flops(n_lm, n_vision, tokens_per_step,
+                                        a.batch * images_per_seq * patches_per_image,
+                                        a.freeze_vision)
+    peak = ivl.peak_bf16_tflops(a.peak_tflops)
     mfu = flops_per_step / step_time / (peak * 1e12) if peak else None
     # generation: one call of gen_sequences sequences (the predict stage's chunk)
     gen_s = gen_mem = None

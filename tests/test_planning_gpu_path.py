@@ -627,3 +627,11 @@ def test_the_readme_gpu_commands_compose_to_what_these_tests_check():
     # the workers join the launch node 0's finetune@actplan1k publishes in its --out folder
     assert "python stages/finetune.py --worker --out data/actplan1k/finetune" in block
     assert "python benchmarks/gpu_smoke_internvl.py" in block
+    assert "python benchmarks/gpu_smoke_ablation.py" in block
+    # Table 2's grid on the GPU recipe: `gala ablations run`'s own arguments (--benchmark, -S)
+    grid = shlex.split(re.search(r"gala ablations run ([^\n]+)", block).group(1))
+    benchmarks = [grid[k + 1] for k, w in enumerate(grid) if w == "--benchmark"]
+    overrides = [grid[k + 1] for k, w in enumerate(grid) if w == "-S"]
+    params = compose(REPO_ROOT / "conf", [f"benchmark=[{','.join(benchmarks)}]", *overrides])
+    assert list(params["benchmarks"]) == ["actplan1k"]
+    assert params["finetune"]["backend"] == "internvl"

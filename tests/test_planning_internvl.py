@@ -105,3 +105,27 @@ def test_missing_model_path_is_a_clear_error(tmp_path):
         ivl.load_model(tmp_path / "InternVL3-8B-hf")
     with pytest.raises(GalaError, match="gala.json missing"):
         ivl.load_finetuned(tmp_path)
+
+
+def test_training_flops_count_a_frozen_vision_tower_forward_only():
+    # 6 N T for the language model; 2 (frozen) or 6 (trained) N_v T_v for the vision tower
+    assert ivl.training_flops(10, 5, tokens=3, patches=4, freeze_vision=True) == 6 * 30 + 2 * 20
+    assert ivl.training_flops(10, 5, tokens=3, patches=4, freeze_vision=False) == 6 * 30 + 6 * 20
+
+
+def test_throughput_from_the_encoded_items(tiny_internvl):
+    planner, _, _ = tiny_internvl
+    model = planner.model
+    n_vision = sum(p.numel() for n, p in model.named_parameters() if "vision_tower" in n)
+    n_lm = sum(p.numel() for p in model.parameters()) - n_vision
+    assert n_vision > 0 and n_lm > 0
+    image = torch.zeros(2, 3, 56, 56)  # two frames of one sequence
+    items = [{"input_ids": [1] * 10, "answer": [2] * 5, "pixel_values": image},
+             {"input_ids": [1] * 20, "answer": [2] * 5, "pixel_values": None}]
+    out = ivl.throughput(model, items, steps=2, global_batch=4, seconds=2.0,
+                         freeze_vision=True, image_size=56, world=2, peak_tflops=1e-4)
+    # 8 sequences of (15 + 25) / 2 = 20 tokens in 2 s; 1 frame per sequence of (56/14)^2 patches
+    assert out["tokens_per_s"] == 80
+    flops = 6 * n_lm * 160 + 2 * n_vision * 8 * 1 * 16
+    assert out["mfu_pct"] == round(100 * flops / 2.0 / (1e-4 * 1e12 * 2), 1) > 1.0
+    assert ivl.throughput(model, [], 2, 4, 2.0, True, 56)["tokens_per_s"] is None

@@ -121,6 +121,9 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
                             f"{stats['sft_truncated']} SFT records truncated at sft-build"
                             + (f", {stats['frame_failures']} frames failed to load"
                                if stats.get("frame_failures") else "")
+                            + (f"; {stats['tokens_per_s']} tokens/s, MFU {stats['mfu_pct']} %, "
+                               f"peak {stats['peak_gpu_gib']} GiB"
+                               if stats.get("tokens_per_s") else "")
                             + (f"; resumed from {stats['resumed_from']}"
                                if stats.get("resumed_from") else ""))
     return stats
@@ -240,6 +243,7 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
 
 def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
               progress: bool) -> dict:
+    import torch
     from accelerate.utils import set_seed
 
     from gala_core.planning import internvl as ivl
@@ -261,12 +265,22 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
     model = ivl.prepare_for_training(model, opts)
     items = [planner.encode(r) for r in records]
     frame_problems = [p for it in items for p in it["problems"] if p.startswith("frame")]
+    if torch.cuda.is_available():
+        torch.cuda.reset_peak_memory_stats()
+    t_train = time.perf_counter()
     result = train(model, items, planner.collate, planner.loss, args,
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
                    hash_extra={"backend": "internvl", "internvl": vars(opts),
                                **_digest(records, [ivl, train_module])},
                    accelerator=acc, progress=progress)
+    train_s = time.perf_counter() - t_train
     stats = _result_stats(result)
+    # a resumed run's wall time covers only its own steps: no honest per-run rate from it
+    stats.update(ivl.throughput(planner.model, items, result["steps"], args.global_batch_size,
+                                train_s, opts.freeze_vision, opts.image_size,
+                                result["world_size"])
+                 if result["resumed_from"] is None else
+                 {"tokens_per_s": None, "mfu_pct": None, "peak_gpu_gib": None})
     stats["truncated_targets"] = sum(it["truncated"] for it in items)
     stats["frame_failures"] = len(frame_problems)
     if frame_problems:

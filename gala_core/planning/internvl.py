@@ -481,3 +481,67 @@ def random_config(vocab_size: int, image_token_id: int, size: str = "tiny"):
     return InternVLConfig(vision_config=vision, text_config=text, image_token_id=image_token_id,
                           image_seq_length=seq, downsample_ratio=0.5,
                           tie_word_embeddings=False), image_size
+
+
+# ------------------------------------------------------------- throughput (finetune, smoke)
+
+# dense bf16 peak per GPU, TFLOP/s (vendor figures, no sparsity): the MFU denominator
+PEAK_BF16_TFLOPS = {"H200": 989.0, "H100": 989.0, "A100": 312.0, "L40S": 362.0, "A10": 125.0}
+
+
+def peak_bf16_tflops(override: float | None = None) -> float | None:
+    """This GPU's dense bf16 peak (``override`` first); None on CPU or an unlisted card."""
+    if override:
+        return override
+    if not torch.cuda.is_available():
+        return None
+    name = torch.cuda.get_device_name()
+    return next((v for k, v in PEAK_BF16_TFLOPS.items() if k in name), None)
+
+
+def training_flops(n_lm: int, n_vision: int, tokens: float, patches: float,
+                   freeze_vision: bool) -> float:
+    """Model FLOPs of training on ``tokens`` language-model tokens and ``patches`` vision patches.
+
+    6 N T for the trained language model over every token (image tokens included), plus
+    6 N_v T_v for a trained vision tower or 2 N_v T_v (forward only) for a frozen one;
+    gradient checkpointing's recomputation is not counted, as MFU's definition asks
+    (Chowdhery et al. 2022, PaLM, appendix B).
+    """
+    return 6.0 * n_lm * tokens + (2.0 if freeze_vision else 6.0) * n_vision * patches
+
+
+def throughput(model, items: list[dict], steps: int, global_batch: int, seconds: float,
+               freeze_vision: bool, image_size: int, world: int = 1,
+               peak_tflops: float | None = None) -> dict[str, Any]:
+    """Tokens/s, MFU and peak GPU memory of a training run, from its encoded items.
+
+    Args:
+        model: the (unwrapped) InternVL model: its parameters split into vision tower and
+            the rest.
+        items: the encoded training items (:meth:`InternVLPlanner.encode`); their mean length
+            and frames per sequence stand for every step's.
+        steps: optimiser steps run; each consumes ``global_batch`` sequences.
+        seconds: wall time of those steps (a whole-run figure includes checkpoint writes).
+        world: processes (GPUs) that shared the work: MFU's peak is ``world`` GPUs'.
+
+    Returns:
+        ``{"tokens_per_s", "mfu_pct", "peak_gpu_gib"}`` (None where unknown: no GPU, an
+        unlisted card, no step).
+    """
+    n_vision = sum(p.numel() for n, p in model.named_parameters() if "vision_tower" in n)
+    n_lm = sum(p.numel() for p in model.parameters()) - n_vision
+    if not items or steps <= 0 or seconds <= 0:
+        return {"tokens_per_s": None, "mfu_pct": None, "peak_gpu_gib": None}
+    tokens_per_seq = sum(len(it["input_ids"]) + len(it["answer"]) for it in items) / len(items)
+    images_per_seq = sum(0 if it["pixel_values"] is None else it["pixel_values"].shape[0]
+                         for it in items) / len(items)
+    sequences = steps * global_batch
+    flops = training_flops(n_lm, n_vision, sequences * tokens_per_seq,
+                           sequences * images_per_seq * (image_size // 14) ** 2, freeze_vision)
+    peak = peak_bf16_tflops(peak_tflops)
+    cuda = torch.cuda.is_available()
+    return {"tokens_per_s": round(sequences * tokens_per_seq / seconds),
+            "mfu_pct": round(100 * flops / seconds / (peak * 1e12 * world), 1) if peak else None,
+            "peak_gpu_gib": round(torch.cuda.max_memory_allocated() / 2**30, 2) if cuda
+            else None}
