@@ -123,12 +123,15 @@ def test_benchmark_table_means_over_seeds_splits_variants_and_quotes_the_paper()
     assert len(flat) == 6 and {f["row"] for f in flat} == {ROWS_BY_KEY["no_hyper"].title}
 
 
-def test_an_ambiguous_grid_or_one_without_gala_is_an_error():
+def test_an_ambiguous_grid_is_an_error_and_a_row_without_gala_has_no_difference():
     twice = _runs("gala", {0: [1.0]}) + [Run("gala", 0, "abl-gala-s0-again", {"s000": {
         "variant": "normal", "exec": 1.0, "lcs": 1.0, "corr": 1.0}})]
     with pytest.raises(ValueError, match="two runs with one seed"):
         benchmark_table(twice, ["normal"])
-    with pytest.raises(ValueError, match="no GaLa run"):
-        benchmark_table(_runs("no_lg", {0: [1.0]}), ["normal"])
+    # without GaLa (a one-row smoke run) the row has its means and no difference
+    alone = benchmark_table(_runs("no_lg", {0: [1.0]}), ["normal"])
+    assert alone[0]["cells"]["normal"]["exec"]["mean"] == 100.0
+    assert alone[0]["cells"]["normal"]["exec"]["vs_gala"] is None
+    assert "(*) no GaLa run" in markdown("t", alone, ["normal"])
     with pytest.raises(ValueError, match="share no seed"):
         compare_rows(_runs("gala", {0: [1.0]}), _runs("no_lg", {1: [1.0]}), "normal", "exec")

@@ -1,8 +1,8 @@
 """Table 2 end to end on generated households: `gala ablations run` as DVC queued experiments.
 
 A scratch copy of the project at test sizes (24 instances; 2-epoch TriCL, 1-epoch tiny
-planner) runs `dvc repro` (the workspace: GaLa, seed 0), then the five rows with seed 0, then
-resumes the grid with a second seed for GaLa and w/o Hyper: the table must have every row,
+planner), nothing reproduced, runs the five rows with seed 0 (the command reproduces the
+workspace first: GaLa, seed 0), then resumes the grid with a second seed for GaLa and w/o Hyper: the table must have every row,
 pool the seeds, agree with each experiment's own headline metric, and GaLa's seed 0 must give
 the workspace's predictions byte for byte.
 """
@@ -19,16 +19,10 @@ import yaml
 from tests.conftest import REPO_ROOT
 
 sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-from scratch_project import make_scratch_project, run  # noqa: E402
+from scratch_project import edit_yaml, make_scratch_project, run, use_test_sizes  # noqa: E402
 
 pytestmark = pytest.mark.slow
 N = 24
-
-
-def _edit_yaml(path, update):
-    cfg = yaml.safe_load(path.read_text())
-    update(cfg)
-    path.write_text(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
 
 
 @pytest.fixture(scope="module")
@@ -36,26 +30,12 @@ def repo(tmp_path_factory):
     dest = tmp_path_factory.mktemp("ablations") / "project"
     env = make_scratch_project(dest)
 
-    def tiny(cfg):
-        cfg.update(epochs=1, save_every_steps=0)
-        cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
-                           text_encoder="hashed")
-
-    def tricl(cfg):
-        cfg.update(epochs=2, hidden_dim=32, proj_dim=32)
-        cfg["probe"].update(C=[0.1], folds=2, max_iter=100)
-
-    # test sizes in conf/, so that every experiment (which recomposes conf/) keeps them
-    _edit_yaml(dest / "conf/finetune/tiny.yaml", tiny)
-    _edit_yaml(dest / "conf/tricl/default.yaml", tricl)
-    _edit_yaml(dest / "conf/planner/default.yaml",
-               lambda c: c.update(num_candidates=2, max_new_tokens=96))
-    _edit_yaml(dest / "conf/demo_data/default.yaml", lambda c: c.update(n=N))
-    _edit_yaml(dest / "conf/render/default.yaml", lambda c: c.update(max_samples=1))
-    run([sys.executable, "-m", "gala_core.params"], dest, env)
-    run([sys.executable, "-m", "dvc", "repro"], dest, env)
-    run(["git", "add", "-A"], dest, env)
-    run(["git", "commit", "-qm", "test sizes, reproduced"], dest, env)
+    use_test_sizes(dest)
+    edit_yaml(dest / "conf/demo_data/default.yaml", lambda c: c.update(n=N))
+    edit_yaml(dest / "conf/render/default.yaml", lambda c: c.update(max_samples=1))
+    run(["git", "add", "-A", "conf"], dest, env)
+    run(["git", "commit", "-qm", "test sizes"], dest, env)
+    # from here a clean workspace: params.yaml not recomposed, nothing reproduced
     gala = [sys.executable, "-m", "gala_core.cli", "ablations", "run", "--n-boot", "500"]
     first = run([*gala, "--seeds", "0"], dest, env).stdout
     second = run([*gala, "--rows", "gala", "no_hyper", "--seeds", "0", "1"], dest, env).stdout
@@ -65,6 +45,7 @@ def repo(tmp_path_factory):
 
 def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
     dest, _, first, second, table = repo
+    assert "params.yaml recomposed from conf/" in first
     assert "5 cells, 5 queued (0 already run)" in first
     assert "4 cells, 2 queued (2 already run)" in second
     samples = pl.read_parquet(dest / "data/demo/samples.parquet")
@@ -121,6 +102,9 @@ def test_same_seed_same_predictions_and_an_ablation_reruns_only_what_it_touches(
     workspace = next(o["md5"] for o in lock["stages"]["predict@demo"]["outs"]
                      if o["path"] == "data/demo/predictions")
     assert table["predictions_md5"]["abl-gala-s0"]["demo"] == workspace
+    # GaLa at seed 0 is the workspace's own setting: every stage is up to date in its copy
+    gala = run([sys.executable, "-m", "dvc", "queue", "logs", "abl-gala-s0"], dest, env).stdout
+    assert "Running stage" not in gala and "Stage 'finetune@demo' didn't change" in gala
     log = run([sys.executable, "-m", "dvc", "queue", "logs", "abl-no_lg-s0"], dest, env).stdout
     for stage in ("prepare", "detect", "cluster", "area-label", "counterfactual-score"):
         assert f"Running stage '{stage}@demo'" not in log, stage

@@ -20,7 +20,7 @@ import yaml
 from tests.conftest import REPO_ROOT
 
 sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-from scratch_project import make_scratch_project, run  # noqa: E402
+from scratch_project import make_scratch_project, run, use_test_sizes  # noqa: E402
 
 pytestmark = pytest.mark.slow
 BOTH = "benchmark=[actplan1k,alfred]"
@@ -33,29 +33,10 @@ def _run(args, cwd, env, check=True):
     return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
 
 
-def _edit_yaml(path, update):
-    cfg = yaml.safe_load(path.read_text())
-    update(cfg)
-    path.write_text(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
-
-
 def _test_sizes(dest, env):
-    """Steps 2 and 3 at test sizes (a 2-epoch, 32-wide TriCL, a 1-epoch, 32-wide tiny planner,
-    2 sampled candidates) and the first ALFRED instances of each split, set in conf/ so that
-    every `dvc exp run` (which recomposes conf/) keeps them."""
-    def tiny(cfg):
-        cfg.update(epochs=1, save_every_steps=0)
-        cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
-                           text_encoder="hashed")
-
-    def tricl(cfg):
-        cfg.update(epochs=2, hidden_dim=32, proj_dim=32)
-        cfg["probe"].update(C=[0.1], folds=2, max_iter=100)
-
-    _edit_yaml(dest / "conf/finetune/tiny.yaml", tiny)
-    _edit_yaml(dest / "conf/tricl/default.yaml", tricl)
-    _edit_yaml(dest / "conf/planner/default.yaml",
-               lambda c: c.update(num_candidates=2, max_new_tokens=128))
+    """Test sizes (scratch_project.use_test_sizes) and the first ALFRED instances of each
+    split, set in conf/ so that every `dvc exp run` (which recomposes conf/) keeps them."""
+    use_test_sizes(dest)
     alfred = dest / "conf/benchmark/alfred.yaml"
     alfred.write_text(alfred.read_text().replace("max_per_split: 0 ",
                                                  f"max_per_split: {ALFRED_PER_SPLIT} "))

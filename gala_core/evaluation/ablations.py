@@ -191,11 +191,11 @@ def benchmark_table(runs: Sequence[Run], variants: Sequence[str], n_boot: int = 
     Returns:
         one dict per row in the paper's order: ``row``, ``title``, ``seeds``, ``experiments``,
         ``cells[variant][metric]`` = ``{"mean", "per_seed", "n"}`` plus, except on GaLa's own
-        row, ``"vs_gala"`` = :func:`compare_rows` (None when the row shares no seed with GaLa); ``probe`` = the room probe's mean over seeds.
+        row, ``"vs_gala"`` = :func:`compare_rows` (None when the row shares no seed with GaLa,
+        or GaLa did not run); ``probe`` = the room probe's mean over seeds.
 
     Raises:
-        ValueError: when a row has two runs with the same seed (the grid must be unambiguous)
-            or there are runs but none of GaLa's.
+        ValueError: when a row has two runs with the same seed (the grid must be unambiguous).
     """
     by_row: dict[str, list[Run]] = {}
     for run in runs:
@@ -206,8 +206,6 @@ def benchmark_table(runs: Sequence[Run], variants: Sequence[str], n_boot: int = 
             names = sorted(r.name for r in row_runs)
             raise ValueError(f"row {key} has two runs with one seed ({', '.join(names)}); "
                              "remove one (dvc exp remove) so the table is unambiguous")
-    if runs and "gala" not in by_row:
-        raise ValueError("no GaLa run: every difference is taken from the full model")
     table = []
     for row in ROWS:
         row_runs = sorted(by_row.get(row.key, []), key=lambda r: r.seed)
@@ -223,7 +221,7 @@ def benchmark_table(runs: Sequence[Run], variants: Sequence[str], n_boot: int = 
                 cell: dict[str, Any] = {"mean": _round(_mean(m), metric), "per_seed": per_seed,
                                         "n": len(ids)}
                 if row.key != "gala":
-                    shared = {r.seed for r in row_runs} & {r.seed for r in by_row["gala"]}
+                    shared = {r.seed for r in row_runs} & {r.seed for r in by_row.get("gala", [])}
                     # without a seed in common there is nothing to pair: shown as such
                     cell["vs_gala"] = (compare_rows(by_row["gala"], row_runs, variant, metric,
                                                     n_boot=n_boot, seed=seed)
@@ -276,7 +274,7 @@ def markdown(title: str, rows: Sequence[Mapping[str, Any]], variants: Sequence[s
         lines.append(f"| {row['title']} | {len(row['seeds'])} | " + " | ".join(cells) + " |")
     if any(c.get("vs_gala", True) is None for r in rows for v in r["cells"].values()
            for c in v.values()):
-        lines += ["", "(*) the row shares no seed with GaLa: no paired difference."]
+        lines += ["", "(*) no GaLa run with a seed of this row: no paired difference."]
     paper = [r for r in rows if r.get("paper")]
     if paper:
         lines += ["", "The paper's figures (one run each, no intervals):", "",

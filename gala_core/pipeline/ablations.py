@@ -3,10 +3,12 @@
 ``queue`` stages one experiment per (row, seed) with ``dvc exp run --queue`` (each row's
 settings and the seed as ``-S`` overrides, :mod:`gala_core.evaluation.ablations`), named
 ``<prefix>-<row>-s<seed>``; a cell whose experiment already exists or is queued is skipped, so
-an interrupted grid resumes. ``run`` queues, runs the queue one experiment at a time
-(``dvc exp run --run-all -j 1``: each in its own temporary workspace; DVC's run cache restores
-every stage whose deps and params an ablation does not touch, so dropping L_g reruns TriCL and
-what follows it, never detect or cluster) and writes the report. ``report`` reads the finished
+an interrupted grid resumes. ``run`` first reproduces the grid's base in the workspace
+(``dvc repro`` at the composed params), queues the cells with the workspace's uncached outputs
+(``-C``), runs the queue one experiment at a time (``dvc exp run --run-all -j 1``, each in its
+own temporary copy of the workspace, where every stage whose deps and params a row does not
+touch is up to date: dropping L_g reruns TriCL and what follows it, never detect or cluster)
+and writes the report. ``report`` reads the finished
 experiments of the current commit (``dvc exp show --json``), each one's per-instance scores
 (``data/<benchmark>/eval/samples/planner*.<split>.parquet``, through ``dvc.api`` at the
 experiment's revision) and its predictions' hash (its ``dvc.lock``), and writes
@@ -104,14 +106,43 @@ def experiments(cwd: Path) -> list[dict[str, Any]]:
     return out
 
 
+def reproduce_base(cwd: Path, extra: Sequence[str] = ()) -> None:
+    """The grid's shared upstream, in the workspace: ``params.yaml`` composed from ``conf/``
+    with the ``extra`` overrides (as every queued ``dvc exp run -S`` composes it), then ``dvc
+    repro``. Every experiment starts from this workspace, so a stage whose deps and params a
+    row does not change is up to date there, uncached outputs (the stages' summary JSONs)
+    included, and is not rerun."""
+    import yaml
+
+    from gala_core.params import HEADER, compose
+
+    composed = compose(cwd / "conf", list(extra))
+    path = cwd / "params.yaml"
+    if not path.is_file() or yaml.safe_load(path.read_text()) != composed:
+        path.write_text(HEADER + yaml.safe_dump(composed, sort_keys=False))
+        print(f"[ablations] params.yaml recomposed from conf/"
+              f"{' with ' + ' '.join(extra) if extra else ''}", flush=True)
+    _dvc(["repro"], cwd, capture=False)
+
+
+def workspace_outputs(cwd: Path) -> list[str]:
+    """Untracked, not ignored files under data/: the uncached outputs of the workspace's
+    stages, which a queued experiment (a fresh checkout) would not have otherwise."""
+    proc = subprocess.run(["git", "ls-files", "--others", "--exclude-standard", "-z", "data"],
+                          cwd=cwd, capture_output=True, text=True)
+    return sorted(p for p in proc.stdout.split("\0") if p)
+
+
 def queue(cells: Sequence[GridCell], cwd: Path) -> list[str]:
-    """Queue the cells not yet run or queued; returns the names queued."""
+    """Queue the cells not yet run or queued, each with the workspace's uncached outputs
+    (``-C``); returns the names queued."""
     have = {e["name"] for e in experiments(cwd) if e["state"] != "failed"}
+    copied = [a for path in workspace_outputs(cwd) for a in ("-C", path)]
     queued = []
     for cell in cells:
         if cell.name in have:
             continue
-        args = ["exp", "run", "--queue", "-n", cell.name]
+        args = ["exp", "run", "--queue", "-n", cell.name, *copied]
         for override in cell.overrides:
             args += ["-S", override]
         _dvc(args, cwd)
@@ -158,13 +189,23 @@ def _predictions_hash(cwd: Path, rev: str, benchmark: str) -> str | None:
                  if o.get("path") == f"data/{benchmark}/predictions"), None)
 
 
-def collect_runs(cwd: Path, prefix: str, split: str) -> tuple[dict, list[str], dict]:
+@dataclass
+class Collected:
+    """What :func:`collect_runs` found: ``runs[benchmark][decoding]``, the notes on what was
+    left out, each experiment's predictions hash per benchmark, and the planner backend."""
+
+    runs: dict[str, dict[str, list[Run]]]
+    notes: list[str]
+    hashes: dict[str, dict[str, str | None]]
+    backend: str | None
+
+
+def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
     """Every finished grid experiment's per-instance scores.
 
     Returns:
-        ``({benchmark: {decoding: [Run, ...]}}, notes, {experiment: {benchmark: md5 of its
-        predictions}})``; an experiment outside the grid (no
-        Table 2 row, no shared seed) or without scores is left out with a note.
+        a :class:`Collected`; an experiment outside the grid (no Table 2 row, no shared seed)
+        or without scores is left out with a note.
 
     Raises:
         GalaError: when the experiments disagree on a setting other than the row and seed
@@ -174,6 +215,7 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> tuple[dict, list[str], d
     notes: list[str] = []
     fingerprints: dict[str, list[str]] = {}
     hashes: dict[str, dict[str, str | None]] = {}
+    backend = None
     for exp in experiments(cwd):
         name = exp["name"] or exp["rev"]
         if not str(name).startswith(f"{prefix}-"):
@@ -187,6 +229,7 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> tuple[dict, list[str], d
                          f"{', '.join(SEED_KEYS)}), left out")
             continue
         fingerprints.setdefault(_grid_fingerprint(exp["params"]), []).append(name)
+        backend = (exp["params"].get("finetune") or {}).get("backend")
         for benchmark in exp["params"].get("benchmarks") or {}:
             headline = ((exp["metrics"].get(f"data/{benchmark}/metrics/headline.json") or {})
                         .get("data") or {})
@@ -207,7 +250,7 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> tuple[dict, list[str], d
         groups = "; ".join(", ".join(sorted(names)) for names in fingerprints.values())
         raise GalaError(f"the {prefix}-* experiments differ in settings other than the row and "
                         f"the seed ({groups}); give each grid its own --prefix")
-    return runs, notes, hashes
+    return Collected(runs, notes, hashes, backend)
 
 
 def _plot(diffs: list[dict], out: Path) -> None:
@@ -252,7 +295,8 @@ def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
     from gala_core.benchmarks import registry
 
     cwd, out_dir = Path(cwd), Path(out_dir)
-    runs, notes, hashes = collect_runs(cwd, prefix, split)
+    found = collect_runs(cwd, prefix, split)
+    runs, notes = found.runs, found.notes
     if not runs:
         raise GalaError(f"no finished {prefix}-* experiment with scores on {split}; run "
                         "`gala ablations run` (or queue and run them: `gala ablations queue`, "
@@ -265,15 +309,19 @@ def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
                                                     else ["all"])
         tables[benchmark] = {"title": title, "split": split, "variants": shown}
         for decoding, decoding_runs in runs[benchmark].items():
-            rows = benchmark_table(decoding_runs, shown, n_boot=n_boot,
-                                   with_paper=benchmark == PAPER_BENCHMARK)
+            try:
+                rows = benchmark_table(decoding_runs, shown, n_boot=n_boot,
+                                       with_paper=benchmark == PAPER_BENCHMARK)
+            except ValueError as err:  # an ambiguous grid: name it, write nothing
+                raise GalaError(f"{benchmark}: {err}", path=cwd) from None
             tables[benchmark][decoding] = rows
-            sections.append(markdown(f"{title}, {split}, tiny planner ({decoding})", rows,
+            sections.append(markdown(f"{title}, {split}, {found.backend} planner ({decoding})", rows,
                                      shown, with_probe=decoding == "greedy"))
             diffs += diff_rows(benchmark, decoding, rows)
     data = {"split": split, "n_boot": n_boot, "interval": "95 % paired bootstrap over "
             "instances, seeds pooled (gala_core.evaluation.ablations.compare_rows)",
-            "benchmarks": tables, "predictions_md5": hashes, "notes": notes,
+            "backend": found.backend, "benchmarks": tables, "predictions_md5": found.hashes,
+            "notes": notes,
             **(provenance or {})}
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(data, out_dir / "table2.json")
@@ -298,10 +346,12 @@ def run_grid(cwd: str | Path, rows: Sequence[str], seeds: Sequence[int],
              extra: Sequence[str] = (), prefix: str = DEFAULT_PREFIX, jobs: int = 1,
              out_dir: str | Path = "data/report", split: str = "val",
              n_boot: int = 10_000) -> dict[str, Any]:
-    """Queue the grid, run it, write Table 2; the JSON records the wall time."""
+    """Reproduce the grid's base in the workspace, queue the grid, run it, write Table 2; the
+    JSON records the wall time."""
     cwd = Path(cwd)
     t0 = time.perf_counter()
     cells = grid(rows, seeds, prefix, extra)
+    reproduce_base(cwd, extra)
     queued = queue(cells, cwd)
     print(f"[ablations] {len(cells)} cells, {len(queued)} queued "
           f"({len(cells) - len(queued)} already run)", flush=True)

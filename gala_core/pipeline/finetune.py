@@ -121,12 +121,20 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
                             f"{stats['sft_truncated']} SFT records truncated at sft-build"
                             + (f", {stats['frame_failures']} frames failed to load"
                                if stats.get("frame_failures") else "")
-                            + (f"; {stats['tokens_per_s']} tokens/s, MFU {stats['mfu_pct']} %, "
-                               f"peak {stats['peak_gpu_gib']} GiB"
-                               if stats.get("tokens_per_s") else "")
+                            + _throughput_text(stats)
                             + (f"; resumed from {stats['resumed_from']}"
                                if stats.get("resumed_from") else ""))
     return stats
+
+
+def _throughput_text(stats: dict) -> str:
+    """'; 1234 tokens/s, MFU 41.0 %, peak 60.1 GiB' with the parts measured (none on CPU)."""
+    parts = [f"{stats['tokens_per_s']} tokens/s" if stats.get("tokens_per_s") else "",
+             f"MFU {stats['mfu_pct']} %" if stats.get("mfu_pct") is not None else "",
+             f"peak {stats['peak_gpu_gib']} GiB" if stats.get("peak_gpu_gib") is not None
+             else ""]
+    shown = ", ".join(p for p in parts if p)
+    return f"; {shown}" if shown else ""
 
 
 def run_worker(out_dir: str | Path, script: str, wait_s: float = 6 * 3600,
