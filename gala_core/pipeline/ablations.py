@@ -126,11 +126,13 @@ def reproduce_base(cwd: Path, extra: Sequence[str] = ()) -> None:
 
 
 def workspace_outputs(cwd: Path) -> list[str]:
-    """Untracked, not ignored files under data/: the uncached outputs of the workspace's
-    stages, which a queued experiment (a fresh checkout) would not have otherwise."""
-    proc = subprocess.run(["git", "ls-files", "--others", "--exclude-standard", "-z", "data"],
-                          cwd=cwd, capture_output=True, text=True)
-    return sorted(p for p in proc.stdout.split("\0") if p)
+    """Untracked, not ignored paths under data/: the uncached outputs of the workspace's
+    stages, which a queued experiment (a fresh checkout) would not have otherwise. A folder
+    with nothing tracked is one path (``--directory``): its parent exists in the checkout,
+    which DVC's copy (``-C``) needs."""
+    proc = subprocess.run(["git", "ls-files", "--others", "--exclude-standard", "--directory",
+                           "-z", "data"], cwd=cwd, capture_output=True, text=True)
+    return sorted(p.rstrip("/") for p in proc.stdout.split("\0") if p)
 
 
 def queue(cells: Sequence[GridCell], cwd: Path) -> list[str]:
