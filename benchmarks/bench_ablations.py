@@ -28,7 +28,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 
-from scratch_project import make_scratch_project  # noqa: E402
+from scratch_project import make_scratch_project, project_env  # noqa: E402
 
 
 def git_revision() -> str:
@@ -71,8 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         dest.mkdir(parents=True)
         env = make_scratch_project(dest, roots)
     else:  # resume: same scratch project, same experiments
-        env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
-               "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1"}
+        env = project_env(dest)
     cmd = [sys.executable, "-m", "gala_core.cli", "ablations", "run", "--rows", *args.rows,
            "--seeds", *map(str, args.seeds), "--out", "data/report"]
     for override in args.overrides:

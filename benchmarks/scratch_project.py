@@ -28,6 +28,14 @@ def run(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.Completed
     return proc
 
 
+def project_env(dest: Path) -> dict[str, str]:
+    """The environment to run ``python -m dvc`` in the copy with: this interpreter first on
+    PATH, the copy on PYTHONPATH, a git identity for DVC's experiment commits."""
+    return {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
+            "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t",
+            "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+
+
 def make_scratch_project(dest: Path, roots: dict[str, Path] | None = None,
                          overrides: tuple[str, ...] = (), keep_lock: bool = False,
                          default: bool = True) -> dict[str, str]:
@@ -54,9 +62,7 @@ def make_scratch_project(dest: Path, roots: dict[str, Path] | None = None,
             root_conf = dest / "conf/config.yaml"
             root_conf.write_text(root_conf.read_text().replace(
                 "  - benchmark: [demo]\n", f"  - benchmark: [{', '.join(roots)}]\n"))
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}",
-           "PYTHONPATH": str(dest), "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "t",
-           "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}
+    env = project_env(dest)
     run([sys.executable, "-m", "gala_core.params", *overrides], dest, env)
     for cmd in (["git", "init", "-q"], ["git", "add", "-A"], ["git", "commit", "-qm", "init"]):
         run(cmd, dest, env)

@@ -138,7 +138,12 @@ def workspace_outputs(cwd: Path) -> list[str]:
 def queue(cells: Sequence[GridCell], cwd: Path) -> list[str]:
     """Queue the cells not yet run or queued, each with the workspace's uncached outputs
     (``-C``); returns the names queued."""
-    have = {e["name"] for e in experiments(cwd) if e["state"] != "failed"}
+    known = experiments(cwd)
+    have = {e["name"] for e in known if e["state"] != "failed"}
+    failed = sorted({e["name"] for e in known if e["state"] == "failed"}
+                    & {c.name for c in cells} - have)
+    if failed:  # a failed cell is queued again under its name
+        _dvc(["queue", "remove", *failed], cwd)
     copied = [a for path in workspace_outputs(cwd) for a in ("-C", path)]
     queued = []
     for cell in cells:
