@@ -126,12 +126,13 @@ def reproduce_base(cwd: Path, extra: Sequence[str] = ()) -> None:
 
 
 def workspace_outputs(cwd: Path) -> list[str]:
-    """Untracked, not ignored paths under data/: the uncached outputs of the workspace's
-    stages, which a queued experiment (a fresh checkout) would not have otherwise. A folder
+    """Untracked, not ignored paths under data/ (and dvc.lock, before its first commit): the
+    uncached outputs of the workspace's stages and their lock, which a queued experiment (a
+    fresh checkout) would not have otherwise. A folder
     with nothing tracked is one path (``--directory``): its parent exists in the checkout,
     which DVC's copy (``-C``) needs."""
     proc = subprocess.run(["git", "ls-files", "--others", "--exclude-standard", "--directory",
-                           "-z", "data"], cwd=cwd, capture_output=True, text=True)
+                           "-z", "data", "dvc.lock"], cwd=cwd, capture_output=True, text=True)
     return sorted(p.rstrip("/") for p in proc.stdout.split("\0") if p)
 
 
