@@ -128,12 +128,22 @@ def reproduce_base(cwd: Path, extra: Sequence[str] = ()) -> None:
 def workspace_outputs(cwd: Path) -> list[str]:
     """Untracked, not ignored paths under data/ (and dvc.lock, before its first commit): the
     uncached outputs of the workspace's stages and their lock, which a queued experiment (a
-    fresh checkout) would not have otherwise. A folder
-    with nothing tracked is one path (``--directory``): its parent exists in the checkout,
-    which DVC's copy (``-C``) needs."""
-    proc = subprocess.run(["git", "ls-files", "--others", "--exclude-standard", "--directory",
-                           "-z", "data", "dvc.lock"], cwd=cwd, capture_output=True, text=True)
-    return sorted(p.rstrip("/") for p in proc.stdout.split("\0") if p)
+    fresh checkout of the tracked files) would not have otherwise. DVC's copy (``-C``) copies a
+    file only into a folder the checkout has, so a file under a folder without tracked files
+    travels as its shallowest such folder."""
+    def git_files(*args: str) -> list[str]:
+        proc = subprocess.run(["git", "ls-files", "-z", *args], cwd=cwd, capture_output=True,
+                              text=True)
+        return [p for p in proc.stdout.split("\0") if p]
+
+    checked_out = {str(parent) for f in git_files() for parent in Path(f).parents}
+    paths = set()
+    for rel in git_files("--others", "--exclude-standard", "data", "dvc.lock"):
+        parts = Path(rel).parts
+        missing = next((Path(*parts[:i]) for i in range(1, len(parts))
+                        if str(Path(*parts[:i])) not in checked_out), None)
+        paths.add(str(missing) if missing else rel)
+    return sorted(paths)
 
 
 def queue(cells: Sequence[GridCell], cwd: Path) -> list[str]:
