@@ -52,10 +52,6 @@ def test_aggregate_means_per_variant_and_split():
     assert m["counterfactual"]["lcs"] == 0.5 and m["counterfactual"]["n_lcs"] == 2
     assert m["splits"]["val"]["all"]["n"] == 1 and m["splits"]["train"]["all"]["n"] == 2
     assert "splits" not in ev.aggregate(rows[:1])
-    table = ev.table1({"gpt4v": m})
-    assert ("| GPT-4V (shipped) | 75.0 | 50.0 | 50.0 | 0.0 | 0.0 | 50.0 | 0.0 | 0.0 | 3 |"
-            in table)
-    assert "train split" in ev.table1({"gpt4v": m}, "train")
 
 
 def test_confusion_and_mcc():

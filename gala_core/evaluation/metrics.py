@@ -33,7 +33,7 @@ from tqdm import tqdm
 from gala_core.data.bddl import parse_problem
 from gala_core.data.io import read_table
 from gala_core.data.plans import bound_steps, split_steps
-from gala_core.data.sources import SHIPPED_SOURCES, SOURCE_TITLES
+from gala_core.data.sources import SHIPPED_SOURCES
 from gala_core.errors import BddlError, ConfigError, GalaError
 
 VARIANTS = ("normal", "counterfactual")
@@ -330,28 +330,6 @@ def aggregate(rows: list[dict]) -> dict:
 
 def _pct(value: float | None) -> str:
     return "–" if value is None else f"{100 * value:.1f}"
-
-
-def table1(results: dict[str, dict], split: str | None = None) -> str:
-    """Markdown table laid out as the paper's Table 1 (values in %)."""
-    title = f" ({split} split)" if split else ""
-    lines = [f"Plans scored on ActPlan-1K{title}. Exec, LCS, Corr (the judge) and Goal (the "
-             "strict BDDL-goal check) in %; n = simulated instances.",
-             "",
-             "| Method | Normal Exec | Normal LCS | Normal Corr | Normal Goal | "
-             "Counterfactual Exec | Counterfactual LCS | Counterfactual Corr | "
-             "Counterfactual Goal | n |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for source, metrics in results.items():
-        m = metrics["splits"][split] if split else metrics
-        if not m["all"]["n"]:  # a plan set with nothing scored here (e.g. GPT-4V on generated data)
-            continue
-        n, c = m["normal"], m["counterfactual"]
-        name = SOURCE_TITLES.get(source) or CROSS_GOLD_TITLES.get(source, source)
-        lines.append(f"| {name} | {_pct(n['exec'])} | {_pct(n['lcs'])} | {_pct(n['corr'])} | "
-                     f"{_pct(n.get('goal'))} | {_pct(c['exec'])} | {_pct(c['lcs'])} | "
-                     f"{_pct(c['corr'])} | {_pct(c.get('goal'))} | {m['all']['n']} |")
-    return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------------------ entry points
