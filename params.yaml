@@ -178,6 +178,7 @@ tricl:
     hyperedge_feature_mask: 0.2
     incidence_mask: 0.2
   layers: 2
+  node_skip: false
   hidden_dim: 256
   proj_dim: 256
   losses:

@@ -14,6 +14,7 @@ views:                      # feature masks after encoding, H^(k) = M^(k) ⊙ H
   hyperedge_feature_mask: 0.2
   incidence_mask: 0.2
 layers: 2                   # encoder layers (paper: 2)
+node_skip: false            # a root weight on each node's own input in every layer (paper: none)
 hidden_dim: 256             # w_i, d_j width (paper: 512; 256 keeps training < 2 min on 2 CPU cores)
 proj_dim: 256               # (paper: 512) projection heads g_φ, g_ψ (two-layer MLP, ELU)
 losses: [n, g, m]           # ablations: [g, m] w/o L_n, [n, m] w/o L_g, [n, g] w/o L_m

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm import tqdm
@@ -24,6 +25,9 @@ from gala_core.data import schema
 from gala_core.data.io import read_table, write_json, write_table
 from gala_core.errors import ConfigError, GalaError
 from gala_core.pipeline.common import summary
+
+if TYPE_CHECKING:
+    from gala_core.tricl.texts import TextParams
 
 DEFAULT_TEXT_MODEL = "all-MiniLM-L6-v2"
 
@@ -60,48 +64,44 @@ def _reference_rooms(samples: list[dict]) -> dict[tuple[str, str], str | None]:
     return out
 
 
-def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_path: str | Path,
-                 incidence_path: str | Path, areas_path: str | Path, scores_path: str | Path,
-                 samples_path: str | Path, out_dir: str | Path, metrics_out: str | Path | None,
-                 checkpoint_in: str | Path | None = None,
-                 embed: Callable[[list[str]], np.ndarray] | None = None,
-                 progress: bool = True) -> dict:
-    """Run the stage (module docstring); ``embed`` replaces E_θ (tests pass a small one)."""
+def probe_labels(samples: list[dict], node_rows: list[dict]
+                 ) -> tuple[list[str | None], list[str], list[str]]:
+    """(reference room or None, split, activity) of every node row (``sample_id``,
+    ``object_id``): the room probe's targets and its cross-validation groups."""
+    rooms_of = _reference_rooms(samples)
+    split_of = {s["sample_id"]: s["split"] for s in samples}
+    activity_of = {s["sample_id"]: s["activity"] for s in samples}
+    rooms = [rooms_of.get((r["sample_id"], r["object_id"]), rooms_of.get((r["sample_id"], None)))
+             for r in node_rows]
+    return (rooms, [split_of[r["sample_id"]] for r in node_rows],
+            [activity_of[r["sample_id"]] for r in node_rows])
+
+
+@dataclass
+class Instances:
+    """Every instance with objects, ready for TriCL: ``per_sample`` rows (sample_id, split,
+    objects, edges, pairs, area_labels, scores, node_texts, edge_texts, x, e_attr) and their
+    ``graphs`` in the same order; ``samples`` is samples.parquet as read."""
+
+    samples: list[dict]
+    per_sample: list[dict]
+    graphs: list
+    in_dim: int
+    missing_area: int
+    unscored: int
+
+
+def load_instances(text_p: TextParams, objects_path: str | Path, hyperedges_path: str | Path,
+                   incidence_path: str | Path, areas_path: str | Path, scores_path: str | Path,
+                   samples_path: str | Path, embed: Callable[[list[str]], np.ndarray]
+                   ) -> Instances:
+    """Read Step 1's hypergraphs with their area labels and scores, build the node texts c_i and
+    hyperedge texts z_j (``text_p``: :class:`~gala_core.tricl.texts.TextParams`), encode each
+    distinct text once with ``embed`` and make one PyG graph per instance."""
     import torch
 
-    from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
-    from gala_core.tricl.probe import probe_accuracy
-    from gala_core.tricl.texts import (
-        TextParams,
-        encode_distinct,
-        flagged_attributes,
-        hyperedge_text,
-        node_text,
-    )
-    from gala_core.tricl.train import (
-        TrainParams,
-        encode,
-        load_checkpoint,
-        make_graph,
-        save_checkpoint,
-        train,
-        trained_params,
-    )
-
-    t0 = time.perf_counter()
-    cfg = section(params, "tricl")
-    text_p = TextParams.from_dict(cfg.get("texts") or {})
-    train_p = TrainParams.from_dict(cfg)
-    know_p = KnowledgeParams.from_dict(cfg.get("knowledge") or {})
-    probe_cfg = cfg.get("probe") or {}
-    train_splits = cfg.get("train_splits", ["train"])
-    if isinstance(train_splits, str):
-        train_splits = [train_splits]
-    if not isinstance(train_splits, list) or not train_splits:
-        raise ConfigError(f"tricl.train_splits must be a non-empty list of splits, got "
-                          f"{train_splits!r}", path="params.yaml")
-    text_model = cfg.get("text_model") or None
-    out_dir = Path(out_dir)
+    from gala_core.tricl.texts import encode_distinct, hyperedge_text, node_text
+    from gala_core.tricl.train import make_graph
 
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     objects = _group(read_table(objects_path, schema.OBJECTS).to_pylist())
@@ -145,10 +145,6 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
                            for o, sc in zip(objs, scores)],
             "edge_texts": [hyperedge_text(lab, text_p) for lab in labels],
         })
-    if embed is None:
-        from gala_core.embeddings import shared_embedder
-
-        embed = shared_embedder(text_model).encode
     all_texts = [t for s in per_sample for t in s["node_texts"] + s["edge_texts"]]
     vectors = encode_distinct(all_texts, embed)
     in_dim = int(vectors.shape[1]) if vectors.ndim == 2 and vectors.shape[0] else 0
@@ -163,6 +159,51 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
         index = torch.tensor(s["pairs"], dtype=torch.long).reshape(-1, 2).T.contiguous()
         graphs.append(make_graph(torch.from_numpy(np.ascontiguousarray(s["x"])),
                                  torch.from_numpy(np.ascontiguousarray(s["e_attr"])), index))
+    return Instances(samples, per_sample, graphs, in_dim, missing_area, unscored)
+
+
+def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_path: str | Path,
+                 incidence_path: str | Path, areas_path: str | Path, scores_path: str | Path,
+                 samples_path: str | Path, out_dir: str | Path, metrics_out: str | Path | None,
+                 checkpoint_in: str | Path | None = None,
+                 embed: Callable[[list[str]], np.ndarray] | None = None,
+                 progress: bool = True) -> dict:
+    """Run the stage (module docstring); ``embed`` replaces E_θ (tests pass a small one)."""
+    from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
+    from gala_core.tricl.probe import probe_accuracy
+    from gala_core.tricl.texts import TextParams, flagged_attributes
+    from gala_core.tricl.train import (
+        TrainParams,
+        encode,
+        load_checkpoint,
+        save_checkpoint,
+        train,
+        trained_params,
+    )
+
+    t0 = time.perf_counter()
+    cfg = section(params, "tricl")
+    text_p = TextParams.from_dict(cfg.get("texts") or {})
+    train_p = TrainParams.from_dict(cfg)
+    know_p = KnowledgeParams.from_dict(cfg.get("knowledge") or {})
+    probe_cfg = cfg.get("probe") or {}
+    train_splits = cfg.get("train_splits", ["train"])
+    if isinstance(train_splits, str):
+        train_splits = [train_splits]
+    if not isinstance(train_splits, list) or not train_splits:
+        raise ConfigError(f"tricl.train_splits must be a non-empty list of splits, got "
+                          f"{train_splits!r}", path="params.yaml")
+    text_model = cfg.get("text_model") or None
+    out_dir = Path(out_dir)
+
+    if embed is None:
+        from gala_core.embeddings import shared_embedder
+
+        embed = shared_embedder(text_model).encode
+    data = load_instances(text_p, objects_path, hyperedges_path, incidence_path, areas_path,
+                          scores_path, samples_path, embed)
+    samples, per_sample, graphs, in_dim = data.samples, data.per_sample, data.graphs, data.in_dim
+    missing_area, unscored = data.missing_area, data.unscored
 
     # ------------------------------------------------------------------ train or load
     ckpt_params = trained_params(cfg, text_model or DEFAULT_TEXT_MODEL, in_dim)
@@ -241,12 +282,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     write_table(knowledge_rows, out_dir / "knowledge.parquet", schema.KNOWLEDGE)
 
     # ------------------------------------------------------------------ probe and metrics
-    rooms_of = _reference_rooms(samples)
-    rooms = [rooms_of.get((r["sample_id"], r["object_id"]), rooms_of.get((r["sample_id"], None)))
-             for r in node_rows]
-    splits = [r["split"] for r in node_rows]
-    activity_of = {s["sample_id"]: s["activity"] for s in samples}
-    groups = [activity_of[r["sample_id"]] for r in node_rows]
+    rooms, splits, groups = probe_labels(samples, node_rows)
     probe_kw = {"C": probe_cfg.get("C", [0.01, 0.1, 1.0]),
                 "folds": int(probe_cfg.get("folds", 3)),
                 "max_iter": int(probe_cfg.get("max_iter", 300)),

@@ -6,7 +6,14 @@ One layer l maps node features X^(l-1) and hyperedge features E^(l-1) to
     X^(l) = D_v^-1 H E^(l) Θ_e + b_v                              (hyperedge -> node)
 
 with H the |V| x |E| incidence, D_v and D_e the node and hyperedge degrees (mean aggregation,
-as TriCL's ``ProposedConv``), σ a PReLU. The E^(l-1) Θ_z term is GaLa's addition to TriCL:
+as TriCL's ``ProposedConv``), σ a PReLU. With ``node_skip`` (``tricl.node_skip``) the node
+output also gets the node's own input through a root weight, as GraphConv's ``lin_root``:
+
+    X^(l) = D_v^-1 H E^(l) Θ_e + X^(l-1) Θ_s + b_v                (node_skip)
+
+Without it the node's own text reaches X^(l) only through its self-loop hyperedge, averaged
+with every area it belongs to, so what the text states about the object itself (its
+``inroom``) is diluted by its neighbours'. The E^(l-1) Θ_z term is GaLa's addition to TriCL:
 hyperedges carry their own text (the area label z_j), so E^(0) is E_θ(z_j) and a hyperedge
 that lost all its members in a masked view still has a signal. The encoder applies σ to X^(l)
 between layers (:mod:`gala_core.tricl.models`).
@@ -37,11 +44,13 @@ def add_self_loops(hyperedge_index: torch.Tensor, num_nodes: int, num_edges: int
 class HypergraphLayer(nn.Module):
     """One node -> hyperedge -> node layer (equations in the module docstring)."""
 
-    def __init__(self, node_in: int, edge_in: int, hidden: int, out: int):
+    def __init__(self, node_in: int, edge_in: int, hidden: int, out: int,
+                 node_skip: bool = False):
         super().__init__()
         self.node_to_edge = nn.Linear(node_in, hidden)          # Θ_v, b_e
         self.edge_self = nn.Linear(edge_in, hidden, bias=False)  # Θ_z
         self.edge_to_node = nn.Linear(hidden, out)               # Θ_e, b_v
+        self.node_self = nn.Linear(node_in, out, bias=False) if node_skip else None  # Θ_s
         self.edge_act = nn.PReLU()
 
     def forward(self, x: torch.Tensor, e: torch.Tensor, hyperedge_index: torch.Tensor,
@@ -67,4 +76,6 @@ class HypergraphLayer(nn.Module):
         # runs over |V| rows instead of |E| + |V| (every node has a self-loop, D_v >= 1)
         x_out = self.edge_to_node(scatter(e_out[edge], node, dim=0, dim_size=x.size(0),
                                           reduce="mean"))
+        if self.node_self is not None:
+            x_out = x_out + self.node_self(x)
         return x_out, e_out

@@ -1,7 +1,8 @@
 """TriCL's model: hypergraph encoder f_θ, projection heads g_φ and g_ψ, discriminator D.
 
 - Encoder: ``layers`` :class:`~gala_core.tricl.layers.HypergraphLayer` layers (paper: 2),
-  σ = PReLU between layers, self-loop hyperedges added once per forward pass. Its outputs are
+  σ = PReLU between layers, self-loop hyperedges added once per forward pass; ``node_skip``
+  gives every layer a root weight on the node's own input (GaLa's addition, off in the paper). Its outputs are
   the node embeddings w_i = f_θ(X, Z, H)_i and hyperedge embeddings d_j, the representations
   used downstream (probe, G_k), as in TriCL.
 - Projection heads (two-layer MLPs with ELU): z_i = g_φ(w_i) for nodes, y_j = g_ψ(d_j) for
@@ -19,11 +20,12 @@ from gala_core.tricl.layers import HypergraphLayer, add_self_loops
 
 
 class HypergraphEncoder(nn.Module):
-    def __init__(self, in_dim: int, hidden_dim: int, layers: int):
+    def __init__(self, in_dim: int, hidden_dim: int, layers: int, node_skip: bool = False):
         super().__init__()
         dims = [in_dim] + [hidden_dim] * layers
         self.layers = nn.ModuleList(
-            HypergraphLayer(dims[k], dims[k], hidden_dim, dims[k + 1]) for k in range(layers))
+            HypergraphLayer(dims[k], dims[k], hidden_dim, dims[k + 1], node_skip)
+            for k in range(layers))
         self.acts = nn.ModuleList(nn.PReLU() for _ in range(layers))
 
     def forward(self, x: torch.Tensor, e_attr: torch.Tensor, hyperedge_index: torch.Tensor
@@ -51,11 +53,12 @@ class ProjectionHead(nn.Module):
 
 
 class TriCL(nn.Module):
-    def __init__(self, in_dim: int, hidden_dim: int = 512, proj_dim: int = 512, layers: int = 2):
+    def __init__(self, in_dim: int, hidden_dim: int = 512, proj_dim: int = 512, layers: int = 2,
+                 node_skip: bool = False):
         super().__init__()
         if layers < 1:
             raise ValueError("TriCL needs at least one encoder layer")
-        self.encoder = HypergraphEncoder(in_dim, hidden_dim, layers)
+        self.encoder = HypergraphEncoder(in_dim, hidden_dim, layers, node_skip)
         self.node_head = ProjectionHead(hidden_dim, proj_dim)   # g_φ
         self.edge_head = ProjectionHead(hidden_dim, proj_dim)   # g_ψ
         self.disc = nn.Bilinear(proj_dim, proj_dim, 1)         # D

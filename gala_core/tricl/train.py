@@ -48,6 +48,7 @@ TRICL_SECTIONS = ("texts", "knowledge", "probe", "train_splits", "text_model")
 @dataclass(frozen=True)
 class TrainParams:
     layers: int = 2
+    node_skip: bool = False
     hidden_dim: int = 256
     proj_dim: int = 256
     losses: tuple[str, ...] = LOSS_TERMS
@@ -150,7 +151,7 @@ def loss_terms(model: TriCL, batch: Batch, p: TrainParams, generator: torch.Gene
 
 def build_model(in_dim: int, p: TrainParams) -> TriCL:
     torch.manual_seed(p.seed)
-    return TriCL(in_dim, p.hidden_dim, p.proj_dim, p.layers)
+    return TriCL(in_dim, p.hidden_dim, p.proj_dim, p.layers, p.node_skip)
 
 
 def train(graphs: Sequence[HypergraphData], in_dim: int, p: TrainParams,
@@ -275,7 +276,7 @@ def load_checkpoint(path: str | Path, params: dict[str, Any]) -> TriCL:
                         + (f" (+{len(diff) - 5} more)" if len(diff) > 5 else "")
                         + "; set them back or retrain with `dvc repro tricl-encode`", path=path)
     tp = TrainParams.from_dict(params["tricl"])
-    model = TriCL(params["in_dim"], tp.hidden_dim, tp.proj_dim, tp.layers)
+    model = TriCL(params["in_dim"], tp.hidden_dim, tp.proj_dim, tp.layers, tp.node_skip)
     model.load_state_dict(blob["state_dict"])
     model.eval()
     return model
