@@ -14,8 +14,9 @@ text embeddings E_θ(c_i) *on activities TriCL never saw*, and chooses the confi
   val is ``transductive``: TriCL sees val's graphs without labels, so its out-of-fold run trains
   TriCL on every train graph, the held-out fold's included (still without its labels), the same
   way. The text probe runs on the same folds.
-- **Choice**: the candidate with the best out-of-fold TriCL accuracy; the default stays when no
-  candidate beats it.
+- **Choice** (greedy forward selection): the single factor with the best out-of-fold TriCL
+  accuracy, then each other factor that beat the default, best first, added when the
+  combination scores higher out of fold; the default stays when no factor beats it.
 - **Val, once per final config**: the ``tricl-encode`` stage itself runs with the default and
   with the chosen config (artifacts to a temporary folder), and its ``probe.val`` is reported.
   Val chooses nothing.
@@ -56,13 +57,46 @@ CANDIDATES: list[tuple[str, list[str]]] = [
     ("transductive", ["tricl.train_splits=[train,val]"]),
     ("node_skip", ["tricl.node_skip=true"]),
     ("epochs_20", ["tricl.epochs=20"]),
-    ("epochs_0", ["tricl.epochs=0"]),
+    ("epochs_0", ["tricl.epochs=0"]),           # reference only: the untrained encoder
     ("tau_0.5", ["tricl.tau_n=0.5", "tricl.tau_g=0.5", "tricl.tau_m=0.5"]),
     ("no_feature_mask", ["tricl.views.node_feature_mask=0.0",
                          "tricl.views.hyperedge_feature_mask=0.0"]),
     ("width_512", ["tricl.hidden_dim=512", "tricl.proj_dim=512"]),
     ("proj_64", ["tricl.proj_dim=64"]),
 ]
+
+
+# scored for reference, never chosen: an untrained encoder is no TriCL (and its D scores nothing)
+REFERENCE_ONLY = {"epochs_0"}
+SELECTION = ("greedy forward selection on the activity-grouped out-of-fold TriCL probe accuracy "
+             "on train: the best single factor, then each other factor that beat the default "
+             "(best first) added when the combination scores higher; the default when no factor "
+             "beats it; epochs_0 is scored for reference only")
+
+
+def override_keys(overrides: list[str]) -> set[str]:
+    return {o.split("=", 1)[0] for o in overrides}
+
+
+def combine(candidates: dict[str, dict], run) -> list[str]:
+    """The overrides chosen by :data:`SELECTION` from the single-factor ``candidates``;
+    ``run(name, overrides)`` scores a new combination (and records it in ``candidates``)."""
+    base = candidates["default"]["tricl"]
+    better = sorted((n for n, c in candidates.items()
+                     if c["tricl"] > base and n not in REFERENCE_ONLY),
+                    key=lambda n: -candidates[n]["tricl"])
+    if not better:
+        return []
+    names = [better[0]]
+    chosen, score = list(candidates[names[0]]["overrides"]), candidates[names[0]]["tricl"]
+    for name in better[1:]:
+        extra = candidates[name]["overrides"]
+        if override_keys(extra) & override_keys(chosen):  # two values of one setting
+            continue
+        trial = run("+".join([*names, name]), chosen + extra)
+        if trial > score:
+            chosen, score, names = chosen + extra, trial, [*names, name]
+    return chosen
 
 
 def params_hash(params: dict) -> str:
@@ -206,6 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--only", nargs="*", help="candidate names to run (default: all)")
     ap.add_argument("--no-val", action="store_true", help="skip the val figures (exploring)")
+    ap.add_argument("--no-combine", action="store_true", help="single factors only")
     ap.add_argument("--out", default=str(REPO_ROOT / "results" / "tricl_probe.json"))
     args = ap.parse_args(argv)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
@@ -221,28 +256,35 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(train_set['graphs'])} train instances, {int(sum(r is not None for r in train_set['rooms']))}"
           f" labelled train nodes, {args.folds} activity folds")
 
-    chosen_names = set(args.only or [name for name, _ in CANDIDATES])
-    candidates = {}
-    for name, overrides in CANDIDATES:
-        if name not in chosen_names:
-            continue
+    wanted = set(args.only or [name for name, _ in CANDIDATES])
+    candidates: dict[str, dict] = {}
+
+    def run(name: str, overrides: list[str]) -> float:
         params = benchmark_params(BENCHMARK, overrides, conf_dir=conf)
         result = out_of_fold(params, train_set, args.folds)
         candidates[name] = {"overrides": overrides, **result}
         print(f"[{name}] out-of-fold TriCL {result['tricl']} vs text {result['text']} "
               f"({result['cpu_s']} CPU s)", flush=True)
-    best = max(candidates, key=lambda n: (candidates[n]["tricl"], n == "default"))
-    if "default" in candidates and candidates[best]["tricl"] <= candidates["default"]["tricl"]:
-        best = "default"
+        return result["tricl"]
+
+    for name, overrides in CANDIDATES:
+        if name in wanted:
+            run(name, overrides)
+    if not args.no_combine and "default" in candidates:
+        chosen_overrides = combine(candidates, run)
+    else:
+        best = max((n for n in candidates if n not in REFERENCE_ONLY),
+                   key=lambda n: candidates[n]["tricl"])
+        chosen_overrides = candidates[best]["overrides"]
+    best = next(n for n, c in candidates.items() if c["overrides"] == chosen_overrides)
     report = {"git_revision": git_revision(), "params_hash": params_hash(default),
               "benchmark": BENCHMARK, "folds": args.folds,
-              "selection": "best out-of-fold TriCL probe accuracy on train (activity-grouped)",
-              "candidates": candidates, "chosen": best,
-              "chosen_overrides": candidates[best]["overrides"]}
+              "selection": SELECTION, "candidates": candidates, "chosen": best,
+              "chosen_overrides": chosen_overrides}
     if not args.no_val:
         report["val"] = {}
         for name in dict.fromkeys(["default", best]):
-            overrides = dict(CANDIDATES)[name]
+            overrides = candidates[name]["overrides"]
             probe = stage_val(benchmark_params(BENCHMARK, overrides, conf_dir=conf), paths, embed)
             report["val"][name] = probe
             print(f"[val] {name}: TriCL {probe['val']['tricl']} vs text {probe['val']['text']}",
