@@ -230,6 +230,27 @@ def stage_val(params: dict, paths: dict, embed) -> dict:
     return metrics["probe"]
 
 
+def seed_check(out: Path, seeds: int, train_set: dict, folds: int, conf: Path) -> int:
+    """The selection's noise: the default and the chosen config of ``out`` rescored out of fold
+    with seeds 1..``seeds`` (seed 0 is the grid's own run)."""
+    from gala_core.params import benchmark_params
+
+    report = json.loads(out.read_text())
+    check = {}
+    for name in dict.fromkeys(["default", report["chosen"]]):
+        overrides = report["candidates"][name]["overrides"]
+        scores = [report["candidates"][name]["tricl"]]
+        for seed in range(1, seeds + 1):
+            params = benchmark_params(BENCHMARK, [*overrides, f"tricl.seed={seed}"], conf_dir=conf)
+            scores.append(out_of_fold(params, train_set, folds)["tricl"])
+            print(f"[seed {seed}] {name}: out-of-fold TriCL {scores[-1]}", flush=True)
+        check[name] = {"tricl_by_seed": scores, "mean": round(sum(scores) / len(scores), 4)}
+    report["seed_check"] = check
+    out.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from gala_core.embeddings import shared_embedder
     from gala_core.params import benchmark_params
@@ -241,6 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", help="candidate names to run (default: all)")
     ap.add_argument("--no-val", action="store_true", help="skip the val figures (exploring)")
     ap.add_argument("--no-combine", action="store_true", help="single factors only")
+    ap.add_argument("--seed-check", type=int, default=0, metavar="K",
+                    help="only rescore the default and the chosen config of --out with tricl.seed "
+                         "1..K (train out-of-fold), adding seed_check to --out")
     ap.add_argument("--out", default=str(REPO_ROOT / "results" / "tricl_probe.json"))
     args = ap.parse_args(argv)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
@@ -256,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(train_set['graphs'])} train instances, {int(sum(r is not None for r in train_set['rooms']))}"
           f" labelled train nodes, {args.folds} activity folds")
 
+    if args.seed_check:
+        return seed_check(Path(args.out), args.seed_check, train_set, args.folds, conf)
     wanted = set(args.only or [name for name, _ in CANDIDATES])
     candidates: dict[str, dict] = {}
 

@@ -18,7 +18,7 @@ from gala_core.data import schema
 from gala_core.data.io import write_table
 from gala_core.errors import ConfigError, GalaError
 from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
-from gala_core.tricl.layers import add_self_loops
+from gala_core.tricl.layers import HypergraphLayer, add_self_loops
 from gala_core.tricl.losses import group_loss, membership_loss, node_loss, tricl_loss
 from gala_core.tricl.models import TriCL
 from gala_core.tricl.texts import (
@@ -207,6 +207,24 @@ def test_lone_node_keeps_its_signal():
     assert not torch.allclose(out.nodes[0], out.nodes[1])
 
 
+def test_node_skip_adds_the_root_term_to_the_node_output_only():
+    """X^(l) with node_skip = the plain layer's X^(l) + X^(l-1) Θ_s; E^(l) is unchanged."""
+    torch.manual_seed(0)
+    skip = HypergraphLayer(6, 6, 5, 4, node_skip=True)
+    plain = HypergraphLayer(6, 6, 5, 4)
+    plain.load_state_dict({k: v for k, v in skip.state_dict().items()
+                           if not k.startswith("node_self")})
+    x, e = torch.randn(4, 6), torch.randn(3, 6)
+    index, _ = add_self_loops(torch.tensor([[0, 1, 2, 3], [0, 0, 1, 1]]), 4, 1)
+    e = torch.cat([e[:1], torch.zeros(4, 6)])
+    x_skip, e_skip = skip(x, e, index)
+    x_plain, e_plain = plain(x, e, index)
+    assert torch.allclose(e_skip, e_plain)
+    assert torch.allclose(x_skip - x_plain, x @ skip.node_self.weight.T, atol=1e-6)
+    assert float((x_skip - x_plain).abs().max()) > 1e-3
+    assert plain.node_self is None
+
+
 def test_gradients_are_finite():
     rng = np.random.default_rng(0)
     batch = collate([random_graph(rng) for _ in range(10)])
@@ -290,6 +308,20 @@ def test_checkpoint_round_trip_and_refusal(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(GalaError, match="not a readable TriCL checkpoint"):
         load_checkpoint(tmp_path / "junk.pt", params)
+
+
+def test_checkpoint_keeps_node_skip(tmp_path):
+    graphs = clustered_graphs(8)
+    cfg = {**SMALL, "node_skip": True}
+    model, _ = train(graphs, 8, TrainParams.from_dict(cfg), progress=False)
+    assert any(k.endswith("node_self.weight") for k in model.state_dict())
+    params = trained_params(cfg, "all-MiniLM-L6-v2", 8)
+    save_checkpoint(model, params, tmp_path / "encoder.pt")
+    loaded = load_checkpoint(tmp_path / "encoder.pt", params)
+    assert torch.equal(encode(loaded, graphs).nodes[3], encode(model, graphs).nodes[3])
+    with pytest.raises(GalaError, match=r"tricl\.node_skip \(True in the checkpoint, False now\)"):
+        load_checkpoint(tmp_path / "encoder.pt",
+                        trained_params({**cfg, "node_skip": False}, "all-MiniLM-L6-v2", 8))
 
 
 # ---------------------------------------------------------------- texts

@@ -17,7 +17,11 @@ benchmarks:
     # goal sentence, ALFRED)
     retrieval_query: task
     # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES)
-    tricl: {}
+    # chosen on train alone by benchmarks/bench_tricl_probe.py (results/tricl_probe.json):
+    # TriCL also trains on val's graphs (no labels; transductive) and without feature masks
+    tricl:
+      train_splits: [train, val]
+      views: {node_feature_mask: 0.0, hyperedge_feature_mask: 0.0}
     finetune: {}
 # ActPlan-1K ships human correctness labels: fit-judge@actplan1k fits the Corr judge on them
 human_labels:
