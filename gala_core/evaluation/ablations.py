@@ -246,10 +246,17 @@ def _fmt(metric: str, value: float | None) -> str:
     return f"{value:.3f}" if metric == "lcs" else f"{value:.1f}"
 
 
+def _signed(metric: str, value: float) -> str:
+    """``+1.2`` / ``−1.2`` (a typographic minus, as in the paper's tables); 0 has no sign."""
+    text = _fmt(metric, abs(value))
+    if float(text) == 0:
+        return text
+    return ("+" if value > 0 else "−") + text
+
+
 def _fmt_diff(metric: str, cmp: Mapping[str, Any]) -> str:
-    sign = "+" if cmp["diff"] >= 0 else "−"
-    lo, hi = (_fmt(metric, cmp["low"]), _fmt(metric, cmp["high"]))
-    return f"{sign}{_fmt(metric, abs(cmp['diff']))} [{lo}, {hi}]"
+    return (f"{_signed(metric, cmp['diff'])} [{_signed(metric, cmp['low'])}, "
+            f"{_signed(metric, cmp['high'])}]")
 
 
 def markdown(title: str, rows: Sequence[Mapping[str, Any]], variants: Sequence[str],
