@@ -58,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--results", default=str(REPO_ROOT / "results"))
     ap.add_argument("-S", "--set", dest="overrides", action="append", default=[],
                     help="extra Hydra override for every experiment (e.g. a smaller run)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="no run: the table from the scratch project's finished experiments, "
+                         "with this checkout's code")
     args = ap.parse_args(argv)
 
     dest = Path(args.dest) / "project"
@@ -70,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         shutil.rmtree(dest, ignore_errors=True)
         dest.mkdir(parents=True)
         env = make_scratch_project(dest, roots)
+        # the revision the experiments' code comes from (the copy is not this repository)
+        (dest / ".gala_source_revision").write_text(git_revision() + "\n")
     else:  # resume: same scratch project, same experiments
         env = project_env(dest)
     cmd = [sys.executable, "-m", "gala_core.cli", "ablations", "run", "--rows", *args.rows,
@@ -77,30 +82,43 @@ def main(argv: list[str] | None = None) -> int:
     for override in args.overrides:
         cmd += ["-S", override]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=dest, env=env)
+    if not args.report_only:
+        proc = subprocess.run(cmd, cwd=dest, env=env)
+        if proc.returncode != 0:
+            print(f"gala ablations run failed ({proc.returncode}); the scratch project is "
+                  f"{dest}", file=sys.stderr)
+            return proc.returncode
     wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        print(f"gala ablations run failed ({proc.returncode}); the scratch project is {dest}",
-              file=sys.stderr)
-        return proc.returncode
+    # the table with this checkout's code (the same as the copy's unless --report-only)
+    from gala_core.pipeline.ablations import report
+
+    report(dest, dest / "data/report", split="val")
 
     params = yaml.safe_load((dest / "params.yaml").read_text())
     tag = "_".join(args.benchmark)
     out = Path(args.results)
     out.mkdir(parents=True, exist_ok=True)
     data = json.loads((dest / "data/report/table2.json").read_text())
+    source = dest / ".gala_source_revision"
     data.update({"git_revision": git_revision(), "params_hash": params_hash(params),
+                 "experiments_revision": source.read_text().strip() if source.is_file()
+                 else "unknown",
                  "params_hash_of": "params.yaml of the scratch project (conf/ at that revision "
                                    "with the benchmarks' roots)",
-                 "wall_s_this_call": round(wall, 1), "cpus": os.cpu_count(),
+                 "wall_s_this_call": None if args.report_only else round(wall, 1),
+                 "cpus": os.cpu_count(),
                  "overrides": args.overrides, "command": " ".join(["python",
                                                                     *sys.argv])})
     (out / f"table2_{tag}.json").write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    times = sorted(t for t in data["finished"].values() if t)
     md = (dest / "data/report/table2.md").read_text()
     (out / f"table2_{tag}.md").write_text(
-        md + f"\nMade by `{data['command']}` at {data['git_revision']} (params hash "
-        f"{data['params_hash']}); grid wall time {data.get('grid_wall_s')} s on "
-        f"{data['cpus']} CPUs.\n")
+        md + f"\nExperiments run with the code of {data['experiments_revision']}; table made by "
+        f"`{data['command']}` at {data['git_revision']} (params hash "
+        f"{data['params_hash']}) on {data['cpus']} CPUs"
+        + (f"; the experiments finished between {times[0]} and {times[-1]}" if times else "")
+        + (f"; this call took {data['wall_s_this_call']} s" if data["wall_s_this_call"] else "")
+        + ".\n")
     if (dest / "data/report/table2.png").is_file():
         shutil.copy2(dest / "data/report/table2.png", out / f"table2_{tag}.png")
     print(f"wrote {out}/table2_{tag}.{{md,json,png}} ({wall:.0f} s)")

@@ -102,6 +102,7 @@ def experiments(cwd: Path) -> list[dict[str, Any]]:
                                                                      else "success")
                 out.append({"name": rev.get("name") or exp.get("name"), "rev": rev.get("rev"),
                             "state": state, "params": params,
+                            "timestamp": data.get("timestamp"),
                             "metrics": data.get("metrics") or {}})
     return out
 
@@ -216,6 +217,7 @@ class Collected:
     notes: list[str]
     hashes: dict[str, dict[str, str | None]]
     backend: str | None
+    finished: dict[str, str | None]  # experiment -> its commit time (when it finished)
 
 
 def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
@@ -233,6 +235,7 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
     notes: list[str] = []
     fingerprints: dict[str, list[str]] = {}
     hashes: dict[str, dict[str, str | None]] = {}
+    finished: dict[str, str | None] = {}
     backend = None
     for exp in experiments(cwd):
         name = exp["name"] or exp["rev"]
@@ -248,6 +251,7 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
             continue
         fingerprints.setdefault(_grid_fingerprint(exp["params"]), []).append(name)
         backend = (exp["params"].get("finetune") or {}).get("backend")
+        finished[name] = exp.get("timestamp")
         for benchmark in exp["params"].get("benchmarks") or {}:
             headline = ((exp["metrics"].get(f"data/{benchmark}/metrics/headline.json") or {})
                         .get("data") or {})
@@ -268,7 +272,7 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
         groups = "; ".join(", ".join(sorted(names)) for names in fingerprints.values())
         raise GalaError(f"the {prefix}-* experiments differ in settings other than the row and "
                         f"the seed ({groups}); give each grid its own --prefix")
-    return Collected(runs, notes, hashes, backend)
+    return Collected(runs, notes, hashes, backend, finished)
 
 
 def _plot(diffs: list[dict], out: Path) -> None:
@@ -339,7 +343,7 @@ def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
     data = {"split": split, "n_boot": n_boot, "interval": "95 % paired bootstrap over "
             "instances, seeds pooled (gala_core.evaluation.ablations.compare_rows)",
             "backend": found.backend, "benchmarks": tables, "predictions_md5": found.hashes,
-            "notes": notes,
+            "finished": found.finished, "notes": notes,
             **(provenance or {})}
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(data, out_dir / "table2.json")
