@@ -124,8 +124,9 @@ def main(argv: list[str] | None = None) -> int:
            "cells": {v: {m: c["mean"] for m, c in cells.items()}
                      for v, cells in row["cells"].items()},
            "wall_s": round(time.perf_counter() - t0, 1)}
-    print(f"[smoke] {args.row}: {out['tokens_per_s']} tokens/s, MFU {out['mfu_pct']} %, peak "
-          f"{out['peak_gpu_gib']} GiB, finetune {out['finetune_s']} s, all in {out['wall_s']} s")
+    print(f"[smoke] {args.row}: {out['tokens_per_s']} tokens/s, MFU {out['mfu_pct']} % "
+          f"(None: no GPU or an unlisted card), peak {out['peak_gpu_gib']} GiB, finetune "
+          f"{out['finetune_s']} s, all in {out['wall_s']} s")
     print(RESULT_TAG + json.dumps(out, sort_keys=True))
     return 0
 
