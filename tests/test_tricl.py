@@ -221,7 +221,7 @@ def test_node_skip_adds_the_root_term_to_the_node_output_only():
     x_plain, e_plain = plain(x, e, index)
     assert torch.allclose(e_skip, e_plain)
     assert torch.allclose(x_skip - x_plain, x @ skip.node_self.weight.T, atol=1e-6)
-    assert float((x_skip - x_plain).abs().max()) > 1e-3
+    assert float((x_skip - x_plain).detach().abs().max()) > 1e-3
     assert plain.node_self is None
 
 
