@@ -99,6 +99,10 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.results)
     out.mkdir(parents=True, exist_ok=True)
     data = json.loads((dest / "data/report/table2.json").read_text())
+    previous = out / f"table2_{tag}.json"
+    if args.report_only and previous.is_file():  # keep the run's own timing
+        before = json.loads(previous.read_text())
+        data["run_wall_s"] = before.get("run_wall_s") or before.get("wall_s_this_call")
     source = dest / ".gala_source_revision"
     data.update({"git_revision": git_revision(), "params_hash": params_hash(params),
                  "experiments_revision": source.read_text().strip() if source.is_file()
@@ -106,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                  "params_hash_of": "params.yaml of the scratch project (conf/ at that revision "
                                    "with the benchmarks' roots)",
                  "wall_s_this_call": None if args.report_only else round(wall, 1),
+                 **({} if args.report_only else {"run_wall_s": round(wall, 1)}),
                  "cpus": os.cpu_count(),
                  "overrides": args.overrides, "command": " ".join(["python",
                                                                     *sys.argv])})
@@ -117,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         f"`{data['command']}` at {data['git_revision']} (params hash "
         f"{data['params_hash']}) on {data['cpus']} CPUs"
         + (f"; the experiments finished between {times[0]} and {times[-1]}" if times else "")
-        + (f"; this call took {data['wall_s_this_call']} s" if data["wall_s_this_call"] else "")
+        + (f"; the run took {data['run_wall_s']} s" if data.get("run_wall_s") else "")
         + ".\n")
     if (dest / "data/report/table2.png").is_file():
         shutil.copy2(dest / "data/report/table2.png", out / f"table2_{tag}.png")

@@ -188,11 +188,12 @@ def _grid_fingerprint(params: dict[str, Any]) -> str:
 def _read_parquet_at(cwd: Path, path: str, rev: str) -> list[dict[str, Any]] | None:
     import dvc.api
     import pyarrow.parquet as pq
+    from dvc.exceptions import PathMissingError
 
     try:
         with dvc.api.open(path, repo=str(cwd), rev=rev, mode="rb") as handle:
             return pq.read_table(io.BytesIO(handle.read())).to_pylist()
-    except FileNotFoundError:
+    except (FileNotFoundError, PathMissingError):  # that split or decoding was not scored
         return None
 
 
