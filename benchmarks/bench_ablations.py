@@ -28,15 +28,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 
+from gold_report import git_revision  # noqa: E402
 from scratch_project import make_scratch_project, project_env  # noqa: E402
-
-
-def git_revision() -> str:
-    rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
-                         text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                           cwd=REPO_ROOT, capture_output=True, text=True).stdout.strip()
-    return (rev or "unknown") + ("+dirty" if dirty else "")
 
 
 def data_root(name: str) -> Path:

@@ -22,7 +22,6 @@ import argparse
 import copy
 import hashlib
 import json
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,20 +29,12 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
+sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+
+from gold_report import git_revision  # noqa: E402
 
 KNOWLEDGE = ("refined", "none")
 PARAM_KEYS = ("sft", "finetune", "planner", "evaluate", "demo_data", "tricl")
-
-
-def git_revision() -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True,
-                             text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=REPO_ROOT, capture_output=True, text=True).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def params_hash(params: dict) -> str:

@@ -141,12 +141,16 @@ def goal_report(samples: list[dict], cfg: dict, out: Path) -> int:
 
 
 def git_revision() -> str:
-    """HEAD of this checkout (results files name the code that made them)."""
+    """HEAD of this checkout, ``+dirty`` with uncommitted changes to tracked files (results
+    files name the code that made them)."""
     import subprocess
 
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
-                              text=True, check=True).stdout.strip()
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
+                             text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=REPO, capture_output=True, text=True).stdout.strip()
+        return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 

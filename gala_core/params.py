@@ -38,6 +38,11 @@ def benchmark_params(name: str, overrides: Sequence[str] = (),
     return select_benchmark(compose(conf_dir, [f"benchmark=[{name}]", *overrides]), name)
 
 
+def write_params(composed: dict, out: str | Path = "params.yaml") -> None:
+    """``params.yaml`` as the stages read it: the header, then the composed config in order."""
+    Path(out).write_text(HEADER + yaml.safe_dump(composed, sort_keys=False))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. detect=ultralytics")
@@ -55,7 +60,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 1
         print(f"{out} matches {args.conf}/")
         return 0
-    out.write_text(HEADER + yaml.safe_dump(composed, sort_keys=False))
+    write_params(composed, out)
     print(f"wrote {out}")
     return 0
 

@@ -33,6 +33,7 @@ import yaml
 from gala_core.data.io import write_json, write_text
 from gala_core.errors import GalaError
 from gala_core.evaluation.ablations import (
+    METRICS,
     PAPER_BENCHMARK,
     ROWS,
     ROWS_BY_KEY,
@@ -113,14 +114,12 @@ def reproduce_base(cwd: Path, extra: Sequence[str] = ()) -> None:
     repro``. Every experiment starts from this workspace, so a stage whose deps and params a
     row does not change is up to date there, uncached outputs (the stages' summary JSONs)
     included, and is not rerun."""
-    import yaml
-
-    from gala_core.params import HEADER, compose
+    from gala_core.params import compose, write_params
 
     composed = compose(cwd / "conf", list(extra))
     path = cwd / "params.yaml"
     if not path.is_file() or yaml.safe_load(path.read_text()) != composed:
-        path.write_text(HEADER + yaml.safe_dump(composed, sort_keys=False))
+        write_params(composed, path)
         print(f"[ablations] params.yaml recomposed from conf/"
               f"{' with ' + ' '.join(extra) if extra else ''}", flush=True)
     _dvc(["repro"], cwd, capture=False)
@@ -197,13 +196,15 @@ def _read_parquet_at(cwd: Path, path: str, rev: str) -> list[dict[str, Any]] | N
         return None
 
 
-def _predictions_hash(cwd: Path, rev: str, benchmark: str) -> str | None:
-    """md5 of ``data/<benchmark>/predictions`` in the experiment's dvc.lock."""
+def _lock_at(cwd: Path, rev: str) -> dict[str, Any]:
+    """The experiment's dvc.lock (empty when it has none)."""
     proc = subprocess.run(["git", "show", f"{rev}:dvc.lock"], cwd=cwd, capture_output=True,
                           text=True)
-    if proc.returncode != 0:
-        return None
-    lock = yaml.safe_load(proc.stdout) or {}
+    return (yaml.safe_load(proc.stdout) or {}) if proc.returncode == 0 else {}
+
+
+def _predictions_hash(lock: dict[str, Any], benchmark: str) -> str | None:
+    """md5 of ``data/<benchmark>/predictions`` in an experiment's dvc.lock."""
     stage = (lock.get("stages") or {}).get(f"predict@{benchmark}") or {}
     return next((o.get("md5") for o in stage.get("outs") or []
                  if o.get("path") == f"data/{benchmark}/predictions"), None)
@@ -253,12 +254,12 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
         fingerprints.setdefault(_grid_fingerprint(exp["params"]), []).append(name)
         backend = (exp["params"].get("finetune") or {}).get("backend")
         finished[name] = exp.get("timestamp")
+        lock = _lock_at(cwd, exp["rev"])
         for benchmark in exp["params"].get("benchmarks") or {}:
             headline = ((exp["metrics"].get(f"data/{benchmark}/metrics/headline.json") or {})
                         .get("data") or {})
             probe = headline.get("room_probe_val")
-            hashes.setdefault(name, {})[benchmark] = _predictions_hash(cwd, exp["rev"],
-                                                                       benchmark)
+            hashes.setdefault(name, {})[benchmark] = _predictions_hash(lock, benchmark)
             for decoding, stem in DECODINGS.items():
                 rows = _read_parquet_at(
                     cwd, f"data/{benchmark}/eval/samples/{stem}.{split}.parquet", exp["rev"])
@@ -285,7 +286,7 @@ def _plot(diffs: list[dict], out: Path) -> None:
 
     greedy = [d for d in diffs if d["decoding"] == "greedy"]
     panels = sorted({(d["benchmark"], d["metric"]) for d in greedy},
-                    key=lambda p: (p[0], ("exec", "lcs", "corr").index(p[1])))
+                    key=lambda p: (p[0], METRICS.index(p[1])))
     if not panels:
         return
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8), squeeze=False)
@@ -306,13 +307,12 @@ def _plot(diffs: list[dict], out: Path) -> None:
 
 def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
            prefix: str = DEFAULT_PREFIX, split: str = "val", n_boot: int = 10_000,
-           titles: dict[str, str] | None = None, variants: dict[str, list[str]] | None = None,
            provenance: dict[str, Any] | None = None) -> dict[str, Any]:
     """Table 2 from the finished ``<prefix>-*`` experiments -> ``out_dir/table2.{md,json}``.
 
+    Each benchmark's title and variants are the registry's.
+
     Args:
-        titles / variants: each benchmark's name in the table and its variants (default:
-            the registry's).
         provenance: extra keys for the JSON (git revision, params hash, wall time).
     """
     from gala_core.benchmarks import registry
@@ -327,9 +327,8 @@ def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
     tables, sections, diffs = {}, [], []
     for benchmark in sorted(runs):
         spec = registry.get(benchmark)
-        title = (titles or {}).get(benchmark, spec.title)
-        shown = (variants or {}).get(benchmark) or (["counterfactual", "normal"] if spec.variants
-                                                    else ["all"])
+        title = spec.title
+        shown = ["counterfactual", "normal"] if spec.variants else ["all"]
         tables[benchmark] = {"title": title, "split": split, "variants": shown}
         for decoding, decoding_runs in runs[benchmark].items():
             try:
