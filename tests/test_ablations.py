@@ -135,3 +135,18 @@ def test_an_ambiguous_grid_is_an_error_and_a_row_without_gala_has_no_difference(
     assert "(*) no GaLa run" in markdown("t", alone, ["normal"])
     with pytest.raises(ValueError, match="share no seed"):
         compare_rows(_runs("gala", {0: [1.0]}), _runs("no_lg", {1: [1.0]}), "normal", "exec")
+
+
+def test_grid_cells_carry_each_rows_settings_and_bad_rows_or_seeds_are_clear_errors():
+    from gala_core.errors import GalaError
+    from gala_core.pipeline.ablations import grid
+
+    cells = grid(["no_lg", "gala"], [0, 2], extra=["benchmark=[actplan1k]"])
+    assert [c.name for c in cells] == ["abl-gala-s0", "abl-gala-s2", "abl-no_lg-s0",
+                                       "abl-no_lg-s2"]
+    assert cells[2].overrides == ("sft.knowledge=refined", "tricl.losses=[n,m]", "tricl.seed=0",
+                                  "finetune.seed=0", "planner.seed=0", "benchmark=[actplan1k]")
+    with pytest.raises(GalaError, match="unknown Table 2 row.*no_such"):
+        grid(["no_such"], [0])
+    with pytest.raises(GalaError, match="seeds must be distinct"):
+        grid(["gala"], [1, 1])
