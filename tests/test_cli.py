@@ -8,7 +8,7 @@ from gala_core.cli import main
 from gala_core.data import schema
 from gala_core.data.io import read_table, write_table
 from gala_core.params import main as params_main
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 
 
 def _objects_row(**kw):

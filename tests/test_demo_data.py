@@ -26,7 +26,7 @@ from gala_core.errors import DatasetError
 from gala_core.evaluation.grounding import Grounder
 from gala_core.evaluation.metrics import simulator_config
 from gala_core.evaluation.simulator import SimConfig, simulate
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 
 
 def _evaluate_config() -> SimConfig:

@@ -14,10 +14,7 @@ import polars as pl
 import pytest
 import yaml
 
-from tests.conftest import REPO_ROOT
-
-sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-from scratch_project import make_scratch_project, run  # noqa: E402
+from gala_core.scratch import make_scratch_project, run
 
 pytestmark = pytest.mark.slow
 N = 12

@@ -18,7 +18,7 @@ from gala_core.scene.detect import check_backend
 from gala_core.scene.detect.scene_graph import object_rows
 from gala_core.scene.hypergraph import ClusterParams, build_hyperedges, incidence_matrix
 from gala_core.scene.layout import LayoutParams, layout
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 
 GIFT_CF = "bddl/activity_definitions/assembling_gift_baskets/problem1.bddl"
 

@@ -27,7 +27,7 @@ from gala_core.evaluation.judge import (
     never_places,
     verdict,
 )
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 
 TOY = """(define (problem toy) (:domain igibson)
   (:objects cup.n.01_1 cup.n.01_2 cup.n.01_3 - cup.n.01 box.n.01_1 box.n.01_2 - box.n.01

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import itertools
-import os
-import sys
 import time
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,18 +13,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from gala_core.evaluation.lcs import finetuning_lcs_pairs, lcs_length, lcs_score, lcs_scores
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-
-from upstream_lcs import UpstreamLCS, upstream_text_score  # noqa: E402
-
-
-def _missing(message: str):
-    if os.environ.get("CI") == "true":
-        pytest.fail(message)
-    pytest.skip(message)
-
+from gala_core.evaluation.upstream_lcs import UpstreamLCS, upstream_text_score
+from tests.support.paths import missing_data
 
 # ---------------------------------------------------------------- reference DPs
 
@@ -229,7 +216,7 @@ def embedder():
     try:
         return shared_embedder()
     except (ImportError, OSError, GalaError) as exc:  # model package or its files missing
-        _missing(f"all-MiniLM-L6-v2 embedder unavailable: {exc}")
+        missing_data(f"all-MiniLM-L6-v2 embedder unavailable: {exc}")
 
 
 @lru_cache(maxsize=1)
@@ -242,7 +229,7 @@ def _pairs(root: str):
 @pytest.fixture(scope="module")
 def real_pairs(actplan_root):
     if not (actplan_root / "bleu-cls" / "data" / "finetuning_data.jsonl").is_file():
-        _missing(f"finetuning_data.jsonl missing under {actplan_root}")
+        missing_data(f"finetuning_data.jsonl missing under {actplan_root}")
     return _pairs(str(actplan_root))
 
 

@@ -17,10 +17,9 @@ import polars as pl
 import pytest
 import yaml
 
-from tests.conftest import REPO_ROOT
-
-sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-from scratch_project import make_scratch_project, run, use_test_sizes  # noqa: E402
+from gala_core.scratch import make_scratch_project, run
+from tests.support.paths import REPO_ROOT
+from tests.support.scratch import use_test_sizes
 
 pytestmark = pytest.mark.slow
 BOTH = "benchmark=[actplan1k,alfred]"

@@ -17,10 +17,10 @@ import torch
 
 from gala_core.planning import tiny
 from gala_core.planning.train import TrainArgs, epoch_batches, train
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 from tests.test_planning import records
 
-SCRIPT = str(REPO_ROOT / "tests" / "planning_train_script.py")
+SCRIPT = str(REPO_ROOT / "tests" / "support" / "planning_train_script.py")
 
 
 def _env():

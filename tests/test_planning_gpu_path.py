@@ -25,12 +25,12 @@ from PIL import Image
 from gala_core.errors import ConfigError
 from gala_core.planning import internvl as ivl
 from gala_core.planning.train import TrainArgs, batch_layout, configure_deepspeed, train
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 
 ACCELERATE_CONFIGS = sorted((REPO_ROOT / "conf" / "accelerate").glob("*.yaml"))
 FINETUNE_CONFIGS = {p.stem: yaml.safe_load(p.read_text())
                     for p in (REPO_ROOT / "conf" / "finetune").glob("*.yaml")}
-MIXED_SCRIPT = str(REPO_ROOT / "tests" / "internvl_mixed_batch_script.py")
+MIXED_SCRIPT = str(REPO_ROOT / "tests" / "support" / "internvl_mixed_batch_script.py")
 
 
 def _cpu_env(**extra) -> dict[str, str]:
@@ -626,8 +626,8 @@ def test_the_readme_gpu_commands_compose_to_what_these_tests_check():
         assert (REPO_ROOT / params["finetune"]["launcher"]) in ACCELERATE_CONFIGS
     # the workers join the launch node 0's finetune@actplan1k publishes in its --out folder
     assert "python stages/finetune.py --worker --out data/actplan1k/finetune" in block
-    assert "python benchmarks/gpu_smoke_internvl.py" in block
-    assert "python benchmarks/gpu_smoke_ablation.py" in block
+    assert "python measure/gpu_smoke_internvl.py" in block
+    assert "python measure/gpu_smoke_ablation.py" in block
     # Table 2's grid on the GPU recipe: `gala ablations run`'s own arguments (--benchmark, -S)
     grid = shlex.split(re.search(r"gala ablations run ([^\n]+)", block).group(1))
     benchmarks = [grid[k + 1] for k, w in enumerate(grid) if w == "--benchmark"]

@@ -96,13 +96,8 @@ def test_verb_coverage_on_gold_plans(actplan_root):
 
 
 def _hostile_plans() -> dict[str, str]:
-    """The benchmark's hostile plans (benchmarks/bench_hostile_plans.py), one definition."""
-    import sys
-
-    from tests.conftest import REPO_ROOT
-
-    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-    from bench_hostile_plans import hostile_plans
+    """The hostile plans that measure/bench_hostile_plans.py times, one definition."""
+    from gala_core.data.hostile_plans import hostile_plans
 
     return hostile_plans()
 

@@ -12,7 +12,7 @@ from gala_core.data import schema
 from gala_core.data.io import write_table
 from gala_core.errors import ConfigError
 from gala_core.pipeline.render import pick_samples, render
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 
 
 def _sample(sid: str, frames: list[str]) -> dict:

@@ -42,7 +42,7 @@ from gala_core.scene.generative import (
     parse_score,
 )
 from gala_core.scene.layout import LayoutParams
-from tests.conftest import REPO_ROOT
+from tests.support.paths import REPO_ROOT
 
 AREAS = ["kitchen", "dining room", "living room", "bathroom", "bedroom", "garage"]
 

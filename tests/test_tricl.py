@@ -491,7 +491,7 @@ def run_stage(paths, out, params, checkpoint=None):
 def stage_params(**over):
     from gala_core.config import select_benchmark
     from gala_core.params import compose
-    from tests.conftest import REPO_ROOT
+    from tests.support.paths import REPO_ROOT
 
     params = select_benchmark(compose(REPO_ROOT / "conf"), "demo")
     params["tricl"].update({**SMALL, "epochs": 5, **over})

@@ -17,7 +17,7 @@ benchmarks:
     # goal sentence, ALFRED)
     retrieval_query: task
     # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES)
-    # chosen on train alone by benchmarks/bench_tricl_probe.py (results/tricl_probe.json):
+    # chosen on train alone by measure/bench_tricl_probe.py (results/tricl_probe.json):
     # TriCL also trains on val's graphs (no labels; transductive) and without feature masks
     tricl:
       train_splits: [train, val]

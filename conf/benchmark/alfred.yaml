@@ -10,7 +10,7 @@ benchmarks:
       # instructions to the goal sentence. false (the goal sentence alone), decided on train: on
       # an activity-held-out part of train the tiny planner scores Exec / LCS / Corr 83.4 /
       # 0.228 / 0.8 % without them and 83.3 / 0.209 / 0.3 % with them
-      # (results/alfred_step_instructions.json, benchmarks/alfred_step_instructions.py);
+      # (results/alfred_step_instructions.json, measure/alfred_step_instructions.py);
       # valid_seen was not read.
       step_instructions: false
       # which turk annotation of a trial gives the task text (0 = the first; falls back to 0)

@@ -25,7 +25,7 @@ simulator:
   # strict: today's rules (the `goal` column, Table 1). faithful: the reading a person gives a
   # plan (goal tie-break among instances the text cannot tell apart, nextto for things put down
   # side by side, room reach, cold containers freeze, a cleaning tool laid on X cleans X);
-  # measured by benchmarks/gold_report.py --goal-out results/gold_goal.json
+  # measured by measure/gold_report.py --goal-out results/gold_goal.json
   reading: strict
 # Corr: which judge Table 1 reports. learned: the fitted judge (gala_core/evaluation/judge.py);
 # relative_goal: the reference-relative goal rule alone; goal: the strict BDDL-goal check.

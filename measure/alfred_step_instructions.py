@@ -9,7 +9,7 @@ the rest with each task text (``step``: goal sentence + step instructions; ``goa
 sentence alone), and its greedy plans on the held-out part are scored by ALFRED's executor,
 beside the retrieval baseline on the same text. Usage (after the ALFRED DAG ran to sft-build):
 
-    python benchmarks/alfred_step_instructions.py --data runs/alfred --epochs 4 \\
+    python measure/alfred_step_instructions.py --data runs/alfred --epochs 4 \\
         --json results/alfred_step_instructions.json
 """
 
@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 
 def main() -> int:

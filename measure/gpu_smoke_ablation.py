@@ -10,8 +10,8 @@ sampled candidates) and evaluate, as `dvc repro` runs them. Prints the finetune 
 tokens/s, MFU and peak GPU memory (``data/demo/metrics/finetune.json`` of the experiment) and
 the row's Table 2 cells, then ``SMOKE_ABLATION {json}``; exits non-zero when a stage fails.
 
-    python benchmarks/gpu_smoke_ablation.py                      # one GPU, <= 10 min
-    python benchmarks/gpu_smoke_ablation.py --size tiny --cpu    # CPU check of the same path
+    python measure/gpu_smoke_ablation.py                      # one GPU, <= 10 min
+    python measure/gpu_smoke_ablation.py --size tiny --cpu    # CPU check of the same path
 """
 
 from __future__ import annotations
@@ -26,10 +26,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "benchmarks"))
 
-from scratch_project import make_scratch_project, run  # noqa: E402
+from gala_core.scratch import make_scratch_project, run  # noqa: E402
 
 RESULT_TAG = "SMOKE_ABLATION "
 

@@ -7,9 +7,9 @@ the stages' own). Peak memory is the child's maximum resident set size (``os.wai
 The last table compares sizes: time ratio against the instance ratio (<= 1.0 means the stage
 grows at most linearly).
 
-    python benchmarks/bench_scale.py                                  # 1k and 10k, to cluster
-    python benchmarks/bench_scale.py --sizes 200 2000 --stages demo-data prepare
-    python benchmarks/bench_scale.py --stages demo-data prepare detect cluster area-label \\
+    python measure/bench_scale.py                                  # 1k and 10k, to cluster
+    python measure/bench_scale.py --sizes 200 2000 --stages demo-data prepare
+    python measure/bench_scale.py --stages demo-data prepare detect cluster area-label \\
         counterfactual-score tricl-encode                             # once those stages exist
 """
 

@@ -13,7 +13,7 @@ machine and run:
 Each distinct text is embedded once, so the cost follows the distinct labels / sentences /
 attributes, printed beside the times.
 
-    python benchmarks/bench_semantics.py [--hyperedges 10000] [--attributes 100000]
+    python measure/bench_semantics.py [--hyperedges 10000] [--attributes 100000]
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
 
 NOUNS = ["cup", "plate", "bowl", "towel", "book", "lamp", "shoe", "sock", "box", "bottle", "jar",
          "knife", "fork", "spoon", "pan", "pot", "brush", "rag", "bucket", "basket", "pillow",

@@ -2,7 +2,7 @@
 
 Written from the public description/code of HKUST-KnowComp/ActPlan-1K ``auto_lcs/lcs.py``
 (commit dd6585a64c06): the same algorithm, not a copy.  It is the reference that
-``gala_core.evaluation.lcs`` must reproduce, used by ``benchmarks/bench_lcs.py`` and ``tests/test_lcs.py``.
+``gala_core.evaluation.lcs`` must reproduce, used by ``measure/bench_lcs.py`` and ``tests/test_lcs.py``.
 
 What it keeps from upstream, on purpose:
 * every DP cell it visits encodes both step strings again, one string per ``encode`` call,

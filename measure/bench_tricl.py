@@ -10,7 +10,7 @@
    instance in ``data/`` (train + val: the 321 of the public release, 318 with objects),
    text encoding excluded, timed end to end (target <= 2 min on 2 cores).
 
-    python benchmarks/bench_tricl.py [--threads 1] [--skip-dataset]
+    python measure/bench_tricl.py [--threads 1] [--skip-dataset]
 
 Part 3 needs data/{samples,objects,hyperedges,incidence,areas,attribute_scores}.parquet
 (``dvc repro`` up to ``counterfactual-score``). Times are wall clock on this machine; only
@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
 
 
 def synthetic(count: int, dim: int, seed: int, nodes: tuple[int, int] = (4, 16)):

@@ -3,10 +3,10 @@
 Reads the fit-judge stage's report (activity-grouped out-of-fold figures on train, written by
 ``stages/fit_judge.py --report``) and measures the committed judge on val with the evaluate
 stage's own code: agreement with the human labels (MCC, AUROC, judged vs human rate per
-model) and, from ``benchmarks/judge_negatives.py``'s JSON, the unfinished gold plans. Val is
+model) and, from ``measure/judge_negatives.py``'s JSON, the unfinished gold plans. Val is
 measured here, never tuned on.
 
-    python benchmarks/judge_fit_report.py --fit-report data/actplan1k/metrics/fit_judge.json \
+    python measure/judge_fit_report.py --fit-report data/actplan1k/metrics/fit_judge.json \
         --negatives results/judge_negatives.json --json results/judge_fit.json
 """
 
@@ -16,21 +16,17 @@ import argparse
 import hashlib
 import json
 import os
-import sys
 from pathlib import Path
 
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "benchmarks"))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-
-from gold_report import git_revision  # noqa: E402
 
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports  # noqa: E402
+from gala_core.provenance import git_revision  # noqa: E402
 
 TARGETS = {"oof_mcc": ">= 0.65", "max_rate_gap": "<= 0.05", "gold_acceptance": ">= 0.85",
            "cut_short_rejection": ">= 0.90", "no_placing_rejection": ">= 0.90"}

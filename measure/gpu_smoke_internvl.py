@@ -21,8 +21,8 @@ counted; against the card's dense bf16 peak) and the peak GPU memory, then a gen
 ``--gen-sequences`` sequences in one ``generate`` call (planner.internvl.max_sequences). A phase
 that crashes, hangs past ``--phase-timeout`` or gives a non-finite loss fails the script.
 
-    python benchmarks/gpu_smoke_internvl.py                    # GPU node, 3 phases (<= 10 min)
-    python benchmarks/gpu_smoke_internvl.py --phases plain --size tiny --steps 3   # CPU check
+    python measure/gpu_smoke_internvl.py                    # GPU node, 3 phases (<= 10 min)
+    python measure/gpu_smoke_internvl.py --phases plain --size tiny --steps 3   # CPU check
 """
 
 from __future__ import annotations
@@ -42,7 +42,6 @@ from pathlib import Path
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 from gala_core.planning import internvl as ivl  # noqa: E402
 from gala_core.planning.train import TrainArgs, train  # noqa: E402

@@ -4,7 +4,7 @@ gets one of them), and write each rank's view as JSON: its losses, whether its m
 had a real image, the local gradient norm its vision tower received, and a checksum of the
 vision weights after the steps (equal on every rank when the gradients were reduced).
 
-    python tests/internvl_mixed_batch_script.py OUT_DIR [--no-dummy-image] [--bf16]
+    python tests/support/internvl_mixed_batch_script.py OUT_DIR [--no-dummy-image] [--bf16]
 """
 
 import json

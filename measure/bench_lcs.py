@@ -2,10 +2,10 @@
 
 Scores every shipped (plan, gold) pair of ``bleu-cls/data/finetuning_data.jsonl`` with
 ``gala_core.evaluation.lcs.lcs_scores`` (timed from model load on), scores a small random sample with
-``benchmarks/upstream_lcs.py``, asserts both agree to 1e-6 on that sample and prints the
+``gala_core/evaluation/upstream_lcs.py``, asserts both agree to 1e-6 on that sample and prints the
 per-pair times and the speed-up.
 
-    python benchmarks/bench_lcs.py [--root DATA_ROOT] [--sample 3] [--seed 0] [--threads 1]
+    python measure/bench_lcs.py [--root DATA_ROOT] [--sample 3] [--seed 0] [--threads 1]
 """
 
 from __future__ import annotations
@@ -18,8 +18,6 @@ import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
-sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.threads} thread(s), load average {os.getloadavg()[0]:.1f}), "
           f"{t_ours / len(pairs) * 1e3:.2f} ms/pair")
 
-    from upstream_lcs import UpstreamLCS
+    from gala_core.evaluation.upstream_lcs import UpstreamLCS
 
     rng = random.Random(args.seed)
     sample = rng.sample(range(len(pairs)), min(args.sample, len(pairs)))

@@ -2,12 +2,12 @@
 
 Reads ``<data>/eval/planner.json`` (retrieval, tiny greedy, tiny verified), ``<data>/eval/
 metrics.json`` (the expert plans), ``<data>/metrics/{area_label,tricl}.json`` and, when given, the stage timings of
-``benchmarks/bench_alfred_dag.py --json``, and writes every row per split (val = valid_seen,
+``measure/bench_alfred_dag.py --json``, and writes every row per split (val = valid_seen,
 test = valid_unseen when the release has it) with Exec / LCS / Corr / Goal as fractions, the
 planner's failing val plans by cause, the git revision and a hash of the params the run used
 (``<data>/params.yaml``, written by the bench script). Usage:
 
-    python benchmarks/alfred_results.py --data runs/alfred --timings runs/alfred_times.json
+    python measure/alfred_results.py --data runs/alfred --timings runs/alfred_times.json
 """
 
 from __future__ import annotations

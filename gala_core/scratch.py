@@ -1,4 +1,4 @@
-"""A scratch copy of this project as a fresh git + DVC repo, for end-to-end tests and benchmarks.
+"""A scratch copy of this checkout as a fresh git + DVC repo, for end-to-end tests and scripts.
 
 ``make_scratch_project(dest, roots={"actplan1k": path})`` copies the git-tracked files (no
 ``data/`` artifacts; no ``dvc.lock`` unless ``keep_lock``), sets each named benchmark's ``root``
@@ -7,6 +7,10 @@ those benchmarks the copy's default (``benchmark: [...]`` in ``conf/config.yaml`
 ``dvc exp run``, which recomposes ``conf/``, keeps them), recomposes ``params.yaml`` (with Hydra
 ``overrides``, e.g. ``["demo_data.n=12"]``) and commits, and returns the environment to run
 ``python -m dvc`` with (this interpreter first on PATH, the copy on PYTHONPATH).
+
+It copies the checkout this package is installed from (``pip install -e .``), so it is a
+developer's tool: ``measure/`` scripts and the end-to-end tests use it, as does
+``shared_data_root`` (where a benchmark's public copy lies beside the checkout).
 """
 
 from __future__ import annotations
@@ -69,6 +73,12 @@ def make_scratch_project(dest: Path, roots: dict[str, Path] | None = None,
     return env
 
 
+def shared_data_root(name: str, env_var: str) -> Path:
+    """``$env_var`` or ``../shared/<name>`` beside the checkout: where tests and scripts find a
+    benchmark's public copy (``ACTPLAN1K_ROOT``, ``ALFRED_ROOT``)."""
+    return Path(os.environ.get(env_var, REPO.parent / "shared" / name))
+
+
 def edit_yaml(path: Path, update) -> None:
     """Load ``path``, let ``update`` change the dict in place, write it back."""
     import yaml
@@ -76,22 +86,3 @@ def edit_yaml(path: Path, update) -> None:
     cfg = yaml.safe_load(path.read_text())
     update(cfg)
     path.write_text(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
-
-
-def use_test_sizes(dest: Path) -> None:
-    """Steps 2 and 3 at test sizes in the copy's ``conf/`` (a 2-epoch, 32-wide TriCL, a
-    1-epoch, 32-wide tiny planner, 2 sampled candidates), so that every ``dvc exp run``, which
-    recomposes ``conf/``, keeps them; recompose ``params.yaml`` and commit afterwards."""
-    def tiny(cfg):
-        cfg.update(epochs=1, save_every_steps=0)
-        cfg["tiny"].update(d_model=32, heads=2, encoder_layers=1, decoder_layers=1,
-                           text_encoder="hashed")
-
-    def tricl(cfg):
-        cfg.update(epochs=2, hidden_dim=32, proj_dim=32)
-        cfg["probe"].update(C=[0.1], folds=2, max_iter=100)
-
-    edit_yaml(dest / "conf/finetune/tiny.yaml", tiny)
-    edit_yaml(dest / "conf/tricl/default.yaml", tricl)
-    edit_yaml(dest / "conf/planner/default.yaml",
-              lambda c: c.update(num_candidates=2, max_new_tokens=128))

@@ -6,7 +6,7 @@ gold plans of style 2 against the style-1 reference (as ``gold_2_vs_1``) whole, 
 share of the whole ones judged correct and, where the whole one is judged correct, the share of
 the unfinished ones judged incorrect (target: >= 90 %). Val is measured, never tuned on.
 
-    python benchmarks/judge_negatives.py [--root DATA] [--json results/judge_negatives.json]
+    python measure/judge_negatives.py [--root DATA] [--json results/judge_negatives.json]
 """
 
 from __future__ import annotations
@@ -14,21 +14,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "benchmarks"))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-
-from gold_report import git_revision  # noqa: E402
 
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.data.plans import parse_step  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
+from gala_core.provenance import git_revision  # noqa: E402
 
 PLACING = ("place_inside", "place_on_top", "place_next_to", "place_under", "place_on_floor")
 

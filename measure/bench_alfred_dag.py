@@ -6,7 +6,7 @@ overhead) on the ``benchmark=[alfred]`` composition of conf/ plus any ``--set`` 
 ``--json`` it also writes them. ``--stages`` runs a suffix or subset of the DAG on an existing
 ``--out`` (the earlier stages' artifacts must be there). Usage:
 
-    python benchmarks/bench_alfred_dag.py [--threads 2] [--out runs/alfred] [--json t.json]
+    python measure/bench_alfred_dag.py [--threads 2] [--out runs/alfred] [--json t.json]
         [--set finetune.epochs=5] [--stages finetune predict evaluate]
 """
 
@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 STAGES = ("prepare", "detect", "cluster", "area-label", "counterfactual-score", "tricl-encode",
           "sft-build", "finetune", "predict", "evaluate")

@@ -1,7 +1,7 @@
 """Time a full `dvc repro` through cluster and a second (no-op) one, in a scratch copy.
 
 Prints both wall times and their ratio. Usage:
-    python benchmarks/bench_repro_noop.py [--root ../shared/actplan1k] [--target cluster]
+    python measure/bench_repro_noop.py [--root ../shared/actplan1k] [--target cluster]
 """
 
 from __future__ import annotations
@@ -14,8 +14,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "benchmarks"))
-from scratch_project import make_scratch_project  # noqa: E402
+from gala_core.scratch import make_scratch_project  # noqa: E402
 
 
 def main() -> int:

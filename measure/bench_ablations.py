@@ -7,8 +7,8 @@ default params (the same ones `dvc repro` uses); then copies the report to
 ``results/table2_<benchmarks>.{md,json,png}`` with the git revision, the params hash and the
 grid's wall time (2 cores here).
 
-    python benchmarks/bench_ablations.py --benchmark actplan1k            # ActPlan-1K val
-    python benchmarks/bench_ablations.py --benchmark alfred --seeds 0     # ALFRED valid_seen
+    python measure/bench_ablations.py --benchmark actplan1k            # ActPlan-1K val
+    python measure/bench_ablations.py --benchmark alfred --seeds 0     # ALFRED valid_seen
 
 An interrupted run resumes: rerun with the same ``--dest`` (finished cells are kept).
 """
@@ -25,11 +25,9 @@ import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
-sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 
-from gold_report import git_revision  # noqa: E402
-from scratch_project import make_scratch_project, project_env  # noqa: E402
+from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.scratch import make_scratch_project, project_env  # noqa: E402
 
 
 def data_root(name: str) -> Path:

@@ -6,7 +6,7 @@ with the embedder's text cache emptied before every run)
 once with its gold plan and once with each hostile plan, and prints the seconds each costs
 over the ordinary one (target: <= 2 s each):
 
-    python benchmarks/bench_hostile_plans.py [--root DATA] [--repeat 3] [--json OUT]
+    python measure/bench_hostile_plans.py [--root DATA] [--repeat 3] [--json OUT]
 
 Hostile plans: 100,000 characters in one line (one word; and calls with an unclosed
 parenthesis), 10,000 lines, binary bytes, emoji, unbalanced brackets. The embedder is loaded
@@ -18,8 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -27,27 +25,12 @@ from pathlib import Path
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
+from gala_core.data.hostile_plans import hostile_plans  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
-
-sys.path.insert(0, str(REPO / "benchmarks"))
-from gold_report import git_revision  # noqa: E402
-
-
-def hostile_plans() -> dict[str, str]:
-    """Name -> plan text. Deterministic."""
-    rng = random.Random(0)
-    return {
-        "one_line_100k_word": "a" * 100_000,
-        "one_line_100k_unclosed_calls": "walk_to(" + "table " * 16_666,
-        "ten_thousand_lines": "\n".join(f"grab(object_{i})" for i in range(10_000)),
-        "binary_bytes": bytes(rng.randrange(256) for _ in range(50_000)).decode("latin-1"),
-        "emoji": "\U0001F34E(\U0001F34C) " * 5_000 + "walk_to(\U0001F3E0)\n" * 100,
-        "unbalanced_brackets": "walk_to(" * 10_000 + ")" * 7 + "((((]]]]" * 2_000,
-    }
+from gala_core.provenance import git_revision  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,7 +24,7 @@ text embeddings E_θ(c_i) *on activities TriCL never saw*, and chooses the confi
 Writes ``results/tricl_probe.json`` (git revision, params hash, wall time, every candidate's
 out-of-fold TriCL and text accuracy, the choice, the val figures).
 
-    python benchmarks/bench_tricl_probe.py [--folds 3] [--only NAME ...]
+    python measure/bench_tricl_probe.py [--folds 3] [--only NAME ...]
 
 Needs ``data/actplan1k/{samples,objects,hyperedges,incidence,areas,attribute_scores}.parquet``
 (``dvc repro counterfactual-score@actplan1k area-label@actplan1k`` with ActPlan-1K enabled).
@@ -43,11 +43,9 @@ import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
-sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from gold_report import git_revision  # noqa: E402
+from gala_core.provenance import git_revision  # noqa: E402
 
 BENCHMARK = "actplan1k"
 # (name, Hydra overrides of conf/): the default first; one factor per candidate, then the

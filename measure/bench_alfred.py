@@ -6,7 +6,7 @@ issue's budget (prepare -> cluster <= 120 s; 242 val gold plans evaluated <= 30 
 all-MiniLM-L6-v2 included, model load excluded), with the gold Exec / goal per split under
 both reach settings. Usage:
 
-    python benchmarks/bench_alfred.py [--root ../shared/alfred] [--threads 2]
+    python measure/bench_alfred.py [--root ../shared/alfred] [--threads 2]
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 
 def main() -> int:

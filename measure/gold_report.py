@@ -3,7 +3,7 @@
 Scores the shipped gold plans (both styles) and the human-labelled GPT-4V / Gemini plans with
 the evaluate stage's own code, under ``params.yaml``'s ``evaluate`` section with overrides:
 
-    python benchmarks/gold_report.py [--root DATA] [--set proximity=room] [--set hand_capacity=2]
+    python measure/gold_report.py [--root DATA] [--set proximity=room] [--set hand_capacity=2]
         [--failures] [--json] [--goal-out results/gold_goal.json]
 
 Prints gold Exec (mean step share, share of fully executable plans), Goal (strict) and Corr
@@ -23,18 +23,17 @@ import argparse
 import json
 import os
 import re
-import sys
 from pathlib import Path
 
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports as rep  # noqa: E402
+from gala_core.provenance import git_revision  # noqa: E402
 
 
 def _value(text: str):
@@ -138,21 +137,6 @@ def goal_report(samples: list[dict], cfg: dict, out: Path) -> int:
     out.write_text(json.dumps(report, indent=1, sort_keys=True) + "\n")
     print(f"wrote {out}")
     return 0
-
-
-def git_revision() -> str:
-    """HEAD of this checkout, ``+dirty`` with uncommitted changes to tracked files (results
-    files name the code that made them)."""
-    import subprocess
-
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
-                             text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=REPO, capture_output=True, text=True).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ instances gets a 95 % interval by a paired bootstrap over instances
 mean over the seeds). Written to ``--out`` with the git revision and a hash of the params
 read, so a results file names what produced it.
 
-    dvc repro tricl-encode && python benchmarks/bench_knowledge_gap.py
+    dvc repro tricl-encode && python measure/bench_knowledge_gap.py
 
 Needs data/{samples,objects}.parquet and data/tricl/knowledge.parquet. Also records wall and
 CPU seconds (the machine may be shared: CPU seconds are what an idle core would take).
@@ -22,16 +22,13 @@ import argparse
 import copy
 import hashlib
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
-sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
 
-from gold_report import git_revision  # noqa: E402
+from gala_core.provenance import git_revision  # noqa: E402
 
 KNOWLEDGE = ("refined", "none")
 PARAM_KEYS = ("sft", "finetune", "planner", "evaluate", "demo_data", "tricl")

@@ -8,8 +8,8 @@ own output, checks that a second ``dvc repro`` is a no-op, and writes
   revision of this checkout, the params hash and the wall times;
 - ``results/two_benchmarks_timing.json``: wall seconds per stage and in all.
 
-    python benchmarks/bench_two_benchmarks.py            # ~30-45 min on 2 cores
-    python benchmarks/bench_two_benchmarks.py --keep /tmp/gala-both   # keep the scratch repo
+    python measure/bench_two_benchmarks.py            # ~30-45 min on 2 cores
+    python measure/bench_two_benchmarks.py --keep /tmp/gala-both   # keep the scratch repo
 """
 
 from __future__ import annotations
@@ -25,16 +25,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "benchmarks"))
-from scratch_project import make_scratch_project  # noqa: E402
-
-
-def git_revision() -> str:
-    rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True,
-                         text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                           capture_output=True, text=True).stdout.strip()
-    return rev + ("-dirty" if dirty else "")
+from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.scratch import make_scratch_project  # noqa: E402
 
 
 def timed_dvc(args: list[str], cwd: Path, env: dict[str, str]) -> tuple[dict[str, float], float]:
@@ -88,7 +80,7 @@ def main() -> int:
                 "command": "dvc exp run -S 'benchmark=[actplan1k,alfred]'",
                 "machine": f"{os.cpu_count()} cores", "wall_seconds": total,
                 "second_repro_is_noop": second_is_noop,
-                "written_by": "benchmarks/bench_two_benchmarks.py"}
+                "written_by": "measure/bench_two_benchmarks.py"}
         (out / "table1.json").write_text(json.dumps({**table, "meta": meta}, indent=2,
                                                     sort_keys=True) + "\n")
         md = (dest / "data/report/table1.md").read_text()

@@ -1,0 +1,62 @@
+"""What a results file records about the run that made it: the code, the environment.
+
+``git_revision()`` names the commit (``+dirty`` with uncommitted changes to tracked files), and
+``environment()`` the interpreter, the machine kind and the exact versions of the packages that
+decide the figures, with the sha256 of the lock file they were installed from
+(``requirements.lock``). A figure is promised identical only on the same revision, lock and
+machine kind (``docs/reproducibility.md``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+import subprocess
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+LOCK_FILE = "requirements.lock"
+# the packages whose version can move a figure (numerics, models, data I/O, the DAG runner)
+PACKAGES = ("torch", "torch-geometric", "transformers", "sentence-transformers", "numpy",
+            "scikit-learn", "polars", "pyarrow", "dvc", "hydra-core", "accelerate", "peft")
+
+
+def git_revision(repo: str | Path = REPO) -> str:
+    """HEAD of ``repo``, ``+dirty`` with uncommitted changes to tracked files; ``unknown``
+    outside a git checkout."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
+                             text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=repo, capture_output=True, text=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return rev + ("+dirty" if dirty else "")
+
+
+def lock_sha256(repo: str | Path = REPO) -> str | None:
+    """sha256 (16 hex) of ``requirements.lock``; None where the checkout has none."""
+    path = Path(repo) / LOCK_FILE
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else None
+
+
+def package_versions(names: tuple[str, ...] = PACKAGES) -> dict[str, str | None]:
+    """name -> installed version (None: not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {}
+    for name in names:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def environment(repo: str | Path = REPO) -> dict:
+    """The run's environment: python, machine kind, lock hash, package versions."""
+    import os
+
+    return {"python": platform.python_version(), "machine": platform.machine(),
+            "system": platform.system(), "cpus": os.cpu_count(),
+            "lock_sha256_16": lock_sha256(repo), "packages": package_versions()}
