@@ -60,3 +60,8 @@ def environment(repo: str | Path = REPO) -> dict:
     return {"python": platform.python_version(), "machine": platform.machine(),
             "system": platform.system(), "cpus": os.cpu_count(),
             "lock_sha256_16": lock_sha256(repo), "packages": package_versions()}
+
+
+def stamp(repo: str | Path = REPO) -> dict:
+    """``{"git_revision": ..., "environment": ...}``: what every results file starts with."""
+    return {"git_revision": git_revision(repo), "environment": environment(repo)}

@@ -101,8 +101,11 @@ def main() -> int:
     finally:
         os.chdir(cwd)
     if args.json:
+        from gala_core.provenance import stamp
+
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+        Path(args.json).write_text(json.dumps({**stamp(), **report}, indent=2, sort_keys=True)
+                                   + "\n")
     return 0
 
 

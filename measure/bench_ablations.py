@@ -26,7 +26,7 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.provenance import git_revision, stamp  # noqa: E402
 from gala_core.scratch import make_scratch_project, project_env  # noqa: E402
 
 
@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         before = json.loads(previous.read_text())
         data["run_wall_s"] = before.get("run_wall_s") or before.get("wall_s_this_call")
     source = dest / ".gala_source_revision"
-    data.update({"git_revision": git_revision(), "params_hash": params_hash(params),
+    data.update({**stamp(), "params_hash": params_hash(params),
                  "experiments_revision": source.read_text().strip() if source.is_file()
                  else "unknown",
                  "params_hash_of": "params.yaml of the scratch project (conf/ at that revision "

@@ -28,7 +28,7 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.provenance import stamp  # noqa: E402
 
 KNOWLEDGE = ("refined", "none")
 PARAM_KEYS = ("sft", "finetune", "planner", "evaluate", "demo_data", "tricl")
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
                       flush=True)
     import numpy as np
 
-    result: dict = {"git_revision": git_revision(), "params_hash": params_hash(params),
+    result: dict = {**stamp(), "params_hash": params_hash(params),
                     "split": args.split, "seeds": args.seeds, "metric": "goal (greedy)",
                     "n_boot": args.n_boot, "per_variant": {}}
     if set(args.knowledge) != set(KNOWLEDGE):

@@ -45,7 +45,7 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.provenance import stamp  # noqa: E402
 
 BENCHMARK = "actplan1k"
 # (name, Hydra overrides of conf/): the default first; one factor per candidate, then the
@@ -301,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
                    key=lambda n: candidates[n]["tricl"])
         chosen_overrides = candidates[best]["overrides"]
     best = next(n for n, c in candidates.items() if c["overrides"] == chosen_overrides)
-    report = {"git_revision": git_revision(), "params_hash": params_hash(default),
+    report = {**stamp(), "params_hash": params_hash(default),
               "benchmark": BENCHMARK, "folds": args.folds,
               "selection": SELECTION, "candidates": candidates, "chosen": best,
               "chosen_overrides": chosen_overrides}

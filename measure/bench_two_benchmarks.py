@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.provenance import stamp  # noqa: E402
 from gala_core.scratch import make_scratch_project  # noqa: E402
 
 
@@ -76,7 +76,7 @@ def main() -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         table = json.loads((dest / "data/report/table1.json").read_text())
-        meta = {"git_revision": git_revision(), "params_hash": table["params_hash"],
+        meta = {**stamp(), "params_hash": table["params_hash"],
                 "command": "dvc exp run -S 'benchmark=[actplan1k,alfred]'",
                 "machine": f"{os.cpu_count()} cores", "wall_seconds": total,
                 "second_repro_is_noop": second_is_noop,

@@ -33,7 +33,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports as rep  # noqa: E402
-from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.provenance import stamp  # noqa: E402
 
 
 def _value(text: str):
@@ -107,7 +107,7 @@ def goal_report(samples: list[dict], cfg: dict, out: Path) -> int:
     """Gold goal reach per reading and split, train failures of the faithful one by cause."""
     from collections import Counter
 
-    report: dict = {"git_revision": git_revision(), "readings": {}, "target":
+    report: dict = {**stamp(), "readings": {}, "target":
                     "both gold styles reach their goal in >= 85 % of train instances"}
     for reading in ("strict", "faithful"):
         run_cfg = {**cfg, "judge": "goal",

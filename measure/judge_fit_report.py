@@ -26,7 +26,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports  # noqa: E402
-from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.provenance import stamp  # noqa: E402
 
 TARGETS = {"oof_mcc": ">= 0.65", "max_rate_gap": "<= 0.05", "gold_acceptance": ">= 0.85",
            "cut_short_rejection": ">= 0.90", "no_placing_rejection": ">= 0.90"}
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     params_hash = hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
     unf = fit.get("oof_unfinished_rejection") or {}
     report = {
-        "git_revision": git_revision(), "evaluate_params_sha256_16": params_hash,
+        **stamp(), "evaluate_params_sha256_16": params_hash,
         "targets": TARGETS,
         "train_oof": {"oof_mcc": fit["oof_mcc"], "oof_auroc": fit.get("oof_auroc"),
                       "max_rate_gap": fit["oof_max_rate_gap"],

@@ -24,7 +24,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.data.plans import parse_step  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
-from gala_core.provenance import git_revision  # noqa: E402
+from gala_core.provenance import stamp  # noqa: E402
 
 PLACING = ("place_inside", "place_on_top", "place_next_to", "place_under", "place_on_floor")
 
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = ev.score_samples(samples, plans, refs, cfg, progress=False, desc=name)
         corr[name] = {r["sample_id"]: r["corr"] for r in rows if r["excluded"] is None}
     split_of = {s["sample_id"]: s["split"] for s in samples}
-    report: dict = {"git_revision": git_revision(), "judge": cfg.get("judge"),
+    report: dict = {**stamp(), "judge": cfg.get("judge"),
                     "judge_model": cfg.get("judge_model") or "gala_core/resources/corr_judge.json",
                     "splits": {}}
     for split in sorted(set(split_of.values())):
