@@ -29,6 +29,8 @@ stages:
         - stages/demo_data.py
       params:
         - demo_data
+        - evaluate.simulator
+        - evaluate.grounding_threshold
       outs:
         - data/households
         - data/metrics/demo_data.json:

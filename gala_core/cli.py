@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from gala_core.config import section
 from gala_core.errors import GalaError, run_guarded  # noqa: F401 (re-exported)
 
 
@@ -43,7 +44,6 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     from pathlib import Path
 
     from gala_core.benchmarks.registry import detect_dataset, load_dataset
-    from gala_core.config import load_params
     from gala_core.data import schema
     from gala_core.data.io import write_json, write_table, write_text
     from gala_core.data.sources import LABELS
@@ -52,17 +52,17 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     from gala_core.evaluation.table1 import benchmark_part, joint_table
     from gala_core.pipeline.evaluate import benchmark_scoring
 
-    params = load_params(params_path) if Path(params_path).exists() else {}
-    cfg = params.get("evaluate", {})
+    params = _params_or_conf(params_path)
+    cfg = section(params, "evaluate")
     t0 = time.perf_counter()
     roots = [dataset] if isinstance(dataset, str) else list(dataset)
     by_benchmark: dict[str, list[dict]] = {}
     notes: list[str] = []
     for root in roots:  # each root read by the benchmark its layout calls for
         name = detect_dataset(root) if dataset_name == "auto" else dataset_name
-        prepare_cfg = (((params.get("benchmarks") or {}).get(name) or {}).get("prepare")
-                       or {})
-        found, found_notes = load_dataset(name, root, prepare_cfg, progress=False)
+        found, found_notes = load_dataset(name, root,
+                                          _benchmark_params(params, name)["dataset"]["prepare"],
+                                          progress=False)
         by_benchmark.setdefault(name, []).extend(found)
         notes.extend(found_notes)
     sources = [plans] + ([s for s in LABELS if s != plans] if agreement else [])
@@ -70,9 +70,7 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     per: dict[str, dict] = {}
     parts, lines = [], []
     for name, group in sorted(by_benchmark.items()):  # one block per benchmark, never pooled
-        own = (params.get("benchmarks") or {}).get(name) or {}
-        bench_params = {**params, "dataset": {"name": name, **own}}
-        bench, executor, bench_cfg = benchmark_scoring(bench_params, cfg)
+        bench, executor, bench_cfg = benchmark_scoring(_benchmark_params(params, name), cfg)
         group_rows, group_metrics, group_lines = ev.run_sources(group, sources, bench_cfg,
                                                                 executor=executor)
         for src in sources:
@@ -88,7 +86,7 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
     write_text(joint_table(parts, splits=("val", "test", "train"), with_paper=False)[0],
                Path(out) / "table1.md")
     if agreement:
-        report = rep.write_agreement(out, samples, rows, cfg.get("agreement_fit_split", "train"))
+        report = rep.write_agreement(out, samples, rows, cfg["agreement_fit_split"])
         lines.append(rep.agreement_summary(report))
     for line in notes + lines:
         print(f"[evaluate] {line}")
@@ -96,14 +94,47 @@ def evaluate_command(dataset: str, plans: str, out: str, params_path: str,
           + (", agreement.json" if agreement else "") + f" ({time.perf_counter() - t0:.1f}s)")
 
 
-def demo_data_command(out: str, n: int, seed: int, frames: bool = True) -> None:
-    """Write ``n`` generated instances (ActPlan-1K layout) under ``out``."""
+def _params_or_conf(params_path: str) -> dict:
+    """``params_path`` read, or where it does not exist (outside a DVC checkout's root) the
+    composition of the package's ``conf/``: the defaults have one home, never restated here."""
+    from pathlib import Path
+
+    from gala_core.config import load_params
+    from gala_core.errors import ConfigError
+    from gala_core.params import REPO_CONF, compose
+
+    if Path(params_path).exists():
+        return load_params(params_path)
+    if not REPO_CONF.is_dir():
+        raise ConfigError(f"params file not found, and no conf/ at {REPO_CONF} to compose the "
+                          "defaults from; pass --params", path=params_path)
+    return compose(REPO_CONF)
+
+
+def _benchmark_params(params: dict, name: str) -> dict:
+    """The params a stage of benchmark ``name`` sees (``dataset`` = its section): from
+    ``params`` where it enables the benchmark, else from ``conf/`` with the benchmark enabled
+    (its own settings) and ``params``' evaluate section."""
+    from gala_core.config import select_benchmark
+    from gala_core.params import benchmark_params
+
+    if name in (params.get("benchmarks") or {}):
+        return select_benchmark(params, name)
+    return {**benchmark_params(name), "evaluate": section(params, "evaluate")}
+
+
+def demo_data_command(out: str, n: int, seed: int, params_path: str,
+                      frames: bool = True) -> None:
+    """Write ``n`` generated instances (ActPlan-1K layout) under ``out``, their gold plans
+    checked under the simulator reading of ``params_path``'s ``evaluate`` section."""
     import time
 
     from gala_core.benchmarks.demo.generate import generate
+    from gala_core.evaluation.simulator import sim_config_from
 
     t0 = time.perf_counter()
-    manifest = generate(out, n, seed, frames=frames)
+    evaluation = sim_config_from(section(_params_or_conf(params_path), "evaluate"))
+    manifest = generate(out, n, seed, evaluation=evaluation, frames=frames)
     split = ", ".join(f"{k} {v}" for k, v in manifest["instances_per_split"].items())
     print(f"[demo-data] wrote {n} instances ({split}) in {manifest['households']} households to "
           f"{out} ({time.perf_counter() - t0:.1f}s); read them with "
@@ -128,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--params", default="params.yaml",
                    help="params file whose 'evaluate' section is used (default: params.yaml; "
-                        "built-in defaults when absent)")
+                        "conf/'s composition when it does not exist); a benchmark it does not "
+                        "enable takes its settings from conf/")
     p.add_argument("--agreement", action="store_true",
                    help="also score the shipped GPT-4V and Gemini plans and report agreement "
                         "of Corr, Goal and LCS >= t with the human labels")
@@ -138,6 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.add_argument("--out", required=True, help="output folder (replaced)")
     p.add_argument("--no-frames", action="store_true", help="skip the floor-plan PNGs")
+    p.add_argument("--params", default="params.yaml",
+                   help="params file whose evaluate.simulator reading the gold plans must pass "
+                        "(default: params.yaml)")
     _add_ablations(sub)
     return parser
 
@@ -198,7 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_guarded(lambda: evaluate_command(args.dataset, args.plans, args.out,
                                                     args.params, agreement=args.agreement))
     if args.command == "demo-data":
-        return run_guarded(lambda: demo_data_command(args.out, args.n, args.seed,
+        return run_guarded(lambda: demo_data_command(args.out, args.n, args.seed, args.params,
                                                      frames=not args.no_frames))
     if args.command == "ablations":
         return run_guarded(lambda: ablations_command(args))

@@ -111,62 +111,91 @@ def check_keys(cfg: dict[str, Any], known: set[str] | tuple[str, ...], where: st
                           f"{', '.join(sorted(known))})", path=path)
 
 
-def _type_name(value: Any) -> str:
-    return "a number" if isinstance(value, float) else type(value).__name__
+def _type_name(hint: Any) -> str:
+    import typing
+
+    if hint is float:
+        return "a number"
+    origin = typing.get_origin(hint)
+    if origin in (list, tuple):
+        return "list"
+    return getattr(origin or hint, "__name__", str(hint))
 
 
-def _coerce(value: Any, default: Any, key: str, path: str | Path) -> Any:
-    """``value`` checked against the type of the field's default (None: any type)."""
-    if default is None or value is None:
+def _coerce(value: Any, hint: Any, key: str, path: str | Path) -> Any:
+    """``value`` checked against the field's type ``hint`` (int accepted for float; a list for
+    a tuple; ``X | None`` accepts None)."""
+    import types
+    import typing
+
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(hint)
+        if value is None and type(None) in options:
+            return None
+        hint = next(h for h in options if h is not type(None))
+        origin = typing.get_origin(hint)
+    if hint is Any:
         return value
-    if isinstance(default, bool) or isinstance(value, bool):
-        if isinstance(default, bool) and isinstance(value, bool):
+    if hint is bool:
+        if isinstance(value, bool):
             return value
-    elif isinstance(default, float) and isinstance(value, (int, float)):
-        return float(value)
-    elif isinstance(default, int) and isinstance(value, int):
+    elif hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif origin in (list, tuple):
+        if isinstance(value, (list, tuple)):
+            return origin(value)
+    elif isinstance(origin or hint, type) and isinstance(value, origin or hint):
         return value
-    elif isinstance(default, (list, tuple)) and isinstance(value, (list, tuple)):
-        return type(default)(value)
-    elif isinstance(default, (str, dict)) and isinstance(value, type(default)):
-        return value
-    raise ConfigError(f"parameter '{key}' must be {_type_name(default)}, got {value!r}",
+    raise ConfigError(f"parameter '{key}' must be {_type_name(hint)}, got {value!r}",
                       path=path)
 
 
 def params_from(cls: type, cfg: dict[str, Any] | None, where: str,
-                path: str | Path = PARAMS_FILE, ignore: tuple[str, ...] = ()) -> Any:
+                path: str | Path = PARAMS_FILE, ignore: tuple[str, ...] = (),
+                given: dict[str, Any] | None = None) -> Any:
     """The params dataclass ``cls`` built from the config section ``where`` of ``path``.
 
-    The one way a config section becomes parameters: an unknown key is an error naming the key
-    and the file (a misspelled key must never silently fall back to its default), a missing key
-    takes the field's default, and each value must have its default's type (an int is accepted
-    for a float). Keys in ``ignore`` belong to a nested section that the caller reads itself.
+    The one way a config section becomes parameters. ``conf/`` is the one home of every
+    parameter's value, so a field has no default there: a key the section lacks is an error
+    naming it, and so is an unknown key (a misspelled key must never silently fall back to a
+    value written somewhere else). Only fields that are not parameters (constants a model
+    records, e.g. the text encoder's width) keep a default, and ``conf/`` never lists them
+    (``tests/test_config.py`` checks both). Each value must have its field's type (an int is
+    accepted for a float, a list for a tuple).
 
     Args:
-        cls: a dataclass whose fields all have defaults.
+        cls: a dataclass.
         cfg: the section (``None`` is an empty section).
         where: the section's dotted name, e.g. ``"finetune.tiny"``, used in messages.
         path: the file the section comes from, used in messages.
-        ignore: keys of ``cfg`` that are not fields of ``cls``.
+        ignore: keys of ``cfg`` that are not fields of ``cls`` (a nested section, or a key the
+            calling stage reads itself).
+        given: values of fields the caller built itself (e.g. a nested section's dataclass).
     """
     import dataclasses
+    import typing
 
     if cfg is None:
         cfg = {}
     if not isinstance(cfg, dict):
         raise ConfigError(f"parameter '{where}' must be a mapping, got {cfg!r}", path=path)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    check_keys(cfg, set(fields) | set(ignore), where, path)
-    values = {}
-    for name, value in cfg.items():
-        if name not in fields:
+    given = given or {}
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    check_keys(cfg, (set(fields) - set(given)) | set(ignore), where, path)
+    hints = typing.get_type_hints(cls)
+    values = dict(given)
+    for name, f in fields.items():
+        if name in given:
             continue
-        f = fields[name]
-        default = (f.default if f.default is not dataclasses.MISSING
-                   else f.default_factory() if f.default_factory is not dataclasses.MISSING
-                   else None)
-        values[name] = _coerce(value, default, f"{where}.{name}", path)
+        if name in cfg:
+            values[name] = _coerce(cfg[name], hints[name], f"{where}.{name}", path)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"missing parameter '{where}.{name}'", path=path)
     try:
         return cls(**values)
     except (TypeError, ValueError) as exc:

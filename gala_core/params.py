@@ -9,6 +9,7 @@ and regenerate with ``python -m gala_core.params`` (``--check`` verifies they ag
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,8 +30,28 @@ def compose(conf_dir: str | Path = "conf", overrides: Sequence[str] = ()) -> dic
     return OmegaConf.to_container(cfg, resolve=True)
 
 
+REPO_CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def conf_section(key: str, overrides: Sequence[str] = (), conf_dir: str | Path = REPO_CONF
+                 ) -> dict:
+    """Section ``key`` (dotted, e.g. ``"evaluate.simulator"``) of ``conf/`` composed with
+    ``overrides``: the values a stage gets by default, for code that builds a params dataclass
+    outside a stage (scripts, tests), so that no value is restated beside ``conf/``."""
+    import copy
+
+    from gala_core.config import section
+
+    return copy.deepcopy(section(_composed(str(conf_dir), tuple(overrides)), key))
+
+
+@functools.lru_cache(maxsize=8)
+def _composed(conf_dir: str, overrides: tuple[str, ...]) -> dict:
+    return compose(conf_dir, overrides)
+
+
 def benchmark_params(name: str, overrides: Sequence[str] = (),
-                     conf_dir: str | Path = "conf") -> dict:
+                     conf_dir: str | Path = REPO_CONF) -> dict:
     """``conf/`` composed with benchmark ``name`` alone enabled, as its stages see it
     (``dataset`` = its section): what a script runs stage functions with outside DVC."""
     from gala_core.config import select_benchmark

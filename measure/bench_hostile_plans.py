@@ -30,6 +30,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.data.hostile_plans import hostile_plans  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
+from gala_core.params import conf_section  # noqa: E402
 from gala_core.provenance import stamp  # noqa: E402
 
 
@@ -42,7 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the figures here")
     a = ap.parse_args(argv)
     cfg = yaml.safe_load(Path(a.params).read_text())["evaluate"]
-    samples, _ = load_dataset("actplan1k", a.root, progress=False)
+    samples, _ = load_dataset("actplan1k", a.root, conf_section("benchmarks.actplan1k.prepare",
+                                                            ["benchmark=[actplan1k]"]),
+                              progress=False)
     sample = next(s for s in samples if s["split"] == "train" and s["bddl_ok"] and s["gold_1"])
     from gala_core.embeddings import shared_embedder
     from gala_core.evaluation.judge import load_judge

@@ -33,6 +33,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports as rep  # noqa: E402
+from gala_core.params import conf_section  # noqa: E402
 from gala_core.provenance import stamp  # noqa: E402
 
 
@@ -59,7 +60,9 @@ def main(argv: list[str] | None = None) -> int:
         key, _, value = item.partition("=")
         target = cfg if key in ("grounding_threshold", "lcs_threshold") else cfg["simulator"]
         target[key] = _value(value)
-    samples, _ = load_dataset("actplan1k", a.root, progress=False)
+    samples, _ = load_dataset("actplan1k", a.root, conf_section("benchmarks.actplan1k.prepare",
+                                                            ["benchmark=[actplan1k]"]),
+                              progress=False)
     if a.goal_out:
         return goal_report(samples, cfg, Path(a.goal_out))
     rows, metrics, _ = ev.run_sources(samples, ["gold", "gold_2", "gpt4v", "gemini"], cfg,

@@ -37,12 +37,14 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
 
+from gala_core.params import conf_section  # noqa: E402
 from gala_core.planning import internvl as ivl  # noqa: E402
 from gala_core.planning.train import TrainArgs, train  # noqa: E402
 
@@ -101,9 +103,10 @@ def run_phase(a: argparse.Namespace, phase: str) -> dict:
     n_total = sum(p.numel() for p in model.parameters())
     n_lm = n_total - n_vision
     build_s = time.perf_counter() - t0
-    opts = ivl.InternVLOptions(image_size=image_size, max_length=16384,
-                               gradient_checkpointing=not a.no_gradient_checkpointing,
-                               freeze_vision=a.freeze_vision)
+    opts = replace(ivl.InternVLOptions.from_params(
+        conf_section("finetune.internvl", ["finetune=internvl"])), image_size=image_size,
+        max_length=16384, gradient_checkpointing=not a.no_gradient_checkpointing,
+        freeze_vision=a.freeze_vision)
     planner = ivl.InternVLPlanner(model, tokenizer, opts, image_root=tmp)
     model = ivl.prepare_for_training(model, opts)
     n_records = a.batch * (a.steps + a.warmup)
@@ -143,9 +146,10 @@ def run_phase(a: argparse.Namespace, phase: str) -> dict:
         print(f"[{phase}] step {step}: loss {loss:.4f} ({dt:.3f}s"
               f"{', warm-up' if step <= a.warmup else ''})", flush=True)
 
-    args = TrainArgs(epochs=1, lr=2e-5, weight_decay=0.0, global_batch_size=a.batch,
-                     per_device_batch_size=a.micro_batch, max_steps=a.steps + a.warmup,
-                     mixed_precision=mixed, resume="never", warmup_ratio=0.0)
+    args = replace(TrainArgs.from_params(conf_section("finetune", ["finetune=internvl"])),
+                   epochs=1, lr=2e-5, weight_decay=0.0, global_batch_size=a.batch,
+                   per_device_batch_size=a.micro_batch, max_steps=a.steps + a.warmup,
+                   mixed_precision=mixed, resume="never", warmup_ratio=0.0, save_every_steps=0)
     from gala_core.planning.train import batch_layout
 
     accum_seen[0] = batch_layout(args, int(os.environ.get("WORLD_SIZE", "1")))[1]

@@ -26,6 +26,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports  # noqa: E402
+from gala_core.params import conf_section  # noqa: E402
 from gala_core.provenance import stamp  # noqa: E402
 
 TARGETS = {"oof_mcc": ">= 0.65", "max_rate_gap": "<= 0.05", "gold_acceptance": ">= 0.85",
@@ -62,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     cfg = yaml.safe_load(Path(a.params).read_text())["evaluate"]
     fit = json.loads(Path(a.fit_report).read_text())
     negatives = json.loads(Path(a.negatives).read_text())
-    samples, _ = load_dataset("actplan1k", a.root, progress=False)
+    samples, _ = load_dataset("actplan1k", a.root, conf_section("benchmarks.actplan1k.prepare",
+                                                            ["benchmark=[actplan1k]"]),
+                              progress=False)
     params_hash = hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
     unf = fit.get("oof_unfinished_rejection") or {}
     report = {

@@ -24,6 +24,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.data.plans import parse_step  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
+from gala_core.params import conf_section  # noqa: E402
 from gala_core.provenance import stamp  # noqa: E402
 
 PLACING = ("place_inside", "place_on_top", "place_next_to", "place_under", "place_on_floor")
@@ -43,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     cfg = yaml.safe_load(Path(a.params).read_text())["evaluate"]
-    samples, _ = load_dataset("actplan1k", a.root, progress=False)
+    samples, _ = load_dataset("actplan1k", a.root, conf_section("benchmarks.actplan1k.prepare",
+                                                            ["benchmark=[actplan1k]"]),
+                              progress=False)
     samples = [s for s in samples if s["gold_2"] and s["gold_1"]]
     refs = {s["sample_id"]: s["gold_1"] for s in samples}
     corr: dict[str, dict[str, float | None]] = {}

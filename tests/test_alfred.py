@@ -15,7 +15,6 @@ from gala_core.benchmarks.alfred.executor import (
     APPLIANCE,
     ARITY,
     TASK_TYPES,
-    AlfredConfig,
     AlfredState,
     execute_plan,
     execute_step,
@@ -23,6 +22,10 @@ from gala_core.benchmarks.alfred.executor import (
     score_sample,
 )
 from gala_core.benchmarks.alfred.scene import object_rows, scene_things
+from gala_core.params import benchmark_params, conf_section
+from tests.support.conf import alfred_config
+
+EXECUTOR = conf_section("benchmarks.alfred.executor", ["benchmark=[alfred]"])
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +53,7 @@ def first(by_type, task_type, sliced=None, having=()):
         if having and not set(having) <= set(AlfredState.initial(m).by_key):
             continue
         if sliced is None or bool(m["pddl_params"]["object_sliced"]) == sliced:
-            if execute_plan(m, r["gold_1"]).goal_satisfied:
+            if execute_plan(m, r["gold_1"], alfred_config()).goal_satisfied:
                 return r
     raise AssertionError(f"no passing {task_type} trial")
 
@@ -89,7 +92,7 @@ def test_adapter_records_malformed_trial(alfred_root, tmp_path):
     assert len(rows) == 2
     broken = next(r for r in rows if r["split"] == "val")
     assert broken["problems"] and "unreadable" in broken["problems"][0]
-    assert score_sample(broken, ["GotoLocation(sofa)"], {})["excluded"]
+    assert score_sample(broken, ["GotoLocation(sofa)"], EXECUTOR)["excluded"]
     assert not next(r for r in rows if r["split"] == "train")["problems"]
 
 
@@ -128,7 +131,7 @@ def test_scene_objects_have_real_positions(alfred_rows):
 def run(state, step, cfg=None):
     action, args, problem = parse_step(step)
     assert problem is None, problem
-    return execute_step(state, action, args, cfg or AlfredConfig())
+    return execute_step(state, action, args, cfg or alfred_config())
 
 
 def test_pickup_put_one_object_in_hand(by_type):
@@ -145,21 +148,21 @@ def test_pickup_put_one_object_in_hand(by_type):
     res = run(state, f"PickupObject({other})")
     assert not res.ok and "hand full" in res.reason
     assert not run(state, f"PutObject({other}, {parent})").ok  # not what is in hand
-    cfg = AlfredConfig()
+    cfg = alfred_config()
     far = next(t.key for t in scene_things(m) if t.kind == "receptacle" and not any(
         state.reachable(i, loc, cfg) for i in state.by_key[t.key] for loc in state.locations()))
     res = run(state, f"PutObject({target}, {far})")
     assert not res.ok and "here" in res.reason  # a receptacle out of reach
     assert run(state, f"GotoLocation({parent})").ok
     assert run(state, f"PutObject({target}, {parent})").ok and state.holding is None
-    res = execute_plan(m, r["gold_1"])
+    res = execute_plan(m, r["gold_1"], alfred_config())
     assert res.goal_satisfied and all(res.executable)
 
 
 def test_open_close_and_closed_receptacles(by_type):
     r = first(by_type, "pick_cool_then_place_in_recep")
     m = meta(r)
-    strict = AlfredConfig(implicit_open=False)
+    strict = alfred_config(implicit_open=False)
     state = AlfredState.initial(m)
     assert run(state, "GotoLocation(fridge)", strict).ok
     assert not run(state, "CloseObject(fridge)", strict).ok  # already closed
@@ -170,9 +173,9 @@ def test_open_close_and_closed_receptacles(by_type):
     # ALFWorld semantics: a gold plan that puts into a closed fridge fails without OpenObject
     needs_fridge = [x for x in by_type["pick_and_place_simple"]
                     if meta(x)["pddl_params"]["parent_target"] == "Fridge"
-                    and execute_plan(meta(x), x["gold_1"]).goal_satisfied][0]
+                    and execute_plan(meta(x), x["gold_1"], alfred_config()).goal_satisfied][0]
     assert not all(execute_plan(meta(needs_fridge), needs_fridge["gold_1"], strict).executable)
-    assert execute_plan(meta(needs_fridge), needs_fridge["gold_1"]).goal_satisfied
+    assert execute_plan(meta(needs_fridge), needs_fridge["gold_1"], alfred_config()).goal_satisfied
 
 
 def test_slice_needs_a_knife_and_heat_cool_clean_need_their_appliance(by_type):
@@ -220,9 +223,9 @@ def test_toggle_flips_the_lamp(by_type):
 @pytest.mark.parametrize("task_type", TASK_TYPES)
 def test_each_task_type_goal(by_type, task_type):
     trials = by_type[task_type][:40]
-    passed = [execute_plan(meta(r), r["gold_1"]).goal_satisfied for r in trials]
+    passed = [execute_plan(meta(r), r["gold_1"], alfred_config()).goal_satisfied for r in trials]
     assert sum(passed) / len(passed) >= 0.9
-    assert not execute_plan(meta(trials[0]), []).goal_satisfied  # nothing done, goal unmet
+    assert not execute_plan(meta(trials[0]), [], alfred_config()).goal_satisfied  # nothing done, goal unmet
 
 
 def test_bad_plans_are_scored_with_a_reason(alfred_rows):
@@ -231,9 +234,9 @@ def test_bad_plans_are_scored_with_a_reason(alfred_rows):
              "PickupObject(spaceship)": "unknown object", "PutObject(sofa)": "takes 2",
              "GotoLocation()": "takes 1", "just walk around": "not an action"}
     for step, reason in cases.items():
-        out = score_sample(r, [step], {})
+        out = score_sample(r, [step], EXECUTOR)
         assert out["exec"] == 0.0 and reason in out["first_failure_reason"], (step, out)
-    empty = score_sample(r, [], {})
+    empty = score_sample(r, [], EXECUTOR)
     assert empty["exec"] == 0.0 and empty["corr"] == 0.0
     assert empty["first_failure_reason"] == "empty plan"
 
@@ -244,7 +247,7 @@ def test_gold_without_put_fails_placement_goals(by_type):
             continue
         for r in trials[:15]:
             plan = [s for s in r["gold_1"] if not s.startswith("PutObject")]
-            assert not execute_plan(meta(r), plan).goal_satisfied, r["sample_id"]
+            assert not execute_plan(meta(r), plan, alfred_config()).goal_satisfied, r["sample_id"]
 
 
 def test_dropping_one_step_fails_exec_or_goal_mostly(by_type):
@@ -253,7 +256,7 @@ def test_dropping_one_step_fails_exec_or_goal_mostly(by_type):
         for r in trials[:6]:
             m = meta(r)
             for i in range(len(r["gold_1"])):
-                res = execute_plan(m, r["gold_1"][:i] + r["gold_1"][i + 1:])
+                res = execute_plan(m, r["gold_1"][:i] + r["gold_1"][i + 1:], alfred_config())
                 total += 1
                 failed += (not all(res.executable)) or not res.goal_satisfied
     assert failed / total >= 0.6, failed / total
@@ -305,9 +308,7 @@ def test_detect_and_cluster_alfred_in_3d(alfred_rows, tmp_path):
     from gala_core.pipeline.detect import detect
 
     write_table(alfred_rows[:3], tmp_path / "samples.parquet", schema.SAMPLES)
-    params = {"detect": {"backend": "scene_graph"},
-              "cluster": {"min_samples": 2, "noise": "singleton"},
-              "dataset": {"name": "alfred", "cluster_eps": 0.5}}
+    params = benchmark_params("alfred")  # conf/: scene_graph detection, ALFRED's eps 0.5
     detect(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
            tmp_path / "report.parquet", progress=False)
     objects = read_table(tmp_path / "objects.parquet", schema.OBJECTS).to_pylist()

@@ -7,6 +7,10 @@ import json
 import pytest
 
 from gala_core.benchmarks.alfred.dataset import area_truth, load_instances, scene_room
+from gala_core.params import benchmark_params, conf_section
+from tests.support.conf import alfred_config
+
+EXECUTOR = conf_section("benchmarks.alfred.executor", ["benchmark=[alfred]"])
 
 
 @pytest.fixture(scope="module")
@@ -31,9 +35,7 @@ def small(alfred_rows, tmp_path_factory):
             picked.append(r)
     d = tmp_path_factory.mktemp("alfred_small")
     write_table(picked, d / "samples.parquet", schema.SAMPLES)
-    params = {"detect": {"backend": "scene_graph"},
-              "cluster": {"min_samples": 2, "noise": "singleton"},
-              "dataset": {"name": "alfred", "cluster_eps": 0.5}}
+    params = benchmark_params("alfred")  # conf/: scene_graph detection, ALFRED's eps 0.5
     detect(params, d / "samples.parquet", d / "objects.parquet", d / "report.parquet",
            progress=False)
     cluster(params, d / "objects.parquet", d / "hyperedges.parquet", d / "incidence.parquet",
@@ -123,7 +125,6 @@ def test_planner_inputs_name_every_gold_argument_once_per_type(small):
 
 
 def test_verifier_on_the_perceived_scene_runs_gold_plans(small):
-    from gala_core.benchmarks.alfred.executor import AlfredConfig
     from gala_core.benchmarks.alfred.planner import (
         perceived_exec,
         perceived_meta,
@@ -135,7 +136,7 @@ def test_verifier_on_the_perceived_scene_runs_gold_plans(small):
 
     d, picked = small
     objects = read_table(d / "objects.parquet", schema.OBJECTS).to_pylist()
-    cfg = AlfredConfig()
+    cfg = alfred_config()
     scores = []
     for s in picked:
         objs = [o for o in objects if o["sample_id"] == s["sample_id"]]
@@ -157,12 +158,12 @@ def test_failure_causes_name_the_wrong_part(alfred_rows):
              == "pick_and_place_simple")
     meta = json.loads(r["meta_json"])
     gold = list(r["gold_1"])
-    assert failure_cause(meta, gold, score_sample(r, gold, {})) is None
+    assert failure_cause(meta, gold, score_sample(r, gold, EXECUTOR)) is None
     no_put = [s for s in gold if not s.startswith("PutObject")]
-    assert failure_cause(meta, no_put, score_sample(r, no_put, {})) == \
+    assert failure_cause(meta, no_put, score_sample(r, no_put, EXECUTOR)) == \
         "executes; wrong receptacle"
     ghost = gold[:1] + ["PickupObject(nosuchthing)"]
-    assert failure_cause(meta, ghost, score_sample(r, ghost, {})) == \
+    assert failure_cause(meta, ghost, score_sample(r, ghost, EXECUTOR)) == \
         "step fails: step names an object the scene lacks"
 
 

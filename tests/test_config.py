@@ -58,8 +58,79 @@ def test_ignored_keys_belong_to_the_caller():
     (lambda: __import__("gala_core.scene.layout", fromlist=["x"]).LayoutParams.from_dict(
         {"room_gapp": 1.0}), "detect.layout.room_gapp"),
     (lambda: __import__("gala_core.evaluation.simulator", fromlist=["x"]).sim_config_from(
-        {"simulator": {"proximty": "any"}}), "evaluate.simulator.proximty"),
+        {"grounding_threshold": 0.6, "simulator": {"proximty": "any"}}),
+     "evaluate.simulator.proximty"),
 ])
 def test_misspelled_keys_are_errors_everywhere(build, where):
     with pytest.raises(ConfigError, match=f"unknown parameter '{where}'"):
         build()
+
+
+# ------------------------------------------------------------------ one home per default
+# Each params dataclass and the conf/ section it is built from. A field's value is written in
+# one place: the section lists every parameter, and the dataclass restates none of them (only
+# non-parameters, e.g. the text encoder's width that a model records, keep a default there).
+def _sections():
+    from gala_core.benchmarks.alfred.executor import AlfredConfig
+    from gala_core.evaluation.simulator import SimConfig
+    from gala_core.pipeline.fit_judge import JudgeFitParams, NegativeParams
+    from gala_core.planning.internvl import InternVLOptions
+    from gala_core.planning.tiny import TinyConfig
+    from gala_core.planning.train import FINETUNE_STAGE_KEYS, TrainArgs
+    from gala_core.scene.generative import GenerationParams
+    from gala_core.scene.hypergraph import ClusterParams
+    from gala_core.scene.layout import LayoutParams
+    from gala_core.tricl.knowledge import KnowledgeParams
+    from gala_core.tricl.texts import TextParams
+    from gala_core.tricl.train import TRICL_SECTIONS, TrainParams
+    from gala_core.tricl.views import ViewParams
+
+    llm_keys = ("backend", "prompt", "retry_suffix", "free_text", "use_frames", "taxonomy",
+                "areas", "anchors", "fit_split", "C")
+    return [
+        (SimConfig, "evaluate.simulator", (), ("grounding_threshold",), ()),
+        (JudgeFitParams, "evaluate.judge_fit", (), ("negatives",), ()),
+        (NegativeParams, "evaluate.judge_fit.negatives", (), (), ()),
+        (InternVLOptions, "finetune.internvl", ("finetune=internvl",), (), ()),
+        (TinyConfig, "finetune.tiny", (), (), ()),
+        (TrainArgs, "finetune", (), (), FINETUNE_STAGE_KEYS),
+        (GenerationParams, "area_label", ("area_label=llm",), (), llm_keys),
+        (GenerationParams, "counterfactual", ("counterfactual=llm",), (), llm_keys),
+        (ClusterParams, "cluster", (), ("eps",), ()),
+        (LayoutParams, "detect.layout", (), (), ()),
+        (AlfredConfig, "benchmarks.alfred.executor", ("benchmark=[alfred]",), (), ()),
+        (KnowledgeParams, "tricl.knowledge", (), (), ()),
+        (TextParams, "tricl.texts", (), (), ()),
+        (ViewParams, "tricl.views", (), (), ()),
+        (TrainParams, "tricl", (), ("views", "losses"), TRICL_SECTIONS + ("losses", "views")),
+    ]
+
+
+@pytest.mark.parametrize("cls, key, overrides, given, other_keys",
+                         _sections(), ids=lambda v: v if isinstance(v, str) else None)
+def test_each_parameter_value_is_written_once(cls, key, overrides, given, other_keys):
+    """conf/ lists every parameter of the section; the dataclass restates no value."""
+    import dataclasses
+
+    from gala_core.params import conf_section
+
+    section = conf_section(key, overrides)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    with_default = {n for n, f in fields.items() if f.default is not dataclasses.MISSING
+                    or f.default_factory is not dataclasses.MISSING}
+    assert not with_default & set(section), f"{cls.__name__} restates {with_default & set(section)}"
+    needed = set(fields) - with_default - set(given)
+    assert needed, cls  # the section has parameters to check
+    missing = needed - set(section)
+    assert not missing, f"conf/ section {key} lacks {sorted(missing)} of {cls.__name__}"
+    assert set(section) <= set(fields) | set(other_keys), sorted(set(section) - set(fields))
+
+
+def test_a_missing_parameter_is_an_error_naming_it():
+    from gala_core.params import conf_section
+    from gala_core.tricl.knowledge import KnowledgeParams
+
+    cfg = conf_section("tricl.knowledge")
+    del cfg["merge_cosine"]
+    with pytest.raises(ConfigError, match="missing parameter 'tricl.knowledge.merge_cosine'"):
+        KnowledgeParams.from_dict(cfg)

@@ -26,6 +26,8 @@ from gala_core.errors import DatasetError
 from gala_core.evaluation.grounding import Grounder
 from gala_core.evaluation.metrics import simulator_config
 from gala_core.evaluation.simulator import SimConfig, simulate
+from gala_core.params import conf_section
+from tests.support.conf import evaluate_cfg, sim_config
 from tests.support.paths import REPO_ROOT
 
 
@@ -37,8 +39,9 @@ def _evaluate_config() -> SimConfig:
     return simulator_config(params["evaluate"])
 
 
-CONFIGS = (_evaluate_config(), SimConfig(closed_default="openable"),
-           SimConfig(hand_capacity=2, implicit_grab=False, clean_needs_tool=True,
+DEMO_PREPARE = conf_section("benchmarks.demo.prepare")
+CONFIGS = (_evaluate_config(), sim_config(closed_default="openable"),
+           sim_config(hand_capacity=2, implicit_grab=False, clean_needs_tool=True,
                      strict_affordances=True))
 
 
@@ -47,7 +50,7 @@ def _instances(seed: int, pairs: range):
     for pair in pairs:
         template = order[pair % len(order)]
         house = household(seed, pair // 3, order)
-        yield template, [build_instance(template, house, pair, v, seed) for v in (0, 1)]
+        yield template, [build_instance(template, house, pair, v, seed, sim_config()) for v in (0, 1)]
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -71,8 +74,8 @@ def test_every_gold_plan_executes_fully_and_reaches_its_goal(seed):
 def test_any_seed_and_pair_gives_checked_plans(seed, pair):
     for _, variants in _instances(seed, range(pair, pair + 1)):
         for inst in variants:
-            assert check_plan(parse_problem(inst["bddl"]), inst["gold_1"]) is None
-            assert check_plan(parse_problem(inst["bddl"]), inst["gold_2"]) is None
+            assert check_plan(parse_problem(inst["bddl"]), inst["gold_1"], sim_config()) is None
+            assert check_plan(parse_problem(inst["bddl"]), inst["gold_2"], sim_config()) is None
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -85,7 +88,7 @@ def test_counterfactual_changes_what_a_correct_plan_is(seed):
         assert normal["bddl"].split("(:goal")[1] == counterfactual["bddl"].split("(:goal")[1]
         assert counterfactual["twist"] and counterfactual["twist_text"] and not normal["twist"]
         problem = parse_problem(counterfactual["bddl"])
-        result = simulate(problem, normal["gold_1"], grounder=Grounder(problem))
+        result = simulate(problem, normal["gold_1"], grounder=Grounder(problem), config=sim_config())
         assert not (result.fully_executable and result.goal_satisfied), template.activity
 
 
@@ -94,10 +97,10 @@ def test_generation_is_deterministic_and_prefix_stable(tmp_path):
         return {p.relative_to(root).as_posix(): p.read_bytes()
                 for p in sorted(root.rglob("*")) if p.is_file()}
 
-    generate(tmp_path / "a", 8, seed=5, progress=False)
-    generate(tmp_path / "b", 8, seed=5, progress=False)
-    generate(tmp_path / "c", 8, seed=6, progress=False)
-    generate(tmp_path / "d", 4, seed=5, progress=False)
+    generate(tmp_path / "a", 8, seed=5, progress=False, evaluation=sim_config())
+    generate(tmp_path / "b", 8, seed=5, progress=False, evaluation=sim_config())
+    generate(tmp_path / "c", 8, seed=6, progress=False, evaluation=sim_config())
+    generate(tmp_path / "d", 4, seed=5, progress=False, evaluation=sim_config())
     a, b, c, d = (files(tmp_path / x) for x in "abcd")
     assert a == b
     assert a != c
@@ -105,14 +108,14 @@ def test_generation_is_deterministic_and_prefix_stable(tmp_path):
     assert shared and all(a[k] == d[k] for k in shared)  # instance k does not depend on n
     assert sum(k.endswith(".png") for k in a) == 8
     # regenerating into an existing folder replaces it, leaving nothing else behind
-    generate(tmp_path / "a", 2, seed=5, progress=False)
+    generate(tmp_path / "a", 2, seed=5, progress=False, evaluation=sim_config())
     assert sum(k.endswith(".bddl") for k in files(tmp_path / "a")) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "c", "d"]
 
 
 def test_generated_root_reads_through_the_adapter(tmp_path):
-    manifest = generate(tmp_path / "demo", 40, seed=1, progress=False)  # 20 pairs: every template
-    rows, notes = load_dataset("demo", tmp_path / "demo", progress=False)
+    manifest = generate(tmp_path / "demo", 40, seed=1, progress=False, evaluation=sim_config())  # 20 pairs: every template
+    rows, notes = load_dataset("demo", tmp_path / "demo", DEMO_PREPARE, progress=False)
     assert notes == [] and len(rows) == 40 == manifest["n"]
     assert manifest["version"] == 2 and len(manifest["twists"]) == 20
     for row in rows:
@@ -159,10 +162,10 @@ def test_cli_demo_data_and_errors(tmp_path, capsys):
 
 def test_demo_adapter_explains_a_missing_dataset(tmp_path):
     with pytest.raises(DatasetError, match="gala demo-data"):
-        load_dataset("demo", tmp_path)
+        load_dataset("demo", tmp_path, DEMO_PREPARE)
     (tmp_path / "manifest.json").write_text("{not json")
     with pytest.raises(DatasetError, match="unreadable manifest"):
-        load_dataset("demo", tmp_path)
+        load_dataset("demo", tmp_path, DEMO_PREPARE)
 
 
 def test_no_actplan_text_in_generated_descriptions(actplan_root, tmp_path):
@@ -173,7 +176,7 @@ def test_no_actplan_text_in_generated_descriptions(actplan_root, tmp_path):
             if len(sentence.split()) >= 5:
                 theirs.add(" ".join(sentence.lower().split()))
     assert theirs
-    generate(tmp_path / "demo", 20, seed=0, progress=False)
+    generate(tmp_path / "demo", 20, seed=0, progress=False, evaluation=sim_config())
     ours = set()
     for path in (tmp_path / "demo").rglob("task_description_*.txt"):
         for sentence in path.read_text(encoding="utf-8").replace("\n", " ").split("."):
@@ -220,8 +223,8 @@ def test_corr_is_the_goal_check_on_generated_households(tmp_path):
     """Corr = Goal for every generated instance, right or wrong plan; Table 1 drops empty rows."""
     from gala_core.evaluation.metrics import aggregate, score_samples
 
-    generate(tmp_path / "demo", 8, seed=2, progress=False)
-    rows, _ = load_dataset("demo", tmp_path / "demo", progress=False)
+    generate(tmp_path / "demo", 8, seed=2, progress=False, evaluation=sim_config())
+    rows, _ = load_dataset("demo", tmp_path / "demo", DEMO_PREPARE, progress=False)
     assert {r["dataset"] for r in rows} == {"demo"}
     by_pair: dict[str, dict] = {}
     for r in rows:
@@ -231,7 +234,7 @@ def test_corr_is_the_goal_check_on_generated_households(tmp_path):
     for pair in by_pair.values():
         if "counterfactual" in pair and "normal" in pair:
             plans[pair["counterfactual"]["sample_id"]] = list(pair["normal"]["gold_1"])
-    cfg = {"judge": "learned", "lcs_threshold": 0.8, "grounding_threshold": 0.6}
+    cfg = evaluate_cfg(judge="learned")
     scored = score_samples(rows, plans, {r["sample_id"]: r["gold_1"] for r in rows}, cfg,
                            progress=False)
     assert [r["corr"] for r in scored] == [r["goal"] for r in scored]

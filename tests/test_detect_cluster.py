@@ -17,7 +17,8 @@ from gala_core.errors import BddlError, ConfigError
 from gala_core.scene.detect import check_backend
 from gala_core.scene.detect.scene_graph import object_rows
 from gala_core.scene.hypergraph import ClusterParams, build_hyperedges, incidence_matrix
-from gala_core.scene.layout import LayoutParams, layout
+from gala_core.scene.layout import layout
+from tests.support.conf import cluster_params, layout_params
 from tests.support.paths import REPO_ROOT
 
 GIFT_CF = "bddl/activity_definitions/assembling_gift_baskets/problem1.bddl"
@@ -32,7 +33,7 @@ def test_every_object_once_on_all_problems(actplan_root):
         except BddlError:
             malformed.append(f)
             continue
-        rows = object_rows("s", p, LayoutParams())
+        rows = object_rows("s", p, layout_params())
         ids = [r["object_id"] for r in rows]
         expected = [n for n, c in p.objects.items() if c not in ("agent.n.01", "floor.n.01")]
         assert ids == expected, f
@@ -45,7 +46,7 @@ def test_every_object_once_on_all_problems(actplan_root):
 
 
 def test_burnt_cookies_and_relations(actplan_root):
-    rows = object_rows("s", load_problem(actplan_root / GIFT_CF), LayoutParams())
+    rows = object_rows("s", load_problem(actplan_root / GIFT_CF), layout_params())
     burnt = sorted(r["object_id"] for r in rows if "burnt" in r["attributes"])
     assert burnt == ["cookie.n.01_1", "cookie.n.01_2"]
     cookie = next(r for r in rows if r["object_id"] == "cookie.n.01_1")
@@ -55,13 +56,13 @@ def test_burnt_cookies_and_relations(actplan_root):
 
 def test_layout_keeps_supported_objects_near_their_support(actplan_root):
     p = load_problem(actplan_root / GIFT_CF)
-    params = LayoutParams()
+    params = layout_params()
     pos = layout(p, params)
     assert pos == layout(p, params)  # deterministic
     d = lambda a, b: math.dist(pos[a], pos[b])  # noqa: E731
     assert d("cookie.n.01_1", "table.n.02_1") == pytest.approx(params.object_radius)
     assert d("cookie.n.01_1", "cheese.n.01_1") > 2 * params.object_radius
-    wider = layout(p, LayoutParams(furniture_spacing=6.0))
+    wider = layout(p, layout_params(furniture_spacing=6.0))
     assert math.dist(wider["table.n.02_1"], wider["table.n.02_2"]) > d("table.n.02_1", "table.n.02_2")
 
 
@@ -70,7 +71,7 @@ def test_rooms_are_apart():
       (:objects sink.n.01_1 - sink.n.01 bed.n.01_1 - bed.n.01 cup.n.01_1 - cup.n.01)
       (:init (inroom sink.n.01_1 kitchen) (inroom bed.n.01_1 bedroom) (ontop cup.n.01_1 bed.n.01_1))
       (:goal (ontop ?cup.n.01_1 ?sink.n.01_1)))"""
-    params = LayoutParams(room_gap=10.0)
+    params = layout_params(room_gap=10.0)
     pos = layout(parse_problem(text), params)
     assert math.dist(pos["sink.n.01_1"], pos["bed.n.01_1"]) >= params.room_gap
     assert math.dist(pos["cup.n.01_1"], pos["bed.n.01_1"]) == pytest.approx(params.object_radius)
@@ -88,7 +89,7 @@ def _objs(points):
 
 def test_dbscan_clusters_and_noise_policies():
     objs = _objs([(0, 0), (0.5, 0), (10, 10), (10.4, 10), (3, 3)])
-    edges, inc = build_hyperedges("s", objs, ClusterParams(eps=1.0, min_samples=2))
+    edges, inc = build_hyperedges("s", objs, cluster_params(eps=1.0, min_samples=2))
     assert [e["member_ids"] for e in edges] == [["o0", "o1"], ["o2", "o3"], ["o4"]]
     assert [e["is_noise"] for e in edges] == [False, False, True]
     assert edges[0]["centroid_x"] == pytest.approx(0.25)
@@ -96,19 +97,19 @@ def test_dbscan_clusters_and_noise_policies():
     pa.Table.from_pylist(inc, schema=INCIDENCE)
     H = incidence_matrix([o["object_id"] for o in objs], [e["hyperedge_id"] for e in edges], inc)
     assert H.shape == (5, 3) and (H.sum(axis=1) == 1).all()
-    near, _ = build_hyperedges("s", objs, ClusterParams(eps=1.0, min_samples=2, noise="nearest"))
+    near, _ = build_hyperedges("s", objs, cluster_params(eps=1.0, min_samples=2, noise="nearest"))
     assert [e["member_ids"] for e in near] == [["o0", "o1", "o4"], ["o2", "o3"]]
-    big, _ = build_hyperedges("s", objs, ClusterParams(eps=20.0, min_samples=2))
+    big, _ = build_hyperedges("s", objs, cluster_params(eps=20.0, min_samples=2))
     assert len(big) == 1 and big[0]["size"] == 5
-    one, _ = build_hyperedges("s", objs, ClusterParams(eps=1.0, min_samples=3))
+    one, _ = build_hyperedges("s", objs, cluster_params(eps=1.0, min_samples=3))
     assert all(e["is_noise"] for e in one) and len(one) == 5
 
 
 def test_cluster_ids_do_not_depend_on_input_scale():
     rng = np.random.default_rng(0)
     pts = rng.uniform(0, 10, size=(40, 2))
-    a, _ = build_hyperedges("s", _objs(pts), ClusterParams(eps=1.2, min_samples=2))
-    b, _ = build_hyperedges("s", _objs(pts * 2), ClusterParams(eps=2.4, min_samples=2))
+    a, _ = build_hyperedges("s", _objs(pts), cluster_params(eps=1.2, min_samples=2))
+    b, _ = build_hyperedges("s", _objs(pts * 2), cluster_params(eps=2.4, min_samples=2))
     assert [e["member_ids"] for e in a] == [e["member_ids"] for e in b]
 
 

@@ -13,6 +13,7 @@ from gala_core.errors import ConfigError, GalaError
 from gala_core.evaluation import metrics as ev
 from gala_core.evaluation import reports
 from gala_core.evaluation.judge import ALL_FEATURES
+from tests.support.conf import evaluate_cfg
 
 ANNOTATED = "Beechwood_0_int/assembling_gift_baskets/0/sample_0"
 
@@ -115,7 +116,7 @@ def test_read_predictions_jsonl_and_parquet(tmp_path):
 
 def test_unknown_simulator_key_is_a_config_error():
     with pytest.raises(ConfigError, match="hands"):
-        ev.simulator_config({"simulator": {"hands": 3}})
+        ev.simulator_config(evaluate_cfg(simulator={"hands": 3}))
 
 
 def test_bad_plans_score_with_a_reason(samples, embedder):
@@ -134,7 +135,7 @@ def test_bad_plans_score_with_a_reason(samples, embedder):
     for name, plan in cases.items():
         plans = {ANNOTATED: plan, malformed["sample_id"]: ["walk_to(kitchen)"]}
         refs = {ANNOTATED: sample["gold_1"], malformed["sample_id"]: malformed["gold_1"]}
-        rows = ev.score_samples([sample, malformed], plans, refs, {}, embedder=embedder,
+        rows = ev.score_samples([sample, malformed], plans, refs, evaluate_cfg(), embedder=embedder,
                                 progress=False)
         row, bad = rows
         assert bad["excluded"] and "malformed BDDL" in bad["excluded"]
@@ -160,18 +161,18 @@ def test_bad_plans_score_with_a_reason(samples, embedder):
             last = json.loads(row["trace"])[-1]
             assert last["raw"].startswith(CUT_MARK) and not last["ok"], last
     assert "teleport" in ev.score_samples([sample], {ANNOTATED: cases["unknown"]},
-                                          {ANNOTATED: []}, {}, embedder=embedder,
+                                          {ANNOTATED: []}, evaluate_cfg(), embedder=embedder,
                                           progress=False)[0]["unknown_verbs"]
 
 
 def test_shipped_sources_on_real_data(samples, embedder):
     subset = [s for s in samples if s["activity"] in
               sorted({s["activity"] for s in samples})[:6]]
-    rows, metrics, _ = ev.evaluate_source(subset, "gpt4v", {}, embedder=embedder, progress=False)
+    rows, metrics, _ = ev.evaluate_source(subset, "gpt4v", evaluate_cfg(), embedder=embedder, progress=False)
     assert len(rows) == len(subset)
     assert set(metrics) >= {"all", "normal", "counterfactual", "excluded"}
     assert metrics["all"]["n"] + metrics["excluded"] == len(subset)
-    gold_rows, gold_metrics, _ = ev.evaluate_source(subset, "gold", {}, embedder=embedder,
+    gold_rows, gold_metrics, _ = ev.evaluate_source(subset, "gold", evaluate_cfg(), embedder=embedder,
                                                     progress=False)
     assert gold_metrics["all"]["lcs"] == 1.0  # a plan against itself
     assert all(json.loads(r["trace"]) for r in gold_rows if r["excluded"] is None)
@@ -179,7 +180,7 @@ def test_shipped_sources_on_real_data(samples, embedder):
     # a plan against itself reaches what its reference reaches
     assert all(ev.features_of(r)["achieved_recall"] == 1.0 for r in scored)
     assert gold_metrics["all"]["corr"] >= gold_metrics["all"]["goal"]
-    cross, cross_metrics, _ = ev.evaluate_source(subset, "gold_2_vs_1", {}, embedder=embedder,
+    cross, cross_metrics, _ = ev.evaluate_source(subset, "gold_2_vs_1", evaluate_cfg(), embedder=embedder,
                                                  progress=False)
     assert [r["sample_id"] for r in cross] == [s["sample_id"] for s in subset]
     assert cross_metrics["all"]["lcs"] < 1.0  # the other style's reference: not itself

@@ -6,7 +6,8 @@ import pytest
 
 from gala_core.data.bddl import load_problem
 from gala_core.evaluation.grounding import Grounder, normalise_text, singular
-from gala_core.evaluation.simulator import SimConfig, WorldState, simulate
+from gala_core.evaluation.simulator import WorldState, simulate
+from tests.support.conf import sim_config
 
 
 @pytest.fixture(scope="session")
@@ -68,8 +69,8 @@ def test_relational_references_use_the_state(baskets, groceries):
 def test_nearest_free_instance_is_deterministic_and_skips_placed(baskets):
     plan = ["walk_to(table_with_cookies)", "grab(cookie)", "walk_to(basket_1)",
             "place_inside(basket_1, cookie)", "walk_to(table_with_cookies)", "grab(cookie)"]
-    r1 = simulate(baskets, plan, config=SimConfig())
-    r2 = simulate(baskets, plan, config=SimConfig())
+    r1 = simulate(baskets, plan, config=sim_config())
+    r2 = simulate(baskets, plan, config=sim_config())
     assert r1.trace == r2.trace
     first = r1.trace[1]["args"][0]["instance"]
     second = r1.trace[5]["args"][0]["instance"]

@@ -27,6 +27,7 @@ from gala_core.evaluation.judge import (
     never_places,
     verdict,
 )
+from tests.support.conf import evaluate_cfg
 from tests.support.paths import REPO_ROOT
 
 TOY = """(define (problem toy) (:domain igibson)
@@ -273,14 +274,14 @@ def test_a_100000_character_step_costs_little(samples):
     embedder = shared_embedder()
     sample = next(s for s in samples if s["bddl_ok"] and s["gold_1"])
     sid = sample["sample_id"]
-    ev.score_samples([sample], {sid: sample["gold_1"]}, {sid: sample["gold_1"]}, {},
+    ev.score_samples([sample], {sid: sample["gold_1"]}, {sid: sample["gold_1"]}, evaluate_cfg(),
                      embedder=embedder, progress=False)  # warm the caches
     for step in ("grab(" + "a_" * 50000 + ")", "place_inside(" + "b," * 50000 + ")",
                  "walk_to(" + "x" * 99991 + ")"):
         plan = ["walk_to(table)", step]
         # CPU time of this process: the bound holds on a loaded machine too
         t0 = time.process_time()
-        row = ev.score_samples([sample], {sid: plan}, {sid: sample["gold_1"]}, {},
+        row = ev.score_samples([sample], {sid: plan}, {sid: sample["gold_1"]}, evaluate_cfg(),
                                embedder=embedder, progress=False)[0]
         assert time.process_time() - t0 < 2.0, step[:20]
         trace = json.loads(row["trace"])

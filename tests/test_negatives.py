@@ -20,6 +20,7 @@ from gala_core.evaluation.negatives import (
     no_placing,
 )
 from gala_core.evaluation.simulator import simulate
+from tests.support.conf import sim_config
 
 TOY = """(define (problem toy) (:domain igibson)
   (:objects cup.n.01_1 cup.n.01_2 - cup.n.01 box.n.01_1 - box.n.01 plate.n.01_1 - plate.n.01
@@ -76,19 +77,19 @@ def test_make_negatives_is_deterministic_and_generic():
 def test_unfinished_features_fall_when_the_plan_stops_early():
     problem = parse_problem(TOY)
     lits = goal_literals(problem.goal, problem.objects)
-    ref = simulate(problem, GOLD)
-    whole = unfinished_features(problem, lits, simulate(problem, GOLD), ref)
+    ref = simulate(problem, GOLD, config=sim_config())
+    whole = unfinished_features(problem, lits, simulate(problem, GOLD, config=sim_config()), ref)
     assert set(whole) == set(UNFINISHED_FEATURES) and set(UNFINISHED_FEATURES) < set(ALL_FEATURES)
     assert all(v == pytest.approx(1.0) for v in whole.values()), whole
-    half = unfinished_features(problem, lits, simulate(problem, cut_short(GOLD)), ref)
+    half = unfinished_features(problem, lits, simulate(problem, cut_short(GOLD), config=sim_config()), ref)
     assert half["ref_place_recall"] == pytest.approx(0.5)
     assert half["ref_step_recall"] == pytest.approx(0.5)
     assert half["ref_last_place_recall"] == pytest.approx(0.5)
-    one = unfinished_features(problem, lits, simulate(problem, GOLD[:2]), ref)
+    one = unfinished_features(problem, lits, simulate(problem, GOLD[:2], config=sim_config()), ref)
     assert one["goal_object_recall"] == pytest.approx(0.5)  # the box is never touched
-    unplaced = unfinished_features(problem, lits, simulate(problem, no_placing(GOLD)), ref)
+    unplaced = unfinished_features(problem, lits, simulate(problem, no_placing(GOLD), config=sim_config()), ref)
     assert unplaced["ref_place_recall"] == 0.0 and unplaced["ref_last_place_recall"] == 0.0
-    no_ref = unfinished_features(problem, lits, simulate(problem, GOLD), None)
+    no_ref = unfinished_features(problem, lits, simulate(problem, GOLD, config=sim_config()), None)
     assert no_ref["ref_place_recall"] == 0.0 and no_ref["goal_object_recall"] == 1.0
 
 
@@ -104,17 +105,16 @@ def test_unfinished_rejection_counts_only_where_the_whole_gold_is_accepted():
 
 def test_faithful_features_read_the_second_pass():
     from gala_core.evaluation.judge import judge_features
-    from gala_core.evaluation.simulator import SimConfig
 
     problem = parse_problem(TOY)
-    strict, ref = simulate(problem, GOLD), simulate(problem, GOLD)
+    strict, ref = simulate(problem, GOLD, config=sim_config()), simulate(problem, GOLD, config=sim_config())
     kwargs = dict(lcs=1.0, n_plan=len(GOLD), n_ref=len(GOLD), variant="normal")
     same = judge_features(problem, strict, ref, **kwargs)
     assert set(same) == set(ALL_FEATURES)
     assert same["faithful_goal"] == same["goal"] == 1.0
     assert same["faithful_achieved_recall"] == same["achieved_recall"] == 1.0
     # a faithful pass of a plan that stops early is what the faithful features read
-    half = simulate(problem, cut_short(GOLD), config=SimConfig(reading="faithful"))
+    half = simulate(problem, cut_short(GOLD), config=sim_config(reading="faithful"))
     f = judge_features(problem, strict, ref, faithful=(half, ref), **kwargs)
     assert f["goal"] == 1.0 and f["faithful_goal"] == 0.0
     assert f["faithful_achieved_recall"] == pytest.approx(0.5)

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from gala_core.data import schema
 from gala_core.data.io import write_table
+from gala_core.params import conf_section
 from gala_core.planning import tiny
 from gala_core.planning.decoding import perceived_problem, select_candidate, sim_config
 from gala_core.planning.records import (
@@ -21,6 +22,7 @@ from gala_core.planning.records import (
     plan_from_text,
     truncate_xml,
 )
+from tests.support.conf import evaluate_cfg, tiny_config, train_args
 
 XML = ('<hypergraph><area label="kitchen"><object id="cookie.n.01_1" label="cookie">'
        '<attribute counterfactual="true">burnt</attribute>'
@@ -147,7 +149,7 @@ def test_plan_round_trips_through_tokens():
 
 def test_grammar_mask_forces_verb_arg_structure():
     torch.manual_seed(0)
-    cfg = tiny.TinyConfig(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
     model = tiny.TinyPlanner(cfg).eval()
     ex = tiny.featurise(records(2), cfg, tiny.HashedText(), with_targets=False)
     seqs, logps, hit = model.generate(tiny.collate(ex), max_new_tokens=40, temperature=1.0,
@@ -166,7 +168,7 @@ def test_grammar_mask_forces_verb_arg_structure():
 
 def test_incremental_decoding_matches_the_full_pass():
     torch.manual_seed(0)
-    cfg = tiny.TinyConfig(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
     model = tiny.TinyPlanner(cfg).eval()
     ex = tiny.featurise(records(1), cfg, tiny.HashedText(), with_targets=False)
     batch = tiny.collate(ex)
@@ -183,12 +185,12 @@ def test_incremental_decoding_matches_the_full_pass():
 
 def test_tiny_planner_learns_the_training_plans(tmp_path):
     """A few hundred steps on six records: the loss falls and greedy decoding writes the plan."""
-    from gala_core.planning.train import TrainArgs, train
+    from gala_core.planning.train import train
 
     torch.manual_seed(0)
-    cfg = tiny.TinyConfig(d_model=48, heads=2, dropout=0.0, text_encoder="hashed")
+    cfg = tiny_config(d_model=48, heads=2, dropout=0.0, text_encoder="hashed")
     data = tiny.featurise(records(6), cfg, tiny.HashedText())
-    args = TrainArgs(epochs=60, lr=3e-3, global_batch_size=6, per_device_batch_size=6,
+    args = train_args(epochs=60, lr=3e-3, global_batch_size=6, per_device_batch_size=6,
                      warmup_ratio=0.0, resume="never")
     result = train(tiny.TinyPlanner(cfg), data, tiny.collate, lambda m, b: m(b), args,
                    checkpoint_dir=tmp_path / "ck", live_dir=tmp_path / "live", hash_extra={},
@@ -220,7 +222,7 @@ def test_perceived_problem_and_selection_never_need_the_goal():
     assert any(not lit.positive and lit.atom.predicate == "open" for lit in problem.init)
     from gala_core.embeddings import shared_embedder
 
-    cfg = sim_config({"evaluate": {"simulator": {}, "grounding_threshold": 0.6}})
+    cfg = sim_config({"evaluate": evaluate_cfg()})
     good = ["walk_to(table)", "grab(cookie)", "walk_to(basket_1)",
             "place_inside(basket_1, cookie)"]
     bad = ["grab(spaceship)", "walk_to(moon)"]
@@ -255,8 +257,7 @@ def test_empty_and_unparsable_predictions_are_scored_not_dropped(tmp_path, actpl
                      "mean_logprob": None, "perceived_exec": None, "n_candidates": 1,
                      "source_id": None})
     write_table(rows, tmp_path / "val.parquet", schema.PREDICTIONS)
-    cfg = {"reference": "gold_1", "lcs_threshold": 0.8, "grounding_threshold": 0.6,
-           "simulator": {}}
+    cfg = evaluate_cfg(reference="gold_1")
     metrics, titled, lines = score_predictions(val, tmp_path, cfg, progress=False)
     cell = metrics["planner"]["val"]
     assert cell["all"]["n"] == 3 and cell["with_problem"] == 2
@@ -330,8 +331,9 @@ def test_finetune_internvl_with_a_missing_model_path_says_how_to_fix_it(tmp_path
     params = _sft_inputs(tmp_path)
     sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
               tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
-    params["finetune"] = {"backend": "internvl", "launcher": None,
-                          "internvl": {"model_path": str(tmp_path / "InternVL3-8B-hf")}}
+    params["finetune"] = conf_section("finetune", ["finetune=internvl"])
+    params["finetune"].update(launcher=None)
+    params["finetune"]["internvl"]["model_path"] = str(tmp_path / "InternVL3-8B-hf")
     with pytest.raises(GalaError, match="InternVL model folder not found.*huggingface-cli"):
         finetune(params, tmp_path / "sft", tmp_path / "ft", progress=False)
     params["finetune"]["launcher"] = str(tmp_path / "no_such_accelerate.yaml")

@@ -16,7 +16,8 @@ import sys
 import torch
 
 from gala_core.planning import tiny
-from gala_core.planning.train import TrainArgs, epoch_batches, train
+from gala_core.planning.train import epoch_batches, train
+from tests.support.conf import tiny_config, train_args
 from tests.support.paths import REPO_ROOT
 from tests.test_planning import records
 
@@ -49,12 +50,12 @@ def test_two_cpu_processes_follow_the_single_process_loss(tmp_path):
 
 def test_resuming_from_a_checkpoint_reproduces_the_next_step(tmp_path):
     torch.set_num_threads(1)
-    cfg = tiny.TinyConfig(d_model=32, heads=2, dropout=0.1, text_encoder="hashed")
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.1, text_encoder="hashed")
     data = tiny.featurise(records(12), cfg, tiny.HashedText())
 
     def run(max_steps):
         torch.manual_seed(0)
-        args = TrainArgs(epochs=5, lr=3e-3, global_batch_size=4, per_device_batch_size=4,
+        args = train_args(epochs=5, lr=3e-3, global_batch_size=4, per_device_batch_size=4,
                          max_steps=max_steps, save_every_steps=2)
         return train(tiny.TinyPlanner(cfg), data, tiny.collate, lambda m, b: m(b), args,
                      checkpoint_dir=tmp_path / "ck", live_dir=tmp_path / "live",

@@ -23,8 +23,10 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from gala_core.errors import ConfigError
+from gala_core.params import benchmark_params
 from gala_core.planning import internvl as ivl
 from gala_core.planning.train import TrainArgs, batch_layout, configure_deepspeed, train
+from tests.support.conf import evaluate_cfg, internvl_options, train_args
 from tests.support.paths import REPO_ROOT
 
 ACCELERATE_CONFIGS = sorted((REPO_ROOT / "conf" / "accelerate").glob("*.yaml"))
@@ -137,7 +139,7 @@ def test_an_accumulation_number_that_disagrees_is_refused_naming_both(monkeypatc
     from gala_core.planning.train import make_accelerator
 
     with pytest.raises(ConfigError, match="gradient_accumulation_steps=3.*needs 4"):
-        make_accelerator(TrainArgs(global_batch_size=8, per_device_batch_size=2))
+        make_accelerator(train_args(global_batch_size=8, per_device_batch_size=2))
     with pytest.raises(ConfigError, match="DeepSpeed config gradient_accumulation_steps=2"):
         configure_deepspeed({"gradient_accumulation_steps": 2}, 1, 4, 1.0)
 
@@ -169,7 +171,7 @@ def _planner(tmp_path, texts, max_length=512, freeze_vision=False):
     cfg, size = ivl.random_config(len(tok), tok.convert_tokens_to_ids("<IMG_CONTEXT>"))
     torch.manual_seed(0)
     model = InternVLForConditionalGeneration(cfg)
-    opts = ivl.InternVLOptions(image_size=size, max_length=max_length,
+    opts = internvl_options(image_size=size, max_length=max_length,
                                gradient_checkpointing=False, freeze_vision=freeze_vision)
     return ivl.InternVLPlanner(model, tok, opts, image_root=tmp_path)
 
@@ -371,7 +373,7 @@ def test_a_window_with_empty_micro_batches_gives_the_mean_gradient_of_its_exampl
     def collate(idx):
         return {"x": xs[idx], "y": ys[idx]}
 
-    args = TrainArgs(epochs=1, lr=0.0, global_batch_size=16, per_device_batch_size=4,
+    args = train_args(epochs=1, lr=0.0, global_batch_size=16, per_device_batch_size=4,
                      max_grad_norm=0.0, resume="never", warmup_ratio=0.0)
     result = train(model, data, collate, loss_fn, args, checkpoint_dir=tmp_path / "ck",
                    live_dir=None, hash_extra={}, progress=False)
@@ -555,7 +557,8 @@ def test_internvl_stages_train_save_and_predict_on_cpu(tmp_path):
     internvl = {"model_path": str(base), "image_size": planner.opts.image_size,
                 "max_length": 512, "gradient_checkpointing": False, "freeze_vision": True,
                 "lora_r": 2, "lora_alpha": 4, "lora_target_modules": ["q_proj", "v_proj"]}
-    params = {"dataset": {"root": str(tmp_path)}, "sft": {"target": "gold_1"},
+    params = {"dataset": {**benchmark_params("actplan1k")["dataset"], "root": str(tmp_path)},
+              "sft": {"target": "gold_1"},
               "finetune": {**FINETUNE_CONFIGS["internvl"], "launcher": None, "epochs": 1,
                            "global_batch_size": 2, "per_device_batch_size": 1,
                            "mixed_precision": "no", "num_threads": 1, "save_every_steps": 1,
@@ -564,7 +567,7 @@ def test_internvl_stages_train_save_and_predict_on_cpu(tmp_path):
               "planner": {"max_new_tokens": 4, "batch_size": 32, "num_candidates": 2,
                           "temperature": 1.0, "seed": 0,
                           "internvl": {"batch_size": 2, "max_sequences": 3}},
-              "evaluate": {"simulator": {}, "grounding_threshold": 0.6}}
+              "evaluate": evaluate_cfg()}
     stats = finetune(params, tmp_path / "sft", tmp_path / "ft", progress=False)
     assert stats["steps"] == 2 and stats["weights_dtype"] == "float32"
     assert stats["checkpoints_written"] == 1  # step 1 of 2 (the last step is the model)
@@ -590,7 +593,7 @@ def test_internvl_stages_train_save_and_predict_on_cpu(tmp_path):
 def test_the_gpu_smoke_script_runs_its_plain_phase_on_cpu():
     """The smoke script a GPU node runs (tiny size, one step): it must not be broken when the
     allocation comes. Its DeepSpeed phases need a GPU and are skipped here."""
-    run = subprocess.run([sys.executable, str(REPO_ROOT / "benchmarks" / "gpu_smoke_internvl.py"),
+    run = subprocess.run([sys.executable, str(REPO_ROOT / "measure" / "gpu_smoke_internvl.py"),
                           "--size", "tiny", "--steps", "1", "--warmup", "0", "--batch", "4",
                           "--micro-batch", "2", "--gen-sequences", "2", "--gen-tokens", "4"],
                          env=_cpu_env(), cwd=REPO_ROOT, capture_output=True, text=True,

@@ -12,7 +12,8 @@ from PIL import Image
 
 from gala_core.errors import GalaError
 from gala_core.planning import internvl as ivl
-from gala_core.planning.train import TrainArgs, train
+from gala_core.planning.train import train
+from tests.support.conf import internvl_options, train_args
 
 
 def _records(root):
@@ -37,7 +38,7 @@ def tiny_internvl(tmp_path):
     cfg, size = ivl.random_config(len(tok), tok.convert_tokens_to_ids("<IMG_CONTEXT>"))
     torch.manual_seed(0)
     model = InternVLForConditionalGeneration(cfg)
-    opts = ivl.InternVLOptions(image_size=size, max_length=512, gradient_checkpointing=False)
+    opts = internvl_options(image_size=size, max_length=512, gradient_checkpointing=False)
     return ivl.InternVLPlanner(model, tok, opts, image_root=tmp_path), records, tmp_path
 
 
@@ -53,7 +54,7 @@ def test_one_training_step_and_one_generation(tiny_internvl):
     n_context = first["input_ids"].count(planner.model.config.image_token_id)
     assert n_context == planner.image_seq_length
     before = {k: v.clone() for k, v in planner.model.state_dict().items()}
-    args = TrainArgs(epochs=1, lr=1e-3, global_batch_size=3, per_device_batch_size=3,
+    args = train_args(epochs=1, lr=1e-3, global_batch_size=3, per_device_batch_size=3,
                      max_steps=1, resume="never")
     result = train(planner.model, items, planner.collate, planner.loss, args,
                    checkpoint_dir=tmp / "ck", live_dir=None, hash_extra={}, progress=False)
@@ -93,7 +94,7 @@ def test_over_max_length_keeps_the_answer_and_says_so(tiny_internvl):
 
 def test_lora_wraps_the_language_model_only(tiny_internvl):
     planner, _, _ = tiny_internvl
-    opts = ivl.InternVLOptions(method="lora", lora_r=2, lora_alpha=4, gradient_checkpointing=False,
+    opts = internvl_options(method="lora", lora_r=2, lora_alpha=4, gradient_checkpointing=False,
                                lora_target_modules=["q_proj", "v_proj"])
     model = ivl.prepare_for_training(planner.model, opts)
     trainable = [n for n, p in model.named_parameters() if p.requires_grad]

@@ -76,7 +76,7 @@ def test_missing_and_empty_root(tmp_path):
     with pytest.raises(DatasetError, match="no ActPlan-1K instances"):
         load_instances(tmp_path, progress=False)
     with pytest.raises(ConfigError, match="unknown benchmark 'alfred2'"):
-        load_dataset("alfred2", tmp_path)
+        load_dataset("alfred2", tmp_path, {})
 
 
 def _copy_annotated(actplan_root: Path, dest: Path) -> Path:

@@ -34,14 +34,12 @@ from gala_core.scene.counterfactual import (
 )
 from gala_core.scene.detect.scene_graph import object_rows
 from gala_core.scene.generative import (
-    GenerationParams,
     Generator,
     generate_parsed,
-    load_generator,
     parse_choice,
     parse_score,
 )
-from gala_core.scene.layout import LayoutParams
+from tests.support.conf import generation_params, layout_params
 from tests.support.paths import REPO_ROOT
 
 AREAS = ["kitchen", "dining room", "living room", "bathroom", "bedroom", "garage"]
@@ -184,7 +182,7 @@ def test_init_attributes_match_detect(actplan_root):
             continue
         checked += 1
         attrs = init_attributes(p)
-        for row in object_rows("s", p, LayoutParams()):
+        for row in object_rows("s", p, layout_params()):
             assert set(row["attributes"]) == attrs.get(row["object_id"], set()), path
     assert checked >= 10
 
@@ -338,7 +336,7 @@ def _tiny_inputs(tmp_path, frames=()):
     write_table(samples, tmp_path / "samples.parquet", schema.SAMPLES)
     objs = []
     for s in samples:
-        objs += object_rows(s["sample_id"], parse_problem(s["bddl"]), LayoutParams())
+        objs += object_rows(s["sample_id"], parse_problem(s["bddl"]), layout_params())
     write_table(objs, tmp_path / "objects.parquet", schema.OBJECTS)
     edges = [{"sample_id": o["sample_id"], "hyperedge_id": f"{o['sample_id']}#e{k}",
               "cluster": -1, "size": 1, "centroid_x": o["x"], "centroid_y": o["y"],
@@ -448,7 +446,8 @@ def test_generate_parsed_retries_once():
 
 def test_generator_caches_distinct_prompts(tmp_path):
     model = _tiny_model(tmp_path / "m", "kitchen", ["a", "b"])
-    gen = load_generator({"model": model, "batch_size": 2, "max_new_tokens": 2}, "area_label")
+    gen = Generator(generation_params("area_label", model=model, batch_size=2, max_new_tokens=2),
+                    "area_label")
     out = gen.generate(["a b", "a", "a b", "a"])
     assert out[0] == out[2] and gen.n_generated == 2
     gen.generate(["a"])
@@ -460,9 +459,9 @@ def test_generator_caches_distinct_prompts(tmp_path):
 
 def test_missing_model_path_error(tmp_path):
     with pytest.raises(ConfigError, match="model folder not found.*area_label.model="):
-        Generator(GenerationParams(model=str(tmp_path / "nope")), "area_label")
+        Generator(generation_params("area_label", model=str(tmp_path / "nope")), "area_label")
     with pytest.raises(ConfigError, match="'counterfactual.model' is empty"):
-        Generator(GenerationParams(model=None), "counterfactual")
+        Generator(generation_params("counterfactual", model=None), "counterfactual")
 
 
 def test_model_that_will_not_load_error(tmp_path):
@@ -470,7 +469,7 @@ def test_model_that_will_not_load_error(tmp_path):
     bad.mkdir()
     (bad / "config.json").write_text("{not json")
     with pytest.raises(ConfigError, match="cannot load model .*check that it holds config.json"):
-        Generator(GenerationParams(model=str(bad)), "area_label")
+        Generator(generation_params("area_label", model=str(bad)), "area_label")
 
 
 def test_stage_scripts_fail_with_one_line(tmp_path):

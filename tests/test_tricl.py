@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from gala_core.data import schema
 from gala_core.data.io import write_table
 from gala_core.errors import ConfigError, GalaError
-from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
+from gala_core.params import conf_section
+from gala_core.tricl.knowledge import Area, ObjectNode, refine, to_xml
 from gala_core.tricl.layers import HypergraphLayer, add_self_loops
 from gala_core.tricl.losses import group_loss, membership_loss, node_loss, tricl_loss
 from gala_core.tricl.models import TriCL
@@ -40,8 +41,11 @@ from gala_core.tricl.train import (
     trained_params,
 )
 from gala_core.tricl.views import ViewParams, mask_features, mask_incidence
+from tests.support.conf import knowledge_params, text_params
 
-SMALL = {"hidden_dim": 16, "proj_dim": 16, "epochs": 3, "batch_size": 8, "lr": 0.005}
+# conf/tricl at small sizes
+SMALL = {**conf_section("tricl"), "hidden_dim": 16, "proj_dim": 16, "epochs": 3, "batch_size": 8,
+         "lr": 0.005}
 
 
 # ---------------------------------------------------------------- float64 references
@@ -128,8 +132,8 @@ def test_total_loss_weights_and_switches():
     assert float(tricl_loss(terms, ("n", "g", "m"), 0.5, 0.25)) == pytest.approx(3.0)
     assert float(tricl_loss(terms, ("g", "m"), 0.5, 0.25)) == pytest.approx(2.0)
     with pytest.raises(ConfigError, match="tricl.losses"):
-        TrainParams.from_dict({"losses": ["n", "x"]})
-    assert TrainParams.from_dict({"losses": ["m", "n"]}).losses == ("n", "m")
+        TrainParams.from_dict({**SMALL, "losses": ["n", "x"]})
+    assert TrainParams.from_dict({**SMALL, "losses": ["m", "n"]}).losses == ("n", "m")
 
 
 # ---------------------------------------------------------------- synthetic hypergraphs
@@ -181,7 +185,7 @@ def test_views_mask_columns_and_incidences():
     assert 700 < mask_incidence(index, 0.2, g).size(1) < 900
     assert torch.equal(mask_features(x, 0.0, g), x)
     with pytest.raises(ConfigError, match="incidence_mask"):
-        ViewParams.from_dict({"incidence_mask": 1.0})
+        ViewParams.from_dict({**conf_section("tricl.views"), "incidence_mask": 1.0})
 
 
 def test_batched_encoding_equals_each_graph_alone():
@@ -328,7 +332,7 @@ def test_checkpoint_keeps_node_skip(tmp_path):
 
 
 def test_node_and_hyperedge_texts():
-    p = TextParams()
+    p = text_params()
     text = node_text("cookie", ["burnt", "ontop table.n.02_1"], {"burnt": 0.9,
                                                                   "ontop table.n.02_1": 0.1}, p)
     assert text == "cookie, burnt (counterfactual), ontop table"
@@ -340,9 +344,9 @@ def test_node_and_hyperedge_texts():
     assert readable_attribute("inside cabinet.n.01_2") == "inside cabinet"
     assert readable_attribute("not open") == "not open"
     with pytest.raises(ConfigError, match="counterfactual_threshold"):
-        TextParams.from_dict({"counterfactual_threshold": 2})
+        TextParams.from_dict({**conf_section("tricl.texts"), "counterfactual_threshold": 2})
     with pytest.raises(ConfigError, match="hyperedge must contain"):
-        TextParams.from_dict({"hyperedge": "an area"})
+        TextParams.from_dict({**conf_section("tricl.texts"), "hyperedge": "an area"})
 
 
 def test_each_distinct_text_is_encoded_once():
@@ -367,20 +371,20 @@ def test_refine_moves_merges_and_drops():
                        [0.1, 0.9, 0.2],
                        [0.1, 0.2, 0.9]])
     emb = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])  # e1 and e2 coincide: merge
-    r = refine(4, areas, scores, emb, KnowledgeParams(move_below=0.5, move_margin=0.1,
+    r = refine(4, areas, scores, emb, knowledge_params(move_below=0.5, move_margin=0.1,
                                                       merge_cosine=0.95))
     assert r.n_moved == 1 and r.n_merged == 1
     assert [(a.area_id, a.label, a.members) for a in r.areas] == [
         ("e0", "kitchen", [0]), ("e1+e2", "bath", [1, 2, 3])]
     # without a margin to gain, nothing moves; nothing merges below the cosine
-    r = refine(4, areas, scores, emb, KnowledgeParams(move_margin=0.7, merge_cosine=1.01))
+    r = refine(4, areas, scores, emb, knowledge_params(move_margin=0.7, merge_cosine=1.01))
     assert r.n_moved == 0 and r.n_merged == 0 and len(r.areas) == 3
     # an area emptied by moves is dropped
     r = refine(2, [Area("e0", "a", [0]), Area("e1", "b", [1])], np.array([[0.1, 0.9],
                                                                            [0.1, 0.9]]),
-               np.eye(2), KnowledgeParams())
+               np.eye(2), knowledge_params())
     assert [a.area_id for a in r.areas] == ["e1"] and r.n_moved == 1
-    assert refine(3, [], np.zeros((3, 0)), np.zeros((0, 4)), KnowledgeParams()).areas == []
+    assert refine(3, [], np.zeros((3, 0)), np.zeros((0, 4)), knowledge_params()).areas == []
 
 
 _text = st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=12)

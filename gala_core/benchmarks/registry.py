@@ -123,7 +123,9 @@ def detect_dataset(root: str | Path) -> str:
     return "actplan1k"
 
 
-def load_dataset(name: str, root: str | Path, cfg: dict[str, Any] | None = None,
+def load_dataset(name: str, root: str | Path, cfg: dict[str, Any],
                  progress: bool = True) -> tuple[list[dict], list[str]]:
-    """(samples rows, dataset-level notes) of benchmark ``name`` at ``root``."""
-    return get(name).load(root, dict(cfg or {}), progress)
+    """(samples rows, dataset-level notes) of benchmark ``name`` at ``root``, read with its
+    ``prepare`` settings ``cfg`` (``benchmarks.<name>.prepare``; outside a stage,
+    :func:`gala_core.params.conf_section` gives conf/'s)."""
+    return get(name).load(root, dict(cfg), progress)

@@ -157,7 +157,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
     faithful_cfg = (dataclasses.replace(sim_cfg, reading="faithful")
                     if cfg.get("judge_faithful_pass") and sim_cfg.reading != "faithful"
                     else None)
-    lcs_threshold = float(cfg.get("lcs_threshold", 0.8))
+    lcs_threshold = float(cfg["lcs_threshold"])
     kind = judge_kind(cfg)
     if judge is None and kind == "learned":
         judge = load_judge(cfg.get("judge_model") or None)
@@ -228,10 +228,10 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
 
 
 def judge_kind(cfg: dict[str, Any]) -> str:
-    """``evaluate.judge``, checked (default ``learned``)."""
+    """``evaluate.judge``, checked."""
     from gala_core.evaluation.judge import JUDGES
 
-    kind = cfg.get("judge", "learned")
+    kind = cfg["judge"]
     if kind not in JUDGES:
         raise ConfigError(f"evaluate.judge must be one of {', '.join(JUDGES)}, got {kind!r}",
                           path="params.yaml")
@@ -338,7 +338,7 @@ def _pct(value: float | None) -> str:
 def evaluate_source(samples: list[dict], source: str, cfg: dict[str, Any], *, embedder=None,
                     progress: bool = True, judge=None, ref_cache: dict | None = None,
                     executor=None) -> tuple[list[dict], dict, list[str]]:
-    plans, refs, notes = plans_for(samples, source, cfg.get("reference", "gold_1"))
+    plans, refs, notes = plans_for(samples, source, cfg["reference"])
     rows = score_samples(samples, plans, refs, cfg, embedder=embedder, progress=progress,
                          desc=f"evaluate[{Path(source).name}]", judge=judge,
                          ref_cache=ref_cache, executor=executor)

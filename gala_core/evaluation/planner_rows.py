@@ -64,7 +64,7 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
     """
     from gala_core.evaluation import metrics as ev
 
-    ref_col = cfg.get("reference", "gold_1")
+    ref_col = cfg["reference"]
     refs = {s["sample_id"]: s[ref_col] for s in samples}
     metrics: dict[str, dict] = {}
     titled: dict[str, dict] = {}

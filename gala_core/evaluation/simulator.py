@@ -144,34 +144,34 @@ READINGS = ("strict", "faithful")
 COLD_WORDS = frozenset({"refrigerator", "fridge", "freezer"})
 
 
-@dataclass
+@dataclass(kw_only=True)
 class SimConfig:
     """Simulator parameters (``params.yaml: evaluate``)."""
 
-    hand_capacity: int | None = None  # objects in hand at once; None = unbounded (measured)
-    proximity: str = "spot"  # "spot": same piece of furniture; "room": same room; "any"
-    require_open: bool = True  # place_inside / grab from inside need the container open
-    clean_needs_tool: bool = False  # wipe/scrub/... need a cleaning tool in reach
-    slice_needs_tool: bool = False  # slice needs a knife-like tool in reach
-    grounding_threshold: float = 0.6
+    hand_capacity: int | None  # objects in hand at once; None = unbounded (measured)
+    proximity: str  # "spot": same piece of furniture; "room": same room; "any"
+    require_open: bool  # place_inside / grab from inside need the container open
+    clean_needs_tool: bool  # wipe/scrub/... need a cleaning tool in reach
+    slice_needs_tool: bool  # slice needs a knife-like tool in reach
+    grounding_threshold: float
     # Which containers start closed: "explicit" = those the BDDL :init says are not open
     # (annotators omit open() for everything else); "openable" = every openable-looking thing
     # without an (open X) fact.
-    closed_default: str = "explicit"
-    strict_affordances: bool = False  # open/close/switch only on objects that afford it
-    undeclared_scene_objects: bool = True  # open(door) / place on an undeclared counter
-    implicit_grab: bool = True  # placing a reachable, movable object that is not held picks it up
-    max_steps: int = 20000  # steps beyond are not executed (bounded time)
+    closed_default: str
+    strict_affordances: bool  # open/close/switch only on objects that afford it
+    undeclared_scene_objects: bool  # open(door) / place on an undeclared counter
+    implicit_grab: bool  # placing a reachable, movable object that is not held picks it up
+    max_steps: int  # steps beyond are not executed (bounded time)
     # A longer step is not grounded: it fails with a reason, so that one pathological step
     # cannot cost minutes (grounding regexes and embeddings grow with the text). The longest
     # step in the shipped plans has 94 characters.
-    max_step_chars: int = 500
+    max_step_chars: int
     # How a plan is read. "strict": today's rules (the `goal` column). "faithful": the reading a
     # person gives it, generic rules only: a step naming a category binds, among instances the
     # text cannot tell apart, to the one the goal still needs; things put down while the agent
     # stands at one spot, or resting on / in one support, are next to each other; putting
     # something in a refrigerator / freezer freezes it. See docs/evaluation.md.
-    reading: str = "strict"
+    reading: str
 
     def __post_init__(self):
         from gala_core.errors import ConfigError
@@ -190,12 +190,11 @@ class SimConfig:
 def sim_config_from(evaluate_cfg: dict[str, Any]) -> SimConfig:
     """``evaluate.simulator`` (+ ``evaluate.grounding_threshold``) as a checked SimConfig: the
     one reading that both scoring and verifier-guided decoding use, so their rules agree."""
-    from gala_core.config import params_from
+    from gala_core.config import params_from, require
 
-    sim = dict(evaluate_cfg.get("simulator") or {})
-    if "grounding_threshold" in evaluate_cfg:
-        sim["grounding_threshold"] = evaluate_cfg["grounding_threshold"]
-    return params_from(SimConfig, sim, "evaluate.simulator")
+    threshold = require(evaluate_cfg, "grounding_threshold", float, "evaluate")
+    return params_from(SimConfig, evaluate_cfg.get("simulator"), "evaluate.simulator",
+                       given={"grounding_threshold": threshold})
 
 
 @dataclass
@@ -947,7 +946,7 @@ def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
 
 
 def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[str], *,
-             grounder: Grounder | None = None, config: SimConfig | None = None,
+             config: SimConfig, grounder: Grounder | None = None,
              embedder: Any = None) -> SimulationResult:
     """Execute a plan from the problem's ``:init`` and evaluate its ``:goal``.
 
@@ -956,7 +955,7 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     Never raises on bad plan input: every step gets a trace record with a reason.
     """
     t0 = time.perf_counter()
-    cfg = config or SimConfig()
+    cfg = config
     steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
     grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
     if cfg.reading == "faithful" and not grounder.goal_literals:

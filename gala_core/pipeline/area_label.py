@@ -149,7 +149,7 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
 
         template = require(cfg, "prompt", str, "area_label")
         retry = require(cfg, "retry_suffix", str, "area_label")
-        free_text = bool(cfg.get("free_text", False))
+        free_text = require(cfg, "free_text", bool, "area_label")
         generator = load_generator(cfg, "area_label", LLM_STAGE_KEYS)
         areas = ", ".join(a.replace("_", " ") for a in taxonomy.areas)
         try:

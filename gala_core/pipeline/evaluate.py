@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from gala_core.config import section
+from gala_core.config import require, section
 from gala_core.data import schema
 from gala_core.data.io import read_table, write_json, write_table
 from gala_core.errors import ConfigError
@@ -83,7 +83,7 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
                 f"{c['plans']} fail the goal)" for sp, c in counts.items()))
         # agreement with people and the BDDL gold report are about BDDL-simulated plans
         samples, rows = [], {src: [] for src in rows}
-    report = rep.write_agreement(out_dir, samples, rows, cfg.get("agreement_fit_split", "train"))
+    report = rep.write_agreement(out_dir, samples, rows, require(cfg, "agreement_fit_split", str, "evaluate"))
     if headline_out:
         write_json(headline(part, _headline_extra(report, stage_metrics or {})), headline_out)
     write_text(rep.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
@@ -123,7 +123,7 @@ def benchmark_scoring(params: dict[str, Any], cfg: dict[str, Any]):
 
     from gala_core.benchmarks import registry
 
-    name = section(params, "dataset").get("name", "actplan1k")
+    name = require(section(params, "dataset"), "name", str, "dataset")
     bench = registry.get(name)
     executor = None
     if bench.score_sample is not None:
@@ -142,7 +142,7 @@ def _table1_part(params, bench, source_metrics, planner_metrics) -> dict:
     """This benchmark's Table 1 cells (what the ``report`` stage joins)."""
     from gala_core.evaluation.table1 import benchmark_part
 
-    backend = str((params.get("finetune") or {}).get("backend", "tiny"))
+    backend = require(section(params, "finetune"), "backend", str, "finetune")
     return benchmark_part(bench.name, bench.title, bench.corr, bench.variants, source_metrics,
                           planner_metrics, backend)
 

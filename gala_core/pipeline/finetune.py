@@ -245,7 +245,7 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     if stats["is_main"]:
         tiny.save_model(result["model"], out_dir / "model",
                         {"knowledge": knowledge, "steps": result["steps"],
-                         "target": params.get("sft", {}).get("target", "gold_1")})
+                         "target": require(section(params, "sft"), "target", str, "sft")})
     return stats
 
 
@@ -269,7 +269,7 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
     dtype = ivl.weights_dtype(opts.method, args.mixed_precision, deepspeed)
     model, tokenizer = ivl.load_model(opts.model_path, dtype, opts.attn_implementation)
     planner = ivl.InternVLPlanner(model, tokenizer, opts,
-                                  image_root=section(params, "dataset").get("root", "."))
+                                  image_root=require(section(params, "dataset"), "root", str, "dataset"))
     model = ivl.prepare_for_training(model, opts)
     items = [planner.encode(r) for r in records]
     frame_problems = [p for it in items for p in it["problems"] if p.startswith("frame")]

@@ -10,15 +10,48 @@ committed: with the generated households alone (a fresh clone) the stage does no
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gala_core.config import section
+from gala_core.config import params_from, section
 from gala_core.data.io import write_json
 from gala_core.errors import ConfigError
 from gala_core.pipeline.common import summary
 
 LABELLED_SOURCES = ("gpt4v", "gemini")
+
+
+@dataclass(frozen=True, kw_only=True)
+class NegativeParams:
+    """``evaluate.judge_fit.negatives``: synthetic negatives from train gold plans."""
+
+    kinds: list[str]
+    weights: list[float]  # searched by the CV; 0 = measured, left out of the fit
+    seed: int
+    min_unfinished_rejection: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class JudgeFitParams:
+    """``evaluate.judge_fit``: what the judge's cross-validated fit searches and requires."""
+
+    split: str
+    allow_non_train_split: bool
+    C_grid: list[float]
+    gold_weights: list[float]
+    feature_sets: list[str]
+    folds: int
+    min_gold_acceptance: float
+    max_rate_gap: float
+    negatives: NegativeParams
+
+    @classmethod
+    def from_dict(cls, cfg: dict) -> JudgeFitParams:
+        negatives = params_from(NegativeParams, cfg.get("negatives"),
+                                "evaluate.judge_fit.negatives")
+        return params_from(cls, cfg, "evaluate.judge_fit", ignore=("negatives",),
+                           given={"negatives": negatives})
 
 
 def training_rows(samples: list[dict], cfg: dict[str, Any], split: str = "train",
@@ -81,9 +114,9 @@ def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out:
     from gala_core.evaluation.judge_fit import fit_judge
 
     cfg = section(params, "evaluate")
-    fit_cfg = section(params, "evaluate.judge_fit")
-    split = str(fit_cfg.get("split", "train"))
-    if split != "train" and fit_cfg.get("allow_non_train_split") is not True:
+    fit = JudgeFitParams.from_dict(section(params, "evaluate.judge_fit"))
+    split, neg = fit.split, fit.negatives
+    if split != "train" and not fit.allow_non_train_split:
         # val (and test) are measured, never fitted on: a judge fitted there would make every
         # Corr figure on them optimistic
         raise ConfigError(f"evaluate.judge_fit.split is {split!r}: the judge is fitted on train "
@@ -96,23 +129,17 @@ def fit_judge_stage(params: dict[str, Any], samples_path: str | Path, model_out:
 
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     labelled, gold = training_rows(samples, cfg, split, progress)
-    neg_cfg = fit_cfg.get("negatives") or {}
-    negative_weights = [float(w) for w in neg_cfg.get("weights", [0.0])]
-    # off by default (weights [0]): no negatives are made, the fit is today's
-    negatives = (negative_rows(samples, cfg, split, kinds=list(neg_cfg.get("kinds") or []),
-                               seed=int(neg_cfg.get("seed", 0)), progress=progress)
-                 if any(w > 0 for w in negative_weights) else [])
+    # no negative weight above 0: no negatives are made, the fit uses the human labels alone
+    negatives = (negative_rows(samples, cfg, split, kinds=neg.kinds, seed=neg.seed,
+                               progress=progress)
+                 if any(w > 0 for w in neg.weights) else [])
     try:
         judge, cv = fit_judge(
-            labelled, gold,
-            C_grid=[float(c) for c in fit_cfg.get("C_grid", [0.03, 0.1, 0.3])],
-            gold_weights=[float(w) for w in fit_cfg.get("gold_weights", [0.0, 0.25, 0.5, 1.0])],
-            feature_sets=list(fit_cfg.get("feature_sets", ["all", "semantic"])),
-            n_folds=int(fit_cfg.get("folds", 5)),
-            min_gold_acceptance=float(fit_cfg.get("min_gold_acceptance", 0.85)),
-            max_rate_gap=float(fit_cfg.get("max_rate_gap", 0.08)),
-            negatives=negatives, negative_weights=negative_weights,
-            min_unfinished_rejection=float(neg_cfg.get("min_unfinished_rejection", 0.0)))
+            labelled, gold, C_grid=fit.C_grid, gold_weights=fit.gold_weights,
+            feature_sets=fit.feature_sets, n_folds=fit.folds,
+            min_gold_acceptance=fit.min_gold_acceptance, max_rate_gap=fit.max_rate_gap,
+            negatives=negatives, negative_weights=neg.weights,
+            min_unfinished_rejection=neg.min_unfinished_rejection)
     except (KeyError, ValueError) as exc:
         raise ConfigError(f"evaluate.judge_fit: {exc}", path="params.yaml") from None
     data = judge.to_json()

@@ -95,7 +95,7 @@ class InternVLRunner:
         model, tokenizer, _ = ivl.load_finetuned(model_dir, dtype)
         opts = ivl.InternVLOptions.from_params(section(params, "finetune").get("internvl") or {})
         self.planner = ivl.InternVLPlanner(model.to(self.device), tokenizer, opts,
-                                           image_root=section(params, "dataset").get("root", "."))
+                                           image_root=require(section(params, "dataset"), "root", str, "dataset"))
 
     def prepare(self, records: list[dict]) -> list:
         return records
@@ -127,8 +127,9 @@ class InternVLRunner:
 
 def internvl_batching(pcfg: dict) -> tuple[int, int]:
     """(records per batch, sequences per ``generate`` call) of the internvl backend."""
-    cfg = pcfg.get("internvl") or {}
-    batch_size, max_sequences = int(cfg.get("batch_size", 4)), int(cfg.get("max_sequences", 16))
+    cfg = section(pcfg, "internvl")
+    batch_size = require(cfg, "batch_size", int, "planner.internvl")
+    max_sequences = require(cfg, "max_sequences", int, "planner.internvl")
     if batch_size < 1 or max_sequences < 1:
         raise ConfigError("planner.internvl.batch_size and max_sequences must be >= 1",
                           path="params.yaml")
@@ -143,7 +144,7 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
     max_new = require(pcfg, "max_new_tokens", int, "planner")
     n_cand = require(pcfg, "num_candidates", int, "planner")
     batch_size = require(pcfg, "batch_size", int, "planner")
-    temperature = float(pcfg.get("temperature", 1.0))
+    temperature = require(pcfg, "temperature", float, "planner")
     if max_new < 1 or n_cand < 1 or batch_size < 1:
         raise ConfigError("planner.max_new_tokens, num_candidates and batch_size must be >= 1",
                           path="params.yaml")
@@ -173,12 +174,12 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
     embedder = shared_embedder()
     sim_cfg = sim_config(params)
     dcfg = section(params, "dataset")
-    query = dcfg.get("retrieval_query", "task")
+    query = require(dcfg, "retrieval_query", str, "dataset")
     if query not in ("task", "goal"):
         raise ConfigError(f"benchmarks.<name>.retrieval_query must be task or goal, got {query!r}",
                           path="params.yaml")
     output, select, query_text = None, None, None
-    hooks = registry.get(dcfg.get("name", "actplan1k")).planner
+    hooks = registry.get(require(dcfg, "name", str, "dataset")).planner
     if hooks is not None:  # the benchmark's own actions, verified by its own executor
         output = hooks.output
 
@@ -191,7 +192,7 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
                           "a separate goal sentence (ALFRED); use task", path="params.yaml")
     output = output or list
     stats: dict[str, Any] = {"backend": backend, "num_candidates": n_cand, "splits": {}}
-    generator = torch.Generator().manual_seed(int(pcfg.get("seed", 0)))
+    generator = torch.Generator().manual_seed(require(pcfg, "seed", int, "planner"))
     for split in splits:
         t0 = time.perf_counter()
         records = read_table(sft_dir / f"{split}.parquet", schema.SFT_RECORDS).to_pylist()

@@ -53,7 +53,7 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
                 raise ConfigError(f"sft.{key} must contain {field}", path="params.yaml")
     require(cfg, "max_context_tokens", int, "sft")
     tokenizer = _tokenizer(cfg.get("tokenizer"))
-    dataset_root = str(section(params, "dataset").get("root", ""))
+    dataset_root = require(section(params, "dataset"), "root", str, "dataset")
 
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     objects_by: dict[str, list[dict]] = {}

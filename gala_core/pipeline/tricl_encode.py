@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
-from gala_core.config import section
+from gala_core.config import require, section
 from gala_core.data import schema
 from gala_core.data.io import read_table, write_json, write_table
 from gala_core.errors import ConfigError, GalaError
@@ -187,7 +187,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     train_p = TrainParams.from_dict(cfg)
     know_p = KnowledgeParams.from_dict(cfg.get("knowledge") or {})
     probe_cfg = cfg.get("probe") or {}
-    train_splits = cfg.get("train_splits", ["train"])
+    train_splits = require(cfg, "train_splits", (list, str), "tricl")
     if isinstance(train_splits, str):
         train_splits = [train_splits]
     if not isinstance(train_splits, list) or not train_splits:
@@ -283,9 +283,9 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
 
     # ------------------------------------------------------------------ probe and metrics
     rooms, splits, groups = probe_labels(samples, node_rows)
-    probe_kw = {"C": probe_cfg.get("C", [0.01, 0.1, 1.0]),
-                "folds": int(probe_cfg.get("folds", 3)),
-                "max_iter": int(probe_cfg.get("max_iter", 300)),
+    probe_kw = {"C": require(probe_cfg, "C", list, "tricl.probe"),
+                "folds": require(probe_cfg, "folds", int, "tricl.probe"),
+                "max_iter": require(probe_cfg, "max_iter", int, "tricl.probe"),
                 "fit_split": train_splits[0]}
     tricl_probe = probe_accuracy(np.array([r["node_emb"] for r in node_rows]), rooms, splits,
                                  groups, **probe_kw)

@@ -34,7 +34,7 @@ new tokens) is ``conf/finetune/internvl.yaml``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,21 +49,20 @@ SYSTEM_PROMPT = ("You are a household robot planner. Answer with the plan only, 
                  "action(object) step per line.")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class InternVLOptions:
-    model_path: str = "models/InternVL3-8B-hf"
-    method: str = "full"  # full | lora
-    lora_lr: float = 4e-5  # LoRA's learning rate (finetune.lr is full fine-tuning's)
-    lora_r: int = 16
-    lora_alpha: int = 32
-    lora_dropout: float = 0.05
-    lora_target_modules: list[str] = field(default_factory=lambda: [
-        "q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"])
-    freeze_vision: bool = False
-    gradient_checkpointing: bool = True
-    image_size: int = 448
-    max_length: int = 8192
-    attn_implementation: str = "sdpa"
+    model_path: str
+    method: str  # full | lora
+    lora_lr: float  # LoRA's learning rate (finetune.lr is full fine-tuning's)
+    lora_r: int
+    lora_alpha: int
+    lora_dropout: float
+    lora_target_modules: list[str]
+    freeze_vision: bool
+    gradient_checkpointing: bool
+    image_size: int
+    max_length: int
+    attn_implementation: str
 
     @classmethod
     def from_params(cls, cfg: dict) -> "InternVLOptions":

@@ -140,8 +140,7 @@ def build_record(sample: dict, objects: list[dict], knowledge_xml: str, cfg: dic
         knowledge_xml = ""
     template = cfg["prompt_template"] if cfg["knowledge"] != "none" else cfg["prompt_template_none"]
     plan = list(sample[cfg["target"]] or [])
-    target = format_target(plan, bool(cfg.get("cot")), cfg.get("cot_template", ""),
-                           knowledge_objects)
+    target = format_target(plan, cfg["cot"], cfg["cot_template"], knowledge_objects)
     if not plan:
         problems.append(f"no gold plan ({cfg['target']})")
     frames = list(sample["frames"] or [])
@@ -149,7 +148,7 @@ def build_record(sample: dict, objects: list[dict], knowledge_xml: str, cfg: dic
     task = sample["task"] or ""
     prompt = build_prompt(template, task, len(frames), knowledge_xml)
     # image placeholders expand to many visual tokens in the model; count them as configured
-    image_cost = int(cfg.get("image_tokens", 256)) * len(frames)
+    image_cost = int(cfg["image_tokens"]) * len(frames)
     n_tokens = count_tokens(prompt, tokenizer) + count_tokens(target, tokenizer) + image_cost
     truncated = False
     if n_tokens > budget:

@@ -69,21 +69,21 @@ RELATION_WORDS = ("ontop", "inside", "onfloor", "inroom", "nextto", "under")
 N_FLAGS = len(STATE_WORDS) + len(RELATION_WORDS)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class TinyConfig:
     """Architecture and input sizes of the tiny planner (``finetune.tiny`` in params)."""
 
-    d_model: int = 128
-    heads: int = 4
-    encoder_layers: int = 2
-    decoder_layers: int = 2
-    dropout: float = 0.1
+    d_model: int
+    heads: int
+    encoder_layers: int
+    decoder_layers: int
+    dropout: float
     text_dim: int = 384
-    max_task_tokens: int = 128
-    max_mentions: int = 128
-    max_target_tokens: int = 512
+    max_task_tokens: int
+    max_mentions: int
+    max_target_tokens: int
     max_index: int = 16
-    text_encoder: str = "minilm"  # minilm | hashed (no model: bag of hashed character trigrams)
+    text_encoder: str  # minilm | hashed (no model: bag of hashed character trigrams)
 
     @classmethod
     def from_params(cls, cfg: dict) -> "TinyConfig":

@@ -40,21 +40,21 @@ from gala_core.errors import ConfigError
 FINETUNE_STAGE_KEYS = ("backend", "launcher", "num_threads", "tiny", "internvl")
 
 
-@dataclass
+@dataclass(kw_only=True)
 class TrainArgs:
-    epochs: int = 30
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    warmup_ratio: float = 0.03
-    global_batch_size: int = 16
-    per_device_batch_size: int = 16
-    max_grad_norm: float = 1.0
-    seed: int = 0
-    save_every_steps: int = 0  # 0: only at the end
-    keep_checkpoints: int = 2
-    max_steps: int = 0  # 0: epochs decide; >0 stops after that many optimiser steps
-    mixed_precision: str = "no"  # no | bf16 | fp16
-    resume: str = "auto"  # auto | never
+    epochs: int
+    lr: float
+    weight_decay: float
+    warmup_ratio: float
+    global_batch_size: int
+    per_device_batch_size: int
+    max_grad_norm: float
+    seed: int
+    save_every_steps: int  # 0: only at the end
+    keep_checkpoints: int
+    max_steps: int  # 0: epochs decide; >0 stops after that many optimiser steps
+    mixed_precision: str  # no | bf16 | fp16
+    resume: str  # auto | never
 
     @classmethod
     def from_params(cls, cfg: dict) -> "TrainArgs":

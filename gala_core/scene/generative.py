@@ -93,16 +93,16 @@ def parse_choice(text: str, choices: Sequence[str], free_text: bool = False) -> 
 # ------------------------------------------------------------------------------------ model
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class GenerationParams:
     model: str | None
-    kind: str = "auto"
-    max_new_tokens: int = 16
-    batch_size: int = 8
-    device: str = "cpu"
-    dtype: str = "auto"
-    chat_template: bool = True
-    trust_remote_code: bool = False
+    kind: str
+    max_new_tokens: int
+    batch_size: int
+    device: str
+    dtype: str
+    chat_template: bool
+    trust_remote_code: bool
 
     @classmethod
     def from_dict(cls, cfg: dict, where: str, stage_keys: tuple[str, ...] = ()) -> GenerationParams:

@@ -18,11 +18,11 @@ from gala_core.errors import ConfigError
 NOISE_POLICIES = ("singleton", "nearest")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ClusterParams:
-    eps: float = 1.0
-    min_samples: int = 2
-    noise: str = "singleton"
+    eps: float
+    min_samples: int
+    noise: str
 
     def __post_init__(self):
         if not self.eps > 0:

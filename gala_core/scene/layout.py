@@ -25,11 +25,11 @@ from gala_core.data.bddl import NON_OBJECT_CATEGORIES, BddlProblem
 ANCHOR_RELATIONS = ("inside", "ontop", "under", "onfloor", "nextto", "touching")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class LayoutParams:
-    room_gap: float = 10.0
-    furniture_spacing: float = 3.0
-    object_radius: float = 0.6
+    room_gap: float
+    furniture_spacing: float
+    object_radius: float
 
     @classmethod
     def from_dict(cls, cfg: dict) -> "LayoutParams":
@@ -54,7 +54,7 @@ def anchors(problem: BddlProblem) -> dict[str, str]:
     return {obj: other for obj, (_, other) in found.items()}
 
 
-def layout(problem: BddlProblem, params: LayoutParams = LayoutParams()) -> dict[str, tuple[float, float]]:
+def layout(problem: BddlProblem, params: LayoutParams) -> dict[str, tuple[float, float]]:
     """Position of every declared instance except the agent (floors included, as anchors)."""
     rooms_of = problem.rooms
     anchor_of = anchors(problem)

@@ -35,11 +35,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class KnowledgeParams:
-    move_below: float = 0.5
-    move_margin: float = 0.1
-    merge_cosine: float = 0.95
+    move_below: float
+    move_margin: float
+    merge_cosine: float
 
     @classmethod
     def from_dict(cls, cfg: dict) -> KnowledgeParams:

@@ -28,15 +28,15 @@ from gala_core.data.bddl import category_label, instance_category
 from gala_core.errors import ConfigError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TextParams:
-    attribute: str = "{attribute}"
-    counterfactual_attribute: str = "{attribute} (counterfactual)"
-    separator: str = ", "
-    counterfactual_threshold: float = 0.5
-    hyperedge: str = "{area}"
-    missing_area: str = ""
-    readable_relations: bool = True
+    attribute: str
+    counterfactual_attribute: str
+    separator: str
+    counterfactual_threshold: float
+    hyperedge: str
+    missing_area: str
+    readable_relations: bool
 
     @classmethod
     def from_dict(cls, cfg: dict) -> TextParams:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import contextlib
 import io
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,31 +45,33 @@ CHECKPOINT_FORMAT = 1
 TRICL_SECTIONS = ("texts", "knowledge", "probe", "train_splits", "text_model")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TrainParams:
-    layers: int = 2
-    node_skip: bool = False
-    hidden_dim: int = 256
-    proj_dim: int = 256
-    losses: tuple[str, ...] = LOSS_TERMS
-    tau_n: float = 0.07
-    tau_g: float = 0.07
-    tau_m: float = 0.07
-    alpha_g: float = 0.5
-    alpha_m: float = 0.5
-    epochs: int = 100
-    lr: float = 5e-4
-    weight_decay: float = 0.0
-    batch_size: int = 64
-    seed: int = 0
-    num_threads: int = 1
-    views: ViewParams = field(default_factory=ViewParams)
+    layers: int
+    node_skip: bool
+    hidden_dim: int
+    proj_dim: int
+    losses: tuple[str, ...]
+    tau_n: float
+    tau_g: float
+    tau_m: float
+    alpha_g: float
+    alpha_m: float
+    epochs: int
+    lr: float
+    weight_decay: float
+    batch_size: int
+    seed: int
+    num_threads: int
+    views: ViewParams
 
     @classmethod
     def from_dict(cls, cfg: dict) -> TrainParams:
         from gala_core.config import params_from
 
-        losses = cfg.get("losses", list(LOSS_TERMS))
+        if "losses" not in cfg:
+            raise ConfigError("missing parameter 'tricl.losses'", path="params.yaml")
+        losses = cfg["losses"]
         if isinstance(losses, str):
             losses = [losses]
         if not isinstance(losses, list) or not losses or any(t not in LOSS_TERMS for t in losses):
@@ -77,9 +79,9 @@ class TrainParams:
                               f" (e.g. [g, m] for w/o L_n), got {losses!r}", path="params.yaml")
         # the sibling sections of tricl are read by the tricl-encode stage itself
         scalars = {k: v for k, v in cfg.items() if k not in ("losses", "views")}
-        p = replace(params_from(cls, scalars, "tricl", ignore=TRICL_SECTIONS),
-                    losses=tuple(t for t in LOSS_TERMS if t in losses),
-                    views=ViewParams.from_dict(cfg.get("views") or {}))
+        p = params_from(cls, scalars, "tricl", ignore=TRICL_SECTIONS, given={
+            "losses": tuple(t for t in LOSS_TERMS if t in losses),
+            "views": ViewParams.from_dict(cfg.get("views"))})
         for key in ("layers", "hidden_dim", "proj_dim", "batch_size", "num_threads"):
             if getattr(p, key) < 1:
                 raise ConfigError(f"tricl.{key} must be >= 1, got {getattr(p, key)}",

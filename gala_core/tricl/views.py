@@ -24,11 +24,11 @@ import torch
 from gala_core.errors import ConfigError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ViewParams:
-    node_feature_mask: float = 0.2
-    hyperedge_feature_mask: float = 0.2
-    incidence_mask: float = 0.2
+    node_feature_mask: float
+    hyperedge_feature_mask: float
+    incidence_mask: float
 
     @classmethod
     def from_dict(cls, cfg: dict) -> ViewParams:

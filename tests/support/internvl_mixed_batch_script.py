@@ -15,7 +15,8 @@ import torch
 from PIL import Image
 
 from gala_core.planning import internvl as ivl
-from gala_core.planning.train import TrainArgs, train, world_and_rank
+from gala_core.planning.train import train, world_and_rank
+from tests.support.conf import internvl_options, train_args
 
 if __name__ == "__main__":
     out = Path(sys.argv[1])
@@ -33,7 +34,7 @@ if __name__ == "__main__":
     from transformers import InternVLForConditionalGeneration
 
     model = InternVLForConditionalGeneration(cfg)
-    opts = ivl.InternVLOptions(image_size=size, max_length=512, gradient_checkpointing=False,
+    opts = internvl_options(image_size=size, max_length=512, gradient_checkpointing=False,
                                freeze_vision=False)
     planner = ivl.InternVLPlanner(model, tok, opts, image_root=out)
     planner.feed_dummy_image = "--no-dummy-image" not in sys.argv
@@ -48,7 +49,7 @@ if __name__ == "__main__":
         seen_image.append(any(it["pixel_values"] is not None for it in batch_items))
         return planner.collate(batch_items)
 
-    args = TrainArgs(epochs=2, lr=1e-2, global_batch_size=2, per_device_batch_size=1,
+    args = train_args(epochs=2, lr=1e-2, global_batch_size=2, per_device_batch_size=1,
                      warmup_ratio=0.0, resume="never",
                      mixed_precision="bf16" if "--bf16" in sys.argv else "no")
     result = train(model, items, collate, planner.loss, args, checkpoint_dir=out / "ck",

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from gala_core.benchmarks.registry import Benchmark
+from gala_core.config import require
 
 
 def _recognises(root):
@@ -16,8 +17,10 @@ def _recognises(root):
 def _load(root, cfg, progress):
     from gala_core.benchmarks.actplan1k.dataset import load_instances
 
-    return load_instances(root, seed=int(cfg.get("seed", 0)),
-                          fallback_fractions=cfg.get("fallback_split"), progress=progress)
+    where = f"benchmarks.{BENCHMARK.name}.prepare"
+    return load_instances(root, seed=require(cfg, "seed", int, where),
+                          fallback_fractions=require(cfg, "fallback_split", dict, where),
+                          progress=progress)
 
 
 BENCHMARK = Benchmark(name="actplan1k", title="ActPlan-1K", load=_load, recognises=_recognises,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from gala_core.benchmarks.alfred.scene import ATTRIBUTE_RULE_TEXT
 from gala_core.benchmarks.registry import Benchmark, PlannerHooks
+from gala_core.config import require
 
 
 def _recognises(root):
@@ -15,8 +16,9 @@ def _recognises(root):
 def _load(root, cfg, progress):
     from gala_core.benchmarks.alfred.dataset import load_instances
 
-    return load_instances(root, step_instructions=bool(cfg.get("step_instructions", True)),
-                          annotation=int(cfg.get("annotation", 0)), progress=progress)
+    where = "benchmarks.alfred.prepare"
+    return load_instances(root, step_instructions=require(cfg, "step_instructions", bool, where),
+                          annotation=require(cfg, "annotation", int, where), progress=progress)
 
 
 def _object_rows(sample):

@@ -93,12 +93,12 @@ TASK_TYPES = ("pick_and_place_simple", "look_at_obj_in_light", "pick_clean_then_
               "pick_two_obj_and_place", "pick_and_place_with_movable_recep")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class AlfredConfig:
-    reach: str = "anywhere"        # objects: anywhere | nearby (within reach_radius)
-    reach_radius: float = 1.5      # metres; AI2-THOR's interaction (visibility) distance
-    implicit_open: bool = True     # high-level actions open / close receptacles themselves
-    check_affordances: bool = True  # sliceable / heatable / ... and single-purpose receptacles
+    reach: str        # objects: anywhere | nearby (within reach_radius)
+    reach_radius: float      # metres; AI2-THOR's interaction (visibility) distance
+    implicit_open: bool     # high-level actions open / close receptacles themselves
+    check_affordances: bool  # sliceable / heatable / ... and single-purpose receptacles
 
     @classmethod
     def from_dict(cls, cfg: dict | None) -> AlfredConfig:
@@ -587,7 +587,7 @@ def _run_key(run: tuple[AlfredState, list[bool], list[dict]], meta: dict, cfg: A
     return (sum(run[1]), all(v for _, v in goal), sum(v for _, v in goal))
 
 
-def execute_plan(meta: dict, plan: list[str], cfg: AlfredConfig | None = None,
+def execute_plan(meta: dict, plan: list[str], cfg: AlfredConfig,
                  beam: int = 24, branch: int = 6) -> AlfredResult:
     """Run ``plan`` (``Action(arg, ...)`` steps) from the trial's initial scene.
 
@@ -596,7 +596,6 @@ def execute_plan(meta: dict, plan: list[str], cfg: AlfredConfig | None = None,
     runs (most executable steps so far), trying up to ``branch`` bindings per step; the run with
     the most executable steps, then the goal, then goal progress, is reported.
     """
-    cfg = cfg or AlfredConfig()
     runs: list[tuple[AlfredState, list[bool], list[dict]]] = [(AlfredState.initial(meta), [], [])]
     for text in plan:
         action, args, problem = parse_step(text)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from gala_core.benchmarks.registry import Benchmark
+from gala_core.config import require
 
 
 def _recognises(root):
@@ -17,8 +18,10 @@ def _recognises(root):
 def _load(root, cfg, progress):
     from gala_core.benchmarks.demo.dataset import load_instances
 
-    return load_instances(root, seed=int(cfg.get("seed", 0)),
-                          fallback_fractions=cfg.get("fallback_split"), progress=progress)
+    where = f"benchmarks.{BENCHMARK.name}.prepare"
+    return load_instances(root, seed=require(cfg, "seed", int, where),
+                          fallback_fractions=require(cfg, "fallback_split", dict, where),
+                          progress=progress)
 
 
 def _twists(root, sample_ids):

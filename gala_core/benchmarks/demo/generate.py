@@ -37,6 +37,7 @@ from gala_core.benchmarks.demo.scene import Household, ProblemBuilder
 from gala_core.benchmarks.demo.templates import TEMPLATES, Template
 from gala_core.data.bddl import parse_problem
 from gala_core.errors import GalaError
+from gala_core.evaluation.simulator import SimConfig
 
 GENERATOR_VERSION = 2  # 2: twists only the scene shows, a second gold style that differs
 ACTIVITIES_PER_HOUSEHOLD = 3
@@ -75,7 +76,7 @@ def template_splits(seed: int) -> dict[str, str]:
 
 
 def build_instance(template: Template, house: Household, pair: int, variant: int,
-                   seed: int) -> dict:
+                   seed: int, evaluation: SimConfig) -> dict:
     """One instance: BDDL text, task text, gold plans (checked), the parsed problem."""
     cf = variant == 1
     for attempt in range(4):
@@ -92,11 +93,14 @@ def build_instance(template: Template, house: Household, pair: int, variant: int
         b.fact("onfloor", agent, b.floors[agent_rng.choice(sorted(template.rooms))])
         text = b.to_bddl(task.goal)
         problem = parse_problem(text, source=f"{template.activity}/problem{variant}.bddl")
-        plan = find_plan(problem, task.targets, tools=task.tools, clean_verb=task.clean_verb)
+        plan = find_plan(problem, task.targets, tools=task.tools, clean_verb=task.clean_verb,
+                         evaluation=evaluation)
         if plan is None:
             continue
-        plan_2 = second_style(plan, problem, _rng(seed, "pair", pair, variant, "style"))
-        if check_plan(problem, plan) is None and check_plan(problem, plan_2) is None:
+        plan_2 = second_style(plan, problem, _rng(seed, "pair", pair, variant, "style"),
+                              evaluation)
+        if (check_plan(problem, plan, evaluation) is None
+                and check_plan(problem, plan_2, evaluation) is None):
             return {"bddl": text, "task": task.description, "gold_1": plan, "gold_2": plan_2,
                     "problem": problem, "twist": task.twist, "twist_object": task.twist_object,
                     "twist_text": task.twist_text}
@@ -120,9 +124,11 @@ def household(seed: int, index: int, order: list[Template]) -> Household:
     return Household.build(f"demo_house_{index:05d}", _rng(seed, "house", index), required)
 
 
-def generate(out: str | Path, n: int, seed: int = 0, *, frames: bool = True,
-             progress: bool = True) -> dict:
-    """Write ``n`` instances under ``out`` (replaced atomically); return the manifest."""
+def generate(out: str | Path, n: int, seed: int = 0, *, evaluation: SimConfig,
+             frames: bool = True, progress: bool = True) -> dict:
+    """Write ``n`` instances under ``out`` (replaced atomically); return the manifest. Every
+    gold plan executes and reaches its goal under ``evaluation`` (the evaluator's simulator
+    config, ``evaluate.simulator``) and under the search's harsher rules."""
     if n < 1:
         raise GalaError(f"--n must be at least 1, got {n}")
     out = Path(out)
@@ -132,7 +138,7 @@ def generate(out: str | Path, n: int, seed: int = 0, *, frames: bool = True,
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        manifest = _write(tmp, n, seed, frames, progress)
+        manifest = _write(tmp, n, seed, frames, progress, evaluation)
         if out.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
             os.replace(out, old / "x")
@@ -157,7 +163,8 @@ def _is_generated(path: Path) -> bool:
     return isinstance(info, dict) and info.get("generator") == "gala demo-data"
 
 
-def _write(root: Path, n: int, seed: int, frames: bool, progress: bool) -> dict:
+def _write(root: Path, n: int, seed: int, frames: bool, progress: bool,
+           evaluation: SimConfig) -> dict:
     order = template_order(seed)
     splits = template_splits(seed)
     houses: dict[int, Household] = {}
@@ -170,7 +177,7 @@ def _write(root: Path, n: int, seed: int, frames: bool, progress: bool) -> dict:
         if h not in houses:
             houses = {h: household(seed, h, order)}  # pairs of one household are consecutive
         house = houses[h]
-        inst = build_instance(template, house, pair, variant, seed)
+        inst = build_instance(template, house, pair, variant, seed, evaluation)
         vdir = root / "annotation" / house.name / template.activity / str(variant)
         sample = vdir / "sample_0"
         sample.mkdir(parents=True)

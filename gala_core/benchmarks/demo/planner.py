@@ -17,8 +17,9 @@ before it is put away.
 The heuristic h(s) sums, over unsatisfied targets, a relaxed count of the steps each still needs
 (walk, open, grab, walk, place; walk, fetch tool, clean). Priority (h, plan length, insertion
 order): deterministic, and short plans first among equals. Search runs under a stricter
-simulator configuration than the evaluator's default (:data:`PLANNING_CONFIG`: two hands, tools
-required, no implicit grab), so the plans also hold under the default.
+simulator configuration than the evaluator's (:func:`planning_config`: two hands, tools
+required, no implicit grab), and every plan is checked under both, so the plans also hold under
+the reading ``evaluate.simulator`` gives the evaluator.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from __future__ import annotations
 import heapq
 import itertools
 from collections.abc import Sequence
+from dataclasses import replace
 
 from gala_core.benchmarks.demo.scene import compact_ref, ref
 from gala_core.benchmarks.demo.templates import Target
@@ -40,9 +42,13 @@ from gala_core.evaluation.simulator import (
     simulate,
 )
 
-PLANNING_CONFIG = SimConfig(hand_capacity=2, proximity="spot", require_open=True,
-                            clean_needs_tool=True, slice_needs_tool=True,
-                            strict_affordances=True, implicit_grab=False)
+
+def planning_config(evaluation: SimConfig) -> SimConfig:
+    """The search's rules: the evaluator's, made harsher (two hands, tools required, no
+    implicit grab, the strict reading), so that a plan found under them holds under both."""
+    return replace(evaluation, hand_capacity=2, proximity="spot", require_open=True,
+                   clean_needs_tool=True, slice_needs_tool=True, strict_affordances=True,
+                   implicit_grab=False, reading="strict")
 PLACE_VERB = {"inside": "place_inside", "ontop": "place_on_top"}
 TOOL_STATES = ("stained", "dusty")
 
@@ -194,10 +200,12 @@ class _Search:
 
 
 def find_plan(problem: BddlProblem, targets: Sequence[Target], *, tools: Sequence[str] = (),
-              clean_verb: str = "clean", config: SimConfig = PLANNING_CONFIG,
+              clean_verb: str = "clean", evaluation: SimConfig,
               max_expansions: int = 5000) -> list[str] | None:
-    """A plan (steps in the first annotation style) reaching every target, or None."""
-    return _Search(problem, targets, tools, clean_verb, config).run(max_expansions)
+    """A plan (steps in the first annotation style) reaching every target under
+    :func:`planning_config` of ``evaluation``, or None."""
+    return _Search(problem, targets, tools, clean_verb,
+                   planning_config(evaluation)).run(max_expansions)
 
 
 #: the second annotator's words for the same actions: other spellings the verb table holds
@@ -209,13 +217,13 @@ WALKING = ("room", "object")
 
 
 def second_style(plan: Sequence[str], problem: BddlProblem | None = None,
-                 rng=None) -> list[str]:
+                 rng=None, evaluation: SimConfig | None = None) -> list[str]:
     """The same activity as a second annotator writes it.
 
     Always: compact names (``basket1``), the object before the target in placements
     (``place_inside(cookie2, basket1)``) and other spellings of the verb table (``collect``).
-    With ``problem`` and a seeded ``rng`` also, when the result still executes and reaches the
-    goal (:func:`check_plan`): coarser or finer walking (``room``: one walk per room instead of
+    With ``problem``, a seeded ``rng`` and the ``evaluation`` config also, when the result still
+    executes and reaches the goal (:func:`check_plan`): coarser or finer walking (``room``: one walk per room instead of
     one per piece of furniture; ``object``: walk to the object itself before grabbing it,
     drawn by ``rng``) and another order of independent steps (two grabs in a row, two
     placements in a row, swapped). Falls back step by step to the plain renaming.
@@ -223,14 +231,14 @@ def second_style(plan: Sequence[str], problem: BddlProblem | None = None,
     steps = [parse_step(t) for t in plan]
     variants: list[list[tuple[str, list[str]]]] = []
     base = [(st.verb, list(st.args)) for st in steps]
-    if problem is not None and rng is not None:
+    if problem is not None and rng is not None and evaluation is not None:
         walking = rng.choice(WALKING)
-        walked = _rewalk(base, problem, walking)
+        walked = _rewalk(base, problem, walking, planning_config(evaluation))
         variants += [_reorder(walked), walked, _reorder(base)]
     variants.append(base)
     for v in variants:
         out = _render_style_2(v)
-        if problem is None or v is base or check_plan(problem, out) is None:
+        if v is base or check_plan(problem, out, evaluation) is None:
             return out
     return _render_style_2(base)  # not reached: base is last
 
@@ -245,10 +253,10 @@ def _render_style_2(steps: list[tuple[str, list[str]]]) -> list[str]:
     return out
 
 
-def _rewalk(steps: list[tuple[str, list[str]]], problem: BddlProblem, walking: str
-            ) -> list[tuple[str, list[str]]]:
+def _rewalk(steps: list[tuple[str, list[str]]], problem: BddlProblem, walking: str,
+            planning: SimConfig) -> list[tuple[str, list[str]]]:
     """Walks per room (dropping walks inside the room the agent is in) or to the object."""
-    state = initial_state(problem, PLANNING_CONFIG)
+    state = initial_state(problem, planning)
     by_ref = {ref(o): o for o in problem.objects}
     out: list[tuple[str, list[str]]] = []
     room_now = None
@@ -294,11 +302,10 @@ def _compact(arg: str) -> str:
     return compact_ref(f"{lemma}.n.01_{k}") if k.isdigit() else arg
 
 
-def check_plan(problem: BddlProblem, plan: Sequence[str],
-               configs: Sequence[SimConfig] = (PLANNING_CONFIG, SimConfig())) -> str | None:
-    """None when ``plan`` executes fully and reaches the BDDL goal under every config, else
-    the first problem found."""
-    for cfg in configs:
+def check_plan(problem: BddlProblem, plan: Sequence[str], evaluation: SimConfig) -> str | None:
+    """None when ``plan`` executes fully and reaches the BDDL goal under the search's rules and
+    under ``evaluation``'s, else the first problem found."""
+    for cfg in (planning_config(evaluation), evaluation):
         result = simulate(problem, list(plan), grounder=Grounder(problem, embedder=None),
                           config=cfg)
         if not result.fully_executable:
