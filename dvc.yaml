@@ -7,7 +7,7 @@ stages:
     foreach: ${generated}
     do:
       cmd: >-
-        python stages/demo_data.py --out data/households --summary data/metrics/demo_data.json
+        python stages/demo_data.py --out data/households --summary data/metrics/demo_data.json --resources data/metrics/resources/demo-data.json
       deps:
         - gala_core/benchmarks/demo/frames.py
         - gala_core/benchmarks/demo/generate.py
@@ -35,13 +35,16 @@ stages:
         - data/households
         - data/metrics/demo_data.json:
             cache: false
+      metrics:
+        - data/metrics/resources/demo-data.json:
+            cache: false
 
   prepare:
     foreach: ${benchmarks}
     do:
       cmd: >-
         python stages/prepare.py --benchmark ${key} --out data/${key}/samples.parquet
-        --summary data/${key}/metrics/prepare.json
+        --summary data/${key}/metrics/prepare.json --resources data/${key}/metrics/resources/prepare.json
       deps:
         - ${item.root}
         - gala_core/benchmarks/actplan1k/dataset.py
@@ -65,13 +68,16 @@ stages:
         - data/${key}/samples.parquet
         - data/${key}/metrics/prepare.json:
             cache: false
+      metrics:
+        - data/${key}/metrics/resources/prepare.json:
+            cache: false
 
   detect:
     foreach: ${benchmarks}
     do:
       cmd: >-
         python stages/detect.py --benchmark ${key} --samples data/${key}/samples.parquet --out
-        data/${key}/objects.parquet --report data/${key}/detect_report.parquet
+        data/${key}/objects.parquet --report data/${key}/detect_report.parquet --resources data/${key}/metrics/resources/detect.json
       deps:
         - data/${key}/samples.parquet
         - gala_core/benchmarks/actplan1k/dataset.py
@@ -98,6 +104,9 @@ stages:
       outs:
         - data/${key}/objects.parquet
         - data/${key}/detect_report.parquet
+      metrics:
+        - data/${key}/metrics/resources/detect.json:
+            cache: false
 
   cluster:
     foreach: ${benchmarks}
@@ -105,7 +114,7 @@ stages:
       cmd: >-
         python stages/cluster.py --benchmark ${key} --objects data/${key}/objects.parquet
         --hyperedges data/${key}/hyperedges.parquet --incidence data/${key}/incidence.parquet
-        --summary data/${key}/metrics/cluster.json
+        --summary data/${key}/metrics/cluster.json --resources data/${key}/metrics/resources/cluster.json
       deps:
         - data/${key}/objects.parquet
         - gala_core/config.py
@@ -124,6 +133,9 @@ stages:
         - data/${key}/incidence.parquet
         - data/${key}/metrics/cluster.json:
             cache: false
+      metrics:
+        - data/${key}/metrics/resources/cluster.json:
+            cache: false
 
   area-label:
     foreach: ${benchmarks}
@@ -131,7 +143,7 @@ stages:
       cmd: >-
         python stages/area_label.py --benchmark ${key} --samples data/${key}/samples.parquet
         --hyperedges data/${key}/hyperedges.parquet --out data/${key}/areas.parquet --metrics
-        data/${key}/metrics/area_label.json
+        data/${key}/metrics/area_label.json --resources data/${key}/metrics/resources/area-label.json
       deps:
         - data/${key}/samples.parquet
         - data/${key}/hyperedges.parquet
@@ -159,6 +171,9 @@ stages:
         - data/${key}/areas.parquet
         - data/${key}/metrics/area_label.json:
             cache: false
+      metrics:
+        - data/${key}/metrics/resources/area-label.json:
+            cache: false
 
   counterfactual-score:
     foreach: ${benchmarks}
@@ -166,7 +181,7 @@ stages:
       cmd: >-
         python stages/counterfactual_score.py --benchmark ${key} --samples
         data/${key}/samples.parquet --objects data/${key}/objects.parquet --out
-        data/${key}/attribute_scores.parquet --metrics data/${key}/metrics/counterfactual.json
+        data/${key}/attribute_scores.parquet --metrics data/${key}/metrics/counterfactual.json --resources data/${key}/metrics/resources/counterfactual-score.json
       deps:
         - data/${key}/samples.parquet
         - data/${key}/objects.parquet
@@ -193,6 +208,9 @@ stages:
         - data/${key}/attribute_scores.parquet
         - data/${key}/metrics/counterfactual.json:
             cache: false
+      metrics:
+        - data/${key}/metrics/resources/counterfactual-score.json:
+            cache: false
 
   render:
     foreach: ${benchmarks}
@@ -201,7 +219,7 @@ stages:
         python stages/render.py --benchmark ${key} --samples data/${key}/samples.parquet
         --objects data/${key}/objects.parquet --hyperedges data/${key}/hyperedges.parquet
         --areas data/${key}/areas.parquet --attribute-scores
-        data/${key}/attribute_scores.parquet --out data/${key}/render
+        data/${key}/attribute_scores.parquet --out data/${key}/render --resources data/${key}/metrics/resources/render.json
       deps:
         - data/${key}/samples.parquet
         - data/${key}/objects.parquet
@@ -228,6 +246,9 @@ stages:
         - benchmarks.${key}.root
       outs:
         - data/${key}/render
+      metrics:
+        - data/${key}/metrics/resources/render.json:
+            cache: false
 
   tricl-encode:
     foreach: ${benchmarks}
@@ -237,7 +258,7 @@ stages:
         --hyperedges data/${key}/hyperedges.parquet --incidence data/${key}/incidence.parquet
         --areas data/${key}/areas.parquet --scores data/${key}/attribute_scores.parquet
         --samples data/${key}/samples.parquet --out data/${key}/tricl --summary
-        data/${key}/metrics/tricl.json
+        data/${key}/metrics/tricl.json --resources data/${key}/metrics/resources/tricl-encode.json
       deps:
         - data/${key}/objects.parquet
         - data/${key}/hyperedges.parquet
@@ -282,6 +303,9 @@ stages:
             cache: false
         - data/${key}/tricl/live/metrics.json:
             cache: false
+      metrics:
+        - data/${key}/metrics/resources/tricl-encode.json:
+            cache: false
       plots:
         - data/${key}/tricl/live/plots/metrics:
             x: step
@@ -293,7 +317,7 @@ stages:
       cmd: >-
         python stages/sft_build.py --benchmark ${key} --samples data/${key}/samples.parquet
         --objects data/${key}/objects.parquet --knowledge data/${key}/tricl/knowledge.parquet
-        --out data/${key}/sft
+        --out data/${key}/sft --resources data/${key}/metrics/resources/sft-build.json
       deps:
         - data/${key}/samples.parquet
         - data/${key}/objects.parquet
@@ -318,13 +342,16 @@ stages:
         - benchmarks.${key}.root
       outs:
         - data/${key}/sft
+      metrics:
+        - data/${key}/metrics/resources/sft-build.json:
+            cache: false
 
   finetune:
     foreach: ${benchmarks}
     do:
       cmd: >-
         python stages/finetune.py --benchmark ${key} --sft data/${key}/sft --out
-        data/${key}/finetune --metrics data/${key}/metrics/finetune.json
+        data/${key}/finetune --metrics data/${key}/metrics/finetune.json --resources data/${key}/metrics/resources/finetune.json
       deps:
         - data/${key}/sft
         - conf/accelerate
@@ -355,6 +382,9 @@ stages:
             cache: false
         - data/${key}/finetune/dvclive/metrics.json:
             cache: false
+      metrics:
+        - data/${key}/metrics/resources/finetune.json:
+            cache: false
       plots:
         - data/${key}/finetune/dvclive/plots/metrics:
             x: step
@@ -366,7 +396,7 @@ stages:
       cmd: >-
         python stages/predict.py --benchmark ${key} --sft data/${key}/sft --objects
         data/${key}/objects.parquet --model data/${key}/finetune/model --out
-        data/${key}/predictions
+        data/${key}/predictions --resources data/${key}/metrics/resources/predict.json
       deps:
         - data/${key}/sft
         - data/${key}/objects.parquet
@@ -404,13 +434,16 @@ stages:
         - evaluate.grounding_threshold
       outs:
         - data/${key}/predictions
+      metrics:
+        - data/${key}/metrics/resources/predict.json:
+            cache: false
 
   fit-judge:
     foreach: ${human_labels}
     do:
       cmd: >-
         python stages/fit_judge.py --samples data/${key}/samples.parquet --out
-        gala_core/resources/corr_judge.json --report data/${key}/metrics/fit_judge.json
+        gala_core/resources/corr_judge.json --report data/${key}/metrics/fit_judge.json --resources data/${key}/metrics/resources/fit-judge.json
       deps:
         - data/${key}/samples.parquet
         - gala_core/config.py
@@ -447,6 +480,9 @@ stages:
             persist: true
         - data/${key}/metrics/fit_judge.json:
             cache: false
+      metrics:
+        - data/${key}/metrics/resources/fit-judge.json:
+            cache: false
 
   evaluate:
     foreach: ${benchmarks}
@@ -457,7 +493,7 @@ stages:
         data/table1/${key}.json --headline data/${key}/metrics/headline.json
         --counterfactual-metrics data/${key}/metrics/counterfactual.json --tricl-metrics
         data/${key}/metrics/tricl.json --area-label-metrics
-        data/${key}/metrics/area_label.json
+        data/${key}/metrics/area_label.json --resources data/${key}/metrics/resources/evaluate.json
       deps:
         - data/${key}/samples.parquet
         - data/${key}/predictions
@@ -514,6 +550,8 @@ stages:
         - data/${key}/eval/verb_coverage.json:
             cache: false
       metrics:
+        - data/${key}/metrics/resources/evaluate.json:
+            cache: false
         - data/${key}/metrics/headline.json:
             cache: false
       plots:
@@ -526,7 +564,7 @@ stages:
 
   report:
     cmd: >-
-      python stages/report.py --parts data/table1 --out data/report
+      python stages/report.py --parts data/table1 --out data/report --resources data/metrics/resources/report.json
     deps:
       - data/table1
       - gala_core/config.py
@@ -542,6 +580,9 @@ stages:
       - data/report/table1.md:
           cache: false
       - data/report/table1.json:
+          cache: false
+    metrics:
+      - data/metrics/resources/report.json:
           cache: false
 
 # Table 2 (`gala ablations run`): written from the finished experiments, not by a stage

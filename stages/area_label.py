@@ -4,8 +4,8 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
 from gala_core.pipeline.area_label import area_label
+from gala_core.pipeline.common import run_stage
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__)
@@ -14,6 +14,8 @@ if __name__ == "__main__":
     ap.add_argument("--hyperedges", default="data/demo/hyperedges.parquet")
     ap.add_argument("--out", default="data/demo/areas.parquet")
     ap.add_argument("--metrics", default="data/demo/metrics/area_label.json")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: area_label(load_params(benchmark=a.benchmark), a.samples, a.hyperedges, a.out,
+    sys.exit(run_stage("area-label", a.resources, lambda: area_label(load_params(benchmark=a.benchmark), a.samples, a.hyperedges, a.out,
                                             a.metrics)))

@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
+from gala_core.pipeline.common import run_stage
 from gala_core.pipeline.evaluate import evaluate
 
 if __name__ == "__main__":
@@ -19,11 +19,13 @@ if __name__ == "__main__":
     for kind in ("counterfactual", "tricl", "area_label"):
         ap.add_argument(f"--{kind.replace('_', '-')}-metrics", default=None,
                         help=f"the {kind} stage's metrics JSON, for the headline")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
     stage_metrics = {k: getattr(a, f"{k}_metrics") for k in ("counterfactual", "tricl",
                                                              "area_label")
                      if getattr(a, f"{k}_metrics")}
-    sys.exit(run_guarded(lambda: evaluate(load_params(benchmark=a.benchmark), a.samples, a.out,
+    sys.exit(run_stage("evaluate", a.resources, lambda: evaluate(load_params(benchmark=a.benchmark), a.samples, a.out,
                                           predictions_dir=a.predictions,
                                           part_out=a.part, headline_out=a.headline,
                                           stage_metrics=stage_metrics)))

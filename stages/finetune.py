@@ -10,7 +10,7 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
+from gala_core.pipeline.common import run_stage
 from gala_core.pipeline.finetune import finetune, run_worker
 
 if __name__ == "__main__":
@@ -23,10 +23,12 @@ if __name__ == "__main__":
                     help="a non-main node of a multi-node run: wait for node 0, then join it")
     ap.add_argument("--wait", type=float, default=6 * 3600,
                     help="--worker: seconds to wait for node 0's launch")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
     if a.worker:
-        sys.exit(run_guarded(lambda: run_worker(a.out, __file__, a.wait)))
-    sys.exit(run_guarded(lambda: finetune(
+        sys.exit(run_stage("finetune", a.resources, lambda: run_worker(a.out, __file__, a.wait)))
+    sys.exit(run_stage("finetune", a.resources, lambda: finetune(
         load_params(benchmark=a.benchmark), a.sft, a.out, a.metrics, script=__file__,
         script_args=(["--benchmark", a.benchmark] if a.benchmark else [])
         + ["--sft", a.sft, "--out", a.out, "--metrics", a.metrics])))

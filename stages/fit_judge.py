@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
+from gala_core.pipeline.common import run_stage
 from gala_core.pipeline.fit_judge import fit_judge_stage
 
 if __name__ == "__main__":
@@ -12,5 +12,7 @@ if __name__ == "__main__":
     ap.add_argument("--samples", default="data/actplan1k/samples.parquet")
     ap.add_argument("--out", default="gala_core/resources/corr_judge.json")
     ap.add_argument("--report", default="data/actplan1k/metrics/fit_judge.json")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: fit_judge_stage(load_params(), a.samples, a.out, a.report)))
+    sys.exit(run_stage("fit-judge", a.resources, lambda: fit_judge_stage(load_params(), a.samples, a.out, a.report)))

@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
+from gala_core.pipeline.common import run_stage
 from gala_core.pipeline.predict import predict
 
 if __name__ == "__main__":
@@ -14,5 +14,7 @@ if __name__ == "__main__":
     ap.add_argument("--objects", default="data/demo/objects.parquet")
     ap.add_argument("--model", default="data/demo/finetune/model")
     ap.add_argument("--out", default="data/demo/predictions")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: predict(load_params(benchmark=a.benchmark), a.sft, a.objects, a.model, a.out)))
+    sys.exit(run_stage("predict", a.resources, lambda: predict(load_params(benchmark=a.benchmark), a.sft, a.objects, a.model, a.out)))

@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
+from gala_core.pipeline.common import run_stage
 from gala_core.pipeline.render import render
 
 if __name__ == "__main__":
@@ -17,7 +17,9 @@ if __name__ == "__main__":
     ap.add_argument("--attribute-scores", default=None,
                     help="attribute_scores.parquet (counterfactual flags), optional")
     ap.add_argument("--out", default="data/demo/render")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: render(load_params(benchmark=a.benchmark), a.samples, a.objects, a.hyperedges, a.out,
+    sys.exit(run_stage("render", a.resources, lambda: render(load_params(benchmark=a.benchmark), a.samples, a.objects, a.hyperedges, a.out,
                                         areas_path=a.areas,
                                         attribute_scores_path=a.attribute_scores)))

@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
+from gala_core.pipeline.common import run_stage
 from gala_core.pipeline.sft_build import sft_build
 
 if __name__ == "__main__":
@@ -14,6 +14,8 @@ if __name__ == "__main__":
     ap.add_argument("--objects", default="data/demo/objects.parquet")
     ap.add_argument("--knowledge", default="data/demo/tricl/knowledge.parquet")
     ap.add_argument("--out", default="data/demo/sft")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: sft_build(load_params(benchmark=a.benchmark), a.samples, a.objects, a.knowledge,
+    sys.exit(run_stage("sft-build", a.resources, lambda: sft_build(load_params(benchmark=a.benchmark), a.samples, a.objects, a.knowledge,
                                            a.out)))

@@ -4,7 +4,7 @@ import argparse
 import sys
 
 from gala_core.config import load_params
-from gala_core.errors import run_guarded
+from gala_core.pipeline.common import run_stage
 from gala_core.pipeline.tricl_encode import tricl_encode
 
 if __name__ == "__main__":
@@ -21,7 +21,9 @@ if __name__ == "__main__":
     ap.add_argument("--checkpoint", default=None,
                     help="encode with this trained encoder instead of training (refused when "
                          "it was trained with other tricl params)")
+    ap.add_argument("--resources", default=None,
+                    help="write the stage's wall / CPU seconds and peak RSS here (JSON)")
     a = ap.parse_args()
-    sys.exit(run_guarded(lambda: tricl_encode(
+    sys.exit(run_stage("tricl-encode", a.resources, lambda: tricl_encode(
         load_params(benchmark=a.benchmark), a.objects, a.hyperedges, a.incidence, a.areas, a.scores, a.samples,
         a.out, a.summary, checkpoint_in=a.checkpoint)))

@@ -105,7 +105,8 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
         stats = _tiny(params, cfg, usable, Path(out_dir), progress)
     else:
         stats = _internvl(params, cfg, usable, Path(out_dir), progress)
-    stats["seconds"] = round(time.perf_counter() - t0, 1)
+    # wall time is in the stage's resources metrics, not here: this file stays deterministic
+    seconds = round(time.perf_counter() - t0, 1)
     stats["records"] = len(usable)
     stats["skipped_without_plan"] = len(records) - len(usable)
     stats["sft_truncated"] = sum(r["truncated"] for r in records)
@@ -116,7 +117,7 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
         summary("finetune", f"{backend}: {stats['steps']} steps on {stats['records']} records "
                             f"(world {stats['world_size']}, accumulation "
                             f"{stats['gradient_accumulation']}), loss {stats['first_loss']:.3f}"
-                            f" -> {stats['final_loss']:.3f} in {stats['seconds']}s; "
+                            f" -> {stats['final_loss']:.3f} in {seconds}s; "
                             f"{stats['truncated_targets']} targets truncated, "
                             f"{stats['sft_truncated']} SFT records truncated at sft-build"
                             + (f", {stats['frame_failures']} frames failed to load"
