@@ -1,4 +1,14 @@
-"""Shared fixtures: the real ActPlan-1K and ALFRED copies; support code is in tests/support/."""
+"""Shared fixtures: the real ActPlan-1K and ALFRED copies, the shared scratch DVC project, the
+launch environment; the test tiers. Support code is in tests/support/.
+
+Tiers (markers, applied here where a fixture implies them):
+- ``e2e``: DVC projects in temporary repos (a test that uses ``demo_project`` or
+  ``demo_template``, or a module that builds its own);
+- ``multiproc``: launched process groups (``launch_env``: ``accelerate launch``, two 'nodes');
+- ``slow``: a heavy in-process test, marked where it is written.
+The fast loop is ``python -m pytest -m "not e2e and not multiproc and not slow"``; the README's
+``python -m pytest`` runs everything.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +17,23 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.launch import cpu_launch_env
 from tests.support.paths import actplan_root_path, alfred_root_path, missing_data
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("YOLO_OFFLINE", "true")
+
+E2E_FIXTURES = frozenset({"demo_template", "demo_project", "e2e_project"})
+MULTIPROC_FIXTURES = frozenset({"launch_env"})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        names = set(getattr(item, "fixturenames", ()))
+        if names & E2E_FIXTURES:
+            item.add_marker(pytest.mark.e2e)
+        if names & MULTIPROC_FIXTURES:
+            item.add_marker(pytest.mark.multiproc)
 
 
 @pytest.fixture(scope="session")
@@ -27,3 +50,29 @@ def alfred_root() -> Path:
     if not (root / "json_2.1.0").is_dir():
         missing_data(f"ALFRED data not found at {root} (set ALFRED_ROOT)")
     return root
+
+
+@pytest.fixture(scope="session")
+def demo_template(tmp_path_factory) -> tuple[Path, dict[str, str], str]:
+    """The generated-households scratch project at test sizes, reproduced once per session:
+    (folder, environment, ``dvc repro``'s output). Read it; copy it to change it."""
+    from tests.support.scratch import build_demo_template
+
+    dest = tmp_path_factory.mktemp("demo_template") / "project"
+    env, out = build_demo_template(dest)
+    return dest, env, out
+
+
+@pytest.fixture(scope="module")
+def demo_project(demo_template, tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    """A copy of ``demo_template`` for one test module to edit and rerun."""
+    from tests.support.scratch import copy_project
+
+    dest = tmp_path_factory.mktemp("demo_project") / "project"
+    return dest, copy_project(demo_template[0], dest)
+
+
+@pytest.fixture
+def launch_env():
+    """``launch_env(**extra)``: the environment of a launched CPU process group."""
+    return cpu_launch_env

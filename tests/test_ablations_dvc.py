@@ -1,8 +1,8 @@
 """Table 2 end to end on generated households: `gala ablations run` as DVC queued experiments.
 
-A scratch copy of the project at test sizes (24 instances; 2-epoch TriCL, 1-epoch tiny
-planner), nothing reproduced, runs the five rows with seed 0 (the command reproduces the
-workspace first: GaLa, seed 0), then resumes the grid with a second seed for GaLa and w/o Hyper: the table must have every row,
+A copy of the session's reproduced project at test sizes (24 instances; 2-epoch TriCL, 1-epoch
+tiny planner) runs the five rows with seed 0 (the command reproduces the workspace first, here
+a no-op: GaLa, seed 0), then resumes the grid with a second seed for GaLa and w/o Hyper: the table must have every row,
 pool the seeds, agree with each experiment's own headline metric, and GaLa's seed 0 must give
 the workspace's predictions byte for byte.
 """
@@ -16,25 +16,14 @@ import polars as pl
 import pytest
 import yaml
 
-from gala_core.scratch import edit_yaml, make_scratch_project, run
+from gala_core.scratch import run
 from tests.support.paths import REPO_ROOT
-from tests.support.scratch import use_test_sizes
-
-pytestmark = pytest.mark.slow
-N = 24
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory):
-    dest = tmp_path_factory.mktemp("ablations") / "project"
-    env = make_scratch_project(dest)
-
-    use_test_sizes(dest)
-    edit_yaml(dest / "conf/demo_data/default.yaml", lambda c: c.update(n=N))
-    edit_yaml(dest / "conf/render/default.yaml", lambda c: c.update(max_samples=1))
-    run(["git", "add", "-A", "conf"], dest, env)
-    run(["git", "commit", "-qm", "test sizes"], dest, env)
-    # from here a clean workspace: params.yaml not recomposed, nothing reproduced
+def repo(demo_project):
+    """The grid on a copy of the session's reproduced project (its base is up to date)."""
+    dest, env = demo_project
     gala = [sys.executable, "-m", "gala_core.cli", "ablations", "run", "--n-boot", "500"]
     first = run([*gala, "--seeds", "0"], dest, env).stdout
     second = run([*gala, "--rows", "gala", "no_hyper", "--seeds", "0", "1"], dest, env).stdout
@@ -44,7 +33,9 @@ def repo(tmp_path_factory):
 
 def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
     dest, _, first, second, table = repo
-    assert "params.yaml recomposed from conf/" in first
+    # the workspace was reproduced with these params: the grid's base reruns nothing
+    assert "params.yaml recomposed" not in first and "Running stage" not in first.split(
+        "queued")[0]
     assert "5 cells, 5 queued (0 already run)" in first
     assert "4 cells, 2 queued (2 already run)" in second
     samples = pl.read_parquet(dest / "data/demo/samples.parquet")
@@ -129,3 +120,4 @@ def test_report_without_a_grid_says_what_to_run(tmp_path):
     finally:
         os.chdir(cwd)
     assert not (tmp_path / "out").exists()
+

@@ -1,8 +1,9 @@
 """End to end on generated data: `dvc repro` (the default, benchmark=[demo]) in a fresh git repo.
 
-The DAG generates its own households (demo-data), reads them (prepare), builds and draws the
-hypergraphs and scores the gold plans: every gold plan must score Exec = 1 and Corr = 1 through
-the real evaluate stage, normal and counterfactual.
+The session's shared project (``demo_template``: the repository's DAG at test sizes, reproduced
+once) generated its own households (demo-data), read them (prepare), built and drew the
+hypergraphs and scored the gold plans: every gold plan must score Exec = 1 and Corr = 1 through
+the real evaluate stage, normal and counterfactual. The tests that rerun stages use a copy.
 """
 
 from __future__ import annotations
@@ -14,19 +15,13 @@ import polars as pl
 import pytest
 import yaml
 
-from gala_core.scratch import make_scratch_project, run
-
-pytestmark = pytest.mark.slow
-N = 12
+from gala_core.scratch import run
+from tests.support.scratch import DEMO_N as N
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory):
-    dest = tmp_path_factory.mktemp("demo_e2e") / "project"
-    # keep_lock: as a fresh clone has dvc.lock and the tracked metrics; with the generated
-    # households alone there is no fit-judge stage, and nothing beside the clone is read
-    env = make_scratch_project(dest, overrides=(f"demo_data.n={N}",), keep_lock=True)
-    return dest, env
+def repo(demo_project):
+    return demo_project
 
 
 def _dvc(repo, *args):
@@ -34,13 +29,13 @@ def _dvc(repo, *args):
     return run([sys.executable, "-m", "dvc", *args], dest, env).stdout
 
 
-def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
-    dest, _ = repo
+def test_repro_on_generated_data_scores_every_gold_plan_perfectly(demo_template):
+    dest, env, out = demo_template
+    repo = dest, env
     params = yaml.safe_load((dest / "params.yaml").read_text())
     assert list(params["benchmarks"]) == ["demo"] and params["human_labels"] == {}
     assert params["generated"] == {"demo": {}}
     assert params["benchmarks"]["demo"]["root"] == "data/households"
-    out = _dvc(repo, "repro")
     assert f"[demo-data] wrote {N} instances" in out
     assert f"[prepare] {N} instances" in out and "no problems" in out
     samples = pl.read_parquet(dest / "data/demo/samples.parquet")
@@ -57,7 +52,7 @@ def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
     assert rows.height == N and rows["excluded"].is_null().all()
     assert (rows["exec"] == 1.0).all() and (rows["goal"] == 1.0).all()
     assert (rows["n_steps"] > 0).all() and (rows["first_failure_step"].is_null()).all()
-    assert len(list((dest / "data/demo/render").glob("*.png"))) == N
+    assert len(list((dest / "data/demo/render").glob("*.png"))) == 2  # render.max_samples
     assert (dest / "data/demo/render/index.html").is_file()
     # the report joins the enabled benchmarks: here the generated households alone
     table = json.loads((dest / "data/report/table1.json").read_text())
@@ -67,7 +62,14 @@ def test_repro_on_generated_data_scores_every_gold_plan_perfectly(repo):
     assert "Generated households Normal Exec" in (dest / "data/report/table1.md").read_text()
     shown = json.loads(_dvc(repo, "metrics", "show", "--json"))
     shown_files = {f for rev in shown.values() for f in rev["data"]}
-    assert shown_files == {"data/demo/metrics/headline.json"}
+    stages = ("prepare", "detect", "cluster", "area-label", "counterfactual-score", "render",
+              "tricl-encode", "sft-build", "finetune", "predict", "evaluate")
+    assert shown_files == {"data/demo/metrics/headline.json",
+                           "data/metrics/resources/demo-data.json",
+                           "data/metrics/resources/report.json",
+                           *(f"data/demo/metrics/resources/{s}.json" for s in stages)}
+    used = json.loads((dest / "data/demo/metrics/resources/tricl-encode.json").read_text())
+    assert used["stage"] == "tricl-encode" and used["wall_s"] > 0 and used["peak_rss_mb"] > 100
 
 
 def test_second_repro_is_a_noop_and_forced_rerun_is_byte_identical(repo):

@@ -180,6 +180,7 @@ def test_training_rows_read_only_the_fit_split(samples, params):
         training_rows(subset, params["evaluate"], "test", progress=False)
 
 
+@pytest.mark.slow  # the whole cross-validated fit on train's labels (minutes)
 def test_committed_judge_is_the_deterministic_refit_on_train(samples, scored, params):
     """The committed file is what `dvc repro fit-judge` produces from the train split."""
     from gala_core.evaluation.judge_fit import fit_judge
@@ -218,6 +219,7 @@ def test_committed_judge_is_the_deterministic_refit_on_train(samples, scored, pa
     assert cv["n_negatives"] == committed.meta["fit"]["n_negatives"] > 1000
 
 
+@pytest.mark.slow  # scores every labelled shipped plan on real data (minutes)
 def test_agreement_on_the_shipped_plans(samples, scored):
     report = reports.agreement(samples, scored, fit_split="train")
     t = report["lcs_threshold_t"]

@@ -21,7 +21,6 @@ from gala_core.scratch import make_scratch_project, run
 from tests.support.paths import REPO_ROOT
 from tests.support.scratch import use_test_sizes
 
-pytestmark = pytest.mark.slow
 BOTH = "benchmark=[actplan1k,alfred]"
 ALFRED_PER_SPLIT = 12
 
@@ -45,7 +44,7 @@ def _test_sizes(dest, env):
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory, actplan_root, alfred_root):
+def e2e_project(tmp_path_factory, actplan_root, alfred_root):
     """A copy of the project's tracked files as a fresh git + DVC repo, both benchmarks on."""
     dest = tmp_path_factory.mktemp("e2e") / "project"
     env = make_scratch_project(dest, {"actplan1k": actplan_root, "alfred": alfred_root},
@@ -53,6 +52,11 @@ def repo(tmp_path_factory, actplan_root, alfred_root):
     _test_sizes(dest, env)
     out = _run([sys.executable, "-m", "dvc", "exp", "run", "-S", BOTH], dest, env).stdout
     return dest, env, out
+
+
+@pytest.fixture(scope="module")
+def repo(e2e_project):
+    return e2e_project
 
 
 def _dvc(repo, *args, check=True):

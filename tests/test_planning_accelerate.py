@@ -9,7 +9,6 @@ over gloo on the CPU. That is the command tested here (and ``conf/accelerate/cpu
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 
@@ -24,20 +23,15 @@ from tests.test_planning import records
 SCRIPT = str(REPO_ROOT / "tests" / "support" / "planning_train_script.py")
 
 
-def _env():
-    return {**os.environ, "PYTHONPATH": str(REPO_ROOT), "OMP_NUM_THREADS": "1",
-            "HF_HUB_OFFLINE": "1", "ACCELERATE_USE_CPU": "true", "CUDA_VISIBLE_DEVICES": ""}
-
-
-def test_two_cpu_processes_follow_the_single_process_loss(tmp_path):
+def test_two_cpu_processes_follow_the_single_process_loss(tmp_path, launch_env):
     one, two = tmp_path / "one.json", tmp_path / "two.json"
     subprocess.run([sys.executable, SCRIPT, str(one), str(tmp_path / "c1"), "8", "0"],
-                   check=True, env=_env(), cwd=REPO_ROOT, timeout=300)
+                   check=True, env=launch_env(), cwd=REPO_ROOT, timeout=300)
     subprocess.run([sys.executable, "-m", "accelerate.commands.launch", "--multi_gpu",
                     "--num_processes", "2", "--num_machines", "1", "--mixed_precision", "no",
                     "--dynamo_backend", "no", "--main_process_port", "29517", SCRIPT,
                     str(two), str(tmp_path / "c2"), "8", "0"],
-                   check=True, env=_env(), cwd=REPO_ROOT, timeout=300)
+                   check=True, env=launch_env(), cwd=REPO_ROOT, timeout=300)
     single, multi = json.loads(one.read_text()), json.loads(two.read_text())
     assert (single["world"], multi["world"]) == (1, 2)
     assert multi["per_device"] * multi["world"] * multi["accum"] == 8

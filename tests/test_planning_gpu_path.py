@@ -10,7 +10,6 @@ batches. Models are tiny random InternVLs built from a config (nothing downloade
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -27,18 +26,13 @@ from gala_core.params import benchmark_params
 from gala_core.planning import internvl as ivl
 from gala_core.planning.train import TrainArgs, batch_layout, configure_deepspeed, train
 from tests.support.conf import evaluate_cfg, internvl_options, train_args
+from tests.support.launch import cpu_launch_env
 from tests.support.paths import REPO_ROOT
 
 ACCELERATE_CONFIGS = sorted((REPO_ROOT / "conf" / "accelerate").glob("*.yaml"))
 FINETUNE_CONFIGS = {p.stem: yaml.safe_load(p.read_text())
                     for p in (REPO_ROOT / "conf" / "finetune").glob("*.yaml")}
 MIXED_SCRIPT = str(REPO_ROOT / "tests" / "support" / "internvl_mixed_batch_script.py")
-
-
-def _cpu_env(**extra) -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(REPO_ROOT), "OMP_NUM_THREADS": "1",
-            "HF_HUB_OFFLINE": "1", "ACCELERATE_USE_CPU": "true", "CUDA_VISIBLE_DEVICES": "",
-            **extra}
 
 
 # ------------------------------------------------- accelerate configs, loaded as `launch` does
@@ -96,7 +90,7 @@ def test_every_accelerate_config_builds_an_accelerator_from_its_launch_environme
             "acc = make_accelerator(args)\n"
             "print(json.dumps({'accum': acc.gradient_accumulation_steps,"
             " 'mixed': str(acc.mixed_precision)}))\n")
-    proc_env = _cpu_env(**env, RANK="0", WORLD_SIZE="1", LOCAL_RANK="0", LOCAL_WORLD_SIZE="1",
+    proc_env = cpu_launch_env(**env, RANK="0", WORLD_SIZE="1", LOCAL_RANK="0", LOCAL_WORLD_SIZE="1",
                         MASTER_ADDR="127.0.0.1", MASTER_PORT="29598")
     out = subprocess.run([sys.executable, "-c", code], env=proc_env, cwd=REPO_ROOT,
                          capture_output=True, text=True, timeout=300)
@@ -214,10 +208,9 @@ def test_a_micro_batch_without_images_still_runs_the_vision_tower_for_zero_gradi
     assert torch.allclose(planner.loss(model, plain), loss, atol=1e-5)
 
 
-def _mixed_run(tmp_path, *flags, port, config=None):
+def _mixed_run(tmp_path, *flags, port, env, config=None):
     """The mixed-batch script on 2 CPU processes: DDP over gloo, or DeepSpeed through a
     shipped config (DeepSpeed's CPU accelerator)."""
-    env = _cpu_env()
     launch = ["--multi_gpu", "--mixed_precision", "no"]
     if config is not None:  # the config as shipped: bf16, DeepSpeed's fp32 master weights
         env.pop("ACCELERATE_USE_CPU")
@@ -243,14 +236,15 @@ def _has_deepspeed() -> bool:
     pytest.param("zero3_single_node.yaml", marks=pytest.mark.skipif(
         not _has_deepspeed(), reason="deepspeed not installed (pip install -e '.[gpu]')"))],
     ids=["ddp", "zero1", "zero3"])
-def test_two_ranks_train_a_mixed_batch_one_record_with_frames_one_without(tmp_path, config):
+def test_two_ranks_train_a_mixed_batch_one_record_with_frames_one_without(tmp_path, config,
+                                                                         launch_env):
     """2 CPU processes (DDP over gloo, or DeepSpeed ZeRO-1 / ZeRO-3 through the shipped
     configs, bf16 as shipped), full fine-tuning with the vision tower trainable, two steps: each rank trains once
     with its image and once without; no hang, no collective mismatch, the image-less rank's
     vision tower gets a zero local gradient, and the ranks agree on losses and weights."""
     port = {None: 29543, "zero1_single_node.yaml": 29547,
             "zero3_single_node.yaml": 29549}[config]
-    run = _mixed_run(tmp_path, port=port, config=config)
+    run = _mixed_run(tmp_path, port=port, env=launch_env(), config=config)
     assert run.returncode == 0, run.stderr[-3000:]
     ranks = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1)]
     assert [r["world"] for r in ranks] == [2, 2]
@@ -266,9 +260,9 @@ def test_two_ranks_train_a_mixed_batch_one_record_with_frames_one_without(tmp_pa
                                                                                       True]
 
 
-def test_the_mixed_batch_run_fails_without_the_dummy_image(tmp_path):
+def test_the_mixed_batch_run_fails_without_the_dummy_image(tmp_path, launch_env):
     """The check above can fail: without the dummy image the ranks' collectives go apart."""
-    run = _mixed_run(tmp_path, "--no-dummy-image", port=29545)
+    run = _mixed_run(tmp_path, "--no-dummy-image", port=29545, env=launch_env())
     assert run.returncode != 0
     assert not (tmp_path / "rank0.json").exists()
 
@@ -468,7 +462,7 @@ def test_internvl_predict_chunks_records_times_candidates(tmp_path, monkeypatch)
 # ---------------------------------------------------------- multi-node: DVC on node 0 only
 
 
-def test_multi_node_finetune_runs_dvc_side_on_node_0_and_workers_join_it(tmp_path):
+def test_multi_node_finetune_runs_dvc_side_on_node_0_and_workers_join_it(tmp_path, launch_env):
     """Two 'nodes' on this machine (2 machines x 1 CPU process, gloo): node 0 runs the stage
     script as DVC would, node 1 runs `stages/finetune.py --worker`, which waits for node 0's
     launch and joins it. One model and one metrics file come out, trained by world size 2."""
@@ -496,7 +490,7 @@ def test_multi_node_finetune_runs_dvc_side_on_node_0_and_workers_join_it(tmp_pat
     write_table(records(8), tmp_path / "data" / "sft" / "train.parquet", schema.SFT_RECORDS)
     script = str(REPO_ROOT / "stages" / "finetune.py")
     args = ["--sft", "data/sft", "--out", "data/finetune", "--metrics", "m.json"]
-    env = _cpu_env(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    env = launch_env(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     env.pop("GALA_FINETUNE_LAUNCHED", None)
     worker = subprocess.Popen([sys.executable, script, "--worker", "--out", "data/finetune",
                                "--wait", "200"], cwd=tmp_path, stdout=subprocess.PIPE,
@@ -596,7 +590,7 @@ def test_the_gpu_smoke_script_runs_its_plain_phase_on_cpu():
     run = subprocess.run([sys.executable, str(REPO_ROOT / "measure" / "gpu_smoke_internvl.py"),
                           "--size", "tiny", "--steps", "1", "--warmup", "0", "--batch", "4",
                           "--micro-batch", "2", "--gen-sequences", "2", "--gen-tokens", "4"],
-                         env=_cpu_env(), cwd=REPO_ROOT, capture_output=True, text=True,
+                         env=cpu_launch_env(), cwd=REPO_ROOT, capture_output=True, text=True,
                          timeout=300)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     plain = next(json.loads(line.split(" ", 1)[1]) for line in run.stdout.splitlines()
