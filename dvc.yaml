@@ -279,6 +279,7 @@ stages:
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/tricl_encode.py
+        - gala_core/scene/areas.py
         - gala_core/scene/layout.py
         - gala_core/scene/rooms.py
         - gala_core/tricl/knowledge.py
@@ -293,6 +294,7 @@ stages:
       params:
         - tricl
         - benchmarks.${key}.tricl
+        - area_label.taxonomy
       outs:
         - data/${key}/tricl/node_embeddings.parquet
         - data/${key}/tricl/hyperedge_embeddings.parquet
@@ -336,6 +338,7 @@ stages:
         - gala_core/pipeline/common.py
         - gala_core/pipeline/sft_build.py
         - gala_core/planning/records.py
+        - gala_core/tricl/knowledge.py
         - stages/sft_build.py
       params:
         - sft

@@ -179,6 +179,7 @@ tricl:
     incidence_mask: 0.2
   layers: 2
   node_skip: false
+  text_residual: false
   hidden_dim: 256
   proj_dim: 256
   losses:
@@ -188,20 +189,33 @@ tricl:
   tau_n: 0.07
   tau_g: 0.07
   tau_m: 0.07
-  alpha_g: 0.5
-  alpha_m: 0.5
+  alpha_g: 1.0
+  alpha_m: 1.0
   epochs: 100
   lr: 0.0005
   weight_decay: 0.0
   batch_size: 64
   seed: 0
+  untrained: false
   num_threads: 1
   train_splits:
   - train
+  planner_dim: 16
   knowledge:
-    move_below: 0.5
-    move_margin: 0.1
-    merge_cosine: 0.95
+    move_below:
+    - 0.0
+    - 0.5
+    - 0.7
+    - 0.9
+    move_margin:
+    - 0.1
+    - 0.0
+    merge_cosine:
+    - 1.01
+    - 0.99
+    - 0.95
+    - 0.9
+    folds: 3
   probe:
     C:
     - 0.01

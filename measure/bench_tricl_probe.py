@@ -54,6 +54,8 @@ CANDIDATES: list[tuple[str, list[str]]] = [
     ("default", []),
     ("transductive", ["tricl.train_splits=[train,val]"]),
     ("node_skip", ["tricl.node_skip=true"]),
+    ("text_residual", ["tricl.text_residual=true"]),
+    ("alpha_half", ["tricl.alpha_g=0.5", "tricl.alpha_m=0.5"]),  # the earlier, non-paper weights
     ("epochs_20", ["tricl.epochs=20"]),
     ("epochs_0", ["tricl.epochs=0"]),           # reference only: the untrained encoder
     ("tau_0.5", ["tricl.tau_n=0.5", "tricl.tau_g=0.5", "tricl.tau_m=0.5"]),
@@ -152,7 +154,7 @@ def tricl_features(cfg: dict, graphs: list, train_on: list[int], in_dim: int):
 
     p = TrainParams.from_dict(cfg)
     model, _ = train([graphs[k] for k in train_on], in_dim, p, progress=False)
-    encoded = encode(model, graphs, num_threads=p.num_threads)
+    encoded = encode(model, graphs, num_threads=p.num_threads, text_residual=p.text_residual)
     return np.concatenate([w.numpy() for w in encoded.nodes])
 
 

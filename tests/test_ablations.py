@@ -20,8 +20,9 @@ from gala_core.evaluation.ablations import (
 from gala_core.evaluation.intervals import paired_bootstrap_diff
 
 
-def _params(knowledge="refined", losses=("n", "g", "m"), seed=0):
-    return {"sft": {"knowledge": knowledge}, "tricl": {"losses": list(losses), "seed": seed},
+def _params(knowledge="refined", losses=("n", "g", "m"), seed=0, untrained=False):
+    return {"sft": {"knowledge": knowledge},
+            "tricl": {"losses": list(losses), "seed": seed, "untrained": untrained},
             "finetune": {"seed": seed}, "planner": {"seed": seed}}
 
 
@@ -50,6 +51,9 @@ def test_each_rows_overrides_select_that_row_and_only_it(row):
 def test_a_params_set_outside_the_grid_is_no_row_and_mixed_seeds_are_no_seed():
     assert row_of(_params(knowledge="raw")) is None
     assert row_of(_params(losses=("n",))) is None
+    # the control differs from GaLa in tricl.untrained alone
+    assert row_of(_params(untrained=True)).key == "untrained"
+    assert row_of(_params()).key == "gala"
     assert seed_of(_params(seed=2)) == 2
     mixed = _params(seed=1)
     mixed["planner"]["seed"] = 0
@@ -144,8 +148,9 @@ def test_grid_cells_carry_each_rows_settings_and_bad_rows_or_seeds_are_clear_err
     cells = grid(["no_lg", "gala"], [0, 2], extra=["benchmark=[actplan1k]"])
     assert [c.name for c in cells] == ["abl-gala-s0", "abl-gala-s2", "abl-no_lg-s0",
                                        "abl-no_lg-s2"]
-    assert cells[2].overrides == ("sft.knowledge=refined", "tricl.losses=[n,m]", "tricl.seed=0",
-                                  "finetune.seed=0", "planner.seed=0", "benchmark=[actplan1k]")
+    assert cells[2].overrides == ("sft.knowledge=refined", "tricl.losses=[n,m]",
+                                  "tricl.untrained=false", "tricl.seed=0", "finetune.seed=0",
+                                  "planner.seed=0", "benchmark=[actplan1k]")
     with pytest.raises(GalaError, match="unknown Table 2 row.*no_such"):
         grid(["no_such"], [0])
     with pytest.raises(GalaError, match="seeds must be distinct"):

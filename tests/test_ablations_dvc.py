@@ -1,7 +1,7 @@
 """Table 2 end to end on generated households: `gala ablations run` as DVC queued experiments.
 
 A copy of the session's reproduced project at test sizes (24 instances; 2-epoch TriCL, 1-epoch
-tiny planner) runs the five rows with seed 0 (the command reproduces the workspace first, here
+tiny planner) runs the six rows (the paper's five and the control) with seed 0 (the command reproduces the workspace first, here
 a no-op: GaLa, seed 0), then resumes the grid with a second seed for GaLa and w/o Hyper: the table must have every row,
 pool the seeds, agree with each experiment's own headline metric, and GaLa's seed 0 must give
 the workspace's predictions byte for byte.
@@ -36,7 +36,7 @@ def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
     # the workspace was reproduced with these params: the grid's base reruns nothing
     assert "params.yaml recomposed" not in first and "Running stage" not in first.split(
         "queued")[0]
-    assert "5 cells, 5 queued (0 already run)" in first
+    assert "6 cells, 6 queued (0 already run)" in first
     assert "4 cells, 2 queued (2 already run)" in second
     samples = pl.read_parquet(dest / "data/demo/samples.parquet")
     n_val = samples.filter(pl.col("split") == "val").height
@@ -45,7 +45,7 @@ def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
     assert demo["variants"] == ["counterfactual", "normal"]
     for decoding in ("greedy", "verified"):
         rows = {r["row"]: r for r in demo[decoding]}
-        assert list(rows) == ["gala", "no_hyper", "no_ln", "no_lg", "no_lm"]
+        assert list(rows) == ["gala", "no_hyper", "no_ln", "no_lg", "no_lm", "untrained"]
         assert rows["gala"]["seeds"] == [0, 1] and rows["no_lg"]["seeds"] == [0]
         counts = [rows["gala"]["cells"][v]["exec"]["n"] for v in demo["variants"]]
         assert sum(counts) == n_val and min(counts) > 0
@@ -60,7 +60,7 @@ def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
     md = (dest / "data/report/table2.md").read_text()
     assert "| w/o L_g | 1 |" in md and "| GaLa | 2 |" in md and "Room probe on val" in md
     diffs = pl.read_csv(dest / "data/report/table2_diffs.csv")
-    assert diffs.height == 4 * 2 * 3 * 2  # rows vs GaLa x variants x metrics x decodings
+    assert diffs.height == 5 * 2 * 3 * 2  # rows vs GaLa x variants x metrics x decodings
     assert (dest / "data/report/table2.png").stat().st_size > 0
 
 
@@ -121,3 +121,26 @@ def test_report_without_a_grid_says_what_to_run(tmp_path):
         os.chdir(cwd)
     assert not (tmp_path / "out").exists()
 
+
+def test_each_loss_row_and_the_control_train_another_planner_on_other_input_features(repo):
+    """Step 2 reaches the planner: at the same seed, every row that changes TriCL (w/o L_n,
+    w/o L_g, w/o L_m, the untrained control) gives SFT records whose TriCL features differ from
+    GaLa's and a planner whose weights differ, not only another G_k."""
+    from gala_core.pipeline.ablations import _read_parquet_at, experiments
+
+    dest, _, _, _, table = repo
+    arts = table["artifacts_md5"]
+    same = table["benchmarks"]["demo"]["same_as_gala"]
+    revs = {exp["name"]: exp["rev"] for exp in experiments(dest)}
+    gala = {r["sample_id"]: r for r in _read_parquet_at(dest, "data/demo/sft/train.parquet",
+                                                        revs["abl-gala-s0"])}
+    assert any(r["tricl_node"] for r in gala.values())
+    for row in ("no_ln", "no_lg", "no_lm", "untrained"):
+        name = f"abl-{row}-s0"
+        assert name not in same["model"] and name not in same["sft"], name
+        assert arts[name]["demo"]["model"] != arts["abl-gala-s0"]["demo"]["model"], name
+        records = _read_parquet_at(dest, "data/demo/sft/train.parquet", revs[name])
+        changed = sum(r["tricl_node"] != gala[r["sample_id"]]["tricl_node"] for r in records)
+        assert changed == len(records) == len(gala), (name, changed)
+    assert "experiments whose planner is GaLa's at the same seed: none" in \
+        (dest / "data/report/table2.md").read_text()

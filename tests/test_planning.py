@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
@@ -339,3 +341,43 @@ def test_finetune_internvl_with_a_missing_model_path_says_how_to_fix_it(tmp_path
     params["finetune"]["launcher"] = str(tmp_path / "no_such_accelerate.yaml")
     with pytest.raises(GalaError, match="accelerate config not found"):
         finetune(params, tmp_path / "sft", tmp_path / "ft", script="x.py", progress=False)
+
+
+# -------------------------------------------------- TriCL's outputs in the planner's features
+
+
+def _knowledge_row(seed: int, dim: int = 4) -> dict:
+    rng = np.random.default_rng(seed)
+    ids = [o["object_id"] for o in OBJECTS[:3]]  # the second basket has no TriCL node
+    return {"object_ids": ids, "membership": [0.9, 0.4, 0.8],
+            "preferred_score": [None, 0.7, None],
+            "node_features": rng.normal(size=(3, dim)).astype(np.float32).tolist(),
+            "area_features": rng.normal(size=(3, dim)).astype(np.float32).tolist()}
+
+
+def test_tricl_outputs_reach_the_tiny_planners_mention_features():
+    cfg = tiny_config(text_encoder="hashed")
+    base = build_record(sample(), OBJECTS, XML, SFT_CFG)
+    assert base["tricl_node"] == [] and tiny.tricl_width([base]) == 0
+    with_a = build_record(sample(), OBJECTS, XML, SFT_CFG, knowledge_row=_knowledge_row(0))
+    assert with_a["tricl_membership"] == [0.9, 0.4, 0.8, None]
+    assert with_a["tricl_preferred"] == [None, 0.7, None, None]
+    assert tiny.tricl_width([with_a]) == 4
+    cfg = replace(cfg, tricl_dim=4)
+    enc = tiny.HashedText()
+    (a,) = tiny.featurise([with_a], cfg, enc)
+    (b,) = tiny.featurise([build_record(sample(), OBJECTS, XML, SFT_CFG,
+                                        knowledge_row=_knowledge_row(1))], cfg, enc)
+    width = 3 * cfg.text_dim + 2 + tiny.N_FLAGS
+    assert a.mention_feats.shape[1] == width + 2 * 4 + 3
+    assert np.array_equal(a.mention_feats[:, :width], b.mention_feats[:, :width])
+    assert not np.array_equal(a.mention_feats[:, width:], b.mention_feats[:, width:])
+    cookie = next(i for i, m in enumerate(a.mentions) if m.text == "cookie")
+    table = next(i for i, m in enumerate(a.mentions) if m.text == "table")
+    assert a.mention_feats[cookie, width + 8:].tolist() == pytest.approx([0.9, 0.0, 1.0])
+    assert a.mention_feats[table, width + 8:].tolist() == pytest.approx([0.4, 1.0, 1.0])
+    lone = next(i for i, m in enumerate(a.mentions) if m.text == "basket_2")
+    assert not a.mention_feats[lone, width:].any()  # no TriCL node: no TriCL feature
+    model = tiny.TinyPlanner(cfg)
+    assert model.mention_proj.in_features == width + 2 * 4 + 3
+    assert model(tiny.collate([a])).isfinite()

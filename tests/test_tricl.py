@@ -18,7 +18,19 @@ from gala_core.data import schema
 from gala_core.data.io import write_table
 from gala_core.errors import ConfigError, GalaError
 from gala_core.params import conf_section
-from gala_core.tricl.knowledge import Area, ObjectNode, refine, to_xml
+from gala_core.tricl.knowledge import (
+    Area,
+    Membership,
+    ObjectNode,
+    RefineRule,
+    SceneKnowledge,
+    area_hits,
+    memberships,
+    refine,
+    refined_accuracy,
+    select_rule,
+    to_xml,
+)
 from gala_core.tricl.layers import HypergraphLayer, add_self_loops
 from gala_core.tricl.losses import group_loss, membership_loss, node_loss, tricl_loss
 from gala_core.tricl.models import TriCL
@@ -371,20 +383,61 @@ def test_refine_moves_merges_and_drops():
                        [0.1, 0.9, 0.2],
                        [0.1, 0.2, 0.9]])
     emb = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])  # e1 and e2 coincide: merge
-    r = refine(4, areas, scores, emb, knowledge_params(move_below=0.5, move_margin=0.1,
-                                                      merge_cosine=0.95))
+    r = refine(4, areas, scores, emb, RefineRule(0.5, 0.1, 0.95))
     assert r.n_moved == 1 and r.n_merged == 1
     assert [(a.area_id, a.label, a.members) for a in r.areas] == [
         ("e0", "kitchen", [0]), ("e1+e2", "bath", [1, 2, 3])]
     # without a margin to gain, nothing moves; nothing merges below the cosine
-    r = refine(4, areas, scores, emb, knowledge_params(move_margin=0.7, merge_cosine=1.01))
+    r = refine(4, areas, scores, emb, RefineRule(0.5, 0.7, 1.01))
     assert r.n_moved == 0 and r.n_merged == 0 and len(r.areas) == 3
     # an area emptied by moves is dropped
     r = refine(2, [Area("e0", "a", [0]), Area("e1", "b", [1])], np.array([[0.1, 0.9],
                                                                            [0.1, 0.9]]),
-               np.eye(2), knowledge_params())
+               np.eye(2), RefineRule(0.5, 0.1, 0.95))
     assert [a.area_id for a in r.areas] == ["e1"] and r.n_moved == 1
-    assert refine(3, [], np.zeros((3, 0)), np.zeros((0, 4)), knowledge_params()).areas == []
+    assert refine(3, [], np.zeros((3, 0)), np.zeros((0, 4)), RefineRule(0.5, 0.1, 0.95)).areas == []
+
+
+def test_memberships_name_the_area_d_prefers_and_the_xml_carries_them():
+    areas = [Area("e0", "kitchen", [0, 1], [0]), Area("e1+e2", "bath", [2], [1, 2])]
+    scores = np.array([[0.9, 0.2, 0.1],
+                       [0.3, 0.1, 0.7],   # D prefers e2, which is part of e1+e2
+                       [0.1, 0.4, 0.6]])
+    m = memberships(3, areas, scores)
+    assert m[0] == Membership(0.9) and m[2] == Membership(0.6)
+    assert m[1].preferred == "e1+e2" and m[1].own == pytest.approx(0.3)
+    assert m[1].preferred_score == pytest.approx(0.7)
+    nodes = [ObjectNode(f"o{i}", f"thing{i}", ()) for i in range(3)]
+    root = ET.fromstring(to_xml("s", nodes, areas, m))
+    objs = {o.get("id"): o for o in root.iter("object")}
+    assert objs["o0"].get("d") == "0.90" and objs["o0"].get("prefers") is None
+    assert objs["o1"].get("d") == "0.30" and objs["o1"].get("prefers") == "e1+e2"
+    assert "d" not in ET.fromstring(to_xml("s", nodes, areas)).find(".//object").attrib
+
+
+def test_the_rule_is_chosen_on_the_fit_scenes_and_scored_out_of_fold():
+    """Scenes where D knows better than Step 1's labels: moving the misplaced object fixes
+    its area label, so the rule that moves wins, and the held-out folds confirm it."""
+    covers = lambda label, room: label == room  # noqa: E731
+    scenes = []
+    for k in range(6):
+        areas = [Area("e0", "kitchen", [0, 1], [0]), Area("e1", "bath", [2], [1])]
+        scores = np.array([[0.9, 0.1], [0.2, 0.8], [0.1, 0.9]])  # object 1 belongs in e1
+        scenes.append(SceneKnowledge(3, areas, scores, np.eye(2), ["kitchen", "bath", "bath"],
+                                     f"activity{k % 3}"))
+    params = knowledge_params(move_below=[0.0, 0.5], move_margin=[0.1], merge_cosine=[1.01],
+                              folds=3)
+    rule, report = select_rule(scenes, params, covers)
+    assert rule == RefineRule(0.5, 0.1, 1.01) and report["candidates"] == 2
+    assert report["fit"]["before"] == pytest.approx(2 / 3, abs=1e-4)
+    assert report["fit"]["after_oof"] == 1.0 and report["fit"]["folds"] == 3
+    assert refined_accuracy(scenes, RefineRule(0.0, 0.1, 1.01), covers)["after"] == \
+        pytest.approx(2 / 3, abs=1e-4)
+    # where refinement cannot help, the first (cautious) candidate stays: no refinement
+    flat = [SceneKnowledge(3, sc.areas, np.full((3, 2), 0.5), np.eye(2), sc.truth, sc.group)
+            for sc in scenes]
+    assert select_rule(flat, params, covers)[0] == RefineRule(0.0, 0.1, 1.01)
+    assert area_hits(scenes[0].areas, [None, None, "bath"], covers) == (1, 1)
 
 
 _text = st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=12)
@@ -523,7 +576,23 @@ def test_stage_writes_every_artifact_and_is_deterministic(tmp_path):
     assert [a.get("label") for a in root] == ["table area", "sink area", None]
     burnt = root.find(".//object[@id='cookie.n.01_1']/attribute[@counterfactual='true']")
     assert burnt is not None and burnt.text == "burnt"
-    ET.fromstring(knowledge[0]["knowledge_xml"])
+    gk = ET.fromstring(knowledge[0]["knowledge_xml"])
+    # G_k carries D's membership of every object; the planner's features are aligned with it
+    assert all(0.0 <= float(o.get("d")) <= 1.0 for o in gk.iter("object"))
+    row = knowledge[0]
+    n = len(row["object_ids"])
+    assert n == 5 and all(len(row[c]) == n for c in ("object_areas", "membership",
+                                                      "preferred_area", "preferred_score",
+                                                      "node_features", "area_features"))
+    width = params["tricl"]["planner_dim"]
+    assert {len(v) for v in row["node_features"] + row["area_features"]} == {width}
+    assert all((p is None) == (a is None) for p, a in zip(row["preferred_score"],
+                                                           row["preferred_area"]))
+    refinement = metrics["knowledge"]["refinement"]
+    assert refinement["candidates"] == 32 and set(refinement["rule"]) == {
+        "move_below", "move_margin", "merge_cosine"}
+    assert 0.0 <= refinement["fit"]["before"] <= 1.0 and refinement["fit"]["objects"] > 0
+    assert set(refinement) >= {"val"} and refinement["val"]["objects"] == 15
     assert set(metrics["probe"]) == {"train", "train_cv", "val"}
     assert {"tricl", "text", "n"} <= set(metrics["probe"]["val"])
     assert metrics["probe"]["val"]["n"] == 15

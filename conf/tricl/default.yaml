@@ -15,25 +15,38 @@ views:                      # feature masks after encoding, H^(k) = M^(k) ⊙ H
   incidence_mask: 0.2
 layers: 2                   # encoder layers (paper: 2)
 node_skip: false            # a root weight on each node's own input in every layer (paper: none)
+text_residual: false        # downstream w_i, d_j = encoder output ⊕ frozen text input (gala_core/tricl/train.py:encode)
 hidden_dim: 256             # w_i, d_j width (paper: 512; 256 keeps training < 2 min on 2 CPU cores)
 proj_dim: 256               # (paper: 512) projection heads g_φ, g_ψ (two-layer MLP, ELU)
 losses: [n, g, m]           # ablations: [g, m] w/o L_n, [n, m] w/o L_g, [n, g] w/o L_m
 tau_n: 0.07
 tau_g: 0.07
 tau_m: 0.07
-alpha_g: 0.5                # L = L_n + α_g L_g + α_m L_m
-alpha_m: 0.5
+alpha_g: 1.0                # L = L_n + α_g L_g + α_m L_m; the paper's α_g = α_m = 1
+alpha_m: 1.0
 epochs: 100                 # a benchmark may set its own (benchmarks.<name>.tricl; the generated households: 30)
 lr: 0.0005
 weight_decay: 0.0
 batch_size: 64              # instance hypergraphs per mini-batch (one block-diagonal PyG Batch)
 seed: 0
+# Table 2's control row (`gala ablations`): true keeps the encoder at its seeded random
+# initialisation, never trained, so TriCL's training is told apart from a graph encoder's features
+untrained: false
 num_threads: 1
 train_splits: [train]       # TriCL is fit on these; every instance is encoded
+# TriCL's outputs in the tiny planner's mention features: w_i and its area's d_j, each
+# projected by a PCA fitted on train_splits[0] to this width (knowledge.parquet)
+planner_dim: 16
 knowledge:                  # G_k refinement rule (gala_core/tricl/knowledge.py)
-  move_below: 0.5           # a node whose best own-area score D is below this ...
-  move_margin: 0.1          # ... moves to its best other area when that scores this much higher
-  merge_cosine: 0.95        # areas whose embeddings d_j reach this cosine merge
+  # Candidates of each threshold. Every run refines with the triple of best object-level area
+  # accuracy against the benchmark's membership truth on train_splits[0] (metrics/tricl.json:
+  # before / after, out of fold by activity, and on the other splits); the first candidate
+  # wins a tie, so the cautious values come first (move_below 0 and merge_cosine 1.01: no
+  # refinement at all). One value each fixes the rule.
+  move_below: [0.0, 0.5, 0.7, 0.9]    # a node whose best own-area score D is below this ...
+  move_margin: [0.1, 0.0]             # ... moves to its best other area when that scores this much higher
+  merge_cosine: [1.01, 0.99, 0.95, 0.9]  # areas whose embeddings d_j reach this cosine merge
+  folds: 3                  # activity-grouped folds of train for the choice's out-of-fold estimate
 probe:                      # linear room probe (fit on train_splits[0], scored on every split)
   C: [0.01, 0.1, 1.0]       # L2 strength grid, picked by activity-grouped CV inside train
   folds: 3

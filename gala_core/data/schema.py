@@ -148,6 +148,18 @@ KNOWLEDGE = pa.schema(
         _f("n_areas", pa.int32(), "areas in G_k after merging"),
         _f("n_moved", pa.int32(), "nodes moved to a better-scoring area by the refinement"),
         _f("n_merged", pa.int32(), "areas merged into another by the refinement"),
+        # what TriCL learned of each object, aligned with object_ids (the tiny planner's input)
+        _f("object_ids", _str_list, "objects.object_id of the instance, in detection order"),
+        _f("object_areas", pa.list_(pa.string()), "the G_k area each object is in (None: none)"),
+        _f("membership", pa.list_(pa.float32()), "D(z_i, y_j): the object's best membership "
+           "score over the hyperedges its G_k area joins"),
+        _f("preferred_area", pa.list_(pa.string()), "the other G_k area D scores higher, where "
+           "there is one (None otherwise)"),
+        _f("preferred_score", pa.list_(pa.float32()), "D's score of preferred_area (None: none)"),
+        _f("node_features", pa.list_(pa.list_(pa.float32())), "w_i projected by a PCA fitted on "
+           "the fit split (tricl.planner_dim wide)"),
+        _f("area_features", pa.list_(pa.list_(pa.float32())), "the mean projected d_j of the "
+           "hyperedges the object's G_k area joins (tricl.planner_dim wide)"),
     ]
 )
 
@@ -221,6 +233,15 @@ SFT_RECORDS = pa.schema(
            "estimate), images counted as sft.image_tokens each"),
         _f("truncated", pa.bool_(), "the record was over sft.max_context_tokens and was cut"),
         _f("problems", _str_list, "per-record problems (unparsable G_k, no gold plan, truncated)"),
+        # TriCL's outputs per perceived object, aligned with object_ids (sft.knowledge: refined;
+        # empty otherwise; None for an object without a TriCL node): the tiny planner's input
+        _f("tricl_membership", pa.list_(pa.float32()), "knowledge.membership of the object"),
+        _f("tricl_preferred", pa.list_(pa.float32()), "knowledge.preferred_score (None: D "
+           "prefers the object's own area)"),
+        _f("tricl_node", pa.list_(pa.list_(pa.float32())), "knowledge.node_features: projected "
+           "w_i"),
+        _f("tricl_area", pa.list_(pa.list_(pa.float32())), "knowledge.area_features: the "
+           "object's area's projected d_j"),
     ]
 )
 

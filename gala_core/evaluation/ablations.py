@@ -2,9 +2,11 @@
 
 The paper's Table 2 has five rows: GaLa, w/o Hyper (no hypergraph knowledge G_k in the prompt)
 and w/o L_n, w/o L_g, w/o L_m (TriCL trained without one of its three losses,
-:mod:`gala_core.tricl.losses`). Each row is a pair of settings, ``sft.knowledge`` and
-``tricl.losses``, both set explicitly so that a row means the same whatever the workspace's
-defaults are; a *run* is one row trained and decoded with one seed (``tricl.seed``,
+:mod:`gala_core.tricl.losses`). A sixth row is the control: the same pipeline with TriCL's
+encoder left at its seeded random initialisation (``tricl.untrained``), so that "TriCL's
+training helps" is told apart from "a graph encoder's features help". Each row is a set of
+settings, ``sft.knowledge``, ``tricl.losses`` and ``tricl.untrained``, all set explicitly so
+that a row means the same whatever the workspace's defaults are; a *run* is one row trained and decoded with one seed (``tricl.seed``,
 ``finetune.seed`` and ``planner.seed`` together).
 
 A reviewer believes an ablation when the difference is larger than what another seed or
@@ -44,37 +46,47 @@ class AblationRow:
         knowledge: ``sft.knowledge`` of the row (``refined``: TriCL's G_k; ``none``: the task
             text alone).
         losses: ``tricl.losses`` of the row.
-        paper: the paper's ActPlan-1K figures, ``{variant: (Exec %, LCS, Corr %)}``.
+        untrained: ``tricl.untrained`` of the row (True: the control, an untrained encoder).
+        paper: the paper's ActPlan-1K figures, ``{variant: (Exec %, LCS, Corr %)}`` (none for
+            the control, which the paper does not have).
     """
 
     key: str
     title: str
     knowledge: str
     losses: tuple[str, ...]
+    untrained: bool = False
     paper: Mapping[str, tuple[float, float, float]] = field(default_factory=dict)
 
     def overrides(self) -> list[str]:
         """Hydra overrides (``dvc exp run -S``) that select this row."""
-        return [f"sft.knowledge={self.knowledge}", f"tricl.losses=[{','.join(self.losses)}]"]
+        return [f"sft.knowledge={self.knowledge}", f"tricl.losses=[{','.join(self.losses)}]",
+                f"tricl.untrained={str(self.untrained).lower()}"]
 
     def matches(self, params: Mapping[str, Any]) -> bool:
         sft, tricl = params.get("sft") or {}, params.get("tricl") or {}
+        untrained = tricl.get("untrained")
+        if isinstance(untrained, str):  # as a -S override writes it
+            untrained = untrained == "true"
         return (sft.get("knowledge") == self.knowledge
-                and tuple(tricl.get("losses") or ()) == self.losses)
+                and tuple(tricl.get("losses") or ()) == self.losses
+                and bool(untrained) == self.untrained)
 
 
 # The paper's Table 2 (ActPlan-1K, one run each): counterfactual then normal, Exec % / LCS / Corr %.
 ROWS: tuple[AblationRow, ...] = (
     AblationRow("gala", "GaLa", "refined", FULL_LOSSES,
-                {"counterfactual": (55.1, 0.59, 37.2), "normal": (65.8, 0.66, 47.5)}),
+                paper={"counterfactual": (55.1, 0.59, 37.2), "normal": (65.8, 0.66, 47.5)}),
     AblationRow("no_hyper", "w/o Hyper", "none", FULL_LOSSES,
-                {"counterfactual": (51.7, 0.56, 32.2), "normal": (61.5, 0.62, 44.3)}),
+                paper={"counterfactual": (51.7, 0.56, 32.2), "normal": (61.5, 0.62, 44.3)}),
     AblationRow("no_ln", "w/o L_n", "refined", ("g", "m"),
-                {"counterfactual": (52.1, 0.56, 33.6), "normal": (62.3, 0.63, 45.1)}),
+                paper={"counterfactual": (52.1, 0.56, 33.6), "normal": (62.3, 0.63, 45.1)}),
     AblationRow("no_lg", "w/o L_g", "refined", ("n", "m"),
-                {"counterfactual": (52.7, 0.57, 34.0), "normal": (63.2, 0.64, 45.6)}),
+                paper={"counterfactual": (52.7, 0.57, 34.0), "normal": (63.2, 0.64, 45.6)}),
     AblationRow("no_lm", "w/o L_m", "refined", ("n", "g"),
-                {"counterfactual": (52.4, 0.57, 33.9), "normal": (63.5, 0.64, 46.1)}),
+                paper={"counterfactual": (52.4, 0.57, 33.9), "normal": (63.5, 0.64, 46.1)}),
+    AblationRow("untrained", "Control: untrained TriCL", "refined", FULL_LOSSES,
+                untrained=True),
 )
 ROWS_BY_KEY = {row.key: row for row in ROWS}
 PAPER_BENCHMARK = "actplan1k"  # the benchmark the paper's Table 2 reports

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from gala_core.data.io import write_json, write_text
@@ -203,11 +204,76 @@ def _lock_at(cwd: Path, rev: str) -> dict[str, Any]:
     return (yaml.safe_load(proc.stdout) or {}) if proc.returncode == 0 else {}
 
 
-def _predictions_hash(lock: dict[str, Any], benchmark: str) -> str | None:
-    """md5 of ``data/<benchmark>/predictions`` in an experiment's dvc.lock."""
-    stage = (lock.get("stages") or {}).get(f"predict@{benchmark}") or {}
+# what an experiment's dvc.lock says of the artifacts between TriCL and the plans
+ARTIFACTS = {"knowledge": ("tricl-encode", "tricl/knowledge.parquet"),
+             "sft": ("sft-build", "sft"), "model": ("finetune", "finetune/model"),
+             "predictions": ("predict", "predictions")}
+
+
+def _out_hash(lock: dict[str, Any], benchmark: str, artifact: str) -> str | None:
+    """md5 of one of :data:`ARTIFACTS` of ``benchmark`` in an experiment's dvc.lock."""
+    stage_name, path = ARTIFACTS[artifact]
+    stage = (lock.get("stages") or {}).get(f"{stage_name}@{benchmark}") or {}
     return next((o.get("md5") for o in stage.get("outs") or []
-                 if o.get("path") == f"data/{benchmark}/predictions"), None)
+                 if o.get("path") == f"data/{benchmark}/{path}"), None)
+
+
+def knowledge_rows(by_exp: dict[str, dict], rows_seeds: dict[str, tuple[str, int]],
+                   split: str) -> list[dict]:
+    """Per Table 2 row (in ROWS order), G_k's refinement over its seeds: nodes moved, areas
+    merged, and the object-level area accuracy before and after refinement on the fit split
+    (out of fold) and on ``split`` (tricl-encode's ``knowledge`` metrics), means over seeds."""
+    out = []
+    for row in ROWS:
+        blocks = [k for name, k in sorted(by_exp.items()) if rows_seeds.get(name, ("",))[0]
+                  == row.key]
+        if not blocks:
+            continue
+
+        def mean(values):
+            values = [v for v in values if v is not None]
+            return round(float(np.mean(values)), 4) if values else None
+
+        ref = [b.get("refinement") or {} for b in blocks]
+        out.append({"row": row.key, "title": row.title, "seeds": len(blocks),
+                    "moved": mean([b["moved"] for b in blocks]),
+                    "merged": mean([b["merged"] for b in blocks]),
+                    "fit_before": mean([r.get("fit", {}).get("before") for r in ref]),
+                    "fit_after_oof": mean([r.get("fit", {}).get("after_oof") for r in ref]),
+                    "before": mean([r.get(split, {}).get("before") for r in ref]),
+                    "after": mean([r.get(split, {}).get("after") for r in ref])})
+    return out
+
+
+def knowledge_markdown(title: str, rows: list[dict], split: str) -> str:
+    lines = [f"### {title}", "", f"Object-level area-label accuracy against the benchmark's "
+             f"membership truth, before -> after refinement (train: out of fold by activity; "
+             f"{split}: the rule chosen on train), and the refinement's nodes moved and areas "
+             "merged; means over seeds.", "",
+             f"| Row | Seeds | Moved | Merged | Train before | Train after (OOF) | {split} before "
+             f"| {split} after |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['title']} | {r['seeds']} | {r['moved']} | {r['merged']} | "
+                     f"{r['fit_before']} | {r['fit_after_oof']} | {r['before']} | "
+                     f"{r['after']} |")
+    return "\n".join(lines)
+
+
+def same_as_gala(artifacts: dict[str, dict[str, dict[str, str | None]]],
+                 rows_seeds: dict[str, tuple[str, int]], benchmark: str) -> dict[str, list[str]]:
+    """Per artifact, the experiments whose artifact is GaLa's at the same seed: a row whose
+    planner (``model``) is GaLa's cannot differ from it in Table 2 but by decoding noise."""
+    gala = {seed: name for name, (row, seed) in rows_seeds.items() if row == "gala"}
+    out: dict[str, list[str]] = {a: [] for a in ARTIFACTS}
+    for name, (row, seed) in sorted(rows_seeds.items()):
+        if row == "gala" or seed not in gala:
+            continue
+        mine = artifacts.get(name, {}).get(benchmark, {})
+        theirs = artifacts.get(gala[seed], {}).get(benchmark, {})
+        for artifact in ARTIFACTS:
+            if mine.get(artifact) is not None and mine.get(artifact) == theirs.get(artifact):
+                out[artifact].append(name)
+    return out
 
 
 @dataclass
@@ -220,6 +286,9 @@ class Collected:
     hashes: dict[str, dict[str, str | None]]
     backend: str | None
     finished: dict[str, str | None]  # experiment -> its commit time (when it finished)
+    artifacts: dict[str, dict[str, dict[str, str | None]]]  # exp -> benchmark -> ARTIFACTS md5
+    rows_seeds: dict[str, tuple[str, int]]  # exp -> (row key, seed)
+    knowledge: dict[str, dict[str, dict]]  # benchmark -> exp -> its tricl.json "knowledge"
 
 
 def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
@@ -237,6 +306,9 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
     notes: list[str] = []
     fingerprints: dict[str, list[str]] = {}
     hashes: dict[str, dict[str, str | None]] = {}
+    artifacts: dict[str, dict[str, dict[str, str | None]]] = {}
+    rows_seeds: dict[str, tuple[str, int]] = {}
+    knowledge: dict[str, dict[str, dict]] = {}
     finished: dict[str, str | None] = {}
     backend = None
     for exp in experiments(cwd):
@@ -259,7 +331,14 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
             headline = ((exp["metrics"].get(f"data/{benchmark}/metrics/headline.json") or {})
                         .get("data") or {})
             probe = headline.get("room_probe_val")
-            hashes.setdefault(name, {})[benchmark] = _predictions_hash(lock, benchmark)
+            tricl = ((exp["metrics"].get(f"data/{benchmark}/metrics/tricl.json") or {})
+                     .get("data") or {})
+            if tricl.get("knowledge"):
+                knowledge.setdefault(benchmark, {})[name] = tricl["knowledge"]
+            artifacts.setdefault(name, {})[benchmark] = {
+                a: _out_hash(lock, benchmark, a) for a in ARTIFACTS}
+            hashes.setdefault(name, {})[benchmark] = artifacts[name][benchmark]["predictions"]
+            rows_seeds[name] = (row.key, seed)
             for decoding, stem in DECODINGS.items():
                 rows = _read_parquet_at(
                     cwd, f"data/{benchmark}/eval/samples/{stem}.{split}.parquet", exp["rev"])
@@ -274,7 +353,7 @@ def collect_runs(cwd: Path, prefix: str, split: str) -> Collected:
         groups = "; ".join(", ".join(sorted(names)) for names in fingerprints.values())
         raise GalaError(f"the {prefix}-* experiments differ in settings other than the row and "
                         f"the seed ({groups}); give each grid its own --prefix")
-    return Collected(runs, notes, hashes, backend, finished)
+    return Collected(runs, notes, hashes, backend, finished, artifacts, rows_seeds, knowledge)
 
 
 def _plot(diffs: list[dict], out: Path) -> None:
@@ -340,9 +419,19 @@ def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
             sections.append(markdown(f"{title}, {split}, {found.backend} planner ({decoding})", rows,
                                      shown, with_probe=decoding == "greedy"))
             diffs += diff_rows(benchmark, decoding, rows)
+        gk = knowledge_rows(found.knowledge.get(benchmark, {}), found.rows_seeds, split)
+        tables[benchmark]["knowledge"] = gk
+        if gk:
+            sections.append(knowledge_markdown(f"{title}: G_k per row", gk, split))
+        same = same_as_gala(found.artifacts, found.rows_seeds, benchmark)
+        tables[benchmark]["same_as_gala"] = same
+        sections.append(f"{title}: experiments whose planner is GaLa's at the same seed: "
+                        f"{', '.join(same['model']) or 'none'}; whose SFT records (the "
+                        f"planner's input) are GaLa's: {', '.join(same['sft']) or 'none'}.")
     data = {"split": split, "n_boot": n_boot, "interval": "95 % paired bootstrap over "
             "instances, seeds pooled (gala_core.evaluation.ablations.compare_rows)",
             "backend": found.backend, "benchmarks": tables, "predictions_md5": found.hashes,
+            "artifacts_md5": found.artifacts,
             "finished": found.finished, "notes": notes,
             **(provenance or {})}
     out_dir.mkdir(parents=True, exist_ok=True)

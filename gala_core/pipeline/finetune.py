@@ -20,6 +20,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -223,7 +224,9 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     from gala_core.planning.train import train
 
     args = _train_args(cfg)
-    tcfg = tiny.TinyConfig.from_params(cfg.get("tiny") or {})
+    # TriCL's projected outputs reach the planner as mention features, as wide as the records'
+    tcfg = replace(tiny.TinyConfig.from_params(section(cfg, "tiny")),
+                   tricl_dim=tiny.tricl_width(records))
     set_seed(args.seed)
     encoder = tiny.text_encoder(tcfg.text_encoder)
     examples = tiny.featurise(records, tcfg, encoder, progress=progress)

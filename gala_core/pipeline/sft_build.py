@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from gala_core.config import require, section
@@ -25,6 +26,26 @@ def _tokenizer(path: str | None):
     from transformers import AutoTokenizer
 
     return AutoTokenizer.from_pretrained(path, local_files_only=True, trust_remote_code=False)
+
+
+def _gk_token_cost(by_split: dict[str, list[dict]], row_by: dict[str, dict],
+                  tokenizer) -> dict | None:
+    """What G_k costs the prompt, in tokens per record: its XML as written, and the part that
+    TriCL's memberships add (``d`` / ``prefers``, against Step 1's XML of the same areas)."""
+    from gala_core.planning.records import count_tokens
+
+    records = [r for rows in by_split.values() for r in rows]
+    if not records:
+        return None
+    written = [count_tokens(r["knowledge_xml"], tokenizer) for r in records]
+    out = {"per_record_mean": round(float(np.mean(written)), 1),
+           "per_record_max": int(max(written))}
+    if row_by:
+        from gala_core.tricl.knowledge import strip_memberships
+
+        plain = [count_tokens(strip_memberships(r["knowledge_xml"]), tokenizer) for r in records]
+        out["memberships_mean"] = round(float(np.mean(written) - np.mean(plain)), 1)
+    return out
 
 
 def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: str | Path,
@@ -60,6 +81,7 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
     for obj in read_table(objects_path, schema.OBJECTS).to_pylist():
         objects_by.setdefault(obj["sample_id"], []).append(obj)
     xml_by: dict[str, str] = {}
+    row_by: dict[str, dict] = {}  # TriCL's per-object outputs: the refined G_k only
     if knowledge != "none":
         if not Path(knowledge_path).exists():
             raise GalaError("G_k not found; run `dvc repro tricl-encode`, or set sft.knowledge="
@@ -67,6 +89,8 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
         column = KNOWLEDGE_COLUMN[knowledge]
         for row in read_table(knowledge_path, schema.KNOWLEDGE).to_pylist():
             xml_by[row["sample_id"]] = row[column] or ""
+            if knowledge == "refined":
+                row_by[row["sample_id"]] = row
 
     by_split: dict[str, list[dict]] = {}
     missing_knowledge = 0
@@ -79,7 +103,7 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
         hooks = registry.of_sample(s).planner
         if hooks is not None:  # the benchmark's own action language, as the planner reads it
             s, objects = hooks.inputs(s, objects, cfg["target"])
-        record = build_record(s, objects, xml, cfg, tokenizer)
+        record = build_record(s, objects, xml, cfg, tokenizer, row_by.get(s["sample_id"]))
         if knowledge != "none" and s["sample_id"] not in xml_by:
             record["problems"].append("no G_k row for this sample in knowledge.parquet")
         by_split.setdefault(s["split"], []).append(record)
@@ -104,12 +128,17 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
             "max_tokens": max((r["n_tokens"] for r in records), default=0),
         }
     write_json(meta, out_dir / "internvl" / "meta.json")
+    stats["gk_tokens"] = _gk_token_cost(by_split, row_by, tokenizer)
     truncated = sum(v["truncated"] for v in stats["splits"].values())
     stats["truncated"] = truncated
     stats["missing_knowledge"] = missing_knowledge
     parts = ", ".join(f"{k} {v['records']}" for k, v in stats["splits"].items())
+    cost = stats["gk_tokens"]
+    gk_note = (f"G_k {cost['per_record_mean']} tokens per record"
+               + (f" ({cost['memberships_mean']} of them TriCL's memberships)"
+                  if "memberships_mean" in cost else "") + "; ") if cost else ""
     summary("sft-build", f"{sum(len(v) for v in by_split.values())} records ({parts}); "
                          f"knowledge={knowledge}; {truncated} truncated to sft.max_context_tokens="
                          f"{cfg['max_context_tokens']}; {missing_knowledge} without a G_k row; "
-                         f"InternVL chat files in {out_dir / 'internvl'}")
+                         f"{gk_note}InternVL chat files in {out_dir / 'internvl'}")
     return stats

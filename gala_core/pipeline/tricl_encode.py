@@ -162,6 +162,114 @@ def load_instances(text_p: TextParams, objects_path: str | Path, hyperedges_path
     return Instances(samples, per_sample, graphs, in_dim, missing_area, unscored)
 
 
+def _no_features() -> dict:
+    """The per-object columns of a G_k without objects."""
+    return {"object_ids": [], "object_areas": [], "membership": [], "preferred_area": [],
+            "preferred_score": [], "node_features": [], "area_features": []}
+
+
+def _projections(per_sample: list[dict], encoded, fit_split: str, dim: int):
+    """PCA of the node embeddings w_i and of the hyperedge embeddings d_j, each fitted on the
+    fit split's instances: how TriCL's outputs reach the tiny planner (``dim`` wide)."""
+    from sklearn.decomposition import PCA
+
+    fit = [k for k, s in enumerate(per_sample) if s["split"] == fit_split] or \
+        list(range(len(per_sample)))
+    out = []
+    for parts in (encoded.nodes, encoded.hyperedges):
+        rows = np.concatenate([parts[k].numpy() for k in fit
+                               if parts[k].shape[0]]).astype(np.float64)
+        width = max(1, min(dim, rows.shape[0], rows.shape[1]))
+        out.append(PCA(n_components=width, svd_solver="full").fit(rows))
+    return out
+
+
+def _scenes(samples: list[dict], per_sample: list[dict], encoded) -> list:
+    """Every instance's refinement inputs with its benchmark's membership truth (each
+    object's reference room) and its activity."""
+    from gala_core.tricl.knowledge import Area, SceneKnowledge
+
+    rooms_of = _reference_rooms(samples)
+    activity_of = {s["sample_id"]: s["activity"] for s in samples}
+    scenes = []
+    for k, s in enumerate(per_sample):
+        sid = s["sample_id"]
+        areas = [Area(e["hyperedge_id"].rsplit("#", 1)[-1], s["area_labels"][j],
+                      sorted(i for i, jj in s["pairs"] if jj == j), [j])
+                 for j, e in enumerate(s["edges"])]
+        truth = [rooms_of.get((sid, o["object_id"]), rooms_of.get((sid, None)))
+                 for o in s["objects"]]
+        scenes.append(SceneKnowledge(len(s["objects"]), areas, encoded.membership[k].numpy(),
+                                     encoded.hyperedges[k].numpy(), truth, activity_of[sid]))
+    return scenes
+
+
+def _knowledge(params: dict[str, Any], samples: list[dict], per_sample: list[dict], encoded,
+               text_p: TextParams, know_p, fit_split: str, dim: int) -> tuple[list[dict], dict]:
+    """G_k of every instance (its XML with D's memberships, and per object the features the
+    tiny planner reads), refined by the rule chosen on the fit split; and the report."""
+    from gala_core.scene.areas import AreaTaxonomy
+    from gala_core.tricl.knowledge import (
+        ObjectNode,
+        memberships,
+        refine,
+        refined_accuracy,
+        select_rule,
+        to_xml,
+    )
+    from gala_core.tricl.texts import flagged_attributes
+
+    taxonomy = AreaTaxonomy.from_cfg(section(params, "area_label").get("taxonomy"),
+                                     "area_label")
+    scenes = _scenes(samples, per_sample, encoded)
+    rule, report = select_rule([sc for sc, s in zip(scenes, per_sample)
+                                if s["split"] == fit_split], know_p, taxonomy.covers)
+    for split in sorted({s["split"] for s in per_sample} - {fit_split}):
+        report[split] = refined_accuracy([sc for sc, s in zip(scenes, per_sample)
+                                          if s["split"] == split], rule, taxonomy.covers)
+    node_pca, edge_pca = _projections(per_sample, encoded, fit_split, dim)
+    rows, counts = [], {"areas_before": 0, "areas_after": 0, "moved": 0, "merged": 0}
+    for k, (s, sc) in enumerate(zip(per_sample, scenes)):
+        nodes = [ObjectNode(o["object_id"], o["label"],
+                            tuple(flagged_attributes(o["attributes"], r, text_p)))
+                 for o, r in zip(s["objects"], s["scores"])]
+        result = refine(sc.n_objects, sc.areas, sc.scores, sc.hyperedge_emb, rule)
+        member = memberships(sc.n_objects, result.areas, sc.scores)
+        area_of = {i: a for a in result.areas for i in a.members}
+        node_f = node_pca.transform(encoded.nodes[k].numpy().astype(np.float64))
+        edge_f = (edge_pca.transform(sc.hyperedge_emb.astype(np.float64)) if len(sc.areas)
+                  else np.zeros((0, edge_pca.n_components_)))
+        features = {"object_ids": [o["object_id"] for o in s["objects"]],
+                    "object_areas": [area_of[i].area_id if i in area_of else None
+                                     for i in range(sc.n_objects)],
+                    "membership": [m.own if m else None for m in member],
+                    "preferred_area": [m.preferred if m else None for m in member],
+                    "preferred_score": [m.preferred_score if m else None for m in member],
+                    "node_features": np.round(node_f, 5).astype(np.float32).tolist(),
+                    "area_features": [np.round(edge_f[area_of[i].parts].mean(axis=0), 5)
+                                      .astype(np.float32).tolist() if i in area_of
+                                      else [0.0] * edge_pca.n_components_
+                                      for i in range(sc.n_objects)]}
+        rows.append({"sample_id": s["sample_id"], "hypergraph_xml": to_xml(s["sample_id"], nodes,
+                                                                           sc.areas),
+                     "knowledge_xml": to_xml(s["sample_id"], nodes, result.areas, member),
+                     "n_areas": len(result.areas), "n_moved": result.n_moved,
+                     "n_merged": result.n_merged, **features})
+        counts["moved"] += result.n_moved
+        counts["merged"] += result.n_merged
+        counts["areas_before"] += len(sc.areas)
+        counts["areas_after"] += len(result.areas)
+    return rows, {**counts, "refinement": report}
+
+
+def _accuracy_text(gk: dict) -> str:
+    fit = gk["refinement"]["fit"]
+    others = [f"{split} {v['before']} -> {v['after']}" for split, v in gk["refinement"].items()
+              if isinstance(v, dict) and "after" in v]
+    return (f"train {fit['before']} -> {fit['after_oof']} (out of fold)"
+            + (f", {', '.join(others)}" if others else ""))
+
+
 def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_path: str | Path,
                  incidence_path: str | Path, areas_path: str | Path, scores_path: str | Path,
                  samples_path: str | Path, out_dir: str | Path, metrics_out: str | Path | None,
@@ -169,9 +277,9 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
                  embed: Callable[[list[str]], np.ndarray] | None = None,
                  progress: bool = True) -> dict:
     """Run the stage (module docstring); ``embed`` replaces E_θ (tests pass a small one)."""
-    from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
+    from gala_core.tricl.knowledge import KnowledgeParams, to_xml
     from gala_core.tricl.probe import probe_accuracy
-    from gala_core.tricl.texts import TextParams, flagged_attributes
+    from gala_core.tricl.texts import TextParams
     from gala_core.tricl.train import (
         TrainParams,
         encode,
@@ -228,11 +336,11 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
             model, history = train([graphs[k] for k in train_idx], in_dim, train_p,
                                    log_epoch=log_epoch, progress=progress)
         save_checkpoint(model, ckpt_params, out_dir / "encoder.pt")
-    encoded = encode(model, graphs, num_threads=train_p.num_threads)
+    encoded = encode(model, graphs, num_threads=train_p.num_threads,
+                     text_residual=train_p.text_residual)
 
     # ------------------------------------------------------------------ artifacts
-    node_rows, edge_rows, member_rows, knowledge_rows = [], [], [], []
-    moved = merged = areas_before = areas_after = 0
+    node_rows, edge_rows, member_rows = [], [], []
     for k, s in enumerate(tqdm(per_sample, desc="tricl-encode[knowledge]", unit="sample",
                                disable=not progress)):
         sid, objs, edges = s["sample_id"], s["objects"], s["edges"]
@@ -252,28 +360,18 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
             edge_rows.append({"sample_id": sid, "hyperedge_id": e["hyperedge_id"],
                               "area_label": s["area_labels"][j], "text": s["edge_texts"][j],
                               "text_emb": s["e_attr"][j].tolist(), "hyperedge_emb": d[j].tolist()})
-        nodes = [ObjectNode(o["object_id"], o["label"],
-                            tuple(flagged_attributes(o["attributes"], sc, text_p)))
-                 for o, sc in zip(objs, s["scores"])]
-        areas = [Area(e["hyperedge_id"].rsplit("#", 1)[-1], s["area_labels"][j],
-                      sorted(i for i, jj in s["pairs"] if jj == j)) for j, e in enumerate(edges)]
-        result = refine(len(objs), areas, scores, d, know_p)
-        knowledge_rows.append({"sample_id": sid, "hypergraph_xml": to_xml(sid, nodes, areas),
-                               "knowledge_xml": to_xml(sid, nodes, result.areas),
-                               "n_areas": len(result.areas), "n_moved": result.n_moved,
-                               "n_merged": result.n_merged})
-        moved, merged = moved + result.n_moved, merged + result.n_merged
-        areas_before, areas_after = areas_before + len(areas), areas_after + len(result.areas)
+    knowledge_rows, gk = _knowledge(params, samples, per_sample, encoded, text_p, know_p,
+                                    train_splits[0], require(cfg, "planner_dim", int, "tricl"))
     covered = {r["sample_id"] for r in knowledge_rows}
     for s in samples:  # instances without objects (excluded upstream) get an empty G_k
         if s["sample_id"] not in covered:
             empty = to_xml(s["sample_id"], [], [])
             knowledge_rows.append({"sample_id": s["sample_id"], "hypergraph_xml": empty,
                                    "knowledge_xml": empty, "n_areas": 0, "n_moved": 0,
-                                   "n_merged": 0})
+                                   "n_merged": 0, **_no_features()})
     order = {s["sample_id"]: i for i, s in enumerate(samples)}
     knowledge_rows.sort(key=lambda r: order[r["sample_id"]])
-    dim, text_dim = train_p.hidden_dim, in_dim
+    dim, text_dim = train_p.hidden_dim + (in_dim if train_p.text_residual else 0), in_dim
     write_table(node_rows, out_dir / "node_embeddings.parquet",
                 schema.node_embeddings_schema(dim, text_dim))
     write_table(edge_rows, out_dir / "hyperedge_embeddings.parquet",
@@ -298,8 +396,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     metrics = {
         "probe": probe,
         "loss": {k: round(v, 6) for k, v in (history[-1] if history else {}).items()},
-        "knowledge": {"areas_before": areas_before, "areas_after": areas_after,
-                      "moved": moved, "merged": merged},
+        "knowledge": gk,
         "instances": {"encoded": len(per_sample), "trained_on": len(train_idx)
                       if checkpoint_in is None else 0},
     }
@@ -317,8 +414,10 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
               f"{train_p.epochs} epochs on {len(train_idx)} {'+'.join(train_splits)} instances")
     final = (f", final L {history[-1]['loss']:.4f}" if history else "")
     summary("tricl-encode", f"{len(per_sample)} instances encoded ({source}{final}); room "
-                            f"probe {shown or 'n/a'}; G_k: {areas_before} -> {areas_after} areas, "
-                            f"{moved} nodes moved, {merged} areas merged"
+                            f"probe {shown or 'n/a'}; G_k: {gk['areas_before']} -> "
+                            f"{gk['areas_after']} areas, {gk['moved']} nodes moved, "
+                            f"{gk['merged']} areas merged; object area accuracy "
+                            f"{_accuracy_text(gk)}"
                             + (f"; {'; '.join(notes)}" if notes else "")
                             + f" ({time.perf_counter() - t0:.1f}s)")
     return metrics

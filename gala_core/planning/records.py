@@ -130,9 +130,30 @@ def build_prompt(template: str, task: str, n_frames: int, knowledge_xml: str) ->
     return template.format(images=images, task=task.strip(), knowledge=knowledge_xml).strip()
 
 
+def tricl_features(objects: list[dict], knowledge_row: dict | None) -> dict:
+    """What TriCL learned of each perceived object, aligned with ``objects`` (None for an object
+    TriCL has no node of, e.g. an ALFRED fixture): its membership confidence D, the score of the
+    area D prefers (None: its own), its projected w_i and its area's projected d_j. Empty lists
+    without a TriCL G_k row (``sft.knowledge`` none or hypergraph)."""
+    if knowledge_row is None:
+        return {"tricl_membership": [], "tricl_preferred": [], "tricl_node": [],
+                "tricl_area": []}
+    at = {oid: k for k, oid in enumerate(knowledge_row["object_ids"] or [])}
+    ks = [at.get(o["object_id"]) for o in objects]
+
+    def column(name: str) -> list:
+        values = knowledge_row[name] or []
+        return [values[k] if k is not None and k < len(values) else None for k in ks]
+
+    return {"tricl_membership": column("membership"), "tricl_preferred": column("preferred_score"),
+            "tricl_node": column("node_features"), "tricl_area": column("area_features")}
+
+
 def build_record(sample: dict, objects: list[dict], knowledge_xml: str, cfg: dict,
-                 tokenizer=None) -> dict:
-    """One SFT row (schema SFT_RECORDS) for a sample, its perceived objects and its G_k XML."""
+                 tokenizer=None, knowledge_row: dict | None = None) -> dict:
+    """One SFT row (schema SFT_RECORDS) for a sample, its perceived objects and its G_k XML;
+    ``knowledge_row`` (knowledge.parquet, ``sft.knowledge: refined``) adds TriCL's per-object
+    outputs."""
     problems: list[str] = []
     knowledge_objects, problem = parse_knowledge(knowledge_xml)
     if problem:
@@ -183,6 +204,7 @@ def build_record(sample: dict, objects: list[dict], knowledge_xml: str, cfg: dic
         "n_tokens": n_tokens,
         "truncated": truncated,
         "problems": problems,
+        **tricl_features(objects, knowledge_row),
     }
 
 

@@ -83,6 +83,9 @@ class TinyConfig:
     max_mentions: int
     max_target_tokens: int
     max_index: int = 16
+    # not a parameter either: the width of the records' TriCL features (projected w_i and d_j;
+    # tricl.planner_dim), 0 when they carry none (sft.knowledge none / hypergraph)
+    tricl_dim: int = 0
     text_encoder: str  # minilm | hashed (no model: bag of hashed character trigrams)
 
     @classmethod
@@ -375,7 +378,7 @@ class Example:
 
     sample_id: str
     task: np.ndarray  # (T, text_dim)
-    mention_feats: np.ndarray  # (M, 3 * text_dim + 2 + N_FLAGS)
+    mention_feats: np.ndarray  # (M, 3 * text_dim + 2 + N_FLAGS + tricl_block(cfg))
     mention_index: np.ndarray  # (M,)
     mention_kind: np.ndarray  # (M,)
     mention_support: np.ndarray  # (M,) index of the supporting mention, -1 for none
@@ -385,6 +388,45 @@ class Example:
     routes: dict[str, int]
     truncated: bool
     problems: list[str]
+
+
+def tricl_width(records: list[dict]) -> int:
+    """The width of the records' projected TriCL vectors (0: they carry none)."""
+    for r in records:
+        for vec in r.get("tricl_node") or []:
+            if vec:
+                return len(vec)
+    return 0
+
+
+def tricl_block(cfg: TinyConfig) -> int:
+    """Mention-feature columns of TriCL's outputs: projected w_i, its area's d_j, D's
+    membership confidence, the share of its objects D places elsewhere, and whether any of its
+    objects has a TriCL node."""
+    return 2 * cfg.tricl_dim + 3 if cfg.tricl_dim else 0
+
+
+def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> np.ndarray:
+    """(M, tricl_block) TriCL features of each mention: the mean over its objects that TriCL
+    has a node of; zeros for the others (rooms, supports, fixtures)."""
+    out = np.zeros((len(mentions), tricl_block(cfg)), np.float32)
+    if not cfg.tricl_dim:
+        return out
+    at = {oid: k for k, oid in enumerate(record["object_ids"] or [])}
+    node, area = record.get("tricl_node") or [], record.get("tricl_area") or []
+    own, other = record.get("tricl_membership") or [], record.get("tricl_preferred") or []
+    k_dim = cfg.tricl_dim
+    for row, m in enumerate(mentions):
+        ks = [at[o] for o in m.object_ids if o in at and at[o] < len(node) and node[at[o]]]
+        if not ks:
+            continue
+        out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
+        out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
+                                            [[0.0] * k_dim], axis=0)
+        out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
+        out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
+        out[row, 2 * k_dim + 2] = 1.0
+    return out
 
 
 def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool = True,
@@ -420,6 +462,7 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
             vec_of.get(m.area, zero) if m.area else zero,
             np.array([m.counterfactual, float(bool(m.knowledge))], np.float32),
             np.array(m.flags or [0.0] * N_FLAGS, np.float32)]) for m in ms])
+        feats = np.concatenate([feats, _tricl_features(r, ms, cfg)], axis=1)
         target, routes, truncated = ([], {}, False)
         if with_targets:
             target, routes, truncated = encode_plan(list(r["target_plan"]), ms, embed,
@@ -507,7 +550,7 @@ class TinyPlanner(nn.Module):
         self.cfg = cfg
         d = cfg.d_model
         self.task_proj = nn.Linear(cfg.text_dim, d)
-        self.mention_proj = nn.Linear(3 * cfg.text_dim + 2 + N_FLAGS, d)
+        self.mention_proj = nn.Linear(3 * cfg.text_dim + 2 + N_FLAGS + tricl_block(cfg), d)
         # one message-passing step over G_k's support relation before the encoder: a thing
         # hears what it stands on / in, a place hears what it holds
         self.from_support = nn.Linear(d, d)

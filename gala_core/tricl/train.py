@@ -42,7 +42,7 @@ from gala_core.tricl.views import ViewParams, make_view
 
 CHECKPOINT_FORMAT = 1
 # keys of the tricl section that are not TrainParams fields (read by the tricl-encode stage)
-TRICL_SECTIONS = ("texts", "knowledge", "probe", "train_splits", "text_model")
+TRICL_SECTIONS = ("texts", "knowledge", "probe", "train_splits", "text_model", "planner_dim")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -62,6 +62,8 @@ class TrainParams:
     weight_decay: float
     batch_size: int
     seed: int
+    untrained: bool  # True: never trained (Table 2's control row)
+    text_residual: bool  # downstream w_i, d_j gain their frozen text input (encode)
     num_threads: int
     views: ViewParams
 
@@ -167,7 +169,9 @@ def train(graphs: Sequence[HypergraphData], in_dim: int, p: TrainParams,
         generator = torch.Generator().manual_seed(p.seed)
         history: list[dict[str, float]] = []
         model.train()
-        bar = tqdm(range(p.epochs), desc="tricl-encode[train]", unit="epoch",
+        # the control row of Table 2: the encoder stays at its seeded initialisation
+        epochs = 0 if p.untrained else p.epochs
+        bar = tqdm(range(epochs), desc="tricl-encode[train]", unit="epoch",
                    disable=not progress)
         for epoch in bar:
             order = torch.randperm(len(graphs), generator=generator).tolist()
@@ -205,8 +209,15 @@ class Encoded:
 
 @torch.no_grad()
 def encode(model: TriCL, graphs: Sequence[HypergraphData], batch_size: int = 256,
-           num_threads: int = 1) -> Encoded:
-    """Embed every graph unmasked (eval mode), ``batch_size`` graphs per forward pass."""
+           num_threads: int = 1, text_residual: bool = False) -> Encoded:
+    """Embed every graph unmasked (eval mode), ``batch_size`` graphs per forward pass.
+
+    ``text_residual`` (``tricl.text_residual``): the representations used downstream are
+    w_i ⊕ E_θ(c_i) and d_j ⊕ E_θ(z_j), the encoder's output beside its own frozen text input,
+    so that what the text knows survives whatever the contrastive objective discards (the
+    paper's projection heads keep the losses off w, but on ActPlan-1K the trained w still
+    carries less room information than the text: docs/step2-tricl.md). D reads z = g_φ(w)
+    as trained; only what the probe and the planner read gains the text."""
     out = Encoded([], [], [])
     with deterministic(num_threads):
         model.eval()
@@ -217,16 +228,19 @@ def encode(model: TriCL, graphs: Sequence[HypergraphData], batch_size: int = 256
             node_graph, hyperedge_graph = batch.batch, edge_batch(batch)
             for k in range(len(chunk)):
                 nodes, edges = node_graph == k, hyperedge_graph == k
-                out.nodes.append(w[nodes])
-                out.hyperedges.append(d[edges])
+                out.nodes.append(torch.cat([w[nodes], batch.x[nodes]], dim=1) if text_residual
+                                 else w[nodes])
+                out.hyperedges.append(torch.cat([d[edges], batch.e_attr[edges]], dim=1)
+                                      if text_residual else d[edges])
                 out.membership.append(model.membership_scores(z[nodes], y[edges]))
     return out
 
 
 def trained_params(cfg: dict, text_model: str, in_dim: int) -> dict[str, Any]:
     """What a checkpoint must match: the ``tricl`` params that shape training (everything but
-    the post-hoc ``knowledge`` and ``probe`` rules), the text encoder and the input width."""
-    kept = {k: v for k, v in sorted(cfg.items()) if k not in ("knowledge", "probe")}
+    the post-hoc ``knowledge`` and ``probe`` rules and the planner's projection width), the text
+    encoder and the input width."""
+    kept = {k: v for k, v in sorted(cfg.items()) if k not in ("knowledge", "probe", "planner_dim")}
     return {"tricl": kept, "text_model": text_model, "in_dim": in_dim}
 
 
