@@ -99,7 +99,7 @@ def _fit_examples(sample_ids, scene, taxonomy) -> list[tuple[str, str]]:
 def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path: str | Path,
                out: str | Path, metrics_out: str | Path | None = None,
                progress: bool = True) -> dict:
-    from gala_core.scene.areas import AreaTaxonomy, area_accuracy, labels_text
+    from gala_core.scene.areas import AreaTaxonomy
 
     cfg = section(params, "area_label")
     backend = require(cfg, "backend", str, "area_label")
@@ -111,67 +111,114 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     edges = read_table(hyperedges_path, schema.HYPEREDGES).to_pylist()
     split_of = {s["sample_id"]: s["split"] for s in samples}
-    activity_of = {s["sample_id"]: s["activity"] for s in samples}
     ref_rooms, scene = _reference_rooms(samples, edges)
     member_labels = [e["member_labels"] for e in edges]
 
     metrics: dict[str, Any] = {"backend": backend}
-    rows: list[dict] = []
     if backend == "embedding":
-        labeller = _embedding_labeller(cfg, taxonomy)
-        fit_split = cfg.get("fit_split")
-        fit_samples = {s["sample_id"] for s in samples if s["split"] == fit_split}
-        fit_idx = [i for i, e in enumerate(edges) if e["sample_id"] in fit_samples]
-        if fit_split is not None and fit_idx:
-            # Leave-activity-out estimate on the fit split, before the final fit.
-            activities = sorted({activity_of[sid] for sid in fit_samples})
-            fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
-            cv_pred: dict[int, str | None] = {}
-            for fold in range(min(CV_FOLDS, len(activities))):
-                held = [i for i in fit_idx if fold_of[activity_of[edges[i]["sample_id"]]] == fold]
-                rest = {sid for sid in fit_samples if fold_of[activity_of[sid]] != fold}
-                labeller.fit(_fit_examples(rest, scene, taxonomy))
-                for i, (area, _) in zip(held, labeller.label([member_labels[i] for i in held])):
-                    cv_pred[i] = area
-            order = sorted(cv_pred)
-            metrics["train_cv"] = area_accuracy([cv_pred[i] for i in order],
-                                                [ref_rooms[i] for i in order], taxonomy)
-            metrics["train_cv"]["fit_split"] = fit_split
-        labeller.fit(_fit_examples(fit_samples, scene, taxonomy) if fit_split is not None else [])
-        labelled = labeller.label(member_labels, progress=progress)
-        for e, (area, conf) in zip(edges, labelled):
-            rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],
-                         "area_label": area, "confidence": conf, "backend": backend,
-                         "prompt": None, "raw_output": None,
-                         "problem": None if area is not None else "hyperedge has no members"})
+        rows, backend_metrics = _label_embedding(cfg, taxonomy, samples, edges, member_labels,
+                                                 ref_rooms, scene, progress)
     else:
-        from gala_core.scene.generative import generate_parsed, load_generator, parse_choice
-
-        template = require(cfg, "prompt", str, "area_label")
-        retry = require(cfg, "retry_suffix", str, "area_label")
-        free_text = require(cfg, "free_text", bool, "area_label")
-        generator = load_generator(cfg, "area_label", LLM_STAGE_KEYS)
-        areas = ", ".join(a.replace("_", " ") for a in taxonomy.areas)
-        try:
-            prompts = [template.format(labels=labels_text(labels), areas=areas)
-                       for labels in member_labels]
-        except (KeyError, IndexError) as exc:
-            raise ConfigError(f"parameter 'area_label.prompt' uses an unknown field {exc}; "
-                              "it may use {labels} and {areas}", path="params.yaml") from None
-        answers = generate_parsed(generator, prompts,
-                                  lambda t: parse_choice(t, taxonomy.areas, free_text), retry,
-                                  progress=progress, desc="area-label[llm]")
-        for e, prompt, ans in zip(edges, prompts, answers):
-            rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],
-                         "area_label": ans.value, "confidence": None, "backend": backend,
-                         "prompt": prompt, "raw_output": ans.raw, "problem": ans.problem})
-        metrics["generated_prompts"] = generator.n_generated
+        rows, backend_metrics = _label_llm(cfg, taxonomy, edges, member_labels, progress)
+    metrics.update(backend_metrics)
 
     write_table(rows, out, schema.AREAS)
 
-    predicted = [r["area_label"] for r in rows]
+    metrics.update(_split_accuracy([r["area_label"] for r in rows], edges, split_of, ref_rooms,
+                                   taxonomy, cfg.get("fit_split")))
+    unlabelled = [r for r in rows if r["area_label"] is None]
+    metrics["unlabelled"] = len(unlabelled)
+    metrics["hyperedges"] = len(rows)
+    if metrics_out:
+        write_json(metrics, metrics_out)
+    summary("area-label", _summary_text(backend, rows, unlabelled, metrics, split_of))
+    return metrics
+
+
+def _label_embedding(cfg: dict, taxonomy, samples: list[dict], edges: list[dict],
+                     member_labels: list[list[str]], ref_rooms: list[str | None],
+                     scene: dict[str, list[tuple[str, str | None]]],
+                     progress: bool) -> tuple[list[dict], dict[str, Any]]:
+    """AREAS rows from the embedding labeller fitted on the fit split, and its metrics
+    (``train_cv``: the leave-activity-out estimate on that split, made before the final fit)."""
+    metrics: dict[str, Any] = {}
+    activity_of = {s["sample_id"]: s["activity"] for s in samples}
+    labeller = _embedding_labeller(cfg, taxonomy)
+    fit_split = cfg.get("fit_split")
+    fit_samples = {s["sample_id"] for s in samples if s["split"] == fit_split}
+    fit_idx = [i for i, e in enumerate(edges) if e["sample_id"] in fit_samples]
+    if fit_split is not None and fit_idx:
+        metrics["train_cv"] = _train_cv(labeller, taxonomy, edges, member_labels, ref_rooms,
+                                        scene, fit_samples, fit_idx, activity_of)
+        metrics["train_cv"]["fit_split"] = fit_split
+    labeller.fit(_fit_examples(fit_samples, scene, taxonomy) if fit_split is not None else [])
+    labelled = labeller.label(member_labels, progress=progress)
+    rows = []
+    for e, (area, conf) in zip(edges, labelled):
+        rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],
+                     "area_label": area, "confidence": conf, "backend": "embedding",
+                     "prompt": None, "raw_output": None,
+                     "problem": None if area is not None else "hyperedge has no members"})
+    return rows, metrics
+
+
+def _train_cv(labeller, taxonomy, edges: list[dict], member_labels: list[list[str]],
+              ref_rooms: list[str | None], scene: dict[str, list[tuple[str, str | None]]],
+              fit_samples: set[str], fit_idx: list[int], activity_of: dict[str, str]) -> dict:
+    """Area accuracy on the fit split when each activity's hyperedges are labelled by a
+    labeller fitted on the other activities (CV_FOLDS folds of activities)."""
+    from gala_core.scene.areas import area_accuracy
+
+    activities = sorted({activity_of[sid] for sid in fit_samples})
+    fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
+    cv_pred: dict[int, str | None] = {}
+    for fold in range(min(CV_FOLDS, len(activities))):
+        held = [i for i in fit_idx if fold_of[activity_of[edges[i]["sample_id"]]] == fold]
+        rest = {sid for sid in fit_samples if fold_of[activity_of[sid]] != fold}
+        labeller.fit(_fit_examples(rest, scene, taxonomy))
+        for i, (area, _) in zip(held, labeller.label([member_labels[i] for i in held])):
+            cv_pred[i] = area
+    order = sorted(cv_pred)
+    return area_accuracy([cv_pred[i] for i in order], [ref_rooms[i] for i in order], taxonomy)
+
+
+def _label_llm(cfg: dict, taxonomy, edges: list[dict], member_labels: list[list[str]],
+               progress: bool) -> tuple[list[dict], dict[str, Any]]:
+    """AREAS rows from prompting the generator with each hyperedge's member labels, and the
+    number of prompts it generated."""
+    from gala_core.scene.areas import labels_text
+    from gala_core.scene.generative import generate_parsed, load_generator, parse_choice
+
+    template = require(cfg, "prompt", str, "area_label")
+    retry = require(cfg, "retry_suffix", str, "area_label")
+    free_text = require(cfg, "free_text", bool, "area_label")
+    generator = load_generator(cfg, "area_label", LLM_STAGE_KEYS)
+    areas = ", ".join(a.replace("_", " ") for a in taxonomy.areas)
+    try:
+        prompts = [template.format(labels=labels_text(labels), areas=areas)
+                   for labels in member_labels]
+    except (KeyError, IndexError) as exc:
+        raise ConfigError(f"parameter 'area_label.prompt' uses an unknown field {exc}; "
+                          "it may use {labels} and {areas}", path="params.yaml") from None
+    answers = generate_parsed(generator, prompts,
+                              lambda t: parse_choice(t, taxonomy.areas, free_text), retry,
+                              progress=progress, desc="area-label[llm]")
+    rows = []
+    for e, prompt, ans in zip(edges, prompts, answers):
+        rows.append({"sample_id": e["sample_id"], "hyperedge_id": e["hyperedge_id"],
+                     "area_label": ans.value, "confidence": None, "backend": "llm",
+                     "prompt": prompt, "raw_output": ans.raw, "problem": ans.problem})
+    return rows, {"generated_prompts": generator.n_generated}
+
+
+def _split_accuracy(predicted: list[str | None], edges: list[dict], split_of: dict[str, str],
+                    ref_rooms: list[str | None], taxonomy, fit_split: str | None) -> dict:
+    """split -> area accuracy vs the reference rooms, beside the fit split's majority area."""
+    from gala_core.scene.areas import area_accuracy
+
+    out: dict[str, dict] = {}
     fit_areas = collections.Counter(taxonomy.area_of_room(ref_rooms[i]) for i, e in enumerate(edges)
-                                    if split_of.get(e["sample_id"]) == cfg.get("fit_split"))
+                                    if split_of.get(e["sample_id"]) == fit_split)
     fit_areas.pop(None, None)
     majority = min(fit_areas, key=lambda a: (-fit_areas[a], a)) if fit_areas else None
     for split in sorted({s for s in split_of.values()}):
@@ -179,18 +226,18 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
         m = area_accuracy([predicted[i] for i in idx], [ref_rooms[i] for i in idx], taxonomy)
         m["baseline_majority_area"] = area_accuracy([majority] * len(idx),
                                                     [ref_rooms[i] for i in idx], taxonomy)["accuracy"]
-        metrics[split] = m
-    unlabelled = [r for r in rows if r["area_label"] is None]
-    metrics["unlabelled"] = len(unlabelled)
-    metrics["hyperedges"] = len(rows)
-    if metrics_out:
-        write_json(metrics, metrics_out)
+        out[split] = m
+    return out
+
+
+def _summary_text(backend: str, rows: list[dict], unlabelled: list[dict], metrics: dict,
+                  split_of: dict[str, str]) -> str:
+    """The stage's summary line: accuracy per split, train CV, the first unlabelled problem."""
     accs = ", ".join(f"{s} {metrics[s]['accuracy']}" for s in sorted(set(split_of.values()))
                      if metrics[s]["accuracy"] is not None)
     problem_note = (f"; {len(unlabelled)} unlabelled (first: {unlabelled[0]['problem']})"
                     if unlabelled else "")
-    summary("area-label", f"{backend}: {len(rows)} hyperedges labelled; accuracy vs reference "
-                          f"room: {accs or 'n/a'}"
-                          + (f" (train CV {metrics['train_cv']['accuracy']})"
-                             if "train_cv" in metrics else "") + problem_note)
-    return metrics
+    return (f"{backend}: {len(rows)} hyperedges labelled; accuracy vs reference "
+            f"room: {accs or 'n/a'}"
+            + (f" (train CV {metrics['train_cv']['accuracy']})"
+               if "train_cv" in metrics else "") + problem_note)
