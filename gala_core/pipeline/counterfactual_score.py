@@ -135,14 +135,6 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
                          objects_path: str | Path, out: str | Path,
                          metrics_out: str | Path | None = None, progress: bool = True) -> dict:
     from gala_core.embeddings import shared_embedder
-    from gala_core.scene.counterfactual import (
-        LogisticScorer,
-        PredicatePrior,
-        attribute_phrase,
-        features,
-        row_target,
-        task_cosine,
-    )
 
     cfg = section(params, "counterfactual")
     backend = require(cfg, "backend", str, "counterfactual")
@@ -155,9 +147,57 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
     fit_split = cfg.get("fit_split")
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     objects = read_table(objects_path, schema.OBJECTS).to_pylist()
+
+    ruled, ruled_rows, rule_text = _rule_set_attributes(samples, objects)
+    if ruled:
+        samples = [s for s in samples if s["sample_id"] not in ruled]
+        objects = [o for o in objects if o["sample_id"] not in ruled]
+        if not samples:
+            return _write_rule_only(ruled, ruled_rows, rule_text, out, metrics_out)
+    by_id = {s["sample_id"]: s for s in samples}
+    truth, problems_of = _truth_by_sample(samples)
+    rows, items, targets, obj_truth, splits = _scored_rows(objects, by_id, truth)
+    fit_rows, fit_items, fit_y, fit_obj, fit_groups = _fit_rows(samples, truth, problems_of,
+                                                                fit_split)
+    if not fit_rows and backend == "embedding":
+        raise ConfigError(f"no counterfactual instance of split {fit_split!r} has a BDDL ground "
+                          "truth to fit on (set counterfactual.fit_split to a split with "
+                          "counterfactual and normal instances)", path="params.yaml")
+
+    embedder = shared_embedder()
+    metrics: dict[str, Any] = {"backend": backend, "fit_split": fit_split}
+    problems: list[str | None] = [None] * len(rows)
+    if backend == "embedding":
+        scores, scorer_metrics = _score_embedding(cfg, items, fit_rows, fit_items, fit_y, fit_obj,
+                                                  fit_groups, embedder, progress)
+    else:
+        scores, problems, scorer_metrics = _score_llm(params, cfg, rows, items, by_id, progress)
+    metrics.update(scorer_metrics)
+
+    out_rows = [{**row, "r": None if np.isnan(r) else round(float(r), 6), "backend": backend,
+                 "problem": p} for row, r, p in zip(rows, scores, problems)]
+    write_table(out_rows + ruled_rows, out, schema.ATTRIBUTE_SCORES)
+
+    metrics.update(_split_reports(rows, items, scores, targets, obj_truth, splits, fit_rows, fit_y,
+                                  embedder))
+    unscored = sum(p is not None for p in problems)
+    metrics["attributes"] = len(rows)
+    if ruled_rows:
+        metrics["by_rule"] = {"attributes": len(ruled_rows), "rule": rule_text}
+    metrics["unscored"] = unscored
+    if metrics_out:
+        write_json(metrics, metrics_out)
+    summary("counterfactual-score", _summary_text(backend, rows, splits, problems, unscored,
+                                                  metrics))
+    return metrics
+
+
+def _rule_set_attributes(samples: list[dict],
+                         objects: list[dict]) -> tuple[set[str], list[dict], str]:
+    """(sample ids, ATTRIBUTE_SCORES rows, rule text) of the benchmarks without counterfactual
+    variants, whose attributes are set by their own rule."""
     from gala_core.benchmarks import registry
 
-    # a benchmark without counterfactual variants sets its attributes by its own rule
     ruled, ruled_rows, rule_texts = set(), [], []
     for name, group in registry.of_samples(samples).items():
         rule = registry.get(name).attribute_rule
@@ -166,21 +206,26 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
             ruled |= ids
             ruled_rows += rule[0]([o for o in objects if o["sample_id"] in ids])
             rule_texts.append(rule[1])
-    rule_text = "; ".join(rule_texts)
-    if ruled:
-        samples = [s for s in samples if s["sample_id"] not in ruled]
-        objects = [o for o in objects if o["sample_id"] not in ruled]
-        if not samples:
-            write_table(ruled_rows, out, schema.ATTRIBUTE_SCORES)
-            metrics = {"backend": "rule", "rule": rule_text,
-                       "attributes": len(ruled_rows), "unscored": 0}
-            if metrics_out:
-                write_json(metrics, metrics_out)
-            summary("counterfactual-score", f"{len(ruled_rows)} attributes of {len(ruled)} "
-                                            f"instances set by rule ({rule_text})")
-            return metrics
-    by_id = {s["sample_id"]: s for s in samples}
-    truth, problems_of = _truth_by_sample(samples)
+    return ruled, ruled_rows, "; ".join(rule_texts)
+
+
+def _write_rule_only(ruled: set[str], ruled_rows: list[dict], rule_text: str, out: str | Path,
+                     metrics_out: str | Path | None) -> dict:
+    """Write the outputs when every instance's attributes are set by rule (nothing scored)."""
+    write_table(ruled_rows, out, schema.ATTRIBUTE_SCORES)
+    metrics = {"backend": "rule", "rule": rule_text,
+               "attributes": len(ruled_rows), "unscored": 0}
+    if metrics_out:
+        write_json(metrics, metrics_out)
+    summary("counterfactual-score", f"{len(ruled_rows)} attributes of {len(ruled)} "
+                                    f"instances set by rule ({rule_text})")
+    return metrics
+
+
+def _scored_rows(objects: list[dict], by_id: dict[str, dict], truth: dict):
+    """One row per detected object attribute to score: (rows, (label, attribute, task) items,
+    targets, object truth, splits); targets and truth are None without a BDDL ground truth."""
+    from gala_core.scene.counterfactual import row_target
 
     rows, items, targets, obj_truth, splits = [], [], [], [], []
     for o in objects:
@@ -195,60 +240,73 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
             targets.append(row_target(t, attribute) if t is not None else None)
             obj_truth.append(t.positive if t is not None else None)
             splits.append(s["split"])
-    fit_rows, fit_items, fit_y, fit_obj, fit_groups = _fit_rows(samples, truth, problems_of,
-                                                                fit_split)
-    if not fit_rows and backend == "embedding":
-        raise ConfigError(f"no counterfactual instance of split {fit_split!r} has a BDDL ground "
-                          "truth to fit on (set counterfactual.fit_split to a split with "
-                          "counterfactual and normal instances)", path="params.yaml")
+    return rows, items, targets, obj_truth, splits
 
-    embedder = shared_embedder()
-    metrics: dict[str, Any] = {"backend": backend, "fit_split": fit_split}
-    problems: list[str | None] = [None] * len(rows)
-    if backend == "embedding":
-        c = require(cfg, "C", float, "counterfactual")
-        x_all = features(items + fit_items, embedder, _feature_config(cfg), progress=progress)
-        x, x_fit = x_all[:len(items)], x_all[len(items):]
-        # Leave-activity-out CV on the fit split: the estimate for unseen activities.
-        activities = sorted(set(fit_groups))
-        fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
-        cv = np.full(len(fit_rows), np.nan)
-        for fold in range(min(CV_FOLDS, len(activities))):
-            tr = [i for i, g in enumerate(fit_groups) if fold_of[g] != fold]
-            te = [i for i, g in enumerate(fit_groups) if fold_of[g] == fold]
-            cv[te] = LogisticScorer(c).fit(x_fit[tr], [fit_y[i] for i in tr]).predict(x_fit[te])
-        metrics["train_cv"] = _scores_report(fit_rows, cv, fit_y, fit_obj)
-        scorer = LogisticScorer(c).fit(x_fit, fit_y)
-        scores = scorer.predict(x)
-        metrics["coefficients"] = scorer.coefficients()
-    else:
-        from gala_core.scene.generative import generate_parsed, load_generator, parse_score
 
-        template = require(cfg, "prompt", str, "counterfactual")
-        retry = require(cfg, "retry_suffix", str, "counterfactual")
-        generator = load_generator(cfg, "counterfactual", LLM_STAGE_KEYS)
-        try:
-            prompts = [template.format(task=task.strip(), object=label,
-                                       attribute=attribute_phrase(attribute, f"the {label}"))
-                       for label, attribute, task in items]
-        except (KeyError, IndexError) as exc:
-            raise ConfigError(f"parameter 'counterfactual.prompt' uses an unknown field {exc}; "
-                              "it may use {task}, {object} and {attribute}",
-                              path="params.yaml") from None
-        images = None
-        if cfg.get("use_frames"):
-            root = Path(require(section(params, "dataset"), "root", str, "dataset"))
-            images = [[str(root / f) for f in by_id[r["sample_id"]]["frames"]] for r in rows]
-        answers = generate_parsed(generator, prompts, parse_score, retry, images=images,
-                                  progress=progress, desc="counterfactual[llm]")
-        scores = np.array([np.nan if a.value is None else a.value for a in answers])
-        problems = [a.problem for a in answers]
-        metrics["generated_prompts"] = generator.n_generated
+def _score_embedding(cfg: dict, items: list[tuple], fit_rows: list[dict], fit_items: list[tuple],
+                     fit_y: list[bool], fit_obj: list[bool | None], fit_groups: list[str],
+                     embedder, progress: bool) -> tuple[np.ndarray, dict[str, Any]]:
+    """Scores of ``items`` by the logistic scorer fitted on the fit split's rows, and its
+    metrics: ``train_cv`` (leave-activity-out CV on the fit split) and ``coefficients``."""
+    from gala_core.scene.counterfactual import LogisticScorer, features
 
-    out_rows = [{**row, "r": None if np.isnan(r) else round(float(r), 6), "backend": backend,
-                 "problem": p} for row, r, p in zip(rows, scores, problems)]
-    write_table(out_rows + ruled_rows, out, schema.ATTRIBUTE_SCORES)
+    metrics: dict[str, Any] = {}
+    c = require(cfg, "C", float, "counterfactual")
+    x_all = features(items + fit_items, embedder, _feature_config(cfg), progress=progress)
+    x, x_fit = x_all[:len(items)], x_all[len(items):]
+    # Leave-activity-out CV on the fit split: the estimate for unseen activities.
+    activities = sorted(set(fit_groups))
+    fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
+    cv = np.full(len(fit_rows), np.nan)
+    for fold in range(min(CV_FOLDS, len(activities))):
+        tr = [i for i, g in enumerate(fit_groups) if fold_of[g] != fold]
+        te = [i for i, g in enumerate(fit_groups) if fold_of[g] == fold]
+        cv[te] = LogisticScorer(c).fit(x_fit[tr], [fit_y[i] for i in tr]).predict(x_fit[te])
+    metrics["train_cv"] = _scores_report(fit_rows, cv, fit_y, fit_obj)
+    scorer = LogisticScorer(c).fit(x_fit, fit_y)
+    scores = scorer.predict(x)
+    metrics["coefficients"] = scorer.coefficients()
+    return scores, metrics
 
+
+def _score_llm(params: dict[str, Any], cfg: dict, rows: list[dict], items: list[tuple],
+               by_id: dict[str, dict],
+               progress: bool) -> tuple[np.ndarray, list[str | None], dict[str, Any]]:
+    """Scores parsed from the generator's answers (NaN where none parsed), each answer's
+    problem, and the number of prompts generated."""
+    from gala_core.scene.counterfactual import attribute_phrase
+    from gala_core.scene.generative import generate_parsed, load_generator, parse_score
+
+    template = require(cfg, "prompt", str, "counterfactual")
+    retry = require(cfg, "retry_suffix", str, "counterfactual")
+    generator = load_generator(cfg, "counterfactual", LLM_STAGE_KEYS)
+    try:
+        prompts = [template.format(task=task.strip(), object=label,
+                                   attribute=attribute_phrase(attribute, f"the {label}"))
+                   for label, attribute, task in items]
+    except (KeyError, IndexError) as exc:
+        raise ConfigError(f"parameter 'counterfactual.prompt' uses an unknown field {exc}; "
+                          "it may use {task}, {object} and {attribute}",
+                          path="params.yaml") from None
+    images = None
+    if cfg.get("use_frames"):
+        root = Path(require(section(params, "dataset"), "root", str, "dataset"))
+        images = [[str(root / f) for f in by_id[r["sample_id"]]["frames"]] for r in rows]
+    answers = generate_parsed(generator, prompts, parse_score, retry, images=images,
+                              progress=progress, desc="counterfactual[llm]")
+    scores = np.array([np.nan if a.value is None else a.value for a in answers])
+    problems = [a.problem for a in answers]
+    return scores, problems, {"generated_prompts": generator.n_generated}
+
+
+def _split_reports(rows: list[dict], items: list[tuple], scores: np.ndarray,
+                   targets: list[bool | None], obj_truth: list[bool | None], splits: list[str],
+                   fit_rows: list[dict], fit_y: list[bool], embedder) -> dict[str, dict]:
+    """split -> the scores' report beside the predicate-prior and task-cosine baselines
+    (splits without ground truth left out)."""
+    from gala_core.scene.counterfactual import PredicatePrior, task_cosine
+
+    out: dict[str, dict] = {}
     prior = PredicatePrior().fit([r["attribute"] for r in fit_rows], fit_y) if fit_rows else None
     prior_scores = prior.predict([r["attribute"] for r in rows]) if prior else None
     cosine_scores = task_cosine(items, embedder)
@@ -262,23 +320,21 @@ def counterfactual_score(params: dict[str, Any], samples_path: str | Path,
             m["baseline_predicate_prior"] = _scores_report(sub[0], prior_scores[idx], sub[1],
                                                            sub[2])
         m["baseline_task_cosine"] = _scores_report(sub[0], cosine_scores[idx], sub[1], sub[2])
-        metrics[split] = m
-    unscored = sum(p is not None for p in problems)
-    metrics["attributes"] = len(rows)
-    if ruled_rows:
-        metrics["by_rule"] = {"attributes": len(ruled_rows), "rule": rule_text}
-    metrics["unscored"] = unscored
-    if metrics_out:
-        write_json(metrics, metrics_out)
+        out[split] = m
+    return out
+
+
+def _summary_text(backend: str, rows: list[dict], splits: list[str],
+                  problems: list[str | None], unscored: int, metrics: dict) -> str:
+    """The stage's summary line: object AUROC per split beside its baselines, train CV, and
+    the first unscored attribute's problem."""
     parts = [f"{s} object AUROC {metrics[s]['object']['auroc']} (prior "
              f"{metrics[s].get('baseline_predicate_prior', {}).get('object', {}).get('auroc')}, "
              f"cosine "
              f"{metrics[s]['baseline_task_cosine']['object']['auroc']})"
              for s in sorted(set(splits)) if s in metrics]
     first_problem = next((p for p in problems if p), None)
-    summary("counterfactual-score",
-            f"{backend}: {len(rows)} attributes scored; " + "; ".join(parts or ["no ground truth"])
+    return (f"{backend}: {len(rows)} attributes scored; " + "; ".join(parts or ["no ground truth"])
             + (f"; train CV {metrics['train_cv']['object']['auroc']}" if "train_cv" in metrics
                else "")
             + (f"; {unscored} unscored (first: {first_problem})" if unscored else ""))
-    return metrics
