@@ -34,11 +34,7 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
 
     cfg = section(params, "evaluate")
     bench, executor, cfg = benchmark_scoring(params, cfg)
-    sources = cfg.get("plans")
-    if isinstance(sources, str):
-        sources = [sources]
-    if not sources or not all(isinstance(s, str) for s in sources):
-        raise ConfigError("evaluate.plans must be a list of plan sources", path="params.yaml")
+    sources = _plan_sources(cfg)
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     rows, metrics, lines = ev.run_sources(samples, list(sources), cfg, progress=progress,
                                           executor=executor)
@@ -50,22 +46,8 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     write_json(keyed, out_dir / "metrics.json")
     planner_metrics: dict = {}
     if predictions_dir is not None and Path(predictions_dir).is_dir():
-        from gala_core.embeddings import shared_embedder
-        from gala_core.evaluation import planner_rows
-
-        scored: dict = {}
-        planner_metrics, titled, planner_lines = planner_rows.score_predictions(
-            samples, predictions_dir, cfg, embedder=shared_embedder(), progress=progress,
-            executor=executor, scored=scored)
-        for (key, split), (plans, pred_rows) in scored.items():
-            write_table(pred_rows, out_dir / "samples" / f"{key}.{split}.parquet",
-                        schema.EVAL_SAMPLES)
-            if bench.failure_causes is not None:  # why the planner's plans miss the goal
-                causes = bench.failure_causes(samples, plans, pred_rows)
-                planner_metrics[key][split]["failure_causes"] = causes
-                planner_lines.append(f"{key}.{split} misses the goal: " + (", ".join(
-                    f"{c} {n}" for c, n in list(causes.items())[:5]) or "never"))
-        write_json(planner_metrics, out_dir / "planner.json")
+        planner_metrics, planner_lines = _score_planner(samples, predictions_dir, cfg, bench,
+                                                        executor, out_dir, progress)
         lines.extend(planner_lines)
     part = _table1_part(params, bench, keyed, planner_metrics)
     write_text(joint_table([part], splits=("val", "test", "train"), with_paper=False)[0],
@@ -75,12 +57,9 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
     failures_text, failures = "", {}
     if bench.gold_failures is not None:  # an own executor lists its own gold failures
         if "gold" in rows:
-            text, counts = bench.gold_failures(samples, rows["gold"])
-            failures_text = f"## {bench.title} gold plans that fail\n\n" + text
+            failures_text, counts, line = _own_gold_failures(bench, samples, rows["gold"])
             failures[bench.name] = counts
-            lines.append(f"{bench.name} gold: " + ", ".join(
-                f"{sp} exec {c['exec']:.4f} goal {c['goal']:.4f} ({c['goal_failed']}/"
-                f"{c['plans']} fail the goal)" for sp, c in counts.items()))
+            lines.append(line)
         # agreement with people and the BDDL gold report are about BDDL-simulated plans
         samples, rows = [], {src: [] for src in rows}
     report = rep.write_agreement(out_dir, samples, rows, require(cfg, "agreement_fit_split", str, "evaluate"))
@@ -88,14 +67,7 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         write_json(headline(part, _headline_extra(report, stage_metrics or {})), headline_out)
     write_text(rep.agreement_pairs_csv(samples, rows, report["lcs_threshold_t"]),
                out_dir / "agreement_pairs.csv")
-    from gala_core.data.plans import verb_coverage
-
-    coverage = verb_coverage([s[col] for s in samples for col in ("gold_1", "gold_2") if s[col]])
-    write_json(coverage, out_dir / "verb_coverage.json")
-    lines.append(f"verb table covers {coverage['occurrence_share']:.2%} of the "
-                 f"{coverage['steps']} gold steps and {coverage['known_distinct']}/"
-                 f"{coverage['distinct_verbs']} distinct verbs; unknown: "
-                 + ", ".join(f"{v or '<no call>'} x{c}" for v, c in coverage["unknown"].items()))
+    lines.append(_write_verb_coverage(samples, out_dir))
     if samples and any(src in rows for src in ("gold", "gold_2")):
         text, counts = rep.gold_failure_report(samples, rows)
         failures_text = text + ("\n" + failures_text if failures_text else "")
@@ -110,6 +82,64 @@ def evaluate(params: dict[str, Any], samples_path: str | Path, out_dir: str | Pa
         summary("evaluate", line)
     summary("evaluate", rep.agreement_summary(report))
     return keyed
+
+
+def _plan_sources(cfg: dict[str, Any]) -> list[str]:
+    """``evaluate.plans`` as a list of plan sources (one string is a list of one)."""
+    sources = cfg.get("plans")
+    if isinstance(sources, str):
+        sources = [sources]
+    if not sources or not all(isinstance(s, str) for s in sources):
+        raise ConfigError("evaluate.plans must be a list of plan sources", path="params.yaml")
+    return sources
+
+
+def _score_planner(samples: list[dict], predictions_dir: str | Path, cfg: dict[str, Any], bench,
+                   executor, out_dir: Path, progress: bool) -> tuple[dict, list[str]]:
+    """Score the planner's predictions: write ``samples/<key>.<split>.parquet`` and
+    ``planner.json``; return (planner metrics, summary lines), with the benchmark's
+    failure causes where it has them."""
+    from gala_core.embeddings import shared_embedder
+    from gala_core.evaluation import planner_rows
+
+    scored: dict = {}
+    planner_metrics, titled, planner_lines = planner_rows.score_predictions(
+        samples, predictions_dir, cfg, embedder=shared_embedder(), progress=progress,
+        executor=executor, scored=scored)
+    for (key, split), (plans, pred_rows) in scored.items():
+        write_table(pred_rows, out_dir / "samples" / f"{key}.{split}.parquet",
+                    schema.EVAL_SAMPLES)
+        if bench.failure_causes is not None:  # why the planner's plans miss the goal
+            causes = bench.failure_causes(samples, plans, pred_rows)
+            planner_metrics[key][split]["failure_causes"] = causes
+            planner_lines.append(f"{key}.{split} misses the goal: " + (", ".join(
+                f"{c} {n}" for c, n in list(causes.items())[:5]) or "never"))
+    write_json(planner_metrics, out_dir / "planner.json")
+    return planner_metrics, planner_lines
+
+
+def _own_gold_failures(bench, samples: list[dict], gold_rows: list[dict]) -> tuple[str, dict, str]:
+    """(report section, counts per split, summary line) of the gold plans that fail under the
+    benchmark's own executor."""
+    text, counts = bench.gold_failures(samples, gold_rows)
+    failures_text = f"## {bench.title} gold plans that fail\n\n" + text
+    line = f"{bench.name} gold: " + ", ".join(
+        f"{sp} exec {c['exec']:.4f} goal {c['goal']:.4f} ({c['goal_failed']}/"
+        f"{c['plans']} fail the goal)" for sp, c in counts.items())
+    return failures_text, counts, line
+
+
+def _write_verb_coverage(samples: list[dict], out_dir: Path) -> str:
+    """Write ``verb_coverage.json`` (how much of the gold steps the verb table knows); return
+    its summary line."""
+    from gala_core.data.plans import verb_coverage
+
+    coverage = verb_coverage([s[col] for s in samples for col in ("gold_1", "gold_2") if s[col]])
+    write_json(coverage, out_dir / "verb_coverage.json")
+    return (f"verb table covers {coverage['occurrence_share']:.2%} of the "
+            f"{coverage['steps']} gold steps and {coverage['known_distinct']}/"
+            f"{coverage['distinct_verbs']} distinct verbs; unknown: "
+            + ", ".join(f"{v or '<no call>'} x{c}" for v, c in coverage["unknown"].items()))
 
 
 def benchmark_scoring(params: dict[str, Any], cfg: dict[str, Any]):
