@@ -28,7 +28,7 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
            hyperedges_path: str | Path, out_dir: str | Path, *,
            areas_path: str | Path | None = None,
            attribute_scores_path: str | Path | None = None, progress: bool = True) -> dict:
-    from gala_core.scene.render import SampleView, draw_sample, index_html
+    from gala_core.scene.render import draw_sample, index_html
 
     cfg = section(params, "render")
     limit = require(cfg, "max_samples", int, "render")
@@ -40,34 +40,11 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
     root = Path(require(section(params, "dataset"), "root", str, "dataset"))
 
     samples = {s["sample_id"]: s for s in read_table(samples_path, schema.SAMPLES).to_pylist()}
-    objects: dict[str, list[dict]] = {}
-    for o in read_table(objects_path, schema.OBJECTS).to_pylist():
-        objects.setdefault(o["sample_id"], []).append(o)
-    edges: dict[str, list[dict]] = {}
-    for e in read_table(hyperedges_path, schema.HYPEREDGES).to_pylist():
-        edges.setdefault(e["sample_id"], []).append(e)
-    area_of: dict[str, str] = {}
-    if areas_path is not None:
-        for a in read_table(areas_path, schema.AREAS).to_pylist():
-            if a["area_label"]:
-                area_of[a["hyperedge_id"]] = a["area_label"]
-    flags: dict[tuple[str, str], list[tuple[str, float]]] = {}
-    top: dict[str, tuple[str, str, float]] = {}  # sample -> (object, attribute, r), relations aside
-    if attribute_scores_path is not None:
-        for s in read_table(attribute_scores_path, schema.ATTRIBUTE_SCORES).to_pylist():
-            if s["r"] is not None and " " not in s["attribute"].removeprefix("not ") and (
-                    s["sample_id"] not in top or s["r"] > top[s["sample_id"]][2]):
-                top[s["sample_id"]] = (s["object_id"], s["attribute"], s["r"])
-            if s["r"] is not None and s["r"] >= threshold:
-                flags.setdefault((s["sample_id"], s["object_id"]), []).append(
-                    (s["attribute"], s["r"]))
-
-    twists: dict[str, str] = {}  # what each counterfactual changes, where the benchmark knows
-    from gala_core.benchmarks import registry
-
-    for name, group in registry.of_samples(list(samples.values())).items():
-        if registry.get(name).twists is not None:
-            twists.update(registry.get(name).twists(root, [s["sample_id"] for s in group]))
+    objects = _by_sample(read_table(objects_path, schema.OBJECTS).to_pylist())
+    edges = _by_sample(read_table(hyperedges_path, schema.HYPEREDGES).to_pylist())
+    area_of = _area_labels(areas_path)
+    flags, top = _score_flags(attribute_scores_path, threshold)
+    twists = _twists(root, samples)
     chosen = pick_samples([sid for sid in objects if sid in samples], limit)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -76,21 +53,8 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
     entries, problems = [], []
     for i, sid in enumerate(tqdm(chosen, desc="render", unit="sample", disable=not progress)):
         s = samples[sid]
-        frame = None
-        for rel in s["frames"]:
-            if (root / rel).is_file():
-                frame = root / rel
-                break
-        view = SampleView(sid, s["variant"], s["split"], s["task"], objects[sid],
-                          edges.get(sid, []),
-                          {e["hyperedge_id"]: area_of[e["hyperedge_id"]]
-                           for e in edges.get(sid, []) if e["hyperedge_id"] in area_of},
-                          {o["object_id"]: flags[(sid, o["object_id"])] for o in objects[sid]
-                           if (sid, o["object_id"]) in flags}, frame, twists.get(sid, ""))
-        if sid in top:
-            label = next((o["label"] for o in objects[sid] if o["object_id"] == top[sid][0]),
-                         top[sid][0])
-            view.top_score = (label, top[sid][1], top[sid][2])
+        view = _sample_view(root, s, objects[sid], edges.get(sid, []), area_of, flags, top,
+                            twists.get(sid, ""))
         name = f"{i:03d}_{re.sub(r'[^A-Za-z0-9_.-]+', '__', sid)}.png"
         try:
             with atomic_path(out_dir / name) as tmp:
@@ -115,3 +79,73 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
                       f"{'r >= ' + str(threshold) if attribute_scores_path else 'not given'}; "
                       f"{len(problems)} problems)")
     return stats
+
+
+def _by_sample(rows: list[dict]) -> dict[str, list[dict]]:
+    """Rows grouped by ``sample_id``, in their order."""
+    out: dict[str, list[dict]] = {}
+    for r in rows:
+        out.setdefault(r["sample_id"], []).append(r)
+    return out
+
+
+def _area_labels(areas_path: str | Path | None) -> dict[str, str]:
+    """hyperedge_id -> its area label (unlabelled hyperedges left out; none without a file)."""
+    area_of: dict[str, str] = {}
+    if areas_path is not None:
+        for a in read_table(areas_path, schema.AREAS).to_pylist():
+            if a["area_label"]:
+                area_of[a["hyperedge_id"]] = a["area_label"]
+    return area_of
+
+
+def _score_flags(attribute_scores_path: str | Path | None, threshold: float) -> tuple[
+        dict[tuple[str, str], list[tuple[str, float]]], dict[str, tuple[str, str, float]]]:
+    """(sample, object) -> its (attribute, r) with r >= threshold; and per sample its
+    highest-scored (object, attribute, r), relations aside."""
+    flags: dict[tuple[str, str], list[tuple[str, float]]] = {}
+    top: dict[str, tuple[str, str, float]] = {}  # sample -> (object, attribute, r), relations aside
+    if attribute_scores_path is not None:
+        for s in read_table(attribute_scores_path, schema.ATTRIBUTE_SCORES).to_pylist():
+            if s["r"] is not None and " " not in s["attribute"].removeprefix("not ") and (
+                    s["sample_id"] not in top or s["r"] > top[s["sample_id"]][2]):
+                top[s["sample_id"]] = (s["object_id"], s["attribute"], s["r"])
+            if s["r"] is not None and s["r"] >= threshold:
+                flags.setdefault((s["sample_id"], s["object_id"]), []).append(
+                    (s["attribute"], s["r"]))
+    return flags, top
+
+
+def _twists(root: Path, samples: dict[str, dict]) -> dict[str, str]:
+    """What each counterfactual changes, where the benchmark knows."""
+    from gala_core.benchmarks import registry
+
+    twists: dict[str, str] = {}
+    for name, group in registry.of_samples(list(samples.values())).items():
+        if registry.get(name).twists is not None:
+            twists.update(registry.get(name).twists(root, [s["sample_id"] for s in group]))
+    return twists
+
+
+def _sample_view(root: Path, s: dict, objects: list[dict], edges: list[dict],
+                 area_of: dict[str, str], flags: dict[tuple[str, str], list[tuple[str, float]]],
+                 top: dict[str, tuple[str, str, float]], twist: str):
+    """The sample's :class:`SampleView`: its first frame on disk, areas, flags, top score."""
+    from gala_core.scene.render import SampleView
+
+    sid = s["sample_id"]
+    frame = None
+    for rel in s["frames"]:
+        if (root / rel).is_file():
+            frame = root / rel
+            break
+    view = SampleView(sid, s["variant"], s["split"], s["task"], objects, edges,
+                      {e["hyperedge_id"]: area_of[e["hyperedge_id"]]
+                       for e in edges if e["hyperedge_id"] in area_of},
+                      {o["object_id"]: flags[(sid, o["object_id"])] for o in objects
+                       if (sid, o["object_id"]) in flags}, frame, twist)
+    if sid in top:
+        label = next((o["label"] for o in objects if o["object_id"] == top[sid][0]),
+                     top[sid][0])
+        view.top_score = (label, top[sid][1], top[sid][2])
+    return view
