@@ -29,15 +29,38 @@ def _tokenizer(path: str | None):
 
 def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: str | Path,
               knowledge_path: str | Path, out_dir: str | Path, progress: bool = True) -> dict:
-    from gala_core.benchmarks import registry
-    from gala_core.planning.records import (
-        KNOWLEDGE_CHOICES,
-        KNOWLEDGE_COLUMN,
-        build_record,
-        internvl_chat_line,
-    )
-
     cfg = dict(section(params, "sft"))
+    knowledge = _check_config(cfg)
+    tokenizer = _tokenizer(cfg.get("tokenizer"))
+    dataset_root = require(section(params, "dataset"), "root", str, "dataset")
+
+    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
+    objects_by: dict[str, list[dict]] = {}
+    for obj in read_table(objects_path, schema.OBJECTS).to_pylist():
+        objects_by.setdefault(obj["sample_id"], []).append(obj)
+    xml_by = _knowledge_xml(knowledge, knowledge_path)
+    by_split, missing_knowledge = _build_records(samples, objects_by, xml_by, knowledge, cfg,
+                                                 tokenizer, progress)
+
+    out_dir = Path(out_dir)
+    stats: dict[str, Any] = {"knowledge": knowledge,
+                             "splits": _write_splits(by_split, out_dir, dataset_root)}
+    truncated = sum(v["truncated"] for v in stats["splits"].values())
+    stats["truncated"] = truncated
+    stats["missing_knowledge"] = missing_knowledge
+    parts = ", ".join(f"{k} {v['records']}" for k, v in stats["splits"].items())
+    summary("sft-build", f"{sum(len(v) for v in by_split.values())} records ({parts}); "
+                         f"knowledge={knowledge}; {truncated} truncated to sft.max_context_tokens="
+                         f"{cfg['max_context_tokens']}; {missing_knowledge} without a G_k row; "
+                         f"InternVL chat files in {out_dir / 'internvl'}")
+    return stats
+
+
+def _check_config(cfg: dict[str, Any]) -> str:
+    """Check the sft section (knowledge, target, prompt templates, max_context_tokens);
+    return ``sft.knowledge``."""
+    from gala_core.planning.records import KNOWLEDGE_CHOICES
+
     knowledge = require(cfg, "knowledge", str, "sft")
     if knowledge not in KNOWLEDGE_CHOICES:
         raise ConfigError(f"sft.knowledge must be one of {', '.join(KNOWLEDGE_CHOICES)}, got "
@@ -52,13 +75,13 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
             if field not in template:
                 raise ConfigError(f"sft.{key} must contain {field}", path="params.yaml")
     require(cfg, "max_context_tokens", int, "sft")
-    tokenizer = _tokenizer(cfg.get("tokenizer"))
-    dataset_root = require(section(params, "dataset"), "root", str, "dataset")
+    return knowledge
 
-    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
-    objects_by: dict[str, list[dict]] = {}
-    for obj in read_table(objects_path, schema.OBJECTS).to_pylist():
-        objects_by.setdefault(obj["sample_id"], []).append(obj)
+
+def _knowledge_xml(knowledge: str, knowledge_path: str | Path) -> dict[str, str]:
+    """sample_id -> its G_k XML of the chosen knowledge column (empty for ``none``)."""
+    from gala_core.planning.records import KNOWLEDGE_COLUMN
+
     xml_by: dict[str, str] = {}
     if knowledge != "none":
         if not Path(knowledge_path).exists():
@@ -67,6 +90,15 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
         column = KNOWLEDGE_COLUMN[knowledge]
         for row in read_table(knowledge_path, schema.KNOWLEDGE).to_pylist():
             xml_by[row["sample_id"]] = row[column] or ""
+    return xml_by
+
+
+def _build_records(samples: list[dict], objects_by: dict[str, list[dict]],
+                   xml_by: dict[str, str], knowledge: str, cfg: dict[str, Any], tokenizer,
+                   progress: bool) -> tuple[dict[str, list[dict]], int]:
+    """(split -> SFT records in sample_id order, samples without a G_k row)."""
+    from gala_core.benchmarks import registry
+    from gala_core.planning.records import build_record
 
     by_split: dict[str, list[dict]] = {}
     missing_knowledge = 0
@@ -83,10 +115,17 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
         if knowledge != "none" and s["sample_id"] not in xml_by:
             record["problems"].append("no G_k row for this sample in knowledge.parquet")
         by_split.setdefault(s["split"], []).append(record)
+    return by_split, missing_knowledge
 
-    out_dir = Path(out_dir)
+
+def _write_splits(by_split: dict[str, list[dict]], out_dir: Path,
+                  dataset_root: str) -> dict[str, dict]:
+    """Write each split's parquet and InternVL chat file, and ``internvl/meta.json``; return
+    split -> its record counts."""
+    from gala_core.planning.records import internvl_chat_line
+
     meta: dict[str, dict] = {}
-    stats: dict[str, Any] = {"knowledge": knowledge, "splits": {}}
+    splits: dict[str, dict] = {}
     for split, records in sorted(by_split.items()):
         write_table(records, out_dir / f"{split}.parquet", schema.SFT_RECORDS)
         lines = [json.dumps(internvl_chat_line(r, dataset_root), ensure_ascii=False)
@@ -96,7 +135,7 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
                                       "annotation": f"{out_dir.as_posix()}/internvl/{split}.jsonl",
                                       "data_augment": False, "repeat_time": 1,
                                       "length": len(records)}
-        stats["splits"][split] = {
+        splits[split] = {
             "records": len(records),
             "truncated": sum(r["truncated"] for r in records),
             "with_frames": sum(1 for r in records if r["frames"]),
@@ -104,12 +143,4 @@ def sft_build(params: dict[str, Any], samples_path: str | Path, objects_path: st
             "max_tokens": max((r["n_tokens"] for r in records), default=0),
         }
     write_json(meta, out_dir / "internvl" / "meta.json")
-    truncated = sum(v["truncated"] for v in stats["splits"].values())
-    stats["truncated"] = truncated
-    stats["missing_knowledge"] = missing_knowledge
-    parts = ", ".join(f"{k} {v['records']}" for k, v in stats["splits"].items())
-    summary("sft-build", f"{sum(len(v) for v in by_split.values())} records ({parts}); "
-                         f"knowledge={knowledge}; {truncated} truncated to sft.max_context_tokens="
-                         f"{cfg['max_context_tokens']}; {missing_knowledge} without a G_k row; "
-                         f"InternVL chat files in {out_dir / 'internvl'}")
-    return stats
+    return splits
