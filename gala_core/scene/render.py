@@ -152,19 +152,48 @@ def _short(attr: str) -> str:
 def draw_sample(view: SampleView, path: Path | None, dpi: int = 90):
     """Draw one sample's picture to ``path`` (PNG); returns the figure (for tests)."""
     from matplotlib.figure import Figure
-    from matplotlib.patches import Ellipse, Rectangle
 
-    frame = None
-    if view.frame is not None:
-        from PIL import Image
-
-        with Image.open(view.frame) as img:
-            frame = img.convert("RGB")
+    frame = _load_frame(view.frame)
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     fig = Figure(figsize=(16 if frame is not None else 12.5, 6.4), dpi=dpi)
     FigureCanvasAgg(fig)  # a renderer to measure texts with (no pyplot state)
     renderer = fig.canvas.get_renderer()
+    top = _draw_header(fig, renderer, view, dpi)
+    ratios = [1.0, 1.9, 1.35] if frame is not None else [1.9, 1.35]
+    grid = fig.add_gridspec(1, len(ratios), width_ratios=ratios, left=0.01, right=0.99,
+                            bottom=0.02, top=top, wspace=0.04)
+    axes = [fig.add_subplot(grid[0, i]) for i in range(len(ratios))]
+    ax, side = axes[-2], axes[-1]
+    colour_of = _hyperedge_colours(view.hyperedges)
+    edge_of = {m: e["hyperedge_id"] for e in view.hyperedges for m in e["member_ids"]}
+    pos = {o["object_id"]: (o["x"], o["y"]) for o in view.objects}
+    area_name = {e["hyperedge_id"]: view.area_of.get(e["hyperedge_id"])
+                 or e["hyperedge_id"].rsplit("#", 1)[-1] for e in view.hyperedges}
+
+    if frame is not None:
+        _draw_frame_panel(axes[0], frame, view.objects, colour_of, edge_of)
+    area_anchor = _draw_hypergraph(ax, view, pos, colour_of, edge_of, area_name)
+    n_left_off = _place_names(ax, renderer, view, pos, area_anchor)
+    _draw_listing(side, renderer, view, edge_of, area_name, colour_of, n_left_off)
+    if path is not None:
+        fig.savefig(path, format="png", metadata={"Software": None})
+    return fig
+
+
+def _load_frame(path: Path | None):
+    """The frame as an RGB PIL image, or None without one."""
+    if path is None:
+        return None
+    from PIL import Image
+
+    with Image.open(path) as img:
+        return img.convert("RGB")
+
+
+def _draw_header(fig, renderer, view: SampleView, dpi: int) -> float:
+    """Write the header lines (sample, task, twist, G_k flags) from the figure's top; return
+    the figure fraction the axes may reach up to (room left for their titles)."""
     flagged = [f"{o['label']} ({', '.join(a for a, _ in view.flags[o['object_id']])})"
                for o in view.objects if o["object_id"] in view.flags]
     header = [f"{view.sample_id} ({view.variant}, {view.split})",
@@ -180,35 +209,44 @@ def draw_sample(view: SampleView, path: Path | None, dpi: int = 90):
                      fontweight="bold" if j == 0 else "normal", va="top",
                      color=FLAG_COLOUR if line.startswith("counterfactual") else "#222222")
         y_px = _box(t, renderer)[1] - 4
-    top = (y_px - 2.2 * 9 * dpi / 72) / fig.bbox.height  # leave room for the axes titles
-    ratios = [1.0, 1.9, 1.35] if frame is not None else [1.9, 1.35]
-    grid = fig.add_gridspec(1, len(ratios), width_ratios=ratios, left=0.01, right=0.99,
-                            bottom=0.02, top=top, wspace=0.04)
-    axes = [fig.add_subplot(grid[0, i]) for i in range(len(ratios))]
-    ax, side = axes[-2], axes[-1]
+    return (y_px - 2.2 * 9 * dpi / 72) / fig.bbox.height  # leave room for the axes titles
+
+
+def _hyperedge_colours(hyperedges: list[dict]) -> dict[str, str]:
+    """hyperedge_id -> its colour: the palette in order, grey for noise (singletons)."""
     colour_of: dict[str, str] = {}
     k = 0
-    for edge in view.hyperedges:
+    for edge in hyperedges:
         if edge["is_noise"]:
             colour_of[edge["hyperedge_id"]] = NOISE_COLOUR
         else:
             colour_of[edge["hyperedge_id"]] = PALETTE[k % len(PALETTE)]
             k += 1
-    edge_of = {m: e["hyperedge_id"] for e in view.hyperedges for m in e["member_ids"]}
-    pos = {o["object_id"]: (o["x"], o["y"]) for o in view.objects}
-    area_name = {e["hyperedge_id"]: view.area_of.get(e["hyperedge_id"])
-                 or e["hyperedge_id"].rsplit("#", 1)[-1] for e in view.hyperedges}
+    return colour_of
 
-    if frame is not None:
-        axes[0].imshow(frame)
-        axes[0].set_axis_off()
-        axes[0].set_title("frame", fontsize=9)
-        for o in view.objects:
-            if o["bbox"] is not None:
-                x1, y1, x2, y2 = o["bbox"]
-                axes[0].add_patch(Rectangle((x1, y1), x2 - x1, y2 - y1, fill=False, lw=1.5,
-                                            edgecolor=colour_of.get(edge_of.get(o["object_id"]),
-                                                                    NOISE_COLOUR)))
+
+def _draw_frame_panel(ax, frame, objects: list[dict], colour_of: dict[str, str],
+                      edge_of: dict[str, str]) -> None:
+    """The frame, with each object's box (where it has one) in its hyperedge's colour."""
+    from matplotlib.patches import Rectangle
+
+    ax.imshow(frame)
+    ax.set_axis_off()
+    ax.set_title("frame", fontsize=9)
+    for o in objects:
+        if o["bbox"] is not None:
+            x1, y1, x2, y2 = o["bbox"]
+            ax.add_patch(Rectangle((x1, y1), x2 - x1, y2 - y1, fill=False, lw=1.5,
+                                   edgecolor=colour_of.get(edge_of.get(o["object_id"]),
+                                                           NOISE_COLOUR)))
+
+
+def _draw_hypergraph(ax, view: SampleView, pos: dict[str, tuple[float, float]],
+                     colour_of: dict[str, str], edge_of: dict[str, str],
+                     area_name: dict[str, str]) -> list[tuple[float, float, str, str]]:
+    """Ellipses around the non-singleton hyperedges, the object markers, axes fitted to both;
+    returns the (x, y, area name, colour) anchors of the area names."""
+    from matplotlib.patches import Ellipse
 
     xs = [p[0] for p in pos.values()] or [0.0]
     ys = [p[1] for p in pos.values()] or [0.0]
@@ -245,7 +283,13 @@ def draw_sample(view: SampleView, path: Path | None, dpi: int = 90):
     ax.set_title(f"hypergraph: {len(view.objects)} objects, {n_edges} areas + "
                  f"{len(view.hyperedges) - n_edges} singletons (red ring: G_k flag)",
                  fontsize=9)
+    return area_anchor
 
+
+def _place_names(ax, renderer, view: SampleView, pos: dict[str, tuple[float, float]],
+                 area_anchor: list[tuple[float, float, str, str]]) -> int:
+    """Place the area names, then the object names (flagged ones first), clear of the markers
+    and of each other; return how many found no free place."""
     obstacles = []
     for x, y in pos.values():  # markers: a few points around each
         px, py = ax.transData.transform((x, y))
@@ -257,8 +301,13 @@ def draw_sample(view: SampleView, path: Path | None, dpi: int = 90):
                                             "color": FLAG_COLOUR if o["object_id"] in view.flags
                                             else "#111111"}) for o in flagged_first]
     placed = place_labels(ax, renderer, items, obstacles)
-    n_left_off = sum(1 for t in placed if t is None)
+    return sum(1 for t in placed if t is None)
 
+
+def _draw_listing(side, renderer, view: SampleView, edge_of: dict[str, str],
+                  area_name: dict[str, str], colour_of: dict[str, str], n_left_off: int) -> None:
+    """The side list, one measured line under the other (too wide: shortened; out of room:
+    "… N more lines")."""
     side.set_axis_off()
     side.set_xlim(0, 1)
     side.set_ylim(0, 1)
@@ -287,9 +336,6 @@ def draw_sample(view: SampleView, path: Path | None, dpi: int = 90):
             break
         shown += 1
         y = box[1] - 1.5
-    if path is not None:
-        fig.savefig(path, format="png", metadata={"Software": None})
-    return fig
 
 
 def text_boxes(fig) -> list[tuple[str, tuple[float, float, float, float]]]:
