@@ -357,6 +357,49 @@ def detect_samples(
     saved_names = _names(model)
     saved_norm = {_norm(n) for n in saved_names}
 
+    problems, dets, wanted, groups = _vocabulary_groups(samples, classes_per_sample, world,
+                                                        saved_norm)
+    vocab = _WorldVocab(model) if world else None
+    total = sum(len(samples[i]["frames"]) for idxs in groups.values() for i in idxs)
+    bar = tqdm(total=total, unit="frame", desc="detect (ultralytics)", disable=not progress)
+    runner = _FrameRunner(model, conf, samples, wanted, dets, problems, bar)
+
+    saved_group = list(groups.get(None, []))
+    for key in sorted(k for k in groups if k is not None):
+        why = vocab.set(key)
+        if why is None:
+            runner.run_group(groups[key])
+            continue
+        for i in groups[key]:
+            missing = sorted(c for n, c in wanted[i].items() if n not in saved_norm)
+            problems[str(samples[i]["sample_id"])].append(
+                f"classes not in the model's saved vocabulary and cannot be embedded offline "
+                f"({why}): {', '.join(missing)}; detected with the saved vocabulary only")
+        saved_group.extend(groups[key])
+    if vocab is not None:
+        vocab.restore()
+    if not world and conf.filter_to_classes:
+        for i in saved_group:
+            if wanted[i] and not set(wanted[i]) & saved_norm:
+                problems[str(samples[i]["sample_id"])].append(
+                    f"none of the sample's {len(wanted[i])} classes is in the model's "
+                    f"vocabulary ({len(saved_names)} names); no object can be detected")
+    runner.run_group(sorted(saved_group))
+    bar.close()
+
+    rows: list[dict] = []
+    for i, sample in enumerate(samples):
+        rows.extend(_rows(str(sample["sample_id"]), merge_detections(dets[i], conf.merge_iou)))
+    return rows, problems
+
+
+def _vocabulary_groups(samples: list[dict], classes_per_sample: list[list[str]], world: bool,
+                       saved_norm: set[str]) -> tuple[dict[str, list[str]], dict[int, list[dict]],
+                                                      list[dict[str, str]],
+                                                      dict[tuple[str, ...] | None, list[int]]]:
+    """Per sample its (empty) problems and detections and its wanted classes (normalised ->
+    the sample's spelling); samples with frames grouped by the vocabulary they are detected
+    with (``None``: the model's saved one)."""
     problems: dict[str, list[str]] = {}
     dets: dict[int, list[dict]] = {}
     wanted: list[dict[str, str]] = []  # per sample: normalised class -> sample's spelling
@@ -377,47 +420,62 @@ def detect_samples(
         if world and uniq and not set(w) <= saved_norm:
             key = uniq  # needs set_classes
         groups.setdefault(key, []).append(i)
+    return problems, dets, wanted, groups
 
-    vocab = _WorldVocab(model) if world else None
-    total = sum(len(samples[i]["frames"]) for idxs in groups.values() for i in idxs)
-    bar = tqdm(total=total, unit="frame", desc="detect (ultralytics)", disable=not progress)
 
-    def run_group(idxs: list[int]) -> None:
+class _FrameRunner:
+    """Batched inference over samples' frames: decodes each frame (an unreadable one is a
+    problem of its sample), predicts in batches of ``conf.batch_size`` and adds each result's
+    detections (filtered to the sample's classes where configured) to ``dets``."""
+
+    def __init__(self, model, conf: UltralyticsConfig, samples: list[dict],
+                 wanted: list[dict[str, str]], dets: dict[int, list[dict]],
+                 problems: dict[str, list[str]], bar):
+        self.model = model
+        self.conf = conf
+        self.samples = samples
+        self.wanted = wanted
+        self.dets = dets
+        self.problems = problems
+        self.bar = bar
+
+    def run_group(self, idxs: list[int]) -> None:
         batch: list[tuple[int, int, str, Any]] = []
         for i in idxs:
-            sid = str(samples[i]["sample_id"])
-            for j, frame in enumerate(samples[i]["frames"]):
+            sid = str(self.samples[i]["sample_id"])
+            for j, frame in enumerate(self.samples[i]["frames"]):
                 frame = str(frame)
                 try:
                     image = _read_frame(frame)
                 except Exception as exc:  # noqa: BLE001 - any decoding failure
-                    problems[sid].append(f"frame {frame}: unreadable ({type(exc).__name__}: "
-                                         f"{exc})")
-                    bar.update(1)
+                    self.problems[sid].append(f"frame {frame}: unreadable "
+                                              f"({type(exc).__name__}: {exc})")
+                    self.bar.update(1)
                     continue
                 batch.append((i, j, frame, image))
-                if len(batch) >= conf.batch_size:
-                    predict(batch)
+                if len(batch) >= self.conf.batch_size:
+                    self.predict(batch)
                     batch = []
         if batch:
-            predict(batch)
+            self.predict(batch)
 
-    def predict(batch: list[tuple[int, int, str, Any]]) -> None:
-        results = model.predict(
+    def predict(self, batch: list[tuple[int, int, str, Any]]) -> None:
+        conf = self.conf
+        results = self.model.predict(
             [b[3] for b in batch], batch=conf.batch_size, conf=conf.conf, iou=conf.iou,
             imgsz=conf.imgsz, device=conf.device, max_det=conf.max_det, verbose=False,
             stream=False, save=False,
         )
         for (i, j, frame, _), res in zip(batch, results):
-            add(i, j, frame, res)
-        bar.update(len(batch))
+            self.add(i, j, frame, res)
+        self.bar.update(len(batch))
 
-    def add(i: int, j: int, frame: str, res) -> None:
+    def add(self, i: int, j: int, frame: str, res) -> None:
         if res.boxes is None or len(res.boxes) == 0:
             return
         names = res.names
-        w = wanted[i]
-        filt = conf.filter_to_classes and bool(w)
+        w = self.wanted[i]
+        filt = self.conf.filter_to_classes and bool(w)
         xyxy = res.boxes.xyxy.cpu().double().tolist()
         scores = res.boxes.conf.cpu().double().tolist()
         cls = res.boxes.cls.cpu().int().tolist()
@@ -426,34 +484,6 @@ def detect_samples(
             key = _norm(name)
             if filt and key not in w:
                 continue
-            dets[i].append({"label": w.get(key, name), "score": float(score),
-                            "bbox": [float(v) for v in box], "frame": frame,
-                            "frame_index": j})
-
-    saved_group = list(groups.get(None, []))
-    for key in sorted(k for k in groups if k is not None):
-        why = vocab.set(key)
-        if why is None:
-            run_group(groups[key])
-            continue
-        for i in groups[key]:
-            missing = sorted(c for n, c in wanted[i].items() if n not in saved_norm)
-            problems[str(samples[i]["sample_id"])].append(
-                f"classes not in the model's saved vocabulary and cannot be embedded offline "
-                f"({why}): {', '.join(missing)}; detected with the saved vocabulary only")
-        saved_group.extend(groups[key])
-    if vocab is not None:
-        vocab.restore()
-    if not world and conf.filter_to_classes:
-        for i in saved_group:
-            if wanted[i] and not set(wanted[i]) & saved_norm:
-                problems[str(samples[i]["sample_id"])].append(
-                    f"none of the sample's {len(wanted[i])} classes is in the model's "
-                    f"vocabulary ({len(saved_names)} names); no object can be detected")
-    run_group(sorted(saved_group))
-    bar.close()
-
-    rows: list[dict] = []
-    for i, sample in enumerate(samples):
-        rows.extend(_rows(str(sample["sample_id"]), merge_detections(dets[i], conf.merge_iou)))
-    return rows, problems
+            self.dets[i].append({"label": w.get(key, name), "score": float(score),
+                                 "bbox": [float(v) for v in box], "frame": frame,
+                                 "frame_index": j})
