@@ -219,42 +219,11 @@ def _build_row(root: Path, key: tuple, record: dict | None, sample_dir: Path | N
     if not task:
         problems.append(f"no task description: expected task_description_{variant_index}.txt "
                         f"in {', '.join(str(d) for d in candidates_dirs)}")
-
-    bddl_text, bddl_ok = "", False
-    if bddl_file is None:
-        problems.append(f"no BDDL problem: expected problem{variant_index}.bddl in "
-                        f"{', '.join(str(d) for d in candidates_dirs)}")
-    else:
-        bddl_text = bddl_file.read_text(encoding="utf-8", errors="replace")
-        try:
-            parsed = parse_problem(bddl_text, source=bddl_file.relative_to(root).as_posix())
-            bddl_ok = True
-            warnings.extend(parsed.warnings)
-        except BddlError as exc:
-            problems.append(f"malformed BDDL: {exc}")
-
-    frames: list[str] = []
-    if sample_dir is not None:
-        for frame in sorted(p for p in sample_dir.iterdir()
-                            if p.suffix.lower() in FRAME_SUFFIXES):
-            reason = _frame_ok(frame)
-            rel = frame.relative_to(root).as_posix()
-            if reason is None:
-                frames.append(rel)
-            else:
-                problems.append(f"frame {rel}: unreadable image ({reason}); dropped")
-
-    record = record or {}
-    gold_1 = _first_plan(record.get("gold_gpt"))
-    gold_2 = _first_plan(record.get("gold_gemini"))
-    gpt_plan, gpt_ok, gpt_problem = _labelled_plan(record, "gpt")
-    gem_plan, gem_ok, gem_problem = _labelled_plan(record, "gemini")
-    problems.extend(p for p in (gpt_problem, gem_problem) if p)
-    if sample_dir is not None:
-        gold_1 = gold_1 or _read_plan_file(sample_dir / "plan_gold_1.txt")
-        gold_2 = gold_2 or _read_plan_file(sample_dir / "plan_gold_2.txt")
-        gpt_plan = gpt_plan or _read_plan_file(sample_dir / "plan_gpt-4v.txt")
-        gem_plan = gem_plan or _read_plan_file(sample_dir / "plan_gemini.txt")
+    bddl_text, bddl_ok = _read_bddl(root, bddl_file, variant_index, candidates_dirs, problems,
+                                    warnings)
+    frames = _read_frames(root, sample_dir, problems)
+    gold_1, gold_2, gpt_plan, gpt_ok, gem_plan, gem_ok = _instance_plans(record or {},
+                                                                         sample_dir, problems)
 
     return {
         "sample_id": sample_id,
@@ -281,3 +250,56 @@ def _build_row(root: Path, key: tuple, record: dict | None, sample_dir: Path | N
         "dataset": "actplan1k",
         "meta_json": None,
     }
+
+
+def _read_bddl(root: Path, bddl_file: Path | None, variant_index: int,
+               candidates_dirs: list[Path], problems: list[str],
+               warnings: list[str]) -> tuple[str, bool]:
+    """(BDDL text, whether it parses); a missing or malformed problem is added to
+    ``problems``, the parser's warnings to ``warnings``."""
+    bddl_text, bddl_ok = "", False
+    if bddl_file is None:
+        problems.append(f"no BDDL problem: expected problem{variant_index}.bddl in "
+                        f"{', '.join(str(d) for d in candidates_dirs)}")
+    else:
+        bddl_text = bddl_file.read_text(encoding="utf-8", errors="replace")
+        try:
+            parsed = parse_problem(bddl_text, source=bddl_file.relative_to(root).as_posix())
+            bddl_ok = True
+            warnings.extend(parsed.warnings)
+        except BddlError as exc:
+            problems.append(f"malformed BDDL: {exc}")
+    return bddl_text, bddl_ok
+
+
+def _read_frames(root: Path, sample_dir: Path | None, problems: list[str]) -> list[str]:
+    """The sample folder's readable frames (root-relative, sorted); each unreadable one is
+    added to ``problems`` and dropped."""
+    frames: list[str] = []
+    if sample_dir is not None:
+        for frame in sorted(p for p in sample_dir.iterdir()
+                            if p.suffix.lower() in FRAME_SUFFIXES):
+            reason = _frame_ok(frame)
+            rel = frame.relative_to(root).as_posix()
+            if reason is None:
+                frames.append(rel)
+            else:
+                problems.append(f"frame {rel}: unreadable image ({reason}); dropped")
+    return frames
+
+
+def _instance_plans(record: dict, sample_dir: Path | None, problems: list[str]) -> tuple:
+    """(gold_1, gold_2, gpt plan, its label, gemini plan, its label): the jsonl record's,
+    then the annotation tree's plan files for what the record lacks; a label's problem is
+    added to ``problems``."""
+    gold_1 = _first_plan(record.get("gold_gpt"))
+    gold_2 = _first_plan(record.get("gold_gemini"))
+    gpt_plan, gpt_ok, gpt_problem = _labelled_plan(record, "gpt")
+    gem_plan, gem_ok, gem_problem = _labelled_plan(record, "gemini")
+    problems.extend(p for p in (gpt_problem, gem_problem) if p)
+    if sample_dir is not None:
+        gold_1 = gold_1 or _read_plan_file(sample_dir / "plan_gold_1.txt")
+        gold_2 = gold_2 or _read_plan_file(sample_dir / "plan_gold_2.txt")
+        gpt_plan = gpt_plan or _read_plan_file(sample_dir / "plan_gpt-4v.txt")
+        gem_plan = gem_plan or _read_plan_file(sample_dir / "plan_gemini.txt")
+    return gold_1, gold_2, gpt_plan, gpt_ok, gem_plan, gem_ok
