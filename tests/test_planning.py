@@ -290,7 +290,7 @@ def _sft_inputs(tmp_path):
              "score": 1.0, "backend": "scene_graph"} for s in samples for o in OBJECTS]
     write_table(objs, tmp_path / "objects.parquet", schema.OBJECTS)
     know = [{"sample_id": s["sample_id"], "hypergraph_xml": XML, "knowledge_xml": XML,
-             "n_areas": 2, "n_moved": 0, "n_merged": 0} for s in samples]
+             "n_areas": 2, "n_moved": 0, "n_merged": 0, **_knowledge_row(0)} for s in samples]
     write_table(know, tmp_path / "knowledge.parquet", schema.KNOWLEDGE)
     params = {"dataset": {"root": str(tmp_path)}, "sft": dict(SFT_CFG, max_context_tokens=300)}
     return params
@@ -309,6 +309,17 @@ def test_sft_build_writes_records_chat_files_and_counts_truncation(tmp_path, cap
     assert meta["actplan1k_val"]["length"] == 1
     lines = (tmp_path / "sft/internvl/train.jsonl").read_text().splitlines()
     assert len(lines) == 2 and json.loads(lines[0])["id"] == "sc/act0/0/sample_0"
+    # the refined G_k hands TriCL's per-object outputs to the records, Step 1's XML does not
+    train = pq.read_table(tmp_path / "sft" / "train.parquet").to_pylist()
+    assert train[0]["tricl_membership"] == pytest.approx([0.9, 0.4, 0.8, None])
+    assert len(train[0]["tricl_node"][0]) == 4 and train[0]["tricl_node"][3] is None
+    cost = stats["gk_tokens"]
+    assert cost["per_record_mean"] > 0 and cost["memberships_mean"] == 0  # XML without d=
+    params["sft"]["knowledge"] = "hypergraph"
+    sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+              tmp_path / "knowledge.parquet", tmp_path / "sft_h", progress=False)
+    plain = pq.read_table(tmp_path / "sft_h" / "train.parquet").to_pylist()
+    assert plain[0]["tricl_membership"] == [] and plain[0]["tricl_node"] == []
 
 
 def test_sft_build_without_g_k_is_a_clear_error(tmp_path):
@@ -349,7 +360,8 @@ def test_finetune_internvl_with_a_missing_model_path_says_how_to_fix_it(tmp_path
 def _knowledge_row(seed: int, dim: int = 4) -> dict:
     rng = np.random.default_rng(seed)
     ids = [o["object_id"] for o in OBJECTS[:3]]  # the second basket has no TriCL node
-    return {"object_ids": ids, "membership": [0.9, 0.4, 0.8],
+    return {"object_ids": ids, "object_areas": ["e0", "e0", "e1"],
+            "membership": [0.9, 0.4, 0.8], "preferred_area": [None, "e1", None],
             "preferred_score": [None, 0.7, None],
             "node_features": rng.normal(size=(3, dim)).astype(np.float32).tolist(),
             "area_features": rng.normal(size=(3, dim)).astype(np.float32).tolist()}
