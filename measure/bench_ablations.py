@@ -2,11 +2,12 @@
 
 Copies the project's tracked files into a fresh git + DVC repo (``--dest``), points the
 benchmarks at their data (``ACTPLAN1K_ROOT`` / ``ALFRED_ROOT``, else ``../shared/<name>``),
-and runs the paper's five rows x ``--seeds`` as DVC experiments, one at a time, with the
+and runs the Table 2 rows (the paper's five and the control) x ``--seeds`` as DVC experiments, one at a time, with the
 default params (the same ones `dvc repro` uses); then copies the report to
 ``results/table2_<benchmarks>.{md,json,png}`` with the git revision, the params hash and the
 grid's wall time (2 cores here).
 
+    python measure/bench_ablations.py --benchmark demo                 # generated households, val
     python measure/bench_ablations.py --benchmark actplan1k            # ActPlan-1K val
     python measure/bench_ablations.py --benchmark alfred --seeds 0     # ALFRED valid_seen
 
@@ -55,7 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     dest = Path(args.dest) / "project"
-    roots = {name: data_root(name) for name in args.benchmark}
+    from gala_core.params import compose
+
+    # a benchmark the pipeline generates (demo-data) has no release to point at
+    generated = compose(REPO_ROOT / "conf", [f"benchmark=[{','.join(args.benchmark)}]"])[
+        "generated"]
+    roots = {name: data_root(name) for name in args.benchmark if name not in generated}
     for name, root in roots.items():
         if not root.is_dir():
             print(f"{name}: no data at {root} (set {name.upper()}_ROOT)", file=sys.stderr)
@@ -63,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     if not (dest / ".git").is_dir():
         shutil.rmtree(dest, ignore_errors=True)
         dest.mkdir(parents=True)
-        env = make_scratch_project(dest, roots)
+        env = make_scratch_project(dest, roots or None)
         # the revision the experiments' code comes from (the copy is not this repository)
         (dest / ".gala_source_revision").write_text(git_revision() + "\n")
     else:  # resume: same scratch project, same experiments
