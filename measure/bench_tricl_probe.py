@@ -266,13 +266,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="only rescore the default and the chosen config of --out with tricl.seed "
                          "1..K (train out-of-fold), adding seed_check to --out")
     ap.add_argument("--out", default=str(REPO_ROOT / "results" / "tricl_probe.json"))
+    ap.add_argument("--data", default=str(REPO_ROOT / "data" / BENCHMARK),
+                    help="the folder of Step 1's ActPlan-1K artifacts (default: this checkout's)")
     args = ap.parse_args(argv)
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     conf = REPO_ROOT / "conf"
     default = benchmark_params(BENCHMARK, conf_dir=conf)
     if default["tricl"].get("num_threads") != 1:
         raise SystemExit("tricl.num_threads must be 1 here (the grid is timed single-threaded)")
-    paths = stage_paths(REPO_ROOT / "data" / BENCHMARK)
+    paths = stage_paths(Path(args.data))
     embed = shared_embedder(default["tricl"].get("text_model")).encode
     inst = load_instances(TextParams.from_dict(default["tricl"].get("texts") or {}), **paths,
                           embed=embed)
