@@ -35,7 +35,6 @@ stages:
         - data/households
         - data/metrics/demo_data.json:
             cache: false
-      metrics:
         - data/metrics/resources/demo-data.json:
             cache: false
 
@@ -68,7 +67,6 @@ stages:
         - data/${key}/samples.parquet
         - data/${key}/metrics/prepare.json:
             cache: false
-      metrics:
         - data/${key}/metrics/resources/prepare.json:
             cache: false
 
@@ -104,7 +102,6 @@ stages:
       outs:
         - data/${key}/objects.parquet
         - data/${key}/detect_report.parquet
-      metrics:
         - data/${key}/metrics/resources/detect.json:
             cache: false
 
@@ -133,7 +130,6 @@ stages:
         - data/${key}/incidence.parquet
         - data/${key}/metrics/cluster.json:
             cache: false
-      metrics:
         - data/${key}/metrics/resources/cluster.json:
             cache: false
 
@@ -171,7 +167,6 @@ stages:
         - data/${key}/areas.parquet
         - data/${key}/metrics/area_label.json:
             cache: false
-      metrics:
         - data/${key}/metrics/resources/area-label.json:
             cache: false
 
@@ -208,7 +203,6 @@ stages:
         - data/${key}/attribute_scores.parquet
         - data/${key}/metrics/counterfactual.json:
             cache: false
-      metrics:
         - data/${key}/metrics/resources/counterfactual-score.json:
             cache: false
 
@@ -246,7 +240,6 @@ stages:
         - benchmarks.${key}.root
       outs:
         - data/${key}/render
-      metrics:
         - data/${key}/metrics/resources/render.json:
             cache: false
 
@@ -305,7 +298,6 @@ stages:
             cache: false
         - data/${key}/tricl/live/metrics.json:
             cache: false
-      metrics:
         - data/${key}/metrics/resources/tricl-encode.json:
             cache: false
       plots:
@@ -345,7 +337,6 @@ stages:
         - benchmarks.${key}.root
       outs:
         - data/${key}/sft
-      metrics:
         - data/${key}/metrics/resources/sft-build.json:
             cache: false
 
@@ -378,15 +369,14 @@ stages:
         - sft.target
         - benchmarks.${key}.root
       outs:
+        - data/${key}/metrics/resources/finetune.json:
+            cache: false
       # data/${key}/finetune/checkpoints/ (resume state, git-ignored) is deliberately not an out:
       # DVC must not delete it before a rerun, and its contents never decide a result.
         - data/${key}/finetune/model
         - data/${key}/metrics/finetune.json:
             cache: false
         - data/${key}/finetune/dvclive/metrics.json:
-            cache: false
-      metrics:
-        - data/${key}/metrics/resources/finetune.json:
             cache: false
       plots:
         - data/${key}/finetune/dvclive/plots/metrics:
@@ -437,7 +427,6 @@ stages:
         - evaluate.grounding_threshold
       outs:
         - data/${key}/predictions
-      metrics:
         - data/${key}/metrics/resources/predict.json:
             cache: false
 
@@ -483,7 +472,6 @@ stages:
             persist: true
         - data/${key}/metrics/fit_judge.json:
             cache: false
-      metrics:
         - data/${key}/metrics/resources/fit-judge.json:
             cache: false
 
@@ -552,9 +540,9 @@ stages:
             cache: false
         - data/${key}/eval/verb_coverage.json:
             cache: false
-      metrics:
         - data/${key}/metrics/resources/evaluate.json:
             cache: false
+      metrics:
         - data/${key}/metrics/headline.json:
             cache: false
       plots:
@@ -584,7 +572,6 @@ stages:
           cache: false
       - data/report/table1.json:
           cache: false
-    metrics:
       - data/metrics/resources/report.json:
           cache: false
 

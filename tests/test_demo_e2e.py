@@ -62,12 +62,13 @@ def test_repro_on_generated_data_scores_every_gold_plan_perfectly(demo_template)
     assert "Generated households Normal Exec" in (dest / "data/report/table1.md").read_text()
     shown = json.loads(_dvc(repo, "metrics", "show", "--json"))
     shown_files = {f for rev in shown.values() for f in rev["data"]}
+    assert shown_files == {"data/demo/metrics/headline.json"}  # the resources stay out of it
     stages = ("prepare", "detect", "cluster", "area-label", "counterfactual-score", "render",
               "tricl-encode", "sft-build", "finetune", "predict", "evaluate")
-    assert shown_files == {"data/demo/metrics/headline.json",
-                           "data/metrics/resources/demo-data.json",
-                           "data/metrics/resources/report.json",
-                           *(f"data/demo/metrics/resources/{s}.json" for s in stages)}
+    recorded = {p.relative_to(dest).as_posix() for p in (dest / "data").rglob("resources/*.json")}
+    assert recorded == {"data/metrics/resources/demo-data.json",
+                        "data/metrics/resources/report.json",
+                        *(f"data/demo/metrics/resources/{s}.json" for s in stages)}
     used = json.loads((dest / "data/demo/metrics/resources/tricl-encode.json").read_text())
     assert used["stage"] == "tricl-encode" and used["wall_s"] > 0 and used["peak_rss_mb"] > 100
 

@@ -642,3 +642,26 @@ def test_stage_rejects_unknown_params(tmp_path):
     paths = synthetic_project(tmp_path, n_samples=4)
     with pytest.raises(ConfigError, match="unknown parameter 'tricl.epoch'"):
         run_stage(paths, tmp_path / "x", stage_params(epoch=3))
+
+
+def test_planner_projection_keeps_its_width_when_the_fit_split_has_fewer_rows():
+    """A handful of detections (two hyperedges on train) still gives tricl.planner_dim columns:
+    the tiny planner's feature block is as wide as the param says, the rest zero."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from gala_core.pipeline.tricl_encode import _projections
+
+    rng = np.random.default_rng(0)
+    per_sample = [{"split": "train"}, {"split": "val"}]
+    encoded = SimpleNamespace(
+        nodes=[torch.tensor(rng.normal(size=(5, 8))), torch.tensor(rng.normal(size=(3, 8)))],
+        hyperedges=[torch.tensor(rng.normal(size=(2, 8))), torch.tensor(rng.normal(size=(4, 8)))])
+    node_p, edge_p = _projections(per_sample, encoded, "train", 6)
+    nodes, edges = node_p.transform(encoded.nodes[1].numpy()), edge_p.transform(
+        encoded.hyperedges[1].numpy())
+    assert nodes.shape == (3, 6) and edges.shape == (4, 6)
+    assert np.all(edges[:, 2:] == 0) and np.any(edges[:, :2] != 0)  # 2 train rows: 2 components
+    assert np.all(nodes[:, 5:] == 0) and np.any(nodes[:, :5] != 0)
+    assert edge_p.transform(np.zeros((0, 8))).shape == (0, 6)

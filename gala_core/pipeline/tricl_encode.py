@@ -180,8 +180,23 @@ def _projections(per_sample: list[dict], encoded, fit_split: str, dim: int):
         rows = np.concatenate([parts[k].numpy() for k in fit
                                if parts[k].shape[0]]).astype(np.float64)
         width = max(1, min(dim, rows.shape[0], rows.shape[1]))
-        out.append(PCA(n_components=width, svd_solver="full").fit(rows))
+        out.append(_Projection(PCA(n_components=width, svd_solver="full").fit(rows), dim))
     return out
+
+
+class _Projection:
+    """A fitted PCA whose output is always ``dim`` wide: a fit split with fewer nodes or
+    hyperedges than ``dim`` (a handful of detections) leaves the trailing columns zero, so the
+    planner's feature block keeps the width ``tricl.planner_dim`` promises."""
+
+    def __init__(self, pca, dim: int):
+        self.pca, self.dim = pca, dim
+
+    def transform(self, x: np.ndarray) -> np.ndarray:
+        out = np.zeros((x.shape[0], self.dim))
+        if x.shape[0]:
+            out[:, :self.pca.n_components_] = self.pca.transform(x.astype(np.float64))
+        return out
 
 
 def _scenes(samples: list[dict], per_sample: list[dict], encoded) -> list:
@@ -236,9 +251,9 @@ def _knowledge(params: dict[str, Any], samples: list[dict], per_sample: list[dic
         result = refine(sc.n_objects, sc.areas, sc.scores, sc.hyperedge_emb, rule)
         member = memberships(sc.n_objects, result.areas, sc.scores)
         area_of = {i: a for a in result.areas for i in a.members}
-        node_f = node_pca.transform(encoded.nodes[k].numpy().astype(np.float64))
-        edge_f = (edge_pca.transform(sc.hyperedge_emb.astype(np.float64)) if len(sc.areas)
-                  else np.zeros((0, edge_pca.n_components_)))
+        node_f = node_pca.transform(encoded.nodes[k].numpy())
+        edge_f = (edge_pca.transform(sc.hyperedge_emb) if len(sc.areas)
+                  else np.zeros((0, dim)))
         features = {"object_ids": [o["object_id"] for o in s["objects"]],
                     "object_areas": [area_of[i].area_id if i in area_of else None
                                      for i in range(sc.n_objects)],
@@ -248,7 +263,7 @@ def _knowledge(params: dict[str, Any], samples: list[dict], per_sample: list[dic
                     "node_features": np.round(node_f, 5).astype(np.float32).tolist(),
                     "area_features": [np.round(edge_f[area_of[i].parts].mean(axis=0), 5)
                                       .astype(np.float32).tolist() if i in area_of
-                                      else [0.0] * edge_pca.n_components_
+                                      else [0.0] * dim
                                       for i in range(sc.n_objects)]}
         rows.append({"sample_id": s["sample_id"], "hypergraph_xml": to_xml(s["sample_id"], nodes,
                                                                            sc.areas),
