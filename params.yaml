@@ -209,6 +209,7 @@ tricl:
     - 1.0
     folds: 3
     max_iter: 300
+    max_fit_nodes: 16000
 sft:
   knowledge: refined
   target: gold_1

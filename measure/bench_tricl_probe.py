@@ -202,20 +202,18 @@ def train_nodes(inst, folds: int) -> dict:
     activity and text features (the stage's own node order)."""
     import numpy as np
 
-    from gala_core.pipeline.tricl_encode import probe_labels
-
-    train = [s for s in inst.per_sample if s["split"] == "train"]
-    activity_of = {s["sample_id"]: s["activity"] for s in inst.samples}
-    fold_of = fold_of_samples(train, activity_of, folds)
-    node_rows = [{"sample_id": s["sample_id"], "object_id": o["object_id"]}
-                 for s in train for o in s["objects"]]
-    rooms, _, groups = probe_labels(inst.samples, node_rows)
-    return {"graphs": [inst.graphs[k] for k, s in enumerate(inst.per_sample)
-                       if s["split"] == "train"],
-            "graph_fold": [fold_of[s["sample_id"]] for s in train],
-            "node_fold": np.array([fold_of[r["sample_id"]] for r in node_rows]),
-            "rooms": rooms, "groups": groups, "in_dim": inst.in_dim,
-            "text": np.concatenate([s["x"] for s in train])}
+    train = [k for k, split in enumerate(inst.splits) if split == "train"]
+    activity_of = dict(zip(inst.sample_ids, inst.activities))
+    fold_of = fold_of_samples([{"sample_id": inst.sample_ids[k]} for k in train], activity_of,
+                              folds)
+    node_inst = inst.node_instance()
+    rows = np.flatnonzero(np.isin(node_inst, train))
+    return {"graphs": [inst.graphs[k] for k in train],
+            "graph_fold": [fold_of[inst.sample_ids[k]] for k in train],
+            "node_fold": np.array([fold_of[inst.sample_ids[k]] for k in node_inst[rows]]),
+            "rooms": [inst.node_rooms[i] for i in rows],
+            "groups": [inst.activities[k] for k in node_inst[rows]], "in_dim": inst.in_dim,
+            "text": np.concatenate([inst.table[inst.graphs.node_ids[k]] for k in train])}
 
 
 def stage_val(params: dict, paths: dict, embed) -> dict:

@@ -55,6 +55,39 @@ def test_writes_are_atomic_and_validated(tmp_path):
     assert (tmp_path / "again.parquet").read_bytes() == before  # deterministic bytes
 
 
+def test_a_stream_writes_the_bytes_of_one_write_and_is_atomic(tmp_path):
+    from gala_core.data.io import ParquetStream
+
+    rows = [{"sample_id": f"s{i // 7}", "object_id": f"o{i}", "hyperedge_id": f"e{i % 5}",
+             "member": i % 3 == 0, "score": i / 100} for i in range(100)]
+    write_table(rows, tmp_path / "one.parquet", schema.MEMBERSHIP)
+    with ParquetStream(tmp_path / "parts.parquet", schema.MEMBERSHIP) as stream:
+        for k in range(0, 100, 30):  # parts of rows and of tables
+            part = rows[k:k + 30]
+            stream.write(part if k % 60 else pa.Table.from_pylist(part, schema.MEMBERSHIP))
+    assert (tmp_path / "parts.parquet").read_bytes() == (tmp_path / "one.parquet").read_bytes()
+    with ParquetStream(tmp_path / "small.parquet", schema.MEMBERSHIP, row_group_rows=40) as s:
+        s.write(rows)
+    import pyarrow.parquet as pq
+
+    assert pq.ParquetFile(tmp_path / "small.parquet").metadata.num_row_groups == 3
+    assert read_table(tmp_path / "small.parquet").to_pylist() == \
+        read_table(tmp_path / "one.parquet").to_pylist()
+    write_table([], tmp_path / "empty.parquet", schema.MEMBERSHIP)
+    with ParquetStream(tmp_path / "empty2.parquet", schema.MEMBERSHIP):
+        pass
+    assert (tmp_path / "empty2.parquet").read_bytes() == \
+        (tmp_path / "empty.parquet").read_bytes()
+    try:
+        with ParquetStream(tmp_path / "failed.parquet", schema.MEMBERSHIP) as stream:
+            stream.write(rows[:3])
+            raise RuntimeError("stage failed")
+    except RuntimeError:
+        pass
+    assert not (tmp_path / "failed.parquet").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp file left
+
+
 def test_every_schema_column_is_documented():
     for name, s in schema.ARTIFACTS.items():
         assert isinstance(s, pa.Schema) and len(set(s.names)) == len(s.names), name

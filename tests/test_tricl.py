@@ -529,6 +529,25 @@ def test_stage_writes_every_artifact_and_is_deterministic(tmp_path):
     assert len((live / "L_m.tsv").read_text().splitlines()) == 1 + 5  # header + epochs
 
 
+def test_stage_rows_carry_their_own_texts_embedding(tmp_path):
+    """Each node and hyperedge row's text_emb is E_θ of that row's own text (the distinct-text
+    table is indexed right), membership lists every node x hyperedge of a sample."""
+    paths = synthetic_project(tmp_path)
+    run_stage(paths, tmp_path / "a", stage_params(epochs=1))
+    for name in ("node_embeddings.parquet", "hyperedge_embeddings.parquet"):
+        rows = pq.read_table(tmp_path / "a" / name).to_pylist()
+        texts = [r["text"] for r in rows]
+        assert np.array_equal(np.array([r["text_emb"] for r in rows], np.float32),
+                              hash_embed(texts)), name
+    nodes = pq.read_table(tmp_path / "a" / "node_embeddings.parquet").to_pylist()
+    edges = pq.read_table(tmp_path / "a" / "hyperedge_embeddings.parquet").to_pylist()
+    member = pq.read_table(tmp_path / "a" / "membership.parquet").to_pylist()
+    sid = nodes[0]["sample_id"]
+    pairs = [(r["object_id"], r["hyperedge_id"]) for r in member if r["sample_id"] == sid]
+    assert pairs == [(n["object_id"], e["hyperedge_id"]) for n in nodes
+                     if n["sample_id"] == sid for e in edges if e["sample_id"] == sid]
+
+
 def test_stage_encodes_from_checkpoint_and_refuses_other_params(tmp_path):
     paths = synthetic_project(tmp_path)
     params = stage_params()
@@ -563,6 +582,34 @@ def test_probe_reads_rooms_from_informative_features_only():
     assert missing["val"]["accuracy"] is None
     with pytest.raises(ConfigError, match="tricl.probe.C"):
         probe_accuracy(informative, list(rooms), list(splits), groups, C=[0.0])
+
+
+def test_probe_cap_fits_on_a_seeded_sample_and_scores_every_node():
+    from gala_core.tricl.probe import Features, probe_accuracy
+
+    rng = np.random.default_rng(1)
+    n = 600
+    rooms = rng.choice(["kitchen", "bathroom"], size=n)
+    splits = np.where(np.arange(n) < 400, "train", "val")
+    groups = [f"act_{k % 12}" for k in range(n)]
+    feats = (rooms[:, None] == np.array(["kitchen", "bathroom"])).astype(float) \
+        + rng.normal(size=(n, 2)) * 0.3
+    full = probe_accuracy(feats, list(rooms), list(splits), groups, C=[0.1, 1.0])
+    same = probe_accuracy(feats, list(rooms), list(splits), groups, C=[0.1, 1.0],
+                          max_fit_nodes=400)  # the cap does not bind: the same probe
+    assert same == full and "fit_nodes" not in full["train_cv"]
+
+    def scan():  # the same rows read back in blocks, as from a Parquet column
+        for first in range(0, n, 64):
+            yield first, feats[first:first + 64].astype(np.float32)
+
+    capped = probe_accuracy(Features(scan=scan), list(rooms), list(splits), groups,
+                            C=[0.1, 1.0], max_fit_nodes=100, seed=3)
+    again = probe_accuracy(Features(feats.astype(np.float32)), list(rooms), list(splits),
+                           groups, C=[0.1, 1.0], max_fit_nodes=100, seed=3)
+    assert capped == again  # streamed and in-memory features, one seeded sample
+    assert capped["train_cv"]["fit_nodes"] == 100 and capped["val"]["n"] == 200
+    assert capped["val"]["accuracy"] > 0.9
 
 
 def test_stage_rejects_unknown_params(tmp_path):

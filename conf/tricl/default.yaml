@@ -38,3 +38,10 @@ probe:                      # linear room probe (fit on train_splits[0], scored 
   C: [0.01, 0.1, 1.0]       # L2 strength grid, picked by activity-grouped CV inside train
   folds: 3
   max_iter: 300
+  # at most this many nodes in any probe fit (a seeded sample of train's labelled nodes, seed
+  # tricl.seed; accuracies stay over every node); 0: no cap. Chosen on ALFRED's train (123,135
+  # labelled nodes): the smallest cap of 2k/4k/8k/16k/32k whose activity-grouped CV accuracy
+  # stays within 0.005 of the uncapped probe's (TriCL 0.9561 vs 0.9591, text 0.8575 vs
+  # 0.8567; 8k: 0.9488); the uncapped fits were 70 % of tricl-encode@alfred's time. Binds on
+  # ALFRED and large generated sets only (the demo's 5,618 and ActPlan-1K's nodes fit whole).
+  max_fit_nodes: 16000

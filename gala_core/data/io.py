@@ -65,20 +65,90 @@ def write_table(table_or_rows: pa.Table | list[dict[str, Any]], dest: str | Path
     return table
 
 
-def read_table(path: str | Path, schema: pa.Schema | None = None) -> pa.Table:
+# pq.write_table's own row-group size: a stream cut at it writes the bytes write_table would
+DEFAULT_ROW_GROUP_ROWS = 1024 * 1024
+
+
+class ParquetStream:
+    """Write a Parquet artifact part by part, holding at most one row group in memory.
+
+    Parts (row dicts or tables) are buffered and written as row groups of ``row_group_rows``
+    rows, each from one contiguous chunk, so a stream with the default size writes the same
+    bytes as :func:`write_table` of all its parts at once (checked by a test); a smaller size
+    bounds the memory of wide rows (embeddings). Atomic like :func:`write_table`: the file
+    appears under ``dest`` only when :meth:`close` succeeds; use it as a context manager.
+    """
+
+    def __init__(self, dest: str | Path, schema: pa.Schema,
+                 row_group_rows: int = DEFAULT_ROW_GROUP_ROWS):
+        self.schema, self.row_group_rows, self.rows = schema, row_group_rows, 0
+        self._atomic = atomic_path(dest)
+        self._tmp = self._atomic.__enter__()
+        self._writer = pq.ParquetWriter(self._tmp, schema, compression="zstd",
+                                        write_statistics=False, store_schema=True)
+        self._parts: list[pa.Table] = []
+        self._buffered = 0
+
+    def write(self, part: pa.Table | list[dict[str, Any]]) -> None:
+        table = to_table(part, self.schema) if isinstance(part, list) else part.cast(self.schema)
+        if table.num_rows == 0:
+            return
+        self._parts.append(table)
+        self._buffered += table.num_rows
+        self.rows += table.num_rows
+        while self._buffered >= self.row_group_rows:
+            self._flush(self.row_group_rows)
+
+    def _flush(self, n: int) -> None:
+        full = pa.concat_tables(self._parts).combine_chunks()
+        self._writer.write_table(full.slice(0, n), row_group_size=n)
+        rest = full.slice(n)
+        self._parts = [rest] if rest.num_rows else []
+        self._buffered = rest.num_rows
+
+    def close(self) -> None:
+        if self._buffered or self.rows == 0:  # an empty artifact still gets its (empty) group
+            table = (pa.concat_tables(self._parts).combine_chunks() if self._parts
+                     else self.schema.empty_table())
+            self._writer.write_table(table, row_group_size=max(1, table.num_rows))
+        self._parts, self._buffered = [], 0
+        self._writer.close()
+        self._atomic.__exit__(None, None, None)
+
+    def __enter__(self) -> ParquetStream:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        self._writer.close()
+        self._atomic.__exit__(exc_type, exc, tb)  # removes the temporary file
+
+
+def read_table(path: str | Path, schema: pa.Schema | None = None,
+               columns: list[str] | None = None) -> pa.Table:
+    """A Parquet artifact, checked against ``schema`` (its columns, cast to its types);
+    ``columns``: read only these (a stage that needs few columns of a wide file)."""
     path = Path(path)
     if not path.exists():
         raise GalaError("artifact not found (run the stage that produces it first)", path=path)
     try:
-        table = pq.read_table(path)
+        if columns is not None:
+            missing = [c for c in columns if c not in pq.read_schema(path).names]
+            if missing:
+                raise GalaError(f"artifact lacks columns {missing}; rerun the stage that "
+                                "writes it", path=path)
+        table = pq.read_table(path, columns=columns)
     except (pa.ArrowInvalid, OSError) as exc:
         raise GalaError(f"not a readable Parquet file ({exc})", path=path) from None
     if schema is not None:
-        missing = [n for n in schema.names if n not in table.column_names]
+        wanted = schema if columns is None else pa.schema([schema.field(c) for c in columns])
+        missing = [n for n in wanted.names if n not in table.column_names]
         if missing:
             raise GalaError(f"artifact lacks columns {missing}; rerun the stage that writes it",
                             path=path)
-        table = table.select(schema.names).cast(schema)
+        table = table.select(wanted.names).cast(wanted)
     return table
 
 

@@ -7,6 +7,13 @@ samples (splits; BDDL only for the probe's reference rooms). Trains TriCL on the
 instance, and writes under ``out_dir``: ``node_embeddings.parquet``,
 ``hyperedge_embeddings.parquet``, ``membership.parquet``, ``knowledge.parquet``,
 ``encoder.pt`` and the dvclive log ``live/`` (one curve per loss term).
+
+Memory follows a chunk of instances, not the dataset: the inputs stay columnar (Arrow) and are
+read a chunk of samples at a time, an instance keeps only its text ids and incidences (its
+features are rows of one table of distinct text embeddings, :class:`IndexedGraphs`), every
+output is encoded, built and streamed to Parquet a chunk at a time (:class:`ParquetStream`),
+and the probe fits on at most ``tricl.probe.max_fit_nodes`` nodes and reads the rest back in
+chunks.
 """
 
 from __future__ import annotations
@@ -18,11 +25,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import pyarrow as pa
 from tqdm import tqdm
 
-from gala_core.config import section
+from gala_core.config import require, section
 from gala_core.data import schema
-from gala_core.data.io import read_table, write_json, write_table
+from gala_core.data.io import ParquetStream, read_table, write_json
 from gala_core.errors import ConfigError, GalaError
 from gala_core.pipeline.common import summary
 
@@ -30,136 +38,558 @@ if TYPE_CHECKING:
     from gala_core.tricl.texts import TextParams
 
 DEFAULT_TEXT_MODEL = "all-MiniLM-L6-v2"
+# instances per chunk: the encoder's batch, and what the load and output passes hold at once
+CHUNK = 256
+# rows per Parquet row group, which a stream holds at once: embeddings (640 float32 columns:
+# 21 MB), membership (ALFRED's ids are ~200 bytes a row: 13 MB), knowledge. Below these sizes a
+# file is one row group, as pq.write_table writes it (the generated households' 5,618 nodes,
+# 54,092 memberships and 360 knowledge rows keep their bytes).
+EMBEDDING_ROW_GROUP = 8192
+MEMBERSHIP_ROW_GROUP = 65536
+KNOWLEDGE_ROW_GROUP = 1024  # two XML strings a row (ALFRED's: ~20 KB)
+SAMPLE_COLUMNS = ("sample_id", "split", "activity", "dataset", "bddl_ok", "bddl", "bddl_path",
+                  "meta_json")
 
 
-def _group(rows: list[dict], key: str = "sample_id") -> dict[str, list[dict]]:
-    out: dict[str, list[dict]] = {}
-    for row in rows:
-        out.setdefault(row[key], []).append(row)
-    return out
-
-
-def _reference_rooms(samples: list[dict]) -> dict[tuple[str, str], str | None]:
-    """(sample_id, instance) -> reference room, for samples whose BDDL parsed; (sample_id, None)
-    -> the room of a one-room scene (ALFRED: its FloorPlan's room) for every object in it."""
+def sample_rooms(sample: dict) -> tuple[dict[str, str | None], str | None]:
+    """(instance -> reference room from the sample's BDDL, the room of a one-room scene): the
+    room probe's targets. ALFRED knows its scene's one room (FloorPlan); a sample whose BDDL
+    does not parse has none."""
     from gala_core.benchmarks import registry
     from gala_core.data.bddl import parse_problem
     from gala_core.errors import BddlError
     from gala_core.scene.rooms import object_rooms
 
-    out: dict[tuple[str, str], str | None] = {}
-    for s in samples:
-        area_truth = registry.of_sample(s).area_truth
-        if area_truth is not None:  # the benchmark knows the one room of its scene
-            out[(s["sample_id"], None)] = area_truth(s)
-            continue
-        if not s["bddl_ok"] or not s["bddl"]:
-            continue
-        try:
-            problem = parse_problem(s["bddl"], s["bddl_path"] or s["sample_id"])
-        except BddlError:
-            continue
-        for name, room in object_rooms(problem).items():
-            out[(s["sample_id"], name)] = room
-    return out
+    area_truth = registry.of_sample(sample).area_truth
+    if area_truth is not None:  # the benchmark knows the one room of its scene
+        return {}, area_truth(sample)
+    if not sample.get("bddl_ok") or not sample.get("bddl"):
+        return {}, None
+    try:
+        problem = parse_problem(sample["bddl"], sample.get("bddl_path") or sample["sample_id"])
+    except BddlError:
+        return {}, None
+    return object_rooms(problem), None
 
 
-def probe_labels(samples: list[dict], node_rows: list[dict]
-                 ) -> tuple[list[str | None], list[str], list[str]]:
-    """(reference room or None, split, activity) of every node row (``sample_id``,
-    ``object_id``): the room probe's targets and its cross-validation groups."""
-    rooms_of = _reference_rooms(samples)
-    split_of = {s["sample_id"]: s["split"] for s in samples}
-    activity_of = {s["sample_id"]: s["activity"] for s in samples}
-    rooms = [rooms_of.get((r["sample_id"], r["object_id"]), rooms_of.get((r["sample_id"], None)))
-             for r in node_rows]
-    return (rooms, [split_of[r["sample_id"]] for r in node_rows],
-            [activity_of[r["sample_id"]] for r in node_rows])
+@dataclass
+class Grouped:
+    """An input table with its rows grouped by sample, in samples.parquet's order (rows of a
+    sample keep their file order): sample position p owns rows ``offsets[p]:offsets[p + 1]``."""
+
+    table: pa.Table
+    offsets: np.ndarray
+
+    @classmethod
+    def of(cls, table: pa.Table, sample_ids: pa.Array) -> tuple[Grouped, list[str]]:
+        """The grouped table and the sample ids of its rows that samples.parquet lacks (those
+        rows are left out), sorted."""
+        import pyarrow.compute as pc
+
+        codes = pc.index_in(table["sample_id"], value_set=sample_ids).fill_null(-1).to_numpy()
+        order = np.argsort(codes, kind="stable")
+        unknown = order[codes[order] < 0]
+        order = order[codes[order] >= 0]
+        offsets = np.searchsorted(codes[order], np.arange(len(sample_ids) + 1))
+        missing = sorted(set(table["sample_id"].take(pa.array(unknown)).to_pylist()))
+        return cls(table.take(pa.array(order)), offsets), missing
+
+    def rows(self, first: int, last: int) -> list[list[dict]]:
+        """The rows of sample positions ``first`` .. ``last - 1``, one list per sample."""
+        lo, hi = int(self.offsets[first]), int(self.offsets[last])
+        rows = self.table.slice(lo, hi - lo).to_pylist()
+        return [rows[self.offsets[p] - lo:self.offsets[p + 1] - lo] for p in range(first, last)]
+
+
+@dataclass
+class Inputs:
+    """Step 1's artifacts the output pass reads again, columnar and grouped by sample
+    (incidence and scores are read by the load pass only, samples a chunk at a time)."""
+
+    sample_ids: list[str]
+    objects: Grouped
+    hyperedges: Grouped
+    areas: Grouped
+
+    def chunk(self, first: int, last: int) -> dict[str, list[list[dict]]]:
+        return {name: getattr(self, name).rows(first, last)
+                for name in ("objects", "hyperedges", "areas")}
+
+
+def read_inputs(objects_path, hyperedges_path, areas_path, samples_path) -> Inputs:
+    ids = read_table(samples_path, schema.SAMPLES, ["sample_id"]).column("sample_id")
+    ids = ids.combine_chunks()
+    objects, unknown = Grouped.of(read_table(objects_path, schema.OBJECTS, [
+        "sample_id", "object_id", "label", "attributes"]), ids)
+    if unknown:
+        raise GalaError(f"objects of sample {unknown[0]!r} that samples.parquet does not list "
+                        "(rerun prepare and detect on the same dataset)", path=objects_path)
+    hyperedges = _grouped(hyperedges_path, schema.HYPEREDGES, ["sample_id", "hyperedge_id"], ids)
+    areas = _grouped(areas_path, schema.AREAS, ["sample_id", "hyperedge_id", "area_label"], ids)
+    return Inputs(ids.to_pylist(), objects, hyperedges, areas)
+
+
+def _grouped(path, sch: pa.Schema, columns: list[str], ids: pa.Array) -> Grouped:
+    return Grouped.of(read_table(path, sch, columns), ids)[0]
+
+
+def sample_batches(samples_path, batch_rows: int):
+    """samples.parquet's :data:`SAMPLE_COLUMNS` as row dicts, ``batch_rows`` rows at a time,
+    in file order (the BDDL and ALFRED's metadata are large: never all at once)."""
+    import pyarrow.parquet as pq
+
+    missing = [c for c in SAMPLE_COLUMNS if c not in pq.read_schema(samples_path).names]
+    if missing:
+        raise GalaError(f"artifact lacks columns {missing}; rerun the stage that writes it",
+                        path=samples_path)
+    rows: list[dict] = []
+    for batch in pq.ParquetFile(samples_path).iter_batches(batch_size=batch_rows,
+                                                           columns=list(SAMPLE_COLUMNS)):
+        rows += batch.to_pylist()  # Parquet may cut batches short: re-cut them exactly
+        while len(rows) >= batch_rows:
+            yield rows[:batch_rows]
+            rows = rows[batch_rows:]
+    if rows:
+        yield rows
 
 
 @dataclass
 class Instances:
-    """Every instance with objects, ready for TriCL: ``per_sample`` rows (sample_id, split,
-    objects, edges, pairs, area_labels, scores, node_texts, edge_texts, x, e_attr) and their
-    ``graphs`` in the same order; ``samples`` is samples.parquet as read."""
+    """Every instance with objects, ready for TriCL, in samples.parquet's order: per instance
+    its sample position, id, split and activity, its graph (``graphs``: node and hyperedge text
+    ids into ``texts`` / ``table``, incidence pairs) and the counterfactual flag of each of its
+    objects' attributes (flattened); per node its reference room (``node_rooms``)."""
 
-    samples: list[dict]
-    per_sample: list[dict]
-    graphs: list
+    inputs: Inputs
+    positions: list[int]
+    sample_ids: list[str]
+    splits: list[str]
+    activities: list[str]
+    flags: list[np.ndarray]
+    node_rooms: list[str | None]
+    texts: list[str]
+    graphs: Any  # IndexedGraphs
     in_dim: int
     missing_area: int
     unscored: int
 
+    @property
+    def table(self) -> np.ndarray:
+        return self.graphs.table
+
+    def node_instance(self) -> np.ndarray:
+        """The instance index of every node, in node order."""
+        sizes = [len(ids) for ids in self.graphs.node_ids]
+        return np.repeat(np.arange(len(sizes)), sizes)
+
+
+def _instance(sid: str, objs: list[dict], edges: list[dict], incidence: list[dict],
+              areas: list[dict], scores: list[dict], text_p: TextParams, text_id: dict,
+              incidence_path) -> dict:
+    """One instance's text ids, pairs, flags and counts (texts get ids in ``text_id``)."""
+    from gala_core.tricl.texts import hyperedge_text, is_counterfactual, node_text
+
+    row = {o["object_id"]: i for i, o in enumerate(objs)}
+    col = {e["hyperedge_id"]: j for j, e in enumerate(edges)}
+    pairs = set()
+    for inc in incidence:
+        if inc["object_id"] not in row or inc["hyperedge_id"] not in col:
+            raise GalaError(f"incidence row ({inc['object_id']}, {inc['hyperedge_id']}) of "
+                            f"sample {sid!r} names an object or hyperedge that objects / "
+                            "hyperedges.parquet lack (rerun cluster)", path=incidence_path)
+        if inc["weight"] != 0:
+            pairs.add((row[inc["object_id"]], col[inc["hyperedge_id"]]))
+    area_of = {a["hyperedge_id"]: a["area_label"] for a in areas}
+    labels = [area_of.get(e["hyperedge_id"]) for e in edges]
+    score_of: dict[str, dict[str, float | None]] = {}
+    for r in scores:
+        score_of.setdefault(r["object_id"], {})[r["attribute"]] = r["r"]
+    per_object = [score_of.get(o["object_id"], {}) for o in objs]
+    texts = [node_text(o["label"], o["attributes"], sc, text_p)
+             for o, sc in zip(objs, per_object)]
+    texts += [hyperedge_text(lab, text_p) for lab in labels]
+    ids = np.array([text_id.setdefault(t, len(text_id)) for t in texts], dtype=np.int64)
+    flags = np.array([is_counterfactual(sc.get(a), text_p.counterfactual_threshold)
+                      for o, sc in zip(objs, per_object) for a in o["attributes"]], dtype=bool)
+    return {"node_ids": ids[:len(objs)], "edge_ids": ids[len(objs):],
+            "pairs": np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2), "flags": flags,
+            "missing_area": sum(lab is None for lab in labels),
+            "unscored": sum(a not in sc for o, sc in zip(objs, per_object)
+                            for a in o["attributes"])}
+
 
 def load_instances(text_p: TextParams, objects_path: str | Path, hyperedges_path: str | Path,
                    incidence_path: str | Path, areas_path: str | Path, scores_path: str | Path,
-                   samples_path: str | Path, embed: Callable[[list[str]], np.ndarray]
-                   ) -> Instances:
+                   samples_path: str | Path, embed: Callable[[list[str]], np.ndarray],
+                   progress: bool = False) -> Instances:
     """Read Step 1's hypergraphs with their area labels and scores, build the node texts c_i and
     hyperedge texts z_j (``text_p``: :class:`~gala_core.tricl.texts.TextParams`), encode each
-    distinct text once with ``embed`` and make one PyG graph per instance."""
-    import torch
+    distinct text once with ``embed`` and index one graph per instance into that table."""
+    from gala_core.tricl.train import IndexedGraphs
 
-    from gala_core.tricl.texts import encode_distinct, hyperedge_text, node_text
-    from gala_core.tricl.train import make_graph
+    inputs = read_inputs(objects_path, hyperedges_path, areas_path, samples_path)
+    ids = pa.array(inputs.sample_ids, pa.string())
+    extra = {"incidence": _grouped(incidence_path, schema.INCIDENCE,
+                                   ["sample_id", "object_id", "hyperedge_id", "weight"], ids),
+             "scores": _grouped(scores_path, schema.ATTRIBUTE_SCORES,
+                                ["sample_id", "object_id", "attribute", "r"], ids)}
+    text_id: dict[str, int] = {}
+    parts: dict[str, list] = {k: [] for k in ("positions", "sample_ids", "splits", "activities",
+                                              "node_ids", "edge_ids", "pairs", "flags",
+                                              "node_rooms")}
+    counts = {"missing_area": 0, "unscored": 0}
+    n = len(inputs.sample_ids)
+    batches = sample_batches(samples_path, CHUNK)
+    for first in tqdm(range(0, n, CHUNK), desc="tricl-encode[load]", unit="chunk",
+                      disable=not progress):
+        last = min(n, first + CHUNK)
+        chunk = {**inputs.chunk(first, last),
+                 **{name: g.rows(first, last) for name, g in extra.items()}}
+        for k, sample in enumerate(next(batches)):
+            objs = chunk["objects"][k]
+            if not objs:
+                continue  # no objects: an empty G_k, no graph
+            inst = _instance(sample["sample_id"], objs, *(chunk[name][k] for name in (
+                "hyperedges", "incidence", "areas", "scores")), text_p, text_id, incidence_path)
+            by_name, scene = sample_rooms(sample)
+            parts["node_rooms"] += [by_name[o["object_id"]] if o["object_id"] in by_name
+                                    else scene for o in objs]
+            for key, value in (("positions", first + k), ("sample_ids", sample["sample_id"]),
+                               ("splits", sample["split"]), ("activities", sample["activity"])):
+                parts[key].append(value)
+            for key in ("node_ids", "edge_ids", "pairs", "flags"):
+                parts[key].append(inst[key])
+            for key in counts:
+                counts[key] += inst[key]
+    del extra
+    pa.default_memory_pool().release_unused()  # Arrow's pool keeps freed pages
+    texts, table = _embed_texts(text_id, embed, objects_path)
+    remap = np.empty(len(text_id), dtype=np.int64)  # first-seen id -> sorted position
+    remap[[text_id[t] for t in texts]] = np.arange(len(texts))
+    graphs = IndexedGraphs(table, [remap[i] for i in parts["node_ids"]],
+                           [remap[i] for i in parts["edge_ids"]], parts["pairs"])
+    return Instances(inputs, parts["positions"], parts["sample_ids"], parts["splits"],
+                     parts["activities"], parts["flags"], parts["node_rooms"], texts, graphs,
+                     int(table.shape[1]), counts["missing_area"], counts["unscored"])
 
-    samples = read_table(samples_path, schema.SAMPLES).to_pylist()
-    objects = _group(read_table(objects_path, schema.OBJECTS).to_pylist())
-    hyperedges = _group(read_table(hyperedges_path, schema.HYPEREDGES).to_pylist())
-    incidence = _group(read_table(incidence_path, schema.INCIDENCE).to_pylist())
-    area_of = {(a["sample_id"], a["hyperedge_id"]): a["area_label"]
-               for a in read_table(areas_path, schema.AREAS).to_pylist()}
-    score_of: dict[tuple[str, str], dict[str, float | None]] = {}
-    for r in read_table(scores_path, schema.ATTRIBUTE_SCORES).to_pylist():
-        score_of.setdefault((r["sample_id"], r["object_id"]), {})[r["attribute"]] = r["r"]
-    split_of = {s["sample_id"]: s["split"] for s in samples}
-    unknown = sorted(set(objects) - set(split_of))
-    if unknown:
-        raise GalaError(f"objects of sample {unknown[0]!r} that samples.parquet does not list "
-                        "(rerun prepare and detect on the same dataset)", path=objects_path)
 
-    # ------------------------------------------------------------------ texts and graphs
-    sample_ids = [s["sample_id"] for s in samples if objects.get(s["sample_id"])]
-    per_sample: list[dict] = []
-    missing_area = unscored = 0
-    for sid in sample_ids:
-        objs, edges = objects[sid], hyperedges.get(sid, [])
-        row = {o["object_id"]: i for i, o in enumerate(objs)}
-        col = {e["hyperedge_id"]: j for j, e in enumerate(edges)}
-        pairs = []
-        for inc in incidence.get(sid, []):
-            if inc["object_id"] not in row or inc["hyperedge_id"] not in col:
-                raise GalaError(f"incidence row ({inc['object_id']}, {inc['hyperedge_id']}) of "
-                                f"sample {sid!r} names an object or hyperedge that objects / "
-                                "hyperedges.parquet lack (rerun cluster)", path=incidence_path)
-            if inc["weight"] != 0:
-                pairs.append((row[inc["object_id"]], col[inc["hyperedge_id"]]))
-        labels = [area_of.get((sid, e["hyperedge_id"])) for e in edges]
-        missing_area += sum(lab is None for lab in labels)
-        scores = [score_of.get((sid, o["object_id"]), {}) for o in objs]
-        unscored += sum(a not in sc for o, sc in zip(objs, scores) for a in o["attributes"])
-        per_sample.append({
-            "sample_id": sid, "split": split_of[sid], "objects": objs, "edges": edges,
-            "pairs": sorted(set(pairs)), "area_labels": labels, "scores": scores,
-            "node_texts": [node_text(o["label"], o["attributes"], sc, text_p)
-                           for o, sc in zip(objs, scores)],
-            "edge_texts": [hyperedge_text(lab, text_p) for lab in labels],
-        })
-    all_texts = [t for s in per_sample for t in s["node_texts"] + s["edge_texts"]]
-    vectors = encode_distinct(all_texts, embed)
-    in_dim = int(vectors.shape[1]) if vectors.ndim == 2 and vectors.shape[0] else 0
-    if in_dim == 0:
+def _embed_texts(text_id: dict[str, int], embed: Callable[[list[str]], np.ndarray],
+                 objects_path) -> tuple[list[str], np.ndarray]:
+    """The distinct texts, sorted, and their E_θ rows (float32), ``embed`` called once."""
+    from gala_core.tricl.texts import encode_distinct
+
+    texts = sorted(text_id)
+    table = encode_distinct(texts, embed) if texts else np.zeros((0, 0), np.float32)
+    if table.ndim != 2 or table.shape[0] == 0 or table.shape[1] == 0:
         raise GalaError("no objects to encode (run detect and cluster first)", path=objects_path)
-    graphs, offset = [], 0
-    for s in per_sample:
-        n, m = len(s["node_texts"]), len(s["edge_texts"])
-        s["x"] = vectors[offset:offset + n]
-        s["e_attr"] = vectors[offset + n:offset + n + m]
-        offset += n + m
-        index = torch.tensor(s["pairs"], dtype=torch.long).reshape(-1, 2).T.contiguous()
-        graphs.append(make_graph(torch.from_numpy(np.ascontiguousarray(s["x"])),
-                                 torch.from_numpy(np.ascontiguousarray(s["e_attr"])), index))
-    return Instances(samples, per_sample, graphs, in_dim, missing_area, unscored)
+    return texts, np.ascontiguousarray(table)
+@dataclass
+class StageParams:
+    """The stage's reading of the ``tricl`` section."""
+
+    cfg: dict
+    text: Any  # TextParams
+    train: Any  # TrainParams
+    knowledge: Any  # KnowledgeParams
+    probe: dict
+    train_splits: list[str]
+    text_model: str | None
+
+
+def stage_params(params: dict[str, Any]) -> StageParams:
+    from gala_core.tricl.knowledge import KnowledgeParams
+    from gala_core.tricl.texts import TextParams
+    from gala_core.tricl.train import TrainParams
+
+    cfg = section(params, "tricl")
+    probe_cfg = cfg.get("probe") or {}
+    probe = {"C": probe_cfg.get("C", [0.01, 0.1, 1.0]), "folds": int(probe_cfg.get("folds", 3)),
+             "max_iter": int(probe_cfg.get("max_iter", 300)),
+             "max_fit_nodes": require(probe_cfg, "max_fit_nodes", int, "tricl.probe")}
+    if probe["max_fit_nodes"] < 0:
+        raise ConfigError("tricl.probe.max_fit_nodes must be >= 0 (0: no cap)",
+                          path="params.yaml")
+    train_splits = cfg.get("train_splits", ["train"])
+    if isinstance(train_splits, str):
+        train_splits = [train_splits]
+    if not isinstance(train_splits, list) or not train_splits:
+        raise ConfigError(f"tricl.train_splits must be a non-empty list of splits, got "
+                          f"{train_splits!r}", path="params.yaml")
+    return StageParams(cfg, TextParams.from_dict(cfg.get("texts") or {}),
+                       TrainParams.from_dict(cfg),
+                       KnowledgeParams.from_dict(cfg.get("knowledge") or {}), probe,
+                       train_splits, cfg.get("text_model") or None)
+
+
+def train_or_load(p: StageParams, inst: Instances, out_dir: Path,
+                  checkpoint_in: str | Path | None, progress: bool):
+    """(model, per-epoch loss history, indices of the instances trained on): TriCL trained
+    on the instances of ``tricl.train_splits`` (checkpoint and dvclive log written), or the
+    checkpoint ``checkpoint_in`` when it was trained with the same params."""
+    from gala_core.tricl.train import load_checkpoint, save_checkpoint, train, trained_params
+
+    ckpt_params = trained_params(p.cfg, p.text_model or DEFAULT_TEXT_MODEL, inst.in_dim)
+    train_idx = [k for k, split in enumerate(inst.splits) if split in p.train_splits]
+    if checkpoint_in is not None:
+        return load_checkpoint(checkpoint_in, ckpt_params), [], train_idx
+    if not train_idx:
+        raise ConfigError(f"no instances in tricl.train_splits {p.train_splits} to train on "
+                          f"(splits present: {sorted(set(inst.splits))})", path="params.yaml")
+    from dvclive import Live
+
+    with Live(dir=str(out_dir / "live"), save_dvc_exp=False, dvcyaml=None, report=None) as live:
+        def log_epoch(epoch: int, means: dict[str, float]) -> None:
+            for name in ("loss", *p.train.losses):
+                live.log_metric(f"L_{name}" if name != "loss" else "L", means[name])
+            live.next_step()
+
+        graphs = _Subset(inst.graphs, train_idx)
+        model, history = train(graphs, inst.in_dim, p.train, log_epoch=log_epoch,
+                               progress=progress)
+    save_checkpoint(model, ckpt_params, out_dir / "encoder.pt")
+    return model, history, train_idx
+
+
+class _Subset:
+    """``graphs[k]`` for the indices ``index``, read lazily (a list of graphs would hold every
+    training graph's features at once)."""
+
+    def __init__(self, graphs, index: list[int]):
+        self.graphs, self.index = graphs, index
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, k: int):
+        return self.graphs[self.index[k]]
+
+
+def _fixed_lists(matrix: np.ndarray) -> pa.Array:
+    """A (rows, dim) float32 matrix as a fixed-size list column."""
+    flat = pa.array(np.ascontiguousarray(matrix, dtype=np.float32).reshape(-1))
+    return pa.FixedSizeListArray.from_arrays(flat, matrix.shape[1])
+
+
+def _table(columns: dict[str, Any], sch: pa.Schema) -> pa.Table:
+    return pa.Table.from_arrays([columns[name] if isinstance(columns[name], pa.Array)
+                                 else pa.array(columns[name], sch.field(name).type)
+                                 for name in sch.names], schema=sch)
+
+
+def instance_rows(inst: Instances, k: int, objs: list[dict], edges: list[dict],
+                  area_labels: list[str | None], encoded: tuple, p: StageParams,
+                  schemas: tuple[pa.Schema, pa.Schema]
+                  ) -> tuple[dict[str, pa.Table], dict, tuple[int, Any]]:
+    """The node, hyperedge and membership rows of instance ``k`` (tables), its knowledge row
+    and (areas before refinement, the refinement), from its encoding ``(w, d, scores)``."""
+    from gala_core.tricl.knowledge import Area, ObjectNode, refine, to_xml
+    from gala_core.tricl.texts import readable_attribute
+
+    sid, split = inst.sample_ids[k], inst.splits[k]
+    w, d, scores = (t.numpy() for t in encoded)
+    node_ids, edge_ids = inst.graphs.node_ids[k], inst.graphs.edge_ids[k]
+    pairs = inst.graphs.pairs[k]
+    n, m = len(objs), len(edges)
+    oids, eids = [o["object_id"] for o in objs], [e["hyperedge_id"] for e in edges]
+    member = np.zeros((n, m), dtype=bool)
+    member[pairs[:, 0], pairs[:, 1]] = True
+    tables = {
+        "nodes": _table({"sample_id": [sid] * n, "object_id": oids, "split": [split] * n,
+                         "text": [inst.texts[t] for t in node_ids],
+                         "text_emb": _fixed_lists(inst.table[node_ids]),
+                         "node_emb": _fixed_lists(w)}, schemas[0]),
+        "edges": _table({"sample_id": [sid] * m, "hyperedge_id": eids,
+                         "area_label": area_labels, "text": [inst.texts[t] for t in edge_ids],
+                         "text_emb": _fixed_lists(inst.table[edge_ids]),
+                         "hyperedge_emb": _fixed_lists(d)}, schemas[1]),
+        "membership": _table({"sample_id": [sid] * (n * m),
+                              "object_id": [o for o in oids for _ in range(m)],
+                              "hyperedge_id": eids * n, "member": member.reshape(-1),
+                              "score": scores.reshape(-1).astype(np.float32)},
+                             schema.MEMBERSHIP)}
+    flags, f = inst.flags[k], 0
+    nodes = []
+    for o in objs:
+        attrs = o["attributes"]
+        nodes.append(ObjectNode(o["object_id"], o["label"], tuple(
+            (readable_attribute(a, p.text.readable_relations), bool(flag))
+            for a, flag in zip(attrs, flags[f:f + len(attrs)]))))
+        f += len(attrs)
+    areas = [Area(e["hyperedge_id"].rsplit("#", 1)[-1], area_labels[j],
+                  [int(i) for i in pairs[pairs[:, 1] == j, 0]]) for j, e in enumerate(edges)]
+    result = refine(n, areas, scores, d, p.knowledge)
+    row = {"sample_id": sid, "hypergraph_xml": to_xml(sid, nodes, areas),
+           "knowledge_xml": to_xml(sid, nodes, result.areas), "n_areas": len(result.areas),
+           "n_moved": result.n_moved, "n_merged": result.n_merged}
+    return tables, row, (len(areas), result)
+
+
+def _empty_knowledge(inst: Instances, first: int, last: int) -> list[dict]:
+    """Knowledge rows of the sample positions ``first`` .. ``last - 1``, which have no objects
+    (excluded upstream): an empty G_k each."""
+    from gala_core.tricl.knowledge import to_xml
+
+    rows = []
+    for sid in inst.inputs.sample_ids[first:last]:
+        empty = to_xml(sid, [], [])
+        rows.append({"sample_id": sid, "hypergraph_xml": empty, "knowledge_xml": empty,
+                     "n_areas": 0, "n_moved": 0, "n_merged": 0})
+    return rows
+
+
+def write_outputs(model, inst: Instances, p: StageParams, out_dir: Path, progress: bool
+                  ) -> dict[str, int]:
+    """Encode every instance a chunk at a time and stream its rows to the four Parquet
+    artifacts (knowledge in samples.parquet's order, every sample included); returns the
+    refinement's counts."""
+    from gala_core.tricl.train import encode_chunks
+
+    schemas = (schema.node_embeddings_schema(p.train.hidden_dim, inst.in_dim),
+               schema.hyperedge_embeddings_schema(p.train.hidden_dim, inst.in_dim))
+    counts = {"areas_before": 0, "areas_after": 0, "moved": 0, "merged": 0}
+    bar = tqdm(total=len(inst.sample_ids), desc="tricl-encode[knowledge]", unit="sample",
+               disable=not progress)
+    with ParquetStream(out_dir / "node_embeddings.parquet", schemas[0],
+                       EMBEDDING_ROW_GROUP) as nodes, \
+            ParquetStream(out_dir / "hyperedge_embeddings.parquet", schemas[1],
+                          EMBEDDING_ROW_GROUP) as edges, \
+            ParquetStream(out_dir / "membership.parquet", schema.MEMBERSHIP,
+                          MEMBERSHIP_ROW_GROUP) as members, \
+            ParquetStream(out_dir / "knowledge.parquet", schema.KNOWLEDGE,
+                          KNOWLEDGE_ROW_GROUP) as knowledge:
+        streams = {"nodes": nodes, "edges": edges, "membership": members,
+                   "knowledge": knowledge}
+        done = 0  # sample positions below this have their knowledge row
+        for start, enc in encode_chunks(model, inst.graphs, CHUNK, p.train.num_threads):
+            done = _write_chunk(inst, start, enc, p, schemas, streams, counts, done)
+            pa.default_memory_pool().release_unused()  # Arrow's pool keeps freed pages
+            bar.update(len(enc.nodes))
+        knowledge.write(_empty_knowledge(inst, done, len(inst.inputs.sample_ids)))
+    bar.close()
+    return counts
+
+
+def _write_chunk(inst: Instances, start: int, enc, p: StageParams, schemas, streams: dict,
+                 counts: dict[str, int], done: int) -> int:
+    """Stream the rows of the encoded instances ``start`` .. (``enc``), one instance at a time
+    (a stream holds at most a row group); returns the next sample position without its
+    knowledge row."""
+    first = inst.positions[start]
+    chunk = inst.inputs.chunk(first, inst.positions[start + len(enc.nodes) - 1] + 1)
+    for i in range(len(enc.nodes)):
+        k = start + i
+        local = inst.positions[k] - first
+        streams["knowledge"].write(_empty_knowledge(inst, done, inst.positions[k]))
+        done = inst.positions[k] + 1
+        area_of = {a["hyperedge_id"]: a["area_label"] for a in chunk["areas"][local]}
+        labels = [area_of.get(e["hyperedge_id"]) for e in chunk["hyperedges"][local]]
+        tables, row, (before, result) = instance_rows(
+            inst, k, chunk["objects"][local], chunk["hyperedges"][local], labels,
+            (enc.nodes[i], enc.hyperedges[i], enc.membership[i]), p, schemas)
+        for name, table in tables.items():
+            streams[name].write(table)
+        streams["knowledge"].write([row])
+        counts["areas_before"] += before
+        counts["areas_after"] += len(result.areas)
+        counts["moved"] += result.n_moved
+        counts["merged"] += result.n_merged
+    return done
+
+
+class _Rows:
+    """Rows ``ids[index]`` of ``table``: a node's text features without a per-node copy."""
+
+    def __init__(self, table: np.ndarray, ids: np.ndarray):
+        self.table, self.ids = table, ids
+
+    def __getitem__(self, index: np.ndarray) -> np.ndarray:
+        return self.table[self.ids[index]]
+
+
+def _scan_column(path: Path, column: str, batch_rows: int = 16384):
+    """(first row, float32 block) of a fixed-size list column, one batch at a time."""
+    import pyarrow.parquet as pq
+
+    first = 0
+    for batch in pq.ParquetFile(path).iter_batches(batch_size=batch_rows, columns=[column]):
+        values = batch.column(0)
+        block = values.flatten().to_numpy().reshape(len(values), -1)
+        yield first, block
+        first += len(values)
+
+
+def run_probes(inst: Instances, node_file: Path, p: StageParams) -> dict[str, dict]:
+    """The room probe on the TriCL node embeddings (read back from ``node_file``) and on the
+    raw text embeddings: accuracy and chosen C per split, ``train_cv``'s fit size when capped."""
+    from gala_core.tricl.probe import Features, probe_accuracy
+
+    node_inst = inst.node_instance()
+    splits = np.asarray(inst.splits, dtype=object)[node_inst]
+    groups = np.asarray(inst.activities, dtype=object)[node_inst]
+    kw = {**p.probe, "fit_split": p.train_splits[0], "seed": p.train.seed}
+    text = Features(_Rows(inst.table, np.concatenate(inst.graphs.node_ids)))
+    tricl_probe = probe_accuracy(Features(scan=lambda: _scan_column(node_file, "node_emb")),
+                                 inst.node_rooms, splits, groups, **kw)
+    text_probe = probe_accuracy(text, inst.node_rooms, splits, groups, **kw)
+    probe = {split: {"tricl": tricl_probe[split]["accuracy"],
+                     "text": text_probe[split]["accuracy"], "n": tricl_probe[split]["n"],
+                     "C_tricl": tricl_probe[split]["C"], "C_text": text_probe[split]["C"]}
+             for split in tricl_probe}
+    cv = f"{kw['fit_split']}_cv"
+    if "fit_nodes" in tricl_probe[cv]:
+        probe[cv]["fit_nodes"] = tricl_probe[cv]["fit_nodes"]
+    return probe
+
+
+def _summarise(p: StageParams, inst: Instances, metrics: dict, history: list,
+               checkpoint_in, clock: _PhaseClock) -> None:
+    probe, know = metrics["probe"], metrics["knowledge"]
+    fit_split = p.train_splits[0]
+    shown = ", ".join(f"{split} {v['tricl']} vs text {v['text']}" for split, v in probe.items()
+                      if split != fit_split)
+    notes = []
+    if inst.missing_area:
+        notes.append(f"{inst.missing_area} hyperedges without an area label (text "
+                     f"{p.text.missing_area!r})")
+    if inst.unscored:
+        notes.append(f"{inst.unscored} attributes without a score (not flagged)")
+    cv = probe.get(f"{fit_split}_cv", {})
+    if "fit_nodes" in cv:
+        notes.append(f"probe fit on {cv['fit_nodes']} of {cv['n']} {fit_split} nodes")
+    source = (f"checkpoint {checkpoint_in}" if checkpoint_in is not None else
+              f"{p.train.epochs} epochs on {metrics['instances']['trained_on']} "
+              f"{'+'.join(p.train_splits)} instances")
+    final = (f", final L {history[-1]['loss']:.4f}" if history else "")
+    summary("tricl-encode", f"{len(inst.sample_ids)} instances encoded ({source}{final}); room "
+                            f"probe {shown or 'n/a'}; G_k: {know['areas_before']} -> "
+                            f"{know['areas_after']} areas, {know['moved']} nodes moved, "
+                            f"{know['merged']} areas merged"
+                            + (f"; {'; '.join(notes)}" if notes else "")
+                            + f" ({clock.text(len(history))})")
+
+
+class _PhaseClock:
+    """Wall and CPU seconds of the stage's phases, for its summary line (not an artifact)."""
+
+    def __init__(self):
+        self.phases: dict[str, tuple[float, float]] = {}
+        self._last = (time.perf_counter(), time.process_time())
+
+    def mark(self, name: str) -> None:
+        now = (time.perf_counter(), time.process_time())
+        self.phases[name] = (now[0] - self._last[0], now[1] - self._last[1])
+        self._last = now
+
+    def text(self, epochs: int) -> str:
+        """'12.0s wall, 11.0s CPU: load 2.1s (2.0s CPU), train 8.0s (7.9s CPU, 4.0s CPU/epoch),
+        ...'."""
+        wall = sum(w for w, _ in self.phases.values())
+        cpu = sum(c for _, c in self.phases.values())
+        parts = []
+        for name, (w, c) in self.phases.items():
+            per = f", {c / epochs:.1f}s CPU/epoch" if name == "train" and epochs else ""
+            parts.append(f"{name} {w:.1f}s ({c:.1f}s CPU{per})")
+        return f"{wall:.1f}s wall, {cpu:.1f}s CPU: " + ", ".join(parts)
 
 
 def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_path: str | Path,
@@ -169,156 +599,30 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
                  embed: Callable[[list[str]], np.ndarray] | None = None,
                  progress: bool = True) -> dict:
     """Run the stage (module docstring); ``embed`` replaces E_θ (tests pass a small one)."""
-    from gala_core.tricl.knowledge import Area, KnowledgeParams, ObjectNode, refine, to_xml
-    from gala_core.tricl.probe import probe_accuracy
-    from gala_core.tricl.texts import TextParams, flagged_attributes
-    from gala_core.tricl.train import (
-        TrainParams,
-        encode,
-        load_checkpoint,
-        save_checkpoint,
-        train,
-        trained_params,
-    )
-
-    t0 = time.perf_counter()
-    cfg = section(params, "tricl")
-    text_p = TextParams.from_dict(cfg.get("texts") or {})
-    train_p = TrainParams.from_dict(cfg)
-    know_p = KnowledgeParams.from_dict(cfg.get("knowledge") or {})
-    probe_cfg = cfg.get("probe") or {}
-    train_splits = cfg.get("train_splits", ["train"])
-    if isinstance(train_splits, str):
-        train_splits = [train_splits]
-    if not isinstance(train_splits, list) or not train_splits:
-        raise ConfigError(f"tricl.train_splits must be a non-empty list of splits, got "
-                          f"{train_splits!r}", path="params.yaml")
-    text_model = cfg.get("text_model") or None
+    clock = _PhaseClock()
+    p = stage_params(params)
     out_dir = Path(out_dir)
-
     if embed is None:
         from gala_core.embeddings import shared_embedder
 
-        embed = shared_embedder(text_model).encode
-    data = load_instances(text_p, objects_path, hyperedges_path, incidence_path, areas_path,
-                          scores_path, samples_path, embed)
-    samples, per_sample, graphs, in_dim = data.samples, data.per_sample, data.graphs, data.in_dim
-    missing_area, unscored = data.missing_area, data.unscored
-
-    # ------------------------------------------------------------------ train or load
-    ckpt_params = trained_params(cfg, text_model or DEFAULT_TEXT_MODEL, in_dim)
-    history: list[dict[str, float]] = []
-    train_idx = [k for k, s in enumerate(per_sample) if s["split"] in train_splits]
-    if checkpoint_in is not None:
-        model = load_checkpoint(checkpoint_in, ckpt_params)
-    else:
-        if not train_idx:
-            raise ConfigError(f"no instances in tricl.train_splits {train_splits} to train on "
-                              f"(splits present: {sorted({s['split'] for s in per_sample})})",
-                              path="params.yaml")
-        from dvclive import Live
-
-        live_dir = out_dir / "live"
-        with Live(dir=str(live_dir), save_dvc_exp=False, dvcyaml=None, report=None) as live:
-            def log_epoch(epoch: int, means: dict[str, float]) -> None:
-                for name in ("loss", *train_p.losses):
-                    live.log_metric(f"L_{name}" if name != "loss" else "L", means[name])
-                live.next_step()
-
-            model, history = train([graphs[k] for k in train_idx], in_dim, train_p,
-                                   log_epoch=log_epoch, progress=progress)
-        save_checkpoint(model, ckpt_params, out_dir / "encoder.pt")
-    encoded = encode(model, graphs, num_threads=train_p.num_threads)
-
-    # ------------------------------------------------------------------ artifacts
-    node_rows, edge_rows, member_rows, knowledge_rows = [], [], [], []
-    moved = merged = areas_before = areas_after = 0
-    for k, s in enumerate(tqdm(per_sample, desc="tricl-encode[knowledge]", unit="sample",
-                               disable=not progress)):
-        sid, objs, edges = s["sample_id"], s["objects"], s["edges"]
-        w = encoded.nodes[k].numpy()
-        d = encoded.hyperedges[k].numpy()
-        scores = encoded.membership[k].numpy()
-        member = {(i, j) for i, j in s["pairs"]}
-        for i, o in enumerate(objs):
-            node_rows.append({"sample_id": sid, "object_id": o["object_id"], "split": s["split"],
-                              "text": s["node_texts"][i], "text_emb": s["x"][i].tolist(),
-                              "node_emb": w[i].tolist()})
-            for j, e in enumerate(edges):
-                member_rows.append({"sample_id": sid, "object_id": o["object_id"],
-                                    "hyperedge_id": e["hyperedge_id"],
-                                    "member": (i, j) in member, "score": float(scores[i, j])})
-        for j, e in enumerate(edges):
-            edge_rows.append({"sample_id": sid, "hyperedge_id": e["hyperedge_id"],
-                              "area_label": s["area_labels"][j], "text": s["edge_texts"][j],
-                              "text_emb": s["e_attr"][j].tolist(), "hyperedge_emb": d[j].tolist()})
-        nodes = [ObjectNode(o["object_id"], o["label"],
-                            tuple(flagged_attributes(o["attributes"], sc, text_p)))
-                 for o, sc in zip(objs, s["scores"])]
-        areas = [Area(e["hyperedge_id"].rsplit("#", 1)[-1], s["area_labels"][j],
-                      sorted(i for i, jj in s["pairs"] if jj == j)) for j, e in enumerate(edges)]
-        result = refine(len(objs), areas, scores, d, know_p)
-        knowledge_rows.append({"sample_id": sid, "hypergraph_xml": to_xml(sid, nodes, areas),
-                               "knowledge_xml": to_xml(sid, nodes, result.areas),
-                               "n_areas": len(result.areas), "n_moved": result.n_moved,
-                               "n_merged": result.n_merged})
-        moved, merged = moved + result.n_moved, merged + result.n_merged
-        areas_before, areas_after = areas_before + len(areas), areas_after + len(result.areas)
-    covered = {r["sample_id"] for r in knowledge_rows}
-    for s in samples:  # instances without objects (excluded upstream) get an empty G_k
-        if s["sample_id"] not in covered:
-            empty = to_xml(s["sample_id"], [], [])
-            knowledge_rows.append({"sample_id": s["sample_id"], "hypergraph_xml": empty,
-                                   "knowledge_xml": empty, "n_areas": 0, "n_moved": 0,
-                                   "n_merged": 0})
-    order = {s["sample_id"]: i for i, s in enumerate(samples)}
-    knowledge_rows.sort(key=lambda r: order[r["sample_id"]])
-    dim, text_dim = train_p.hidden_dim, in_dim
-    write_table(node_rows, out_dir / "node_embeddings.parquet",
-                schema.node_embeddings_schema(dim, text_dim))
-    write_table(edge_rows, out_dir / "hyperedge_embeddings.parquet",
-                schema.hyperedge_embeddings_schema(dim, text_dim))
-    write_table(member_rows, out_dir / "membership.parquet", schema.MEMBERSHIP)
-    write_table(knowledge_rows, out_dir / "knowledge.parquet", schema.KNOWLEDGE)
-
-    # ------------------------------------------------------------------ probe and metrics
-    rooms, splits, groups = probe_labels(samples, node_rows)
-    probe_kw = {"C": probe_cfg.get("C", [0.01, 0.1, 1.0]),
-                "folds": int(probe_cfg.get("folds", 3)),
-                "max_iter": int(probe_cfg.get("max_iter", 300)),
-                "fit_split": train_splits[0]}
-    tricl_probe = probe_accuracy(np.array([r["node_emb"] for r in node_rows]), rooms, splits,
-                                 groups, **probe_kw)
-    text_probe = probe_accuracy(np.array([r["text_emb"] for r in node_rows]), rooms, splits,
-                                groups, **probe_kw)
-    probe = {split: {"tricl": tricl_probe[split]["accuracy"],
-                     "text": text_probe[split]["accuracy"], "n": tricl_probe[split]["n"],
-                     "C_tricl": tricl_probe[split]["C"], "C_text": text_probe[split]["C"]}
-             for split in tricl_probe}
+        embed = shared_embedder(p.text_model).encode
+    inst = load_instances(p.text, objects_path, hyperedges_path, incidence_path, areas_path,
+                          scores_path, samples_path, embed, progress=progress)
+    clock.mark("load")
+    model, history, train_idx = train_or_load(p, inst, out_dir, checkpoint_in, progress)
+    clock.mark("train")
+    counts = write_outputs(model, inst, p, out_dir, progress)
+    clock.mark("outputs")
+    probe = run_probes(inst, out_dir / "node_embeddings.parquet", p)
+    clock.mark("probe")
     metrics = {
         "probe": probe,
         "loss": {k: round(v, 6) for k, v in (history[-1] if history else {}).items()},
-        "knowledge": {"areas_before": areas_before, "areas_after": areas_after,
-                      "moved": moved, "merged": merged},
-        "instances": {"encoded": len(per_sample), "trained_on": len(train_idx)
+        "knowledge": counts,
+        "instances": {"encoded": len(inst.sample_ids), "trained_on": len(train_idx)
                       if checkpoint_in is None else 0},
     }
     if metrics_out:
         write_json(metrics, metrics_out)
-    shown = ", ".join(f"{split} {v['tricl']} vs text {v['text']}" for split, v in probe.items()
-                      if split != probe_kw["fit_split"])
-    notes = []
-    if missing_area:
-        notes.append(f"{missing_area} hyperedges without an area label (text "
-                     f"{text_p.missing_area!r})")
-    if unscored:
-        notes.append(f"{unscored} attributes without a score (not flagged)")
-    source = (f"checkpoint {checkpoint_in}" if checkpoint_in is not None else
-              f"{train_p.epochs} epochs on {len(train_idx)} {'+'.join(train_splits)} instances")
-    final = (f", final L {history[-1]['loss']:.4f}" if history else "")
-    summary("tricl-encode", f"{len(per_sample)} instances encoded ({source}{final}); room "
-                            f"probe {shown or 'n/a'}; G_k: {areas_before} -> {areas_after} areas, "
-                            f"{moved} nodes moved, {merged} areas merged"
-                            + (f"; {'; '.join(notes)}" if notes else "")
-                            + f" ({time.perf_counter() - t0:.1f}s)")
+    _summarise(p, inst, metrics, history, checkpoint_in, clock)
     return metrics

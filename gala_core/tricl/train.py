@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import contextlib
 import io
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch_geometric.data import Batch, Data
 from tqdm import tqdm
@@ -107,6 +108,33 @@ def make_graph(x: torch.Tensor, e_attr: torch.Tensor, hyperedge_index: torch.Ten
                ) -> HypergraphData:
     return HypergraphData(x=x, e_attr=e_attr, hyperedge_index=hyperedge_index,
                           num_nodes=x.size(0), num_hyperedges=e_attr.size(0))
+
+
+class IndexedGraphs(Sequence):
+    """Instance hypergraphs whose features are rows of one table of distinct text embeddings.
+
+    Instance k keeps only its node and hyperedge text ids and its incidence list; its
+    :class:`HypergraphData` (x = ``table[node_ids[k]]``, the same float32 rows a graph built
+    from the features would hold) is made when it is read, so a dataset costs a few integers
+    per node and only the graphs of one mini-batch hold features.
+    """
+
+    def __init__(self, table: np.ndarray, node_ids: list[np.ndarray], edge_ids: list[np.ndarray],
+                 pairs: list[np.ndarray]):
+        self.table, self.node_ids, self.edge_ids, self.pairs = table, node_ids, edge_ids, pairs
+
+    def __len__(self) -> int:
+        return len(self.node_ids)
+
+    def _graph(self, k: int) -> HypergraphData:
+        index = torch.from_numpy(self.pairs[k]).reshape(-1, 2).T.contiguous()
+        return make_graph(torch.from_numpy(self.table[self.node_ids[k]]),
+                          torch.from_numpy(self.table[self.edge_ids[k]]), index)
+
+    def __getitem__(self, key):
+        if isinstance(key, slice):
+            return [self._graph(k) for k in range(*key.indices(len(self)))]
+        return self._graph(key)
 
 
 def collate(graphs: Sequence[HypergraphData]) -> Batch:
@@ -201,23 +229,35 @@ class Encoded:
     membership: list[torch.Tensor]
 
 
-@torch.no_grad()
-def encode(model: TriCL, graphs: Sequence[HypergraphData], batch_size: int = 256,
-           num_threads: int = 1) -> Encoded:
-    """Embed every graph unmasked (eval mode), ``batch_size`` graphs per forward pass."""
-    out = Encoded([], [], [])
-    with deterministic(num_threads):
+def encode_chunks(model: TriCL, graphs: Sequence[HypergraphData], batch_size: int = 256,
+                  num_threads: int = 1) -> Iterator[tuple[int, Encoded]]:
+    """(index of the chunk's first graph, its :class:`Encoded`) for every ``batch_size`` graphs
+    in order, embedded unmasked (eval mode): the caller keeps one chunk at a time, so memory
+    follows ``batch_size``, not the number of graphs."""
+    with torch.no_grad(), deterministic(num_threads):
         model.eval()
         for start in range(0, len(graphs), batch_size):
             chunk = graphs[start:start + batch_size]
             batch = collate(chunk)
             w, d, z, y = model(batch.x, batch.e_attr, batch.hyperedge_index)
             node_graph, hyperedge_graph = batch.batch, edge_batch(batch)
+            out = Encoded([], [], [])
             for k in range(len(chunk)):
                 nodes, edges = node_graph == k, hyperedge_graph == k
                 out.nodes.append(w[nodes])
                 out.hyperedges.append(d[edges])
                 out.membership.append(model.membership_scores(z[nodes], y[edges]))
+            yield start, out
+
+
+def encode(model: TriCL, graphs: Sequence[HypergraphData], batch_size: int = 256,
+           num_threads: int = 1) -> Encoded:
+    """Embed every graph unmasked (eval mode), ``batch_size`` graphs per forward pass."""
+    out = Encoded([], [], [])
+    for _, part in encode_chunks(model, graphs, batch_size, num_threads):
+        out.nodes += part.nodes
+        out.hyperedges += part.hyperedges
+        out.membership += part.membership
     return out
 
 
