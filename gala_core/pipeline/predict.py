@@ -164,87 +164,126 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
     objects_by: dict[str, list[dict]] = {}
     for obj in read_table(objects_path, schema.OBJECTS).to_pylist():
         objects_by.setdefault(obj["sample_id"], []).append(obj)
-
-    from gala_core.benchmarks import registry
-    from gala_core.embeddings import shared_embedder
-    from gala_core.planning.decoding import perceived_problem, select_candidate, sim_config
-    from gala_core.planning.retrieval import nearest_plans
-
-    embedder = shared_embedder()
-    sim_cfg = sim_config(params)
-    dcfg = section(params, "dataset")
-    query = dcfg.get("retrieval_query", "task")
-    if query not in ("task", "goal"):
-        raise ConfigError(f"benchmarks.<name>.retrieval_query must be task or goal, got {query!r}",
-                          path="params.yaml")
-    output, select, query_text = None, None, None
-    hooks = registry.get(dcfg.get("name", "actplan1k")).planner
-    if hooks is not None:  # the benchmark's own actions, verified by its own executor
-        output = hooks.output
-
-        def select(rec, cands):
-            return hooks.select(rec, objects_by.get(rec["sample_id"], []), cands, params)
-
-        query_text = hooks.goal_sentence if query == "goal" else None
-    elif query == "goal":
-        raise ConfigError("benchmarks.<name>.retrieval_query: goal needs a benchmark whose task text has "
-                          "a separate goal sentence (ALFRED); use task", path="params.yaml")
-    output = output or list
+    decoder = _Decoder(params, runner, objects_by, max_new, n_cand, temperature)
     stats: dict[str, Any] = {"backend": backend, "num_candidates": n_cand, "splits": {}}
-    generator = torch.Generator().manual_seed(int(pcfg.get("seed", 0)))
     for split in splits:
         t0 = time.perf_counter()
         records = read_table(sft_dir / f"{split}.parquet", schema.SFT_RECORDS).to_pylist()
+        rows, info = decoder.split(records, split, batch_size, progress)
+        rows += decoder.retrieval(train_records, records)
+        rows.sort(key=lambda r: (r["planner"], r["decoding"], r["sample_id"]))
+        write_table(rows, Path(out_dir) / f"{split}.parquet", schema.PREDICTIONS)
+        info["seconds"] = round(time.perf_counter() - t0, 1)
+        stats["splits"][split] = info
+    summary("predict", f"{backend} planner + retrieval baseline; " + _split_texts(stats, n_cand))
+    return stats
+
+
+class _Decoder:
+    """Greedy, sampled-and-verified and retrieval plans of a split's records (``planner``
+    settings; the benchmark's own output format and verifier when it has them)."""
+
+    def __init__(self, params: dict, runner, objects_by: dict[str, list[dict]], max_new: int,
+                 n_cand: int, temperature: float):
+        import torch
+
+        from gala_core.benchmarks import registry
+        from gala_core.embeddings import shared_embedder
+        from gala_core.planning.decoding import sim_config
+
+        self.params, self.runner, self.objects_by = params, runner, objects_by
+        self.max_new, self.n_cand, self.temperature = max_new, n_cand, temperature
+        self.embedder = shared_embedder()
+        self.sim_cfg = sim_config(params)
+        dcfg = section(params, "dataset")
+        query = dcfg.get("retrieval_query", "task")
+        if query not in ("task", "goal"):
+            raise ConfigError(f"benchmarks.<name>.retrieval_query must be task or goal, got "
+                              f"{query!r}", path="params.yaml")
+        self.output, self.select, self.query_text = list, None, None
+        hooks = registry.get(dcfg.get("name", "actplan1k")).planner
+        if hooks is not None:  # the benchmark's own actions, verified by its own executor
+            self.output = hooks.output or list
+
+            def select(rec, cands):
+                return hooks.select(rec, objects_by.get(rec["sample_id"], []), cands, params)
+
+            self.select = select
+            self.query_text = hooks.goal_sentence if query == "goal" else None
+        elif query == "goal":
+            raise ConfigError("benchmarks.<name>.retrieval_query: goal needs a benchmark whose "
+                              "task text has a separate goal sentence (ALFRED); use task",
+                              path="params.yaml")
+        self.generator = torch.Generator().manual_seed(int(section(params, "planner")
+                                                           .get("seed", 0)))
+
+    def split(self, records: list[dict], split: str, batch_size: int, progress: bool
+              ) -> tuple[list[dict], dict]:
+        """The planner's rows of one split and its info (problems, perceived Exec)."""
         rows: list[dict] = []
         problems: dict[str, int] = {}
         exec_greedy, exec_kept = [], []
         for i in tqdm(range(0, len(records), batch_size), desc=f"predict[{split}]",
                       unit="batch", disable=not progress):
             chunk = records[i:i + batch_size]
-            items = runner.prepare(chunk)
-            greedy = runner.run(items, max_new)
+            items = self.runner.prepare(chunk)
+            greedy = self.runner.run(items, self.max_new)
             sampled = []
-            if n_cand > 1:  # B x N sequences; the internvl runner cuts them into chunks
-                flat = runner.run(items * n_cand, max_new, temperature, generator)
-                sampled = [flat[k * len(items):(k + 1) * len(items)] for k in range(n_cand)]
+            if self.n_cand > 1:  # B x N sequences; the internvl runner cuts them into chunks
+                flat = self.runner.run(items * self.n_cand, self.max_new, self.temperature,
+                                       self.generator)
+                sampled = [flat[k * len(items):(k + 1) * len(items)]
+                           for k in range(self.n_cand)]
             for j, rec in enumerate(chunk):
-                sid = rec["sample_id"]
-                raw, plan, lp, hit = greedy[j]
-                plan = output(plan)
-                problem = plan_problem(raw, plan, hit)
-                if problem:
-                    problems[problem.split(":")[0]] = problems.get(problem.split(":")[0], 0) + 1
-                rows.append(_row(sid, plan, runner.name, "greedy", problem=problem, raw=raw,
-                                 logprob=lp))
-                if n_cand > 1:
-                    cands = [(c[0], output(c[1]), c[2], c[3])
-                             for c in [greedy[j]] + [s[j] for s in sampled]]
-                    scored = [(c[1], c[2] if c[2] is not None else 0.0) for c in cands]
-                    if select is not None:
-                        best, scores = select(rec, scored)
-                    else:
-                        scene = perceived_problem(sid, objects_by.get(sid, []))
-                        best, scores = select_candidate(scored, scene, sim_cfg, embedder)
-                    raw_b, plan_b, lp_b, hit_b = cands[best]
-                    rows[-1]["perceived_exec"] = scores[0]
-                    exec_greedy.append(scores[0])
-                    exec_kept.append(scores[best])
-                    rows.append(_row(sid, plan_b, runner.name, "verified",
-                                     problem=plan_problem(raw_b, plan_b, hit_b), raw=raw_b,
-                                     logprob=lp_b, perceived=scores[best],
-                                     n_candidates=len(cands)))
-        for r in nearest_plans(train_records, records, embedder, "target_plan", query_text):
-            rows.append(_row(r["sample_id"], output(r["plan"]), "retrieval", "nearest_task",
-                             problem=None if r["plan"] else "empty output",
-                             source_id=r["source_id"]))
-        rows.sort(key=lambda r: (r["planner"], r["decoding"], r["sample_id"]))
-        write_table(rows, Path(out_dir) / f"{split}.parquet", schema.PREDICTIONS)
-        info = {"records": len(records), "problems": dict(sorted(problems.items())),
-                "seconds": round(time.perf_counter() - t0, 1)}
+                rows += self._rows(rec, greedy[j], [s[j] for s in sampled], problems,
+                                   exec_greedy, exec_kept)
+        info: dict[str, Any] = {"records": len(records), "problems": dict(sorted(problems.items()))}
         if exec_greedy:
             info["perceived_exec_greedy"] = round(sum(exec_greedy) / len(exec_greedy), 4)
             info["perceived_exec_verified"] = round(sum(exec_kept) / len(exec_kept), 4)
-        stats["splits"][split] = info
+        return rows, info
+
+    def _rows(self, rec: dict, greedy: tuple, sampled: list[tuple], problems: dict[str, int],
+              exec_greedy: list[float], exec_kept: list[float]) -> list[dict]:
+        """The greedy row of one record and, with candidates, its verified row."""
+        from gala_core.planning.decoding import perceived_problem, select_candidate
+
+        sid = rec["sample_id"]
+        raw, plan, lp, hit = greedy
+        plan = self.output(plan)
+        problem = plan_problem(raw, plan, hit)
+        if problem:
+            problems[problem.split(":")[0]] = problems.get(problem.split(":")[0], 0) + 1
+        rows = [_row(sid, plan, self.runner.name, "greedy", problem=problem, raw=raw,
+                     logprob=lp)]
+        if self.n_cand > 1:
+            cands = [(c[0], self.output(c[1]), c[2], c[3]) for c in [greedy] + sampled]
+            scored = [(c[1], c[2] if c[2] is not None else 0.0) for c in cands]
+            if self.select is not None:
+                best, scores = self.select(rec, scored)
+            else:
+                scene = perceived_problem(sid, self.objects_by.get(sid, []))
+                best, scores = select_candidate(scored, scene, self.sim_cfg, self.embedder)
+            raw_b, plan_b, lp_b, hit_b = cands[best]
+            rows[0]["perceived_exec"] = scores[0]
+            exec_greedy.append(scores[0])
+            exec_kept.append(scores[best])
+            rows.append(_row(sid, plan_b, self.runner.name, "verified",
+                             problem=plan_problem(raw_b, plan_b, hit_b), raw=raw_b,
+                             logprob=lp_b, perceived=scores[best], n_candidates=len(cands)))
+        return rows
+
+    def retrieval(self, train_records: list[dict], records: list[dict]) -> list[dict]:
+        """The retrieval baseline's rows: the plan of the nearest training task."""
+        from gala_core.planning.retrieval import nearest_plans
+
+        return [_row(r["sample_id"], self.output(r["plan"]), "retrieval", "nearest_task",
+                     problem=None if r["plan"] else "empty output", source_id=r["source_id"])
+                for r in nearest_plans(train_records, records, self.embedder, "target_plan",
+                                       self.query_text)]
+
+
+def _split_texts(stats: dict, n_cand: int) -> str:
     parts = []
     for split, info in stats["splits"].items():
         probs = ", ".join(f"{k} {v}" for k, v in info["problems"].items()) or "none"
@@ -253,5 +292,4 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
                     if "perceived_exec_greedy" in info else "")
         parts.append(f"{split}: {info['records']} instances{verified}, greedy problems: {probs},"
                      f" {info['seconds']}s")
-    summary("predict", f"{backend} planner + retrieval baseline; " + "; ".join(parts))
-    return stats
+    return "; ".join(parts)
