@@ -181,6 +181,31 @@ def test_incremental_decoding_matches_the_full_pass():
     assert abs(full[0, :n].mean().item() - logps[0]) < 1e-5
 
 
+def test_precomputed_teacher_forcing_gives_the_same_loss_and_gradients():
+    """featurise's grammar states and pointer codes (padded by collate) are what the model
+    would derive from the targets at every step: same logits, loss and gradients."""
+    torch.manual_seed(0)
+    cfg = tiny.TinyConfig(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    model = tiny.TinyPlanner(cfg)
+    rs = records(4)
+    rs[1]["target_plan"] = rs[1]["target_plan"][:2]  # shorter targets: padded positions
+    rs[2]["target_plan"] = rs[2]["target_plan"][:1]
+    ex = tiny.featurise(rs, cfg, tiny.HashedText())
+    assert all(e.pointer_codes.shape == (len(e.target), len(e.mentions)) for e in ex)
+    assert len({len(e.target) for e in ex}) == 3
+    batch = tiny.collate(ex)
+    derived = {k: v for k, v in batch.items() if k not in ("target_states", "pointer_codes")}
+    losses, grads = [], []
+    for b in (batch, derived):
+        model.zero_grad()
+        loss = model(b)
+        loss.backward()
+        losses.append(loss.detach())
+        grads.append([p.grad.clone() for p in model.parameters() if p.grad is not None])
+    assert torch.equal(losses[0], losses[1])
+    assert all(torch.equal(a, b) for a, b in zip(*grads))
+
+
 def test_tiny_planner_learns_the_training_plans(tmp_path):
     """A few hundred steps on six records: the loss falls and greedy decoding writes the plan."""
     from gala_core.planning.train import TrainArgs, train

@@ -69,31 +69,9 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
                           f"{backend!r}", path="params.yaml")
     launcher = cfg.get("launcher")
     if launcher and not os.environ.get(LAUNCHED_ENV):
-        if script is None:
-            raise ConfigError("finetune.launcher is set but no script to relaunch was given")
-        env = dict(os.environ, **{LAUNCHED_ENV: "1"})
-        cmd = launcher_command(str(launcher), [script, *(script_args or [])], env)
-        summary("finetune", "launching: " + " ".join(cmd))
-        launch_file = Path(out_dir) / LAUNCH_FILE
-        multi_node = launcher_machines(str(launcher)) > 1
-        if multi_node:  # the other nodes' `stages/finetune.py --worker` wait for this file
-            write_json({"launcher": str(launcher), "script_args": list(script_args or []),
-                        "created": time.time(), "pid": os.getpid()}, launch_file)
-        try:
-            rc = subprocess.call(cmd, env=env)
-        finally:
-            if multi_node:
-                launch_file.unlink(missing_ok=True)
-        if rc != 0:
-            raise GalaError(f"accelerate launch exited with status {rc}; see the log above",
-                            path=launcher)
-        return {"launched": True}
+        return _launch(str(launcher), out_dir, script, script_args)
 
-    import torch
-
-    threads = int(cfg.get("num_threads") or 0)
-    if threads:
-        torch.set_num_threads(threads)
+    _set_threads(cfg)
     train_path = Path(sft_dir) / "train.parquet"
     records = read_table(train_path, schema.SFT_RECORDS).to_pylist()
     usable = [r for r in records if r["target_plan"]]
@@ -113,18 +91,55 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
         stats.pop("is_main", None)
         if metrics_out:
             write_json(stats, metrics_out)
-        summary("finetune", f"{backend}: {stats['steps']} steps on {stats['records']} records "
-                            f"(world {stats['world_size']}, accumulation "
-                            f"{stats['gradient_accumulation']}), loss {stats['first_loss']:.3f}"
-                            f" -> {stats['final_loss']:.3f} in {stats['seconds']}s; "
-                            f"{stats['truncated_targets']} targets truncated, "
-                            f"{stats['sft_truncated']} SFT records truncated at sft-build"
-                            + (f", {stats['frame_failures']} frames failed to load"
-                               if stats.get("frame_failures") else "")
-                            + _throughput_text(stats)
-                            + (f"; resumed from {stats['resumed_from']}"
-                               if stats.get("resumed_from") else ""))
+        _summarise(backend, stats)
     return stats
+
+
+def _set_threads(cfg: dict) -> None:
+    """torch's threads for training: ``finetune.num_threads`` (0: torch's default)."""
+    import torch
+
+    threads = int(cfg.get("num_threads") or 0)
+    if threads:
+        torch.set_num_threads(threads)
+
+
+def _launch(launcher: str, out_dir: str | Path, script: str | None,
+            script_args: list[str] | None) -> dict:
+    """Re-run this stage's script under ``accelerate launch`` (module docstring)."""
+    if script is None:
+        raise ConfigError("finetune.launcher is set but no script to relaunch was given")
+    env = dict(os.environ, **{LAUNCHED_ENV: "1"})
+    cmd = launcher_command(launcher, [script, *(script_args or [])], env)
+    summary("finetune", "launching: " + " ".join(cmd))
+    launch_file = Path(out_dir) / LAUNCH_FILE
+    multi_node = launcher_machines(launcher) > 1
+    if multi_node:  # the other nodes' `stages/finetune.py --worker` wait for this file
+        write_json({"launcher": launcher, "script_args": list(script_args or []),
+                    "created": time.time(), "pid": os.getpid()}, launch_file)
+    try:
+        rc = subprocess.call(cmd, env=env)
+    finally:
+        if multi_node:
+            launch_file.unlink(missing_ok=True)
+    if rc != 0:
+        raise GalaError(f"accelerate launch exited with status {rc}; see the log above",
+                        path=launcher)
+    return {"launched": True}
+
+
+def _summarise(backend: str, stats: dict) -> None:
+    summary("finetune", f"{backend}: {stats['steps']} steps on {stats['records']} records "
+                        f"(world {stats['world_size']}, accumulation "
+                        f"{stats['gradient_accumulation']}), loss {stats['first_loss']:.3f}"
+                        f" -> {stats['final_loss']:.3f} in {stats['seconds']}s; "
+                        f"{stats['truncated_targets']} targets truncated, "
+                        f"{stats['sft_truncated']} SFT records truncated at sft-build"
+                        + (f", {stats['frame_failures']} frames failed to load"
+                           if stats.get("frame_failures") else "")
+                        + _throughput_text(stats)
+                        + (f"; resumed from {stats['resumed_from']}"
+                           if stats.get("resumed_from") else ""))
 
 
 def _throughput_text(stats: dict) -> str:

@@ -385,6 +385,10 @@ class Example:
     routes: dict[str, int]
     truncated: bool
     problems: list[str]
+    # teacher forcing, from the target alone (computed once, not every step): the grammar
+    # state each target token is chosen in (T,) and the pointer codes before it (T, M)
+    target_states: np.ndarray | None = None
+    pointer_codes: np.ndarray | None = None
 
 
 def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool = True,
@@ -430,7 +434,27 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
                                 np.array(task_ranks(r["task"], ms)), ms, target, routes,
                                 truncated,
                                 [problem] if problem else []))
+    if with_targets:
+        teacher_forcing(examples)
     return examples
+
+
+def teacher_forcing(examples: list[Example], batch_size: int = 64) -> None:
+    """Set each example's ``target_states`` and ``pointer_codes``: what :meth:`TinyPlanner.
+    logits` derives from the previous target tokens, computed once per example (batched) with
+    the same functions instead of at every training step."""
+    for i in range(0, len(examples), batch_size):
+        chunk = examples[i:i + batch_size]
+        batch = collate(chunk)
+        target = batch["target"]
+        prev = torch.cat([torch.full((len(chunk), 1), -1, dtype=torch.long),
+                          target[:, :-1].clamp(min=0)], dim=1)
+        states = states_after(grammar_states(prev), prev)
+        codes = pointer_state(prev, batch, batch["mention_mask"].shape[1])
+        for k, e in enumerate(chunk):
+            n, m = len(e.target), len(e.mentions)
+            e.target_states = states[k, :n].numpy().astype(np.int8)
+            e.pointer_codes = codes[k, :n, :m].numpy().astype(np.int8)
 
 
 def collate(examples: list[Example]) -> dict[str, torch.Tensor]:
@@ -462,9 +486,27 @@ def collate(examples: list[Example]) -> dict[str, torch.Tensor]:
         rank[i, :n] = torch.from_numpy(e.mention_rank)
         if e.target:
             target[i, :len(e.target)] = torch.tensor(e.target)
-    return {"task": task, "task_mask": task_mask, "mention_feats": feats,
-            "mention_mask": mention_mask, "mention_index": index, "mention_kind": kind,
-            "mention_support": support, "mention_rank": rank, "target": target}
+    out = {"task": task, "task_mask": task_mask, "mention_feats": feats,
+           "mention_mask": mention_mask, "mention_index": index, "mention_kind": kind,
+           "mention_support": support, "mention_rank": rank, "target": target}
+    if all(e.target_states is not None and e.target for e in examples):
+        out.update(_teacher_batch(examples, y_len, m_len))
+    return out
+
+
+def _teacher_batch(examples: list[Example], y_len: int, m_len: int) -> dict[str, torch.Tensor]:
+    """The examples' precomputed grammar states and pointer codes, padded as :meth:`logits`
+    would compute them: after a plan's EOS neither changes (the last row repeats), and a padded
+    mention's code is 0."""
+    states = torch.zeros(len(examples), y_len, dtype=torch.long)
+    codes = torch.zeros(len(examples), y_len, m_len, dtype=torch.long)
+    for i, e in enumerate(examples):
+        n, m = e.pointer_codes.shape
+        states[i, :n] = torch.from_numpy(e.target_states.astype(np.int64))
+        states[i, n:] = states[i, n - 1]
+        codes[i, :n, :m] = torch.from_numpy(e.pointer_codes.astype(np.int64))
+        codes[i, n:, :m] = codes[i, n - 1, :m]
+    return {"target_states": states, "pointer_codes": codes}
 
 
 # ----------------------------------------------------------------------------------- the model
@@ -595,12 +637,17 @@ class TinyPlanner(nn.Module):
         """Masked logits (B, N, V + M) for next tokens given previous tokens ``prev`` (B, N)."""
         mentions = memory[:, batch["task"].shape[1]:]
         n = prev.shape[1]
-        states = states_after(grammar_states(prev), prev)  # state each next token is chosen in
+        teacher = "target_states" in batch and batch["target_states"].shape == prev.shape
+        # state each next token is chosen in, and the pointer codes: precomputed for the
+        # training targets (collate), else derived from prev
+        states = (batch["target_states"] if teacher
+                  else states_after(grammar_states(prev), prev))
+        codes = (batch["pointer_codes"] if teacher
+                 else pointer_state(prev, batch, mentions.shape[1]))
         x = self._embed(mentions, prev, states, torch.arange(n))
         causal = torch.triu(torch.ones(n, n, dtype=torch.bool), diagonal=1)
         h = self.norm(self.decoder(x, memory, tgt_mask=causal, memory_key_padding_mask=pad))
-        return self._head(h, mentions, states, batch["mention_mask"],
-                          pointer_state(prev, batch, mentions.shape[1]))
+        return self._head(h, mentions, states, batch["mention_mask"], codes)
 
     def _step(self, x: torch.Tensor, caches: list, memory_kv: list, pad: torch.Tensor
               ) -> torch.Tensor:
