@@ -201,6 +201,7 @@ tricl:
   train_splits:
   - train
   planner_dim: 16
+  planner_fit_rows: 16000
   knowledge:
     move_below:
     - 0.0
@@ -223,6 +224,7 @@ tricl:
     - 1.0
     folds: 3
     max_iter: 300
+    max_fit_nodes: 16000
 sft:
   knowledge: refined
   target: gold_1

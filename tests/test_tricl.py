@@ -602,6 +602,60 @@ def test_stage_writes_every_artifact_and_is_deterministic(tmp_path):
     assert len((live / "L_m.tsv").read_text().splitlines()) == 1 + 5  # header + epochs
 
 
+def test_stage_rows_carry_their_own_texts_embedding(tmp_path):
+    """Each node and hyperedge row's text_emb is E_θ of that row's own text (the distinct-text
+    table is indexed right), membership lists every node x hyperedge of a sample."""
+    paths = synthetic_project(tmp_path)
+    run_stage(paths, tmp_path / "a", stage_params(epochs=1))
+    for name in ("node_embeddings.parquet", "hyperedge_embeddings.parquet"):
+        rows = pq.read_table(tmp_path / "a" / name).to_pylist()
+        texts = [r["text"] for r in rows]
+        assert np.array_equal(np.array([r["text_emb"] for r in rows], np.float32),
+                              hash_embed(texts)), name
+    nodes = pq.read_table(tmp_path / "a" / "node_embeddings.parquet").to_pylist()
+    edges = pq.read_table(tmp_path / "a" / "hyperedge_embeddings.parquet").to_pylist()
+    member = pq.read_table(tmp_path / "a" / "membership.parquet").to_pylist()
+    sid = nodes[0]["sample_id"]
+    pairs = [(r["object_id"], r["hyperedge_id"]) for r in member if r["sample_id"] == sid]
+    assert pairs == [(n["object_id"], e["hyperedge_id"]) for n in nodes
+                     if n["sample_id"] == sid for e in edges if e["sample_id"] == sid]
+
+
+def test_stage_text_residual_and_the_planner_projections(tmp_path):
+    """tricl.text_residual: w_i and d_j carry their own text input beside the encoder's output;
+    the planner's node features are the in-memory PCA of train's w_i, row for row (the second,
+    streamed pass reads w_i back aligned); tricl.planner_fit_rows: a cap that does not bind
+    leaves knowledge.parquet's bytes, one that binds keeps the features' width."""
+    from gala_core.pipeline.tricl_encode import fit_projection
+
+    paths = synthetic_project(tmp_path)
+    run_stage(paths, tmp_path / "r", stage_params(epochs=1, text_residual=True))
+    for name, column in (("node_embeddings", "node_emb"), ("hyperedge_embeddings",
+                                                           "hyperedge_emb")):
+        table = pq.read_table(tmp_path / "r" / f"{name}.parquet")
+        assert table.schema.field(column).type.list_size == 16 + 32, name
+        emb = np.array(table.column(column).to_pylist(), np.float32)
+        assert np.array_equal(emb[:, 16:], np.array(table.column("text_emb").to_pylist(),
+                                                    np.float32)), name
+    runs = {}
+    for name, cap in (("all", 0), ("wide", 1000), ("capped", 10)):
+        run_stage(paths, tmp_path / name, stage_params(epochs=1, planner_fit_rows=cap))
+        runs[name] = pq.read_table(tmp_path / name / "knowledge.parquet").to_pylist()
+    assert (tmp_path / "all" / "knowledge.parquet").read_bytes() == \
+        (tmp_path / "wide" / "knowledge.parquet").read_bytes()
+    nodes = pq.read_table(tmp_path / "all" / "node_embeddings.parquet").to_pylist()
+    w = np.array([r["node_emb"] for r in nodes], np.float32)
+    train = np.array([r["split"] == "train" for r in nodes])
+    width = stage_params()["tricl"]["planner_dim"]
+    projection = fit_projection(w[train].astype(np.float64), width)
+    features = np.array([f for r in runs["all"] for f in r["node_features"]], np.float32)
+    expected = np.round(projection.transform(w), 5).astype(np.float32)
+    assert features.shape == expected.shape and np.allclose(features, expected, atol=2e-5)
+    capped = [f for r in runs["capped"] for f in r["node_features"] + r["area_features"]]
+    assert {len(f) for f in capped} == {width}
+    assert capped != [f for r in runs["all"] for f in r["node_features"] + r["area_features"]]
+
+
 def test_stage_encodes_from_checkpoint_and_refuses_other_params(tmp_path):
     paths = synthetic_project(tmp_path)
     params = stage_params()
@@ -638,6 +692,34 @@ def test_probe_reads_rooms_from_informative_features_only():
         probe_accuracy(informative, list(rooms), list(splits), groups, C=[0.0])
 
 
+def test_probe_cap_fits_on_a_seeded_sample_and_scores_every_node():
+    from gala_core.tricl.probe import Features, probe_accuracy
+
+    rng = np.random.default_rng(1)
+    n = 600
+    rooms = rng.choice(["kitchen", "bathroom"], size=n)
+    splits = np.where(np.arange(n) < 400, "train", "val")
+    groups = [f"act_{k % 12}" for k in range(n)]
+    feats = (rooms[:, None] == np.array(["kitchen", "bathroom"])).astype(float) \
+        + rng.normal(size=(n, 2)) * 0.3
+    full = probe_accuracy(feats, list(rooms), list(splits), groups, C=[0.1, 1.0])
+    same = probe_accuracy(feats, list(rooms), list(splits), groups, C=[0.1, 1.0],
+                          max_fit_nodes=400)  # the cap does not bind: the same probe
+    assert same == full and "fit_nodes" not in full["train_cv"]
+
+    def scan():  # the same rows read back in blocks, as from a Parquet column
+        for first in range(0, n, 64):
+            yield first, feats[first:first + 64].astype(np.float32)
+
+    capped = probe_accuracy(Features(scan=scan), list(rooms), list(splits), groups,
+                            C=[0.1, 1.0], max_fit_nodes=100, seed=3)
+    again = probe_accuracy(Features(feats.astype(np.float32)), list(rooms), list(splits),
+                           groups, C=[0.1, 1.0], max_fit_nodes=100, seed=3)
+    assert capped == again  # streamed and in-memory features, one seeded sample
+    assert capped["train_cv"]["fit_nodes"] == 100 and capped["val"]["n"] == 200
+    assert capped["val"]["accuracy"] > 0.9
+
+
 def test_stage_rejects_unknown_params(tmp_path):
     paths = synthetic_project(tmp_path, n_samples=4)
     with pytest.raises(ConfigError, match="unknown parameter 'tricl.epoch'"):
@@ -647,21 +729,16 @@ def test_stage_rejects_unknown_params(tmp_path):
 def test_planner_projection_keeps_its_width_when_the_fit_split_has_fewer_rows():
     """A handful of detections (two hyperedges on train) still gives tricl.planner_dim columns:
     the tiny planner's feature block is as wide as the param says, the rest zero."""
-    from types import SimpleNamespace
-
-    import torch
-
-    from gala_core.pipeline.tricl_encode import _projections
+    from gala_core.pipeline.tricl_encode import fit_projection
 
     rng = np.random.default_rng(0)
-    per_sample = [{"split": "train"}, {"split": "val"}]
-    encoded = SimpleNamespace(
-        nodes=[torch.tensor(rng.normal(size=(5, 8))), torch.tensor(rng.normal(size=(3, 8)))],
-        hyperedges=[torch.tensor(rng.normal(size=(2, 8))), torch.tensor(rng.normal(size=(4, 8)))])
-    node_p, edge_p = _projections(per_sample, encoded, "train", 6)
-    nodes, edges = node_p.transform(encoded.nodes[1].numpy()), edge_p.transform(
-        encoded.hyperedges[1].numpy())
+    train_nodes, train_edges = rng.normal(size=(5, 8)), rng.normal(size=(2, 8))
+    val_nodes, val_edges = rng.normal(size=(3, 8)), rng.normal(size=(4, 8))
+    node_p, edge_p = fit_projection(train_nodes, 6), fit_projection(train_edges, 6)
+    nodes, edges = node_p.transform(val_nodes), edge_p.transform(val_edges)
     assert nodes.shape == (3, 6) and edges.shape == (4, 6)
     assert np.all(edges[:, 2:] == 0) and np.any(edges[:, :2] != 0)  # 2 train rows: 2 components
     assert np.all(nodes[:, 5:] == 0) and np.any(nodes[:, :5] != 0)
     assert edge_p.transform(np.zeros((0, 8))).shape == (0, 6)
+    nothing = fit_projection(np.zeros((0, 0)), 6)  # no train rows at all: zeros, as wide
+    assert np.all(nothing.transform(val_edges) == 0) and nothing.transform(val_edges).shape == (4, 6)
