@@ -119,6 +119,16 @@ def test_rule_table_is_documented():
         assert f"`{verb}`" in doc, verb
 
 
+def test_every_rule_dispatches_through_the_tables():
+    from gala_core.evaluation.simulator import CHECKS, EFFECTS
+
+    kinds = {rule.kind for rule in RULES.values()}
+    assert kinds == set(EFFECTS), "a rule kind without an effect, or an effect no rule uses"
+    pres = {name for rule in RULES.values() for name in rule.pre}
+    assert pres <= set(CHECKS), sorted(pres - set(CHECKS))
+    assert len(pres) >= 14
+
+
 def test_closed_default_explicit_vs_openable():
     text = KITCHEN.replace("(not (open cabinet.n.01_1))", "")
     p = parse_problem(text, "kitchen")

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,8 +66,9 @@ CLEANER_WORDS = frozenset({"rag", "towel", "dishtowel", "cloth", "sponge", "brus
 class Rule:
     """One row of the rule table.
 
-    ``kind`` selects the effect; ``pre`` lists precondition checks (names of
-    :data:`PRECONDITIONS`), checked in order, the first failing one is the step's reason;
+    ``kind`` selects the effect (its function in :data:`EFFECTS`); ``pre`` lists precondition
+    checks (names of :data:`CHECKS`), checked in order, the first failing one is the step's
+    reason;
     ``effect`` documents the effect; ``param`` is a kind-specific parameter (a relation for
     ``place``, a state for ``set``/``unset``, ...).
     """
@@ -483,97 +484,157 @@ def _inst(g: Grounding | None) -> str | None:
     return g.instance if g is not None else None
 
 
+# -- preconditions: one function per name of a Rule's ``pre``; None = holds, else the reason --
+
+
+def _pre_obj_grounded(c: _Ctx) -> str | None:
+    if c.obj is None:
+        return "no object given"
+    if c.obj.instance is None:
+        return f"unknown object '{c.obj.arg}': {c.obj.reason}"
+    return None
+
+
+def _pre_scene_obj_grounded(c: _Ctx) -> str | None:
+    # open(door), switch_on(faucet): the BDDL lists task objects only; an undeclared
+    # scene object is accepted when the planner names one, and changes nothing.
+    if c.obj is None:
+        return "no object given"
+    if c.obj.instance is None and not c.config.undeclared_scene_objects:
+        return f"unknown object '{c.obj.arg}': {c.obj.reason}"
+    return None
+
+
+def _pre_target_grounded(c: _Ctx) -> str | None:
+    if c.target is None:
+        return "no target given" if c.state.agent_at is None else None
+    if c.target.instance is None and not (c.config.undeclared_scene_objects
+                                          and not c.target.is_room):
+        return f"unknown target '{c.target.arg}': {c.target.reason}"
+    return None
+
+
+def _reach_reason(c: _Ctx, g: Grounding | None) -> str | None:
+    x = _inst(g)
+    if x is None or (g is not None and g.is_room):
+        return None
+    s = c.state
+    return None if s.can_reach(x, c.config.proximity) else (
+        f"{x} is not within reach of the agent (at {s.agent_at})")
+
+
+def _pre_obj_reachable(c: _Ctx) -> str | None:
+    return _reach_reason(c, c.obj)
+
+
+def _pre_target_reachable(c: _Ctx) -> str | None:
+    return _reach_reason(c, c.target)
+
+
+def _pre_tool_reachable(c: _Ctx) -> str | None:
+    s, tl = c.state, _inst(c.tool)
+    if c.tool is not None and tl is None:
+        return None  # an unknown tool argument is ignored (e.g. "water")
+    if tl is not None and not s.can_reach(tl, c.config.proximity) and not (
+            s.room_of(tl) is not None and s.room_of(tl) == s.agent_room):
+        return f"tool {tl} is not within reach"
+    return None
+
+
+def _pre_obj_movable(c: _Ctx) -> str | None:
+    s, o = c.state, _inst(c.obj)
+    if c.obj.is_room or s.objects.get(o) in ("floor.n.01", "agent.n.01") or o in s.fixture_room:
+        return f"{o} is a fixture and cannot be picked up"
+    return None
+
+
+def _pre_obj_not_in_closed(c: _Ctx) -> str | None:
+    if not c.config.require_open:
+        return None
+    o = _inst(c.obj)
+    box = c.state.closed_container(o)
+    return f"{o} is inside closed {box}" if box else None
+
+
+def _pre_hand_free(c: _Ctx) -> str | None:
+    s, o = c.state, _inst(c.obj)
+    if o in s.held:
+        return None
+    cap = c.config.hand_capacity
+    full = cap is not None and len(s.held) >= cap
+    return f"hands full (holding {', '.join(s.held)})" if full else None
+
+
+def _pre_obj_held(c: _Ctx) -> str | None:
+    s, cfg, o = c.state, c.config, _inst(c.obj)
+    if o in s.held:
+        return None
+    if (cfg.implicit_grab and o not in s.fixture_room and s.can_reach(o, cfg.proximity)
+            and s.objects.get(o) not in ("floor.n.01", "agent.n.01")
+            and not (cfg.require_open and s.closed_container(o))):
+        return None  # picked up on the way: annotators often skip grab()
+    return f"not holding {o}"
+
+
+def _pre_target_not_obj(c: _Ctx) -> str | None:
+    o, t = _inst(c.obj), _inst(c.target)
+    return f"cannot place {o} relative to itself" if t == o else None
+
+
+def _pre_target_open(c: _Ctx) -> str | None:
+    s, t = c.state, _inst(c.target)
+    if not c.config.require_open or t is None or c.spatial is not None:
+        return None
+    return f"{t} is closed" if t in s.openable and ("open", t) not in s.facts else None
+
+
+def _pre_obj_openable(c: _Ctx) -> str | None:
+    if not c.config.strict_affordances:
+        return None
+    s, o = c.state, _inst(c.obj)
+    ok = o in s.openable or o in s.fixture_room and _has_word(s.objects[o], OPENABLE_WORDS)
+    return None if ok else f"{o} cannot be opened or closed"
+
+
+def _pre_obj_toggleable(c: _Ctx) -> str | None:
+    if not c.config.strict_affordances:
+        return None
+    o = _inst(c.obj)
+    return None if o in c.state.toggleable else f"{o} cannot be switched on or off"
+
+
+def _pre_clean_tool(c: _Ctx) -> str | None:
+    if not c.config.clean_needs_tool:
+        return None
+    return None if _tool_near(c, CLEANER_WORDS) else (
+        f"no cleaning tool within reach to clean {_inst(c.obj)}")
+
+
+def _pre_slice_tool(c: _Ctx) -> str | None:
+    if not c.config.slice_needs_tool:
+        return None
+    return None if _tool_near(c, SLICER_WORDS) else f"no knife within reach to slice {_inst(c.obj)}"
+
+
+#: Precondition name (as a Rule's ``pre`` lists it) -> its check.
+CHECKS: dict[str, Callable[[_Ctx], str | None]] = {
+    "obj_grounded": _pre_obj_grounded, "scene_obj_grounded": _pre_scene_obj_grounded,
+    "target_grounded": _pre_target_grounded, "obj_reachable": _pre_obj_reachable,
+    "target_reachable": _pre_target_reachable, "tool_reachable": _pre_tool_reachable,
+    "obj_movable": _pre_obj_movable, "obj_not_in_closed": _pre_obj_not_in_closed,
+    "hand_free": _pre_hand_free, "obj_held": _pre_obj_held,
+    "target_not_obj": _pre_target_not_obj, "target_open": _pre_target_open,
+    "obj_openable": _pre_obj_openable, "obj_toggleable": _pre_obj_toggleable,
+    "clean_tool": _pre_clean_tool, "slice_tool": _pre_slice_tool,
+}
+PRECONDITIONS = tuple(CHECKS)
+
+
 def _check(name: str, c: _Ctx) -> str | None:
     """Run precondition ``name``; None when it holds, else the reason."""
-    s, cfg = c.state, c.config
-    o, t = _inst(c.obj), _inst(c.target)
-    if name == "obj_grounded":
-        if c.obj is None:
-            return "no object given"
-        if o is None:
-            return f"unknown object '{c.obj.arg}': {c.obj.reason}"
-        return None
-    if name == "scene_obj_grounded":
-        # open(door), switch_on(faucet): the BDDL lists task objects only; an undeclared
-        # scene object is accepted when the planner names one, and changes nothing.
-        if c.obj is None:
-            return "no object given"
-        if o is None and not cfg.undeclared_scene_objects:
-            return f"unknown object '{c.obj.arg}': {c.obj.reason}"
-        return None
-    if name == "target_grounded":
-        if c.target is None:
-            return "no target given" if s.agent_at is None else None
-        if t is None and not (cfg.undeclared_scene_objects and not c.target.is_room):
-            return f"unknown target '{c.target.arg}': {c.target.reason}"
-        return None
-    if name == "obj_reachable":
-        if o is None or (c.obj is not None and c.obj.is_room):
-            return None
-        return None if s.can_reach(o, cfg.proximity) else f"{o} is not within reach of the agent (at {s.agent_at})"
-    if name == "target_reachable":
-        if t is None or (c.target is not None and c.target.is_room):
-            return None
-        return None if s.can_reach(t, cfg.proximity) else f"{t} is not within reach of the agent (at {s.agent_at})"
-    if name == "tool_reachable":
-        tl = _inst(c.tool)
-        if c.tool is not None and tl is None:
-            return None  # an unknown tool argument is ignored (e.g. "water")
-        if tl is not None and not s.can_reach(tl, cfg.proximity) and not (
-                s.room_of(tl) is not None and s.room_of(tl) == s.agent_room):
-            return f"tool {tl} is not within reach"
-        return None
-    if name == "obj_movable":
-        if c.obj.is_room or s.objects.get(o) in ("floor.n.01", "agent.n.01") or o in s.fixture_room:
-            return f"{o} is a fixture and cannot be picked up"
-        return None
-    if name == "obj_not_in_closed":
-        if not cfg.require_open:
-            return None
-        box = s.closed_container(o)
-        return f"{o} is inside closed {box}" if box else None
-    if name == "hand_free":
-        if o in s.held:
-            return None
-        cap = cfg.hand_capacity
-        return f"hands full (holding {', '.join(s.held)})" if cap is not None and len(s.held) >= cap else None
-    if name == "obj_held":
-        if o in s.held:
-            return None
-        if (cfg.implicit_grab and o not in s.fixture_room and s.can_reach(o, cfg.proximity)
-                and s.objects.get(o) not in ("floor.n.01", "agent.n.01")
-                and not (cfg.require_open and s.closed_container(o))):
-            return None  # picked up on the way: annotators often skip grab()
-        return f"not holding {o}"
-    if name == "target_not_obj":
-        return f"cannot place {o} relative to itself" if t == o else None
-    if name == "target_open":
-        if not cfg.require_open or t is None or c.spatial is not None:
-            return None
-        return f"{t} is closed" if t in s.openable and ("open", t) not in s.facts else None
-    if name == "obj_openable":
-        if not cfg.strict_affordances:
-            return None
-        return None if (o in s.openable or o in s.fixture_room and _has_word(s.objects[o], OPENABLE_WORDS)) else f"{o} cannot be opened or closed"
-    if name == "obj_toggleable":
-        if not cfg.strict_affordances:
-            return None
-        return None if o in s.toggleable else f"{o} cannot be switched on or off"
-    if name == "clean_tool":
-        if not cfg.clean_needs_tool:
-            return None
-        return None if _tool_near(c, CLEANER_WORDS) else f"no cleaning tool within reach to clean {o}"
-    if name == "slice_tool":
-        if not cfg.slice_needs_tool:
-            return None
-        return None if _tool_near(c, SLICER_WORDS) else f"no knife within reach to slice {o}"
-    raise KeyError(f"unknown precondition {name!r}")
-
-
-PRECONDITIONS = ("obj_grounded", "scene_obj_grounded", "target_grounded", "obj_reachable", "target_reachable",
-                 "tool_reachable", "obj_movable", "obj_not_in_closed",
-                 "hand_free", "obj_held", "target_not_obj", "target_open", "obj_openable",
-                 "obj_toggleable", "clean_tool", "slice_tool")
+    if name not in CHECKS:
+        raise KeyError(f"unknown precondition {name!r}")
+    return CHECKS[name](c)
 
 
 def _tool_near(c: _Ctx, words: frozenset[str]) -> bool:
@@ -583,110 +644,167 @@ def _tool_near(c: _Ctx, words: frozenset[str]) -> bool:
     return any(_has_word(s.objects[h], words) for h in s.held)
 
 
-def _effect(rule: Rule, c: _Ctx) -> None:
-    s = c.state
-    o, t = _inst(c.obj), _inst(c.target)
-    k = rule.kind
-    if o is None and k != "navigate":
-        return  # an undeclared scene object (open(door)): accepted, no modelled effect
-    if k in ("place", "place_floor") and c.spatial is not None:
-        rel, anchor = c.spatial
-        floor = s.floor_of_room(s.room_of(anchor) or s.agent_room)
-        if floor is not None and floor != o:
-            s.put(o, "onfloor", floor)
-        else:
-            s.detach(o)
-            if o in s.held:
-                s.held.remove(o)
-            s.placed.add(o)
-        s.facts.add((rel, o, anchor))
-        _after_place(s, o)
+# -- effects: one function per Rule ``kind``, run after every precondition held -----------------
+
+
+def _put_down_by_anchor(c: _Ctx) -> None:
+    """place_inside(modem, under_table): on the floor there, in that relation to the anchor."""
+    s, o = c.state, _inst(c.obj)
+    rel, anchor = c.spatial
+    floor = s.floor_of_room(s.room_of(anchor) or s.agent_room)
+    if floor is not None and floor != o:
+        s.put(o, "onfloor", floor)
+    else:
+        s.detach(o)
+        if o in s.held:
+            s.held.remove(o)
+        s.placed.add(o)
+    s.facts.add((rel, o, anchor))
+    _after_place(s, o)
+
+
+def _effect_navigate(rule: Rule, c: _Ctx) -> None:
+    s, o = c.state, _inst(c.obj)
+    if o is None:
+        return  # an unknown place: the agent's position is not known better than before
+    s.agent_at = o
+    s.agent_room = s.room_of(o) or s.agent_room
+    # Where the agent stands does not move when it picks the object up afterwards.
+    s.agent_spot = s.spot(o) if o and o not in s.rooms and o not in s.held else None
+    s.extra_spots = tuple(dict.fromkeys(s.spot(m) for m in c.obj.group if m not in s.held)
+                          ) if c.obj is not None and len(c.obj.group) > 1 else ()
+    arg = c.step.args[0].lower() if c.step.args else ""
+    rel = next((r for p, r in _SPATIAL_PREFIXES if arg.startswith(p)), None)
+    s.spot_relation = (rel, o) if rel and o else None
+
+
+def _effect_grab(rule: Rule, c: _Ctx) -> None:
+    s, o = c.state, _inst(c.obj)
+    if o not in s.held:
+        s.detach(o)
+        s.held.append(o)
+
+
+def _effect_place(rule: Rule, c: _Ctx) -> None:
+    s, o, t = c.state, _inst(c.obj), _inst(c.target)
+    if c.spatial is not None:
+        _put_down_by_anchor(c)
         return
-    if k == "place" and c.target is not None and t is None:
+    if c.target is not None and t is None:
         # onto an undeclared surface ("countertop" missing from the BDDL): put down here
         s.put(o, "nextto", s.agent_spot or s.agent_at or o)
         s.facts.discard(("nextto", o, o))
         return
-    if k == "navigate" and o is None:
-        return  # an unknown place: the agent's position is not known better than before
-    if k == "navigate":
-        s.agent_at = o
-        s.agent_room = s.room_of(o) or s.agent_room
-        # Where the agent stands does not move when it picks the object up afterwards.
-        s.agent_spot = s.spot(o) if o and o not in s.rooms and o not in s.held else None
-        s.extra_spots = tuple(dict.fromkeys(s.spot(m) for m in c.obj.group if m not in s.held)
-                              ) if c.obj is not None and len(c.obj.group) > 1 else ()
-        arg = c.step.args[0].lower() if c.step.args else ""
-        rel = next((r for p, r in _SPATIAL_PREFIXES if arg.startswith(p)), None)
-        s.spot_relation = (rel, o) if rel and o else None
-    elif k == "grab":
-        if o not in s.held:
-            s.detach(o)
-            s.held.append(o)
-    elif k == "place":
-        rel = rule.param
-        target = t if t is not None else s.agent_at
-        if c.target is not None and c.target.is_room:
-            target = s.floor_of_room(t)
-            rel = "onfloor"
-        if s.objects.get(target) == "floor.n.01" and rel in ("ontop", "nextto"):
-            rel = "onfloor"
-        if rel == "nextto":
-            sup = s.support(target)
-            s.put(o, sup[0] if sup else "onfloor", sup[1] if sup else (s.floor_of_room(s.agent_room) or target))
-            s.facts.add(("nextto", o, target))
-        else:
-            s.put(o, rel, target)
-        if rel == "onfloor":
-            _spot_relation(s, o)
-        _near_agent_spot(s, o, target)
-        _after_place(s, o)
-    elif k == "place_floor":
-        floor = t if (t and s.objects.get(t) == "floor.n.01") else s.floor_of_room(
-            t if (c.target is not None and c.target.is_room) else (
-                s.room_of(t) if t else s.agent_room) or s.agent_room)
-        if floor is None:
-            s.held.remove(o)
-            s.placed.add(o)
-        else:
-            s.put(o, "onfloor", floor)
-        near = t if (t and t in s.objects and s.objects.get(t) != "floor.n.01") else None
-        if near:  # place_on_floor(door, lamp): on the floor by the door
-            s.facts.add(("nextto", o, near))
+    rel = rule.param
+    target = t if t is not None else s.agent_at
+    if c.target is not None and c.target.is_room:
+        target = s.floor_of_room(t)
+        rel = "onfloor"
+    if s.objects.get(target) == "floor.n.01" and rel in ("ontop", "nextto"):
+        rel = "onfloor"
+    if rel == "nextto":
+        sup = s.support(target)
+        s.put(o, sup[0] if sup else "onfloor", sup[1] if sup else (s.floor_of_room(s.agent_room) or target))
+        s.facts.add(("nextto", o, target))
+    else:
+        s.put(o, rel, target)
+    if rel == "onfloor":
         _spot_relation(s, o)
-        _near_agent_spot(s, o, near)
-    elif k == "set":
-        s.facts.add((rule.param, o))
-    elif k == "unset":
-        s.facts.discard((rule.param, o))
-    elif k == "toggle_on":
-        s.facts.add(("toggled_on", o))
-        _apply_appliance(s, o)
-    elif k == "clean":
-        s.facts.discard(("dusty", o))
-        if "not stained" in rule.effect:
-            s.facts.discard(("stained", o))
-    elif k == "pour":
-        if t is not None:
-            s.facts.add(("soaked", t))
-    elif k == "empty":
-        dest = t
-        for f in list(s.facts):
-            if len(f) == 3 and f[0] == "inside" and f[2] == o:
-                if dest is not None:
-                    s.put(f[1], "inside", dest)
-                else:
-                    sup = s.support(o)
-                    if sup:
-                        s.put(f[1], sup[0], sup[1])
-    elif k == "apply":
-        if t is not None:
-            s.facts.discard(("dusty", t))
-            s.facts.discard(("stained", t))
-    elif k == "wait":
-        for f in list(s.facts):
-            if f[0] == "frozen" and not any(_has_word(s.objects.get(a, ""), frozenset({"refrigerator", "freezer", "fridge"})) for a in s.ancestors(f[1])):
-                s.facts.discard(f)
+    _near_agent_spot(s, o, target)
+    _after_place(s, o)
+
+
+def _effect_place_floor(rule: Rule, c: _Ctx) -> None:
+    s, o, t = c.state, _inst(c.obj), _inst(c.target)
+    if c.spatial is not None:
+        _put_down_by_anchor(c)
+        return
+    floor = t if (t and s.objects.get(t) == "floor.n.01") else s.floor_of_room(
+        t if (c.target is not None and c.target.is_room) else (
+            s.room_of(t) if t else s.agent_room) or s.agent_room)
+    if floor is None:
+        s.held.remove(o)
+        s.placed.add(o)
+    else:
+        s.put(o, "onfloor", floor)
+    near = t if (t and t in s.objects and s.objects.get(t) != "floor.n.01") else None
+    if near:  # place_on_floor(door, lamp): on the floor by the door
+        s.facts.add(("nextto", o, near))
+    _spot_relation(s, o)
+    _near_agent_spot(s, o, near)
+
+
+def _effect_set(rule: Rule, c: _Ctx) -> None:
+    c.state.facts.add((rule.param, _inst(c.obj)))
+
+
+def _effect_unset(rule: Rule, c: _Ctx) -> None:
+    c.state.facts.discard((rule.param, _inst(c.obj)))
+
+
+def _effect_toggle_on(rule: Rule, c: _Ctx) -> None:
+    o = _inst(c.obj)
+    c.state.facts.add(("toggled_on", o))
+    _apply_appliance(c.state, o)
+
+
+def _effect_clean(rule: Rule, c: _Ctx) -> None:
+    o = _inst(c.obj)
+    c.state.facts.discard(("dusty", o))
+    if "not stained" in rule.effect:
+        c.state.facts.discard(("stained", o))
+
+
+def _effect_pour(rule: Rule, c: _Ctx) -> None:
+    t = _inst(c.target)
+    if t is not None:
+        c.state.facts.add(("soaked", t))
+
+
+def _effect_empty(rule: Rule, c: _Ctx) -> None:
+    s, o, dest = c.state, _inst(c.obj), _inst(c.target)
+    for f in list(s.facts):
+        if len(f) == 3 and f[0] == "inside" and f[2] == o:
+            if dest is not None:
+                s.put(f[1], "inside", dest)
+            else:
+                sup = s.support(o)
+                if sup:
+                    s.put(f[1], sup[0], sup[1])
+
+
+def _effect_apply(rule: Rule, c: _Ctx) -> None:
+    t = _inst(c.target)
+    if t is not None:
+        c.state.facts.discard(("dusty", t))
+        c.state.facts.discard(("stained", t))
+
+
+def _effect_wait(rule: Rule, c: _Ctx) -> None:
+    s = c.state
+    for f in list(s.facts):
+        if f[0] == "frozen" and not any(_has_word(s.objects.get(a, ""), COLD_WORDS)
+                                        for a in s.ancestors(f[1])):
+            s.facts.discard(f)
+
+
+def _effect_noop(rule: Rule, c: _Ctx) -> None:
+    return None
+
+
+#: Rule ``kind`` -> its effect.
+EFFECTS: dict[str, Callable[[Rule, _Ctx], None]] = {
+    "navigate": _effect_navigate, "grab": _effect_grab, "place": _effect_place,
+    "place_floor": _effect_place_floor, "set": _effect_set, "unset": _effect_unset,
+    "toggle_on": _effect_toggle_on, "clean": _effect_clean, "pour": _effect_pour,
+    "empty": _effect_empty, "apply": _effect_apply, "wait": _effect_wait, "noop": _effect_noop,
+}
+
+
+def _effect(rule: Rule, c: _Ctx) -> None:
+    if _inst(c.obj) is None and rule.kind != "navigate":
+        return  # an undeclared scene object (open(door)): accepted, no modelled effect
+    EFFECTS[rule.kind](rule, c)
 
 
 _SPATIAL_PREFIXES = (("under_", "under"), ("underneath_", "under"), ("below_", "under"),
@@ -993,7 +1111,8 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
 
 
 __all__ = ["RULES", "Rule", "SimConfig", "WorldState", "SimulationResult", "simulate",
-           "execute_step", "initial_state", "exec_score", "PRECONDITIONS"]
+           "execute_step", "initial_state", "exec_score", "PRECONDITIONS", "CHECKS",
+           "EFFECTS"]
 
 
 def rules_markdown() -> str:
