@@ -22,6 +22,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/simulator.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/demo_data.py
@@ -382,6 +383,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/simulator.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/predict.py
@@ -421,6 +423,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/judge.py
         - gala_core/evaluation/judge_fit.py
         - gala_core/evaluation/lcs.py
@@ -476,6 +479,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/judge.py
         - gala_core/evaluation/lcs.py
         - gala_core/evaluation/metrics.py

@@ -16,8 +16,10 @@ from gala_core.evaluation.negatives import (
     PLACING_VERBS,
     broken_order,
     cut_short,
+    drop_last_third,
     make_negatives,
     no_placing,
+    repeat_first_half,
 )
 from gala_core.evaluation.simulator import simulate
 
@@ -42,6 +44,8 @@ def _sample(sid: str, activity: str, plan: list[str]) -> dict:
 
 def test_each_kind_breaks_the_plan_the_way_it_says():
     assert cut_short(GOLD) == GOLD[:4]
+    assert repeat_first_half(GOLD) == GOLD[:4] + GOLD[:4]
+    assert drop_last_third(GOLD) == GOLD[:6] and drop_last_third(GOLD[:7]) == GOLD[:5]
     assert no_placing(GOLD) and all(parse_step(s).verb not in PLACING_VERBS
                                     for s in no_placing(GOLD))
     assert len(no_placing(GOLD)) == len(GOLD) - 2

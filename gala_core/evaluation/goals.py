@@ -240,3 +240,64 @@ def goal_literals(goal: Formula, objects: Mapping[str, str],
 
     walk(goal, {}, True)
     return list(out)
+
+
+#: Bound on the assignments :func:`goal_holds_renamed` tries (a goal whose interchangeable
+#: instances are coupled by one literal, ``nextto seat_1 seat_2``, needs a search).
+MAX_RENAMINGS = 20000
+
+
+def _constants(f: Formula, names: frozenset[str]) -> set[str]:
+    """The instance constants of ``names`` that ``f`` mentions."""
+    from gala_core.data.bddl import atoms
+
+    return {a for atom in atoms(f) for a in atom.args if a in names}
+
+
+def goal_holds_renamed(goal: Formula, objects: Mapping[str, str], holds: Holds,
+                       classes: list[tuple[str, ...]], budget: int = MAX_RENAMINGS) -> bool:
+    """True when ``goal`` holds after renaming interchangeable instances.
+
+    ``classes``: disjoint groups of instances a plan cannot be asked to tell apart (same
+    category, same initial states: ``gala_core.evaluation.intended.interchangeable``). The goal
+    holds when some one-to-one renaming inside each group makes it true (``(touching seat_1
+    bed_1) (nextto seat_2 window_1)`` holds for a plan that put seat 2 by the bed and seat 1 by
+    the window). Each constant's candidates are found first (the conjuncts that name it alone),
+    then a matching of constants to instances is searched, conjuncts that couple constants
+    checked as they are assigned; at most ``budget`` assignments are tried (then: False).
+    """
+    ev = GoalEvaluator(objects, holds)
+    if ev.evaluate(goal):
+        return True
+    group_of = {x: k for k, group in enumerate(classes) if len(group) > 1 for x in group}
+    names = frozenset(group_of)
+    parts = [(p, _constants(p, names)) for p in conjuncts(goal)]
+    if not names or any(not consts and not ev.evaluate(p) for p, consts in parts):
+        return False
+    named = sorted({c for _, consts in parts for c in consts})
+    domains: dict[str, list[str]] = {}
+    for c in named:
+        alone = [p for p, consts in parts if consts == {c}]
+        domains[c] = [x for x in classes[group_of[c]]
+                      if all(ev.evaluate(_substitute(p, {c: x})) for p in alone)]
+    coupled = [(p, consts) for p, consts in parts if len(consts) > 1]
+    order = sorted(named, key=lambda c: (len(domains[c]), c))
+    tries = [0]
+
+    def extend(i: int, binding: dict[str, str], used: set[str]) -> bool:
+        if i == len(order):
+            return True
+        c = order[i]
+        for x in domains[c]:
+            tries[0] += 1
+            if x in used or tries[0] > budget:
+                continue
+            binding[c] = x
+            ok = all(ev.evaluate(_substitute(p, binding)) for p, consts in coupled
+                     if c in consts and consts <= binding.keys())
+            if ok and extend(i + 1, binding, used | {x}):
+                return True
+            del binding[c]
+        return False
+
+    return extend(0, {}, set())

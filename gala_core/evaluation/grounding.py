@@ -40,6 +40,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from gala_core.data.bddl import NON_OBJECT_CATEGORIES, BddlProblem, category_label
+from gala_core.evaluation.intended import (
+    letter_index,
+    room_alias,
+    split_compound,
+    state_filter,
+)
 
 ROLES = ("any", "grab", "held", "target")
 
@@ -180,6 +186,12 @@ class Grounder:
         #: set by the simulator under ``reading: faithful`` to the categories with several
         #: instances that the plan never tells apart (no index, no instance name)
         self.group_categories: set[str] = set()
+        #: the intended reading's naming rules (gala_core/evaluation/intended.py): set by the
+        #: simulator under ``reading: intended``
+        self.intended = False
+        #: the plan's initial state (set by the simulator under ``reading: intended``)
+        self.initial: StateView | None = None
+        self._init_unary: set[tuple[str, str]] | None = None
         self.max_embedded_texts = max_embedded_texts
         self.embedded_texts = 0
         self.embedder = embedder
@@ -259,6 +271,11 @@ class Grounder:
 
     def resolve(self, arg: str, state: StateView | None = None, *, role: str = "any") -> Grounding:
         """Ground one argument; never raises. ``role`` in :data:`ROLES` steers instance choice."""
+        if self.intended and state is not None:
+            return self._resolve_intended(str(arg), state, role)
+        return self._resolve(arg, state, role)
+
+    def _resolve(self, arg: str, state: StateView | None, role: str) -> Grounding:
         raw = str(arg)
         text = normalise_text(raw)
         if not text:
@@ -327,6 +344,8 @@ class Grounder:
                 return room, text[len(room) + 1:]
             if text.endswith("_" + room) and "_in_" not in text:
                 return room, text[: -len(room) - 1]
+        if self.intended:  # "dining_table": the table of the dining room
+            return room_alias(text, self.rooms)
         return None, text
 
     def _indexed(self, raw: str, cats: Sequence[str], k: int, how: str,
@@ -373,7 +392,7 @@ class Grounder:
         hcats, how, score = self.match_categories(head)
         if not hcats:
             return None
-        if head_index is not None:
+        if head_index is not None and not self.intended:
             g = self._indexed(raw, hcats, head_index, how, score)
             if g is not None:
                 return g
@@ -388,8 +407,115 @@ class Grounder:
         if mk:  # "cheese_on_table_2": only table 2 counts, when it exists
             named = [i for i in others if i.endswith(f"_{int(mk.group('k'))}")]
             others = named or others
-        return self._choose(raw, hcats, how, state, role, score=score,
-                            relation=(_REL_WORDS[rel], others))
+        if head_index is not None and self.intended:
+            g = self._indexed_related(raw, hcats, head_index, how, score, state,
+                                      _REL_WORDS[rel], others)
+            if g is not None:
+                return g
+        g = self._choose(raw, hcats, how, state, role, score=score,
+                         relation=(_REL_WORDS[rel], others))
+        if self.intended and head_index is None and singular(head.split("_")[-1]) != \
+                head.split("_")[-1]:
+            self._group_related(g, hcats, state, role, _REL_WORDS[rel], others)
+        return g
+
+    def _group_related(self, g: Grounding, cats: Sequence[str], state: StateView | None,
+                       role: str, rels: tuple[str, ...], others: list[str]) -> None:
+        """``walkers_on_floor``: a plural head names every instance in that relation (held
+        ones, when the step places what is in hand)."""
+        members = [i for c in cats for i in self.by_category[c]]
+        if state is not None and role == "held" and any(m in state.held for m in members):
+            group = [m for m in members if m in state.held]
+        else:
+            where = self.initial if self.initial is not None else state
+            group = [m for m in members if where is not None
+                     and any(self._related(where, rels, m, o) for o in others)]
+        if len(group) > 1:
+            g.group = tuple(group)
+            g.how += "+plural"
+
+    # -- the intended reading (gala_core/evaluation/intended.py) --------------------------------
+
+    def _resolve_intended(self, raw: str, state: StateView, role: str) -> Grounding:
+        """A name that tells an instance apart keeps meaning that instance for the whole plan;
+        the first time, state words, relations with an index and compound names pick it."""
+        text = normalise_text(raw)
+        names = getattr(state, "bound_names", None)
+        if names is not None and names.get(text) in self.problem.objects:
+            inst = names[text]
+            return Grounding(raw, inst, "bound-name", category=self.problem.objects[inst])
+        g = self._intended_name(raw, text, state, role) or self._resolve(raw, state, role)
+        if (names is not None and g.instance and not g.is_room and not g.group
+                and text not in self.rooms and not self.exact_categories(text)
+                and not g.how.startswith(("no-match", "held-last"))):
+            names[text] = g.instance  # a bare category name ("cookie") is not bound
+        return g
+
+    def _intended_name(self, raw: str, text: str, state: StateView, role: str
+                       ) -> Grounding | None:
+        wanted = state_filter(raw, self.problem)
+        if wanted and _INDEX_RE.match(text):  # without an index: the category as a whole
+            g = self._resolve_by_state(raw, text, wanted, state, role)
+            if g is not None:
+                return g
+        if self.exact_categories(text) or _REL_RE.match(text) or self._split_room(text)[0]:
+            return None
+        lettered = letter_index(text)
+        if lettered is not None and self.match_categories(lettered.rsplit("_", 1)[0])[0]:
+            return self._resolve(lettered, state, role)
+        for head, place in split_compound(text):
+            mh = _INDEX_RE.match(head)
+            heads = self.exact_categories(mh.group("base") if mh else head)
+            movable = [c for c in heads if any(i not in self.problem.rooms
+                                               for i in self.by_category[c])]
+            if movable and (place in self.rooms or self.match_categories(place)[0]):
+                # "sock_sofa", "gym_shoe_floor": the thing where it is
+                return self._resolve_relational(raw, _REL_RE.match(f"{head}_at_{place}"),
+                                                state, role)
+        return None
+
+    def _resolve_by_state(self, raw: str, text: str, wanted: tuple[str, ...],
+                          state: StateView, role: str) -> Grounding | None:
+        """``dusty_shoe_2``: the second of the shoes dusty at ``:init`` (None: no such one)."""
+        mi = _INDEX_RE.match(text)
+        cats, how, score = self.match_categories(mi.group("base"))
+        init = self._init_facts()
+        members = sorted((i for c in cats for i in self.by_category[c]
+                          if all((p, i) in init for p in wanted)), key=_index_key)
+        k = int(mi.group("k"))
+        if not 0 < k <= len(members):
+            return None
+        inst = members[k - 1]
+        return Grounding(raw, inst, how + "+state-index", category=self.problem.objects[inst],
+                         score=score)
+
+    def _indexed_related(self, raw: str, cats: Sequence[str], k: int, how: str,
+                         score: float | None, state: StateView | None,
+                         rels: tuple[str, ...], others: list[str]) -> Grounding | None:
+        """``book_on_shelf_1``: the k-th of the books on the shelf at the start (the simulator's
+        :attr:`initial` state); book k itself when that one is taken by another name."""
+        g = self._indexed(raw, cats, k, how, score)
+        # the plan's writer numbered the books on the shelf as they were at the start
+        where = self.initial if self.initial is not None else state
+        if where is None:
+            return g
+        related = sorted((i for c in cats for i in self.by_category[c]
+                          if any(self._related(where, rels, i, o) for o in others)),
+                         key=_index_key)
+        if not related or k > len(related) or (g is not None and g.instance == related[k - 1]):
+            return g
+        inst = related[k - 1]
+        taken = set(getattr(state, "bound_names", {}).values())
+        if inst in taken and g is not None and g.instance in related and g.instance not in taken:
+            return g  # the plan numbers these books as the scene does
+        return Grounding(raw, inst, how + "+rel-index", category=self.problem.objects[inst],
+                         score=score)
+
+    def _init_facts(self) -> set[tuple[str, str]]:
+        if self._init_unary is None:
+            self._init_unary = {(lit.atom.predicate, lit.atom.args[0]) for lit in self.problem.init
+                                if lit.positive and len(lit.atom.args) == 1}
+        return self._init_unary
 
     def _choose(self, raw: str, cats: Sequence[str], how: str, state: StateView | None,
                 role: str, *, score: float | None = None,

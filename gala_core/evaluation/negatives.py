@@ -9,7 +9,9 @@ fit split are broken in ways a planner's plan goes wrong, each a plan no person 
   object (the thing is placed before it is fetched);
 - ``swapped_objects``: the objects the placing steps move replaced by other objects of the
   same scene that the goal does not name;
-- ``other_activity``: the gold plan of another activity (the right scene, the wrong task).
+- ``other_activity``: the gold plan of another activity (the right scene, the wrong task);
+- ``repeat_first_half``: the first half of the steps twice (busy, but never finishes);
+- ``drop_last_third``: the plan without its last third (stops two thirds of the way).
 
 Every rule is generic (plan text and BDDL structure only; no activity, scene or object name),
 and every choice is made by a :class:`random.Random` seeded from ``seed`` and the sample id,
@@ -27,7 +29,8 @@ from gala_core.data.plans import parse_step
 #: Canonical verbs that put a thing somewhere (the steps ``no_placing`` removes).
 PLACING_VERBS = frozenset({"place_inside", "place_on_top", "place_next_to", "place_under",
                            "place_on_floor"})
-KINDS = ("cut_short", "no_placing", "broken_order", "swapped_objects", "other_activity")
+KINDS = ("cut_short", "no_placing", "broken_order", "swapped_objects", "other_activity",
+         "repeat_first_half", "drop_last_third")
 
 
 def _rng(seed: int, sample_id: str, kind: str) -> random.Random:
@@ -37,6 +40,16 @@ def _rng(seed: int, sample_id: str, kind: str) -> random.Random:
 def cut_short(steps: Sequence[str]) -> list[str]:
     """The first half of the steps (rounded down)."""
     return list(steps[: len(steps) // 2])
+
+
+def repeat_first_half(steps: Sequence[str]) -> list[str]:
+    """The first half of the steps (rounded down), twice."""
+    return list(steps[: len(steps) // 2]) * 2
+
+
+def drop_last_third(steps: Sequence[str]) -> list[str]:
+    """The steps without the last third (rounded down)."""
+    return list(steps[: len(steps) - len(steps) // 3])
 
 
 def no_placing(steps: Sequence[str]) -> list[str]:
@@ -106,6 +119,11 @@ def swapped_objects(steps: Sequence[str], goal_objects: set[str], scene_objects:
     return out if out != list(steps) else None
 
 
+#: The kinds made from the plan alone.
+_PLAN_ONLY = {"cut_short": cut_short, "no_placing": no_placing, "broken_order": broken_order,
+              "repeat_first_half": repeat_first_half, "drop_last_third": drop_last_third}
+
+
 def make_negatives(samples: Sequence[dict], plan_col: str = "gold_2", *, seed: int = 0,
                    kinds: Sequence[str] = KINDS) -> list[dict]:
     """Negatives made from ``samples``' ``plan_col`` gold plans.
@@ -138,13 +156,8 @@ def make_negatives(samples: Sequence[dict], plan_col: str = "gold_2", *, seed: i
         steps = list(s.get(plan_col) or [])
         if not steps:
             continue
-        made: dict[str, list[str] | None] = {}
-        if "cut_short" in kinds:
-            made["cut_short"] = cut_short(steps)
-        if "no_placing" in kinds:
-            made["no_placing"] = no_placing(steps)
-        if "broken_order" in kinds:
-            made["broken_order"] = broken_order(steps)
+        made: dict[str, list[str] | None] = {
+            kind: fn(steps) for kind, fn in _PLAN_ONLY.items() if kind in kinds}
         if "swapped_objects" in kinds and s.get("bddl_ok"):
             try:
                 problem = parse_problem(s["bddl"], source=s.get("bddl_path") or s["sample_id"])

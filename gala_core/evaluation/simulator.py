@@ -30,8 +30,9 @@ from typing import Any
 
 from gala_core.data.bddl import Atom, BddlProblem
 from gala_core.data.plans import Step, parse_plan
-from gala_core.evaluation.goals import goal_holds, unsatisfied_conjuncts
+from gala_core.evaluation.goals import goal_holds, goal_holds_renamed, unsatisfied_conjuncts
 from gala_core.evaluation.grounding import Grounder, Grounding
+from gala_core.evaluation.intended import interchangeable, receptacles, surface_or_container
 
 PLACEMENT = ("ontop", "inside", "onfloor", "under")
 SYMMETRIC = ("nextto", "touching")
@@ -53,6 +54,7 @@ TOGGLEABLE_WORDS = frozenset({
 HEAT_WORDS = frozenset({"stove", "oven", "microwave", "toaster", "grill", "cooktop", "burner",
                         "fireplace", "kettle"})
 WATER_WORDS = frozenset({"sink", "faucet", "tap", "shower", "bathtub", "tub", "hose", "pool"})
+WASHER_WORDS = frozenset({"dishwasher", "washer", "washing_machine"})
 VESSEL_WORDS = frozenset({"teapot", "kettle", "pot", "saucepan", "pan", "bucket", "bowl",
                           "cup", "mug", "basin", "jar", "bottle", "teacup", "pitcher"})
 SLICER_WORDS = frozenset({"knife", "cleaver", "scissors", "slicer", "blade", "saw", "peeler"})
@@ -141,7 +143,9 @@ RULES: dict[str, Rule] = {
 }
 
 
-READINGS = ("strict", "faithful")
+READINGS = ("strict", "faithful", "intended")
+#: Readings that include the faithful rules (``intended`` adds its own on top).
+FAITHFUL_READINGS = ("faithful", "intended")
 COLD_WORDS = frozenset({"refrigerator", "fridge", "freezer"})
 
 
@@ -171,7 +175,9 @@ class SimConfig:
     # person gives it, generic rules only: a step naming a category binds, among instances the
     # text cannot tell apart, to the one the goal still needs; things put down while the agent
     # stands at one spot, or resting on / in one support, are next to each other; putting
-    # something in a refrigerator / freezer freezes it. See docs/evaluation.md.
+    # something in a refrigerator / freezer freezes it. See docs/evaluation.md. "intended": the
+    # faithful rules plus those of gala_core/evaluation/intended.py (names that tell instances
+    # apart, argument roles, interchangeable instances); see docs/simulator.md.
     reading: str = "strict"
 
     def __post_init__(self):
@@ -216,8 +222,13 @@ class WorldState:
     spot_relation: tuple[str, str] | None = None  # set by walk_to(under_X) / walk_to(near_X)
     agent_spot: str | None = None  # the furniture the agent walked to (fixed until it walks)
     extra_spots: tuple[str, ...] = ()  # walk_to(cabinets): every cabinet is at hand
-    faithful: bool = False  # SimConfig.reading == "faithful": the derived nextto below
+    faithful: bool = False  # SimConfig.reading in FAITHFUL_READINGS: the derived nextto below
     placed_at: dict[str, str] = field(default_factory=dict)  # object -> agent's spot then
+    intended: bool = False  # SimConfig.reading == "intended" (gala_core/evaluation/intended.py)
+    # intended reading: a name that told an instance apart -> that instance, for the whole plan
+    bound_names: dict[str, str] = field(default_factory=dict)
+    receptacles: frozenset[str] = frozenset()  # intended reading: intended.receptacles
+    surface_use: dict[str, str] = field(default_factory=dict)  # intended.surface_or_container
 
     @classmethod
     def from_problem(cls, problem: BddlProblem) -> "WorldState":
@@ -251,7 +262,8 @@ class WorldState:
         return WorldState(self.objects, self.fixture_room, set(self.facts), self.agent_at,
                           self.agent_room, list(self.held), set(self.placed), self.rooms,
                           self.openable, self.toggleable, self.spot_relation, self.agent_spot,
-                          self.extra_spots, self.faithful, dict(self.placed_at))
+                          self.extra_spots, self.faithful, dict(self.placed_at), self.intended,
+                          dict(self.bound_names), self.receptacles, self.surface_use)
 
     # -- queries ------------------------------------------------------------------------------
 
@@ -302,6 +314,11 @@ class WorldState:
                 return self.fixture_room[x]
             if x in self.held:
                 return self.agent_room
+        if self.intended:  # put down by the cabinet (on a counter the BDDL omits): its room
+            chain = [obj] + self.ancestors(obj)
+            for f in sorted(self.facts):
+                if len(f) == 3 and f[0] == "nextto" and f[1] == chain[-1] and f[2] in self.fixture_room:
+                    return self.fixture_room[f[2]]
         return None
 
     def can_reach(self, obj: str, proximity: str = "spot") -> bool:
@@ -439,6 +456,10 @@ class WorldState:
                 # "place the rag on the high chair": the annotators' way of writing a wipe
                 self.facts.discard(("dusty", target))
                 self.facts.discard(("stained", target))
+        if (self.intended and _has_word(self.objects.get(obj, ""), SLICER_WORDS)
+                and target in self.objects and target not in self.fixture_room):
+            # "place_on_top(peach, knife)": laying a knife on a thing is how they write a cut
+            self.facts.add(("sliced", target))
 
     def floor_of_room(self, room: str | None) -> str | None:
         floors = [o for o, c in self.objects.items() if c == "floor.n.01"]
@@ -676,6 +697,8 @@ def _effect_navigate(rule: Rule, c: _Ctx) -> None:
     arg = c.step.args[0].lower() if c.step.args else ""
     rel = next((r for p, r in _SPATIAL_PREFIXES if arg.startswith(p)), None)
     s.spot_relation = (rel, o) if rel and o else None
+    if s.spot_relation is None and c.spatial is not None:  # intended: walk_to(floor_under_table)
+        s.spot_relation = c.spatial
 
 
 def _effect_grab(rule: Rule, c: _Ctx) -> None:
@@ -697,6 +720,8 @@ def _effect_place(rule: Rule, c: _Ctx) -> None:
         return
     rel = rule.param
     target = t if t is not None else s.agent_at
+    if s.intended and rel in ("ontop", "inside"):  # things go on a plate, in a basket
+        rel = s.surface_use.get(s.objects.get(target or "", ""), rel)
     if c.target is not None and c.target.is_room:
         target = s.floor_of_room(t)
         rel = "onfloor"
@@ -736,10 +761,20 @@ def _effect_place_floor(rule: Rule, c: _Ctx) -> None:
 
 def _effect_set(rule: Rule, c: _Ctx) -> None:
     c.state.facts.add((rule.param, _inst(c.obj)))
+    if _opens_water(rule, c):  # intended: open(faucet) turns the water on
+        c.state.facts.add(("toggled_on", _inst(c.obj)))
+        _apply_appliance(c.state, _inst(c.obj))
 
 
 def _effect_unset(rule: Rule, c: _Ctx) -> None:
     c.state.facts.discard((rule.param, _inst(c.obj)))
+    if _opens_water(rule, c):  # intended: close(faucet) turns it off
+        c.state.facts.discard(("toggled_on", _inst(c.obj)))
+
+
+def _opens_water(rule: Rule, c: _Ctx) -> bool:
+    return (c.state.intended and rule.param == "open"
+            and _has_word(c.state.objects.get(_inst(c.obj), ""), WATER_WORDS))
 
 
 def _effect_toggle_on(rule: Rule, c: _Ctx) -> None:
@@ -847,11 +882,16 @@ def _apply_appliance(s: WorldState, app: str) -> None:
         for x in contents:
             s.facts.add(("soaked", x))
             s.facts.discard(("stained", x))
+    if s.intended and _has_word(cat, WASHER_WORDS):
+        for x in contents:  # a running dishwasher / washing machine washes what is in it
+            s.facts.discard(("stained", x))
+            s.facts.discard(("dusty", x))
 
 
 _SPATIAL_TARGET_RE = re.compile(
     r"^(?:(?P<head>.+?)_)?(?P<rel>under|underneath|below|beneath|near|next_to|beside|by|"
     r"touching)_(?P<anchor>.+?)(?:_(?:area|space|spot|location|place))?$")
+MAX_SPATIAL_CHARS = 200  # a walk target longer than this is no spatial name (bounded regex)
 _SPATIAL_RELATION = {"under": "under", "underneath": "under", "below": "under",
                      "beneath": "under", "touching": "touching"}
 
@@ -872,7 +912,8 @@ def _bind_spatial_target(args: list[str], gs: list[Grounding], state: WorldState
             continue
         head = m.group("head")
         others = [g for i, g in enumerate(gs) if i != ti]
-        if (others and head and c.config.reading == "faithful" and gs[ti].instance in state.held
+        if (others and head and c.config.reading in FAITHFUL_READINGS
+                and gs[ti].instance in state.held
                 and not any(g.instance in state.held for g in others)):
             # place_on_top(table_2, gym_shoe_under_table): the held shoe, named by where it
             # was, is the object; the other argument is the target
@@ -901,23 +942,7 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
     if not args:
         return
     if k in ("place", "place_floor"):
-        gs = [grounder.resolve(a, state, role="held") for a in args]
-        held = [i for i, g in enumerate(gs) if g.instance in state.held]
-        if _bind_spatial_target(args, gs, state, grounder, c):
-            return
-        if len(args) == 1:
-            if gs[0].instance not in state.held and state.held and k == "place":
-                # place_on_top(countertop): put what is in hand there
-                c.obj = Grounding(args[0], state.held[-1], "held-last")
-                c.target = grounder.resolve(args[0], state, role="target")
-            else:
-                c.obj = gs[0]
-            return
-        # ActPlan-1K writes place_inside(target, object); accept either order by what is held
-        oi = len(args) - 1 if (not held or len(args) - 1 in held) else held[0]
-        ti = 0 if oi != 0 else 1
-        c.obj = gs[oi]
-        c.target = grounder.resolve(args[ti], state, role="target")
+        _bind_place(rule, step, state, grounder, c)
         return
     if k in ("pour", "empty", "apply"):
         c.obj = grounder.resolve(args[0], state, role="held" if k == "pour" else "any")
@@ -926,6 +951,8 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
         return
     role = "grab" if k == "grab" else ("any" if k == "navigate" else "target")
     gs = [grounder.resolve(a, state, role=role) for a in args]
+    if k == "navigate" and state.intended:
+        c.spatial = _walk_relation(args[0], state, grounder)
     if len(gs) > 1 and k not in ("navigate", "grab"):
         # verb(target, tool) or verb(tool, target): the tool is the held / cleaning-like one
         held = [i for i, g in enumerate(gs) if g.instance in state.held]
@@ -934,8 +961,79 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
             ti = 1
         c.obj = gs[ti]
         c.tool = gs[1 - ti] if len(gs) == 2 else gs[1]
+        if state.intended:
+            _tool_by_kind(gs, state, c)
     else:
         c.obj = gs[0]
+
+
+def _bind_place(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx) -> None:
+    args = list(step.args)
+    gs = [grounder.resolve(a, state, role="held") for a in args]
+    held = [i for i, g in enumerate(gs) if g.instance in state.held]
+    if _bind_spatial_target(args, gs, state, grounder, c):
+        return
+    if len(args) == 1:
+        if gs[0].instance not in state.held and state.held and rule.kind == "place":
+            # place_on_top(countertop): put what is in hand there
+            c.obj = Grounding(args[0], state.held[-1], "held-last")
+            c.target = grounder.resolve(args[0], state, role="target")
+        else:
+            c.obj = gs[0]
+            if state.intended:  # place_under_table(modem): the verb names the target
+                c.target = _target_in_verb(step, state, grounder)
+        return
+    # ActPlan-1K writes place_inside(target, object); accept either order by what is held
+    oi = len(args) - 1 if (not held or len(args) - 1 in held) else held[0]
+    if state.intended and len(args) == 2 and len(held) != 1:
+        oi = _object_by_receptacle(gs, state, oi)
+    ti = 0 if oi != 0 else 1
+    c.obj = gs[oi]
+    c.target = grounder.resolve(args[ti], state, role="target")
+
+
+def _object_by_receptacle(gs: list[Grounding], state: WorldState, default: int) -> int:
+    """Intended reading, two objects both in hand (or neither): the one the problem uses as a
+    container or surface is the target (``place_inside(book, carton)``)."""
+    box = [i for i, g in enumerate(gs) if g.instance in state.receptacles]
+    return 1 - box[0] if len(box) == 1 else default
+
+
+def _tool_by_kind(gs: list[Grounding], state: WorldState, c: _Ctx) -> None:
+    """Intended reading: of a tool verb's arguments, the cleaning / cutting tool is the tool
+    (``clean(shoe, rag)`` with both in hand cleans the shoe)."""
+    def tool_like(g: Grounding) -> bool:
+        cat = state.objects.get(g.instance or "", "")
+        return _has_word(cat, CLEANER_WORDS) or _has_word(cat, SLICER_WORDS)
+
+    tools = [g for g in gs if g.instance is not None and tool_like(g)]
+    things = [g for g in gs if g.instance is not None and not tool_like(g)]
+    if tools and things:
+        c.obj, c.tool = things[0], tools[0]
+
+
+def _target_in_verb(step: Step, state: WorldState, grounder: Grounder) -> Grounding | None:
+    """``place_under_table(modem)``: the words after the canonical verb name the target."""
+    spelled = step.raw.split("(", 1)[0].strip().lower().replace("-", "_").replace(" ", "_")
+    rest = spelled[len(step.verb) + 1:] if spelled.startswith(step.verb + "_") else ""
+    if not rest:
+        return None
+    g = grounder.resolve(rest, state, role="target")
+    return g if g.instance is not None else None
+
+
+def _walk_relation(arg: str, state: WorldState, grounder: Grounder) -> tuple[str, str] | None:
+    """``walk_to(floor_under_table)``: the agent stands under the table (the next thing put
+    on the floor is under it), as ``walk_to(under_table)`` already reads."""
+    from gala_core.evaluation.grounding import normalise_text
+
+    m = _SPATIAL_TARGET_RE.match(normalise_text(arg)[:MAX_SPATIAL_CHARS])
+    if not m or not m.group("head"):
+        return None
+    anchor = grounder.resolve(m.group("anchor"), state, role="target")
+    if anchor.instance is None or anchor.is_room:
+        return None
+    return _SPATIAL_RELATION.get(m.group("rel"), "nextto"), anchor.instance
 
 
 @dataclass
@@ -1055,7 +1153,11 @@ def _untold_categories(problem: BddlProblem, steps: Sequence[Step], grounder: Gr
 def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
     """The ``:init`` state as :func:`simulate` starts from it (``closed_default`` applied)."""
     state = WorldState.from_problem(problem)
-    state.faithful = config.reading == "faithful"
+    state.faithful = config.reading in FAITHFUL_READINGS
+    state.intended = config.reading == "intended"
+    if state.intended:
+        state.receptacles = receptacles(problem)
+        state.surface_use = surface_or_container(problem)
     if config.closed_default == "explicit":
         explicit = {lit.atom.args[0] for lit in problem.init
                     if lit.atom.predicate == "open" and lit.atom.args}
@@ -1077,12 +1179,15 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     cfg = config or SimConfig()
     steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
     grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
-    if cfg.reading == "faithful" and not grounder.goal_literals:
+    if cfg.reading in FAITHFUL_READINGS and not grounder.goal_literals:
         from gala_core.evaluation.goals import goal_literals
 
         grounder.goal_literals = goal_literals(problem.goal, problem.objects)
         grounder.group_categories = _untold_categories(problem, steps, grounder)
+    grounder.intended = cfg.reading == "intended"
     state = initial_state(problem, cfg)
+    if grounder.intended:
+        grounder.initial = state.copy()
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []
     first: tuple[int, str] | None = None
@@ -1105,6 +1210,10 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
         executable.append(rec["ok"])
         trace.append(rec)
     ok = goal_holds(problem.goal, problem.objects, state.holds)
+    if not ok and cfg.reading == "intended":
+        # instances the goal names one by one but that started alike may be swapped
+        ok = goal_holds_renamed(problem.goal, problem.objects, state.holds,
+                                interchangeable(problem))
     unsat = [] if ok else unsatisfied_conjuncts(problem.goal, problem.objects, state.holds)
     return SimulationResult(executable, trace, state, first, ok, unsat,
                             time.perf_counter() - t0)
