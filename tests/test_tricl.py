@@ -270,6 +270,25 @@ def test_ablation_trains_only_its_terms():
     assert set(history[0]) == {"g", "m", "loss"}
 
 
+def test_the_untrained_control_keeps_its_initialisation_and_logs_its_initial_loss():
+    """tricl.untrained: the weights are build_model's seeded ones, and the history (what
+    dvclive's plots and metrics/tricl.json show) is one entry, the loss at initialisation."""
+    from gala_core.tricl.train import build_model
+
+    graphs = clustered_graphs(8)
+    p = TrainParams.from_dict({**SMALL, "untrained": True})
+    logged = []
+    model, history = train(graphs, 8, p, log_epoch=lambda e, m: logged.append((e, m)),
+                           progress=False)
+    init = build_model(8, p)
+    for (k, va), vb in zip(model.state_dict().items(), init.state_dict().values()):
+        assert torch.equal(va, vb), k
+    assert len(history) == 1 and logged == [(0, history[0])]
+    assert set(history[0]) == {"n", "g", "m", "loss"} and history[0]["loss"] > 0
+    trained = train(graphs, 8, TrainParams.from_dict(SMALL), progress=False)[1]
+    assert trained[-1]["loss"] < history[0]["loss"]  # training lowers what the control starts at
+
+
 @pytest.mark.parametrize("case", ["one_node", "no_hyperedges", "empty_text", "empty_hyperedge"])
 def test_degenerate_graphs_train_and_encode_without_nan(case):
     rng = np.random.default_rng(0)

@@ -426,6 +426,8 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     if unscored:
         notes.append(f"{unscored} attributes without a score (not flagged)")
     source = (f"checkpoint {checkpoint_in}" if checkpoint_in is not None else
+              f"untrained: the control, L at initialisation on {len(train_idx)} instances"
+              if train_p.untrained else
               f"{train_p.epochs} epochs on {len(train_idx)} {'+'.join(train_splits)} instances")
     final = (f", final L {history[-1]['loss']:.4f}" if history else "")
     summary("tricl-encode", f"{len(per_sample)} instances encoded ({source}{final}); room "

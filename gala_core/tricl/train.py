@@ -169,9 +169,12 @@ def train(graphs: Sequence[HypergraphData], in_dim: int, p: TrainParams,
         generator = torch.Generator().manual_seed(p.seed)
         history: list[dict[str, float]] = []
         model.train()
-        # the control row of Table 2: the encoder stays at its seeded initialisation
-        epochs = 0 if p.untrained else p.epochs
-        bar = tqdm(range(epochs), desc="tricl-encode[train]", unit="epoch",
+        if p.untrained:  # the control row of Table 2: the encoder stays at its seeded initialisation
+            means = _initial_losses(model, graphs, p, generator)
+            if log_epoch is not None:
+                log_epoch(0, means)
+            return model, [means]
+        bar = tqdm(range(p.epochs), desc="tricl-encode[train]", unit="epoch",
                    disable=not progress)
         for epoch in bar:
             order = torch.randperm(len(graphs), generator=generator).tolist()
@@ -195,6 +198,24 @@ def train(graphs: Sequence[HypergraphData], in_dim: int, p: TrainParams,
             if progress and means:
                 bar.set_postfix(loss=f"{means['loss']:.4f}")
     return model, history
+
+
+@torch.no_grad()
+def _initial_losses(model: TriCL, graphs: Sequence[HypergraphData], p: TrainParams,
+                    generator: torch.Generator) -> dict[str, float]:
+    """The loss terms of the untrained encoder over ``graphs`` (one pass, no step): what the
+    control row's history records, so that its L sits beside the trained rows' curves."""
+    sums: dict[str, float] = {}
+    weight = 0
+    for start in range(0, len(graphs), p.batch_size):
+        batch = collate(list(graphs[start:start + p.batch_size]))
+        terms = loss_terms(model, batch, p, generator)
+        n = max(1, batch.x.size(0))
+        weight += n
+        for name, value in {**terms, "loss": tricl_loss(terms, p.losses, p.alpha_g,
+                                                       p.alpha_m)}.items():
+            sums[name] = sums.get(name, 0.0) + float(value) * n
+    return {k: v / max(1, weight) for k, v in sums.items()}
 
 
 @dataclass
