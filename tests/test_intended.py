@@ -16,9 +16,11 @@ from gala_core.evaluation.intended import (
     state_filter,
     surface_or_container,
 )
-from gala_core.evaluation.simulator import SimConfig, simulate
+from gala_core.evaluation.simulator import simulate
+from tests.support.conf import sim_config
 
-INTENDED = SimConfig(reading="intended")
+INTENDED = sim_config(reading="intended")
+STRICT = sim_config(reading="strict")
 
 
 def problem(objects: str, init: str, goal: str):
@@ -57,7 +59,7 @@ def test_an_indexed_relation_counts_the_related_ones_and_a_name_keeps_its_instan
     # later steps name the book as it was named when grabbed, though it left the shelf
     assert instances(r, 5)[0] == "book.n.02_5" and r.trace[5]["args"][0]["how"] == "bound-name"
     assert r.goal_satisfied and all(r.executable)
-    strict = simulate(books, plan)
+    strict = simulate(books, plan, config=STRICT)
     assert instances(strict, 1) == ["book.n.02_1"] and not strict.goal_satisfied
 
 
@@ -73,7 +75,7 @@ def test_a_state_word_with_an_index_counts_the_instances_in_that_state():
     r = simulate(p, plan, config=INTENDED)
     assert instances(r, 2)[0] == "shoe.n.01_2" and instances(r, 3)[0] == "shoe.n.01_3"
     assert r.goal_satisfied
-    assert not simulate(p, plan).goal_satisfied  # strictly, dusty_shoe_2 is shoe 2 again
+    assert not simulate(p, plan, config=STRICT).goal_satisfied  # strictly, dusty_shoe_2 is shoe 2 again
 
 
 def test_a_compound_name_is_the_thing_where_it_is_and_a_plural_head_all_of_them():
@@ -90,7 +92,7 @@ def test_a_compound_name_is_the_thing_where_it_is_and_a_plural_head_all_of_them(
     assert instances(r, 1) == ["sock.n.01_2"]
     assert r.trace[2]["args"][0]["group"] == ["walker.n.01_1", "walker.n.01_2"]
     assert r.goal_satisfied, r.unsatisfied
-    strict = simulate(p, plan)
+    strict = simulate(p, plan, config=STRICT)
     assert instances(strict, 1) == ["floor.n.01_1"] and not strict.goal_satisfied
 
 
@@ -110,7 +112,7 @@ def test_room_words_letters_and_one_word_rooms_name_instances():
     r = simulate(p, plan, config=INTENDED)
     assert instances(r, 2) == ["table.n.02_2"] and instances(r, 5) == ["carton.n.02_2"]
     assert r.goal_satisfied
-    assert not simulate(p, plan).goal_satisfied
+    assert not simulate(p, plan, config=STRICT).goal_satisfied
 
 
 def test_argument_roles_tool_and_container_by_kind():
@@ -128,7 +130,7 @@ def test_argument_roles_tool_and_container_by_kind():
     assert instances(r, 3) == ["shoe.n.01_1", "rag.n.01_1"]
     assert instances(r, 6) == ["book.n.02_1", "carton.n.02_1"]
     assert r.goal_satisfied
-    strict = simulate(p, plan)
+    strict = simulate(p, plan, config=STRICT)
     assert instances(strict, 3)[0] == "rag.n.01_1" and not strict.goal_satisfied
 
 
@@ -144,7 +146,7 @@ def test_a_surface_takes_things_on_it_a_container_in_it():
     r = simulate(p, plan, config=INTENDED)
     assert ("ontop", "apple.n.01_1", "plate.n.04_1") in r.final_state.facts
     assert r.goal_satisfied
-    assert not simulate(p, plan).goal_satisfied
+    assert not simulate(p, plan, config=STRICT).goal_satisfied
 
 
 @pytest.fixture()
@@ -173,7 +175,7 @@ def test_appliances_and_tools_have_their_written_effects(kitchen):
     assert ("stained", "plate.n.04_1") not in f  # the dishwasher washed the plate
     assert ("sliced", "peach.n.03_1") in f  # a knife laid on the peach cut it
     assert r.goal_satisfied
-    strict = simulate(kitchen, plan)
+    strict = simulate(kitchen, plan, config=STRICT)
     assert strict.unsatisfied == ["(soaked rag.n.01_1)", "(not (stained plate.n.04_1))",
                                   "(sliced peach.n.03_1)"]
 
@@ -187,7 +189,7 @@ def test_under_a_walked_to_place_and_a_target_in_the_verb():
                  ["walk_to(table)", "grab(modem)", "walk_to(floor)", "place_under_table(modem)"]):
         r = simulate(p, plan, config=INTENDED)
         assert r.goal_satisfied, (plan, r.trace)
-        assert not simulate(p, plan).goal_satisfied
+        assert not simulate(p, plan, config=STRICT).goal_satisfied
 
 
 def test_a_thing_by_a_piece_of_furniture_is_in_its_room():
@@ -201,7 +203,7 @@ def test_a_thing_by_a_piece_of_furniture_is_in_its_room():
             "walk_to(stove)", "grab(teapot)", "place_on_top(stove, teapot)"]
     r = simulate(p, plan, config=INTENDED)
     assert all(r.executable) and r.goal_satisfied
-    faithful = simulate(p, plan, config=SimConfig(reading="faithful"))
+    faithful = simulate(p, plan, config=sim_config(reading="faithful"))
     assert "not within reach" in faithful.trace[4]["reason"]
 
 
@@ -216,7 +218,7 @@ def test_interchangeable_instances_may_swap_but_not_across_initial_states():
             "place_on_floor(window, seat_on_floor)"]  # seat 2 stays on the bed
     r = simulate(seats, plan, config=INTENDED)
     assert r.goal_satisfied
-    assert not simulate(seats, plan, config=SimConfig(reading="faithful")).goal_satisfied
+    assert not simulate(seats, plan, config=sim_config(reading="faithful")).goal_satisfied
     plates = problem("plate.n.04_1 plate.n.04_2 - plate.n.04",
                      "(stained plate.n.04_1) (onfloor plate.n.04_1 floor.n.01_1) "
                      "(onfloor plate.n.04_2 floor.n.01_1)",
