@@ -27,13 +27,33 @@ E2E_FIXTURES = frozenset({"demo_template", "demo_project", "e2e_project"})
 MULTIPROC_FIXTURES = frozenset({"launch_env"})
 
 
+# Under pytest-xdist (``-n auto --dist loadgroup`` in pyproject), the work a worker takes at a time:
+# everything on the session's reproduced demo project together (it is built once), every launched
+# process group together (they bind ports), and otherwise a module (its module-scoped projects
+# are built once). The heaviest groups are handed out first, so that no worker starts one last.
+HEAVY_FIRST = ("demo_template", "tests.test_pipeline_e2e", "launch")
+
+
+def _group(item, names: set[str]) -> str:
+    if names & {"demo_template", "demo_project"}:
+        return "demo_template"
+    if names & MULTIPROC_FIXTURES:
+        return "launch"
+    return item.module.__name__
+
+
 def pytest_collection_modifyitems(config, items):
+    groups = {}
     for item in items:
         names = set(getattr(item, "fixturenames", ()))
         if names & E2E_FIXTURES:
             item.add_marker(pytest.mark.e2e)
         if names & MULTIPROC_FIXTURES:
             item.add_marker(pytest.mark.multiproc)
+        groups[item.nodeid] = _group(item, names)
+        item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
+    rank = {g: k for k, g in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(groups[item.nodeid], len(rank)))  # stable otherwise
 
 
 @pytest.fixture(scope="session")
