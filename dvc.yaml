@@ -22,6 +22,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/simulator.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/demo_data.py
@@ -407,6 +408,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/simulator.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/predict.py
@@ -448,6 +450,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/judge.py
         - gala_core/evaluation/judge_fit.py
         - gala_core/evaluation/lcs.py
@@ -505,6 +508,7 @@ stages:
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
         - gala_core/evaluation/grounding.py
+        - gala_core/evaluation/intended.py
         - gala_core/evaluation/judge.py
         - gala_core/evaluation/lcs.py
         - gala_core/evaluation/metrics.py

@@ -24,14 +24,15 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from gala_core.data.bddl import Atom, BddlProblem
 from gala_core.data.plans import Step, parse_plan
-from gala_core.evaluation.goals import goal_holds, unsatisfied_conjuncts
+from gala_core.evaluation.goals import goal_holds, goal_holds_renamed, unsatisfied_conjuncts
 from gala_core.evaluation.grounding import Grounder, Grounding
+from gala_core.evaluation.intended import interchangeable, receptacles, surface_or_container
 
 PLACEMENT = ("ontop", "inside", "onfloor", "under")
 SYMMETRIC = ("nextto", "touching")
@@ -53,6 +54,7 @@ TOGGLEABLE_WORDS = frozenset({
 HEAT_WORDS = frozenset({"stove", "oven", "microwave", "toaster", "grill", "cooktop", "burner",
                         "fireplace", "kettle"})
 WATER_WORDS = frozenset({"sink", "faucet", "tap", "shower", "bathtub", "tub", "hose", "pool"})
+WASHER_WORDS = frozenset({"dishwasher", "washer", "washing_machine"})
 VESSEL_WORDS = frozenset({"teapot", "kettle", "pot", "saucepan", "pan", "bucket", "bowl",
                           "cup", "mug", "basin", "jar", "bottle", "teacup", "pitcher"})
 SLICER_WORDS = frozenset({"knife", "cleaver", "scissors", "slicer", "blade", "saw", "peeler"})
@@ -66,8 +68,9 @@ CLEANER_WORDS = frozenset({"rag", "towel", "dishtowel", "cloth", "sponge", "brus
 class Rule:
     """One row of the rule table.
 
-    ``kind`` selects the effect; ``pre`` lists precondition checks (names of
-    :data:`PRECONDITIONS`), checked in order, the first failing one is the step's reason;
+    ``kind`` selects the effect (its function in :data:`EFFECTS`); ``pre`` lists precondition
+    checks (names of :data:`CHECKS`), checked in order, the first failing one is the step's
+    reason;
     ``effect`` documents the effect; ``param`` is a kind-specific parameter (a relation for
     ``place``, a state for ``set``/``unset``, ...).
     """
@@ -140,7 +143,9 @@ RULES: dict[str, Rule] = {
 }
 
 
-READINGS = ("strict", "faithful")
+READINGS = ("strict", "faithful", "intended")
+#: Readings that include the faithful rules (``intended`` adds its own on top).
+FAITHFUL_READINGS = ("faithful", "intended")
 COLD_WORDS = frozenset({"refrigerator", "fridge", "freezer"})
 
 
@@ -170,7 +175,9 @@ class SimConfig:
     # person gives it, generic rules only: a step naming a category binds, among instances the
     # text cannot tell apart, to the one the goal still needs; things put down while the agent
     # stands at one spot, or resting on / in one support, are next to each other; putting
-    # something in a refrigerator / freezer freezes it. See docs/evaluation.md.
+    # something in a refrigerator / freezer freezes it. See docs/evaluation.md. "intended": the
+    # faithful rules plus those of gala_core/evaluation/intended.py (names that tell instances
+    # apart, argument roles, interchangeable instances); see docs/simulator.md.
     reading: str
 
     def __post_init__(self):
@@ -214,8 +221,13 @@ class WorldState:
     spot_relation: tuple[str, str] | None = None  # set by walk_to(under_X) / walk_to(near_X)
     agent_spot: str | None = None  # the furniture the agent walked to (fixed until it walks)
     extra_spots: tuple[str, ...] = ()  # walk_to(cabinets): every cabinet is at hand
-    faithful: bool = False  # SimConfig.reading == "faithful": the derived nextto below
+    faithful: bool = False  # SimConfig.reading in FAITHFUL_READINGS: the derived nextto below
     placed_at: dict[str, str] = field(default_factory=dict)  # object -> agent's spot then
+    intended: bool = False  # SimConfig.reading == "intended" (gala_core/evaluation/intended.py)
+    # intended reading: a name that told an instance apart -> that instance, for the whole plan
+    bound_names: dict[str, str] = field(default_factory=dict)
+    receptacles: frozenset[str] = frozenset()  # intended reading: intended.receptacles
+    surface_use: dict[str, str] = field(default_factory=dict)  # intended.surface_or_container
 
     @classmethod
     def from_problem(cls, problem: BddlProblem) -> "WorldState":
@@ -249,7 +261,8 @@ class WorldState:
         return WorldState(self.objects, self.fixture_room, set(self.facts), self.agent_at,
                           self.agent_room, list(self.held), set(self.placed), self.rooms,
                           self.openable, self.toggleable, self.spot_relation, self.agent_spot,
-                          self.extra_spots, self.faithful, dict(self.placed_at))
+                          self.extra_spots, self.faithful, dict(self.placed_at), self.intended,
+                          dict(self.bound_names), self.receptacles, self.surface_use)
 
     # -- queries ------------------------------------------------------------------------------
 
@@ -300,6 +313,11 @@ class WorldState:
                 return self.fixture_room[x]
             if x in self.held:
                 return self.agent_room
+        if self.intended:  # put down by the cabinet (on a counter the BDDL omits): its room
+            chain = [obj] + self.ancestors(obj)
+            for f in sorted(self.facts):
+                if len(f) == 3 and f[0] == "nextto" and f[1] == chain[-1] and f[2] in self.fixture_room:
+                    return self.fixture_room[f[2]]
         return None
 
     def can_reach(self, obj: str, proximity: str = "spot") -> bool:
@@ -437,6 +455,10 @@ class WorldState:
                 # "place the rag on the high chair": the annotators' way of writing a wipe
                 self.facts.discard(("dusty", target))
                 self.facts.discard(("stained", target))
+        if (self.intended and _has_word(self.objects.get(obj, ""), SLICER_WORDS)
+                and target in self.objects and target not in self.fixture_room):
+            # "place_on_top(peach, knife)": laying a knife on a thing is how they write a cut
+            self.facts.add(("sliced", target))
 
     def floor_of_room(self, room: str | None) -> str | None:
         floors = [o for o, c in self.objects.items() if c == "floor.n.01"]
@@ -482,97 +504,157 @@ def _inst(g: Grounding | None) -> str | None:
     return g.instance if g is not None else None
 
 
+# -- preconditions: one function per name of a Rule's ``pre``; None = holds, else the reason --
+
+
+def _pre_obj_grounded(c: _Ctx) -> str | None:
+    if c.obj is None:
+        return "no object given"
+    if c.obj.instance is None:
+        return f"unknown object '{c.obj.arg}': {c.obj.reason}"
+    return None
+
+
+def _pre_scene_obj_grounded(c: _Ctx) -> str | None:
+    # open(door), switch_on(faucet): the BDDL lists task objects only; an undeclared
+    # scene object is accepted when the planner names one, and changes nothing.
+    if c.obj is None:
+        return "no object given"
+    if c.obj.instance is None and not c.config.undeclared_scene_objects:
+        return f"unknown object '{c.obj.arg}': {c.obj.reason}"
+    return None
+
+
+def _pre_target_grounded(c: _Ctx) -> str | None:
+    if c.target is None:
+        return "no target given" if c.state.agent_at is None else None
+    if c.target.instance is None and not (c.config.undeclared_scene_objects
+                                          and not c.target.is_room):
+        return f"unknown target '{c.target.arg}': {c.target.reason}"
+    return None
+
+
+def _reach_reason(c: _Ctx, g: Grounding | None) -> str | None:
+    x = _inst(g)
+    if x is None or (g is not None and g.is_room):
+        return None
+    s = c.state
+    return None if s.can_reach(x, c.config.proximity) else (
+        f"{x} is not within reach of the agent (at {s.agent_at})")
+
+
+def _pre_obj_reachable(c: _Ctx) -> str | None:
+    return _reach_reason(c, c.obj)
+
+
+def _pre_target_reachable(c: _Ctx) -> str | None:
+    return _reach_reason(c, c.target)
+
+
+def _pre_tool_reachable(c: _Ctx) -> str | None:
+    s, tl = c.state, _inst(c.tool)
+    if c.tool is not None and tl is None:
+        return None  # an unknown tool argument is ignored (e.g. "water")
+    if tl is not None and not s.can_reach(tl, c.config.proximity) and not (
+            s.room_of(tl) is not None and s.room_of(tl) == s.agent_room):
+        return f"tool {tl} is not within reach"
+    return None
+
+
+def _pre_obj_movable(c: _Ctx) -> str | None:
+    s, o = c.state, _inst(c.obj)
+    if c.obj.is_room or s.objects.get(o) in ("floor.n.01", "agent.n.01") or o in s.fixture_room:
+        return f"{o} is a fixture and cannot be picked up"
+    return None
+
+
+def _pre_obj_not_in_closed(c: _Ctx) -> str | None:
+    if not c.config.require_open:
+        return None
+    o = _inst(c.obj)
+    box = c.state.closed_container(o)
+    return f"{o} is inside closed {box}" if box else None
+
+
+def _pre_hand_free(c: _Ctx) -> str | None:
+    s, o = c.state, _inst(c.obj)
+    if o in s.held:
+        return None
+    cap = c.config.hand_capacity
+    full = cap is not None and len(s.held) >= cap
+    return f"hands full (holding {', '.join(s.held)})" if full else None
+
+
+def _pre_obj_held(c: _Ctx) -> str | None:
+    s, cfg, o = c.state, c.config, _inst(c.obj)
+    if o in s.held:
+        return None
+    if (cfg.implicit_grab and o not in s.fixture_room and s.can_reach(o, cfg.proximity)
+            and s.objects.get(o) not in ("floor.n.01", "agent.n.01")
+            and not (cfg.require_open and s.closed_container(o))):
+        return None  # picked up on the way: annotators often skip grab()
+    return f"not holding {o}"
+
+
+def _pre_target_not_obj(c: _Ctx) -> str | None:
+    o, t = _inst(c.obj), _inst(c.target)
+    return f"cannot place {o} relative to itself" if t == o else None
+
+
+def _pre_target_open(c: _Ctx) -> str | None:
+    s, t = c.state, _inst(c.target)
+    if not c.config.require_open or t is None or c.spatial is not None:
+        return None
+    return f"{t} is closed" if t in s.openable and ("open", t) not in s.facts else None
+
+
+def _pre_obj_openable(c: _Ctx) -> str | None:
+    if not c.config.strict_affordances:
+        return None
+    s, o = c.state, _inst(c.obj)
+    ok = o in s.openable or o in s.fixture_room and _has_word(s.objects[o], OPENABLE_WORDS)
+    return None if ok else f"{o} cannot be opened or closed"
+
+
+def _pre_obj_toggleable(c: _Ctx) -> str | None:
+    if not c.config.strict_affordances:
+        return None
+    o = _inst(c.obj)
+    return None if o in c.state.toggleable else f"{o} cannot be switched on or off"
+
+
+def _pre_clean_tool(c: _Ctx) -> str | None:
+    if not c.config.clean_needs_tool:
+        return None
+    return None if _tool_near(c, CLEANER_WORDS) else (
+        f"no cleaning tool within reach to clean {_inst(c.obj)}")
+
+
+def _pre_slice_tool(c: _Ctx) -> str | None:
+    if not c.config.slice_needs_tool:
+        return None
+    return None if _tool_near(c, SLICER_WORDS) else f"no knife within reach to slice {_inst(c.obj)}"
+
+
+#: Precondition name (as a Rule's ``pre`` lists it) -> its check.
+CHECKS: dict[str, Callable[[_Ctx], str | None]] = {
+    "obj_grounded": _pre_obj_grounded, "scene_obj_grounded": _pre_scene_obj_grounded,
+    "target_grounded": _pre_target_grounded, "obj_reachable": _pre_obj_reachable,
+    "target_reachable": _pre_target_reachable, "tool_reachable": _pre_tool_reachable,
+    "obj_movable": _pre_obj_movable, "obj_not_in_closed": _pre_obj_not_in_closed,
+    "hand_free": _pre_hand_free, "obj_held": _pre_obj_held,
+    "target_not_obj": _pre_target_not_obj, "target_open": _pre_target_open,
+    "obj_openable": _pre_obj_openable, "obj_toggleable": _pre_obj_toggleable,
+    "clean_tool": _pre_clean_tool, "slice_tool": _pre_slice_tool,
+}
+PRECONDITIONS = tuple(CHECKS)
+
+
 def _check(name: str, c: _Ctx) -> str | None:
     """Run precondition ``name``; None when it holds, else the reason."""
-    s, cfg = c.state, c.config
-    o, t = _inst(c.obj), _inst(c.target)
-    if name == "obj_grounded":
-        if c.obj is None:
-            return "no object given"
-        if o is None:
-            return f"unknown object '{c.obj.arg}': {c.obj.reason}"
-        return None
-    if name == "scene_obj_grounded":
-        # open(door), switch_on(faucet): the BDDL lists task objects only; an undeclared
-        # scene object is accepted when the planner names one, and changes nothing.
-        if c.obj is None:
-            return "no object given"
-        if o is None and not cfg.undeclared_scene_objects:
-            return f"unknown object '{c.obj.arg}': {c.obj.reason}"
-        return None
-    if name == "target_grounded":
-        if c.target is None:
-            return "no target given" if s.agent_at is None else None
-        if t is None and not (cfg.undeclared_scene_objects and not c.target.is_room):
-            return f"unknown target '{c.target.arg}': {c.target.reason}"
-        return None
-    if name == "obj_reachable":
-        if o is None or (c.obj is not None and c.obj.is_room):
-            return None
-        return None if s.can_reach(o, cfg.proximity) else f"{o} is not within reach of the agent (at {s.agent_at})"
-    if name == "target_reachable":
-        if t is None or (c.target is not None and c.target.is_room):
-            return None
-        return None if s.can_reach(t, cfg.proximity) else f"{t} is not within reach of the agent (at {s.agent_at})"
-    if name == "tool_reachable":
-        tl = _inst(c.tool)
-        if c.tool is not None and tl is None:
-            return None  # an unknown tool argument is ignored (e.g. "water")
-        if tl is not None and not s.can_reach(tl, cfg.proximity) and not (
-                s.room_of(tl) is not None and s.room_of(tl) == s.agent_room):
-            return f"tool {tl} is not within reach"
-        return None
-    if name == "obj_movable":
-        if c.obj.is_room or s.objects.get(o) in ("floor.n.01", "agent.n.01") or o in s.fixture_room:
-            return f"{o} is a fixture and cannot be picked up"
-        return None
-    if name == "obj_not_in_closed":
-        if not cfg.require_open:
-            return None
-        box = s.closed_container(o)
-        return f"{o} is inside closed {box}" if box else None
-    if name == "hand_free":
-        if o in s.held:
-            return None
-        cap = cfg.hand_capacity
-        return f"hands full (holding {', '.join(s.held)})" if cap is not None and len(s.held) >= cap else None
-    if name == "obj_held":
-        if o in s.held:
-            return None
-        if (cfg.implicit_grab and o not in s.fixture_room and s.can_reach(o, cfg.proximity)
-                and s.objects.get(o) not in ("floor.n.01", "agent.n.01")
-                and not (cfg.require_open and s.closed_container(o))):
-            return None  # picked up on the way: annotators often skip grab()
-        return f"not holding {o}"
-    if name == "target_not_obj":
-        return f"cannot place {o} relative to itself" if t == o else None
-    if name == "target_open":
-        if not cfg.require_open or t is None or c.spatial is not None:
-            return None
-        return f"{t} is closed" if t in s.openable and ("open", t) not in s.facts else None
-    if name == "obj_openable":
-        if not cfg.strict_affordances:
-            return None
-        return None if (o in s.openable or o in s.fixture_room and _has_word(s.objects[o], OPENABLE_WORDS)) else f"{o} cannot be opened or closed"
-    if name == "obj_toggleable":
-        if not cfg.strict_affordances:
-            return None
-        return None if o in s.toggleable else f"{o} cannot be switched on or off"
-    if name == "clean_tool":
-        if not cfg.clean_needs_tool:
-            return None
-        return None if _tool_near(c, CLEANER_WORDS) else f"no cleaning tool within reach to clean {o}"
-    if name == "slice_tool":
-        if not cfg.slice_needs_tool:
-            return None
-        return None if _tool_near(c, SLICER_WORDS) else f"no knife within reach to slice {o}"
-    raise KeyError(f"unknown precondition {name!r}")
-
-
-PRECONDITIONS = ("obj_grounded", "scene_obj_grounded", "target_grounded", "obj_reachable", "target_reachable",
-                 "tool_reachable", "obj_movable", "obj_not_in_closed",
-                 "hand_free", "obj_held", "target_not_obj", "target_open", "obj_openable",
-                 "obj_toggleable", "clean_tool", "slice_tool")
+    if name not in CHECKS:
+        raise KeyError(f"unknown precondition {name!r}")
+    return CHECKS[name](c)
 
 
 def _tool_near(c: _Ctx, words: frozenset[str]) -> bool:
@@ -582,110 +664,181 @@ def _tool_near(c: _Ctx, words: frozenset[str]) -> bool:
     return any(_has_word(s.objects[h], words) for h in s.held)
 
 
-def _effect(rule: Rule, c: _Ctx) -> None:
-    s = c.state
-    o, t = _inst(c.obj), _inst(c.target)
-    k = rule.kind
-    if o is None and k != "navigate":
-        return  # an undeclared scene object (open(door)): accepted, no modelled effect
-    if k in ("place", "place_floor") and c.spatial is not None:
-        rel, anchor = c.spatial
-        floor = s.floor_of_room(s.room_of(anchor) or s.agent_room)
-        if floor is not None and floor != o:
-            s.put(o, "onfloor", floor)
-        else:
-            s.detach(o)
-            if o in s.held:
-                s.held.remove(o)
-            s.placed.add(o)
-        s.facts.add((rel, o, anchor))
-        _after_place(s, o)
+# -- effects: one function per Rule ``kind``, run after every precondition held -----------------
+
+
+def _put_down_by_anchor(c: _Ctx) -> None:
+    """place_inside(modem, under_table): on the floor there, in that relation to the anchor."""
+    s, o = c.state, _inst(c.obj)
+    rel, anchor = c.spatial
+    floor = s.floor_of_room(s.room_of(anchor) or s.agent_room)
+    if floor is not None and floor != o:
+        s.put(o, "onfloor", floor)
+    else:
+        s.detach(o)
+        if o in s.held:
+            s.held.remove(o)
+        s.placed.add(o)
+    s.facts.add((rel, o, anchor))
+    _after_place(s, o)
+
+
+def _effect_navigate(rule: Rule, c: _Ctx) -> None:
+    s, o = c.state, _inst(c.obj)
+    if o is None:
+        return  # an unknown place: the agent's position is not known better than before
+    s.agent_at = o
+    s.agent_room = s.room_of(o) or s.agent_room
+    # Where the agent stands does not move when it picks the object up afterwards.
+    s.agent_spot = s.spot(o) if o and o not in s.rooms and o not in s.held else None
+    s.extra_spots = tuple(dict.fromkeys(s.spot(m) for m in c.obj.group if m not in s.held)
+                          ) if c.obj is not None and len(c.obj.group) > 1 else ()
+    arg = c.step.args[0].lower() if c.step.args else ""
+    rel = next((r for p, r in _SPATIAL_PREFIXES if arg.startswith(p)), None)
+    s.spot_relation = (rel, o) if rel and o else None
+    if s.spot_relation is None and c.spatial is not None:  # intended: walk_to(floor_under_table)
+        s.spot_relation = c.spatial
+
+
+def _effect_grab(rule: Rule, c: _Ctx) -> None:
+    s, o = c.state, _inst(c.obj)
+    if o not in s.held:
+        s.detach(o)
+        s.held.append(o)
+
+
+def _effect_place(rule: Rule, c: _Ctx) -> None:
+    s, o, t = c.state, _inst(c.obj), _inst(c.target)
+    if c.spatial is not None:
+        _put_down_by_anchor(c)
         return
-    if k == "place" and c.target is not None and t is None:
+    if c.target is not None and t is None:
         # onto an undeclared surface ("countertop" missing from the BDDL): put down here
         s.put(o, "nextto", s.agent_spot or s.agent_at or o)
         s.facts.discard(("nextto", o, o))
         return
-    if k == "navigate" and o is None:
-        return  # an unknown place: the agent's position is not known better than before
-    if k == "navigate":
-        s.agent_at = o
-        s.agent_room = s.room_of(o) or s.agent_room
-        # Where the agent stands does not move when it picks the object up afterwards.
-        s.agent_spot = s.spot(o) if o and o not in s.rooms and o not in s.held else None
-        s.extra_spots = tuple(dict.fromkeys(s.spot(m) for m in c.obj.group if m not in s.held)
-                              ) if c.obj is not None and len(c.obj.group) > 1 else ()
-        arg = c.step.args[0].lower() if c.step.args else ""
-        rel = next((r for p, r in _SPATIAL_PREFIXES if arg.startswith(p)), None)
-        s.spot_relation = (rel, o) if rel and o else None
-    elif k == "grab":
-        if o not in s.held:
-            s.detach(o)
-            s.held.append(o)
-    elif k == "place":
-        rel = rule.param
-        target = t if t is not None else s.agent_at
-        if c.target is not None and c.target.is_room:
-            target = s.floor_of_room(t)
-            rel = "onfloor"
-        if s.objects.get(target) == "floor.n.01" and rel in ("ontop", "nextto"):
-            rel = "onfloor"
-        if rel == "nextto":
-            sup = s.support(target)
-            s.put(o, sup[0] if sup else "onfloor", sup[1] if sup else (s.floor_of_room(s.agent_room) or target))
-            s.facts.add(("nextto", o, target))
-        else:
-            s.put(o, rel, target)
-        if rel == "onfloor":
-            _spot_relation(s, o)
-        _near_agent_spot(s, o, target)
-        _after_place(s, o)
-    elif k == "place_floor":
-        floor = t if (t and s.objects.get(t) == "floor.n.01") else s.floor_of_room(
-            t if (c.target is not None and c.target.is_room) else (
-                s.room_of(t) if t else s.agent_room) or s.agent_room)
-        if floor is None:
-            s.held.remove(o)
-            s.placed.add(o)
-        else:
-            s.put(o, "onfloor", floor)
-        near = t if (t and t in s.objects and s.objects.get(t) != "floor.n.01") else None
-        if near:  # place_on_floor(door, lamp): on the floor by the door
-            s.facts.add(("nextto", o, near))
+    rel = rule.param
+    target = t if t is not None else s.agent_at
+    if s.intended and rel in ("ontop", "inside"):  # things go on a plate, in a basket
+        rel = s.surface_use.get(s.objects.get(target or "", ""), rel)
+    if c.target is not None and c.target.is_room:
+        target = s.floor_of_room(t)
+        rel = "onfloor"
+    if s.objects.get(target) == "floor.n.01" and rel in ("ontop", "nextto"):
+        rel = "onfloor"
+    if rel == "nextto":
+        sup = s.support(target)
+        s.put(o, sup[0] if sup else "onfloor", sup[1] if sup else (s.floor_of_room(s.agent_room) or target))
+        s.facts.add(("nextto", o, target))
+    else:
+        s.put(o, rel, target)
+    if rel == "onfloor":
         _spot_relation(s, o)
-        _near_agent_spot(s, o, near)
-    elif k == "set":
-        s.facts.add((rule.param, o))
-    elif k == "unset":
-        s.facts.discard((rule.param, o))
-    elif k == "toggle_on":
-        s.facts.add(("toggled_on", o))
-        _apply_appliance(s, o)
-    elif k == "clean":
-        s.facts.discard(("dusty", o))
-        if "not stained" in rule.effect:
-            s.facts.discard(("stained", o))
-    elif k == "pour":
-        if t is not None:
-            s.facts.add(("soaked", t))
-    elif k == "empty":
-        dest = t
-        for f in list(s.facts):
-            if len(f) == 3 and f[0] == "inside" and f[2] == o:
-                if dest is not None:
-                    s.put(f[1], "inside", dest)
-                else:
-                    sup = s.support(o)
-                    if sup:
-                        s.put(f[1], sup[0], sup[1])
-    elif k == "apply":
-        if t is not None:
-            s.facts.discard(("dusty", t))
-            s.facts.discard(("stained", t))
-    elif k == "wait":
-        for f in list(s.facts):
-            if f[0] == "frozen" and not any(_has_word(s.objects.get(a, ""), frozenset({"refrigerator", "freezer", "fridge"})) for a in s.ancestors(f[1])):
-                s.facts.discard(f)
+    _near_agent_spot(s, o, target)
+    _after_place(s, o)
+
+
+def _effect_place_floor(rule: Rule, c: _Ctx) -> None:
+    s, o, t = c.state, _inst(c.obj), _inst(c.target)
+    if c.spatial is not None:
+        _put_down_by_anchor(c)
+        return
+    floor = t if (t and s.objects.get(t) == "floor.n.01") else s.floor_of_room(
+        t if (c.target is not None and c.target.is_room) else (
+            s.room_of(t) if t else s.agent_room) or s.agent_room)
+    if floor is None:
+        s.held.remove(o)
+        s.placed.add(o)
+    else:
+        s.put(o, "onfloor", floor)
+    near = t if (t and t in s.objects and s.objects.get(t) != "floor.n.01") else None
+    if near:  # place_on_floor(door, lamp): on the floor by the door
+        s.facts.add(("nextto", o, near))
+    _spot_relation(s, o)
+    _near_agent_spot(s, o, near)
+
+
+def _effect_set(rule: Rule, c: _Ctx) -> None:
+    c.state.facts.add((rule.param, _inst(c.obj)))
+    if _opens_water(rule, c):  # intended: open(faucet) turns the water on
+        c.state.facts.add(("toggled_on", _inst(c.obj)))
+        _apply_appliance(c.state, _inst(c.obj))
+
+
+def _effect_unset(rule: Rule, c: _Ctx) -> None:
+    c.state.facts.discard((rule.param, _inst(c.obj)))
+    if _opens_water(rule, c):  # intended: close(faucet) turns it off
+        c.state.facts.discard(("toggled_on", _inst(c.obj)))
+
+
+def _opens_water(rule: Rule, c: _Ctx) -> bool:
+    return (c.state.intended and rule.param == "open"
+            and _has_word(c.state.objects.get(_inst(c.obj), ""), WATER_WORDS))
+
+
+def _effect_toggle_on(rule: Rule, c: _Ctx) -> None:
+    o = _inst(c.obj)
+    c.state.facts.add(("toggled_on", o))
+    _apply_appliance(c.state, o)
+
+
+def _effect_clean(rule: Rule, c: _Ctx) -> None:
+    o = _inst(c.obj)
+    c.state.facts.discard(("dusty", o))
+    if "not stained" in rule.effect:
+        c.state.facts.discard(("stained", o))
+
+
+def _effect_pour(rule: Rule, c: _Ctx) -> None:
+    t = _inst(c.target)
+    if t is not None:
+        c.state.facts.add(("soaked", t))
+
+
+def _effect_empty(rule: Rule, c: _Ctx) -> None:
+    s, o, dest = c.state, _inst(c.obj), _inst(c.target)
+    for f in list(s.facts):
+        if len(f) == 3 and f[0] == "inside" and f[2] == o:
+            if dest is not None:
+                s.put(f[1], "inside", dest)
+            else:
+                sup = s.support(o)
+                if sup:
+                    s.put(f[1], sup[0], sup[1])
+
+
+def _effect_apply(rule: Rule, c: _Ctx) -> None:
+    t = _inst(c.target)
+    if t is not None:
+        c.state.facts.discard(("dusty", t))
+        c.state.facts.discard(("stained", t))
+
+
+def _effect_wait(rule: Rule, c: _Ctx) -> None:
+    s = c.state
+    for f in list(s.facts):
+        if f[0] == "frozen" and not any(_has_word(s.objects.get(a, ""), COLD_WORDS)
+                                        for a in s.ancestors(f[1])):
+            s.facts.discard(f)
+
+
+def _effect_noop(rule: Rule, c: _Ctx) -> None:
+    return None
+
+
+#: Rule ``kind`` -> its effect.
+EFFECTS: dict[str, Callable[[Rule, _Ctx], None]] = {
+    "navigate": _effect_navigate, "grab": _effect_grab, "place": _effect_place,
+    "place_floor": _effect_place_floor, "set": _effect_set, "unset": _effect_unset,
+    "toggle_on": _effect_toggle_on, "clean": _effect_clean, "pour": _effect_pour,
+    "empty": _effect_empty, "apply": _effect_apply, "wait": _effect_wait, "noop": _effect_noop,
+}
+
+
+def _effect(rule: Rule, c: _Ctx) -> None:
+    if _inst(c.obj) is None and rule.kind != "navigate":
+        return  # an undeclared scene object (open(door)): accepted, no modelled effect
+    EFFECTS[rule.kind](rule, c)
 
 
 _SPATIAL_PREFIXES = (("under_", "under"), ("underneath_", "under"), ("below_", "under"),
@@ -728,11 +881,16 @@ def _apply_appliance(s: WorldState, app: str) -> None:
         for x in contents:
             s.facts.add(("soaked", x))
             s.facts.discard(("stained", x))
+    if s.intended and _has_word(cat, WASHER_WORDS):
+        for x in contents:  # a running dishwasher / washing machine washes what is in it
+            s.facts.discard(("stained", x))
+            s.facts.discard(("dusty", x))
 
 
 _SPATIAL_TARGET_RE = re.compile(
     r"^(?:(?P<head>.+?)_)?(?P<rel>under|underneath|below|beneath|near|next_to|beside|by|"
     r"touching)_(?P<anchor>.+?)(?:_(?:area|space|spot|location|place))?$")
+MAX_SPATIAL_CHARS = 200  # a walk target longer than this is no spatial name (bounded regex)
 _SPATIAL_RELATION = {"under": "under", "underneath": "under", "below": "under",
                      "beneath": "under", "touching": "touching"}
 
@@ -753,7 +911,8 @@ def _bind_spatial_target(args: list[str], gs: list[Grounding], state: WorldState
             continue
         head = m.group("head")
         others = [g for i, g in enumerate(gs) if i != ti]
-        if (others and head and c.config.reading == "faithful" and gs[ti].instance in state.held
+        if (others and head and c.config.reading in FAITHFUL_READINGS
+                and gs[ti].instance in state.held
                 and not any(g.instance in state.held for g in others)):
             # place_on_top(table_2, gym_shoe_under_table): the held shoe, named by where it
             # was, is the object; the other argument is the target
@@ -782,23 +941,7 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
     if not args:
         return
     if k in ("place", "place_floor"):
-        gs = [grounder.resolve(a, state, role="held") for a in args]
-        held = [i for i, g in enumerate(gs) if g.instance in state.held]
-        if _bind_spatial_target(args, gs, state, grounder, c):
-            return
-        if len(args) == 1:
-            if gs[0].instance not in state.held and state.held and k == "place":
-                # place_on_top(countertop): put what is in hand there
-                c.obj = Grounding(args[0], state.held[-1], "held-last")
-                c.target = grounder.resolve(args[0], state, role="target")
-            else:
-                c.obj = gs[0]
-            return
-        # ActPlan-1K writes place_inside(target, object); accept either order by what is held
-        oi = len(args) - 1 if (not held or len(args) - 1 in held) else held[0]
-        ti = 0 if oi != 0 else 1
-        c.obj = gs[oi]
-        c.target = grounder.resolve(args[ti], state, role="target")
+        _bind_place(rule, step, state, grounder, c)
         return
     if k in ("pour", "empty", "apply"):
         c.obj = grounder.resolve(args[0], state, role="held" if k == "pour" else "any")
@@ -807,6 +950,8 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
         return
     role = "grab" if k == "grab" else ("any" if k == "navigate" else "target")
     gs = [grounder.resolve(a, state, role=role) for a in args]
+    if k == "navigate" and state.intended:
+        c.spatial = _walk_relation(args[0], state, grounder)
     if len(gs) > 1 and k not in ("navigate", "grab"):
         # verb(target, tool) or verb(tool, target): the tool is the held / cleaning-like one
         held = [i for i, g in enumerate(gs) if g.instance in state.held]
@@ -815,8 +960,79 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
             ti = 1
         c.obj = gs[ti]
         c.tool = gs[1 - ti] if len(gs) == 2 else gs[1]
+        if state.intended:
+            _tool_by_kind(gs, state, c)
     else:
         c.obj = gs[0]
+
+
+def _bind_place(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx) -> None:
+    args = list(step.args)
+    gs = [grounder.resolve(a, state, role="held") for a in args]
+    held = [i for i, g in enumerate(gs) if g.instance in state.held]
+    if _bind_spatial_target(args, gs, state, grounder, c):
+        return
+    if len(args) == 1:
+        if gs[0].instance not in state.held and state.held and rule.kind == "place":
+            # place_on_top(countertop): put what is in hand there
+            c.obj = Grounding(args[0], state.held[-1], "held-last")
+            c.target = grounder.resolve(args[0], state, role="target")
+        else:
+            c.obj = gs[0]
+            if state.intended:  # place_under_table(modem): the verb names the target
+                c.target = _target_in_verb(step, state, grounder)
+        return
+    # ActPlan-1K writes place_inside(target, object); accept either order by what is held
+    oi = len(args) - 1 if (not held or len(args) - 1 in held) else held[0]
+    if state.intended and len(args) == 2 and len(held) != 1:
+        oi = _object_by_receptacle(gs, state, oi)
+    ti = 0 if oi != 0 else 1
+    c.obj = gs[oi]
+    c.target = grounder.resolve(args[ti], state, role="target")
+
+
+def _object_by_receptacle(gs: list[Grounding], state: WorldState, default: int) -> int:
+    """Intended reading, two objects both in hand (or neither): the one the problem uses as a
+    container or surface is the target (``place_inside(book, carton)``)."""
+    box = [i for i, g in enumerate(gs) if g.instance in state.receptacles]
+    return 1 - box[0] if len(box) == 1 else default
+
+
+def _tool_by_kind(gs: list[Grounding], state: WorldState, c: _Ctx) -> None:
+    """Intended reading: of a tool verb's arguments, the cleaning / cutting tool is the tool
+    (``clean(shoe, rag)`` with both in hand cleans the shoe)."""
+    def tool_like(g: Grounding) -> bool:
+        cat = state.objects.get(g.instance or "", "")
+        return _has_word(cat, CLEANER_WORDS) or _has_word(cat, SLICER_WORDS)
+
+    tools = [g for g in gs if g.instance is not None and tool_like(g)]
+    things = [g for g in gs if g.instance is not None and not tool_like(g)]
+    if tools and things:
+        c.obj, c.tool = things[0], tools[0]
+
+
+def _target_in_verb(step: Step, state: WorldState, grounder: Grounder) -> Grounding | None:
+    """``place_under_table(modem)``: the words after the canonical verb name the target."""
+    spelled = step.raw.split("(", 1)[0].strip().lower().replace("-", "_").replace(" ", "_")
+    rest = spelled[len(step.verb) + 1:] if spelled.startswith(step.verb + "_") else ""
+    if not rest:
+        return None
+    g = grounder.resolve(rest, state, role="target")
+    return g if g.instance is not None else None
+
+
+def _walk_relation(arg: str, state: WorldState, grounder: Grounder) -> tuple[str, str] | None:
+    """``walk_to(floor_under_table)``: the agent stands under the table (the next thing put
+    on the floor is under it), as ``walk_to(under_table)`` already reads."""
+    from gala_core.evaluation.grounding import normalise_text
+
+    m = _SPATIAL_TARGET_RE.match(normalise_text(arg)[:MAX_SPATIAL_CHARS])
+    if not m or not m.group("head"):
+        return None
+    anchor = grounder.resolve(m.group("anchor"), state, role="target")
+    if anchor.instance is None or anchor.is_room:
+        return None
+    return _SPATIAL_RELATION.get(m.group("rel"), "nextto"), anchor.instance
 
 
 @dataclass
@@ -936,7 +1152,11 @@ def _untold_categories(problem: BddlProblem, steps: Sequence[Step], grounder: Gr
 def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
     """The ``:init`` state as :func:`simulate` starts from it (``closed_default`` applied)."""
     state = WorldState.from_problem(problem)
-    state.faithful = config.reading == "faithful"
+    state.faithful = config.reading in FAITHFUL_READINGS
+    state.intended = config.reading == "intended"
+    if state.intended:
+        state.receptacles = receptacles(problem)
+        state.surface_use = surface_or_container(problem)
     if config.closed_default == "explicit":
         explicit = {lit.atom.args[0] for lit in problem.init
                     if lit.atom.predicate == "open" and lit.atom.args}
@@ -958,12 +1178,15 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     cfg = config
     steps = list(plan_steps) if plan_steps and isinstance(plan_steps[0], Step) else parse_plan(plan_steps or [])  # type: ignore[index,arg-type]
     grounder = grounder or Grounder(problem, embedder=embedder, threshold=cfg.grounding_threshold)
-    if cfg.reading == "faithful" and not grounder.goal_literals:
+    if cfg.reading in FAITHFUL_READINGS and not grounder.goal_literals:
         from gala_core.evaluation.goals import goal_literals
 
         grounder.goal_literals = goal_literals(problem.goal, problem.objects)
         grounder.group_categories = _untold_categories(problem, steps, grounder)
+    grounder.intended = cfg.reading == "intended"
     state = initial_state(problem, cfg)
+    if grounder.intended:
+        grounder.initial = state.copy()
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []
     first: tuple[int, str] | None = None
@@ -986,13 +1209,18 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
         executable.append(rec["ok"])
         trace.append(rec)
     ok = goal_holds(problem.goal, problem.objects, state.holds)
+    if not ok and cfg.reading == "intended":
+        # instances the goal names one by one but that started alike may be swapped
+        ok = goal_holds_renamed(problem.goal, problem.objects, state.holds,
+                                interchangeable(problem))
     unsat = [] if ok else unsatisfied_conjuncts(problem.goal, problem.objects, state.holds)
     return SimulationResult(executable, trace, state, first, ok, unsat,
                             time.perf_counter() - t0)
 
 
 __all__ = ["RULES", "Rule", "SimConfig", "WorldState", "SimulationResult", "simulate",
-           "execute_step", "initial_state", "exec_score", "PRECONDITIONS"]
+           "execute_step", "initial_state", "exec_score", "PRECONDITIONS", "CHECKS",
+           "EFFECTS"]
 
 
 def rules_markdown() -> str:

@@ -750,9 +750,10 @@ def _summarise(p: StageParams, inst: Instances, metrics: dict, history: list,
     cv = probe.get(f"{fit_split}_cv", {})
     if "fit_nodes" in cv:
         notes.append(f"probe fit on {cv['fit_nodes']} of {cv['n']} {fit_split} nodes")
+    trained_on = f"{metrics['instances']['trained_on']} {'+'.join(p.train_splits)} instances"
     source = (f"checkpoint {checkpoint_in}" if checkpoint_in is not None else
-              f"{p.train.epochs} epochs on {metrics['instances']['trained_on']} "
-              f"{'+'.join(p.train_splits)} instances")
+              f"untrained: the control, L at initialisation on {trained_on}"
+              if p.train.untrained else f"{p.train.epochs} epochs on {trained_on}")
     final = (f", final L {history[-1]['loss']:.4f}" if history else "")
     summary("tricl-encode", f"{len(inst.sample_ids)} instances encoded ({source}{final}); room "
                             f"probe {shown or 'n/a'}; G_k: {know['areas_before']} -> "
