@@ -65,3 +65,12 @@ def environment(repo: str | Path = REPO) -> dict:
 def stamp(repo: str | Path = REPO) -> dict:
     """``{"git_revision": ..., "environment": ...}``: what every results file starts with."""
     return {"git_revision": git_revision(repo), "environment": environment(repo)}
+
+
+def write_results(path: str | Path, report: dict) -> None:
+    """``report`` as a results file at ``path``: the :func:`stamp` first, keys sorted."""
+    import json
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({**stamp(), **report}, indent=2, sort_keys=True) + "\n")

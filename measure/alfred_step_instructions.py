@@ -16,7 +16,6 @@ beside the retrieval baseline on the same text. Usage (after the ALFRED DAG ran 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -101,11 +100,9 @@ def main() -> int:
     finally:
         os.chdir(cwd)
     if args.json:
-        from gala_core.provenance import stamp
+        from gala_core.provenance import write_results
 
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({**stamp(), **report}, indent=2, sort_keys=True)
-                                   + "\n")
+        write_results(args.json, report)
     return 0
 
 

@@ -14,7 +14,6 @@ activity-grouped CV accuracy inside train (what chooses: the smallest cap within
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -89,11 +88,9 @@ def main() -> int:
         report["chosen"] = min(ok) if ok else 0
         print(f"chosen on train: max_fit_nodes {report['chosen']}")
     if args.json:
-        from gala_core.provenance import stamp
+        from gala_core.provenance import write_results
 
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({**stamp(), **report}, indent=2, sort_keys=True)
-                                   + "\n")
+        write_results(args.json, report)
     return 0
 
 
