@@ -48,6 +48,26 @@ def test_each_rows_overrides_select_that_row_and_only_it(row):
     assert [r for r in ROWS if r.matches(params)] == [row]
 
 
+@pytest.mark.parametrize("row", ROWS, ids=[r.key for r in ROWS])
+def test_every_rows_settings_are_blanked_in_the_grid_fingerprint(row):
+    """The fingerprint that refuses mixed grids must ignore what a row sets (the control's
+    tricl.untrained included) and the seed keys, and nothing else."""
+    from gala_core.evaluation.ablations import ROW_KEYS
+    from gala_core.pipeline.ablations import _grid_fingerprint
+
+    params = _params()
+    for override in row.overrides():
+        key, value = override.split("=")
+        section, name = key.split(".")
+        assert key in ROW_KEYS
+        params[section][name] = (value.strip("[]").split(",") if value.startswith("[")
+                                 else value)
+    params["tricl"]["seed"] = params["finetune"]["seed"] = params["planner"]["seed"] = 2
+    assert _grid_fingerprint(params) == _grid_fingerprint(_params())
+    params["tricl"]["epochs"] = 1
+    assert _grid_fingerprint(params) != _grid_fingerprint(_params())
+
+
 def test_a_params_set_outside_the_grid_is_no_row_and_mixed_seeds_are_no_seed():
     assert row_of(_params(knowledge="raw")) is None
     assert row_of(_params(losses=("n",))) is None

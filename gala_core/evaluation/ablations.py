@@ -73,6 +73,11 @@ class AblationRow:
                 and bool(untrained) == self.untrained)
 
 
+# The params a row sets (AblationRow.overrides): experiments of one grid differ in these and the
+# seed keys alone.
+ROW_KEYS = ("sft.knowledge", "tricl.losses", "tricl.untrained")
+
+
 # The paper's Table 2 (ActPlan-1K, one run each): counterfactual then normal, Exec % / LCS / Corr %.
 ROWS: tuple[AblationRow, ...] = (
     AblationRow("gala", "GaLa", "refined", FULL_LOSSES,

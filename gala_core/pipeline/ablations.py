@@ -37,6 +37,7 @@ from gala_core.evaluation.ablations import (
     METRICS,
     PAPER_BENCHMARK,
     ROWS,
+    ROW_KEYS,
     ROWS_BY_KEY,
     SEED_KEYS,
     Run,
@@ -52,7 +53,7 @@ from gala_core.pipeline.common import summary
 DEFAULT_PREFIX = "abl"
 DECODINGS = {"greedy": "planner", "verified": "planner_verified"}  # eval/samples file stems
 # params that may differ between the experiments of one table: the row and the seed
-GRID_KEYS = ("sft.knowledge", "tricl.losses", *SEED_KEYS)
+GRID_KEYS = (*ROW_KEYS, *SEED_KEYS)
 
 
 @dataclass(frozen=True)
