@@ -56,12 +56,16 @@ def main(argv: list[str] | None = None) -> int:
     dest = base / "clone"
     try:
         subprocess.run(["git", "clone", "-q", str(REPO), str(dest)], check=True)
+        # the clone's own commit and lock: this checkout may move on while the run lasts
+        committed = base / "committed.dvc.lock"
+        committed.write_text(subprocess.run(["git", "show", "HEAD:dvc.lock"], cwd=dest,
+                                            check=True, capture_output=True, text=True).stdout)
         env = project_env(dest)
         t0 = time.perf_counter()
         run([sys.executable, "-m", "dvc", "repro"], dest, env)
         wall = round(time.perf_counter() - t0, 1)
-        report = {**stamp(), "command": "dvc repro (fresh clone of HEAD)", "wall_s": wall,
-                  **compare(out_hashes(REPO / "dvc.lock"), out_hashes(dest / "dvc.lock"))}
+        report = {**stamp(dest), "command": "dvc repro (fresh clone of HEAD)", "wall_s": wall,
+                  **compare(out_hashes(committed), out_hashes(dest / "dvc.lock"))}
     finally:
         if not args.keep:
             shutil.rmtree(base, ignore_errors=True)
