@@ -61,10 +61,11 @@ def main(argv: list[str] | None = None) -> int:
         committed.write_text(subprocess.run(["git", "show", "HEAD:dvc.lock"], cwd=dest,
                                             check=True, capture_output=True, text=True).stdout)
         env = project_env(dest)
+        stamped = stamp(dest)  # before the run rewrites the tracked resource records
         t0 = time.perf_counter()
         run([sys.executable, "-m", "dvc", "repro"], dest, env)
         wall = round(time.perf_counter() - t0, 1)
-        report = {**stamp(dest), "command": "dvc repro (fresh clone of HEAD)", "wall_s": wall,
+        report = {**stamped, "command": "dvc repro (fresh clone of HEAD)", "wall_s": wall,
                   **compare(out_hashes(committed), out_hashes(dest / "dvc.lock"))}
     finally:
         if not args.keep:
