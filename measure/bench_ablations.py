@@ -97,13 +97,14 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     data = json.loads((dest / "data/report/table2.json").read_text())
     previous = out / f"table2_{tag}.json"
-    if args.report_only and previous.is_file():  # keep the run's own timing
-        before = json.loads(previous.read_text())
-        data["run_wall_s"] = before.get("run_wall_s") or before.get("wall_s_this_call")
     source = dest / ".gala_source_revision"
+    experiments_revision = source.read_text().strip() if source.is_file() else "unknown"
+    if args.report_only and previous.is_file():  # keep the run's own timing, if it is this grid's
+        before = json.loads(previous.read_text())
+        if before.get("experiments_revision") == experiments_revision:
+            data["run_wall_s"] = before.get("run_wall_s") or before.get("wall_s_this_call")
     data.update({**stamp(), "params_hash": params_hash(params),
-                 "experiments_revision": source.read_text().strip() if source.is_file()
-                 else "unknown",
+                 "experiments_revision": experiments_revision,
                  "params_hash_of": "params.yaml of the scratch project (conf/ at that revision "
                                    "with the benchmarks' roots)",
                  "wall_s_this_call": None if args.report_only else round(wall, 1),
