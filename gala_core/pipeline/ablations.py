@@ -36,8 +36,8 @@ from gala_core.errors import GalaError
 from gala_core.evaluation.ablations import (
     METRICS,
     PAPER_BENCHMARK,
-    ROWS,
     ROW_KEYS,
+    ROWS,
     ROWS_BY_KEY,
     SEED_KEYS,
     Run,
