@@ -199,7 +199,7 @@ def train(graphs: Sequence[HypergraphData], in_dim: int, p: TrainParams,
         history: list[dict[str, float]] = []
         model.train()
         if p.untrained:  # the control row of Table 2: the encoder stays at its seeded initialisation
-            means = _initial_losses(model, graphs, p, generator)
+            means = _epoch(model, graphs, list(range(len(graphs))), p, generator)
             if log_epoch is not None:
                 log_epoch(0, means)
             return model, [means]
@@ -207,20 +207,7 @@ def train(graphs: Sequence[HypergraphData], in_dim: int, p: TrainParams,
                    disable=not progress)
         for epoch in bar:
             order = torch.randperm(len(graphs), generator=generator).tolist()
-            sums: dict[str, float] = {}
-            weight = 0
-            for start in range(0, len(order), p.batch_size):
-                batch = collate([graphs[i] for i in order[start:start + p.batch_size]])
-                terms = loss_terms(model, batch, p, generator)
-                loss = tricl_loss(terms, p.losses, p.alpha_g, p.alpha_m)
-                optimiser.zero_grad(set_to_none=True)
-                loss.backward()
-                optimiser.step()
-                n = max(1, batch.x.size(0))
-                weight += n
-                for name, value in {**terms, "loss": loss}.items():
-                    sums[name] = sums.get(name, 0.0) + float(value.detach()) * n
-            means = {k: v / max(1, weight) for k, v in sums.items()}
+            means = _epoch(model, graphs, order, p, generator, optimiser)
             history.append(means)
             if log_epoch is not None:
                 log_epoch(epoch, means)
@@ -229,22 +216,28 @@ def train(graphs: Sequence[HypergraphData], in_dim: int, p: TrainParams,
     return model, history
 
 
-@torch.no_grad()
-def _initial_losses(model: TriCL, graphs: Sequence[HypergraphData], p: TrainParams,
-                    generator: torch.Generator) -> dict[str, float]:
-    """The loss terms of the untrained encoder over ``graphs`` (one pass, no step): what the
-    control row's history records, so that its L sits beside the trained rows' curves."""
+def _epoch(model: TriCL, graphs: Sequence[HypergraphData], order: list[int], p: TrainParams,
+           generator: torch.Generator,
+           optimiser: torch.optim.Optimizer | None = None) -> dict[str, float]:
+    """One pass over ``graphs`` in ``order``, ``p.batch_size`` at a time: the mean of each loss
+    term (``loss`` is L itself), weighted by the nodes of each mini-batch. With ``optimiser``
+    every mini-batch takes a step; without one nothing is learnt (the control row's loss at
+    initialisation)."""
     sums: dict[str, float] = {}
     weight = 0
-    for start in range(0, len(graphs), p.batch_size):
-        batch = collate([graphs[i] for i in range(start, min(start + p.batch_size,
-                                                              len(graphs)))])
-        terms = loss_terms(model, batch, p, generator)
+    for start in range(0, len(order), p.batch_size):
+        batch = collate([graphs[i] for i in order[start:start + p.batch_size]])
+        with torch.set_grad_enabled(optimiser is not None):
+            terms = loss_terms(model, batch, p, generator)
+            loss = tricl_loss(terms, p.losses, p.alpha_g, p.alpha_m)
+        if optimiser is not None:
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
         n = max(1, batch.x.size(0))
         weight += n
-        for name, value in {**terms, "loss": tricl_loss(terms, p.losses, p.alpha_g,
-                                                       p.alpha_m)}.items():
-            sums[name] = sums.get(name, 0.0) + float(value) * n
+        for name, value in {**terms, "loss": loss}.items():
+            sums[name] = sums.get(name, 0.0) + float(value.detach()) * n
     return {k: v / max(1, weight) for k, v in sums.items()}
 
 
