@@ -21,6 +21,7 @@ from tests.support.conf import sim_config
 
 INTENDED = sim_config(reading="intended")
 STRICT = sim_config(reading="strict")
+FAITHFUL = sim_config(reading="faithful")
 
 
 def problem(objects: str, init: str, goal: str):
@@ -203,7 +204,7 @@ def test_a_thing_by_a_piece_of_furniture_is_in_its_room():
             "walk_to(stove)", "grab(teapot)", "place_on_top(stove, teapot)"]
     r = simulate(p, plan, config=INTENDED)
     assert all(r.executable) and r.goal_satisfied
-    faithful = simulate(p, plan, config=sim_config(reading="faithful"))
+    faithful = simulate(p, plan, config=FAITHFUL)
     assert "not within reach" in faithful.trace[4]["reason"]
 
 
@@ -218,7 +219,7 @@ def test_interchangeable_instances_may_swap_but_not_across_initial_states():
             "place_on_floor(window, seat_on_floor)"]  # seat 2 stays on the bed
     r = simulate(seats, plan, config=INTENDED)
     assert r.goal_satisfied
-    assert not simulate(seats, plan, config=sim_config(reading="faithful")).goal_satisfied
+    assert not simulate(seats, plan, config=FAITHFUL).goal_satisfied
     plates = problem("plate.n.04_1 plate.n.04_2 - plate.n.04",
                      "(stained plate.n.04_1) (onfloor plate.n.04_1 floor.n.01_1) "
                      "(onfloor plate.n.04_2 floor.n.01_1)",

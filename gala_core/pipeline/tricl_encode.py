@@ -618,7 +618,7 @@ def knowledge_row(sid: str, nodes: list, sc, w: np.ndarray, rule,
     member = memberships(sc.n_objects, result.areas, sc.scores)
     area_of = {i: a for a in result.areas for i in a.members}
     node_f = node_pca.transform(w)
-    edge_f = edge_pca.transform(sc.hyperedge_emb) if len(sc.areas) else np.zeros((0, dim))
+    edge_f = edge_pca.transform(sc.hyperedge_emb)  # (0, dim) for an instance without areas
     features = {"object_ids": [node.object_id for node in nodes],
                 "object_areas": [area_of[i].area_id if i in area_of else None
                                  for i in range(sc.n_objects)],
