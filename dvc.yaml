@@ -359,6 +359,7 @@ stages:
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/finetune.py
+        - gala_core/planning/feature_cache.py
         - gala_core/planning/internvl.py
         - gala_core/planning/records.py
         - gala_core/planning/tiny.py

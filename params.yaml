@@ -260,12 +260,14 @@ finetune:
   max_steps: 0
   resume: auto
   num_threads: 2
+  bucket: target
   tiny:
     d_model: 128
     heads: 4
     encoder_layers: 2
     decoder_layers: 2
     dropout: 0.1
+    ffn_mult: 4
     max_task_tokens: 128
     max_mentions: 128
     max_target_tokens: 512

@@ -8,6 +8,7 @@ embeds each distinct step once, batched.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
@@ -28,15 +29,13 @@ class TextEmbedder:
                  num_threads: int | None = 1):
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
-        import torch
         from sentence_transformers import SentenceTransformer
 
-        if num_threads and device == "cpu":
-            # Why 1: our batches are short texts; on small shared machines OpenMP threads
-            # spin-waiting on a busy second core made encoding 10-30x slower (measured:
-            # 0.71 s vs 0.04 s for one string under load).
-            torch.set_num_threads(num_threads)
-
+        # Why 1 thread: our batches are short texts; on small shared machines OpenMP threads
+        # spin-waiting on a busy second core made encoding 10-30x slower (measured: 0.71 s vs
+        # 0.04 s for one string under load). Scoped to the model's own calls (threads()): the
+        # process's setting (finetune.num_threads, ...) is left as the stage set it.
+        self.num_threads = num_threads if device == "cpu" else None
         self.model_dir = model_dir or default_model_dir()
         if not os.path.isdir(self.model_dir):
             raise ConfigError(f"embedding model folder not found: {self.model_dir}")
@@ -48,17 +47,38 @@ class TextEmbedder:
         """(len(texts), dim) float32 matrix of unit vectors; each distinct text embedded once."""
         new = sorted({t for t in texts if t not in self._cache})
         if new:
-            vecs = self.model.encode(new, batch_size=self.batch_size, normalize_embeddings=True,
-                                     convert_to_numpy=True, show_progress_bar=False)
+            with self.threads():
+                vecs = self.model.encode(new, batch_size=self.batch_size,
+                                         normalize_embeddings=True, convert_to_numpy=True,
+                                         show_progress_bar=False)
             for text, vec in zip(new, vecs):
                 self._cache[text] = vec.astype(np.float32)
         if not texts:
             return np.zeros((0, self.dim), dtype=np.float32)
         return np.stack([self._cache[t] for t in texts])
 
+    def threads(self):
+        """Context in which torch runs on this embedder's ``num_threads`` (restored after)."""
+        return torch_threads(self.num_threads)
+
     @property
     def dim(self) -> int:
         return int(self.model.get_sentence_embedding_dimension())
+
+
+@contextmanager
+def torch_threads(num_threads: int | None):
+    """Run the block on ``num_threads`` torch threads and restore the caller's count after
+    (``None`` / 0: leave it as it is)."""
+    import torch
+
+    before = torch.get_num_threads()
+    if num_threads:
+        torch.set_num_threads(num_threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 @lru_cache(maxsize=2)

@@ -13,6 +13,7 @@ The fast loop is ``python -m pytest -m "not e2e and not multiproc and not slow"`
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -22,6 +23,9 @@ from tests.support.paths import actplan_root_path, alfred_root_path, missing_dat
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("YOLO_OFFLINE", "true")
+# finetune's feature cache (planning/feature_cache.py): a folder of this test process's own, never
+# the user's ~/.cache, so that a test's features come from its own runs
+os.environ["GALA_CACHE_DIR"] = tempfile.mkdtemp(prefix="gala-test-cache-")
 
 E2E_FIXTURES = frozenset({"demo_template", "demo_project", "e2e_project"})
 MULTIPROC_FIXTURES = frozenset({"launch_env"})

@@ -16,13 +16,19 @@ save_every_steps: 200
 keep_checkpoints: 2
 max_steps: 0
 resume: auto
+# torch threads training (and predict's decoding) run on; the text model keeps 1 for its own
+# short batches (gala_core/embeddings.py)
 num_threads: 2
+# length bucketing of the tiny planner's batches: target (sort by plan length) | encoder (by
+# task tokens + mentions, then plan length: less padding in the encoder, where most FLOPs are)
+bucket: target
 tiny:
   d_model: 128
   heads: 4
   encoder_layers: 2
   decoder_layers: 2
   dropout: 0.1
+  ffn_mult: 4
   max_task_tokens: 128
   max_mentions: 128
   max_target_tokens: 512

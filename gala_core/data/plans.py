@@ -242,8 +242,11 @@ def _generic_verb(spelling: str) -> str | None:
     if table is None:
         return None
     model, names, matrix = table
-    vec = np.asarray(model.encode([spelling.replace("_", " ")], show_progress_bar=False)[0],
-                     dtype=np.float64)
+    from gala_core.embeddings import torch_threads
+
+    with torch_threads(1):  # as the shared embedder's own calls (embeddings.py)
+        vec = np.asarray(model.encode([spelling.replace("_", " ")], show_progress_bar=False)[0],
+                         dtype=np.float64)
     vec = vec / (np.linalg.norm(vec) or 1.0)
     sims = matrix @ vec
     best = int(np.argmax(sims))
@@ -260,10 +263,12 @@ def _alias_embeddings():
     try:
         from gala_core.embeddings import shared_embedder
 
-        model = shared_embedder().model
+        embedder = shared_embedder()
+        model = embedder.model
         names = sorted(_ALIASES)
-        matrix = np.asarray(model.encode([n.replace("_", " ") for n in names],
-                                         show_progress_bar=False), dtype=np.float64)
+        with embedder.threads():  # the embedder's thread count, not the caller's
+            matrix = np.asarray(model.encode([n.replace("_", " ") for n in names],
+                                             show_progress_bar=False), dtype=np.float64)
     except Exception:  # noqa: BLE001 - no model installed: the generic rule stops at edit distance
         return None
     matrix = matrix / np.maximum(np.linalg.norm(matrix, axis=1, keepdims=True), 1e-12)

@@ -107,8 +107,11 @@ class _ExactCosine:
 
     def _vec(self, text: str):
         if text not in self._vecs:
-            self._vecs[text] = self.model.encode(text, convert_to_tensor=True,
-                                                 show_progress_bar=False)
+            from gala_core.embeddings import torch_threads
+
+            with torch_threads(1):  # as the shared embedder's own calls (embeddings.py)
+                self._vecs[text] = self.model.encode(text, convert_to_tensor=True,
+                                                     show_progress_bar=False)
         return self._vecs[text]
 
     def __call__(self, a: str, b: str) -> np.float32:

@@ -81,9 +81,9 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
                         "prepare stage", path=train_path)
     t0 = time.perf_counter()
     if backend == "tiny":
-        stats = _tiny(params, cfg, usable, Path(out_dir), progress)
+        stats = _tiny(params, cfg, usable, train_path, Path(out_dir), progress)
     else:
-        stats = _internvl(params, cfg, usable, Path(out_dir), progress)
+        stats = _internvl(params, cfg, usable, train_path, Path(out_dir), progress)
     # wall time is in the stage's resources metrics, not here: this file stays deterministic
     seconds = round(time.perf_counter() - t0, 1)
     stats["records"] = len(usable)
@@ -98,7 +98,9 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
 
 
 def _set_threads(cfg: dict) -> None:
-    """torch's threads for training: ``finetune.num_threads`` (0: torch's default)."""
+    """torch's threads for training: ``finetune.num_threads`` (0: torch's default). The text
+    model keeps its own count for its own calls only (``embeddings.torch_threads``), so this
+    is the number training runs on."""
     import torch
 
     threads = int(cfg.get("num_threads") or 0)
@@ -133,7 +135,10 @@ def _launch(launcher: str, out_dir: str | Path, script: str | None,
 def _summarise(backend: str, stats: dict, seconds: float) -> None:
     summary("finetune", f"{backend}: {stats['steps']} steps on {stats['records']} records "
                         f"(world {stats['world_size']}, accumulation "
-                        f"{stats['gradient_accumulation']}), loss {stats['first_loss']:.3f}"
+                        f"{stats['gradient_accumulation']}"
+                        + (f", {'/'.join(map(str, stats['train_threads']))} threads"
+                           if stats.get("train_threads") else "")
+                        + f"), loss {stats['first_loss']:.3f}"
                         f" -> {stats['final_loss']:.3f} in {seconds}s; "
                         f"{stats['truncated_targets']} targets truncated, "
                         f"{stats['sft_truncated']} SFT records truncated at sft-build"
@@ -204,15 +209,18 @@ def run_worker(out_dir: str | Path, script: str, wait_s: float = 6 * 3600,
     return rc
 
 
-def _digest(records: list[dict], modules: list) -> dict:
-    """What a checkpoint must match to be resumed: the training records and the code that
-    turns them into a loss (a checkpoint from other data or other code is never resumed)."""
+def _digest(train_path: Path, modules: list) -> dict:
+    """What a checkpoint must match to be resumed: the training file's bytes and the code that
+    turns its records into a loss (a checkpoint from other data or other code is never
+    resumed). The file, not its records re-serialised: the same bytes in ~0.1 s, not ~2 s."""
     import hashlib
-    import json
 
-    data = hashlib.sha256(json.dumps(records, sort_keys=True, default=str).encode()).hexdigest()
+    data = hashlib.sha256()
+    with open(train_path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            data.update(block)
     code = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in modules)).hexdigest()
-    return {"records": data[:16], "code": code[:16]}
+    return {"records": data.hexdigest()[:16], "code": code[:16]}
 
 
 def _train_args(cfg: dict):
@@ -231,11 +239,14 @@ def _result_stats(result: dict) -> dict:
             "is_main": result["accelerator"].is_main_process}
 
 
-def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress: bool) -> dict:
+def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_dir: Path,
+          progress: bool) -> dict:
+    import torch
     from accelerate.utils import set_seed
 
     from gala_core.planning import tiny
     from gala_core.planning import train as train_module
+    from gala_core.planning.feature_cache import cached_featurise
     from gala_core.planning.train import train
 
     args = _train_args(cfg)
@@ -243,8 +254,13 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     tcfg = replace(tiny.TinyConfig.from_params(section(cfg, "tiny")),
                    tricl_dim=tiny.tricl_width(records))
     set_seed(args.seed)
-    encoder = tiny.text_encoder(tcfg.text_encoder)
-    examples = tiny.featurise(records, tcfg, encoder, progress=progress)
+    t_feat = time.perf_counter()
+    examples, cached = cached_featurise(train_path, records, tcfg,
+                                        lambda: tiny.text_encoder(tcfg.text_encoder),
+                                        progress=progress)
+    summary("finetune", f"{len(examples)} examples featurised in "
+                        f"{time.perf_counter() - t_feat:.1f}s"
+                        + (" (read from the feature cache)" if cached else ""))
     routes: dict[str, int] = {}
     for e in examples:
         for k, v in e.routes.items():
@@ -252,12 +268,15 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     set_seed(args.seed)
     model = tiny.TinyPlanner(tcfg)
     knowledge = records[0]["knowledge"]
+    threads_seen: set[int] = set()  # torch's thread count at each step: the setting, checked
     result = train(model, examples, tiny.collate, lambda m, b: m(b), args,
+                   on_step=lambda step, loss: threads_seen.add(torch.get_num_threads()),
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
                    hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge,
-                               **_digest(records, [tiny, train_module])},
-                   progress=progress, lengths=[len(e.target) for e in examples])
+                               **_digest(train_path, [tiny, train_module])},
+                   progress=progress, lengths=_bucket_lengths(cfg, examples))
     stats = _result_stats(result)
+    stats["train_threads"] = sorted(threads_seen)
     stats["truncated_targets"] = sum(e.truncated for e in examples)
     stats["argument_routes"] = dict(sorted(routes.items()))
     stats["parameters"] = sum(p.numel() for p in result["model"].parameters())
@@ -268,7 +287,22 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
     return stats
 
 
-def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
+BUCKETS = ("target", "encoder")
+
+
+def _bucket_lengths(cfg: dict, examples: list) -> list:
+    """Sort keys of the length bucketing (``finetune.bucket``): plan length, or encoder length
+    (task tokens + mentions) then plan length."""
+    bucket = require(cfg, "bucket", str, "finetune")
+    if bucket not in BUCKETS:
+        raise ConfigError(f"finetune.bucket must be one of {', '.join(BUCKETS)}, got "
+                          f"{bucket!r}", path="params.yaml")
+    if bucket == "target":
+        return [len(e.target) for e in examples]
+    return [(len(e.task) + len(e.mentions), len(e.target)) for e in examples]
+
+
+def _internvl(params: dict, cfg: dict, records: list[dict], train_path: Path, out_dir: Path,
               progress: bool) -> dict:
     import torch
     from accelerate.utils import set_seed
@@ -298,7 +332,7 @@ def _internvl(params: dict, cfg: dict, records: list[dict], out_dir: Path,
     result = train(model, items, planner.collate, planner.loss, args,
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
                    hash_extra={"backend": "internvl", "internvl": vars(opts),
-                               **_digest(records, [ivl, train_module])},
+                               **_digest(train_path, [ivl, train_module])},
                    accelerator=acc, progress=progress)
     train_s = time.perf_counter() - t_train
     stats = _result_stats(result)

@@ -78,6 +78,7 @@ class TinyConfig:
     encoder_layers: int
     decoder_layers: int
     dropout: float
+    ffn_mult: int  # the encoder's and decoder's feed-forward width, in multiples of d_model
     text_dim: int = 384
     max_task_tokens: int
     max_mentions: int
@@ -352,12 +353,13 @@ class MiniLMText:
         st = self.embedder.model
         tok, bert = st.tokenizer, st[0].auto_model
         out: list[np.ndarray] = []
-        for i in range(0, len(texts), 32):
-            batch = tok(texts[i:i + 32], padding=True, truncation=True, max_length=max_tokens,
-                        return_tensors="pt")
-            hidden = bert(**batch).last_hidden_state
-            for h, m in zip(hidden, batch["attention_mask"]):
-                out.append(h[m.bool()].numpy().astype(np.float32))
+        with self.embedder.threads():
+            for i in range(0, len(texts), 32):
+                batch = tok(texts[i:i + 32], padding=True, truncation=True,
+                            max_length=max_tokens, return_tensors="pt")
+                hidden = bert(**batch).last_hidden_state
+                for h, m in zip(hidden, batch["attention_mask"]):
+                    out.append(h[m.bool()].numpy().astype(np.float32))
         return out
 
 
@@ -605,16 +607,16 @@ class TinyPlanner(nn.Module):
         self.index_emb = nn.Embedding(cfg.max_index + 1, d)
         self.kind_emb = nn.Embedding(3, d)
         self.segment_emb = nn.Embedding(2, d)
-        enc_layer = nn.TransformerEncoderLayer(d, cfg.heads, 4 * d, cfg.dropout, batch_first=True,
-                                               norm_first=True)
+        enc_layer = nn.TransformerEncoderLayer(d, cfg.heads, cfg.ffn_mult * d, cfg.dropout,
+                                               batch_first=True, norm_first=True)
         self.encoder = nn.TransformerEncoder(enc_layer, cfg.encoder_layers,
                                              enable_nested_tensor=False)
         self.token_emb = nn.Embedding(N_VERB_TOKENS + 1, d)  # EOS, verbs, BOS (last)
         self.arg_in = nn.Linear(d, d)
         self.pos_emb = nn.Embedding(cfg.max_target_tokens + 1, d)
         self.state_emb = nn.Embedding(4, d)
-        dec_layer = nn.TransformerDecoderLayer(d, cfg.heads, 4 * d, cfg.dropout, batch_first=True,
-                                               norm_first=True)
+        dec_layer = nn.TransformerDecoderLayer(d, cfg.heads, cfg.ffn_mult * d, cfg.dropout,
+                                               batch_first=True, norm_first=True)
         self.decoder = nn.TransformerDecoder(dec_layer, cfg.decoder_layers)
         self.norm = nn.LayerNorm(d)
         self.verb_head = nn.Linear(d, N_VERB_TOKENS)
@@ -902,7 +904,9 @@ def load_model(model_dir: str | Path) -> tuple[TinyPlanner, dict]:
     if meta.get("verbs") != list(VERBS):
         raise GalaError("checkpoint was trained with another verb table; retrain it",
                         path=cfg_path)
-    model = TinyPlanner(TinyConfig(**meta["config"]))
+    config = dict(meta["config"])
+    config.setdefault("ffn_mult", 4)  # saved before it was a setting
+    model = TinyPlanner(TinyConfig(**config))
     model.load_state_dict(load_file(str(model_dir / "model.safetensors")))
     model.eval()
     return model, meta

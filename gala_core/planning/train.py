@@ -37,7 +37,7 @@ import torch
 from gala_core.errors import ConfigError
 
 # keys of the finetune section that the stage and the backends read, not TrainArgs fields
-FINETUNE_STAGE_KEYS = ("backend", "launcher", "num_threads", "tiny", "internvl")
+FINETUNE_STAGE_KEYS = ("backend", "launcher", "num_threads", "bucket", "tiny", "internvl")
 
 
 @dataclass(kw_only=True)
@@ -93,7 +93,7 @@ def batch_layout(args: TrainArgs, world: int) -> tuple[int, int]:
 
 
 def epoch_batches(n: int, batch_size: int, seed: int, epoch: int,
-                  lengths: list[int] | None = None) -> list[list[int]]:
+                  lengths: list | None = None) -> list[list[int]]:
     """The epoch's global batches: a seeded permutation, optionally length-bucketed."""
     g = torch.Generator().manual_seed(seed * 100003 + epoch)
     order = torch.randperm(n, generator=g).tolist()

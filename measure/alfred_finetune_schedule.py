@@ -1,0 +1,188 @@
+"""Choose ALFRED's tiny-planner schedule on train alone: activity-grouped folds, greedy Exec /
+LCS / Corr out of fold, and each candidate's training cost.
+
+The training records of an ALFRED workspace (``<data>/sft/train.parquet``, e.g. from
+``measure/bench_alfred_dag.py --out <data> --stages prepare ... sft-build``) are split into
+``--folds`` folds by activity (the activities in sorted order, every ``folds``-th one to a fold,
+so no goal specification is on both sides of a split). Each candidate (a set of Hydra overrides
+on ``benchmark=[alfred]``) is trained on all folds but one and decodes the held-out fold
+greedily; ALFRED's executor scores the plans. valid_seen is never read.
+
+The rule, fixed before any candidate ran (``choose``): among the candidates whose out-of-fold
+Exec, LCS and Corr are each no lower than the reference candidate's (the first one: today's
+schedule) less ``--tolerance`` (points for Exec / Corr, a hundredth of that for LCS), take the
+one whose full-train run costs the least: its optimiser steps on the whole train split times
+its CPU seconds a step measured in the folds (one thread), ties to the earlier candidate. Usage:
+
+    python measure/alfred_finetune_schedule.py --data runs/alfred \\
+        --candidate today: --candidate nodrop8:benchmarks.alfred.finetune.epochs=8,... \\
+        --json results/alfred_finetune_schedule.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+DEFAULT_CANDIDATES = (
+    "today:",
+    "bucket:finetune.bucket=encoder",
+    "nodrop:finetune.bucket=encoder,finetune.tiny.dropout=0.0",
+    "nodrop8:finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
+    "benchmarks.alfred.finetune.epochs=8",
+    "nodrop8ffn2:finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
+    "benchmarks.alfred.finetune.epochs=8,finetune.tiny.ffn_mult=2",
+    "nodrop5:finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
+    "benchmarks.alfred.finetune.epochs=5",
+)
+
+
+def _cpu_seconds() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    return own.ru_utime + own.ru_stime
+
+
+def parse_candidate(text: str) -> tuple[str, list[str]]:
+    name, _, overrides = text.partition(":")
+    if not name:
+        raise SystemExit(f"--candidate {text!r}: give it as name:key=value,key=value")
+    return name, [o for o in overrides.split(",") if o]
+
+
+def folds_of(records: list[dict], k: int) -> list[set[str]]:
+    """Activity-grouped folds: the sorted activities dealt out in turn."""
+    activities = sorted({r["activity"] for r in records})
+    return [set(activities[i::k]) for i in range(k)]
+
+
+def choose(results: dict, tolerance: float) -> str:
+    """The rule of the module docstring, over ``results[name] = {"oof": ..., "cost": ...}``."""
+    names = list(results)
+    ref = results[names[0]]["oof"]
+    ok = [n for n in names
+          if results[n]["oof"]["exec"] >= ref["exec"] - tolerance / 100
+          and results[n]["oof"]["corr"] >= ref["corr"] - tolerance / 100
+          and results[n]["oof"]["lcs"] >= ref["lcs"] - tolerance / 10000]
+    return min(ok, key=lambda n: (results[n]["cost"]["full_train_cpu_s"], names.index(n)))
+
+
+def run_fold(params: dict, fit: list[dict], held: list[dict], samples: list[dict], data: Path,
+             embedder) -> dict:
+    from gala_core.config import section
+    from gala_core.data import schema
+    from gala_core.data.io import write_table
+    from gala_core.evaluation.planner_rows import score_predictions
+    from gala_core.pipeline.evaluate import benchmark_scoring
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.predict import predict
+
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        write_table(fit, d / "sft" / "train.parquet", schema.SFT_RECORDS)
+        write_table(held, d / "sft" / "held.parquet", schema.SFT_RECORDS)
+        t0, c0 = time.perf_counter(), _cpu_seconds()
+        stats = finetune(params, d / "sft", d / "ft", progress=False)
+        train_wall, train_cpu = time.perf_counter() - t0, _cpu_seconds() - c0
+        predict(params, d / "sft", data / "objects.parquet", d / "ft" / "model", d / "pred",
+                progress=False)
+        _, executor, ecfg = benchmark_scoring(params, section(params, "evaluate"))
+        metrics, _, _ = score_predictions(samples, d / "pred", ecfg, embedder=embedder,
+                                          progress=False, executor=executor)
+    cell = metrics["planner"]["held"]["all"]
+    return {"exec": cell["exec"], "lcs": cell["lcs"], "corr": cell["corr"], "n": cell["n"],
+            "steps": stats["steps"], "final_loss": stats["final_loss"],
+            "train_wall_s": round(train_wall, 1), "train_cpu_s": round(train_cpu, 1)}
+
+
+def full_train_steps(records: list[dict], params: dict) -> int:
+    """Optimiser steps of a run on every train record with ``params``' schedule."""
+    import math
+
+    ft = params["finetune"]
+    steps = math.ceil(len(records) / ft["global_batch_size"]) * ft["epochs"]
+    return min(steps, ft["max_steps"]) if ft["max_steps"] else steps
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True, help="an ALFRED workspace's artifact folder")
+    ap.add_argument("--root", default=str(REPO.parent / "shared" / "alfred"))
+    ap.add_argument("--folds", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--tolerance", type=float, default=1.0)
+    ap.add_argument("--candidate", action="append", default=[],
+                    help="name:override,override (repeatable; the first is the reference)")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from gala_core.data import schema
+    from gala_core.data.io import read_table
+    from gala_core.embeddings import shared_embedder
+    from gala_core.params import benchmark_params
+
+    data = Path(args.data)
+    records = read_table(data / "sft" / "train.parquet", schema.SFT_RECORDS).to_pylist()
+    records = [r for r in records if r["target_plan"]]
+    samples = read_table(data / "samples.parquet", schema.SAMPLES).to_pylist()
+    sample_of = {s["sample_id"]: s for s in samples}
+    folds = folds_of(records, args.folds)
+    embedder = shared_embedder()
+    candidates = [parse_candidate(c) for c in (args.candidate or DEFAULT_CANDIDATES)]
+    report: dict = {"records": len(records), "folds": args.folds, "threads": args.threads,
+                    "tolerance": args.tolerance, "fold_activities": [len(f) for f in folds],
+                    "candidates": {}}
+    cwd = os.getcwd()
+    os.chdir(REPO)  # dataset.root and model paths resolve as under `dvc repro`
+    try:
+        for name, overrides in candidates:
+            params = benchmark_params("alfred", [
+                f"benchmarks.alfred.root={Path(args.root).resolve()}",
+                f"finetune.num_threads={args.threads}", "planner.num_candidates=1",
+                *overrides], REPO / "conf")
+            cells = []
+            for k, held_acts in enumerate(folds):
+                fit = [r for r in records if r["activity"] not in held_acts]
+                held = [dict(r, split="held") for r in records if r["activity"] in held_acts]
+                held_samples = [dict(sample_of[r["sample_id"]], split="held") for r in held]
+                cell = run_fold(params, fit, held, held_samples, data, embedder)
+                cells.append(cell)
+                print(f"== {name} fold {k}: exec {cell['exec']:.3f} lcs {cell['lcs']:.3f} "
+                      f"corr {cell['corr']:.3f} (n {cell['n']}); {cell['steps']} steps in "
+                      f"{cell['train_wall_s']}s wall, {cell['train_cpu_s']}s CPU "
+                      f"(load {os.getloadavg()[0]:.1f})", flush=True)
+            n = sum(c["n"] for c in cells)
+            oof = {m: round(sum(c[m] * c["n"] for c in cells) / n, 4)
+                   for m in ("exec", "lcs", "corr")}
+            steps = sum(c["steps"] for c in cells)
+            per_step = sum(c["train_cpu_s"] for c in cells) / steps
+            full = full_train_steps(records, params)
+            cost = {"full_train_steps": full, "train_cpu_s_per_step": round(per_step, 3),
+                    "full_train_cpu_s": round(full * per_step, 1),
+                    "folds_train_cpu_s": round(sum(c["train_cpu_s"] for c in cells), 1)}
+            report["candidates"][name] = {"overrides": overrides, "oof": oof, "cost": cost,
+                                          "folds": cells}
+            print(f"== {name}: OOF exec {oof['exec']:.3f} lcs {oof['lcs']:.3f} corr "
+                  f"{oof['corr']:.3f}; full train {full} steps x "
+                  f"{cost['train_cpu_s_per_step']} CPU s = {cost['full_train_cpu_s']} s",
+                  flush=True)
+    finally:
+        os.chdir(cwd)
+    report["chosen"] = choose(report["candidates"], args.tolerance)
+    print(f"== chosen: {report['chosen']}")
+    if args.json:
+        from gala_core.provenance import write_results
+
+        write_results(args.json, report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

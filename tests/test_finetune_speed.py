@@ -1,0 +1,184 @@
+"""finetune's byte-identical speed-ups: the feature cache, the thread setting, bucketing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from gala_core.data import schema
+from gala_core.data.io import write_table
+from gala_core.params import conf_section
+from gala_core.planning import feature_cache, tiny
+from tests.support.conf import tiny_config
+from tests.test_planning import records
+
+
+@pytest.fixture
+def cache_dir(tmp_path, monkeypatch):
+    d = tmp_path / "cache"
+    monkeypatch.setenv(feature_cache.CACHE_ENV, str(d))
+    return d
+
+
+@pytest.fixture
+def threads_restored():
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
+def _examples_equal(a: list, b: list) -> None:
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b):
+        assert x.sample_id == y.sample_id and x.target == y.target and x.routes == y.routes
+        assert x.mentions == y.mentions and x.problems == y.problems
+        for name in ("task", "mention_feats", "mention_index", "mention_kind", "mention_support",
+                     "mention_rank", "target_states", "pointer_codes"):
+            u, v = getattr(x, name), getattr(y, name)
+            assert u.dtype == v.dtype or name.startswith("mention_"), name
+            assert u.shape == v.shape and np.array_equal(u, v), name
+
+
+def test_cached_features_are_the_computed_ones_and_skip_the_text_model(tmp_path, cache_dir):
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    rs = records(5)
+    path = tmp_path / "train.parquet"
+    write_table(rs, path, schema.SFT_RECORDS)
+    loads = []
+
+    def make_encoder():
+        loads.append(1)
+        return tiny.HashedText()
+
+    fresh, hit = feature_cache.cached_featurise(path, rs, cfg, make_encoder)
+    assert not hit and loads == [1]
+    again, hit = feature_cache.cached_featurise(path, rs, cfg, make_encoder)
+    assert hit and loads == [1]  # read back: the text model is never built
+    _examples_equal(fresh, again)
+    _examples_equal(fresh, tiny.featurise(rs, cfg, tiny.HashedText()))
+    # the architecture is not an input of the features: one entry serves a schedule search
+    from dataclasses import replace
+
+    assert feature_cache.cached_featurise(path, rs, replace(cfg, dropout=0.3, ffn_mult=2,
+                                                            d_model=48), make_encoder)[1]
+    assert sum(len(e.target) for e in again) > 0 and again[0].pointer_codes.ndim == 2
+
+    # another file, another setting or another subset of records is another entry
+    write_table(rs[:4], path, schema.SFT_RECORDS)
+    assert not feature_cache.cached_featurise(path, rs[:4], cfg, make_encoder)[1]
+    assert not feature_cache.cached_featurise(path, rs[:4], tiny_config(
+        d_model=32, heads=2, dropout=0.0, text_encoder="hashed", max_mentions=3),
+        make_encoder)[1]
+    assert not feature_cache.cached_featurise(path, rs[:3], cfg, make_encoder)[1]
+    assert len(loads) == 4
+    assert len(list((cache_dir / "tiny-features").glob("*.npz"))) == 4
+
+
+def test_a_torn_cache_entry_is_recomputed(tmp_path, cache_dir):
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    rs = records(3)
+    path = tmp_path / "train.parquet"
+    write_table(rs, path, schema.SFT_RECORDS)
+    fresh, _ = feature_cache.cached_featurise(path, rs, cfg, tiny.HashedText)
+    (entry,) = (cache_dir / "tiny-features").glob("*.npz")
+    entry.write_bytes(entry.read_bytes()[:100])
+    again, hit = feature_cache.cached_featurise(path, rs, cfg, tiny.HashedText)
+    assert not hit
+    _examples_equal(fresh, again)
+
+
+def test_cache_off(tmp_path, monkeypatch):
+    monkeypatch.setenv(feature_cache.CACHE_ENV, "off")
+    assert feature_cache.cache_root() is None
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    rs = records(2)
+    path = tmp_path / "train.parquet"
+    write_table(rs, path, schema.SFT_RECORDS)
+    assert not feature_cache.cached_featurise(path, rs, cfg, tiny.HashedText)[1]
+    assert not feature_cache.cached_featurise(path, rs, cfg, tiny.HashedText)[1]
+
+
+def test_the_text_model_keeps_its_thread_count_to_its_own_calls(threads_restored):
+    """Loading and calling MiniLM used to set torch to 1 thread for the whole process, so
+    training ran on 1 whatever finetune.num_threads said."""
+    torch.set_num_threads(3)
+    encoder = tiny.text_encoder("minilm")
+    inside: list[int] = []
+    model = encoder.embedder.model
+    real_encode = model.encode
+
+    def spy(*args, **kwargs):
+        inside.append(torch.get_num_threads())
+        return real_encode(*args, **kwargs)
+
+    model.encode = spy
+    try:
+        vecs = encoder.encode(["a red apple on the counter"])
+    finally:
+        model.encode = real_encode
+    states = encoder.token_states(["put the apple in the fridge"], 16)
+    assert inside == [1]  # the embedder's own calls: 1 thread (embeddings.py says why)
+    assert torch.get_num_threads() == 3  # the process's setting is what it was
+    assert vecs.shape == (1, 384) and abs(float(np.linalg.norm(vecs[0])) - 1.0) < 1e-5
+    assert states[0].shape[1] == 384 and states[0].shape[0] >= 6
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_finetune_trains_on_finetune_num_threads_after_loading_the_text_model(
+        tmp_path, cache_dir, threads, threads_restored):
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.sft_build import sft_build
+    from tests.test_planning import _sft_inputs
+
+    params = _sft_inputs(tmp_path)
+    sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+              tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+    params["finetune"] = conf_section("finetune")
+    params["finetune"].update(num_threads=threads, max_steps=2, epochs=2)
+    params["finetune"]["tiny"].update(d_model=32, heads=2, text_encoder="minilm")
+    torch.set_num_threads(2)
+    stats = finetune(params, tmp_path / "sft", tmp_path / "ft", progress=False)
+    assert stats["train_threads"] == [threads]
+    assert stats["steps"] == 2
+
+
+def test_finetune_model_is_byte_identical_from_the_feature_cache(tmp_path, cache_dir):
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.sft_build import sft_build
+    from tests.test_planning import _sft_inputs
+
+    params = _sft_inputs(tmp_path)
+    sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+              tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+    params["finetune"] = conf_section("finetune")
+    params["finetune"].update(max_steps=3, epochs=2, resume="never", num_threads=1)
+    params["finetune"]["tiny"].update(d_model=32, heads=2, text_encoder="hashed")
+    finetune(params, tmp_path / "sft", tmp_path / "a", progress=False)
+    assert len(list((cache_dir / "tiny-features").glob("*.npz"))) == 1
+    finetune(params, tmp_path / "sft", tmp_path / "b", progress=False)
+    a = (tmp_path / "a" / "model" / "model.safetensors").read_bytes()
+    assert a == (tmp_path / "b" / "model" / "model.safetensors").read_bytes()
+    assert (tmp_path / "a" / "model" / "config.json").read_text() == \
+        (tmp_path / "b" / "model" / "config.json").read_text()
+
+
+def test_bucketing_by_encoder_length_pads_the_encoder_less(tmp_path):
+    from gala_core.pipeline.finetune import _bucket_lengths
+    from gala_core.planning.train import epoch_batches
+
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    rs = [dict(r, task="word " * (1 + 7 * (i % 5))) for i, r in enumerate(records(40))]
+    ex = tiny.featurise(rs, cfg, tiny.HashedText())
+
+    def encoder_padding(bucket: str) -> int:
+        lengths = _bucket_lengths({"bucket": bucket}, ex)
+        pad = 0
+        for batch in epoch_batches(len(ex), 4, 0, 0, lengths):
+            t = [len(ex[j].task) + len(ex[j].mentions) for j in batch]
+            pad += max(t) * len(t) - sum(t)
+        return pad
+
+    assert encoder_padding("encoder") < encoder_padding("target")
+    with pytest.raises(Exception, match="finetune.bucket must be one of"):
+        _bucket_lengths({"bucket": "width"}, ex)
