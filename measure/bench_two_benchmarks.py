@@ -6,7 +6,11 @@ own output, checks that a second ``dvc repro`` is a no-op, and writes
 
 - ``results/table1.md`` and ``results/table1.json``: the report stage's Table 1 with the git
   revision of this checkout, the params hash and the wall times;
-- ``results/two_benchmarks_timing.json``: wall seconds per stage and in all.
+- ``results/two_benchmarks_timing.json``: wall seconds per stage and in all, and each stage's
+  own resource record (wall and CPU seconds, peak RSS: ``data/<b>/metrics/resources/``).
+
+It refuses a checkout with uncommitted changes to tracked files (``--allow-dirty`` runs anyway,
+and the results then say ``+dirty``): a committed Table 1 names the clean revision it ran at.
 
     python measure/bench_two_benchmarks.py            # ~30-45 min on 2 cores
     python measure/bench_two_benchmarks.py --keep /tmp/gala-both   # keep the scratch repo
@@ -53,13 +57,35 @@ def timed_dvc(args: list[str], cwd: Path, env: dict[str, str]) -> tuple[dict[str
     return stages, round(total, 1)
 
 
+def stage_resources(data: Path) -> dict[str, dict]:
+    """``stage@benchmark`` -> its resource record (wall_s, cpu_s, peak_rss_mb) as the stage
+    wrote it under ``data/<benchmark>/metrics/resources/``."""
+    out = {}
+    for path in sorted(data.glob("*/metrics/resources/*.json")):
+        record = json.loads(path.read_text())
+        out[f"{path.stem}@{path.parents[2].name}"] = {
+            k: record[k] for k in ("wall_s", "cpu_s", "peak_rss_mb") if k in record}
+    return out
+
+
+def resources_md(resources: dict[str, dict]) -> str:
+    lines = ["", "| stage | wall s | CPU s | peak RSS MB |", "|---|---:|---:|---:|"]
+    lines += [f"| {name} | {r.get('wall_s', '')} | {r.get('cpu_s', '')} | "
+              f"{r.get('peak_rss_mb', '')} |" for name, r in resources.items()]
+    return "\n".join(lines) + "\n"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--actplan1k", default=str(REPO.parent / "shared" / "actplan1k"))
     ap.add_argument("--alfred", default=str(REPO.parent / "shared" / "alfred"))
     ap.add_argument("--keep", default=None, help="folder for the scratch repo (kept)")
     ap.add_argument("--out", default=str(REPO / "results"))
+    ap.add_argument("--allow-dirty", action="store_true")
     args = ap.parse_args()
+    if stamp()["git_revision"].endswith("+dirty") and not args.allow_dirty:
+        raise SystemExit("uncommitted changes to tracked files: commit them first (a results "
+                         "file names the clean revision it ran at), or pass --allow-dirty")
     dest = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="gala-both-"))
     if dest.exists() and any(dest.iterdir()):
         shutil.rmtree(dest)
@@ -88,8 +114,14 @@ def main() -> int:
             md + f"\nMade by `{meta['written_by']}` at git revision {meta['git_revision']} "
             f"({meta['command']}, params hash {meta['params_hash']}, {total / 60:.1f} min wall "
             f"on {meta['machine']}; second `dvc repro` a no-op: {second_is_noop}).\n")
+        resources = stage_resources(dest / "data")
         (out / "two_benchmarks_timing.json").write_text(json.dumps(
-            {"stages_seconds": stages, **meta}, indent=2, sort_keys=True) + "\n")
+            {"stages_seconds": stages, "stage_resources": resources, **meta}, indent=2,
+            sort_keys=True) + "\n")
+        table_json = json.loads((out / "table1.json").read_text())
+        table_json["meta"]["stage_resources"] = resources
+        (out / "table1.json").write_text(json.dumps(table_json, indent=2, sort_keys=True) + "\n")
+        (out / "table1.md").write_text((out / "table1.md").read_text() + resources_md(resources))
         print(f"whole DAG {total / 60:.1f} min; second repro no-op: {second_is_noop}; "
               f"wrote {out}/table1.md")
         return 0 if second_is_noop else 1
