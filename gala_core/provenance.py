@@ -3,8 +3,10 @@
 ``git_revision()`` names the commit (``+dirty`` with uncommitted changes to tracked files), and
 ``environment()`` the interpreter, the machine kind and the exact versions of the packages that
 decide the figures, with the sha256 of the lock file they were installed from
-(``requirements.lock``). A figure is promised identical only on the same revision, lock and
-machine kind (``docs/reproducibility.md``).
+(``requirements.lock``), and ``cpu()`` the CPU model and the kernels the numerics ran on (torch's
+vector capability, the BLAS / OpenMP libraries threadpoolctl finds, the environment variables
+that force a kernel family). The kernel family decides the last bits of float sums, so a figure
+is promised identical only on the same revision, lock and kernels (``docs/reproducibility.md``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,13 @@ LOCK_FILE = "requirements.lock"
 # the packages whose version can move a figure (numerics, models, data I/O, the DAG runner)
 PACKAGES = ("torch", "torch-geometric", "transformers", "sentence-transformers", "numpy",
             "scikit-learn", "polars", "pyarrow", "dvc", "hydra-core", "accelerate", "peft")
+# environment variables that force a kernel family or a thread count (recorded when set)
+KERNEL_ENV = ("ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS", "MKL_CBWR", "OPENBLAS_CORETYPE",
+              "NPY_DISABLE_CPU_FEATURES", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+              "OPENBLAS_NUM_THREADS")
+# the /proc/cpuinfo flags that decide which vector kernels run
+VECTOR_FLAGS = ("sse4_2", "avx", "fma", "avx2", "avx512f", "avx512bw", "avx512_vnni",
+                "avx512_bf16", "amx_tile")
 
 
 def git_revision(repo: str | Path = REPO) -> str:
@@ -53,12 +62,62 @@ def package_versions(names: tuple[str, ...] = PACKAGES) -> dict[str, str | None]
     return out
 
 
+def cpuinfo(path: str | Path = "/proc/cpuinfo") -> tuple[str | None, list[str]]:
+    """(model name, flags) of the first processor in ``path``; (None, []) where it is absent
+    (not Linux)."""
+    model, flags = None, []
+    try:
+        text = Path(path).read_text()
+    except OSError:
+        return model, flags
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key == "model name" and model is None:
+            model = value.strip()
+        elif key == "flags" and not flags:
+            flags = value.split()
+    return model, flags
+
+
+def kernels() -> dict:
+    """The kernels the numerics run on: torch's CPU capability (``ATEN_CPU_CAPABILITY`` or the
+    best the CPU has) and BLAS (linked into torch, so threadpoolctl cannot see it), and each
+    BLAS / OpenMP library loaded (numpy's OpenBLAS, OpenMP), as threadpoolctl reports it."""
+    import re
+
+    import torch  # loads its OpenMP, so that threadpoolctl sees it
+    from threadpoolctl import threadpool_info
+
+    blas = re.search(r"BLAS_INFO=(\w+)", torch.__config__.show())
+
+    libs = [{k: lib.get(k) for k in ("user_api", "internal_api", "architecture", "num_threads",
+                                     "version", "prefix")} for lib in threadpool_info()]
+    return {"torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "torch_blas": blas.group(1) if blas else None,
+            "torch_mkldnn": torch.backends.mkldnn.is_available(),
+            "torch_num_threads": torch.get_num_threads(),
+            "threadpools": sorted(libs, key=lambda lib: (lib["user_api"] or "",
+                                                         lib["prefix"] or ""))}
+
+
+def cpu() -> dict:
+    """CPU model, its vector flags, the kernels in use and the kernel-forcing variables set."""
+    import os
+
+    model, flags = cpuinfo()
+    return {"model": model or platform.processor() or None,
+            "vector_flags": [f for f in VECTOR_FLAGS if f in flags],
+            **kernels(), "kernel_env": {k: os.environ[k] for k in KERNEL_ENV if k in os.environ}}
+
+
 def environment(repo: str | Path = REPO) -> dict:
-    """The run's environment: python, machine kind, lock hash, package versions."""
+    """The run's environment: python, machine kind, CPU and kernels, lock hash, package
+    versions."""
     import os
 
     return {"python": platform.python_version(), "machine": platform.machine(),
-            "system": platform.system(), "cpus": os.cpu_count(),
+            "system": platform.system(), "cpus": os.cpu_count(), "cpu": cpu(),
             "lock_sha256_16": lock_sha256(repo), "packages": package_versions()}
 
 
