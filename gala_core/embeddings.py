@@ -3,6 +3,12 @@
 The same model is ActPlan-1K's LCS model and our grounding fallback. Embeddings are
 L2-normalised (cosine = dot product) and cached per distinct string, so scoring a dataset
 embeds each distinct step once, batched.
+
+The model runs in float64 and its output is rounded to float32 (:data:`COMPUTE_DTYPE`): the
+kernel family of the CPU (AVX-512, AVX2, scalar) changes the order of float sums, which moves a
+float32 forward pass in its last bits (measured: up to ~1e-7 per coordinate), enough to move the
+stages' rounded outputs and the training that follows. In float64 the same reordering moves the
+result by ~1e-16, which rounding to float32 absorbs except in a ~1e-8 chance per value.
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ from functools import lru_cache
 import numpy as np
 
 from gala_core.errors import ConfigError
+
+COMPUTE_DTYPE = "float64"  # the forward pass; outputs are float32 (see the module doc)
 
 
 def default_model_dir() -> str:
@@ -41,6 +49,7 @@ class TextEmbedder:
         if not os.path.isdir(self.model_dir):
             raise ConfigError(f"embedding model folder not found: {self.model_dir}")
         self.model = SentenceTransformer(self.model_dir, device=device, trust_remote_code=False)
+        self.model.to(getattr(torch, COMPUTE_DTYPE))
         self.batch_size = batch_size
         self._cache: dict[str, np.ndarray] = {}
 

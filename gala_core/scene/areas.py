@@ -82,7 +82,9 @@ class EmbeddingAreaLabeller:
         self.neighbours, self.neighbour_temperature = neighbours, neighbour_temperature
         self.prior_weight = prior_weight
         anchors = [anchor_template.format(area=a.replace("_", " ")) for a in taxonomy.areas]
-        self.anchor_vecs = embedder.encode(anchors)
+        # float64 from here on: float32 products and softmaxes differ in their last bits
+        # between CPU kernel families, and the confidence is rounded to 6 decimals
+        self.anchor_vecs = embedder.encode(anchors).astype(np.float64)
         self.fit_vecs: np.ndarray | None = None
         self.fit_dists: np.ndarray | None = None
         self.log_prior = np.zeros(len(taxonomy.areas))
@@ -105,7 +107,7 @@ class EmbeddingAreaLabeller:
             self.log_prior = np.zeros(len(areas))
             return self
         labels = sorted(counts)
-        self.fit_vecs = self.embedder.encode(labels)
+        self.fit_vecs = self.embedder.encode(labels).astype(np.float64)
         self.fit_dists = np.stack([counts[lab] / counts[lab].sum() for lab in labels])
         self.log_prior = np.log(total / total.sum())
         return self
@@ -114,7 +116,7 @@ class EmbeddingAreaLabeller:
         """(len(labels), n_areas) log p(a | l); each distinct label computed once."""
         new = sorted({lab for lab in labels if lab not in self._label_cache})
         if new:
-            vecs = self.embedder.encode(new)
+            vecs = self.embedder.encode(new).astype(np.float64)
             logits = vecs @ self.anchor_vecs.T / self.temperature
             zero = np.exp(logits - logits.max(axis=1, keepdims=True))
             zero /= zero.sum(axis=1, keepdims=True)

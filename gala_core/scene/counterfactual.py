@@ -235,11 +235,11 @@ def features(items: Sequence[tuple[str, str, str]], embedder, cfg: FeatureConfig
     attrs = sorted({a for _, a, _ in items})
     attr_index = {a: i for i, a in enumerate(attrs)}
 
-    sent_vecs = embedder.encode(all_sentences)
-    label_vecs = embedder.encode(labels)
-    attr_vecs = embedder.encode([attribute_phrase(a) for a in attrs])
-    abn = embedder.encode(list(cfg.abnormal_anchors))
-    nor = embedder.encode(list(cfg.normal_anchors))
+    # float64 cosines: float32 products differ in their last bits between CPU kernel
+    # families, and r is rounded to 6 decimals
+    sent_vecs, label_vecs, attr_vecs, abn, nor = (embedder.encode(t).astype(np.float64) for t in (
+        all_sentences, labels, [attribute_phrase(a) for a in attrs], list(cfg.abnormal_anchors),
+        list(cfg.normal_anchors)))
     abnormality = (attr_vecs @ abn.T).max(axis=1) - (attr_vecs @ nor.T).max(axis=1)
     cue_words = {_stem(w) for c in cfg.additive_cues for w in c.lower().split()}
     label_words = {lab: frozenset(_words(lab)) for lab in labels}
@@ -347,9 +347,9 @@ def task_cosine(items: Sequence[tuple[str, str, str]], embedder) -> np.ndarray:
     tasks = sorted({t for _, _, t in items})
     all_sentences = sorted({s for t in tasks for s in sentences(t)})
     index = {s: i for i, s in enumerate(all_sentences)}
-    sv = embedder.encode(all_sentences)
+    sv = embedder.encode(all_sentences).astype(np.float64)
     labels = sorted({lab for lab, _, _ in items})
-    lv = dict(zip(labels, embedder.encode(labels)))
+    lv = dict(zip(labels, embedder.encode(labels).astype(np.float64)))
     cache: dict[tuple[str, str], float] = {}
     out = np.zeros(len(items))
     for i, (lab, _, task) in enumerate(items):
