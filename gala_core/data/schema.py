@@ -114,7 +114,8 @@ AREAS = pa.schema(
         _f("area_label", pa.string(), "z_i = M(L_i; P): the area the members' labels describe "
            "(a taxonomy entry, or free text with area_label.free_text); null when unparsable", True),
         _f("confidence", pa.float64(), "labeller confidence in [0, 1] (softmax over the taxonomy "
-           "for the embedding backend)", True),
+           "for the embedding backend: computed in float64 and rounded to 6 decimals, the "
+           "same bytes under every CPU kernel family)", True),
         _f("backend", pa.string(), "embedding | llm | rule (a benchmark's fixed rule: "
            "ALFRED has no variants, r = 0)"),
         _f("prompt", pa.string(), "the prompt P filled with the members' labels (llm backend)", True),
@@ -130,7 +131,8 @@ ATTRIBUTE_SCORES = pa.schema(
         _f("object_id", pa.string(), "objects.object_id"),
         _f("attribute", pa.string(), "one element of objects.attributes, exactly as detect wrote it"),
         _f("r", pa.float64(), "counterfactual score r_j in [0, 1]: near 0 normal, near 1 "
-           "counterfactual; null when unparsable", True),
+           "counterfactual, rounded to 6 decimals (embedding backend: computed in float64, "
+           "the same bytes under every CPU kernel family); null when unparsable", True),
         _f("backend", pa.string(), "embedding | llm | rule (a benchmark's fixed rule: "
            "ALFRED has no variants, r = 0)"),
         _f("problem", pa.string(), "why no score was produced; null when fine", True),
