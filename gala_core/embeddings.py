@@ -37,6 +37,7 @@ class TextEmbedder:
                  num_threads: int | None = 1):
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+        import torch
         from sentence_transformers import SentenceTransformer
 
         # Why 1 thread: our batches are short texts; on small shared machines OpenMP threads
