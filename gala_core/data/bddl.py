@@ -21,7 +21,9 @@ Repairs (each recorded in :attr:`BddlProblem.warnings`, never silent):
 - ``?x_k`` inside the body of a quantifier binding ``?x`` is read as the variable ``?x``:
   the instance reading makes the quantifier vacuous, which is never what an annotator meant;
 - an instance used in ``:init``/``:goal`` but not declared is declared, when its name is
-  ``<category>_<k>`` for a well-formed synset ``<category>``.
+  ``<category>_<k>`` for a well-formed synset ``<category>``; one used in ``:goal`` only is
+  also listed in :attr:`BddlProblem.goal_only` (its goal is unscorable:
+  :attr:`BddlProblem.goal_problem`, which evaluation reports per sample).
 Anything else that does not fit (unbalanced parentheses, unknown connective, wrong arity,
 a term that is neither a variable in scope nor an instance) raises :class:`BddlError`.
 """
@@ -142,6 +144,18 @@ class BddlProblem:
     goal: Formula
     source: str = "<string>"
     warnings: list[str] = field(default_factory=list)
+    #: instances named only in ``:goal`` (not in ``:objects``, not in ``:init``): declared so the
+    #: goal reads, but the scene has no such thing, so the goal cannot be scored as written
+    goal_only: list[str] = field(default_factory=list)
+
+    @property
+    def goal_problem(self) -> str | None:
+        """Why the goal cannot be scored (a per-sample problem), or None when it can."""
+        if not self.goal_only:
+            return None
+        return (f"unscorable goal: :goal names {', '.join(self.goal_only)}, declared nowhere "
+                "else (not in :objects, not in :init): the scene has no such object, so the "
+                "goal cannot be scored as written")
 
     @property
     def rooms(self) -> dict[str, str]:
@@ -259,6 +273,7 @@ class _ProblemParser:
         self.source = source
         self.warnings: list[str] = []
         self.objects: dict[str, str] = {}
+        self.goal_only: list[str] = []
 
     def error(self, node: _Node, message: str) -> BddlError:
         return BddlError(f"line {node.line}: {message}", path=self.source)
@@ -287,6 +302,8 @@ class _ProblemParser:
             raise self.error(node, f"{where}: '{name}' is not a declared object and not of the "
                                    "form <lemma>.n.<NN>_<k>")
         self.objects[name] = category
+        if where == ":goal":  # :init is read first: this one is in the goal only
+            self.goal_only.append(name)
         self.warn(f"{where}: object '{name}' is used but not declared; declared it as "
                   f"'{category}'")
         return name
@@ -325,7 +342,8 @@ class _ProblemParser:
                                                 f"(found {len(goal_nodes)})")
         goal = self.parse_formula(goal_nodes[0], scope={})
         return BddlProblem(str(name), str(domain), dict(self.objects), init, goal,
-                           source=self.source, warnings=list(self.warnings))
+                           source=self.source, warnings=list(self.warnings),
+                           goal_only=list(self.goal_only))
 
     def parse_objects(self, section: _Node) -> None:
         pending: list[tuple[str, _Node]] = []

@@ -124,13 +124,26 @@ class Grounding:
         return rec
 
 
-def normalise_text(arg: str) -> str:
-    """``The Dining-Room Table `` -> ``dining_room_table``."""
+def _plain_words(arg: str) -> list[str]:
+    """The lower-case words of an argument, punctuation and stop words dropped."""
     text = str(arg).strip().strip("'\"`").lower()
     text = text.lstrip("?")
     text = re.sub(r"[\s\-/]+", "_", text)
     text = re.sub(r"[^a-z0-9_.']", "", text)
-    words = [w for w in text.split("_") if w and w not in _STOP]
+    return [w for w in text.split("_") if w and w not in _STOP]
+
+
+def name_key(arg: str, problem: BddlProblem) -> str:
+    """The key a name is bound under for the rest of a plan (intended reading): the normalised
+    text plus the initial-state facts its state words ask for (:func:`state_filter`), so
+    ``dusty_shoe_1`` and ``stained_shoe_1``, which tell two different shoes apart, keep two
+    bindings; a state word no instance has at ``:init`` only describes and is left out."""
+    return "+".join((normalise_text(arg),) + tuple(sorted(state_filter(arg, problem))))
+
+
+def normalise_text(arg: str) -> str:
+    """``The Dining-Room Table `` -> ``dining_room_table``."""
+    words = _plain_words(arg)
     # "soaked_rag", "cherry2_sliced", "frozen_fish1": a state word describes, it does not name
     kept = [w for w in words if w not in _STATE_WORDS]
     if kept and kept != words:
@@ -315,15 +328,18 @@ class Grounder:
             g = self._resolve_relational(raw, mr, state, role)
             if g is not None:
                 return g
-        g = self._resolve_indexed(raw, text, state, role)
-        if g is not None:
-            return g
         room, rest = self._split_room(text)
         if room is not None and rest:
-            # "bathroom_floor", "living_room_table", "kitchen_counter": the room narrows it
+            # "living_room_pad1": the room is read before the index, which counts that room's
+            # pads ("living_room_pad" is no category whose first pad would do)
             g = self._resolve_indexed(raw, rest, state, role, room=room)
             if g is not None:
                 return g
+        g = self._resolve_indexed(raw, text, state, role)
+        if g is not None:
+            return g
+        if room is not None and rest:
+            # "bathroom_floor", "living_room_table", "kitchen_counter": the room narrows it
             cats, how, score = self.match_categories(rest)
             if cats:
                 return self._choose(raw, cats, how + "+room-word", state, role, score=score,
@@ -365,12 +381,33 @@ class Grounder:
         cats, how, score = self.match_categories(mi.group("base"))
         if not cats:
             return None
-        g = self._indexed(raw, cats, int(mi.group("k")), how, score)
+        k = int(mi.group("k"))
+        g = (self._indexed_in_room(raw, cats, k, how, score, state, room) if room is not None
+             else self._indexed(raw, cats, k, how, score))
         if g is not None:
             return g
         g = self._choose(raw, cats, how, state, role, score=score, room=room)
         g.how += "+index-missing"
         return g
+
+    def _indexed_in_room(self, raw: str, cats: Sequence[str], k: int, how: str,
+                         score: float | None, state: StateView | None,
+                         room: str) -> Grounding | None:
+        """``living_room_pad1``: instance k when it is in that room, else the k-th of the
+        room's instances (the writer numbered the pads of the room)."""
+        def room_of(inst: str) -> str | None:
+            return state.room_of(inst) if state is not None else self.problem.rooms.get(inst)
+
+        in_room = [i for c in cats for i in self.by_category[c] if room_of(i) == room]
+        exact = self._indexed(raw, cats, k, how, score)
+        if exact is not None and exact.instance in in_room:
+            exact.how += "+room"
+            return exact
+        if 0 < k <= len(in_room):
+            inst = sorted(in_room, key=_index_key)[k - 1]
+            return Grounding(raw, inst, f"{how}+room-index", category=self.problem.objects[inst],
+                             score=score)
+        return None
 
     def _resolve_relational(self, raw: str, mr: re.Match, state: StateView | None,
                             role: str) -> Grounding | None:
@@ -440,15 +477,16 @@ class Grounder:
         """A name that tells an instance apart keeps meaning that instance for the whole plan;
         the first time, state words, relations with an index and compound names pick it."""
         text = normalise_text(raw)
+        key = name_key(raw, self.problem)
         names = getattr(state, "bound_names", None)
-        if names is not None and names.get(text) in self.problem.objects:
-            inst = names[text]
+        if names is not None and names.get(key) in self.problem.objects:
+            inst = names[key]
             return Grounding(raw, inst, "bound-name", category=self.problem.objects[inst])
         g = self._intended_name(raw, text, state, role) or self._resolve(raw, state, role)
         if (names is not None and g.instance and not g.is_room and not g.group
                 and text not in self.rooms and not self.exact_categories(text)
                 and not g.how.startswith(("no-match", "held-last"))):
-            names[text] = g.instance  # a bare category name ("cookie") is not bound
+            names[key] = g.instance  # a bare category name ("cookie") is not bound
         return g
 
     def _intended_name(self, raw: str, text: str, state: StateView, role: str
@@ -600,4 +638,4 @@ def scene_categories(problem: BddlProblem) -> list[str]:
     return [c for c in dict.fromkeys(problem.objects.values()) if c not in NON_OBJECT_CATEGORIES]
 
 
-__all__ = ["Grounder", "Grounding", "normalise_text", "singular", "scene_categories", "ROLES"]
+__all__ = ["Grounder", "Grounding", "normalise_text", "name_key", "singular", "scene_categories", "ROLES"]

@@ -200,6 +200,9 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                     problem = parse_problem(s["bddl"], source=s["bddl_path"] or sid)
                 except BddlError as exc:
                     row["excluded"] = f"malformed BDDL: {exc}"
+                if problem is not None and problem.goal_problem:
+                    # reported, not repaired into a goal that an absent object makes unreachable
+                    row["excluded"], problem = problem.goal_problem, None
             if problem is not None:
                 result = _simulate(problem, plan, sim_cfg, embedder)
                 row.update(_simulation_row(problem, plan, result))

@@ -451,12 +451,18 @@ class WorldState:
             self.placed_at[obj] = self.agent_spot or self.agent_at or target
             if rel == "inside" and _has_word(self.objects.get(target, ""), COLD_WORDS):
                 self.facts.add(("frozen", obj))
-            if _has_word(self.objects.get(obj, ""), CLEANER_WORDS) and target in self.objects:
-                # "place the rag on the high chair": the annotators' way of writing a wipe
-                self.facts.discard(("dusty", target))
-                self.facts.discard(("stained", target))
+
+    def lay_on(self, obj: str, target: str) -> None:
+        """The effect of laying a tool *on* ``target`` (only on: a rag put next to the stove,
+        or on the counter the stove stands on, does not clean the stove)."""
+        if target not in self.objects or target == obj:
+            return
+        if self.faithful and _has_word(self.objects.get(obj, ""), CLEANER_WORDS):
+            # "place the rag on the high chair": the annotators' way of writing a wipe
+            self.facts.discard(("dusty", target))
+            self.facts.discard(("stained", target))
         if (self.intended and _has_word(self.objects.get(obj, ""), SLICER_WORDS)
-                and target in self.objects and target not in self.fixture_room):
+                and target not in self.fixture_room):
             # "place_on_top(peach, knife)": laying a knife on a thing is how they write a cut
             self.facts.add(("sliced", target))
 
@@ -732,6 +738,8 @@ def _effect_place(rule: Rule, c: _Ctx) -> None:
         s.facts.add(("nextto", o, target))
     else:
         s.put(o, rel, target)
+        if rule.param == "ontop" and target == t:
+            s.lay_on(o, t)  # place_on_top: laid on the named target itself
     if rel == "onfloor":
         _spot_relation(s, o)
     _near_agent_spot(s, o, target)
@@ -986,9 +994,18 @@ def _bind_place(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c
     oi = len(args) - 1 if (not held or len(args) - 1 in held) else held[0]
     if state.intended and len(args) == 2 and len(held) != 1:
         oi = _object_by_receptacle(gs, state, oi)
+    if len(args) == 2 and not _movable(state, gs[oi]) and _movable(state, gs[1 - oi]):
+        oi = 1 - oi  # place_on_top(detergent, floor): a floor (room, fixture) is never moved
     ti = 0 if oi != 0 else 1
     c.obj = gs[oi]
     c.target = grounder.resolve(args[ti], state, role="target")
+
+
+def _movable(state: WorldState, g: Grounding) -> bool:
+    """Whether a grounded argument can be the moved object (what ``obj_movable`` allows)."""
+    o = g.instance
+    return (o is not None and not g.is_room and o not in state.fixture_room
+            and state.objects.get(o) not in ("floor.n.01", "agent.n.01"))
 
 
 def _object_by_receptacle(gs: list[Grounding], state: WorldState, default: int) -> int:
