@@ -18,7 +18,8 @@ Resolution order (first that applies wins):
    (``+rel``); if none does, the relation is dropped and noted (``+rel-unmet``).
 
 A category reference is matched, in order, by
-``lemma`` (text == lemma, plurals folded: ``cookies`` -> ``cookie``), ``lemma-parts``
+``lemma`` (text == lemma, plurals folded: ``cookies`` -> ``cookie``; failing that, text == one
+of the category's aliases in the bddl package's taxonomy: ``fridge``), ``lemma-parts``
 (one's words contain the other's, head word first: ``refrigerator`` -> ``electric_refrigerator``,
 ``dining_room_table`` -> ``table``) and ``embedding`` (cosine of all-MiniLM-L6-v2 embeddings of
 the text and each category label >= ``threshold``).
@@ -39,6 +40,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from gala_core.data import taxonomy
 from gala_core.data.bddl import NON_OBJECT_CATEGORIES, BddlProblem, category_label
 from gala_core.evaluation.intended import (
     letter_index,
@@ -218,6 +220,8 @@ class Grounder:
             self.by_category[cat].sort(key=_index_key)
         self.categories = list(self.by_category)
         self.lemma_of = {c: c.split(".n.")[0].lower() for c in self.categories}
+        self.aliases_of = {c: tuple(a.lower() for a in taxonomy.aliases(c))
+                           for c in self.categories}
         self.rooms = sorted(set(problem.rooms.values()))
         self._cat_cache: dict[str, tuple[list[str], str, float | None]] = {}
         self._label_vecs: np.ndarray | None = None
@@ -225,10 +229,16 @@ class Grounder:
     # -- categories ---------------------------------------------------------------------------
 
     def exact_categories(self, text: str) -> list[str]:
-        """Categories whose lemma is ``text`` (plurals folded)."""
+        """Categories whose lemma, or failing that one of whose taxonomy aliases
+        (``fridge`` for ``electric_refrigerator.n.01``, :func:`gala_core.data.taxonomy.aliases`),
+        is ``text`` (plurals folded)."""
         words = _words(text)
+        by_lemma = [c for c in self.categories
+                    if self.lemma_of[c] == text or _words(self.lemma_of[c]) == words]
+        if by_lemma:
+            return by_lemma
         return [c for c in self.categories
-                if self.lemma_of[c] == text or _words(self.lemma_of[c]) == words]
+                if any(a == text or _words(a) == words for a in self.aliases_of[c])]
 
     def match_categories(self, text: str) -> tuple[list[str], str, float | None]:
         """Categories a normalised text refers to, best first, with how and (embedding) score."""

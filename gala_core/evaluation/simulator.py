@@ -28,6 +28,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from gala_core.data import taxonomy
 from gala_core.data.bddl import Atom, BddlProblem
 from gala_core.data.plans import Step, parse_plan
 from gala_core.evaluation.goals import goal_holds, goal_holds_renamed, unsatisfied_conjuncts
@@ -37,7 +38,10 @@ from gala_core.evaluation.intended import interchangeable, receptacles, surface_
 PLACEMENT = ("ontop", "inside", "onfloor", "under")
 SYMMETRIC = ("nextto", "touching")
 
-# Affordances by lemma word (last word of the category lemma, or any word for compound lemmas).
+# Affordances come from the bddl package's taxonomy (gala_core/data/taxonomy.py) for every
+# synset it covers (213 of ActPlan-1K's 218). These lemma words (last word of the category
+# lemma, or any word for compound lemmas) are read only for a synset it does not cover, and for
+# the two affordances it has no ability for (WASHER_WORDS, VESSEL_WORDS).
 OPENABLE_WORDS = frozenset({
     "cabinet", "refrigerator", "fridge", "freezer", "drawer", "oven", "microwave", "dishwasher",
     "door", "window", "washer", "dryer", "closet", "wardrobe", "locker", "mailbox", "dresser",
@@ -239,9 +243,9 @@ class WorldState:
         mentioned_open = {a.args[0] for a in _problem_atoms(problem) if a.predicate == "open"}
         mentioned_toggle = {a.args[0] for a in _problem_atoms(problem)
                             if a.predicate == "toggled_on"}
-        openable = {o for o, c in problem.objects.items() if _has_word(c, OPENABLE_WORDS)}
+        openable = {o for o, c in problem.objects.items() if _affords(c, "openable")}
         openable |= {o for o in mentioned_open if o in problem.objects}
-        toggleable = {o for o, c in problem.objects.items() if _has_word(c, TOGGLEABLE_WORDS)}
+        toggleable = {o for o, c in problem.objects.items() if _affords(c, "toggleable")}
         toggleable |= {o for o in mentioned_toggle if o in problem.objects}
         state = cls(dict(problem.objects), fixture_room, facts,
                     rooms=frozenset(fixture_room.values()), openable=frozenset(openable),
@@ -449,7 +453,7 @@ class WorldState:
         self.placed.add(obj)
         if self.faithful:
             self.placed_at[obj] = self.agent_spot or self.agent_at or target
-            if rel == "inside" and _has_word(self.objects.get(target, ""), COLD_WORDS):
+            if rel == "inside" and _affords(self.objects.get(target, ""), "cold_source"):
                 self.facts.add(("frozen", obj))
 
     def lay_on(self, obj: str, target: str) -> None:
@@ -457,11 +461,11 @@ class WorldState:
         or on the counter the stove stands on, does not clean the stove)."""
         if target not in self.objects or target == obj:
             return
-        if self.faithful and _has_word(self.objects.get(obj, ""), CLEANER_WORDS):
+        if self.faithful and _affords(self.objects.get(obj, ""), "cleaning_tool"):
             # "place the rag on the high chair": the annotators' way of writing a wipe
             self.facts.discard(("dusty", target))
             self.facts.discard(("stained", target))
-        if (self.intended and _has_word(self.objects.get(obj, ""), SLICER_WORDS)
+        if (self.intended and _affords(self.objects.get(obj, ""), "slicer")
                 and target not in self.fixture_room):
             # "place_on_top(peach, knife)": laying a knife on a thing is how they write a cut
             self.facts.add(("sliced", target))
@@ -489,6 +493,22 @@ def _words_of(category: str) -> list[str]:
 
 def _has_word(category: str, words: frozenset[str]) -> bool:
     return any(w in words for w in _words_of(category))
+
+
+def _fallback_words() -> dict[str, frozenset[str]]:
+    return {"openable": OPENABLE_WORDS, "toggleable": TOGGLEABLE_WORDS, "heat_source": HEAT_WORDS,
+            "water_source": WATER_WORDS, "cold_source": COLD_WORDS, "slicer": SLICER_WORDS,
+            "cleaning_tool": CLEANER_WORDS}
+
+
+def _affords(category: str, kind: str) -> bool:
+    """Whether ``category`` has affordance ``kind`` (a key of :func:`_fallback_words`): the
+    taxonomy's ability where it covers the synset, the lemma words otherwise."""
+    if taxonomy.covers(category):
+        if kind == "cleaning_tool":
+            return taxonomy.is_cleaning_tool(category)
+        return taxonomy.has_ability(category, kind)
+    return _has_word(category, _fallback_words()[kind])
 
 
 # --------------------------------------------------------------------------------------------
@@ -618,7 +638,7 @@ def _pre_obj_openable(c: _Ctx) -> str | None:
     if not c.config.strict_affordances:
         return None
     s, o = c.state, _inst(c.obj)
-    ok = o in s.openable or o in s.fixture_room and _has_word(s.objects[o], OPENABLE_WORDS)
+    ok = o in s.openable or o in s.fixture_room and _affords(s.objects[o], "openable")
     return None if ok else f"{o} cannot be opened or closed"
 
 
@@ -632,14 +652,14 @@ def _pre_obj_toggleable(c: _Ctx) -> str | None:
 def _pre_clean_tool(c: _Ctx) -> str | None:
     if not c.config.clean_needs_tool:
         return None
-    return None if _tool_near(c, CLEANER_WORDS) else (
+    return None if _tool_near(c, "cleaning_tool") else (
         f"no cleaning tool within reach to clean {_inst(c.obj)}")
 
 
 def _pre_slice_tool(c: _Ctx) -> str | None:
     if not c.config.slice_needs_tool:
         return None
-    return None if _tool_near(c, SLICER_WORDS) else f"no knife within reach to slice {_inst(c.obj)}"
+    return None if _tool_near(c, "slicer") else f"no knife within reach to slice {_inst(c.obj)}"
 
 
 #: Precondition name (as a Rule's ``pre`` lists it) -> its check.
@@ -663,11 +683,11 @@ def _check(name: str, c: _Ctx) -> str | None:
     return CHECKS[name](c)
 
 
-def _tool_near(c: _Ctx, words: frozenset[str]) -> bool:
+def _tool_near(c: _Ctx, kind: str) -> bool:
     s = c.state
-    if c.tool is not None and c.tool.instance and _has_word(s.objects.get(c.tool.instance, ""), words):
+    if c.tool is not None and c.tool.instance and _affords(s.objects.get(c.tool.instance, ""), kind):
         return True
-    return any(_has_word(s.objects[h], words) for h in s.held)
+    return any(_affords(s.objects[h], kind) for h in s.held)
 
 
 # -- effects: one function per Rule ``kind``, run after every precondition held -----------------
@@ -781,7 +801,7 @@ def _effect_unset(rule: Rule, c: _Ctx) -> None:
 
 def _opens_water(rule: Rule, c: _Ctx) -> bool:
     return (c.state.intended and rule.param == "open"
-            and _has_word(c.state.objects.get(_inst(c.obj), ""), WATER_WORDS))
+            and _affords(c.state.objects.get(_inst(c.obj), ""), "water_source"))
 
 
 def _effect_toggle_on(rule: Rule, c: _Ctx) -> None:
@@ -825,7 +845,7 @@ def _effect_apply(rule: Rule, c: _Ctx) -> None:
 def _effect_wait(rule: Rule, c: _Ctx) -> None:
     s = c.state
     for f in list(s.facts):
-        if f[0] == "frozen" and not any(_has_word(s.objects.get(a, ""), COLD_WORDS)
+        if f[0] == "frozen" and not any(_affords(s.objects.get(a, ""), "cold_source")
                                         for a in s.ancestors(f[1])):
             s.facts.discard(f)
 
@@ -880,12 +900,12 @@ def _after_place(s: WorldState, o: str) -> None:
 def _apply_appliance(s: WorldState, app: str) -> None:
     cat = s.objects.get(app, "")
     contents = [x for x in s.objects if app in s.ancestors(x)]
-    if _has_word(cat, HEAT_WORDS):
+    if _affords(cat, "heat_source"):
         for x in contents:
             s.facts.add(("cooked", x))
             if any(_has_word(s.objects.get(a, ""), VESSEL_WORDS) for a in s.ancestors(x)):
                 s.facts.add(("soaked", x))
-    if _has_word(cat, WATER_WORDS):
+    if _affords(cat, "water_source"):
         for x in contents:
             s.facts.add(("soaked", x))
             s.facts.discard(("stained", x))
@@ -1020,7 +1040,7 @@ def _tool_by_kind(gs: list[Grounding], state: WorldState, c: _Ctx) -> None:
     (``clean(shoe, rag)`` with both in hand cleans the shoe)."""
     def tool_like(g: Grounding) -> bool:
         cat = state.objects.get(g.instance or "", "")
-        return _has_word(cat, CLEANER_WORDS) or _has_word(cat, SLICER_WORDS)
+        return _affords(cat, "cleaning_tool") or _affords(cat, "slicer")
 
     tools = [g for g in gs if g.instance is not None and tool_like(g)]
     things = [g for g in gs if g.instance is not None and not tool_like(g)]
