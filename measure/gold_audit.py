@@ -8,13 +8,14 @@ Scores both gold styles of ActPlan-1K **train** with the evaluate stage's own co
 it) and gives each failing gold plan one class, by checkable rules applied in this order to
 its unsatisfied goal conjuncts (:func:`classify`):
 
-1. ``plan_misses_goal``: for some unsatisfied conjunct, no step grounds an argument to any of
-   its objects (the instances it names and those of the categories it quantifies over; floors
-   left out), and no argument even names one of their categories (lemma head word or a
-   taxonomy alias). No reading of the plan's steps can make that conjunct true.
+1. ``plan_misses_goal``: some object of an unsatisfied conjunct (an instance it names, or one
+   of a category it quantifies over; floors left out) is never acted on: no step grounds an
+   argument to it, and no argument names it (its category's lemma head word or a taxonomy
+   alias, without an index or with its own: ``carton_1`` does not name carton 2). No reading
+   of the plan's steps makes that conjunct true.
 2. ``parse``: a step is no ``verb(args)`` call, or its verb is unknown.
-3. ``grounding``: a step names an object the grounder matched to nothing, or some unsatisfied
-   conjunct's category is named by the plan but no step grounded to one of its instances.
+3. ``grounding``: a step names an object the grounder matched to nothing, or an object of an
+   unsatisfied conjunct is named by the plan but no step grounded to it.
 4. ``semantics``: otherwise: the plan acts on every unsatisfied conjunct's objects, every step
    parsed and grounded, and the rules' effects still leave the conjunct false.
 
@@ -69,11 +70,28 @@ def _names(category: str) -> set[str]:
     return {lemma.split("_")[-1], lemma, *(a.lower() for a in taxonomy.aliases(category))}
 
 
+_INDEXED_RE = re.compile(r"^(?P<base>.*?[a-z])_?(?P<k>\d+)$")
+
+
+def _mentions(texts: set[str], inst: str, category: str) -> bool:
+    """Whether an argument text names ``inst``: its category's name, without an index or with
+    ``inst``'s own (``carton_1`` names carton 1 only, ``carton`` every carton)."""
+    k = inst.rsplit("_", 1)[-1]
+    names = _names(category)
+    for text in texts:
+        m = _INDEXED_RE.match(text)
+        base, idx = (m.group("base"), m.group("k")) if m else (text, None)
+        words = set(base.split("_")) | {base}
+        if words & names and idx in (None, k):
+            return True
+    return False
+
+
 def classify(row: dict, objects: dict[str, str]) -> tuple[str, str]:
     """(class, the unsatisfied conjunct that decided it) of a failing plan's EVAL row."""
     trace = json.loads(row["trace"] or "[]")
     grounded: set[str] = set()
-    words: set[str] = set()
+    texts: set[str] = set()
     unmatched = False
     parse_bad = False
     for rec in trace:
@@ -84,20 +102,16 @@ def classify(row: dict, objects: dict[str, str]) -> tuple[str, str]:
             grounded.update(arg.get("group", []))
             unmatched |= arg.get("instance") is None and str(arg.get("how", "")).startswith(
                 "no-match")
-            words.update(normalise_text(arg.get("arg", "")).split("_"))
-            words.add(normalise_text(arg.get("arg", "")))
+            texts.add(normalise_text(arg.get("arg", "")))
     unsat = list(row["unsatisfied"])
     named_only = None
     for conj in unsat:
-        objs = literal_objects(conj, objects)
-        if not objs:
-            continue
-        touched = bool(objs & grounded)
-        named = any(_names(objects[o]) & words for o in objs)
-        if not touched and not named:
-            return "plan_misses_goal", conj
-        if not touched and named_only is None:
-            named_only = conj
+        for o in sorted(literal_objects(conj, objects)):
+            if o in grounded:
+                continue
+            if not _mentions(texts, o, objects[o]):
+                return "plan_misses_goal", conj
+            named_only = named_only or conj
     if parse_bad:
         return "parse", unsat[0] if unsat else ""
     if unmatched or named_only is not None:
@@ -175,8 +189,8 @@ def markdown(report: dict) -> str:
     lines = ["# Gold audit, ActPlan-1K train (issue 30)", "",
              f"Written by `measure/gold_audit.py` at revision `{report.get('git_revision')}`. "
              f"The failing plans are classified under the default reading (`{d}`); the rules are "
-             "in the script's docstring (plan misses the goal as written: no step touches or "
-             "names an object of an unsatisfied conjunct).", "",
+             "in the script's docstring (plan misses the goal as written: an object of an "
+             "unsatisfied conjunct that no step touches or names).", "",
              "| reading | gold_1 reach | gold_2 reach | both | another activity's gold plan |",
              "|---|---:|---:|---:|---:|"]
     for reading, b in report["readings"].items():

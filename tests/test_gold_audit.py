@@ -39,19 +39,26 @@ def test_each_class_by_its_rule():
     # never touched nor named: the plan misses the goal as written
     r = row([step("grab", ("chip_1", "chip.n.04_1"))], [lit])
     assert audit.classify(r, OBJECTS) == ("plan_misses_goal", lit)
+    # the rag is used but the sink never: still no reading of the plan reaches the sink
+    r = row([step("grab", ("rag", "rag.n.01_1"))], [lit])
+    assert audit.classify(r, OBJECTS) == ("plan_misses_goal", lit)
     # the rag is named but grounded to nothing: grounding
-    r = row([step("grab", ("rag", None))], [lit])
+    sink = step("walk_to", ("sink", "sink.n.01_1"))
+    r = row([sink, step("grab", ("rag", None))], [lit])
     assert audit.classify(r, OBJECTS) == ("grounding", lit)
     # an unknown verb on the rag: parse
-    r = row([step("fling", ("rag", "rag.n.01_1"), known=False)], [lit])
+    r = row([sink, step("fling", ("rag", "rag.n.01_1"), known=False)], [lit])
     assert audit.classify(r, OBJECTS) == ("parse", lit)
     # acted on, all parsed and grounded, still false: semantics
     r = row([step("grab", ("rag", "rag.n.01_1")), step("place_next_to", ("sink", "sink.n.01_1"))],
             [lit])
     assert audit.classify(r, OBJECTS) == ("semantics", lit)
-    # two chips into carton 1: carton 2 is named (by "carton") and chip 2 is touched, so this
-    # is no plan that ignores the literal
+    # both chips into carton 1, named so: carton 2 is never acted on, the plan misses the goal
     lit2 = "(inside chip.n.04_2 carton.n.02_2)"
     r = row([step("grab", ("chip_2", "chip.n.04_2")),
              step("place_inside", ("carton_1", "carton.n.02_1"))], [lit2])
-    assert audit.classify(r, OBJECTS) == ("semantics", lit2)
+    assert audit.classify(r, OBJECTS) == ("plan_misses_goal", lit2)
+    # ... but "carton" without an index names every carton: the grounder chose carton 1
+    r = row([step("grab", ("chip_2", "chip.n.04_2")),
+             step("place_inside", ("carton", "carton.n.02_1"))], [lit2])
+    assert audit.classify(r, OBJECTS) == ("grounding", lit2)
