@@ -18,6 +18,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
@@ -402,6 +403,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
         - gala_core/embeddings.py
@@ -444,6 +446,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
         - gala_core/embeddings.py
@@ -502,6 +505,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
         - gala_core/embeddings.py

@@ -135,9 +135,8 @@ def audit(samples: list[dict], cfg: dict, readings: list[str]) -> dict:
         for col in STYLES:
             rows = _rows(train, {s["sample_id"]: s[col] for s in train if s[col]}, run_cfg)
             scored = [r for r in rows if r["excluded"] is None]
-            block["excluded"][col] = sorted({r["excluded"].split(":")[0] for r in rows
-                                             if r["excluded"]})
-            block["excluded"][col + "_n"] = len(rows) - len(scored)
+            block["excluded"][col] = dict(sorted(Counter(
+                r["excluded"].split(":")[0] for r in rows if r["excluded"]).items()))
             block["goal_reached"][col] = {"n": len(scored),
                                           "rate": _rate(sum(r["goal"] for r in scored),
                                                         len(scored))}
@@ -200,8 +199,8 @@ def markdown(report: dict) -> str:
                      f"{b['other_activity_goal_reached']['rate']} "
                      f"(n={b['other_activity_goal_reached']['n']}) |")
     b = report["readings"][d]
-    lines += ["", f"Excluded (unscorable goal, reported per sample): "
-              f"{b['excluded']['gold_1_n']} + {b['excluded']['gold_2_n']} plans.", "",
+    lines += ["", "Excluded by evaluate, with their reason (plans per style): "
+              + "; ".join(f"{col}: {b['excluded'][col]}" for col in STYLES) + ".", "",
               "| class | failing plans |", "|---|---:|"]
     lines += [f"| {c} | {n} |" for c, n in b["failing_by_class"].items()]
     lines += ["", f"Reach if every failure but `plan_misses_goal` were fixed: "
