@@ -18,6 +18,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
@@ -403,6 +404,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
         - gala_core/embeddings.py
@@ -445,6 +447,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
         - gala_core/embeddings.py
@@ -503,6 +506,7 @@ stages:
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
+        - gala_core/data/taxonomy.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
         - gala_core/embeddings.py
