@@ -27,6 +27,7 @@ from gala_core.tricl.knowledge import (
     area_hits,
     memberships,
     refine,
+    refine_all,
     refined_accuracy,
     select_rule,
     to_xml,
@@ -417,6 +418,91 @@ def test_refine_moves_merges_and_drops():
     assert refine(3, [], np.zeros((3, 0)), np.zeros((0, 4)), RefineRule(0.5, 0.1, 0.95)).areas == []
 
 
+def _scalar_refine(n_objects, areas, scores, hyperedge_emb, p):
+    """The rule as first written, one object at a time: the oracle of the vectorised refine."""
+    m = len(areas)
+    if m == 0:
+        return [], 0, 0
+    member = np.zeros((n_objects, m), dtype=bool)
+    for j, area in enumerate(areas):
+        member[area.members, j] = True
+    target = {}
+    for i in range(n_objects):
+        own, other = np.flatnonzero(member[i]), np.flatnonzero(~member[i])
+        if len(other) == 0:
+            continue
+        best_other = int(other[np.argmax(scores[i, other])])
+        if len(own) == 0:
+            target[i] = best_other
+            continue
+        s_own = float(scores[i, own].max())
+        if s_own < p.move_below and scores[i, best_other] >= s_own + p.move_margin:
+            target[i] = best_other
+    members = [[i for i in a.members if i not in target] for a in areas]
+    for i, j in sorted(target.items()):
+        members[j].append(i)
+    unit = hyperedge_emb / np.maximum(np.linalg.norm(hyperedge_emb, axis=1, keepdims=True), 1e-12)
+    cosine = unit @ unit.T
+    parent = list(range(m))
+
+    def find(k):
+        while parent[k] != k:
+            k = parent[k]
+        return k
+
+    for j in range(m):
+        for k in range(j + 1, m):
+            if cosine[j, k] >= p.merge_cosine:
+                a, b = find(j), find(k)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+    groups = {}
+    for j in range(m):
+        groups.setdefault(find(j), []).append(j)
+    refined, n_merged = [], 0
+    for root in sorted(groups):
+        parts = groups[root]
+        objects = sorted({i for j in parts for i in members[j]})
+        if not objects:
+            continue
+        nonempty = [j for j in parts if members[j]]
+        n_merged += len(nonempty) - 1
+        largest = max(nonempty, key=lambda j: (len(members[j]), -j))
+        refined.append(("+".join(areas[j].area_id for j in nonempty), areas[largest].label,
+                        objects, [q for j in nonempty for q in (areas[j].parts or [j])]))
+    return refined, len(target), n_merged
+
+
+def _as_tuples(r):
+    return [(a.area_id, a.label, a.members, a.parts) for a in r.areas], r.n_moved, r.n_merged
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_vectorised_refine_matches_the_scalar_rule(seed):
+    """Random scenes with ties, -inf scores, objects in no area or in every area, and
+    thresholds on float32 boundaries: refine and refine_all give the scalar rule's areas,
+    members, parts and counts exactly."""
+    rng = np.random.default_rng(seed)
+    n, m = int(rng.integers(0, 9)), int(rng.integers(1, 6))
+    member = rng.random((n, m)) < 0.35
+    if n:
+        member[0] = True  # in every area: never moves
+    areas = [Area(f"e{j}", rng.choice(["kitchen", "bath", None]),
+                  [int(i) for i in np.flatnonzero(member[:, j])], [j]) for j in range(m)]
+    scores = rng.choice(np.float32([0.1, 0.3, 0.5, 0.7, 0.9, -np.inf]), size=(n, m))
+    scores[rng.random((n, m)) < 0.3] = rng.random() if rng.random() < 0.5 else np.float32(0.3)
+    emb = rng.normal(size=(m, 3)).astype(np.float32)
+    emb[rng.random(m) < 0.4] = emb[0]  # coinciding hyperedges merge
+    # 0.300000015 rounds to float32(0.3): float64 and float32 comparisons disagree on it
+    rules = [RefineRule(b, g, c) for b in (0.0, 0.3, 0.300000015, 0.6, 1.0)
+             for g in (0.0, 0.1, 0.2, 0.0000000149) for c in (0.5, 0.99, 1.01)]
+    scene = SceneKnowledge(n, areas, scores, emb, [None] * n, "a")
+    for rule, together in zip(rules, refine_all(scene, rules)):
+        expected = _scalar_refine(n, areas, scores, emb, rule)
+        assert _as_tuples(refine(n, areas, scores, emb, rule)) == expected
+        assert _as_tuples(together) == expected
+
+
 def test_memberships_name_the_area_d_prefers_and_the_xml_carries_them():
     areas = [Area("e0", "kitchen", [0, 1], [0]), Area("e1+e2", "bath", [2], [1, 2])]
     scores = np.array([[0.9, 0.2, 0.1],
@@ -619,6 +705,82 @@ def test_stage_writes_every_artifact_and_is_deterministic(tmp_path):
     live = tmp_path / "a" / "live" / "plots" / "metrics"
     assert sorted(p.name for p in live.iterdir()) == ["L.tsv", "L_g.tsv", "L_m.tsv", "L_n.tsv"]
     assert len((live / "L_m.tsv").read_text().splitlines()) == 1 + 5  # header + epochs
+
+
+def test_a_rerun_reads_the_text_table_and_text_probe_from_its_cache(tmp_path, monkeypatch):
+    """The stage's cache under the out dir: a second run on the same inputs never loads the
+    text model and fits the text-only probe no more (the TriCL probe again), and writes the
+    same bytes and metrics; changed texts miss the cache and load the model."""
+    import gala_core.embeddings as embeddings
+    import gala_core.tricl.probe as probe
+    import gala_core.tricl.texts as texts
+    from gala_core.pipeline.tricl_encode import tricl_encode
+
+    loads, fits = [], []
+
+    class FakeEmbedder:
+        encode = staticmethod(hash_embed)
+
+    def shared_embedder(model_dir=None):
+        loads.append(model_dir)
+        return FakeEmbedder()
+
+    real_probe = probe.probe_accuracy
+
+    def counted_probe(*args, **kwargs):
+        fits.append(1)
+        return real_probe(*args, **kwargs)
+
+    monkeypatch.setattr(embeddings, "shared_embedder", shared_embedder)
+    monkeypatch.setattr(texts, "model_fingerprint", lambda model_dir=None: "fake-model")
+    monkeypatch.setattr(probe, "probe_accuracy", counted_probe)
+    paths = synthetic_project(tmp_path)
+    params = stage_params(epochs=2)
+
+    def run(out):
+        return tricl_encode(params, paths["objects"], paths["hyperedges"], paths["incidence"],
+                            paths["areas"], paths["attribute_scores"], paths["samples"], out,
+                            out / "metrics.json", progress=False)
+
+    first = run(tmp_path / "out")
+    assert len(loads) == 1 and len(fits) == 2
+    saved = {name: (tmp_path / "out" / name).read_bytes() for name in (
+        "node_embeddings.parquet", "hyperedge_embeddings.parquet", "membership.parquet",
+        "knowledge.parquet", "encoder.pt", "metrics.json")}
+    assert sorted(p.name for p in (tmp_path / "out" / ".cache").iterdir()) == [
+        "text_embeddings.npz", "text_probe.json"]
+    assert run(tmp_path / "out") == first
+    assert len(loads) == 1 and len(fits) == 3  # no model, only the TriCL probe refitted
+    for name, data in saved.items():
+        assert (tmp_path / "out" / name).read_bytes() == data, name
+    # other texts: the cached table does not fit them, so the model is loaded
+    run_params = params
+    params = {**run_params, "tricl": {**run_params["tricl"], "texts": {
+        **run_params["tricl"]["texts"], "separator": " ; "}}}
+    run(tmp_path / "out")
+    assert len(loads) == 2 and len(fits) == 5
+
+
+def test_cached_encoder_keys_on_model_and_texts(tmp_path):
+    from gala_core.tricl.texts import CachedEncoder
+
+    calls = []
+
+    def load():
+        calls.append(1)
+        return hash_embed
+
+    path = tmp_path / "cache" / "t.npz"
+    enc = CachedEncoder(path, lambda: "m1", load)
+    a = enc(["a b", "c"])
+    assert enc.hit is False and np.array_equal(a, hash_embed(["a b", "c"]))
+    assert np.array_equal(enc(["a b", "c"]), a) and enc.hit is True and len(calls) == 1
+    assert CachedEncoder(path, lambda: "m2", load)(["a b", "c"]) is not None
+    assert len(calls) == 2  # another model's fingerprint: a miss
+    path.write_bytes(b"not an npz")
+    assert np.array_equal(CachedEncoder(path, lambda: "m2", load)(["c"]), hash_embed(["c"]))
+    assert len(calls) == 3  # a damaged cache is a miss, rewritten
+    assert CachedEncoder(path, lambda: "m2", load)(["c"]) is not None and len(calls) == 3
 
 
 def test_stage_rows_carry_their_own_texts_embedding(tmp_path):

@@ -21,6 +21,11 @@ are PCAs fitted on it. The encoding pass keeps each instance's
 :class:`~gala_core.tricl.knowledge.SceneKnowledge` (D's scores, d_j, the unrefined areas: small
 arrays), the projections fit on at most ``tricl.planner_fit_rows`` rows, w_i read back from
 ``node_embeddings.parquet``, and a second pass streams ``knowledge.parquet``.
+
+What does not depend on TriCL is kept between runs under ``out_dir/.cache`` (not a DVC out):
+E_θ's table of the distinct texts, keyed on the model's bytes and the texts (a hit never loads
+MiniLM), and the text-only probe, keyed on its inputs' bytes, params and code. A rerun that
+changes only TriCL's params (a Table 2 cell) reads both and writes the same bytes.
 """
 
 from __future__ import annotations
@@ -54,6 +59,10 @@ CHUNK = 256
 EMBEDDING_ROW_GROUP = 8192
 MEMBERSHIP_ROW_GROUP = 65536
 KNOWLEDGE_ROW_GROUP = 1024  # two XML strings a row (ALFRED's: ~20 KB)
+# under out_dir, beside the outputs but none of them: DVC neither tracks nor removes it, so a
+# rerun reuses what did not change (E_θ's table, the text-only probe) and `dvc repro` stays a
+# no-op; every entry is keyed on the bytes it was computed from
+CACHE_DIR = ".cache"
 SAMPLE_COLUMNS = ("sample_id", "split", "activity", "dataset", "bddl_ok", "bddl", "bddl_path",
                   "meta_json")
 
@@ -404,12 +413,13 @@ def _table(columns: dict[str, Any], sch: pa.Schema) -> pa.Table:
 
 
 def instance_rows(inst: Instances, k: int, objs: list[dict], edges: list[dict],
-                  area_labels: list[str | None], encoded: tuple, node_offset: int,
-                  schemas: tuple[pa.Schema, pa.Schema]) -> tuple[dict[str, pa.Table], Any]:
-    """The node, hyperedge and membership rows of instance ``k`` (tables) from its encoding
-    ``(w, d, scores)``, and its :class:`~gala_core.tricl.knowledge.SceneKnowledge` (the
-    unrefined areas, D's scores, d_j, each object's reference room, the activity): what G_k
-    is refined from once every instance is encoded (its nodes start at row ``node_offset``)."""
+                  area_labels: list[str | None], encoded: tuple, node_offset: int
+                  ) -> tuple[dict[str, dict], Any]:
+    """The node, hyperedge and membership columns of instance ``k`` (lists and arrays, joined
+    per chunk by :func:`_chunk_tables`) from its encoding ``(w, d, scores)``, and its
+    :class:`~gala_core.tricl.knowledge.SceneKnowledge` (the unrefined areas, D's scores, d_j,
+    each object's reference room, the activity): what G_k is refined from once every instance
+    is encoded (its nodes start at row ``node_offset``)."""
     from gala_core.tricl.knowledge import Area, SceneKnowledge
 
     sid, split = inst.sample_ids[k], inst.splits[k]
@@ -420,25 +430,46 @@ def instance_rows(inst: Instances, k: int, objs: list[dict], edges: list[dict],
     oids, eids = [o["object_id"] for o in objs], [e["hyperedge_id"] for e in edges]
     member = np.zeros((n, m), dtype=bool)
     member[pairs[:, 0], pairs[:, 1]] = True
-    tables = {
-        "nodes": _table({"sample_id": [sid] * n, "object_id": oids, "split": [split] * n,
-                         "text": [inst.texts[t] for t in node_ids],
-                         "text_emb": _fixed_lists(inst.table[node_ids]),
-                         "node_emb": _fixed_lists(w)}, schemas[0]),
-        "edges": _table({"sample_id": [sid] * m, "hyperedge_id": eids,
-                         "area_label": area_labels, "text": [inst.texts[t] for t in edge_ids],
-                         "text_emb": _fixed_lists(inst.table[edge_ids]),
-                         "hyperedge_emb": _fixed_lists(d)}, schemas[1]),
-        "membership": _table({"sample_id": [sid] * (n * m),
-                              "object_id": [o for o in oids for _ in range(m)],
-                              "hyperedge_id": eids * n, "member": member.reshape(-1),
-                              "score": scores.reshape(-1).astype(np.float32)},
-                             schema.MEMBERSHIP)}
+    columns = {
+        "nodes": {"sample_id": [sid] * n, "object_id": oids, "split": [split] * n,
+                  "text": [inst.texts[t] for t in node_ids], "text_emb": inst.table[node_ids],
+                  "node_emb": w},
+        "edges": {"sample_id": [sid] * m, "hyperedge_id": eids, "area_label": area_labels,
+                  "text": [inst.texts[t] for t in edge_ids], "text_emb": inst.table[edge_ids],
+                  "hyperedge_emb": d},
+        "membership": {"sample_id": [sid] * (n * m),
+                       "object_id": [o for o in oids for _ in range(m)],
+                       "hyperedge_id": eids * n, "member": member.reshape(-1),
+                       "score": scores.reshape(-1).astype(np.float32)}}
     areas = [Area(e["hyperedge_id"].rsplit("#", 1)[-1], area_labels[j],
                   [int(i) for i in pairs[pairs[:, 1] == j, 0]], [j]) for j, e in enumerate(edges)]
     scene = SceneKnowledge(n, areas, scores, d, inst.node_rooms[node_offset:node_offset + n],
                            inst.activities[k])
-    return tables, scene
+    return columns, scene
+
+
+# the float32 matrix columns of each output (fixed-size lists); the others are flat
+_MATRIX_COLUMNS = {"nodes": ("text_emb", "node_emb"), "edges": ("text_emb", "hyperedge_emb"),
+                   "membership": ()}
+
+
+def _chunk_tables(parts: list[dict[str, dict]], schemas: dict[str, pa.Schema]
+                  ) -> dict[str, pa.Table]:
+    """One table per output from the columns of a chunk's instances (:func:`instance_rows`),
+    in instance order: one Arrow conversion per chunk, not per instance."""
+    tables = {}
+    for name, sch in schemas.items():
+        columns: dict[str, Any] = {}
+        for col in sch.names:
+            values = [part[name][col] for part in parts]
+            if col in _MATRIX_COLUMNS[name]:
+                columns[col] = _fixed_lists(np.concatenate(values))
+            elif isinstance(values[0], np.ndarray):
+                columns[col] = np.concatenate(values)
+            else:
+                columns[col] = [v for value in values for v in value]
+        tables[name] = _table(columns, sch)
+    return tables
 
 
 def write_outputs(model, inst: Instances, p: StageParams, out_dir: Path, progress: bool
@@ -474,22 +505,26 @@ def write_outputs(model, inst: Instances, p: StageParams, out_dir: Path, progres
 
 def _write_chunk(inst: Instances, start: int, enc, offsets: np.ndarray, schemas,
                  streams: dict) -> list:
-    """Stream the rows of the encoded instances ``start`` .. (``enc``), one instance at a time
-    (a stream holds at most a row group); returns their scenes."""
+    """Stream the rows of the encoded instances ``start`` .. (``enc``), one table per output
+    for the chunk; returns their scenes."""
     first = inst.positions[start]
     chunk = inst.inputs.chunk(first, inst.positions[start + len(enc.nodes) - 1] + 1)
-    scenes = []
+    scenes, parts = [], []
     for i in range(len(enc.nodes)):
         k = start + i
         local = inst.positions[k] - first
         area_of = {a["hyperedge_id"]: a["area_label"] for a in chunk["areas"][local]}
         labels = [area_of.get(e["hyperedge_id"]) for e in chunk["hyperedges"][local]]
-        tables, scene = instance_rows(
+        columns, scene = instance_rows(
             inst, k, chunk["objects"][local], chunk["hyperedges"][local], labels,
-            (enc.nodes[i], enc.hyperedges[i], enc.membership[i]), int(offsets[k]), schemas)
-        for name, table in tables.items():
-            streams[name].write(table)
+            (enc.nodes[i], enc.hyperedges[i], enc.membership[i]), int(offsets[k]))
+        parts.append(columns)
         scenes.append(scene)
+    tables = _chunk_tables(parts, {"nodes": schemas[0], "edges": schemas[1],
+                                   "membership": schema.MEMBERSHIP})
+    del parts
+    for name, table in tables.items():
+        streams[name].write(table)
     return scenes
 
 
@@ -712,19 +747,36 @@ def _scan_column(path: Path, column: str, batch_rows: int = 16384):
         first += len(values)
 
 
-def run_probes(inst: Instances, node_file: Path, p: StageParams) -> dict[str, dict]:
+def text_encoder(p: StageParams, out_dir: Path) -> Callable[[list[str]], np.ndarray]:
+    """E_θ (``tricl.text_model``) through the stage's cache: MiniLM is loaded only when its
+    table of these texts is not there already."""
+    from gala_core.tricl.texts import CachedEncoder, model_fingerprint
+
+    def load():
+        from gala_core.embeddings import shared_embedder
+
+        return shared_embedder(p.text_model).encode
+
+    return CachedEncoder(out_dir / CACHE_DIR / "text_embeddings.npz",
+                         lambda: model_fingerprint(p.text_model), load)
+
+
+def run_probes(inst: Instances, node_file: Path, p: StageParams,
+               cache_file: Path | None = None) -> dict[str, dict]:
     """The room probe on the TriCL node embeddings (read back from ``node_file``) and on the
-    raw text embeddings: accuracy and chosen C per split, ``train_cv``'s fit size when capped."""
+    raw text embeddings: accuracy and chosen C per split, ``train_cv``'s fit size when capped.
+    The text probe does not depend on TriCL: ``cache_file`` keeps it between runs."""
     from gala_core.tricl.probe import Features, probe_accuracy
 
     node_inst = inst.node_instance()
     splits = np.asarray(inst.splits, dtype=object)[node_inst]
     groups = np.asarray(inst.activities, dtype=object)[node_inst]
     kw = {**p.probe, "fit_split": p.train_splits[0], "seed": p.train.seed}
-    text = Features(_Rows(inst.table, np.concatenate(inst.graphs.node_ids)))
+    node_ids = np.concatenate(inst.graphs.node_ids)
     tricl_probe = probe_accuracy(Features(scan=lambda: _scan_column(node_file, "node_emb")),
                                  inst.node_rooms, splits, groups, **kw)
-    text_probe = probe_accuracy(text, inst.node_rooms, splits, groups, **kw)
+    text_probe = _cached(cache_file, _text_probe_key(inst, node_ids, kw), lambda: probe_accuracy(
+        Features(_Rows(inst.table, node_ids)), inst.node_rooms, splits, groups, **kw))
     probe = {split: {"tricl": tricl_probe[split]["accuracy"],
                      "text": text_probe[split]["accuracy"], "n": tricl_probe[split]["n"],
                      "C_tricl": tricl_probe[split]["C"], "C_text": text_probe[split]["C"]}
@@ -733,6 +785,46 @@ def run_probes(inst: Instances, node_file: Path, p: StageParams) -> dict[str, di
     if "fit_nodes" in tricl_probe[cv]:
         probe[cv]["fit_nodes"] = tricl_probe[cv]["fit_nodes"]
     return probe
+
+
+def _text_probe_key(inst: Instances, node_ids: np.ndarray, kw: dict) -> str:
+    """sha256 of everything the text probe reads: the text table and each node's row of it,
+    rooms, splits and activities, the probe's params, its code and the libraries that fit it."""
+    import hashlib
+    import json
+    from importlib.metadata import version
+
+    import gala_core.tricl.probe as probe_module
+
+    digest = hashlib.sha256()
+    table = np.ascontiguousarray(inst.table)
+    digest.update(f"{table.dtype} {table.shape}\n".encode())
+    digest.update(table.tobytes())
+    digest.update(np.ascontiguousarray(node_ids, dtype=np.int64).tobytes())
+    digest.update(json.dumps([inst.node_rooms, inst.splits, inst.activities,
+                              [len(ids) for ids in inst.graphs.node_ids], kw,
+                              [version(lib) for lib in ("scikit-learn", "scipy", "numpy")]],
+                             sort_keys=True).encode())
+    digest.update(Path(probe_module.__file__).read_bytes())
+    return digest.hexdigest()
+
+
+def _cached(cache_file: Path | None, key: str, compute: Callable[[], dict]) -> dict:
+    """``compute()``, or what it returned before under ``key`` in the JSON ``cache_file``
+    (one entry; a damaged or stale file is a miss, then rewritten)."""
+    import json
+
+    if cache_file is not None and cache_file.is_file():
+        try:
+            stored = json.loads(cache_file.read_text(encoding="utf-8"))
+            if isinstance(stored, dict) and stored.get("key") == key:
+                return stored["value"]
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError):
+            pass
+    value = compute()
+    if cache_file is not None:
+        write_json({"key": key, "value": value}, cache_file)
+    return value
 
 
 def _summarise(p: StageParams, inst: Instances, metrics: dict, history: list,
@@ -807,9 +899,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     p = stage_params(params)
     out_dir = Path(out_dir)
     if embed is None:
-        from gala_core.embeddings import shared_embedder
-
-        embed = shared_embedder(p.text_model).encode
+        embed = text_encoder(p, out_dir)
     inst = load_instances(p.text, objects_path, hyperedges_path, incidence_path, areas_path,
                           scores_path, samples_path, embed, progress=progress)
     clock.mark("load")
@@ -821,7 +911,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     knowledge = refine_knowledge(params, inst, scenes, p, node_file, out_dir, progress)
     del scenes
     clock.mark("knowledge")
-    probe = run_probes(inst, node_file, p)
+    probe = run_probes(inst, node_file, p, out_dir / CACHE_DIR / "text_probe.json")
     clock.mark("probe")
     metrics = {
         "probe": probe,

@@ -111,48 +111,69 @@ def _find(parent: list[int], k: int) -> int:
     return k
 
 
-def refine(n_objects: int, areas: list[Area], scores: np.ndarray, hyperedge_emb: np.ndarray,
-           p: RefineRule) -> Refinement:
-    """G_k from the unrefined ``areas`` (member lists), the membership scores D (n x m) and
-    the hyperedge embeddings (m x dim), by the rule of the module docstring."""
-    m = len(areas)
-    if m == 0:
-        return Refinement([], 0, 0)
-    member = np.zeros((n_objects, m), dtype=bool)
+def membership_matrix(n_objects: int, areas: list[Area]) -> np.ndarray:
+    """(n_objects, len(areas)) bool: object i belongs to area j."""
+    member = np.zeros((n_objects, len(areas)), dtype=bool)
     for j, area in enumerate(areas):
         member[area.members, j] = True
-    target: dict[int, int] = {}
-    for i in range(n_objects):
-        own = np.flatnonzero(member[i])
-        other = np.flatnonzero(~member[i])
-        if len(other) == 0:
-            continue
-        best_other = int(other[np.argmax(scores[i, other])])
-        if len(own) == 0:
-            target[i] = best_other
-            continue
-        s_own = float(scores[i, own].max())
-        if s_own < p.move_below and scores[i, best_other] >= s_own + p.move_margin:
-            target[i] = best_other
-    members = [[i for i in a.members if i not in target] for a in areas]
-    for i, j in sorted(target.items()):
-        members[j].append(i)
-    # merge by embedding cosine, transitively
+    return member
+
+
+def move_targets(member: np.ndarray, scores: np.ndarray, move_below: float,
+                 move_margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """(objects that move, ascending; the area each joins): step 1 of the rule, every object
+    at once. The comparisons are the scalar rule's: s_i < move_below in float64, and
+    D(z_i, y_j*) >= s_i + move_margin in the scores' dtype (NumPy casts a Python float to the
+    array's float32 there)."""
+    has_other = ~member.all(axis=1)
+    has_own = member.any(axis=1)
+    others = np.where(member, -np.inf, scores)
+    best = np.argmax(others, axis=1)  # first of equals, as argmax over the other columns
+    best_score = others[np.arange(len(best)), best]
+    # a row whose other scores are all -inf: the first other column, as the scalar rule takes
+    floor = has_other & (best_score == -np.inf)
+    best[floor] = np.argmax(~member[floor], axis=1)
+    best_score = scores[np.arange(len(best)), best]
+    s_own = np.where(member, scores, -np.inf).max(axis=1, initial=-np.inf).astype(np.float64)
+    threshold = (s_own + move_margin).astype(np.result_type(scores.dtype, 0.0))
+    with np.errstate(invalid="ignore"):  # -inf - inf of an object in no area: not read
+        moves = has_other & (~has_own | ((s_own < move_below) & (best_score >= threshold)))
+    moved = np.flatnonzero(moves)
+    return moved, best[moved]
+
+
+def hyperedge_cosine(hyperedge_emb: np.ndarray) -> np.ndarray:
+    """Cosine of every pair of hyperedge embeddings d_j (step 2's input)."""
     unit = hyperedge_emb / np.maximum(np.linalg.norm(hyperedge_emb, axis=1, keepdims=True), 1e-12)
-    cosine = unit @ unit.T
+    return unit @ unit.T
+
+
+def merge_groups(cosine: np.ndarray, merge_cosine: float) -> list[list[int]]:
+    """The areas that merge (step 2): connected components of cosine >= ``merge_cosine``
+    over the pairs j < k, each ascending, ordered by their first area (the union-find's
+    root is a component's smallest index)."""
+    m = len(cosine)
     parent = list(range(m))
-    for j in range(m):
-        for k in range(j + 1, m):
-            if cosine[j, k] >= p.merge_cosine:
-                a, b = _find(parent, j), _find(parent, k)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
+    for j, k in zip(*np.nonzero(np.triu(cosine >= merge_cosine, 1))):
+        a, b = _find(parent, int(j)), _find(parent, int(k))
+        if a != b:
+            parent[max(a, b)] = min(a, b)
     groups: dict[int, list[int]] = {}
     for j in range(m):
         groups.setdefault(_find(parent, j), []).append(j)
+    return [groups[root] for root in sorted(groups)]
+
+
+def assemble(areas: list[Area], moved: np.ndarray, targets: np.ndarray,
+             groups: list[list[int]]) -> Refinement:
+    """G_k from the moves (:func:`move_targets`) and the merged groups (:func:`merge_groups`):
+    areas left without objects dropped (step 3)."""
+    leaving = set(moved.tolist())
+    members = [[i for i in a.members if i not in leaving] for a in areas]
+    for i, j in zip(moved.tolist(), targets.tolist()):
+        members[j].append(i)
     refined, n_merged = [], 0
-    for root in sorted(groups):
-        parts = groups[root]
+    for parts in groups:
         objects = sorted({i for j in parts for i in members[j]})
         if not objects:
             continue
@@ -161,7 +182,39 @@ def refine(n_objects: int, areas: list[Area], scores: np.ndarray, hyperedge_emb:
         largest = max(nonempty, key=lambda j: (len(members[j]), -j))
         refined.append(Area("+".join(areas[j].area_id for j in nonempty), areas[largest].label,
                             objects, [p for j in nonempty for p in (areas[j].parts or [j])]))
-    return Refinement(refined, len(target), n_merged)
+    return Refinement(refined, len(moved), n_merged)
+
+
+def refine(n_objects: int, areas: list[Area], scores: np.ndarray, hyperedge_emb: np.ndarray,
+           p: RefineRule) -> Refinement:
+    """G_k from the unrefined ``areas`` (member lists), the membership scores D (n x m) and
+    the hyperedge embeddings (m x dim), by the rule of the module docstring."""
+    if not areas:
+        return Refinement([], 0, 0)
+    moved, targets = move_targets(membership_matrix(n_objects, areas), scores, p.move_below,
+                                  p.move_margin)
+    return assemble(areas, moved, targets,
+                    merge_groups(hyperedge_cosine(hyperedge_emb), p.merge_cosine))
+
+
+def refine_all(sc: SceneKnowledge, rules: list[RefineRule]) -> list[Refinement]:
+    """:func:`refine` of one scene under every rule: the moves are worked out once per
+    (move_below, move_margin), the merges once per merge_cosine, the cosines once."""
+    if not sc.areas:
+        return [Refinement([], 0, 0) for _ in rules]
+    member = membership_matrix(sc.n_objects, sc.areas)
+    cosine = hyperedge_cosine(sc.hyperedge_emb)
+    moves: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+    groups: dict[float, list[list[int]]] = {}
+    out = []
+    for rule in rules:
+        key = (rule.move_below, rule.move_margin)
+        if key not in moves:
+            moves[key] = move_targets(member, sc.scores, *key)
+        if rule.merge_cosine not in groups:
+            groups[rule.merge_cosine] = merge_groups(cosine, rule.merge_cosine)
+        out.append(assemble(sc.areas, *moves[key], groups[rule.merge_cosine]))
+    return out
 
 
 @dataclass(frozen=True)
@@ -280,9 +333,8 @@ def select_rule(scenes: list[SceneKnowledge], params: KnowledgeParams, covers
     rules = params.rules()
     hits = np.zeros((len(scenes), len(rules), 2))
     for k, sc in enumerate(scenes):
-        for r, rule in enumerate(rules):
-            refined = refine(sc.n_objects, sc.areas, sc.scores, sc.hyperedge_emb, rule).areas
-            hits[k, r] = area_hits(refined, sc.truth, covers)
+        for r, refined in enumerate(refine_all(sc, rules)):
+            hits[k, r] = area_hits(refined.areas, sc.truth, covers)
     before = np.array([area_hits(sc.areas, sc.truth, covers) for sc in scenes]).reshape(-1, 2)
 
     def best(rows) -> int:  # argmax returns the first of equals: conf order breaks ties

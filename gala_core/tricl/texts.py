@@ -14,7 +14,9 @@ readable label (``ontop table``) when ``readable_relations`` is set: the synset 
 nothing a sentence encoder can use. All templates live in ``conf/tricl/default.yaml``.
 
 Each distinct text is encoded once (:func:`encode_distinct`): many objects share a text, and
-E_θ is frozen, so its output is an input feature, never recomputed during training.
+E_θ is frozen, so its output is an input feature, never recomputed during training. The stage
+keeps that table between runs (:class:`CachedEncoder`), keyed on the model's bytes and the
+texts, so a rerun on the same texts never loads the model.
 """
 
 from __future__ import annotations
@@ -101,3 +103,69 @@ def encode_distinct(texts: Sequence[str], encode: Callable[[list[str]], np.ndarr
     vectors = np.asarray(encode(distinct), dtype=np.float32)
     row = {t: k for k, t in enumerate(distinct)}
     return vectors[[row[t] for t in texts]]
+
+
+def model_fingerprint(model_dir: str | None = None) -> str:
+    """sha256 of the text model's files (names and bytes) and of the versions of the libraries
+    that run it: what E_θ's output depends on. Reads no model into memory."""
+    import hashlib
+    from importlib.metadata import version
+    from pathlib import Path
+
+    from gala_core.embeddings import default_model_dir
+
+    root = Path(model_dir or default_model_dir())
+    digest = hashlib.sha256()
+    for lib in ("torch", "transformers", "sentence-transformers", "tokenizers"):
+        digest.update(f"{lib}=={version(lib)}\n".encode())
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        digest.update(f"{path.relative_to(root).as_posix()}\n".encode())
+        with path.open("rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+class CachedEncoder:
+    """E_θ of one list of texts, kept in ``path`` (one .npz: key and table) under a key of the
+    model's fingerprint and the texts: a rerun on the same texts (a Table 2 cell retrains TriCL
+    on unchanged inputs) reads the table and never loads the model. The key is the whole list,
+    not each text: a text's vector depends in its last bits on the batch it was padded in.
+
+    Args:
+        path: the cache file (outside DVC's outs: a stage's ``.cache`` folder).
+        fingerprint: the model's :func:`model_fingerprint`, called on first use.
+        load: returns the real encoder (texts -> float32 rows); called only on a miss.
+    """
+
+    def __init__(self, path, fingerprint: Callable[[], str],
+                 load: Callable[[], Callable[[list[str]], np.ndarray]]):
+        self.path, self.fingerprint, self.load = path, fingerprint, load
+        self.hit: bool | None = None  # after a call: whether the table came from the cache
+
+    def key(self, texts: list[str]) -> str:
+        import hashlib
+        import json
+
+        payload = json.dumps([self.fingerprint(), list(texts)], ensure_ascii=False)
+        return hashlib.sha256(payload.encode()).hexdigest()
+
+    def __call__(self, texts: list[str]) -> np.ndarray:
+        from pathlib import Path
+
+        from gala_core.data.io import atomic_path
+
+        key, path = self.key(texts), Path(self.path)
+        if path.is_file():
+            try:
+                with np.load(path, allow_pickle=False) as stored:
+                    if str(stored["key"]) == key:
+                        self.hit = True
+                        return stored["table"]
+            except (OSError, ValueError, KeyError):  # a damaged cache is a miss, then rewritten
+                pass
+        self.hit = False
+        table = np.asarray(self.load()(list(texts)), dtype=np.float32)
+        with atomic_path(path) as tmp, tmp.open("wb") as f:
+            np.savez(f, key=np.array(key), table=table)
+        return table
