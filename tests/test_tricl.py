@@ -29,6 +29,7 @@ from gala_core.tricl.knowledge import (
     refine,
     refine_all,
     refined_accuracy,
+    rule_hits,
     select_rule,
     to_xml,
 )
@@ -496,11 +497,16 @@ def test_vectorised_refine_matches_the_scalar_rule(seed):
     # 0.300000015 rounds to float32(0.3): float64 and float32 comparisons disagree on it
     rules = [RefineRule(b, g, c) for b in (0.0, 0.3, 0.300000015, 0.6, 1.0)
              for g in (0.0, 0.1, 0.2, 0.0000000149) for c in (0.5, 0.99, 1.01)]
-    scene = SceneKnowledge(n, areas, scores, emb, [None] * n, "a")
-    for rule, together in zip(rules, refine_all(scene, rules)):
+    truth = [rng.choice(["kitchen", "bath", "hall", None]) for _ in range(n)]
+    scene = SceneKnowledge(n, areas, scores, emb, truth, "a")
+    covers = lambda label, room: label is not None and room is not None and (  # noqa: E731
+        label == room or (label, room) == ("kitchen", "hall"))
+    hits = rule_hits(scene, rules, covers)
+    for r, (rule, together) in enumerate(zip(rules, refine_all(scene, rules))):
         expected = _scalar_refine(n, areas, scores, emb, rule)
         assert _as_tuples(refine(n, areas, scores, emb, rule)) == expected
         assert _as_tuples(together) == expected
+        assert tuple(hits[r]) == area_hits(together.areas, truth, covers)
 
 
 def test_memberships_name_the_area_d_prefers_and_the_xml_carries_them():
@@ -546,6 +552,36 @@ def test_the_rule_is_chosen_on_the_fit_scenes_and_scored_out_of_fold():
 
 
 _text = st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=12)
+
+
+# every character class, the escaped ones (& < > " \r \n \t) often
+_xml_text = st.text(st.one_of(st.sampled_from('&<>"\r\n\t \'#;'),
+                              st.characters(blacklist_categories=("Cs",))), max_size=8)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(_xml_text, st.lists(st.tuples(st.one_of(st.none(), _xml_text),
+                                                        st.booleans()), max_size=3)),
+                min_size=0, max_size=4),
+       st.lists(st.tuples(st.one_of(st.none(), _xml_text), st.booleans()), max_size=4),
+       _xml_text, st.booleans(), st.data())
+def test_to_xml_writes_what_elementtree_writes(objects, area_specs, sample, with_m, data):
+    from gala_core.tricl.knowledge import _to_xml_etree
+
+    nodes = [ObjectNode(f"o{i}{label}", label, tuple(attrs))
+             for i, (label, attrs) in enumerate(objects)]
+    areas = [Area(f"e{j}{label or ''}", label,
+                  data.draw(st.lists(st.integers(0, len(nodes) - 1), max_size=3))
+                  if nodes and not empty else [])
+             for j, (label, empty) in enumerate(area_specs)]
+    member = None
+    if with_m:
+        member = [data.draw(st.one_of(st.none(), st.builds(
+            Membership, st.floats(-2, 2), st.one_of(st.none(), _xml_text),
+            st.none()))) for _ in nodes]
+    assert to_xml(sample, nodes, areas, member) == _to_xml_etree(sample, nodes, areas, member)
+
+
 
 
 @settings(max_examples=60, deadline=None)
@@ -721,9 +757,8 @@ def test_a_rerun_reads_the_text_table_and_text_probe_from_its_cache(tmp_path, mo
     class FakeEmbedder:
         encode = staticmethod(hash_embed)
 
-    def shared_embedder(model_dir=None):
-        loads.append(model_dir)
-        return FakeEmbedder()
+        def __init__(self, model_dir=None):
+            loads.append(model_dir)
 
     real_probe = probe.probe_accuracy
 
@@ -731,7 +766,7 @@ def test_a_rerun_reads_the_text_table_and_text_probe_from_its_cache(tmp_path, mo
         fits.append(1)
         return real_probe(*args, **kwargs)
 
-    monkeypatch.setattr(embeddings, "shared_embedder", shared_embedder)
+    monkeypatch.setattr(embeddings, "TextEmbedder", FakeEmbedder)
     monkeypatch.setattr(texts, "model_fingerprint", lambda model_dir=None: "fake-model")
     monkeypatch.setattr(probe, "probe_accuracy", counted_probe)
     paths = synthetic_project(tmp_path)

@@ -752,10 +752,10 @@ def text_encoder(p: StageParams, out_dir: Path) -> Callable[[list[str]], np.ndar
     table of these texts is not there already."""
     from gala_core.tricl.texts import CachedEncoder, model_fingerprint
 
-    def load():
-        from gala_core.embeddings import shared_embedder
+    def load():  # not the process-wide shared_embedder: nothing else here needs the model
+        from gala_core.embeddings import TextEmbedder
 
-        return shared_embedder(p.text_model).encode
+        return TextEmbedder(p.text_model).encode
 
     return CachedEncoder(out_dir / CACHE_DIR / "text_embeddings.npz",
                          lambda: model_fingerprint(p.text_model), load)
@@ -864,28 +864,42 @@ def _accuracy_text(gk: dict) -> str:
             + (f", {', '.join(others)}" if others else ""))
 
 
+def _peak_rss_mb() -> float:
+    """The process's peak resident set so far, in MB (ru_maxrss: KB on Linux, bytes on macOS)."""
+    import resource
+    import sys
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1 << 20) if sys.platform == "darwin" else peak / 1024
+
+
 class _PhaseClock:
-    """Wall and CPU seconds of the stage's phases, for its summary line (not an artifact)."""
+    """Wall and CPU seconds of the stage's phases and the peak RSS at each phase's end (the
+    phase where it rises is where the peak comes from), for its summary line (not an
+    artifact)."""
 
     def __init__(self):
-        self.phases: dict[str, tuple[float, float]] = {}
+        self.phases: dict[str, tuple[float, float, float]] = {}
         self._last = (time.perf_counter(), time.process_time())
+        self.start_rss = _peak_rss_mb()
 
     def mark(self, name: str) -> None:
         now = (time.perf_counter(), time.process_time())
-        self.phases[name] = (now[0] - self._last[0], now[1] - self._last[1])
+        self.phases[name] = (now[0] - self._last[0], now[1] - self._last[1], _peak_rss_mb())
         self._last = now
 
     def text(self, epochs: int) -> str:
-        """'12.0s wall, 11.0s CPU: load 2.1s (2.0s CPU), train 8.0s (7.9s CPU, 4.0s CPU/epoch),
-        ...'."""
-        wall = sum(w for w, _ in self.phases.values())
-        cpu = sum(c for _, c in self.phases.values())
+        """'12.0s wall, 11.0s CPU, peak RSS 1.2 GB (0.3 GB at start): load 2.1s (2.0s CPU,
+        peak 1.0 GB), train 8.0s (7.9s CPU, 4.0s CPU/epoch, peak 1.2 GB), ...'."""
+        wall = sum(w for w, _, _ in self.phases.values())
+        cpu = sum(c for _, c, _ in self.phases.values())
+        peak = max([self.start_rss] + [r for _, _, r in self.phases.values()])
         parts = []
-        for name, (w, c) in self.phases.items():
+        for name, (w, c, rss) in self.phases.items():
             per = f", {c / epochs:.1f}s CPU/epoch" if name == "train" and epochs else ""
-            parts.append(f"{name} {w:.1f}s ({c:.1f}s CPU{per})")
-        return f"{wall:.1f}s wall, {cpu:.1f}s CPU: " + ", ".join(parts)
+            parts.append(f"{name} {w:.1f}s ({c:.1f}s CPU{per}, peak {rss / 1024:.2f} GB)")
+        return (f"{wall:.1f}s wall, {cpu:.1f}s CPU, peak RSS {peak / 1024:.2f} GB "
+                f"({self.start_rss / 1024:.2f} GB at start): " + ", ".join(parts))
 
 
 def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_path: str | Path,
@@ -898,6 +912,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     clock = _PhaseClock()
     p = stage_params(params)
     out_dir = Path(out_dir)
+    clock.mark("imports")  # stage_params imported torch and PyG: ~1 GB before any data
     if embed is None:
         embed = text_encoder(p, out_dir)
     inst = load_instances(p.text, objects_path, hyperedges_path, incidence_path, areas_path,

@@ -254,7 +254,67 @@ def to_xml(sample_id: str, objects: list[ObjectNode], areas: list[Area],
            membership: list[Membership | None] | None = None) -> str:
     """Compact XML: areas -> objects -> attributes with counterfactual flags; with
     ``membership`` (G_k) each object also carries ``d`` and, where D prefers another area,
-    ``prefers`` (two decimals: the prompt is the planner's budget)."""
+    ``prefers`` (two decimals: the prompt is the planner's budget).
+
+    Written as strings, the characters ElementTree writes for :func:`_to_xml_etree` (its
+    escapes, ``indent(space="")``, `` />`` for an empty element; a test holds the two equal):
+    ElementTree took ~40 % of writing ALFRED's knowledge. A value that is not a string goes to
+    ElementTree, which raises as it always did."""
+    try:
+        return "".join(_xml_parts(sample_id, objects, areas, membership))
+    except TypeError:
+        return _to_xml_etree(sample_id, objects, areas, membership)
+
+
+def _cdata(text: str) -> str:
+    if not isinstance(text, str):
+        raise TypeError(text)
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _attr(text: str) -> str:
+    return (_cdata(text).replace("\"", "&quot;").replace("\r", "&#13;").replace("\n", "&#10;")
+            .replace("\t", "&#09;"))
+
+
+def _xml_parts(sample_id: str, objects: list[ObjectNode], areas: list[Area],
+               membership: list[Membership | None] | None):
+    yield f'<hypergraph sample="{_attr(sample_id)}"'
+    if not areas:
+        yield " />"
+        return
+    yield ">\n"
+    for area in areas:
+        yield f'<area id="{_attr(area.area_id)}"'
+        if area.label:
+            yield f' label="{_attr(area.label)}"'
+        if not area.members:
+            yield " />\n"
+            continue
+        yield ">\n"
+        for i in area.members:
+            obj = objects[i]
+            yield f'<object id="{_attr(obj.object_id)}" label="{_attr(obj.label)}"'
+            m = membership[i] if membership is not None else None
+            if m is not None:
+                yield f' d="{_attr(f"{m.own:.2f}")}"'
+                if m.preferred is not None:
+                    yield f' prefers="{_attr(m.preferred)}"'
+            if not obj.attributes:
+                yield " />\n"
+                continue
+            yield ">\n"
+            for text, counterfactual in obj.attributes:
+                yield '<attribute counterfactual="true"' if counterfactual else "<attribute"
+                yield f">{_cdata(text)}</attribute>\n" if text else " />\n"
+            yield "</object>\n"
+        yield "</area>\n"
+    yield "</hypergraph>"
+
+
+def _to_xml_etree(sample_id: str, objects: list[ObjectNode], areas: list[Area],
+                  membership: list[Membership | None] | None = None) -> str:
+    """:func:`to_xml` through ElementTree: the reference its strings are held to."""
     root = ET.Element("hypergraph", {"sample": sample_id})
     for area in areas:
         attrs = {"id": area.area_id}
@@ -318,6 +378,52 @@ def area_hits(areas: list[Area], truth: list[str | None], covers) -> tuple[int, 
     return sum(bool(covers(label_of.get(i), room)) for i, room in known), len(known)
 
 
+def rule_hits(sc: SceneKnowledge, rules: list[RefineRule], covers) -> np.ndarray:
+    """(len(rules), 2): :func:`area_hits` of the scene refined by each rule, without building
+    G_k. An object's label after refinement is that of the largest part of the first refined
+    area holding it (:func:`assemble`), so ``covers`` is asked once per object and unrefined
+    area, and each rule costs a few array operations per area. A scene whose areas list an
+    object twice takes :func:`refine_all` and :func:`area_hits` instead."""
+    n, m = sc.n_objects, len(sc.areas)
+    if m == 0 or any(len(set(a.members)) != len(a.members) for a in sc.areas):
+        return np.array([area_hits(r.areas, sc.truth, covers) for r in refine_all(sc, rules)],
+                        dtype=float).reshape(len(rules), 2)
+    known = np.array([room is not None for room in sc.truth], dtype=bool)
+    # column j: covers(label of unrefined area j, room); column m: the object is in no area
+    table = np.zeros((n, m + 1), dtype=bool)
+    for i in np.flatnonzero(known):
+        room = sc.truth[i]
+        table[i, :m] = [bool(covers(a.label, room)) for a in sc.areas]
+        table[i, m] = bool(covers(None, room))
+    member = membership_matrix(n, sc.areas)
+    cosine = hyperedge_cosine(sc.hyperedge_emb)
+    moves: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+    groups: dict[float, list[list[int]]] = {}
+    out = np.zeros((len(rules), 2))
+    rows = np.arange(n)
+    for r, rule in enumerate(rules):
+        key = (rule.move_below, rule.move_margin)
+        if key not in moves:
+            moved, targets = move_targets(member, sc.scores, *key)
+            after = member.copy()
+            after[moved] = False
+            after[moved, targets] = True
+            moves[key] = (after, after.sum(axis=0))
+        if rule.merge_cosine not in groups:
+            groups[rule.merge_cosine] = merge_groups(cosine, rule.merge_cosine)
+        after, count = moves[key]
+        source = np.full(n, m)  # the unrefined area whose label each object ends with
+        for parts in groups[rule.merge_cosine]:
+            nonempty = [j for j in parts if count[j]]
+            if not nonempty:
+                continue
+            largest = max(nonempty, key=lambda j: (count[j], -j))
+            new = after[:, nonempty].any(axis=1) & (source == m)
+            source[new] = largest
+        out[r] = (int(table[rows[known], source[known]].sum()), int(known.sum()))
+    return out
+
+
 def _accuracy(hits: np.ndarray) -> float | None:
     return round(float(hits[0] / hits[1]), 4) if hits[1] else None
 
@@ -333,8 +439,7 @@ def select_rule(scenes: list[SceneKnowledge], params: KnowledgeParams, covers
     rules = params.rules()
     hits = np.zeros((len(scenes), len(rules), 2))
     for k, sc in enumerate(scenes):
-        for r, refined in enumerate(refine_all(sc, rules)):
-            hits[k, r] = area_hits(refined.areas, sc.truth, covers)
+        hits[k] = rule_hits(sc, rules, covers)
     before = np.array([area_hits(sc.areas, sc.truth, covers) for sc in scenes]).reshape(-1, 2)
 
     def best(rows) -> int:  # argmax returns the first of equals: conf order breaks ties

@@ -151,6 +151,7 @@ class CachedEncoder:
         return hashlib.sha256(payload.encode()).hexdigest()
 
     def __call__(self, texts: list[str]) -> np.ndarray:
+        import gc
         from pathlib import Path
 
         from gala_core.data.io import atomic_path
@@ -165,7 +166,10 @@ class CachedEncoder:
             except (OSError, ValueError, KeyError):  # a damaged cache is a miss, then rewritten
                 pass
         self.hit = False
-        table = np.asarray(self.load()(list(texts)), dtype=np.float32)
+        encode = self.load()
+        table = np.asarray(encode(list(texts)), dtype=np.float32)
+        del encode  # the model goes with it (load() should not keep it), before training
+        gc.collect()
         with atomic_path(path) as tmp, tmp.open("wb") as f:
             np.savez(f, key=np.array(key), table=table)
         return table
