@@ -16,11 +16,12 @@ benchmarks:
     # the retrieval baseline's query: the whole task text (goal: a benchmark with a separate
     # goal sentence, ALFRED)
     retrieval_query: task
-    # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES)
-    # chosen on train alone by measure/bench_tricl_probe.py (results/tricl_probe.json):
-    # TriCL also trains on val's graphs (no labels; transductive) and without feature masks
+    # its own values of the shared tricl / finetune settings (config.BENCHMARK_OVERRIDES),
+    # chosen on train alone by measure/bench_tricl_probe.py (results/tricl_probe.json): TriCL
+    # without feature masks. TriCL trains on train's graphs only (the shared
+    # tricl.train_splits): val and test, the splits the tables report, stay unseen (inductive;
+    # tests/test_inductive.py fails on a benchmark that trains on them)
     tricl:
-      train_splits: [train, val]
       views: {node_feature_mask: 0.0, hyperedge_feature_mask: 0.0}
     finetune: {}
 # ActPlan-1K ships human correctness labels: fit-judge@actplan1k fits the Corr judge on them

@@ -548,17 +548,32 @@ def _edge_blocks(scenes: list):
         first += len(sc.areas)
 
 
+def fit_mask(splits: list[str], train_splits: list[str]) -> np.ndarray:
+    """Which instances the planner's projections fit on: those of ``train_splits[0]``; when it
+    has none, those of every ``tricl.train_splits`` split (what TriCL itself may see), never a
+    split TriCL was not trained on (an empty train split must not fit the PCA on val).
+
+    Raises:
+        ConfigError: when no instance is in any of ``train_splits``.
+    """
+    fit = np.array([split == train_splits[0] for split in splits], dtype=bool)
+    if not fit.any():
+        fit = np.array([split in train_splits for split in splits], dtype=bool)
+    if not fit.any():
+        raise ConfigError(f"no instances in tricl.train_splits {train_splits} to fit the "
+                          f"planner's projections on (splits present: {sorted(set(splits))})",
+                          path="params.yaml")
+    return fit
+
+
 def _projections(inst: Instances, scenes: list, node_file: Path, p: StageParams
                  ) -> tuple[_Projection, _Projection]:
     """PCA of the node embeddings w_i (read back from ``node_file``) and of the hyperedge
-    embeddings d_j, each fitted on the fit split's instances (all of them when it has none),
-    on at most ``tricl.planner_fit_rows`` rows (a seeded sample, as the probe's cap): how
+    embeddings d_j, each fitted on the instances of :func:`fit_mask`, on at most ``tricl.planner_fit_rows`` rows (a seeded sample, as the probe's cap): how
     TriCL's outputs reach the tiny planner (``tricl.planner_dim`` wide)."""
     from gala_core.tricl.probe import Features, fit_subset
 
-    fit = np.array([split == p.train_splits[0] for split in inst.splits], dtype=bool)
-    if not fit.any():
-        fit[:] = True
+    fit = fit_mask(inst.splits, p.train_splits)
     node_rows = np.flatnonzero(fit[inst.node_instance()])
     edge_rows = np.flatnonzero(np.repeat(fit, [len(sc.areas) for sc in scenes]))
     out = []
