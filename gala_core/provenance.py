@@ -34,6 +34,53 @@ def git_revision(repo: str | Path = REPO) -> str:
     return rev + ("+dirty" if dirty else "")
 
 
+# what a pipeline workspace writes itself: its artifacts, their lock, params.yaml recomposed
+# from conf/ (the command's overrides are recorded with the results), and DVC's own state
+DERIVED = ("data/", "dvc.lock", "params.yaml", ".dvc/")
+
+
+def dirty_files(repo: str | Path = REPO, ignore: tuple[str, ...] = DERIVED,
+                untracked: bool = True) -> list[str]:
+    """Paths of ``repo`` that differ from HEAD: modified, staged, deleted and (``untracked``)
+    untracked, not ignored files, less those under an ``ignore`` prefix."""
+    proc = subprocess.run(["git", "status", "--porcelain=v1", "-z",
+                           f"--untracked-files={'all' if untracked else 'no'}"],
+                          cwd=repo, capture_output=True, text=True)
+    if proc.returncode != 0:
+        from gala_core.errors import GalaError
+
+        raise GalaError(f"not a git checkout: {proc.stderr.strip()}", path=repo)
+    entries = [e for e in proc.stdout.split("\0") if e]
+    paths, skip = [], False
+    for entry in entries:
+        if skip:  # the source path of a rename
+            skip = False
+            continue
+        status, path = entry[:2], entry[3:]
+        skip = "R" in status or "C" in status
+        if not path.startswith(ignore):
+            paths.append(path)
+    return sorted(paths)
+
+
+def require_clean(repo: str | Path = REPO, what: str = "this run",
+                  ignore: tuple[str, ...] = DERIVED, untracked: bool = True) -> str:
+    """HEAD of ``repo`` when its tree is clean (:func:`dirty_files`), for a results file to name.
+
+    Raises:
+        GalaError: naming the dirty files, when there are any.
+    """
+    from gala_core.errors import GalaError
+
+    dirty = dirty_files(repo, ignore, untracked)
+    if dirty:
+        shown = ", ".join(dirty[:20]) + (f" and {len(dirty) - 20} more" if len(dirty) > 20 else "")
+        raise GalaError(f"{what} needs a clean tree, so that its results name the commit they "
+                        f"ran at; commit or stash these first: {shown}", path=repo)
+    return subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
+                          text=True, check=True).stdout.strip()
+
+
 def lock_sha256(repo: str | Path = REPO) -> str | None:
     """sha256 (16 hex) of ``requirements.lock``; None where the checkout has none."""
     path = Path(repo) / LOCK_FILE

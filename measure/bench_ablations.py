@@ -12,6 +12,12 @@ grid's wall time (2 cores here).
     python measure/bench_ablations.py --benchmark alfred --seeds 0     # ALFRED valid_seen
 
 An interrupted run resumes: rerun with the same ``--dest`` (finished cells are kept).
+
+The copy is of the working tree, so the script refuses a checkout whose tracked files differ
+from HEAD (naming them; the pipeline's own outputs under ``data/``, ``dvc.lock``,
+``params.yaml`` and ``results/`` aside): the results file's ``experiments_revision`` is then
+the clean commit every experiment's code and ``conf/`` are, and a grid made at a dirty
+revision is never written to ``results/``.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-from gala_core.provenance import git_revision, stamp  # noqa: E402
+from gala_core.provenance import DERIVED, require_clean, stamp  # noqa: E402
 from gala_core.scratch import make_scratch_project, project_env  # noqa: E402
 
 
@@ -66,12 +72,20 @@ def main(argv: list[str] | None = None) -> int:
         if not root.is_dir():
             print(f"{name}: no data at {root} (set {name.upper()}_ROOT)", file=sys.stderr)
             return 2
+    # the revision the experiments' code comes from (the copy is not this repository), kept
+    # inside the copy's .git so that the copy's own tree stays clean for the grid's check
+    source = dest / ".git" / "gala_source_revision"
     if not (dest / ".git").is_dir():
+        try:  # untracked files are not copied: only tracked changes would leak into the copy
+            revision = require_clean(REPO_ROOT, "measure/bench_ablations.py",
+                                     (*DERIVED, "results/"), untracked=False)
+        except Exception as err:  # GalaError: the message names the files
+            print(err, file=sys.stderr)
+            return 2
         shutil.rmtree(dest, ignore_errors=True)
         dest.mkdir(parents=True)
         env = make_scratch_project(dest, roots or None)
-        # the revision the experiments' code comes from (the copy is not this repository)
-        (dest / ".gala_source_revision").write_text(git_revision() + "\n")
+        source.write_text(revision + "\n")
     else:  # resume: same scratch project, same experiments
         env = project_env(dest)
     cmd = [sys.executable, "-m", "gala_core.cli", "ablations", "run", "--rows", *args.rows,
@@ -97,8 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     data = json.loads((dest / "data/report/table2.json").read_text())
     previous = out / f"table2_{tag}.json"
-    source = dest / ".gala_source_revision"
     experiments_revision = source.read_text().strip() if source.is_file() else "unknown"
+    if experiments_revision == "unknown" or experiments_revision.endswith("+dirty"):
+        print(f"{dest}: its experiments ran at {experiments_revision}, not at a clean commit; "
+              f"not written to {out} (run the grid again from a clean checkout)",
+              file=sys.stderr)
+        return 2
     if args.report_only and previous.is_file():  # keep the run's own timing, if it is this grid's
         before = json.loads(previous.read_text())
         if before.get("experiments_revision") == experiments_revision:

@@ -17,7 +17,7 @@ from gala_core.evaluation.ablations import (
     seed_of,
     seed_overrides,
 )
-from gala_core.evaluation.intervals import paired_bootstrap_diff
+from gala_core.evaluation.intervals import paired_bootstrap_diff, two_level_bootstrap_diff
 
 
 def _params(knowledge="refined", losses=("n", "g", "m"), seed=0, untrained=False):
@@ -85,27 +85,90 @@ def test_a_constant_difference_has_that_difference_as_its_zero_width_interval():
     gala = _runs("gala", {0: [0.5, 0.2, 1.0, 0.0], 1: [0.4, 0.6, 0.8, 0.2]})
     other = _runs("no_lg", {0: [0.4, 0.1, 0.9, -0.1], 1: [0.3, 0.5, 0.7, 0.1]})  # -0.1 each
     out = compare_rows(gala, other, "normal", "exec", n_boot=500)
-    assert out == {"diff": -10.0, "low": -10.0, "high": -10.0, "n": 4, "seeds": [0, 1]}
+    assert out == {"diff": -10.0, "low": -10.0, "high": -10.0, "n": 4, "seeds": [0, 1],
+                   "per_seed": [-10.0, -10.0], "instance_only": {"low": -10.0, "high": -10.0}}
     assert compare_rows(gala, other, "normal", "lcs", n_boot=500)["diff"] == pytest.approx(-0.1)
 
 
-def test_seeds_are_paired_by_value_and_pooled_per_instance():
+def test_seeds_are_paired_by_value_and_both_seeds_and_instances_resampled():
     rng = np.random.default_rng(0)
     g = {s: rng.integers(0, 2, 40).astype(float).tolist() for s in (0, 1, 2)}
     o = {s: rng.integers(0, 2, 40).astype(float).tolist() for s in (2, 0, 1)}
     out = compare_rows(_runs("gala", g), _runs("no_hyper", o), "normal", "corr", n_boot=2000)
-    # the same bootstrap on the (instances x seeds) matrices, seed s against seed s
+    # the same bootstraps on the (instances x seeds) matrices, seed s against seed s
     a = np.array([o[s] for s in (0, 1, 2)]).T * 100
     b = np.array([g[s] for s in (0, 1, 2)]).T * 100
-    ref = paired_bootstrap_diff(a, b, n_boot=2000, seed=0)
+    ref = two_level_bootstrap_diff(a, b, n_boot=2000, seed=0)
+    pooled = paired_bootstrap_diff(a, b, n_boot=2000, seed=0)
     assert out["diff"] == pytest.approx(ref["diff"], abs=0.01)
     assert (out["low"], out["high"]) == pytest.approx((ref["low"], ref["high"]), abs=0.01)
+    assert (out["instance_only"]["low"], out["instance_only"]["high"]) == pytest.approx(
+        (pooled["low"], pooled["high"]), abs=0.01)
     assert out["diff"] == pytest.approx((a - b).mean(), abs=0.01)
+    assert out["per_seed"] == pytest.approx(list((a - b).mean(axis=0)), abs=0.01)
     # a seed only one row ran is left out of the pairing
     fewer = compare_rows(_runs("gala", g), _runs("no_hyper", {0: o[0]}), "normal", "corr",
                          n_boot=200)
     assert fewer["seeds"] == [0]
     assert fewer["diff"] == pytest.approx(100 * (np.mean(o[0]) - np.mean(g[0])), abs=0.01)
+
+
+def test_a_row_that_differs_only_by_a_seed_to_seed_swing_is_no_difference():
+    """w/o L_g is GaLa + 6 points at seed 0, - 6 at seed 1, GaLa at seed 2, on every instance:
+    pooled per instance there is no variation at all (the instance-only interval is [0, 0]),
+    but the swing between training runs makes the row's interval [-6, 6] (a mean of three
+    seeds drawn with replacement is -6 or +6 with probability 1/27 each, above 2.5 %)."""
+    rng = np.random.default_rng(4)
+    base = {s: rng.uniform(0.2, 0.8, 60) for s in (0, 1, 2)}
+    swing = {0: 0.06, 1: -0.06, 2: 0.0}
+    gala = _runs("gala", {s: v.tolist() for s, v in base.items()})
+    other = _runs("no_lg", {s: (v + swing[s]).tolist() for s, v in base.items()})
+    out = compare_rows(gala, other, "normal", "exec", n_boot=4000)
+    assert out["instance_only"] == {"low": 0.0, "high": 0.0}
+    assert out["diff"] == pytest.approx(0.0, abs=1e-6)
+    assert out["per_seed"] == pytest.approx([6.0, -6.0, 0.0])
+    assert (out["low"], out["high"]) == pytest.approx((-6.0, 6.0))
+    # and the table carries the per-seed figures and says what its interval is
+    from gala_core.evaluation.ablations import INTERVAL
+
+    assert "seeds" in INTERVAL and "instances" in INTERVAL and "two-level" in INTERVAL
+    row = benchmark_table(gala + other, ["normal"], n_boot=500)[1]
+    assert row["cells"]["normal"]["exec"]["vs_gala"]["per_seed"] == pytest.approx(
+        [6.0, -6.0, 0.0])
+
+
+def test_the_grid_refuses_a_dirty_tree_naming_the_files(tmp_path):
+    import subprocess
+
+    from gala_core.errors import GalaError
+    from gala_core.pipeline.ablations import queue
+    from gala_core.provenance import dirty_files, require_clean
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True,
+                       env={"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t",
+                            "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t",
+                            "HOME": str(tmp_path), "PATH": "/usr/bin:/bin"})
+
+    (tmp_path / "code.py").write_text("x = 1\n")
+    (tmp_path / "params.yaml").write_text("a: 1\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("commit", "-qm", "init")
+    head = require_clean(tmp_path)
+    assert len(head) == 40
+    # what the pipeline writes itself is not a dirty tree
+    (tmp_path / "data" / "demo").mkdir(parents=True)
+    (tmp_path / "data" / "demo" / "out.json").write_text("{}")
+    (tmp_path / "params.yaml").write_text("a: 2\n")
+    (tmp_path / "dvc.lock").write_text("")
+    assert dirty_files(tmp_path) == [] and require_clean(tmp_path) == head
+    (tmp_path / "code.py").write_text("x = 2\n")
+    (tmp_path / "new.py").write_text("")
+    assert dirty_files(tmp_path) == ["code.py", "new.py"]
+    assert dirty_files(tmp_path, untracked=False) == ["code.py"]
+    with pytest.raises(GalaError, match=r"a Table 2 grid needs a clean tree.*code\.py, new\.py"):
+        queue([], tmp_path)
 
 
 def test_a_real_difference_is_an_interval_that_excludes_zero_and_noise_one_that_covers_it():

@@ -11,9 +11,12 @@ that a row means the same whatever the workspace's defaults are; a *run* is one 
 
 A reviewer believes an ablation when the difference is larger than what another seed or
 another sample of instances would move it: every row's difference from GaLa gets a 95 %
-interval by a paired bootstrap over instances (:func:`paired_bootstrap_diff`), seeds pooled
-(each instance's value is its mean over the seeds both rows ran with), so the interval holds
-both sources of noise. Units follow Table 1: Exec and Corr in %, LCS in [0, 1].
+interval by a two-level paired bootstrap (:func:`two_level_bootstrap_diff`) that resamples the
+seeds both rows ran with (seed s of the row with seed s of GaLa) and the instances, so one
+lucky or unlucky training run widens the interval instead of being averaged away per instance.
+The instance-only interval (seeds pooled per instance, :func:`paired_bootstrap_diff`) and each
+seed's own difference stay beside it. Units follow Table 1: Exec and Corr in %, LCS in [0, 1].
+
 
 The experiments themselves are DVC's (``gala ablations``, :mod:`gala_core.pipeline.ablations`);
 this module only turns per-instance scores into the table.
@@ -27,9 +30,16 @@ from typing import Any
 
 import numpy as np
 
-from gala_core.evaluation.intervals import paired_bootstrap_diff
+from gala_core.evaluation.intervals import paired_bootstrap_diff, two_level_bootstrap_diff
 
 METRICS = ("exec", "lcs", "corr")
+# what Table 2's intervals are (the results file's ``interval`` field)
+INTERVAL = ("95 % two-level paired bootstrap: in each resample the seeds both rows ran with "
+            "(seed s of the row with seed s of GaLa) and the instances are drawn with "
+            "replacement, independently, so the interval holds the variance between seeds and "
+            "between instances (gala_core.evaluation.intervals.two_level_bootstrap_diff); "
+            "vs_gala.instance_only: the bootstrap over instances alone, seeds pooled per "
+            "instance; vs_gala.per_seed: each seed's own difference")
 # Exec and Corr are shown in % (as the paper), LCS as a fraction
 PERCENT = {"exec": 100.0, "lcs": 1.0, "corr": 100.0}
 SEED_KEYS = ("tricl.seed", "finetune.seed", "planner.seed")
@@ -172,7 +182,10 @@ def compare_rows(gala: Sequence[Run], other: Sequence[Run], variant: str, metric
     either row is left out.
 
     Returns:
-        ``{"diff", "low", "high", "n", "seeds"}`` in the table's units.
+        ``{"diff", "low", "high", "n", "seeds", "per_seed", "instance_only"}`` in the table's
+        units: ``low`` / ``high`` from :func:`two_level_bootstrap_diff` (seeds and instances
+        resampled), ``per_seed`` each seed's own difference, ``instance_only`` the
+        ``{"low", "high"}`` of the bootstrap over instances alone (seeds pooled per instance).
 
     Raises:
         ValueError: when the two rows share no seed or no scored instance.
@@ -187,9 +200,13 @@ def compare_rows(gala: Sequence[Run], other: Sequence[Run], variant: str, metric
     keep = np.isfinite(ma).all(axis=1) & np.isfinite(mb).all(axis=1)
     if not keep.any():
         raise ValueError(f"no instance scored by both rows on {variant} {metric}")
-    out = paired_bootstrap_diff(ma[keep], mb[keep], n_boot=n_boot, seed=seed)
+    out = two_level_bootstrap_diff(ma[keep], mb[keep], n_boot=n_boot, seed=seed)
+    pooled = paired_bootstrap_diff(ma[keep], mb[keep], n_boot=n_boot, seed=seed)
     return {"diff": _round(out["diff"], metric), "low": _round(out["low"], metric),
-            "high": _round(out["high"], metric), "n": out["n"], "seeds": seeds}
+            "high": _round(out["high"], metric), "n": out["n"], "seeds": seeds,
+            "per_seed": [_round(v, metric) for v in out["per_seed"]],
+            "instance_only": {"low": _round(pooled["low"], metric),
+                              "high": _round(pooled["high"], metric)}}
 
 
 def benchmark_table(runs: Sequence[Run], variants: Sequence[str], n_boot: int = 10_000,

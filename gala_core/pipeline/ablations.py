@@ -5,7 +5,8 @@ settings and the seed as ``-S`` overrides, :mod:`gala_core.evaluation.ablations`
 ``<prefix>-<row>-s<seed>``; a cell whose experiment already exists or is queued is skipped, so
 an interrupted grid resumes. ``run`` first reproduces the grid's base in the workspace
 (``dvc repro`` at the composed params), queues the cells with the workspace's uncached outputs
-(``-C``), runs the queue one experiment at a time (``dvc exp run --run-all -j 1``, each in its
+(``-C``; it refuses a tree that differs from HEAD beyond the pipeline's own outputs, naming
+the files, so every experiment's code is that commit's), runs the queue one experiment at a time (``dvc exp run --run-all -j 1``, each in its
 own temporary copy of the workspace, where every stage whose deps and params a row does not
 touch is up to date: dropping L_g reruns TriCL and what follows it, never detect or cluster)
 and writes the report. ``report`` reads the finished
@@ -34,6 +35,7 @@ import yaml
 from gala_core.data.io import write_json, write_text
 from gala_core.errors import GalaError
 from gala_core.evaluation.ablations import (
+    INTERVAL,
     METRICS,
     PAPER_BENCHMARK,
     ROW_KEYS,
@@ -150,7 +152,16 @@ def workspace_outputs(cwd: Path) -> list[str]:
 
 def queue(cells: Sequence[GridCell], cwd: Path) -> list[str]:
     """Queue the cells not yet run or queued, each with the workspace's uncached outputs
-    (``-C``); returns the names queued."""
+    (``-C``); returns the names queued.
+
+    Raises:
+        GalaError: naming the dirty files when the tree differs from HEAD beyond what the
+            pipeline writes itself (``provenance.DERIVED``): a queued experiment snapshots the
+            workspace, and Table 2 must name the commit its code is.
+    """
+    from gala_core.provenance import require_clean
+
+    require_clean(cwd, "a Table 2 grid")
     known = experiments(cwd)
     have = {e["name"] for e in known if e["state"] != "failed"}
     failed = sorted({e["name"] for e in known if e["state"] == "failed"}
@@ -429,8 +440,12 @@ def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
         sections.append(f"{title}: experiments whose planner is GaLa's at the same seed: "
                         f"{', '.join(same['model']) or 'none'}; whose SFT records (the "
                         f"planner's input) are GaLa's: {', '.join(same['sft']) or 'none'}.")
-    data = {"split": split, "n_boot": n_boot, "interval": "95 % paired bootstrap over "
-            "instances, seeds pooled (gala_core.evaluation.ablations.compare_rows)",
+    baseline = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True,
+                              text=True).stdout.strip() or None
+    data = {"split": split, "n_boot": n_boot, "interval": INTERVAL,
+            # the commit the experiments were queued from (each one's code and conf/): the
+            # grid refuses to queue from a dirty tree
+            "experiments_baseline": baseline,
             "backend": found.backend, "benchmarks": tables, "predictions_md5": found.hashes,
             "artifacts_md5": found.artifacts,
             "finished": found.finished, "notes": notes,
@@ -438,7 +453,8 @@ def report(cwd: str | Path = ".", out_dir: str | Path = "data/report",
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(data, out_dir / "table2.json")
     write_text("# Table 2: ablations\n\nMean over seeds; in brackets each row's difference from "
-               "GaLa with its 95 % interval (paired bootstrap over instances, seeds pooled). "
+               "GaLa with its 95 % interval (two-level paired bootstrap: seeds and instances "
+               "resampled; per-seed differences in table2.json). "
                "Exec and Corr in %, LCS in [0, 1].\n\n" + "\n\n".join(sections) + "\n"
                + ("\nNotes: " + "; ".join(notes) + "\n" if notes else ""),
                out_dir / "table2.md")
@@ -460,9 +476,12 @@ def run_grid(cwd: str | Path, rows: Sequence[str], seeds: Sequence[int],
              n_boot: int = 10_000) -> dict[str, Any]:
     """Reproduce the grid's base in the workspace, queue the grid, run it, write Table 2; the
     JSON records the wall time."""
+    from gala_core.provenance import require_clean
+
     cwd = Path(cwd)
     t0 = time.perf_counter()
     cells = grid(rows, seeds, prefix, extra)
+    require_clean(cwd, "a Table 2 grid")  # before the base's repro, which takes minutes
     reproduce_base(cwd, extra)
     queued = queue(cells, cwd)
     print(f"[ablations] {len(cells)} cells, {len(queued)} queued "
