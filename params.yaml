@@ -270,6 +270,7 @@ finetune:
     max_mentions: 128
     max_target_tokens: 512
     text_encoder: minilm
+    tricl_norm: none
 planner:
   max_new_tokens: 160
   batch_size: 32

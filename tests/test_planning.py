@@ -418,3 +418,64 @@ def test_tricl_outputs_reach_the_tiny_planners_mention_features():
     model = tiny.TinyPlanner(cfg)
     assert model.mention_proj.in_features == width + 2 * 4 + 3
     assert model(tiny.collate([a])).isfinite()
+
+
+def _tricl_examples(dim: int = 4):
+    cfg = replace(tiny_config(text_encoder="hashed"), tricl_dim=dim)
+    enc = tiny.HashedText()
+    records = [build_record(sample(), OBJECTS, XML, SFT_CFG, knowledge_row=_knowledge_row(k, dim))
+               for k in range(3)]
+    return cfg, tiny.featurise(records, cfg, enc)
+
+
+def test_standardise_scales_the_tricl_block_by_trains_mentions_with_a_node(tmp_path):
+    cfg, examples = _tricl_examples()
+    cfg = replace(cfg, tricl_norm="standardise")
+    block = tiny.tricl_block(cfg)
+    model = tiny.TinyPlanner(cfg)
+    rows = np.concatenate([e.mention_feats[:, -block:] for e in examples])
+    with_node = rows[rows[:, -1] == 1, :-1].astype(np.float64)
+    assert 0 < len(with_node) < len(rows)  # rooms and the lone basket have no node
+    model.fit_tricl_scale(examples)
+    std = with_node.std(axis=0)
+    std[std == 0] = 1.0
+    assert model.tricl_mean.numpy() == pytest.approx(with_node.mean(axis=0), abs=1e-5)
+    assert model.tricl_scale.numpy() == pytest.approx(std, abs=1e-5)
+    feats = torch.as_tensor(examples[0].mention_feats)
+    out = model._mention_feats(feats).numpy()
+    has = feats[:, -1].numpy() == 1
+    assert np.array_equal(out[:, :-block], feats[:, :-block].numpy())  # text columns untouched
+    assert out[has, -block:-1] == pytest.approx(
+        (feats[has, -block:-1].numpy() - with_node.mean(axis=0)) / std, abs=1e-4)
+    assert not out[~has, -block:].any()  # no node: still no TriCL feature
+    # the statistics are part of the saved model: predict reads train's, not its own
+    tiny.save_model(model, tmp_path / "m", {})
+    loaded, _ = tiny.load_model(tmp_path / "m")
+    assert torch.equal(loaded.tricl_scale, model.tricl_scale)
+    assert torch.equal(loaded._mention_feats(feats), model._mention_feats(feats))
+    assert model(tiny.collate(examples)).isfinite()
+
+
+def test_layernorm_and_none_and_a_bad_setting():
+    cfg, examples = _tricl_examples()
+    feats = torch.as_tensor(examples[0].mention_feats)
+    plain = tiny.TinyPlanner(replace(cfg, tricl_norm="none"))
+    assert torch.equal(plain._mention_feats(feats), feats)
+    assert not hasattr(plain, "tricl_ln") and not hasattr(plain, "tricl_mean")
+    ln = tiny.TinyPlanner(replace(cfg, tricl_norm="layernorm"))
+    block = tiny.tricl_block(cfg)
+    out = ln._mention_feats(feats).detach().numpy()
+    has = feats[:, -1].numpy() == 1
+    vals = out[has, -block:-1]  # at initialisation: zero mean, unit variance per mention
+    assert vals.mean(axis=1) == pytest.approx(0.0, abs=1e-5)
+    assert vals.std(axis=1) == pytest.approx(1.0, abs=1e-2)
+    assert not out[~has, -block:].any()
+    assert ln(tiny.collate(examples)).isfinite()
+    # without TriCL features there is nothing to scale
+    bare = tiny.TinyPlanner(replace(cfg, tricl_dim=0, tricl_norm="layernorm"))
+    assert not hasattr(bare, "tricl_ln")
+    from gala_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="finetune.tiny.tricl_norm must be one of none, "
+                                          "standardise, layernorm, got 'whiten'"):
+        tiny.TinyPlanner(replace(cfg, tricl_norm="whiten"))

@@ -27,3 +27,7 @@ tiny:
   max_mentions: 128
   max_target_tokens: 512
   text_encoder: minilm
+  # the TriCL block (16 + 16 PCA components and D's 3 per mention) before it joins the text
+  # features: none | standardise (per column, statistics of train's mentions) | layernorm (its
+  # own LayerNorm). Chosen on ActPlan-1K train out of fold (measure/tricl_block_norm.py)
+  tricl_norm: none

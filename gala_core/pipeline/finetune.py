@@ -251,6 +251,7 @@ def _tiny(params: dict, cfg: dict, records: list[dict], out_dir: Path, progress:
             routes[k] = routes.get(k, 0) + v
     set_seed(args.seed)
     model = tiny.TinyPlanner(tcfg)
+    model.fit_tricl_scale(examples)  # standardise: statistics of the training mentions
     knowledge = records[0]["knowledge"]
     result = train(model, examples, tiny.collate, lambda m, b: m(b), args,
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",

@@ -87,6 +87,10 @@ class TinyConfig:
     # tricl.planner_dim), 0 when they carry none (sft.knowledge none / hypergraph)
     tricl_dim: int = 0
     text_encoder: str  # minilm | hashed (no model: bag of hashed character trigrams)
+    # how the TriCL block (tricl_block columns) is scaled before it joins the text features in
+    # mention_proj (TRICL_NORMS): none | standardise (per column, with statistics fitted on the
+    # training mentions: TinyPlanner.fit_tricl_scale) | layernorm (its own LayerNorm)
+    tricl_norm: str
 
     @classmethod
     def from_params(cls, cfg: dict) -> "TinyConfig":
@@ -403,6 +407,9 @@ def tricl_width(records: list[dict]) -> int:
     return 0
 
 
+TRICL_NORMS = ("none", "standardise", "layernorm")
+
+
 def tricl_block(cfg: TinyConfig) -> int:
     """Mention-feature columns of TriCL's outputs: projected w_i, its area's d_j, D's
     membership confidence, the share of its objects D places elsewhere, and whether any of its
@@ -593,6 +600,7 @@ class TinyPlanner(nn.Module):
         d = cfg.d_model
         self.task_proj = nn.Linear(cfg.text_dim, d)
         self.mention_proj = nn.Linear(3 * cfg.text_dim + 2 + N_FLAGS + tricl_block(cfg), d)
+        self._init_tricl_norm(cfg)
         # one message-passing step over G_k's support relation before the encoder: a thing
         # hears what it stands on / in, a place hears what it holds
         self.from_support = nn.Linear(d, d)
@@ -620,9 +628,57 @@ class TinyPlanner(nn.Module):
         self.verb_head = nn.Linear(d, N_VERB_TOKENS)
         self.pointer = nn.Linear(d, d)
 
+    def _init_tricl_norm(self, cfg: TinyConfig) -> None:
+        """The TriCL block's scaling (``tricl_norm``). Its PCA components spread 0.006-0.065
+        beside text columns of about 0.04, and an untrained D is nearly constant: unscaled, one
+        Linear over all columns barely sees the block."""
+        if cfg.tricl_norm not in TRICL_NORMS:
+            from gala_core.errors import ConfigError
+
+            raise ConfigError(f"finetune.tiny.tricl_norm must be one of {', '.join(TRICL_NORMS)}, "
+                              f"got {cfg.tricl_norm!r}", path="params.yaml")
+        values = tricl_block(cfg) - 1  # the last column says whether a mention has a node
+        if values <= 0 or cfg.tricl_norm == "none":
+            return
+        if cfg.tricl_norm == "layernorm":
+            self.tricl_ln = nn.LayerNorm(values)
+        else:  # statistics of the training mentions (fit_tricl_scale); saved with the weights
+            self.register_buffer("tricl_mean", torch.zeros(values))
+            self.register_buffer("tricl_scale", torch.ones(values))
+
+    def fit_tricl_scale(self, examples: list[Example]) -> None:
+        """``standardise``: each TriCL value column's mean and standard deviation over the
+        training examples' mentions that have a TriCL node (a zero-variance column keeps scale
+        1, as sklearn's StandardScaler); a no-op for the other settings."""
+        if not hasattr(self, "tricl_mean"):
+            return
+        values = self.tricl_mean.numel()
+        rows = np.concatenate([e.mention_feats[:, -(values + 1):] for e in examples])
+        rows = rows[rows[:, -1] > 0, :-1].astype(np.float64)
+        if not len(rows):
+            return
+        std = rows.std(axis=0)
+        std[std == 0] = 1.0
+        self.tricl_mean.copy_(torch.as_tensor(rows.mean(axis=0), dtype=torch.float32))
+        self.tricl_scale.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+    def _mention_feats(self, feats: torch.Tensor) -> torch.Tensor:
+        """The mention features with the TriCL block scaled (``tricl_norm``); mentions without
+        a TriCL node (rooms, supports, padding) keep zeros there."""
+        if self.cfg.tricl_norm == "none" or not tricl_block(self.cfg) > 1:
+            return feats
+        block = tricl_block(self.cfg)
+        rest, vals, has = feats[..., :-block], feats[..., -block:-1], feats[..., -1:]
+        if self.cfg.tricl_norm == "layernorm":
+            vals = self.tricl_ln(vals)
+        else:
+            vals = (vals - self.tricl_mean) / self.tricl_scale
+        return torch.cat([rest, vals * has, has], dim=-1)
+
     def encode(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         task = self.task_proj(batch["task"]) + self.segment_emb.weight[0]
-        ment = (self.mention_proj(batch["mention_feats"]) + self.index_emb(batch["mention_index"])
+        ment = (self.mention_proj(self._mention_feats(batch["mention_feats"]))
+                + self.index_emb(batch["mention_index"])
                 + self.kind_emb(batch["mention_kind"]) + self.segment_emb.weight[1])
         ment = ment + self._relations(ment, batch.get("mention_support"))
         if "mention_rank" in batch:
@@ -902,7 +958,8 @@ def load_model(model_dir: str | Path) -> tuple[TinyPlanner, dict]:
     if meta.get("verbs") != list(VERBS):
         raise GalaError("checkpoint was trained with another verb table; retrain it",
                         path=cfg_path)
-    model = TinyPlanner(TinyConfig(**meta["config"]))
+    # a checkpoint from before finetune.tiny.tricl_norm fed its TriCL block unscaled
+    model = TinyPlanner(TinyConfig(**{"tricl_norm": "none", **meta["config"]}))
     model.load_state_dict(load_file(str(model_dir / "model.safetensors")))
     model.eval()
     return model, meta

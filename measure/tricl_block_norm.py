@@ -1,0 +1,178 @@
+"""Choose on ActPlan-1K train how the tiny planner scales its TriCL block (finetune.tiny.tricl_norm).
+
+The TriCL block of each mention (16 PCA components of w_i, 16 of d_j, D's 3) joins ~1,170 text
+and flag columns in one Linear; its columns spread 0.006-0.065 and an untrained D is nearly
+constant, so unscaled the planner can barely use it. The candidates are ``none``,
+``standardise`` (per column, statistics of the training mentions) and ``layernorm`` (its own
+LayerNorm). Each is measured out of fold on *train* alone (val is never read): train's SFT
+records of an ActPlan-1K workspace (``data/actplan1k/sft/train.parquet``, built by the DAG
+with its default, inductive TriCL) are split into ``--folds`` folds grouped by activity
+(sklearn's GroupKFold: no activity on both sides); per fold the planner trains on the other
+folds through the finetune stage function, predicts the held-out fold through the predict
+stage function (greedy) and the benchmark's evaluation scores it. Every held-out instance is
+scored once per candidate and seed, so the figures are out-of-fold means over all of train;
+each candidate's difference from ``none`` has a two-level paired bootstrap interval (seeds and
+instances resampled).
+
+The rule, fixed before any figure: the candidate with the highest out-of-fold Exec (mean over
+seeds), then LCS; a tie keeps the first in ``none, standardise, layernorm`` order. Usage
+(after ``dvc repro sft-build@actplan1k`` in a workspace):
+
+    python measure/tricl_block_norm.py --data /path/to/project/data/actplan1k \\
+        --json results/tricl_block_norm.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+CANDIDATES = ("none", "standardise", "layernorm")
+METRICS = ("exec", "lcs", "corr")
+
+
+def folds_by_activity(records: list[dict], k: int) -> list[set[str]]:
+    """``k`` sets of held-out sample ids, grouped by activity (GroupKFold: deterministic)."""
+    from sklearn.model_selection import GroupKFold
+
+    groups = [r["activity"] for r in records]
+    return [{records[i]["sample_id"] for i in held}
+            for _, held in GroupKFold(n_splits=k).split(records, groups=groups)]
+
+
+def pooled(rows: list[dict]) -> dict:
+    """Mean Exec / Corr (%) and LCS over the scored (not excluded, non-null) instances."""
+    import numpy as np
+
+    out = {"n": len(rows)}
+    for m in METRICS:
+        values = [r[m] for r in rows if r.get(m) is not None]
+        scale = 1.0 if m == "lcs" else 100.0
+        out[m] = round(float(np.mean(values)) * scale, 3 if m == "lcs" else 2) if values else None
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True, help="an ActPlan-1K workspace's artifact folder")
+    ap.add_argument("--root", default=str(REPO.parent / "shared" / "actplan1k"))
+    ap.add_argument("--folds", type=int, default=3)
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0])
+    ap.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=CANDIDATES)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--n-boot", type=int, default=10_000)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    import numpy as np
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from gala_core.data import schema
+    from gala_core.data.io import read_table, write_table
+    from gala_core.embeddings import shared_embedder
+    from gala_core.evaluation.intervals import two_level_bootstrap_diff
+    from gala_core.evaluation.planner_rows import score_predictions
+    from gala_core.params import benchmark_params
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.predict import predict
+
+    data = Path(args.data)
+    records = read_table(data / "sft" / "train.parquet", schema.SFT_RECORDS).to_pylist()
+    if not records or not any(r.get("tricl_node") for r in records):
+        raise SystemExit(f"{data}/sft/train.parquet has no records with TriCL features")
+    samples = {s["sample_id"]: s for s in
+               read_table(data / "samples.parquet", schema.SAMPLES).to_pylist()
+               if s["split"] == "train"}
+    folds = folds_by_activity(records, args.folds)
+    embedder = shared_embedder()
+    # per candidate and seed: every train instance's out-of-fold scores
+    oof: dict[str, dict[int, dict[str, dict]]] = {c: {} for c in args.candidates}
+    report: dict = {"folds": args.folds, "seeds": args.seeds, "records": len(records),
+                    "activities": len({r["activity"] for r in records}),
+                    "held_per_fold": [len(f) for f in folds], "decoding": "greedy",
+                    "split": "train (out of fold, grouped by activity); val not read",
+                    "candidates": {}, "seconds": {}}
+    cwd = os.getcwd()
+    os.chdir(REPO)
+    try:
+        for cand in args.candidates:
+            t0 = time.perf_counter()
+            for seed in args.seeds:
+                params = benchmark_params("actplan1k", [
+                    f"benchmarks.actplan1k.root={Path(args.root).resolve()}",
+                    f"finetune.tiny.tricl_norm={cand}", f"finetune.seed={seed}",
+                    f"planner.seed={seed}", f"finetune.num_threads={args.threads}",
+                    "planner.num_candidates=1"], REPO / "conf")
+                rows: dict[str, dict] = {}
+                for k, held_ids in enumerate(folds):
+                    fit = [r for r in records if r["sample_id"] not in held_ids]
+                    held = [dict(r, split="held") for r in records if r["sample_id"] in held_ids]
+                    held_samples = [dict(samples[i], split="held") for i in sorted(held_ids)]
+                    with tempfile.TemporaryDirectory() as tmp:
+                        d = Path(tmp)
+                        write_table(fit, d / "sft" / "train.parquet", schema.SFT_RECORDS)
+                        write_table(held, d / "sft" / "held.parquet", schema.SFT_RECORDS)
+                        finetune(params, d / "sft", d / "ft", progress=False)
+                        predict(params, d / "sft", data / "objects.parquet", d / "ft" / "model",
+                                d / "pred", progress=False)
+                        scored: dict = {}
+                        score_predictions(held_samples, d / "pred", params["evaluate"],
+                                          embedder=embedder, progress=False, scored=scored)
+                    _, fold_rows = scored[("planner", "held")]
+                    rows.update({r["sample_id"]: r for r in fold_rows
+                                 if r.get("excluded") is None})
+                    print(f"[{cand} seed {seed}] fold {k + 1}/{len(folds)}: "
+                          f"{pooled(list(rows.values()))}", flush=True)
+                oof[cand][seed] = rows
+            report["seconds"][cand] = round(time.perf_counter() - t0, 1)
+            per_seed = {seed: pooled(list(rows.values())) for seed, rows in oof[cand].items()}
+            report["candidates"][cand] = {
+                "per_seed": per_seed,
+                "mean": {m: (round(float(np.mean([p[m] for p in per_seed.values()])), 4)
+                             if all(p[m] is not None for p in per_seed.values()) else None)
+                         for m in METRICS}}
+    finally:
+        os.chdir(cwd)
+
+    base = args.candidates[0]
+    for cand in args.candidates[1:]:
+        diffs = {}
+        for m in METRICS:
+            ids = sorted(set.intersection(*(set(oof[c][s]) for c in (base, cand)
+                                            for s in args.seeds)))
+            ids = [i for i in ids if all(oof[c][s][i].get(m) is not None
+                                         for c in (base, cand) for s in args.seeds)]
+            scale = 1.0 if m == "lcs" else 100.0
+            a = np.array([[oof[cand][s][i][m] * scale for s in args.seeds] for i in ids])
+            b = np.array([[oof[base][s][i][m] * scale for s in args.seeds] for i in ids])
+            out = two_level_bootstrap_diff(a, b, n_boot=args.n_boot, seed=0)
+            diffs[m] = {k: round(v, 4) if isinstance(v, float) else v
+                        for k, v in out.items() if k != "per_seed"}
+        report["candidates"][cand][f"vs_{base}"] = diffs
+    report["interval"] = ("95 % two-level paired bootstrap over seeds and out-of-fold train "
+                          "instances (gala_core.evaluation.intervals.two_level_bootstrap_diff)")
+
+    def key(c):  # highest Exec, then LCS; ties keep the earlier candidate
+        mean = report["candidates"][c]["mean"]
+        return (mean["exec"], mean["lcs"], -args.candidates.index(c))
+
+    report["rule"] = ("highest out-of-fold Exec (mean over seeds), then LCS; a tie keeps the "
+                      "earlier of " + ", ".join(args.candidates))
+    report["chosen"] = max(args.candidates, key=key)
+    print(f"chosen: {report['chosen']}", flush=True)
+    if args.json:
+        from gala_core.provenance import write_results
+
+        write_results(args.json, report)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
