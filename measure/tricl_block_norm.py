@@ -25,6 +25,7 @@ seeds), then LCS; a tie keeps the first in ``none, standardise, layernorm`` orde
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -57,6 +58,38 @@ def pooled(rows: list[dict]) -> dict:
     return out
 
 
+def run_fold(args, cand: str, seed: int, fit: list[dict], held: list[dict],
+             held_samples: list[dict], data: Path, embedder) -> dict[str, dict]:
+    """Train the planner on ``fit`` with ``tricl_norm`` = ``cand`` through the finetune stage
+    function, predict ``held`` (greedy) and score it: ``{sample_id: its scores}``."""
+    from gala_core.data import schema
+    from gala_core.data.io import write_table
+    from gala_core.evaluation.planner_rows import score_predictions
+    from gala_core.params import benchmark_params
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.predict import predict
+
+    params = benchmark_params("actplan1k", [
+        f"benchmarks.actplan1k.root={Path(args.root).resolve()}",
+        f"finetune.tiny.tricl_norm={cand}", f"finetune.seed={seed}", f"planner.seed={seed}",
+        f"finetune.num_threads={args.threads}", "planner.num_candidates=1",
+        *([f"benchmarks.actplan1k.finetune.epochs={args.epochs}"] if args.epochs else [])],
+        REPO / "conf")
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        write_table(fit, d / "sft" / "train.parquet", schema.SFT_RECORDS)
+        write_table(held, d / "sft" / "held.parquet", schema.SFT_RECORDS)
+        finetune(params, d / "sft", d / "ft", progress=False)
+        predict(params, d / "sft", data / "objects.parquet", d / "ft" / "model", d / "pred",
+                progress=False)
+        scored: dict = {}
+        score_predictions(held_samples, d / "pred", params["evaluate"], embedder=embedder,
+                          progress=False, scored=scored)
+    _, rows = scored[("planner", "held")]
+    return {r["sample_id"]: {m: r[m] for m in ("variant", *METRICS)} for r in rows
+            if r.get("excluded") is None}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="an ActPlan-1K workspace's artifact folder")
@@ -64,6 +97,12 @@ def main() -> int:
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--seeds", nargs="+", type=int, default=[0])
     ap.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=CANDIDATES)
+    ap.add_argument("--epochs", type=int, default=0,
+                    help="planner epochs (0: the benchmark's default); fewer to fit a time budget")
+    ap.add_argument("--work", default=None,
+                    help="folder keeping each (fold, candidate, seed)'s scores: a rerun resumes")
+    ap.add_argument("--folds-run", type=int, default=0,
+                    help="score only the first N folds (0: all); the report says how many")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--n-boot", type=int, default=10_000)
     ap.add_argument("--json", default=None)
@@ -75,13 +114,9 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     from gala_core.data import schema
-    from gala_core.data.io import read_table, write_table
+    from gala_core.data.io import read_table
     from gala_core.embeddings import shared_embedder
     from gala_core.evaluation.intervals import two_level_bootstrap_diff
-    from gala_core.evaluation.planner_rows import score_predictions
-    from gala_core.params import benchmark_params
-    from gala_core.pipeline.finetune import finetune
-    from gala_core.pipeline.predict import predict
 
     data = Path(args.data)
     records = read_table(data / "sft" / "train.parquet", schema.SFT_RECORDS).to_pylist()
@@ -95,51 +130,50 @@ def main() -> int:
     # per candidate and seed: every train instance's out-of-fold scores
     oof: dict[str, dict[int, dict[str, dict]]] = {c: {} for c in args.candidates}
     report: dict = {"folds": args.folds, "seeds": args.seeds, "records": len(records),
+                    "epochs": args.epochs or "the benchmark's default",
                     "activities": len({r["activity"] for r in records}),
                     "held_per_fold": [len(f) for f in folds], "decoding": "greedy",
+                    "folds_scored": len(folds[:args.folds_run or None]),
                     "split": "train (out of fold, grouped by activity); val not read",
                     "candidates": {}, "seconds": {}}
+    work = Path(args.work) if args.work else None
+    if work:
+        work.mkdir(parents=True, exist_ok=True)
     cwd = os.getcwd()
     os.chdir(REPO)
+    t_start = time.perf_counter()
     try:
-        for cand in args.candidates:
-            t0 = time.perf_counter()
-            for seed in args.seeds:
-                params = benchmark_params("actplan1k", [
-                    f"benchmarks.actplan1k.root={Path(args.root).resolve()}",
-                    f"finetune.tiny.tricl_norm={cand}", f"finetune.seed={seed}",
-                    f"planner.seed={seed}", f"finetune.num_threads={args.threads}",
-                    "planner.num_candidates=1"], REPO / "conf")
-                rows: dict[str, dict] = {}
-                for k, held_ids in enumerate(folds):
-                    fit = [r for r in records if r["sample_id"] not in held_ids]
-                    held = [dict(r, split="held") for r in records if r["sample_id"] in held_ids]
-                    held_samples = [dict(samples[i], split="held") for i in sorted(held_ids)]
-                    with tempfile.TemporaryDirectory() as tmp:
-                        d = Path(tmp)
-                        write_table(fit, d / "sft" / "train.parquet", schema.SFT_RECORDS)
-                        write_table(held, d / "sft" / "held.parquet", schema.SFT_RECORDS)
-                        finetune(params, d / "sft", d / "ft", progress=False)
-                        predict(params, d / "sft", data / "objects.parquet", d / "ft" / "model",
-                                d / "pred", progress=False)
-                        scored: dict = {}
-                        score_predictions(held_samples, d / "pred", params["evaluate"],
-                                          embedder=embedder, progress=False, scored=scored)
-                    _, fold_rows = scored[("planner", "held")]
-                    rows.update({r["sample_id"]: r for r in fold_rows
-                                 if r.get("excluded") is None})
-                    print(f"[{cand} seed {seed}] fold {k + 1}/{len(folds)}: "
-                          f"{pooled(list(rows.values()))}", flush=True)
-                oof[cand][seed] = rows
-            report["seconds"][cand] = round(time.perf_counter() - t0, 1)
-            per_seed = {seed: pooled(list(rows.values())) for seed, rows in oof[cand].items()}
-            report["candidates"][cand] = {
-                "per_seed": per_seed,
-                "mean": {m: (round(float(np.mean([p[m] for p in per_seed.values()])), 4)
-                             if all(p[m] is not None for p in per_seed.values()) else None)
-                         for m in METRICS}}
+        # fold-major: whenever the run stops, every candidate has the same folds scored
+        for k, held_ids in enumerate(folds[:args.folds_run or None]):
+            fit = [r for r in records if r["sample_id"] not in held_ids]
+            held = [dict(r, split="held") for r in records if r["sample_id"] in held_ids]
+            held_samples = [dict(samples[i], split="held") for i in sorted(held_ids)]
+            for cand in args.candidates:
+                for seed in args.seeds:
+                    cache = work / f"fold{k}_{cand}_s{seed}.json" if work else None
+                    if cache and cache.is_file():
+                        fold_rows = json.loads(cache.read_text())
+                    else:
+                        t0 = time.perf_counter()
+                        fold_rows = run_fold(args, cand, seed, fit, held, held_samples, data,
+                                             embedder)
+                        report["seconds"][f"fold{k}_{cand}_s{seed}"] = round(
+                            time.perf_counter() - t0, 1)
+                        if cache:
+                            cache.write_text(json.dumps(fold_rows))
+                    oof[cand].setdefault(seed, {}).update(fold_rows)
+                    print(f"[fold {k + 1}/{len(folds)} {cand} seed {seed}] "
+                          f"{pooled(list(fold_rows.values()))}", flush=True)
     finally:
         os.chdir(cwd)
+    report["wall_s"] = round(time.perf_counter() - t_start, 1)
+    for cand in args.candidates:
+        per_seed = {seed: pooled(list(rows.values())) for seed, rows in oof[cand].items()}
+        report["candidates"][cand] = {
+            "per_seed": per_seed,
+            "mean": {m: (round(float(np.mean([p[m] for p in per_seed.values()])), 4)
+                         if all(p[m] is not None for p in per_seed.values()) else None)
+                     for m in METRICS}}
 
     base = args.candidates[0]
     for cand in args.candidates[1:]:
