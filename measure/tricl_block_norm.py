@@ -73,7 +73,7 @@ def run_fold(args, cand: str, seed: int, fit: list[dict], held: list[dict],
         f"benchmarks.actplan1k.root={Path(args.root).resolve()}",
         f"finetune.tiny.tricl_norm={cand}", f"finetune.seed={seed}", f"planner.seed={seed}",
         f"finetune.num_threads={args.threads}", "planner.num_candidates=1",
-        *([f"benchmarks.actplan1k.finetune.epochs={args.epochs}"] if args.epochs else [])],
+        *([f"finetune.epochs={args.epochs}"] if args.epochs else [])],
         REPO / "conf")
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
