@@ -199,8 +199,13 @@ def main() -> int:
 
     report["rule"] = ("highest out-of-fold Exec (mean over seeds), then LCS; a tie keeps the "
                       "earlier of " + ", ".join(args.candidates))
-    report["chosen"] = max(args.candidates, key=key)
-    print(f"chosen: {report['chosen']}", flush=True)
+    # a partial run (fewer folds than --folds) is not an out-of-fold estimate over train:
+    # it reports its figures and chooses nothing
+    report["complete"] = report["folds_scored"] == args.folds
+    report["best_of_scored"] = max(args.candidates, key=key)
+    report["chosen"] = report["best_of_scored"] if report["complete"] else None
+    print(f"best of the scored folds: {report['best_of_scored']}; chosen: {report['chosen']}",
+          flush=True)
     if args.json:
         from gala_core.provenance import write_results
 
