@@ -267,6 +267,7 @@ def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_di
             routes[k] = routes.get(k, 0) + v
     set_seed(args.seed)
     model = tiny.TinyPlanner(tcfg)
+    model.fit_tricl_scale(examples)  # standardise: statistics of the training mentions
     knowledge = records[0]["knowledge"]
     threads_seen: set[int] = set()  # torch's thread count at each step: the setting, checked
     result = train(model, examples, tiny.collate, lambda m, b: m(b), args,
