@@ -48,6 +48,7 @@ def main() -> int:
     from gala_core.embeddings import shared_embedder
     from gala_core.evaluation.planner_rows import score_predictions
     from gala_core.params import benchmark_params
+    from gala_core.pipeline.evaluate import benchmark_scoring
     from gala_core.pipeline.finetune import finetune
     from gala_core.pipeline.predict import predict
 
@@ -90,8 +91,11 @@ def main() -> int:
                 predict(dict(params, dataset=dict(params["dataset"], retrieval_query="task")),
                         d / "sft", data / "objects.parquet", d / "ft" / "model", d / "pred",
                         progress=False)
-                metrics, _, lines = score_predictions(samples, d / "pred", params["evaluate"],
-                                                      embedder=embedder, progress=False)
+                # ALFRED's own executor and goal check, as the evaluate stage scores them
+                _, executor, ecfg = benchmark_scoring(params, params["evaluate"])
+                metrics, _, lines = score_predictions(samples, d / "pred", ecfg,
+                                                      embedder=embedder, progress=False,
+                                                      executor=executor)
             cells = {row: {k: m["held"]["all"][k] for k in ("exec", "lcs", "corr", "n")}
                      for row, m in metrics.items()}
             report["variants"][variant] = {"rows": cells, "final_loss": stats["final_loss"],
