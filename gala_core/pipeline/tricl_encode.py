@@ -506,10 +506,11 @@ def write_outputs(model, inst: Instances, p: StageParams, out_dir: Path, progres
 def _write_chunk(inst: Instances, start: int, enc, offsets: np.ndarray, schemas,
                  streams: dict) -> list:
     """Stream the rows of the encoded instances ``start`` .. (``enc``), one table per output
-    for the chunk; returns their scenes."""
+    for each run of instances up to a row group; returns their scenes."""
     first = inst.positions[start]
     chunk = inst.inputs.chunk(first, inst.positions[start + len(enc.nodes) - 1] + 1)
-    scenes, parts = [], []
+    schemas = {"nodes": schemas[0], "edges": schemas[1], "membership": schema.MEMBERSHIP}
+    scenes, parts, rows = [], [], {"nodes": 0, "membership": 0}
     for i in range(len(enc.nodes)):
         k = start + i
         local = inst.positions[k] - first
@@ -520,11 +521,15 @@ def _write_chunk(inst: Instances, start: int, enc, offsets: np.ndarray, schemas,
             (enc.nodes[i], enc.hyperedges[i], enc.membership[i]), int(offsets[k]))
         parts.append(columns)
         scenes.append(scene)
-    tables = _chunk_tables(parts, {"nodes": schemas[0], "edges": schemas[1],
-                                   "membership": schema.MEMBERSHIP})
-    del parts
-    for name, table in tables.items():
-        streams[name].write(table)
+        for name in rows:
+            rows[name] += len(columns[name]["sample_id"])
+        # a table at most about a row group (what the stream holds anyway), so a chunk of
+        # large scenes (ALFRED's 180k memberships) is not converted at once
+        if (i == len(enc.nodes) - 1 or rows["nodes"] >= EMBEDDING_ROW_GROUP
+                or rows["membership"] >= MEMBERSHIP_ROW_GROUP):
+            for name, table in _chunk_tables(parts, schemas).items():
+                streams[name].write(table)
+            parts, rows = [], {"nodes": 0, "membership": 0}
     return scenes
 
 
