@@ -25,8 +25,7 @@ scores higher where there is one::
     <attribute>ontop table</attribute>
     <attribute counterfactual="true">burnt</attribute>
     </object>
-    <object id="bowl.n.01_1" label="bowl" d="0.42" prefers="e3">
-    </object>
+    <object id="bowl.n.01_1" label="bowl" d="0.42" prefers="e3" />
     </area>
     </hypergraph>
 """
