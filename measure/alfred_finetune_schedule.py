@@ -110,6 +110,22 @@ def full_train_steps(records: list[dict], params: dict) -> int:
     return min(steps, ft["max_steps"]) if ft["max_steps"] else steps
 
 
+def reusable(paths: list[str], records: list[dict], folds: int) -> dict:
+    """Candidates of earlier results files made on the same records and folds (by name)."""
+    import json
+
+    out = {}
+    for path in paths:
+        earlier = json.loads(Path(path).read_text())
+        if earlier["records"] != len(records) or earlier["folds"] != folds:
+            raise SystemExit(f"{path}: made on {earlier['records']} records in "
+                             f"{earlier['folds']} folds, not {len(records)} in {folds}")
+        for name, cand in earlier["candidates"].items():
+            out[name] = {**cand, "git_revision": cand.get("git_revision",
+                                                          earlier["git_revision"])}
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="an ALFRED workspace's artifact folder")
@@ -119,6 +135,9 @@ def main() -> int:
     ap.add_argument("--tolerance", type=float, default=1.0)
     ap.add_argument("--candidate", action="append", default=[],
                     help="name:override,override (repeatable; the first is the reference)")
+    ap.add_argument("--reuse", action="append", default=[], metavar="RESULTS",
+                    help="an earlier results file of this script: its candidates of the same "
+                         "name are taken from it (with the revision they ran at), not rerun")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -127,6 +146,7 @@ def main() -> int:
     from gala_core.data.io import read_table
     from gala_core.embeddings import shared_embedder
     from gala_core.params import benchmark_params
+    from gala_core.provenance import git_revision
 
     data = Path(args.data)
     records = read_table(data / "sft" / "train.parquet", schema.SFT_RECORDS).to_pylist()
@@ -139,10 +159,15 @@ def main() -> int:
     report: dict = {"records": len(records), "folds": args.folds, "threads": args.threads,
                     "tolerance": args.tolerance, "fold_activities": [len(f) for f in folds],
                     "candidates": {}}
+    reused = reusable(args.reuse, records, args.folds)
     cwd = os.getcwd()
     os.chdir(REPO)  # dataset.root and model paths resolve as under `dvc repro`
     try:
         for name, overrides in candidates:
+            if name in reused and reused[name]["overrides"] == overrides:
+                report["candidates"][name] = reused[name]
+                print(f"== {name}: from {reused[name]['git_revision']}", flush=True)
+                continue
             params = benchmark_params("alfred", [
                 f"benchmarks.alfred.root={Path(args.root).resolve()}",
                 f"finetune.num_threads={args.threads}", "planner.num_candidates=1",
@@ -168,7 +193,7 @@ def main() -> int:
                     "full_train_cpu_s": round(full * per_step, 1),
                     "folds_train_cpu_s": round(sum(c["train_cpu_s"] for c in cells), 1)}
             report["candidates"][name] = {"overrides": overrides, "oof": oof, "cost": cost,
-                                          "folds": cells}
+                                          "folds": cells, "git_revision": git_revision()}
             print(f"== {name}: OOF exec {oof['exec']:.3f} lcs {oof['lcs']:.3f} corr "
                   f"{oof['corr']:.3f}; full train {full} steps x "
                   f"{cost['train_cpu_s_per_step']} CPU s = {cost['full_train_cpu_s']} s",
