@@ -29,5 +29,7 @@ tiny:
   text_encoder: minilm
   # the TriCL block (16 + 16 PCA components and D's 3 per mention) before it joins the text
   # features: none | standardise (per column, statistics of train's mentions) | layernorm (its
-  # own LayerNorm). Chosen on ActPlan-1K train out of fold (measure/tricl_block_norm.py)
+  # own LayerNorm). To be chosen on ActPlan-1K train out of fold (measure/tricl_block_norm.py);
+  # none until that run completes: on the one fold scored so far no candidate beat none
+  # (results/tricl_block_norm.json)
   tricl_norm: none
