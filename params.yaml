@@ -259,7 +259,7 @@ finetune:
   keep_checkpoints: 2
   max_steps: 0
   resume: auto
-  num_threads: 2
+  num_threads: 1
   bucket: target
   tiny:
     d_model: 128

@@ -31,7 +31,7 @@ def main() -> int:
     ap.add_argument("--root", default=str(REPO.parent / "shared" / "alfred"))
     ap.add_argument("--epochs", type=int, default=4)
     ap.add_argument("--every", type=int, default=7, help="hold out every k-th activity")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--variants", nargs="*", default=["step", "goal"])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="Hydra override on top of benchmark=[alfred] (repeatable)")

@@ -87,7 +87,7 @@ def run_stage(name: str, params: dict, d: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", default=str(REPO.parent / "shared" / "alfred"))
-    ap.add_argument("--threads", type=int, default=2, help="torch threads (the 2-core budget)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (finetune.num_threads)")
     ap.add_argument("--out", default=None, help="artifact folder (default: a scratch folder)")
     ap.add_argument("--stages", nargs="*", default=list(STAGES))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
