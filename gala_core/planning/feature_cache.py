@@ -149,6 +149,7 @@ def cached_featurise(parquet: str | Path, records: list[dict], cfg, make_encoder
     Returns:
         (list[Example], bool): the examples and whether they came from the cache.
     """
+    from gala_core import embeddings  # how MiniLM computes (its dtype) is part of the key
     from gala_core.planning import tiny
 
     root = cache_root()
@@ -157,7 +158,8 @@ def cached_featurise(parquet: str | Path, records: list[dict], cfg, make_encoder
         # the record filter is part of the key: the same file featurised for another subset
         ids = hashlib.sha256("\n".join(r["sample_id"] for r in records).encode()).hexdigest()
         key = hashlib.sha256((feature_key(parquet, cfg, with_targets,
-                                          [Path(tiny.__file__), Path(__file__)]) + ids
+                                          [Path(tiny.__file__), Path(embeddings.__file__),
+                                           Path(__file__)]) + ids
                               ).encode()).hexdigest()[:32]
         path = root / "tiny-features" / f"{key}.npz"
         if path.exists():
