@@ -34,4 +34,10 @@ benchmarks:
     # default 100 would take hours; the tiny planner trains in batches of 64 (per-step overhead
     # dominates on 2 cores at 16)
     tricl: {epochs: 2}
-    finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64}
+    # bucket: encoder, chosen on train (measure/alfred_finetune_schedule.py, two activity-grouped
+    # folds, results/alfred_finetune_schedule.json): out-of-fold Exec / LCS / Corr 99.0 / 0.681 /
+    # 52.2 against 98.5 / 0.657 / 45.5 bucketing by plan length, and 5 % cheaper a step; fewer
+    # epochs (10: Corr 44.5), no dropout (8 epochs: 40.6) or half the FFN cost Corr past the
+    # rule's 1-point tolerance
+    finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
+               bucket: encoder}
