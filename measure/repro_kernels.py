@@ -27,10 +27,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from gala_core.provenance import stamp, write_results
+from gala_core.scratch import make_scratch_project, run
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-from gala_core.provenance import stamp, write_results  # noqa: E402
-from gala_core.scratch import make_scratch_project, run  # noqa: E402
 
 # what a CPU of each family runs: ATen's kernels, MKL's (torch's BLAS), OpenBLAS's (numpy's)
 FAMILIES = {

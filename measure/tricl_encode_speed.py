@@ -38,7 +38,6 @@ import tempfile
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
 
 INPUTS = ("objects", "hyperedges", "incidence", "areas", "attribute_scores", "samples")
 OUTPUTS = ("node_embeddings.parquet", "hyperedge_embeddings.parquet", "membership.parquet",
