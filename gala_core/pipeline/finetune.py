@@ -215,12 +215,10 @@ def _digest(train_path: Path, modules: list) -> dict:
     resumed). The file, not its records re-serialised: the same bytes in ~0.1 s, not ~2 s."""
     import hashlib
 
-    data = hashlib.sha256()
-    with open(train_path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            data.update(block)
+    from gala_core.planning.feature_cache import file_sha256
+
     code = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in modules)).hexdigest()
-    return {"records": data.hexdigest()[:16], "code": code[:16]}
+    return {"records": file_sha256(train_path)[:16], "code": code[:16]}
 
 
 def _train_args(cfg: dict):

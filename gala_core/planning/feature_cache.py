@@ -46,16 +46,22 @@ def cache_root() -> Path | None:
     return Path(value) if value else Path.home() / ".cache" / "gala"
 
 
+def file_sha256(path: str | Path) -> str:
+    """sha256 (hex) of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def feature_key(parquet: str | Path, cfg, with_targets: bool, code_files: list[Path]) -> str:
     """sha256 of what the features depend on: the SFT file's bytes, the planner's input
     settings (``INPUT_FIELDS`` of ``TinyConfig``), whether targets are encoded, the featurising code and the
     versions of the packages that compute the text states."""
     from importlib.metadata import PackageNotFoundError, version
 
-    h = hashlib.sha256()
-    with open(parquet, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
+    h = hashlib.sha256(file_sha256(parquet).encode())
     for path in code_files:
         h.update(Path(path).read_bytes())
     versions = {}
