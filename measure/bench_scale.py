@@ -1,22 +1,26 @@
 """Scale: generated instances through the pipeline's stages, time and peak memory per stage.
 
-For each size (default 1,000 and 10,000 instances) a scratch folder gets a ``params.yaml``
-composed with ``benchmark=[demo]`` (its households under ``data/households``), and every stage of
-``--stages`` runs with its exact ``dvc.yaml`` command (DVC itself left out, so the numbers are
-the stages' own). Peak memory is the child's maximum resident set size (``os.wait4``).
-The last table compares sizes: time ratio against the instance ratio (<= 1.0 means the stage
-grows at most linearly).
+For each size (default 1,000, 3,000 and 10,000 instances) a scratch folder gets a
+``params.yaml`` composed with ``benchmark=[demo]`` (its households under ``data/households``) and
+the ``--set`` overrides, and every stage of ``--stages`` (default: the DAG from demo-data through
+predict and evaluate) runs with its exact ``dvc.yaml`` command (DVC itself left out, so the
+numbers are the stages' own). Peak memory is the child's maximum resident set size
+(``os.wait4``). Each stage's growth is its CPU-seconds ratio between the largest and the
+smallest size over the instance ratio (<= 1.0: no worse than linear).
 
-    python measure/bench_scale.py                                  # 1k and 10k, to cluster
+The training stages' epochs are a budget the user sets, and cost is linear in them: ``--set``
+fixes them at every size (the results file records the overrides), so that the slopes read as
+cost per instance. ``--json`` writes the results file (``provenance.write_results``) and a PNG
+of time and peak memory against size beside it.
+
+    python measure/bench_scale.py --json results/scale.json \\
+        --set benchmarks.demo.tricl.epochs=2 --set benchmarks.demo.finetune.epochs=2
     python measure/bench_scale.py --sizes 200 2000 --stages demo-data prepare
-    python measure/bench_scale.py --stages demo-data prepare detect cluster area-label \\
-        counterfactual-score tricl-encode                             # once those stages exist
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import subprocess
@@ -28,7 +32,9 @@ from pathlib import Path
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_STAGES = ("demo-data", "prepare", "detect", "cluster")
+DEFAULT_STAGES = ("demo-data", "prepare", "detect", "cluster", "area-label",
+                  "counterfactual-score", "tricl-encode", "sft-build", "finetune", "predict",
+                  "evaluate")
 
 
 def run_stage(cmd: str, cwd: Path, env: dict[str, str]) -> tuple[float, float, float, str]:
@@ -47,7 +53,8 @@ def run_stage(cmd: str, cwd: Path, env: dict[str, str]) -> tuple[float, float, f
     return seconds, cpu, usage.ru_maxrss / 1024, lines[-1] if lines else ""
 
 
-def bench(size: int, stages: list[str], workdir: Path, seed: int) -> list[dict]:
+def bench(size: int, stages: list[str], workdir: Path, seed: int,
+          overrides: list[str]) -> list[dict]:
     workdir.mkdir(parents=True, exist_ok=True)
     if not (workdir / "stages").exists():
         (workdir / "stages").symlink_to(REPO / "stages")
@@ -55,7 +62,7 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int) -> list[dict]:
            "TQDM_DISABLE": "1"}
     subprocess.run([sys.executable, "-m", "gala_core.params", "--conf", str(REPO / "conf"),
                     "--out", str(workdir / "params.yaml"), "benchmark=[demo]",
-                    f"demo_data.n={size}", f"demo_data.seed={seed}"],
+                    f"demo_data.n={size}", f"demo_data.seed={seed}", *overrides],
                    cwd=REPO, env=env, check=True, capture_output=True)
     dvc_stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
     rows = []
@@ -72,35 +79,83 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int) -> list[dict]:
     return rows
 
 
+def growth(rows: list[dict], sizes: list[int], stages: list[str]) -> dict:
+    """Per stage: CPU-seconds ratio largest / smallest size over the instance ratio, peak RSS at
+    the largest size; the largest size's total wall time and maximum peak."""
+    small, large = min(sizes), max(sizes)
+    by = {(r["stage"], r["n"]): r for r in rows}
+    out = {}
+    for stage in stages:
+        a, b = by[(stage, small)], by[(stage, large)]
+        ratio = (b["cpu_seconds"] / max(a["cpu_seconds"], 1e-9)) / (large / small)
+        # per-instance slope (CPU s per instance) from the two ends: what a larger run costs
+        slope = (b["cpu_seconds"] - a["cpu_seconds"]) / (large - small)
+        out[stage] = {"growth": round(ratio, 3), "cpu_s_per_instance": round(slope, 5),
+                      "peak_mb_at_largest": b["peak_mb"]}
+    return {"stages": out,
+            "total_wall_s_at_largest": round(sum(by[(s, large)]["seconds"] for s in stages), 1),
+            "max_peak_mb_at_largest": max(by[(s, large)]["peak_mb"] for s in stages)}
+
+
+def plot(rows: list[dict], stages: list[str], path: Path) -> None:
+    """Wall time and peak RSS against instances, one line per stage (log-log)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for stage in stages:
+        mine = sorted((r for r in rows if r["stage"] == stage), key=lambda r: r["n"])
+        n = [r["n"] for r in mine]
+        ax_t.plot(n, [max(r["seconds"], 0.1) for r in mine], marker="o", label=stage)
+        ax_m.plot(n, [r["peak_mb"] / 1024 for r in mine], marker="o", label=stage)
+    for ax, label in ((ax_t, "wall seconds"), (ax_m, "peak RSS (GiB)")):
+        ax.set_xscale("log")
+        ax.set_xlabel("generated instances")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    ax_t.set_yscale("log")
+    ax_m.axhline(8, color="grey", linestyle="--", linewidth=1)
+    ax_m.legend(fontsize=7, ncol=2)
+    fig.suptitle("Generated households through predict and evaluate (bench_scale.py)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 3000, 10000])
     ap.add_argument("--stages", nargs="+", default=list(DEFAULT_STAGES))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="also write the measurements here")
     ap.add_argument("--keep", help="work in this folder instead of a temporary one")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a Hydra override for every size (repeatable)")
     args = ap.parse_args()
     base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="gala_scale_"))
     rows = []
     for size in args.sizes:
-        rows += bench(size, args.stages, base / f"n{size}", args.seed)
+        rows += bench(size, args.stages, base / f"n{size}", args.seed, args.set)
+    summary = growth(rows, args.sizes, args.stages)
     small, large = min(args.sizes), max(args.sizes)
-    # CPU time is the fairer linearity measure on a shared machine (wall time includes waiting)
-    print(f"\n| stage | n={small} wall s | n={large} wall s | n={small} CPU s | n={large} CPU s "
-          f"| CPU ratio / instance ratio ({large // small}x) | peak MB at n={large} |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("\n| stage | " + " | ".join(f"n={n} wall s" for n in sorted(args.sizes))
+          + f" | CPU ratio / instance ratio ({large // small}x) | peak MB at n={large} |")
+    print("|---|" + "---:|" * (len(args.sizes) + 2))
     by = {(r["stage"], r["n"]): r for r in rows}
-    total_large = 0.0
     for stage in args.stages:
-        a, b = by[(stage, small)], by[(stage, large)]
-        total_large += b["seconds"]
-        ratio = (b["cpu_seconds"] / max(a["cpu_seconds"], 1e-9)) / (large / small)
-        print(f"| {stage} | {a['seconds']:.1f} | {b['seconds']:.1f} | {a['cpu_seconds']:.1f} | "
-              f"{b['cpu_seconds']:.1f} | {ratio:.2f} | {b['peak_mb']:.0f} |")
-    print(f"\ntotal wall at n={large}: {total_large:.1f} s; max peak "
-          f"{max(r['peak_mb'] for r in rows if r['n'] == large):.0f} MB")
+        walls = " | ".join(f"{by[(stage, n)]['seconds']:.1f}" for n in sorted(args.sizes))
+        g = summary["stages"][stage]
+        print(f"| {stage} | {walls} | {g['growth']:.2f} | {g['peak_mb_at_largest']:.0f} |")
+    print(f"\ntotal wall at n={large}: {summary['total_wall_s_at_largest']:.1f} s; max peak "
+          f"{summary['max_peak_mb_at_largest']:.0f} MB")
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+        from gala_core.provenance import write_results
+
+        write_results(args.json, {"sizes": sorted(args.sizes), "overrides": args.set,
+                                  "seed": args.seed, "rows": rows, **summary})
+        plot(rows, args.stages, Path(args.json).with_suffix(".png"))
     return 0
 
 
