@@ -4,7 +4,9 @@ The copy keeps the repository's default (the generated households) and turns on 
 and ALFRED with the README's command, `dvc exp run -S 'benchmark=[actplan1k,alfred]'`; then
 caching, per-benchmark param tracking and Hydra composition. ActPlan-1K runs whole (fit-judge
 must reproduce the committed judge); ALFRED runs the first instances of each split, and TriCL
-and the planner run at test sizes (every `dvc exp run` below reruns them).
+and the planner run at test sizes. The `dvc exp run`s after the first name the stages they
+check as targets, so they rerun those (not the whole DAG below them); the tests that read
+`dvc status` come before them.
 """
 
 from __future__ import annotations
@@ -177,11 +179,32 @@ def test_a_benchmarks_own_param_reruns_only_its_stages(repo):
     assert "up to date" in _dvc(repo, "status").stdout
 
 
+def test_editing_an_area_label_param_reruns_only_area_label(repo):
+    dest, _, _ = repo
+    params_path = dest / "params.yaml"
+    original = params_path.read_text()
+    params = yaml.safe_load(original)
+    params["area_label"]["prior_weight"] = 0.5
+    params_path.write_text(yaml.safe_dump(params, sort_keys=False))
+    try:
+        status = _dvc(repo, "status").stdout
+        assert "area-label@actplan1k:" in status
+        for earlier in ("prepare@", "detect@", "cluster@", "counterfactual-score@",
+                        "evaluate@"):
+            assert earlier not in status, status
+    finally:
+        params_path.write_text(original)
+    assert "up to date" in _dvc(repo, "status").stdout
+
+
 def test_hydra_composition_through_dvc_exp_run(repo):
     dest, _, _ = repo
     # a shared key (cluster.noise) and one benchmark's own (its DBSCAN eps), in one exp run
+    # the targets: Hydra composes conf/ whatever the targets, and only the stages the check
+    # reads (and whatever upstream of them changed) rerun
     out = _dvc(repo, "exp", "run", "-S", BOTH, "-S", "cluster.noise=nearest",
-               "-S", "benchmarks.actplan1k.cluster_eps=3.0").stdout
+               "-S", "benchmarks.actplan1k.cluster_eps=3.0", "cluster@actplan1k",
+               "cluster@alfred").stdout
     assert "Running stage 'cluster@actplan1k'" in out and "Running stage 'cluster@alfred'" in out
     assert "Running stage 'prepare@actplan1k'" not in out
     assert "Running stage 'detect@alfred'" not in out
@@ -200,7 +223,8 @@ def test_dvc_exp_run_switches_detect_backend_to_ultralytics(repo):
     # ActPlan-1K alone: the trimmed ALFRED copy ships no frames to detect on
     out = _dvc(repo, "exp", "run", "-S", "benchmark=[actplan1k]", "-S", "detect=ultralytics",
                "-S", "detect.weights=yolov8n.yaml", "-S", "detect.conf=0.0",
-               "-S", "detect.imgsz=64", "-S", "detect.filter_to_classes=false").stdout
+               "-S", "detect.imgsz=64", "-S", "detect.filter_to_classes=false",
+               "detect@actplan1k").stdout
     assert "Running stage 'detect@actplan1k'" in out
     assert "Running stage 'prepare@actplan1k'" not in out
     composed = yaml.safe_load((dest / "params.yaml").read_text())
@@ -212,21 +236,3 @@ def test_dvc_exp_run_switches_detect_backend_to_ultralytics(repo):
     report = pl.read_parquet(dest / "data/actplan1k/detect_report.parquet")
     assert report.height == 321
     assert report.filter(pl.col("n_objects") == 0)["problems"].list.len().min() >= 1
-
-
-def test_editing_an_area_label_param_reruns_only_area_label(repo):
-    dest, _, _ = repo
-    params_path = dest / "params.yaml"
-    original = params_path.read_text()
-    params = yaml.safe_load(original)
-    params["area_label"]["prior_weight"] = 0.5
-    params_path.write_text(yaml.safe_dump(params, sort_keys=False))
-    try:
-        status = _dvc(repo, "status").stdout
-        assert "area-label@actplan1k:" in status
-        for earlier in ("prepare@", "detect@", "cluster@", "counterfactual-score@",
-                        "evaluate@"):
-            assert earlier not in status, status
-    finally:
-        params_path.write_text(original)
-    assert "up to date" in _dvc(repo, "status").stdout
