@@ -74,6 +74,8 @@ area_label:
   neighbour_temperature: 0.05
   zero_shot_weight: 0.2
   prior_weight: 1.0
+  support_weight: 0.0
+  informative_weight: 0.0
 counterfactual:
   fit_split: train
   backend: embedding

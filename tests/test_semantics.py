@@ -19,7 +19,12 @@ from gala_core.data.bddl import load_problem, parse_problem
 from gala_core.data.io import write_table
 from gala_core.errors import BddlError, ConfigError
 from gala_core.params import compose
-from gala_core.scene.areas import AreaTaxonomy, EmbeddingAreaLabeller, area_accuracy
+from gala_core.scene.areas import (
+    AreaTaxonomy,
+    EmbeddingAreaLabeller,
+    area_accuracy,
+    object_accuracy,
+)
 from gala_core.scene.counterfactual import (
     FEATURES,
     FeatureConfig,
@@ -221,6 +226,37 @@ def test_area_labeller_real_minilm(embedder):
     assert fitted.label([["bucket"]])[0][0] == "garage"
     acc = area_accuracy(["garage", "kitchen", None], ["garage", "bedroom", None], taxonomy)
     assert acc["accuracy"] == 0.5 and acc["n"] == 2
+    # object level: every member with a room counts, under its hyperedge's label
+    obj = object_accuracy(["kitchen", "garage"], [["kitchen", "bedroom", None], ["garage"]],
+                          taxonomy)
+    assert obj == {"accuracy": round(2 / 3, 4), "n": 3}
+
+
+def test_support_weight_lets_a_room_holder_name_its_hyperedge(embedder):
+    """Small objects seen elsewhere outvote the furniture they rest on in a plain mean; with
+    the support weight, the member that holds its room itself (own inroom) decides."""
+    taxonomy = AreaTaxonomy.from_cfg({a: [a.replace(" ", "_")] for a in AREAS}, "t")
+    examples = ([("countertop", "kitchen")] * 4 + [("banana", "dining room")] * 3
+                + [("butter", "dining room")] * 3)
+    holds = [True] * 4 + [False] * 6
+    edge = [["countertop", "banana", "butter"]]
+
+    def labeller(**kw):
+        lab = EmbeddingAreaLabeller(taxonomy, embedder, zero_shot_weight=0.0, prior_weight=0.0,
+                                    **kw)
+        return lab.fit(examples, holds)
+
+    plain = labeller()
+    assert plain.label(edge)[0][0] == "dining room"
+    assert plain.member_weights(edge[0]).tolist() == [1.0, 1.0, 1.0]
+    support = labeller(support_weight=4.0)
+    assert support.member_weights(edge[0]).tolist() == [5.0, 1.0, 1.0]
+    assert support.label(edge)[0][0] == "kitchen"
+    # a peaked p(area | label) weighs more under the informative weight
+    peaked = labeller(informative_weight=2.0).member_weights(["countertop"])[0]
+    assert abs(peaked - 3.0) < 1e-3
+    with pytest.raises(ValueError, match="holds_room has 1 entries for 10 examples"):
+        plain.fit(examples, [True])
 
 
 def test_counterfactual_features_real_minilm(embedder):

@@ -27,21 +27,25 @@ CV_FOLDS = 5
 # the keys of the area_label section each backend reads (any other key is an error)
 _COMMON_KEYS = ("backend", "taxonomy", "fit_split")
 EMBEDDING_KEYS = _COMMON_KEYS + ("anchor_template", "temperature", "zero_shot_weight",
-                                 "neighbours", "neighbour_temperature", "prior_weight")
+                                 "neighbours", "neighbour_temperature", "prior_weight",
+                                 "support_weight", "informative_weight")
 LLM_STAGE_KEYS = _COMMON_KEYS + ("prompt", "retry_suffix", "free_text")
 
-def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
-        list[str | None], dict[str, list[tuple[str, str | None]]]]:
-    """Per hyperedge its reference room; per sample (label, room) of every BDDL scene object
-    (what the labeller is fitted on, whichever detect backend made the hyperedges)."""
+def reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
+        list[str | None], dict[str, list[tuple[str, str | None, bool]]],
+        list[list[str | None]]]:
+    """Per hyperedge its reference room; per sample (label, room, holds its room) of every
+    BDDL scene object (what the labeller is fitted on, whichever detect backend made the
+    hyperedges; the third: the object has its own ``inroom`` atom); per hyperedge its
+    members' own reference rooms (the object-level truth)."""
     from gala_core.benchmarks import registry
     from gala_core.data.bddl import parse_problem
     from gala_core.errors import BddlError
     from gala_core.scene.rooms import majority_room, object_rooms
 
-    by_text: dict[str, tuple[dict[str, str | None], list[tuple[str, str | None]]]] = {}
+    by_text: dict[str, tuple[dict[str, str | None], list[tuple[str, str | None, bool]]]] = {}
     rooms_of: dict[str, dict[str, str | None]] = {}
-    scene: dict[str, list[tuple[str, str | None]]] = {}
+    scene: dict[str, list[tuple[str, str | None, bool]]] = {}
     whole_room: dict[str, str | None] = {}  # samples whose scene is one room (no BDDL)
     for s in samples:
         area_truth = registry.of_sample(s).area_truth
@@ -56,18 +60,21 @@ def _reference_rooms(samples: list[dict], edges: list[dict]) -> tuple[
             except BddlError:
                 by_text[s["bddl"]] = ({}, [])
             else:
-                rooms = object_rooms(problem)
-                by_text[s["bddl"]] = (rooms, [(o.label, rooms.get(o.name))
+                rooms, direct = object_rooms(problem), problem.rooms
+                by_text[s["bddl"]] = (rooms, [(o.label, rooms.get(o.name), o.name in direct)
                                               for o in problem.scene_objects()])
         rooms_of[s["sample_id"]], scene[s["sample_id"]] = by_text[s["bddl"]]
-    ref = [whole_room[e["sample_id"]] if e["sample_id"] in whole_room else
-           majority_room(rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"])
-           for e in edges]
+    members = [[whole_room[e["sample_id"]]] * len(e["member_ids"]) if e["sample_id"] in whole_room
+               else [rooms_of.get(e["sample_id"], {}).get(m) for m in e["member_ids"]]
+               for e in edges]
+    ref = [whole_room[e["sample_id"]] if e["sample_id"] in whole_room else majority_room(m)
+           for e, m in zip(edges, members)]
     for e in edges:  # a one-room scene: every perceived object is in that room
         if e["sample_id"] in whole_room:
             room = whole_room[e["sample_id"]]
-            scene.setdefault(e["sample_id"], []).extend((lab, room) for lab in e["member_labels"])
-    return ref, scene
+            scene.setdefault(e["sample_id"], []).extend((lab, room, False)
+                                                        for lab in e["member_labels"])
+    return ref, scene, members
 
 
 def _embedding_labeller(cfg: dict, taxonomy):
@@ -83,17 +90,22 @@ def _embedding_labeller(cfg: dict, taxonomy):
         zero_shot_weight=require(cfg, "zero_shot_weight", float, w),
         neighbours=require(cfg, "neighbours", int, w),
         neighbour_temperature=require(cfg, "neighbour_temperature", float, w),
-        prior_weight=require(cfg, "prior_weight", float, w))
+        prior_weight=require(cfg, "prior_weight", float, w),
+        support_weight=require(cfg, "support_weight", float, w),
+        informative_weight=require(cfg, "informative_weight", float, w))
 
 
-def _fit_examples(sample_ids, scene, taxonomy) -> list[tuple[str, str]]:
-    out = []
+def _fit_examples(sample_ids, scene, taxonomy) -> tuple[list[tuple[str, str]], list[bool]]:
+    """(label, area) of the objects of ``sample_ids`` with a mapped room, and per object
+    whether it holds its room itself."""
+    out, holds = [], []
     for sid in sorted(sample_ids):
-        for label, room in scene.get(sid, []):
+        for label, room, holds_room in scene.get(sid, []):
             area = taxonomy.area_of_room(room)
             if area is not None:
                 out.append((label, area))
-    return out
+                holds.append(holds_room)
+    return out, holds
 
 
 def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path: str | Path,
@@ -111,7 +123,7 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     edges = read_table(hyperedges_path, schema.HYPEREDGES).to_pylist()
     split_of = {s["sample_id"]: s["split"] for s in samples}
-    ref_rooms, scene = _reference_rooms(samples, edges)
+    ref_rooms, scene, _ = reference_rooms(samples, edges)
     member_labels = [e["member_labels"] for e in edges]
 
     metrics: dict[str, Any] = {"backend": backend}
@@ -137,7 +149,7 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
 
 def _label_embedding(cfg: dict, taxonomy, samples: list[dict], edges: list[dict],
                      member_labels: list[list[str]], ref_rooms: list[str | None],
-                     scene: dict[str, list[tuple[str, str | None]]],
+                     scene: dict[str, list[tuple[str, str | None, bool]]],
                      progress: bool) -> tuple[list[dict], dict[str, Any]]:
     """AREAS rows from the embedding labeller fitted on the fit split, and its metrics
     (``train_cv``: the leave-activity-out estimate on that split, made before the final fit)."""
@@ -151,7 +163,8 @@ def _label_embedding(cfg: dict, taxonomy, samples: list[dict], edges: list[dict]
         metrics["train_cv"] = _train_cv(labeller, taxonomy, edges, member_labels, ref_rooms,
                                         scene, fit_samples, fit_idx, activity_of)
         metrics["train_cv"]["fit_split"] = fit_split
-    labeller.fit(_fit_examples(fit_samples, scene, taxonomy) if fit_split is not None else [])
+    labeller.fit(*(_fit_examples(fit_samples, scene, taxonomy) if fit_split is not None
+                   else ([], [])))
     labelled = labeller.label(member_labels, progress=progress)
     rows = []
     for e, (area, conf) in zip(edges, labelled):
@@ -163,7 +176,7 @@ def _label_embedding(cfg: dict, taxonomy, samples: list[dict], edges: list[dict]
 
 
 def _train_cv(labeller, taxonomy, edges: list[dict], member_labels: list[list[str]],
-              ref_rooms: list[str | None], scene: dict[str, list[tuple[str, str | None]]],
+              ref_rooms: list[str | None], scene: dict[str, list[tuple[str, str | None, bool]]],
               fit_samples: set[str], fit_idx: list[int], activity_of: dict[str, str]) -> dict:
     """Area accuracy on the fit split when each activity's hyperedges are labelled by a
     labeller fitted on the other activities (CV_FOLDS folds of activities)."""
@@ -175,7 +188,7 @@ def _train_cv(labeller, taxonomy, edges: list[dict], member_labels: list[list[st
     for fold in range(min(CV_FOLDS, len(activities))):
         held = [i for i in fit_idx if fold_of[activity_of[edges[i]["sample_id"]]] == fold]
         rest = {sid for sid in fit_samples if fold_of[activity_of[sid]] != fold}
-        labeller.fit(_fit_examples(rest, scene, taxonomy))
+        labeller.fit(*_fit_examples(rest, scene, taxonomy))
         for i, (area, _) in zip(held, labeller.label([member_labels[i] for i in held])):
             cv_pred[i] = area
     order = sorted(cv_pred)

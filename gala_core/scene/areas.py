@@ -11,9 +11,14 @@ labels only, never the attributes (``inroom kitchen`` would name the answer). Tw
   where the anchor of an area is a phrase from conf ("things found in a kitchen") and p_fit is
   the area frequency of l's nearest labels (k neighbours, weights exp(cos / T_n)) among the
   objects of the fit split, whose areas come from their BDDL reference rooms. Without a fit
-  split alpha is 1 (zero-shot). A hyperedge's score is the mean member log-probability plus
-  w_prior * log p(a) (area frequency of the fit split), and the confidence is the softmax of
-  that score over the taxonomy (the posterior of the chosen area).
+  split alpha is 1 (zero-shot). A hyperedge's score is the weighted mean member
+  log-probability plus w_prior * log p(a) (area frequency of the fit split), and the
+  confidence is the softmax of that score over the taxonomy (the posterior of the chosen
+  area). A member's weight is 1 + w_support * s(l) + w_inf * (1 - H(p(. | l)) / log |A|):
+  s(l) is the share of fit-split instances of l's nearest labels that hold their room
+  themselves (their own ``inroom`` atom: furniture such as a countertop, which the small
+  objects resting on it take their room from), the second term how peaked l's distribution
+  is. Both weights are 0 in today's default (a plain mean).
 - ``llm``: the paper's path, prompt P filled with the labels, parsed onto the taxonomy (or
   kept as free text), see :mod:`gala_core.scene.generative`.
 
@@ -76,8 +81,10 @@ class EmbeddingAreaLabeller:
 
     def __init__(self, taxonomy: AreaTaxonomy, embedder, anchor_template: str = "{area}",
                  temperature: float = 0.05, zero_shot_weight: float = 0.2, neighbours: int = 1,
-                 neighbour_temperature: float = 0.05, prior_weight: float = 1.0):
+                 neighbour_temperature: float = 0.05, prior_weight: float = 1.0,
+                 support_weight: float = 0.0, informative_weight: float = 0.0):
         self.taxonomy, self.embedder = taxonomy, embedder
+        self.support_weight, self.informative_weight = support_weight, informative_weight
         self.temperature, self.zero_shot_weight = temperature, zero_shot_weight
         self.neighbours, self.neighbour_temperature = neighbours, neighbour_temperature
         self.prior_weight = prior_weight
@@ -87,28 +94,42 @@ class EmbeddingAreaLabeller:
         self.anchor_vecs = embedder.encode(anchors).astype(np.float64)
         self.fit_vecs: np.ndarray | None = None
         self.fit_dists: np.ndarray | None = None
+        self.fit_support: np.ndarray | None = None
         self.log_prior = np.zeros(len(taxonomy.areas))
-        self._label_cache: dict[str, np.ndarray] = {}
+        self._label_cache: dict[str, tuple[np.ndarray, float]] = {}
 
-    def fit(self, examples: Sequence[tuple[str, str]]) -> EmbeddingAreaLabeller:
-        """``examples``: (label, area) of every object of the fit split (areas from rooms)."""
+    def fit(self, examples: Sequence[tuple[str, str]],
+            holds_room: Sequence[bool] | None = None) -> EmbeddingAreaLabeller:
+        """Learn p_fit(a | l), the area prior and s(l) from the fit split.
+
+        Args:
+            examples: (label, area) of every object of the fit split (areas from rooms).
+            holds_room: per example, whether the object has its own ``inroom`` atom (None:
+                unknown, s(l) = 0 for every label).
+        """
         areas = self.taxonomy.areas
         index = {a: i for i, a in enumerate(areas)}
+        if holds_room is not None and len(holds_room) != len(examples):
+            raise ValueError(f"holds_room has {len(holds_room)} entries for {len(examples)} "
+                             "examples")
         counts: dict[str, np.ndarray] = {}
+        held: dict[str, int] = {}
         total = np.ones(len(areas))  # +1 smoothing: an area the split lacks stays possible
-        for label, area in examples:
+        for k, (label, area) in enumerate(examples):
             if area not in index:
                 continue
             counts.setdefault(label, np.zeros(len(areas)))[index[area]] += 1
+            held[label] = held.get(label, 0) + bool(holds_room is not None and holds_room[k])
             total[index[area]] += 1
         self._label_cache.clear()
         if not counts:
-            self.fit_vecs = self.fit_dists = None
+            self.fit_vecs = self.fit_dists = self.fit_support = None
             self.log_prior = np.zeros(len(areas))
             return self
         labels = sorted(counts)
         self.fit_vecs = self.embedder.encode(labels).astype(np.float64)
         self.fit_dists = np.stack([counts[lab] / counts[lab].sum() for lab in labels])
+        self.fit_support = np.array([held[lab] / counts[lab].sum() for lab in labels])
         self.log_prior = np.log(total / total.sum())
         return self
 
@@ -121,21 +142,32 @@ class EmbeddingAreaLabeller:
             zero = np.exp(logits - logits.max(axis=1, keepdims=True))
             zero /= zero.sum(axis=1, keepdims=True)
             if self.fit_vecs is None:
-                dist = zero
+                dist, support = zero, np.zeros(len(new))
             else:
                 sims = vecs @ self.fit_vecs.T
                 k = min(self.neighbours, sims.shape[1])
                 top = np.argsort(-sims, axis=1, kind="stable")[:, :k]
                 w = np.exp(np.take_along_axis(sims, top, axis=1) / self.neighbour_temperature)
                 fitted = np.einsum("nk,nka->na", w, self.fit_dists[top]) / w.sum(1, keepdims=True)
+                support = (w * self.fit_support[top]).sum(1) / w.sum(1)
                 a = self.zero_shot_weight
                 dist = (1 - a) * fitted + a * zero
             logp = np.log(np.clip(dist, 1e-6, None))
-            for lab, row in zip(new, logp):
-                self._label_cache[lab] = row
+            weight = 1.0 + self.support_weight * support
+            if self.informative_weight and dist.shape[1] > 1:
+                p = np.clip(dist, 1e-12, None)
+                entropy = -(p * np.log(p)).sum(1) / np.log(dist.shape[1])
+                weight = weight + self.informative_weight * (1.0 - entropy)
+            for lab, row, wt in zip(new, logp, weight):
+                self._label_cache[lab] = (row, float(wt))
         if not labels:
             return np.zeros((0, len(self.taxonomy.areas)))
-        return np.stack([self._label_cache[lab] for lab in labels])
+        return np.stack([self._label_cache[lab][0] for lab in labels])
+
+    def member_weights(self, labels: Sequence[str]) -> np.ndarray:
+        """Each label's weight in its hyperedge's score (1 when both weights are 0)."""
+        self.label_log_probs(labels)
+        return np.array([self._label_cache[lab][1] for lab in labels], dtype=np.float64)
 
     def label(self, member_labels: Sequence[Sequence[str]],
               progress: bool = False) -> list[tuple[str | None, float | None]]:
@@ -150,7 +182,9 @@ class EmbeddingAreaLabeller:
             if not labels:
                 out.append((None, None))
                 continue
-            score = self.label_log_probs(labels).mean(axis=0) + self.prior_weight * self.log_prior
+            w = self.member_weights(labels)
+            score = ((w[:, None] * self.label_log_probs(labels)).sum(axis=0) / w.sum()
+                     + self.prior_weight * self.log_prior)
             post = np.exp(score - score.max())
             post /= post.sum()
             best = int(np.argmax(post))
@@ -165,3 +199,12 @@ def area_accuracy(predicted: Sequence[str | None], rooms: Sequence[str | None],
     correct = sum(taxonomy.covers(a, r) for a, r in pairs)
     return {"accuracy": round(correct / len(pairs), 4) if pairs else None, "n": len(pairs),
             "uncovered_rooms": sorted({r for _, r in pairs if taxonomy.area_of_room(r) is None})}
+
+
+def object_accuracy(predicted: Sequence[str | None], member_rooms: Sequence[Sequence[str | None]],
+                    taxonomy: AreaTaxonomy) -> dict:
+    """Share of objects with a reference room whose hyperedge's label maps onto that room
+    (each object read as G_k shows it: under its hyperedge's area)."""
+    pairs = [(a, r) for a, rooms in zip(predicted, member_rooms) for r in rooms if r is not None]
+    correct = sum(taxonomy.covers(a, r) for a, r in pairs)
+    return {"accuracy": round(correct / len(pairs), 4) if pairs else None, "n": len(pairs)}
