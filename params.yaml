@@ -73,8 +73,8 @@ area_label:
   neighbours: 1
   neighbour_temperature: 0.05
   zero_shot_weight: 0.2
-  prior_weight: 1.0
-  support_weight: 0.0
+  prior_weight: 0.0
+  support_weight: 8.0
   informative_weight: 0.0
 counterfactual:
   fit_split: train
@@ -165,6 +165,8 @@ render:
   max_samples: 24
   cf_threshold: 0.5
   dpi: 90
+  figure_split: val
+  figure_seed: 0
 tricl:
   text_model: null
   texts:

@@ -52,7 +52,7 @@ def test_repro_on_generated_data_scores_every_gold_plan_perfectly(demo_template)
     assert rows.height == N and rows["excluded"].is_null().all()
     assert (rows["exec"] == 1.0).all() and (rows["goal"] == 1.0).all()
     assert (rows["n_steps"] > 0).all() and (rows["first_failure_step"].is_null()).all()
-    assert len(list((dest / "data/demo/render").glob("*.png"))) == 2  # render.max_samples
+    assert len(list((dest / "data/demo/render").glob("[0-9]*.png"))) == 2  # render.max_samples
     assert (dest / "data/demo/render/index.html").is_file()
     # the report joins the enabled benchmarks: here the generated households alone
     table = json.loads((dest / "data/report/table1.json").read_text())
@@ -97,4 +97,4 @@ def test_render_param_reruns_only_render(repo):
     assert "Running stage 'render@demo'" in out
     assert "Running stage 'demo-data@demo'" not in out
     assert "Running stage 'prepare@demo'" not in out
-    assert len(list((dest / "data/demo/render").glob("*.png"))) == 3
+    assert len(list((dest / "data/demo/render").glob("[0-9]*.png"))) == 3

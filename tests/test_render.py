@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import subprocess
 import sys
 
@@ -11,8 +12,10 @@ from PIL import Image
 from gala_core.data import schema
 from gala_core.data.io import write_table
 from gala_core.errors import ConfigError
-from gala_core.pipeline.render import pick_samples, render
+from gala_core.pipeline.render import figure_sample, pick_samples, render
 from tests.support.paths import REPO_ROOT
+
+SAMPLE_IDS = ["h/act_a/1/sample_0", "h/act_b/0/sample_0", "h/act_c/1/sample_0"]
 
 
 def _sample(sid: str, frames: list[str]) -> dict:
@@ -36,7 +39,7 @@ def fixture(tmp_path):
     root = tmp_path / "root"
     (root / "f").mkdir(parents=True)
     Image.new("RGB", (64, 48), (200, 220, 240)).save(root / "f" / "0.png")
-    ids = ["h/act_a/1/sample_0", "h/act_b/0/sample_0", "h/act_c/1/sample_0"]
+    ids = SAMPLE_IDS
     write_table([_sample(ids[0], ["f/0.png"]), _sample(ids[1], []), _sample(ids[2], [])],
                 tmp_path / "samples.parquet", schema.SAMPLES)
     objects, edges, areas, scores = [], [], [], []
@@ -63,7 +66,8 @@ def fixture(tmp_path):
     write_table(edges, tmp_path / "hyperedges.parquet", schema.HYPEREDGES)
     write_table(areas, tmp_path / "areas.parquet", schema.AREAS)
     write_table(scores, tmp_path / "attribute_scores.parquet", schema.ATTRIBUTE_SCORES)
-    params = {"render": {"max_samples": 2, "cf_threshold": 0.5, "dpi": 40},
+    params = {"render": {"max_samples": 2, "cf_threshold": 0.5, "dpi": 40,
+                         "figure_split": "train", "figure_seed": 0},
               "dataset": {"root": str(root)}}
     return tmp_path, params
 
@@ -78,7 +82,7 @@ def test_render_draws_capped_pictures_with_labels_and_flags(fixture):
     out = tmp_path / "render"
     stats = _run(tmp_path, params, out, areas_path=tmp_path / "areas.parquet",
                  attribute_scores_path=tmp_path / "attribute_scores.parquet")
-    pngs = sorted(out.glob("*.png"))
+    pngs = sorted(p for p in out.glob("*.png") if p.name != "figure.png")
     assert stats["rendered"] == 2 == len(pngs)  # max_samples caps the 3 samples
     assert stats["with_frame"] == 1
     page = (out / "index.html").read_text()
@@ -88,6 +92,9 @@ def test_render_draws_capped_pictures_with_labels_and_flags(fixture):
     with_frame, without = (Image.open(p) for p in pngs)
     assert with_frame.size[0] > without.size[0]  # frame panel beside the hypergraph
     assert b"matplotlib" not in pngs[0].read_bytes()  # no Software chunk: stable bytes
+    # figure.png: the seeded draw over the split's counterfactual ids, drawn like the others
+    assert stats["figure"] == random.Random(0).choice(sorted(SAMPLE_IDS)) == SAMPLE_IDS[1]
+    assert (out / "figure.png").read_bytes() == pngs[1].read_bytes()  # the same drawing
 
 
 def test_render_is_deterministic_and_works_without_semantics(fixture):
@@ -96,11 +103,11 @@ def test_render_is_deterministic_and_works_without_semantics(fixture):
     _run(tmp_path, params, tmp_path / "b")
     a = {p.name: p.read_bytes() for p in (tmp_path / "a").iterdir()}
     b = {p.name: p.read_bytes() for p in (tmp_path / "b").iterdir()}
-    assert a == b and len(a) == 3
+    assert a == b and len(a) == 4 and "figure.png" in a
     assert "no area labels" in a["index.html"].decode()
     params["render"]["max_samples"] = 1  # rerun with a smaller cap leaves no stale picture
     _run(tmp_path, params, tmp_path / "a")
-    assert len(list((tmp_path / "a").glob("*.png"))) == 1
+    assert len(list((tmp_path / "a").glob("*.png"))) == 2  # one picture and figure.png
 
 
 def test_render_rejects_bad_params(fixture):
@@ -108,6 +115,17 @@ def test_render_rejects_bad_params(fixture):
     params["render"]["max_samples"] = 0
     with pytest.raises(ConfigError, match="max_samples"):
         _run(tmp_path, params, tmp_path / "x")
+
+
+def test_figure_sample_is_a_seeded_draw_over_the_split():
+    rows = [{"sample_id": f"s{i}", "split": "val" if i < 6 else "train",
+             "variant": "counterfactual" if i % 2 else "normal"} for i in range(8)]
+    picks = {figure_sample(rows, "val", seed) for seed in range(20)}
+    assert picks == {"s1", "s3", "s5"}  # only val's counterfactual instances
+    assert figure_sample(rows, "val", 3) == random.Random(3).choice(["s1", "s3", "s5"])
+    normal_only = [dict(r, variant="normal") for r in rows]
+    assert figure_sample(normal_only, "val", 0) in {f"s{i}" for i in range(6)}
+    assert figure_sample(rows, "test", 0) is None
 
 
 def test_pick_samples_spreads_evenly():

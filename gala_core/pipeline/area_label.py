@@ -123,21 +123,21 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
     samples = read_table(samples_path, schema.SAMPLES).to_pylist()
     edges = read_table(hyperedges_path, schema.HYPEREDGES).to_pylist()
     split_of = {s["sample_id"]: s["split"] for s in samples}
-    ref_rooms, scene, _ = reference_rooms(samples, edges)
+    ref_rooms, scene, member_rooms = reference_rooms(samples, edges)
     member_labels = [e["member_labels"] for e in edges]
 
     metrics: dict[str, Any] = {"backend": backend}
     if backend == "embedding":
         rows, backend_metrics = _label_embedding(cfg, taxonomy, samples, edges, member_labels,
-                                                 ref_rooms, scene, progress)
+                                                 (ref_rooms, member_rooms), scene, progress)
     else:
         rows, backend_metrics = _label_llm(cfg, taxonomy, edges, member_labels, progress)
     metrics.update(backend_metrics)
 
     write_table(rows, out, schema.AREAS)
 
-    metrics.update(_split_accuracy([r["area_label"] for r in rows], edges, split_of, ref_rooms,
-                                   taxonomy, cfg.get("fit_split")))
+    metrics.update(_split_accuracy([r["area_label"] for r in rows], edges, split_of,
+                                   (ref_rooms, member_rooms), taxonomy, cfg.get("fit_split")))
     unlabelled = [r for r in rows if r["area_label"] is None]
     metrics["unlabelled"] = len(unlabelled)
     metrics["hyperedges"] = len(rows)
@@ -148,7 +148,7 @@ def area_label(params: dict[str, Any], samples_path: str | Path, hyperedges_path
 
 
 def _label_embedding(cfg: dict, taxonomy, samples: list[dict], edges: list[dict],
-                     member_labels: list[list[str]], ref_rooms: list[str | None],
+                     member_labels: list[list[str]], truth: tuple[list, list],
                      scene: dict[str, list[tuple[str, str | None, bool]]],
                      progress: bool) -> tuple[list[dict], dict[str, Any]]:
     """AREAS rows from the embedding labeller fitted on the fit split, and its metrics
@@ -160,7 +160,7 @@ def _label_embedding(cfg: dict, taxonomy, samples: list[dict], edges: list[dict]
     fit_samples = {s["sample_id"] for s in samples if s["split"] == fit_split}
     fit_idx = [i for i, e in enumerate(edges) if e["sample_id"] in fit_samples]
     if fit_split is not None and fit_idx:
-        metrics["train_cv"] = _train_cv(labeller, taxonomy, edges, member_labels, ref_rooms,
+        metrics["train_cv"] = _train_cv(labeller, taxonomy, edges, member_labels, truth,
                                         scene, fit_samples, fit_idx, activity_of)
         metrics["train_cv"]["fit_split"] = fit_split
     labeller.fit(*(_fit_examples(fit_samples, scene, taxonomy) if fit_split is not None
@@ -176,11 +176,10 @@ def _label_embedding(cfg: dict, taxonomy, samples: list[dict], edges: list[dict]
 
 
 def _train_cv(labeller, taxonomy, edges: list[dict], member_labels: list[list[str]],
-              ref_rooms: list[str | None], scene: dict[str, list[tuple[str, str | None, bool]]],
+              truth: tuple[list, list], scene: dict[str, list[tuple[str, str | None, bool]]],
               fit_samples: set[str], fit_idx: list[int], activity_of: dict[str, str]) -> dict:
     """Area accuracy on the fit split when each activity's hyperedges are labelled by a
     labeller fitted on the other activities (CV_FOLDS folds of activities)."""
-    from gala_core.scene.areas import area_accuracy
 
     activities = sorted({activity_of[sid] for sid in fit_samples})
     fold_of = {a: k % CV_FOLDS for k, a in enumerate(activities)}
@@ -192,7 +191,21 @@ def _train_cv(labeller, taxonomy, edges: list[dict], member_labels: list[list[st
         for i, (area, _) in zip(held, labeller.label([member_labels[i] for i in held])):
             cv_pred[i] = area
     order = sorted(cv_pred)
-    return area_accuracy([cv_pred[i] for i in order], [ref_rooms[i] for i in order], taxonomy)
+    return _accuracy([cv_pred[i] for i in order], order, truth, taxonomy)
+
+
+def _accuracy(predicted: list[str | None], idx: list[int], truth: tuple[list, list],
+              taxonomy) -> dict:
+    """Hyperedge-level accuracy (``accuracy``, ``n``) of the hyperedges ``idx`` and the
+    object-level one (``object_accuracy``, ``objects``: each member under its hyperedge's
+    label against its own room, what G_k shows of it)."""
+    from gala_core.scene.areas import area_accuracy, object_accuracy
+
+    ref_rooms, member_rooms = truth
+    out = area_accuracy(predicted, [ref_rooms[i] for i in idx], taxonomy)
+    obj = object_accuracy(predicted, [member_rooms[i] for i in idx], taxonomy)
+    out.update(object_accuracy=obj["accuracy"], objects=obj["n"])
+    return out
 
 
 def _label_llm(cfg: dict, taxonomy, edges: list[dict], member_labels: list[list[str]],
@@ -225,10 +238,11 @@ def _label_llm(cfg: dict, taxonomy, edges: list[dict], member_labels: list[list[
 
 
 def _split_accuracy(predicted: list[str | None], edges: list[dict], split_of: dict[str, str],
-                    ref_rooms: list[str | None], taxonomy, fit_split: str | None) -> dict:
+                    truth: tuple[list, list], taxonomy, fit_split: str | None) -> dict:
     """split -> area accuracy vs the reference rooms, beside the fit split's majority area."""
     from gala_core.scene.areas import area_accuracy
 
+    ref_rooms = truth[0]
     out: dict[str, dict] = {}
     fit_areas = collections.Counter(taxonomy.area_of_room(ref_rooms[i]) for i, e in enumerate(edges)
                                     if split_of.get(e["sample_id"]) == fit_split)
@@ -236,7 +250,7 @@ def _split_accuracy(predicted: list[str | None], edges: list[dict], split_of: di
     majority = min(fit_areas, key=lambda a: (-fit_areas[a], a)) if fit_areas else None
     for split in sorted({s for s in split_of.values()}):
         idx = [i for i, e in enumerate(edges) if split_of.get(e["sample_id"]) == split]
-        m = area_accuracy([predicted[i] for i in idx], [ref_rooms[i] for i in idx], taxonomy)
+        m = _accuracy([predicted[i] for i in idx], idx, truth, taxonomy)
         m["baseline_majority_area"] = area_accuracy([majority] * len(idx),
                                                     [ref_rooms[i] for i in idx], taxonomy)["accuracy"]
         out[split] = m

@@ -1,7 +1,13 @@
-"""Stage render: objects + hyperedges (+ areas, attribute scores) -> data/render/*.png, index.html."""
+"""Stage render: objects + hyperedges (+ areas, attribute scores) -> data/render/*.png, index.html.
+
+Besides the evenly spread pictures it draws ``figure.png``: one sample picked by a rule
+(:func:`figure_sample`, ``render.figure_split`` / ``render.figure_seed``), the README's
+picture, so that no one chooses it by looking.
+"""
 
 from __future__ import annotations
 
+import random
 import re
 from pathlib import Path
 from typing import Any
@@ -24,6 +30,16 @@ def pick_samples(sample_ids: list[str], limit: int) -> list[str]:
     return [ids[int(i * step)] for i in range(limit)]
 
 
+def figure_sample(samples: list[dict], split: str, seed: int) -> str | None:
+    """The figure's sample: drawn with ``random.Random(seed)`` from the sorted ids of
+    ``split``'s counterfactual instances (the twist shows), or of all its instances when it
+    has none; None when the split is empty."""
+    in_split = [s for s in samples if s["split"] == split]
+    pool = [s for s in in_split if s["variant"] == "counterfactual"] or in_split
+    ids = sorted(s["sample_id"] for s in pool)
+    return random.Random(seed).choice(ids) if ids else None
+
+
 def render(params: dict[str, Any], samples_path: str | Path, objects_path: str | Path,
            hyperedges_path: str | Path, out_dir: str | Path, *,
            areas_path: str | Path | None = None,
@@ -34,6 +50,8 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
     limit = require(cfg, "max_samples", int, "render")
     threshold = require(cfg, "cf_threshold", float, "render")
     dpi = require(cfg, "dpi", int, "render")
+    figure_split = require(cfg, "figure_split", str, "render")
+    figure_seed = require(cfg, "figure_seed", int, "render")
     if limit < 1 or dpi < 20:
         raise ConfigError("render.max_samples must be >= 1 and render.dpi >= 20",
                           path="params.yaml")
@@ -46,6 +64,8 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
     flags, top = _score_flags(attribute_scores_path, threshold)
     twists = _twists(root, samples)
     chosen = pick_samples([sid for sid in objects if sid in samples], limit)
+    figure = figure_sample([samples[sid] for sid in objects if sid in samples], figure_split,
+                           figure_seed)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in out_dir.glob("*.png"):  # a smaller max_samples must not leave old pictures
@@ -67,9 +87,19 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
                         "areas": sorted(set(view.area_of.values())), "twist": view.twist,
                         "flags": sorted({f"{o} {a}" for o, fl in view.flags.items()
                                          for a, _ in fl})})
+    if figure is not None:
+        view = _sample_view(root, samples[figure], objects[figure], edges.get(figure, []),
+                            area_of, flags, top, twists.get(figure, ""))
+        try:
+            with atomic_path(out_dir / "figure.png") as tmp:
+                draw_sample(view, tmp, dpi=dpi)
+        except OSError as exc:
+            problems.append(f"{figure}: {exc}")
+            figure = None
     write_text(index_html(entries), out_dir / "index.html")
     stats = {"rendered": len(entries), "samples": len(objects), "problems": problems,
              "with_frame": sum(1 for sid in chosen if samples[sid]["frames"]),
+             "figure": figure,
              "area_labels": areas_path is not None,
              "counterfactual_scores": attribute_scores_path is not None}
     summary("render", f"{len(entries)} of {len(objects)} samples drawn to {out_dir}/ "
@@ -77,7 +107,7 @@ def render(params: dict[str, Any], samples_path: str | Path, objects_path: str |
                       f"{'from ' + str(areas_path) if areas_path else 'not given'}; "
                       f"counterfactual flags "
                       f"{'r >= ' + str(threshold) if attribute_scores_path else 'not given'}; "
-                      f"{len(problems)} problems)")
+                      f"{len(problems)} problems; figure.png: {figure or 'none'})")
     return stats
 
 
