@@ -174,9 +174,41 @@ def stamp(repo: str | Path = REPO) -> dict:
 
 
 def write_results(path: str | Path, report: dict) -> None:
-    """``report`` as a results file at ``path``: the :func:`stamp` first, keys sorted."""
+    """``report`` as a results file at ``path``: the :func:`stamp` first, keys sorted. A
+    report that carries its own ``git_revision`` / ``environment`` (stamped before a long run,
+    or of another checkout) keeps them."""
+    dump_results(path, {**stamp(), **report})
+
+
+def dump_results(path: str | Path, data: dict) -> None:
+    """``data`` serialised as every results file is (JSON, keys sorted, indent 2, a final
+    newline), unstamped: :func:`write_results` stamps, this alone re-serialises a file that
+    holds its provenance already (``python -m gala_core.provenance --reformat FILE ...``)."""
     import json
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({**stamp(), **report}, indent=2, sort_keys=True) + "\n")
+    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``--reformat FILE ...``: rewrite results files through :func:`dump_results`, their
+    content (provenance included) unchanged."""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("--reformat", nargs="+", required=True, metavar="FILE")
+    args = ap.parse_args(argv)
+    for name in args.reformat:
+        path = Path(name)
+        data = json.loads(path.read_text())
+        if not isinstance(data, dict):
+            raise SystemExit(f"{path}: a results file holds a JSON object, not "
+                             f"{type(data).__name__}")
+        dump_results(path, data)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

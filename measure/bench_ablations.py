@@ -33,7 +33,7 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-from gala_core.provenance import DERIVED, require_clean, stamp  # noqa: E402
+from gala_core.provenance import DERIVED, require_clean, stamp, write_results  # noqa: E402
 from gala_core.scratch import make_scratch_project, project_env  # noqa: E402
 
 
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
                  "cpus": os.cpu_count(),
                  "overrides": args.overrides, "command": " ".join(["python",
                                                                     *sys.argv])})
-    (out / f"table2_{tag}.json").write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    write_results(out / f"table2_{tag}.json", data)
     times = sorted(t for t in data["finished"].values() if t)
     md = (dest / "data/report/table2.md").read_text()
     (out / f"table2_{tag}.md").write_text(

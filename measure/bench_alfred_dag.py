@@ -13,7 +13,6 @@ overhead) on the ``benchmark=[alfred]`` composition of conf/ plus any ``--set`` 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import sys
@@ -128,9 +127,10 @@ def main() -> int:
     print(f"== total                  wall {total:8.1f}s on {args.threads} threads "
           f"(load average {os.getloadavg()[0]:.1f})")
     if args.json:
-        Path(args.json).write_text(json.dumps({"threads": args.threads, "overrides": args.set,
-                                               "stages": times, "total_wall_s": total},
-                                              indent=2) + "\n")
+        from gala_core.provenance import write_results
+
+        write_results(args.json, {"threads": args.threads, "overrides": args.set,
+                                  "stages": times, "total_wall_s": total})
     return 0
 
 

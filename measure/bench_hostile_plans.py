@@ -31,7 +31,7 @@ from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.data.hostile_plans import hostile_plans  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.params import conf_section  # noqa: E402
-from gala_core.provenance import stamp  # noqa: E402
+from gala_core.provenance import write_results  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,10 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     ok = all(r["within_2s"] for r in results.values())
     print("all within 2 s of the ordinary plan" if ok else "SOME HOSTILE PLAN COSTS > 2 s MORE")
     if a.json:
-        Path(a.json).write_text(json.dumps({**stamp(),
-                                            "sample_id": sample["sample_id"],
-                                            "results": results}, indent=1, sort_keys=True)
-                                + "\n")
+        write_results(a.json, {"sample_id": sample["sample_id"], "results": results})
     return 0 if ok else 1
 
 

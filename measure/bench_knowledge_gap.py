@@ -28,7 +28,7 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-from gala_core.provenance import stamp  # noqa: E402
+from gala_core.provenance import stamp, write_results  # noqa: E402
 
 KNOWLEDGE = ("refined", "none")
 PARAM_KEYS = ("sft", "finetune", "planner", "evaluate", "demo_data", "tricl")
@@ -136,8 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     result["wall_seconds"] = round(time.perf_counter() - t_wall, 1)
     result["cpu_seconds"] = round(time.process_time() - t_cpu, 1)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    write_results(out, result)
     cf = result["per_variant"]["counterfactual"]
     d = cf["difference"]
     print(f"counterfactual {args.split} (n = {cf['n']}): G_k {100 * cf['refined_goal']:.1f} vs "

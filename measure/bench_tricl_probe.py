@@ -45,7 +45,7 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from gala_core.provenance import stamp  # noqa: E402
+from gala_core.provenance import stamp, write_results  # noqa: E402
 
 BENCHMARK = "actplan1k"
 # (name, Hydra overrides of conf/): the default first; one factor per candidate, then the
@@ -244,7 +244,7 @@ def seed_check(out: Path, seeds: int, train_set: dict, folds: int, conf: Path) -
             print(f"[seed {seed}] {name}: out-of-fold TriCL {scores[-1]}", flush=True)
         check[name] = {"tricl_by_seed": scores, "mean": round(sum(scores) / len(scores), 4)}
     report["seed_check"] = check
-    out.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    write_results(out, report)
     print(f"wrote {out}")
     return 0
 
@@ -318,8 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     report["wall_s"] = round(time.perf_counter() - t_wall, 1)
     report["cpu_s"] = round(time.process_time() - t_cpu, 1)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    write_results(out, report)
     print(f"wrote {out} ({report['wall_s']} s wall)")
     return 0
 

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-from gala_core.provenance import stamp  # noqa: E402
+from gala_core.provenance import stamp, write_results  # noqa: E402
 from gala_core.scratch import make_scratch_project  # noqa: E402
 
 
@@ -107,20 +107,18 @@ def main() -> int:
                 "machine": f"{os.cpu_count()} cores", "wall_seconds": total,
                 "second_repro_is_noop": second_is_noop,
                 "written_by": "measure/bench_two_benchmarks.py"}
-        (out / "table1.json").write_text(json.dumps({**table, "meta": meta}, indent=2,
-                                                    sort_keys=True) + "\n")
+        write_results(out / "table1.json", {**table, "meta": meta})
         md = (dest / "data/report/table1.md").read_text()
         (out / "table1.md").write_text(
             md + f"\nMade by `{meta['written_by']}` at git revision {meta['git_revision']} "
             f"({meta['command']}, params hash {meta['params_hash']}, {total / 60:.1f} min wall "
             f"on {meta['machine']}; second `dvc repro` a no-op: {second_is_noop}).\n")
         resources = stage_resources(dest / "data")
-        (out / "two_benchmarks_timing.json").write_text(json.dumps(
-            {"stages_seconds": stages, "stage_resources": resources, **meta}, indent=2,
-            sort_keys=True) + "\n")
+        write_results(out / "two_benchmarks_timing.json",
+                      {"stages_seconds": stages, "stage_resources": resources, **meta})
         table_json = json.loads((out / "table1.json").read_text())
         table_json["meta"]["stage_resources"] = resources
-        (out / "table1.json").write_text(json.dumps(table_json, indent=2, sort_keys=True) + "\n")
+        write_results(out / "table1.json", table_json)
         (out / "table1.md").write_text((out / "table1.md").read_text() + resources_md(resources))
         print(f"whole DAG {total / 60:.1f} min; second repro no-op: {second_is_noop}; "
               f"wrote {out}/table1.md")

@@ -37,7 +37,7 @@ from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports as rep  # noqa: E402
 from gala_core.params import conf_section  # noqa: E402
-from gala_core.provenance import stamp  # noqa: E402
+from gala_core.provenance import stamp, write_results  # noqa: E402
 
 
 def _value(text: str):
@@ -235,8 +235,7 @@ def goal_report(samples: list[dict], cfg: dict, out: Path, splits: list[str]) ->
                         "each_mutation_rejected": ">= 0.85 where the whole gold plan passes"}}
     for reading in READINGS:
         report["readings"][reading] = _reading_block(samples, cfg, reading, splits)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=1, sort_keys=True) + "\n")
+    write_results(out, report)
     print(f"wrote {out}")
     return 0
 

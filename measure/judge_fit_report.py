@@ -27,7 +27,7 @@ from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.evaluation import reports  # noqa: E402
 from gala_core.params import conf_section  # noqa: E402
-from gala_core.provenance import stamp  # noqa: E402
+from gala_core.provenance import stamp, write_results  # noqa: E402
 
 TARGETS = {"oof_mcc": ">= 0.65", "max_rate_gap": "<= 0.05", "gold_acceptance": ">= 0.85",
            "cut_short_rejection": ">= 0.90", "no_placing_rejection": ">= 0.90"}
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     print(json.dumps(report["train_oof"]), json.dumps(report["val"]))
     if a.json:
-        Path(a.json).write_text(json.dumps(report, indent=1, sort_keys=True) + "\n")
+        write_results(a.json, report)
     return 0
 
 

@@ -25,7 +25,7 @@ from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.data.plans import parse_step  # noqa: E402
 from gala_core.evaluation import metrics as ev  # noqa: E402
 from gala_core.params import conf_section  # noqa: E402
-from gala_core.provenance import stamp  # noqa: E402
+from gala_core.provenance import stamp, write_results  # noqa: E402
 
 PLACING = ("place_inside", "place_on_top", "place_next_to", "place_under", "place_on_floor")
 
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         report["splits"][split] = block
         print(split, json.dumps(block))
     if a.json:
-        Path(a.json).write_text(json.dumps(report, indent=1, sort_keys=True) + "\n")
+        write_results(a.json, report)
     return 0
 
 

@@ -16,7 +16,6 @@ lock file and machine kind (docs/reproducibility.md).
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import subprocess
 import sys
@@ -26,7 +25,7 @@ from pathlib import Path
 
 import yaml
 
-from gala_core.provenance import stamp
+from gala_core.provenance import stamp, write_results
 from gala_core.scratch import project_env, run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -74,8 +73,8 @@ def main(argv: list[str] | None = None) -> int:
           f"committed dvc.lock ({len(report['run_records'])} resource records apart) in "
           f"{wall} s" + (f"; differ: {', '.join(report['differ'])}" if report["differ"] else ""))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+        # the report's stamp is the fresh clone's (taken before its run): write_results keeps it
+        write_results(args.json, report)
     return 0 if not report["differ"] else 1
 
 

@@ -65,3 +65,23 @@ def test_forced_kernel_family_is_recorded(tmp_path):
     assert cpu["torch_cpu_capability"] == "DEFAULT"
     assert cpu["kernel_env"]["ATEN_CPU_CAPABILITY"] == "default"
     assert report["x"] == 1 and report["git_revision"]
+
+
+def test_write_results_keeps_a_reports_own_stamp_and_reformat_keeps_content(tmp_path):
+    path = tmp_path / "r.json"
+    provenance.write_results(path, {"git_revision": "abc123", "b": [1.5], "a": {"z": 1, "y": 2}})
+    written = json.loads(path.read_text())
+    assert written["git_revision"] == "abc123"  # stamped before a long run: kept
+    assert written["environment"]["cpu"]["model"]  # the rest of the stamp is added
+    # a hand-written file (indent 1, unsorted, no final newline) re-serialised: same content,
+    # the writer's format
+    old = tmp_path / "old.json"
+    data = {"git_revision": "def456", "x": 0.1 + 0.2, "n": {"b": 1, "a": [None, True]}}
+    old.write_text(json.dumps(data, indent=1))
+    assert provenance.main(["--reformat", str(old)]) == 0
+    assert old.read_text() == json.dumps(data, indent=2, sort_keys=True) + "\n"
+    assert json.loads(old.read_text()) == data
+    bad = tmp_path / "list.json"
+    bad.write_text("[1]")
+    with pytest.raises(SystemExit, match="list.json: a results file holds a JSON object"):
+        provenance.main(["--reformat", str(bad)])
