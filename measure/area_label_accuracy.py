@@ -43,8 +43,8 @@ def _cpu_seconds() -> float:
 
 
 def stage_params(name: str, work: Path, overrides: list[str] = ()) -> dict:
-    """conf/ composed for benchmark ``name`` alone, its root in ``work`` (demo) or beside the
-    repository (``--root-<name>``), plus ``overrides``."""
+    """conf/ composed for benchmark ``name`` alone, its root in ``work`` (demo, generated
+    there) or beside the repository (``../shared/<name>``), plus ``overrides``."""
     from gala_core.params import benchmark_params
 
     root = work / name / "households" if name == "demo" else ROOTS[name]

@@ -238,3 +238,15 @@ def test_classify_untouched_goal_instances():
     cause, detail = reports.classify_failure(row, "goal is to put plates in the carton", problem)
     assert cause == "annotation: plan leaves goal objects untouched"
     assert detail.endswith("never referred to: plate.n.04_2")
+
+
+def test_headline_carries_the_step1_area_accuracies_of_val(tmp_path):
+    from gala_core.data.io import write_json
+    from gala_core.pipeline.evaluate import _headline_extra
+
+    path = tmp_path / "area_label.json"
+    write_json({"val": {"accuracy": 0.65, "object_accuracy": 0.74, "n": 299}}, path)
+    extra = _headline_extra(None, {"area_label": path})
+    assert extra == {"area_accuracy_val": 0.65, "area_object_accuracy_val": 0.74}
+    write_json({"val": {"accuracy": 0.5}}, path)  # a metrics file from before the object level
+    assert _headline_extra(None, {"area_label": path}) == {"area_accuracy_val": 0.5}

@@ -196,4 +196,6 @@ def _headline_extra(agreement: dict | None, stage_metrics: dict[str, str | Path]
             extra["room_probe_val"] = {"tricl": probe.get("tricl"), "text": probe.get("text")}
         elif kind == "area_label" and "accuracy" in val:
             extra["area_accuracy_val"] = val["accuracy"]
+            if "object_accuracy" in val:  # each object under its area, as G_k shows it
+                extra["area_object_accuracy_val"] = val["object_accuracy"]
     return extra
