@@ -18,7 +18,8 @@ labels only, never the attributes (``inroom kitchen`` would name the answer). Tw
   s(l) is the share of fit-split instances of l's nearest labels that hold their room
   themselves (their own ``inroom`` atom: furniture such as a countertop, which the small
   objects resting on it take their room from), the second term how peaked l's distribution
-  is. Both weights are 0 in today's default (a plain mean).
+  is (both 0: a plain mean; conf/area_label/embedding.yaml's default, chosen on train, weighs
+  support only).
 - ``llm``: the paper's path, prompt P filled with the labels, parsed onto the taxonomy (or
   kept as free text), see :mod:`gala_core.scene.generative`.
 
