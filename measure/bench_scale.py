@@ -14,7 +14,7 @@ cost per instance. ``--json`` writes the results file (``provenance.write_result
 of time and peak memory against size beside it.
 
     python measure/bench_scale.py --json results/scale.json \\
-        --set benchmarks.demo.tricl.epochs=2 --set benchmarks.demo.finetune.epochs=2
+        --set benchmarks.demo.tricl.epochs=2 --set +benchmarks.demo.finetune.epochs=2
     python measure/bench_scale.py --sizes 200 2000 --stages demo-data prepare
 """
 
@@ -60,10 +60,13 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int,
         (workdir / "stages").symlink_to(REPO / "stages")
     env = {**os.environ, "PYTHONPATH": str(REPO), "HF_HUB_OFFLINE": "1", "YOLO_OFFLINE": "true",
            "TQDM_DISABLE": "1"}
-    subprocess.run([sys.executable, "-m", "gala_core.params", "--conf", str(REPO / "conf"),
-                    "--out", str(workdir / "params.yaml"), "benchmark=[demo]",
-                    f"demo_data.n={size}", f"demo_data.seed={seed}", *overrides],
-                   cwd=REPO, env=env, check=True, capture_output=True)
+    composed = subprocess.run(
+        [sys.executable, "-m", "gala_core.params", "--conf", str(REPO / "conf"), "--out",
+         str(workdir / "params.yaml"), "benchmark=[demo]", f"demo_data.n={size}",
+         f"demo_data.seed={seed}", *overrides], cwd=REPO, env=env, capture_output=True, text=True)
+    if composed.returncode != 0:
+        raise SystemExit(f"composing params.yaml with {overrides} failed:\n"
+                         f"{composed.stderr.strip().splitlines()[-1]}")
     dvc_stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
     rows = []
     for stage in stages:
