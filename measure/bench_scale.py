@@ -82,6 +82,25 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int,
     return rows
 
 
+def reusable(paths: list[str], stages: list[str], seed: int,
+             overrides: list[str]) -> dict[int, list[dict]]:
+    """size -> its rows from earlier results files measured with the same stages, seed and
+    overrides (a file measured otherwise is an error: its rows would not compare)."""
+    import json
+
+    out: dict[int, list[dict]] = {}
+    for path in paths:
+        report = json.loads(Path(path).read_text())
+        same = (report.get("overrides"), report.get("seed")) == (overrides, seed)
+        if not same or {r["stage"] for r in report["rows"]} != set(stages):
+            raise SystemExit(f"{path}: measured with other stages, seed or overrides "
+                             f"({report.get('overrides')}, seed {report.get('seed')})")
+        for row in report["rows"]:
+            out.setdefault(row["n"], []).append(
+                dict(row, git_revision=row.get("git_revision", report["git_revision"])))
+    return out
+
+
 def growth(rows: list[dict], sizes: list[int], stages: list[str]) -> dict:
     """Per stage: CPU-seconds ratio largest / smallest size over the instance ratio, peak RSS at
     the largest size; the largest size's total wall time and maximum peak."""
@@ -90,10 +109,12 @@ def growth(rows: list[dict], sizes: list[int], stages: list[str]) -> dict:
     out = {}
     for stage in stages:
         a, b = by[(stage, small)], by[(stage, large)]
-        ratio = (b["cpu_seconds"] / max(a["cpu_seconds"], 1e-9)) / (large / small)
-        # per-instance slope (CPU s per instance) from the two ends: what a larger run costs
-        slope = (b["cpu_seconds"] - a["cpu_seconds"]) / (large - small)
-        out[stage] = {"growth": round(ratio, 3), "cpu_s_per_instance": round(slope, 5),
+        ratio = slope = None  # one size: no growth to read
+        if large > small:
+            ratio = round((b["cpu_seconds"] / max(a["cpu_seconds"], 1e-9)) / (large / small), 3)
+            # per-instance slope (CPU s per instance) from the two ends: what a larger run costs
+            slope = round((b["cpu_seconds"] - a["cpu_seconds"]) / (large - small), 5)
+        out[stage] = {"growth": ratio, "cpu_s_per_instance": slope,
                       "peak_mb_at_largest": b["peak_mb"]}
     return {"stages": out,
             "total_wall_s_at_largest": round(sum(by[(s, large)]["seconds"] for s in stages), 1),
@@ -136,11 +157,23 @@ def main() -> int:
     ap.add_argument("--keep", help="work in this folder instead of a temporary one")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a Hydra override for every size (repeatable)")
+    ap.add_argument("--reuse", action="append", default=[], metavar="RESULTS",
+                    help="an earlier results file of this script (same stages, seed and "
+                         "overrides): its sizes are taken from it with the revision they ran "
+                         "at, not rerun (sizes measured by separate runs side by side)")
     args = ap.parse_args()
     base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="gala_scale_"))
+    reused = reusable(args.reuse, args.stages, args.seed, args.set)
     rows = []
     for size in args.sizes:
-        rows += bench(size, args.stages, base / f"n{size}", args.seed, args.set)
+        if size in reused:
+            print(f"n={size:>6} from {reused[size][0]['git_revision']}", flush=True)
+            rows += reused[size]
+            continue
+        from gala_core.provenance import git_revision
+
+        measured = bench(size, args.stages, base / f"n{size}", args.seed, args.set)
+        rows += [dict(r, git_revision=git_revision()) for r in measured]
     summary = growth(rows, args.sizes, args.stages)
     small, large = min(args.sizes), max(args.sizes)
     print("\n| stage | " + " | ".join(f"n={n} wall s" for n in sorted(args.sizes))
@@ -150,7 +183,8 @@ def main() -> int:
     for stage in args.stages:
         walls = " | ".join(f"{by[(stage, n)]['seconds']:.1f}" for n in sorted(args.sizes))
         g = summary["stages"][stage]
-        print(f"| {stage} | {walls} | {g['growth']:.2f} | {g['peak_mb_at_largest']:.0f} |")
+        ratio = "–" if g["growth"] is None else f"{g['growth']:.2f}"
+        print(f"| {stage} | {walls} | {ratio} | {g['peak_mb_at_largest']:.0f} |")
     print(f"\ntotal wall at n={large}: {summary['total_wall_s_at_largest']:.1f} s; max peak "
           f"{summary['max_peak_mb_at_largest']:.0f} MB")
     if args.json:
