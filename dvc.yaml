@@ -277,11 +277,14 @@ stages:
         - gala_core/scene/areas.py
         - gala_core/scene/layout.py
         - gala_core/scene/rooms.py
+        - gala_core/tricl/features.py
+        - gala_core/tricl/instances.py
         - gala_core/tricl/knowledge.py
         - gala_core/tricl/layers.py
         - gala_core/tricl/losses.py
         - gala_core/tricl/models.py
         - gala_core/tricl/probe.py
+        - gala_core/tricl/settings.py
         - gala_core/tricl/texts.py
         - gala_core/tricl/train.py
         - gala_core/tricl/views.py

@@ -252,7 +252,7 @@ def seed_check(out: Path, seeds: int, train_set: dict, folds: int, conf: Path) -
 def main(argv: list[str] | None = None) -> int:
     from gala_core.embeddings import shared_embedder
     from gala_core.params import benchmark_params
-    from gala_core.pipeline.tricl_encode import load_instances
+    from gala_core.tricl.instances import load_instances
     from gala_core.tricl.texts import TextParams
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -25,7 +25,7 @@ def node_labels(data: Path):
 
     from gala_core.data import schema
     from gala_core.data.io import read_table
-    from gala_core.pipeline.tricl_encode import sample_rooms
+    from gala_core.tricl.instances import sample_rooms
 
     nodes = pq.read_table(data / "tricl" / "node_embeddings.parquet",
                           columns=["sample_id", "object_id", "split"]).to_pylist()
@@ -53,10 +53,11 @@ def main() -> int:
     import pyarrow.parquet as pq
 
     from gala_core.params import benchmark_params
-    from gala_core.pipeline.tricl_encode import _scan_column, stage_params
+    from gala_core.tricl.features import scan_column
     from gala_core.tricl.probe import Features, probe_accuracy
+    from gala_core.tricl.settings import tricl_params
 
-    probe = stage_params(benchmark_params(args.benchmark)).probe
+    probe = tricl_params(benchmark_params(args.benchmark)).probe
     probe_kw = {k: probe[k] for k in ("C", "folds", "max_iter")}
 
     data = Path(args.data)
@@ -64,7 +65,7 @@ def main() -> int:
     rooms, splits, groups = node_labels(data)
     text = pq.read_table(path, columns=["text_emb"])["text_emb"].combine_chunks()
     text = text.flatten().to_numpy().reshape(len(text), -1)
-    features = {"tricl": lambda: Features(scan=lambda: _scan_column(path, "node_emb")),
+    features = {"tricl": lambda: Features(scan=lambda: scan_column(path, "node_emb")),
                 "text": lambda: Features(text)}
     report: dict = {"data": str(data), "tolerance": args.tolerance, "caps": {}}
     for cap in args.caps:

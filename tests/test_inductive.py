@@ -10,7 +10,7 @@ import pytest
 from gala_core.config import select_benchmark
 from gala_core.errors import ConfigError
 from gala_core.params import compose
-from gala_core.pipeline.tricl_encode import fit_mask
+from gala_core.tricl.features import fit_mask
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 BENCHMARKS = sorted(p.stem for p in (CONF / "benchmark").glob("*.yaml"))

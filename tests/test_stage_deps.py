@@ -162,3 +162,21 @@ def test_closure_follows_lazy_imports(tmp_path):
     closure = import_closure(REPO / "stages" / "evaluate.py")
     assert "gala_core/evaluation/simulator.py" in closure  # imported inside a function only
     assert "gala_core/cli.py" not in closure
+
+
+@pytest.mark.parametrize("package", ["planning", "tricl"])
+def test_planning_and_tricl_import_nothing_from_pipeline(package):
+    """planning/ and tricl/ are libraries the stages call: joint training reads TriCL's
+    instances from planning, so neither may reach into a stage module (lazy imports count)."""
+    files = sorted((REPO / "gala_core" / package).glob("*.py"))
+    assert files
+    for path in files:
+        reached = sorted(f for f in import_closure(path) if f.startswith("gala_core/pipeline/"))
+        assert not reached, f"{path.relative_to(REPO)} imports stage modules {reached}"
+
+
+def test_pipeline_import_is_caught(tmp_path, monkeypatch):
+    """The check above can fail: a module importing a stage module shows it in its closure."""
+    closure = import_closure(REPO / "stages" / "tricl_encode.py")
+    assert "gala_core/pipeline/tricl_encode.py" in closure
+    assert "gala_core/tricl/instances.py" in closure

@@ -842,7 +842,7 @@ def test_stage_text_residual_and_the_planner_projections(tmp_path):
     the planner's node features are the in-memory PCA of train's w_i, row for row (the second,
     streamed pass reads w_i back aligned); tricl.planner_fit_rows: a cap that does not bind
     leaves knowledge.parquet's bytes, one that binds keeps the features' width."""
-    from gala_core.pipeline.tricl_encode import fit_projection
+    from gala_core.tricl.features import fit_projection
 
     paths = synthetic_project(tmp_path)
     run_stage(paths, tmp_path / "r", stage_params(epochs=1, text_residual=True))
@@ -945,7 +945,7 @@ def test_stage_rejects_unknown_params(tmp_path):
 def test_planner_projection_keeps_its_width_when_the_fit_split_has_fewer_rows():
     """A handful of detections (two hyperedges on train) still gives tricl.planner_dim columns:
     the tiny planner's feature block is as wide as the param says, the rest zero."""
-    from gala_core.pipeline.tricl_encode import fit_projection
+    from gala_core.tricl.features import fit_projection
 
     rng = np.random.default_rng(0)
     train_nodes, train_edges = rng.normal(size=(5, 8)), rng.normal(size=(2, 8))
