@@ -351,23 +351,54 @@ stages:
       cmd: >-
         python stages/finetune.py --benchmark ${key} --sft data/${key}/sft --out
         data/${key}/finetune --metrics data/${key}/metrics/finetune.json --resources data/${key}/metrics/resources/finetune.json
+        --objects data/${key}/objects.parquet --hyperedges data/${key}/hyperedges.parquet
+        --incidence data/${key}/incidence.parquet --areas data/${key}/areas.parquet --scores
+        data/${key}/attribute_scores.parquet --samples data/${key}/samples.parquet
+        --tricl-encoder data/${key}/tricl/encoder.pt
+      # Step 1's artifacts and TriCL's encoder are read under finetune.joint.enabled only
+      # (joint training); they are upstream of data/${key}/sft anyway
       deps:
         - data/${key}/sft
+        - data/${key}/objects.parquet
+        - data/${key}/hyperedges.parquet
+        - data/${key}/incidence.parquet
+        - data/${key}/areas.parquet
+        - data/${key}/attribute_scores.parquet
+        - data/${key}/samples.parquet
+        - data/${key}/tricl/encoder.pt
         - conf/accelerate
+        - gala_core/benchmarks/${key}
+        - gala_core/benchmarks/actplan1k/dataset.py
+        - gala_core/benchmarks/registry.py
         - gala_core/config.py
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
         - gala_core/data/schema.py
+        - gala_core/data/sources.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/pipeline/common.py
         - gala_core/pipeline/finetune.py
         - gala_core/planning/feature_cache.py
         - gala_core/planning/internvl.py
+        - gala_core/planning/joint.py
         - gala_core/planning/records.py
         - gala_core/planning/tiny.py
         - gala_core/planning/train.py
+        - gala_core/scene/layout.py
+        - gala_core/scene/rooms.py
+        - gala_core/tricl/features.py
+        - gala_core/tricl/instances.py
+        - gala_core/tricl/knowledge.py
+        - gala_core/tricl/layers.py
+        - gala_core/tricl/losses.py
+        - gala_core/tricl/models.py
+        - gala_core/tricl/probe.py
+        - gala_core/tricl/settings.py
+        - gala_core/tricl/texts.py
+        - gala_core/tricl/train.py
+        - gala_core/tricl/views.py
         - stages/finetune.py
       params:
         - finetune
@@ -396,20 +427,29 @@ stages:
         python stages/predict.py --benchmark ${key} --sft data/${key}/sft --objects
         data/${key}/objects.parquet --model data/${key}/finetune/model --out
         data/${key}/predictions --resources data/${key}/metrics/resources/predict.json
+        --hyperedges data/${key}/hyperedges.parquet --incidence data/${key}/incidence.parquet
+        --areas data/${key}/areas.parquet --scores data/${key}/attribute_scores.parquet
+        --samples data/${key}/samples.parquet
+      # Step 1's other artifacts are read only for a planner trained jointly with TriCL
       deps:
         - data/${key}/sft
         - data/${key}/objects.parquet
+        - data/${key}/hyperedges.parquet
+        - data/${key}/incidence.parquet
+        - data/${key}/areas.parquet
+        - data/${key}/attribute_scores.parquet
+        - data/${key}/samples.parquet
         - data/${key}/finetune/model
+        - gala_core/benchmarks/${key}
         - gala_core/benchmarks/actplan1k/dataset.py
         - gala_core/benchmarks/registry.py
-        - gala_core/benchmarks/${key}
         - gala_core/config.py
         - gala_core/data/bddl.py
         - gala_core/data/io.py
         - gala_core/data/plans.py
-        - gala_core/data/taxonomy.py
         - gala_core/data/schema.py
         - gala_core/data/sources.py
+        - gala_core/data/taxonomy.py
         - gala_core/embeddings.py
         - gala_core/errors.py
         - gala_core/evaluation/goals.py
@@ -420,9 +460,23 @@ stages:
         - gala_core/pipeline/predict.py
         - gala_core/planning/decoding.py
         - gala_core/planning/internvl.py
+        - gala_core/planning/joint.py
         - gala_core/planning/records.py
         - gala_core/planning/retrieval.py
         - gala_core/planning/tiny.py
+        - gala_core/scene/layout.py
+        - gala_core/scene/rooms.py
+        - gala_core/tricl/features.py
+        - gala_core/tricl/instances.py
+        - gala_core/tricl/knowledge.py
+        - gala_core/tricl/layers.py
+        - gala_core/tricl/losses.py
+        - gala_core/tricl/models.py
+        - gala_core/tricl/probe.py
+        - gala_core/tricl/settings.py
+        - gala_core/tricl/texts.py
+        - gala_core/tricl/train.py
+        - gala_core/tricl/views.py
         - stages/predict.py
       params:
         - planner

@@ -273,6 +273,9 @@ finetune:
     max_target_tokens: 512
     text_encoder: minilm
     tricl_norm: none
+  joint:
+    enabled: false
+    tricl_weight: 0.5
 planner:
   max_new_tokens: 160
   batch_size: 32

@@ -188,7 +188,7 @@ def _add_ablations(sub) -> None:
                         "(run later with `dvc exp run --run-all`); report: the table from the "
                         "finished experiments")
     p.add_argument("--rows", nargs="+", default=[r.key for r in ROWS],
-                   choices=[r.key for r in ROWS], help="rows (default: all six, the paper's five and the control)")
+                   choices=[r.key for r in ROWS], help="rows (default: all seven, the paper's five, the control and GaLa (joint))")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2],
                    help="seeds of tricl, finetune and planner (default: 0 1 2)")
     p.add_argument("--benchmark", action="append", default=None,

@@ -26,6 +26,15 @@ def _params(knowledge="refined", losses=("n", "g", "m"), seed=0, untrained=False
             "finetune": {"seed": seed}, "planner": {"seed": seed}}
 
 
+def _set(params, key, value):
+    """``params[a][b]... = value`` for a dotted key, as ``-S key=value`` sets it."""
+    *parents, name = key.split(".")
+    node = params
+    for part in parents:
+        node = node.setdefault(part, {})
+    node[name] = value.strip("[]").split(",") if value.startswith("[") else value
+
+
 def _runs(row, values_by_seed, variants=None):
     """Runs of ``row``: ``values_by_seed[s][i]`` is instance i's exec = lcs = corr."""
     out = []
@@ -40,10 +49,7 @@ def _runs(row, values_by_seed, variants=None):
 def test_each_rows_overrides_select_that_row_and_only_it(row):
     params = _params()
     for override in row.overrides():
-        key, value = override.split("=")
-        section, name = key.split(".")
-        params[section][name] = (value.strip("[]").split(",") if value.startswith("[")
-                                 else value)
+        _set(params, *override.split("="))
     assert row_of(params) is row
     assert [r for r in ROWS if r.matches(params)] == [row]
 
@@ -58,10 +64,8 @@ def test_every_rows_settings_are_blanked_in_the_grid_fingerprint(row):
     params = _params()
     for override in row.overrides():
         key, value = override.split("=")
-        section, name = key.split(".")
         assert key in ROW_KEYS
-        params[section][name] = (value.strip("[]").split(",") if value.startswith("[")
-                                 else value)
+        _set(params, key, value)
     params["tricl"]["seed"] = params["finetune"]["seed"] = params["planner"]["seed"] = 2
     assert _grid_fingerprint(params) == _grid_fingerprint(_params())
     params["tricl"]["epochs"] = 1
@@ -74,6 +78,12 @@ def test_a_params_set_outside_the_grid_is_no_row_and_mixed_seeds_are_no_seed():
     # the control differs from GaLa in tricl.untrained alone
     assert row_of(_params(untrained=True)).key == "untrained"
     assert row_of(_params()).key == "gala"
+    # the joint row differs from GaLa in finetune.joint.enabled alone
+    joint = _params()
+    joint["finetune"]["joint"] = {"enabled": True, "tricl_weight": 0.5}
+    assert row_of(joint).key == "joint" and ROWS_BY_KEY["joint"].title == "GaLa (joint)"
+    joint["finetune"]["joint"]["enabled"] = False
+    assert row_of(joint).key == "gala"
     assert seed_of(_params(seed=2)) == 2
     mixed = _params(seed=1)
     mixed["planner"]["seed"] = 0

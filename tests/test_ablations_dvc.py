@@ -1,7 +1,7 @@
 """Table 2 end to end on generated households: `gala ablations run` as DVC queued experiments.
 
 A copy of the session's reproduced project at test sizes (24 instances; 2-epoch TriCL, 1-epoch
-tiny planner) runs the six rows (the paper's five and the control) with seed 0 (the command reproduces the workspace first, here
+tiny planner) runs the seven rows (the paper's five, the control and GaLa (joint)) with seed 0 (the command reproduces the workspace first, here
 a no-op: GaLa, seed 0), then resumes the grid with a second seed for GaLa and w/o Hyper: the table must have every row,
 pool the seeds, agree with each experiment's own headline metric, and GaLa's seed 0 must give
 the workspace's predictions byte for byte.
@@ -36,7 +36,7 @@ def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
     # the workspace was reproduced with these params: the grid's base reruns nothing
     assert "params.yaml recomposed" not in first and "Running stage" not in first.split(
         "queued")[0]
-    assert "6 cells, 6 queued (0 already run)" in first
+    assert "7 cells, 7 queued (0 already run)" in first
     assert "4 cells, 2 queued (2 already run)" in second
     samples = pl.read_parquet(dest / "data/demo/samples.parquet")
     n_val = samples.filter(pl.col("split") == "val").height
@@ -45,7 +45,8 @@ def test_the_grid_resumes_and_the_table_has_every_row_with_pooled_seeds(repo):
     assert demo["variants"] == ["counterfactual", "normal"]
     for decoding in ("greedy", "verified"):
         rows = {r["row"]: r for r in demo[decoding]}
-        assert list(rows) == ["gala", "no_hyper", "no_ln", "no_lg", "no_lm", "untrained"]
+        assert list(rows) == ["gala", "no_hyper", "no_ln", "no_lg", "no_lm", "untrained",
+                              "joint"]
         assert rows["gala"]["seeds"] == [0, 1] and rows["no_lg"]["seeds"] == [0]
         counts = [rows["gala"]["cells"][v]["exec"]["n"] for v in demo["variants"]]
         assert sum(counts) == n_val and min(counts) > 0

@@ -41,3 +41,11 @@ tiny:
   # none until that run completes: on the one fold scored so far no candidate beat none
   # (results/tricl_block_norm.json)
   tricl_norm: none
+# Joint training (Table 2's "GaLa (joint)" row; gala_core/planning/joint.py): the TriCL block's
+# columns come from a live TriCL encoder, initialised from tricl-encode's encoder.pt, trained
+# with L = L_plan + tricl_weight * L_TriCL (the planner's gradient reaches the encoder); the
+# encoder is saved beside the planner (model/joint.safetensors) and predict encodes with it.
+# Needs sft.knowledge refined. Off: the planner reads tricl-encode's features as written.
+joint:
+  enabled: false
+  tricl_weight: 0.5         # the paper's weight of the TriCL loss beside the SFT objective

@@ -66,26 +66,34 @@ class AblationRow:
     knowledge: str
     losses: tuple[str, ...]
     untrained: bool = False
+    joint: bool = False  # finetune.joint.enabled: the planner trained jointly with TriCL
     paper: Mapping[str, tuple[float, float, float]] = field(default_factory=dict)
 
     def overrides(self) -> list[str]:
-        """Hydra overrides (``dvc exp run -S``) that select this row."""
+        """Hydra overrides (``dvc exp run -S``) that select this row. ``finetune.joint``
+        exists for the tiny backend only, so only the joint row names it (off is the default
+        every other row runs with)."""
         return [f"sft.knowledge={self.knowledge}", f"tricl.losses=[{','.join(self.losses)}]",
-                f"tricl.untrained={str(self.untrained).lower()}"]
+                f"tricl.untrained={str(self.untrained).lower()}"] + (
+                    ["finetune.joint.enabled=true"] if self.joint else [])
 
     def matches(self, params: Mapping[str, Any]) -> bool:
         sft, tricl = params.get("sft") or {}, params.get("tricl") or {}
-        untrained = tricl.get("untrained")
-        if isinstance(untrained, str):  # as a -S override writes it
-            untrained = untrained == "true"
+        joint = ((params.get("finetune") or {}).get("joint") or {}).get("enabled")
         return (sft.get("knowledge") == self.knowledge
                 and tuple(tricl.get("losses") or ()) == self.losses
-                and bool(untrained) == self.untrained)
+                and _flag(tricl.get("untrained")) == self.untrained
+                and _flag(joint) == self.joint)
+
+
+def _flag(value: Any) -> bool:
+    """A boolean param as a ``-S`` override may write it (``"true"``)."""
+    return value == "true" if isinstance(value, str) else bool(value)
 
 
 # The params a row sets (AblationRow.overrides): experiments of one grid differ in these and the
 # seed keys alone.
-ROW_KEYS = ("sft.knowledge", "tricl.losses", "tricl.untrained")
+ROW_KEYS = ("sft.knowledge", "tricl.losses", "tricl.untrained", "finetune.joint.enabled")
 
 
 # The paper's Table 2 (ActPlan-1K, one run each): counterfactual then normal, Exec % / LCS / Corr %.
@@ -102,6 +110,8 @@ ROWS: tuple[AblationRow, ...] = (
                 paper={"counterfactual": (52.4, 0.57, 33.9), "normal": (63.5, 0.64, 46.1)}),
     AblationRow("untrained", "Control: untrained TriCL", "refined", FULL_LOSSES,
                 untrained=True),
+    # GaLa with the planner and TriCL trained together (L_plan + 0.5 L_TriCL, finetune.joint)
+    AblationRow("joint", "GaLa (joint)", "refined", FULL_LOSSES, joint=True),
 )
 ROWS_BY_KEY = {row.key: row for row in ROWS}
 PAPER_BENCHMARK = "actplan1k"  # the benchmark the paper's Table 2 reports

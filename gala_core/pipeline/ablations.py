@@ -192,8 +192,16 @@ def _grid_fingerprint(params: dict[str, Any]) -> str:
     table must agree on everything else."""
     blanked = json.loads(json.dumps(params))
     for key in GRID_KEYS:
-        section, name = key.split(".")
-        (blanked.get(section) or {}).pop(name, None)
+        *parents, name = key.split(".")  # finetune.joint.enabled: three levels
+        path = [blanked]
+        for part in parents:
+            path.append(path[-1].get(part) if isinstance(path[-1], dict) else None)
+        if isinstance(path[-1], dict):
+            path[-1].pop(name, None)
+            # a section left empty is as absent (finetune.joint holds more than the row's key)
+            for part, parent, node in reversed(list(zip(parents, path[:-1], path[1:]))):
+                if node == {}:
+                    parent.pop(part)
     return json.dumps(blanked, sort_keys=True)
 
 

@@ -62,7 +62,17 @@ def launcher_command(launcher: str, script_args: list[str], env: dict[str, str])
 
 def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
              metrics_out: str | Path | None = None, script: str | None = None,
-             script_args: list[str] | None = None, progress: bool = True) -> dict:
+             script_args: list[str] | None = None, progress: bool = True,
+             graphs: dict[str, str | Path] | None = None,
+             tricl_checkpoint: str | Path | None = None, embed=None) -> dict:
+    """Train the planner on ``sft_dir``'s train records into ``out_dir``.
+
+    Args:
+        graphs (dict, optional): Step 1's artifacts (objects, hyperedges, incidence, areas,
+            scores, samples) and ``tricl_checkpoint`` tricl-encode's ``encoder.pt``: read only
+            under ``finetune.joint.enabled`` (the tiny planner trained jointly with TriCL).
+        embed (callable, optional): replaces E_θ for joint training's scene graphs (tests).
+    """
     cfg = section(params, "finetune")
     backend = require(cfg, "backend", str, "finetune")
     if backend not in BACKENDS:
@@ -81,7 +91,8 @@ def finetune(params: dict[str, Any], sft_dir: str | Path, out_dir: str | Path,
                         "prepare stage", path=train_path)
     t0 = time.perf_counter()
     if backend == "tiny":
-        stats = _tiny(params, cfg, usable, train_path, Path(out_dir), progress)
+        joint = _joint_inputs(cfg, graphs, tricl_checkpoint, embed)
+        stats = _tiny(params, cfg, usable, train_path, Path(out_dir), progress, joint)
     else:
         stats = _internvl(params, cfg, usable, train_path, Path(out_dir), progress)
     # wall time is in the stage's resources metrics, not here: this file stays deterministic
@@ -237,8 +248,22 @@ def _result_stats(result: dict) -> dict:
             "is_main": result["accelerator"].is_main_process}
 
 
+def _joint_inputs(cfg: dict, graphs: dict | None, checkpoint, embed) -> dict | None:
+    """What joint training reads (``finetune.joint``), or None when it is off."""
+    from gala_core.planning.joint import JointParams
+
+    p = JointParams.from_params(section(cfg, "joint"))
+    if not p.enabled:
+        return None
+    if not graphs or checkpoint is None:
+        raise ConfigError("finetune.joint.enabled needs Step 1's artifacts and tricl-encode's "
+                          "encoder.pt (stages/finetune.py --objects ... --tricl-encoder)",
+                          path="params.yaml")
+    return {"params": p, "graphs": graphs, "checkpoint": checkpoint, "embed": embed}
+
+
 def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_dir: Path,
-          progress: bool) -> dict:
+          progress: bool, joint: dict | None = None) -> dict:
     import torch
     from accelerate.utils import set_seed
 
@@ -268,21 +293,50 @@ def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_di
     model.fit_tricl_scale(examples)  # standardise: statistics of the training mentions
     knowledge = records[0]["knowledge"]
     threads_seen: set[int] = set()  # torch's thread count at each step: the setting, checked
-    result = train(model, examples, tiny.collate, lambda m, b: m(b), args,
+    dataset, collate, hash_extra = examples, tiny.collate, {}
+    if joint is not None:  # the planner over a live TriCL encoder (gala_core/planning/joint.py)
+        from gala_core.planning import joint as joint_module
+        from gala_core.planning.feature_cache import file_sha256
+
+        model, dataset, scenes = joint_module.build(
+            model, examples, records, joint["checkpoint"], joint["graphs"], joint["params"],
+            args.seed, joint["embed"])
+        collate = lambda items: joint_module.collate_items(items, scenes)  # noqa: E731
+        hash_extra = {"joint": vars(joint["params"]),
+                      "encoder": file_sha256(joint["checkpoint"])[:16],
+                      **{f"graph_{k}": file_sha256(v)[:16]
+                         for k, v in sorted(joint["graphs"].items())},
+                      "joint_code": _digest(train_path, [joint_module])["code"]}
+    result = train(model, dataset, collate, lambda m, b: m(b), args,
                    on_step=lambda step, loss: threads_seen.add(torch.get_num_threads()),
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
                    hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge,
-                               **_digest(train_path, [tiny, train_module])},
+                               **_digest(train_path, [tiny, train_module]), **hash_extra},
                    progress=progress, lengths=_bucket_lengths(cfg, examples))
     stats = _result_stats(result)
+    planner = result["model"].planner if joint is not None else result["model"]
     stats["train_threads"] = sorted(threads_seen)
     stats["truncated_targets"] = sum(e.truncated for e in examples)
     stats["argument_routes"] = dict(sorted(routes.items()))
-    stats["parameters"] = sum(p.numel() for p in result["model"].parameters())
+    stats["parameters"] = sum(p.numel() for p in planner.parameters())
+    if joint is not None:  # the last micro-batch's two terms: what the total is made of
+        stats["joint"] = {"tricl_weight": joint["params"].tricl_weight,
+                          "encoder_parameters": sum(
+                              p.numel() for p in result["model"].joint.parameters()),
+                          "last_terms": {k: round(v, 6) for k, v in
+                                         sorted(result["model"].last_terms.items())}}
     if stats["is_main"]:
-        tiny.save_model(result["model"], out_dir / "model",
+        from gala_core.planning.joint import JOINT_META, JOINT_WEIGHTS, save_joint
+
+        model_dir = out_dir / "model"
+        tiny.save_model(planner, model_dir,
                         {"knowledge": knowledge, "steps": result["steps"],
                          "target": require(section(params, "sft"), "target", str, "sft")})
+        if joint is not None:
+            save_joint(result["model"].joint, model_dir, joint["params"])
+        else:  # a jointly trained encoder of an earlier run must not outlive its planner
+            for name in (JOINT_WEIGHTS, JOINT_META):
+                (model_dir / name).unlink(missing_ok=True)
     return stats
 
 

@@ -52,15 +52,28 @@ class TinyRunner:
 
     name = "tiny"
 
-    def __init__(self, model_dir: Path, params: dict):
-        from gala_core.planning import tiny
+    def __init__(self, model_dir: Path, params: dict, graphs: dict | None = None, embed=None):
+        from gala_core.planning import joint, tiny
 
-        self.tiny = tiny
+        self.tiny, self.joint_module = tiny, joint
         self.model, self.meta = tiny.load_model(model_dir)
         self.encoder = tiny.text_encoder(self.model.cfg.text_encoder)
+        # a planner trained jointly with TriCL reads its TriCL block from its own encoder
+        self.joint = joint.load_joint(model_dir)
+        self.scenes = None
+        if self.joint is not None:
+            if not graphs:
+                raise GalaError("this planner was trained jointly with TriCL: predict needs "
+                                "Step 1's artifacts (stages/predict.py --hyperedges ...)",
+                                path=model_dir)
+            self.scenes = joint.load_scene_graphs(self.joint.spec, graphs,
+                                                  embed or joint.text_embed(self.joint.spec))
 
     def prepare(self, records: list[dict]) -> list:
-        return self.tiny.featurise(records, self.model.cfg, self.encoder, with_targets=False)
+        examples = self.tiny.featurise(records, self.model.cfg, self.encoder, with_targets=False)
+        if self.joint is not None:
+            self.joint_module.refeaturise(examples, records, self.joint, self.scenes)
+        return examples
 
     def run(self, items: list, max_new_tokens: int, temperature: float = 0.0,
             generator=None) -> list[tuple[str, list[str], float, bool]]:
@@ -137,7 +150,16 @@ def internvl_batching(pcfg: dict) -> tuple[int, int]:
 
 
 def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Path,
-            model_dir: str | Path, out_dir: str | Path, progress: bool = True) -> dict:
+            model_dir: str | Path, out_dir: str | Path, progress: bool = True,
+            graphs: dict[str, str | Path] | None = None, embed=None) -> dict:
+    """Write every non-train split's predictions (module docstring).
+
+    Args:
+        graphs (dict, optional): Step 1's artifacts (objects, hyperedges, incidence, areas,
+            scores, samples), read only for a tiny planner trained jointly with TriCL
+            (``finetune.joint``), whose encoder then encodes every scene.
+        embed (callable, optional): replaces E_θ for those scene graphs (tests).
+    """
     import torch
 
     pcfg = section(params, "planner")
@@ -156,7 +178,8 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
     if not model_dir.exists():
         raise GalaError("finetuned model folder not found; run `dvc repro finetune`",
                         path=model_dir)
-    runner = (TinyRunner if backend == "tiny" else InternVLRunner)(model_dir, params)
+    runner = (TinyRunner(model_dir, params, graphs, embed) if backend == "tiny"
+              else InternVLRunner(model_dir, params))
     batch_size = getattr(runner, "batch_size", batch_size)  # internvl: planner.internvl
     splits = sorted(p.stem for p in sft_dir.glob("*.parquet") if p.stem != "train")
     if not splits:

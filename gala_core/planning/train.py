@@ -37,7 +37,8 @@ import torch
 from gala_core.errors import ConfigError
 
 # keys of the finetune section that the stage and the backends read, not TrainArgs fields
-FINETUNE_STAGE_KEYS = ("backend", "launcher", "num_threads", "bucket", "tiny", "internvl")
+FINETUNE_STAGE_KEYS = ("backend", "launcher", "num_threads", "bucket", "tiny", "internvl",
+                       "joint")
 
 
 @dataclass(kw_only=True)
