@@ -282,6 +282,7 @@ stages:
         - gala_core/tricl/knowledge.py
         - gala_core/tricl/layers.py
         - gala_core/tricl/losses.py
+        - gala_core/tricl/masked.py
         - gala_core/tricl/models.py
         - gala_core/tricl/probe.py
         - gala_core/tricl/settings.py

@@ -217,6 +217,7 @@ tricl:
     - 0.95
     - 0.9
     folds: 3
+    scores: unmasked
   probe:
     C:
     - 0.01

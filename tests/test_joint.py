@@ -16,7 +16,8 @@ from tests.test_tricl import hash_embed, run_stage, stage_params, synthetic_proj
 
 GOLD = ["walk_to(sink)", "grab(cup)", "walk_to(table)", "place_on_top(cup, table)"]
 # one candidate per threshold: G_k keeps Step 1's areas, which joint training reads too
-NO_REFINEMENT = {"move_below": [0.0], "move_margin": [0.1], "merge_cosine": [1.01], "folds": 3}
+NO_REFINEMENT = {"move_below": [0.0], "move_margin": [0.1], "merge_cosine": [1.01], "folds": 3,
+                 "scores": "unmasked"}
 
 
 @pytest.fixture

@@ -51,6 +51,10 @@ knowledge:                  # G_k refinement rule (gala_core/tricl/knowledge.py)
   move_margin: [0.1, 0.0]             # ... moves to its best other area when that scores this much higher
   merge_cosine: [1.01, 0.99, 0.95, 0.9]  # areas whose embeddings d_j reach this cosine merge
   folds: 3                  # activity-grouped folds of train for the choice's out-of-fold estimate
+  # D's scores that the rule and G_k's d / prefers read: unmasked (a node's own hyperedge is in
+  # its input: members score ~0.9, D looks membership up) | masked (each node scored with its
+  # own incidences hidden; measure/tricl_masked_d.py). unmasked until train prefers masked
+  scores: unmasked
 probe:                      # linear room probe (fit on train_splits[0], scored on every split)
   C: [0.01, 0.1, 1.0]       # L2 strength grid, picked by activity-grouped CV inside train
   folds: 3

@@ -199,11 +199,28 @@ def write_outputs(model, inst: Instances, p: TriclParams, out_dir: Path, progres
         offsets = inst.node_offsets()
         for start, enc in encode_chunks(model, inst.graphs, CHUNK, p.train.num_threads,
                                         p.train.text_residual):
+            if p.knowledge.scores == "masked":
+                enc.membership = _masked_membership(model, inst, start, len(enc.nodes), p)
             scenes += _write_chunk(inst, start, enc, offsets, schemas, streams)
             pa.default_memory_pool().release_unused()  # Arrow's pool keeps freed pages
             bar.update(len(enc.nodes))
     bar.close()
     return scenes
+
+
+def _masked_membership(model, inst: Instances, start: int, count: int, p: TriclParams
+                       ) -> list:
+    """D's scores of instances ``start`` .. ``start + count - 1`` with each node's own
+    incidences hidden (``tricl.knowledge.scores: masked``), what membership.parquet and G_k
+    then carry."""
+    import torch
+
+    from gala_core.tricl.masked import masked_scores
+    from gala_core.tricl.train import deterministic
+
+    with deterministic(p.train.num_threads):
+        return [torch.from_numpy(masked_scores(model, inst.graphs[k]))
+                for k in range(start, start + count)]
 
 
 def _write_chunk(inst: Instances, start: int, enc, offsets: np.ndarray, schemas,

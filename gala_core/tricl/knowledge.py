@@ -48,6 +48,9 @@ class RefineRule:
     merge_cosine: float
 
 
+SCORE_MODES = ("unmasked", "masked")
+
+
 @dataclass(frozen=True, kw_only=True)
 class KnowledgeParams:
     """``tricl.knowledge``: candidate values of each threshold. The rule used is the candidate
@@ -58,6 +61,9 @@ class KnowledgeParams:
     move_margin: list[float]
     merge_cosine: list[float]
     folds: int  # activity-grouped folds of the fit split: the choice's out-of-fold estimate
+    # D's scores G_k reads: unmasked (the incidence asked about is in D's input) | masked (each
+    # node scored with its own incidences hidden: gala_core/tricl/masked.py)
+    scores: str
 
     @classmethod
     def from_dict(cls, cfg: dict) -> KnowledgeParams:
@@ -65,6 +71,9 @@ class KnowledgeParams:
         from gala_core.errors import ConfigError
 
         p = params_from(cls, cfg, "tricl.knowledge")
+        if p.scores not in SCORE_MODES:
+            raise ConfigError(f"tricl.knowledge.scores must be one of {', '.join(SCORE_MODES)}, "
+                              f"got {p.scores!r}", path="params.yaml")
         for key in ("move_below", "move_margin", "merge_cosine"):
             if not getattr(p, key):
                 raise ConfigError(f"tricl.knowledge.{key} must list at least one value",
