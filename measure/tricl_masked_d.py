@@ -5,8 +5,10 @@ incidence it is asked about. Here every node is scored with its incidences remov
 graph D reads (``gala_core/tricl/masked.py``), and the figure is D's AUROC at ranking the
 node's true Step 1 hyperedges above the other hyperedges of its scene (sklearn's
 roc_auc_score over the (node, hyperedge) pairs of nodes with both kinds), beside the same
-figure unmasked, for the untrained encoder (the control's seeded initialisation) and for the
-cosine of the node's and the hyperedge's text embeddings (no TriCL at all).
+figure unmasked, for the untrained encoder (the control's seeded initialisation), and two
+text-only baselines (no TriCL): the cosine of the node's text embedding with the hyperedge's
+label (``text``), and with the mean of the label and the hyperedge's other members' texts
+(``member_text``: what masked D sees, the rest of the scene).
 
 Train, out of fold: train's instances are cut into ``tricl.knowledge.folds`` folds grouped by
 activity (sklearn's GroupKFold); per fold TriCL trains on the other folds with the benchmark's
@@ -42,7 +44,7 @@ def score(model, graphs, index: list[int]) -> dict:
     """Masked, unmasked and text-cosine AUROC over the instances ``index``."""
     from gala_core.tricl import masked
 
-    cases = {"masked": [], "unmasked": [], "text": []}
+    cases = {"masked": [], "unmasked": [], "text": [], "member_text": []}
     members = []
     for k in index:
         g = graphs[k]
@@ -50,6 +52,7 @@ def score(model, graphs, index: list[int]) -> dict:
         cases["masked"].append(masked.masked_scores(model, g))
         cases["unmasked"].append(masked.unmasked_scores(model, g))
         cases["text"].append(masked.text_scores(g))
+        cases["member_text"].append(masked.member_text_scores(g))
     return {name: masked.membership_auroc(s, members) for name, s in cases.items()}
 
 

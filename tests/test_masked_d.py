@@ -53,6 +53,15 @@ def test_members_and_text_scores():
     assert member.sum() == 7 and member[0].tolist() == [True, True, False]
     text = masked.text_scores(graph)
     assert text.shape == (6, 3) and np.abs(text).max() <= 1.0 + 1e-9
+    # member_text: node i against the mean of hyperedge j's label and its members but i
+    got = masked.member_text_scores(graph)
+    x, e = graph.x.double().numpy(), graph.e_attr.double().numpy()
+    for i in range(6):
+        for j in range(3):
+            rows = [x[k] for k in range(6) if member[k, j] and k != i] + [e[j]]
+            mean = np.mean(rows, axis=0)
+            want = x[i] @ mean / np.linalg.norm(x[i]) / np.linalg.norm(mean)
+            assert got[i, j] == pytest.approx(want, abs=1e-9)
 
 
 def test_the_stage_writes_masked_scores_under_the_option(tmp_path):

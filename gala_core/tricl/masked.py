@@ -64,6 +64,22 @@ def text_scores(graph) -> np.ndarray:
     return (x @ e.T).numpy()
 
 
+def member_text_scores(graph) -> np.ndarray:
+    """(|V|, |E|) cosine of the node's text embedding and the mean text embedding of the
+    hyperedge's other members and its label (node i left out of every hyperedge it is in): a
+    text-only baseline that sees what masked D sees, the rest of the scene."""
+    x, e = graph.x.double(), graph.e_attr.double()
+    member = torch.from_numpy(members_of(graph)).double()  # (|V|, |E|)
+    sums = member.T @ x + e  # (|E|, d): members' texts and the label's
+    counts = member.sum(0) + 1.0
+    # without node i: subtract its own row where it is a member
+    others = (sums.unsqueeze(0) - member.unsqueeze(-1) * x.unsqueeze(1)) \
+        / (counts - member).unsqueeze(-1)  # (|V|, |E|, d)
+    xn = x / x.norm(dim=1, keepdim=True).clamp(min=1e-12)
+    on = others / others.norm(dim=2, keepdim=True).clamp(min=1e-12)
+    return torch.einsum("vd,ved->ve", xn, on).numpy()
+
+
 def membership_auroc(scores: Sequence[np.ndarray], members: Sequence[np.ndarray]) -> dict:
     """How well ``scores`` rank each node's own hyperedges above the other hyperedges of its
     scene, over the nodes that have at least one of each.
