@@ -187,8 +187,9 @@ def _add_ablations(sub) -> None:
                    help="run: queue the grid, run it, write the table; queue: only queue it "
                         "(run later with `dvc exp run --run-all`); report: the table from the "
                         "finished experiments")
-    p.add_argument("--rows", nargs="+", default=[r.key for r in ROWS],
-                   choices=[r.key for r in ROWS], help="rows (default: all seven, the paper's five, the control and GaLa (joint))")
+    p.add_argument("--rows", nargs="+", default=None, choices=[r.key for r in ROWS],
+                   help="rows (default: all seven, the paper's five, the control and GaLa "
+                        "(joint); the joint row only where the planner is the tiny one)")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2],
                    help="seeds of tricl, finetune and planner (default: 0 1 2)")
     p.add_argument("--benchmark", action="append", default=None,
@@ -205,6 +206,24 @@ def _add_ablations(sub) -> None:
     p.add_argument("--jobs", type=int, default=1, help="experiments at a time (default: 1)")
 
 
+def grid_rows(rows: list[str] | None, extra: Sequence[str]) -> list[str]:
+    """The Table 2 rows to run: ``rows``, or all of them; joint training exists for the tiny
+    planner only (``finetune.joint``), so the default leaves the joint row out of a grid on
+    another backend, and naming it there is an error."""
+    from gala_core.evaluation.ablations import ROWS
+    from gala_core.params import compose
+
+    backend = compose("conf", list(extra))["finetune"]["backend"]
+    if backend == "tiny":
+        return rows or [r.key for r in ROWS]
+    if rows and "joint" in rows:
+        raise GalaError(f"Table 2's joint row trains the tiny planner with TriCL; the "
+                        f"{backend} backend has no joint training (drop --rows joint)")
+    if rows is None:
+        print(f"[ablations] {backend} backend: the joint row (tiny planner only) is left out")
+    return rows or [r.key for r in ROWS if r.key != "joint"]
+
+
 def ablations_command(args: argparse.Namespace) -> None:
     from pathlib import Path
 
@@ -213,6 +232,8 @@ def ablations_command(args: argparse.Namespace) -> None:
     extra = list(args.overrides)
     if args.benchmark:
         extra.insert(0, f"benchmark=[{','.join(args.benchmark)}]")
+    if args.action != "report":
+        args.rows = grid_rows(args.rows, extra)
     if args.action == "report":
         ablations.report(Path.cwd(), args.out, args.prefix, args.split, args.n_boot)
     elif args.action == "queue":

@@ -248,3 +248,17 @@ def test_grid_cells_carry_each_rows_settings_and_bad_rows_or_seeds_are_clear_err
         grid(["no_such"], [0])
     with pytest.raises(GalaError, match="seeds must be distinct"):
         grid(["gala"], [1, 1])
+
+
+def test_the_joint_row_runs_on_the_tiny_planner_only(monkeypatch, capsys):
+    from gala_core.cli import grid_rows
+    from tests.support.paths import REPO_ROOT
+
+    monkeypatch.chdir(REPO_ROOT)
+    assert grid_rows(None, []) == [r.key for r in ROWS] and "joint" in grid_rows(None, [])
+    internvl = grid_rows(None, ["finetune=internvl"])
+    assert internvl == [r.key for r in ROWS if r.key != "joint"]
+    assert "joint row (tiny planner only) is left out" in capsys.readouterr().out
+    assert grid_rows(["gala", "no_hyper"], ["finetune=internvl"]) == ["gala", "no_hyper"]
+    with pytest.raises(Exception, match="internvl backend has no joint training"):
+        grid_rows(["joint"], ["finetune=internvl"])
