@@ -221,6 +221,7 @@ tricl:
     - 0.95
     - 0.9
     folds: 3
+    scores: unmasked
   probe:
     C:
     - 0.01
@@ -277,6 +278,9 @@ finetune:
     max_target_tokens: 512
     text_encoder: minilm
     tricl_norm: none
+  joint:
+    enabled: false
+    tricl_weight: 0.5
 planner:
   max_new_tokens: 160
   batch_size: 32
