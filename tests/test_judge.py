@@ -180,45 +180,6 @@ def test_training_rows_read_only_the_fit_split(samples, params):
         training_rows(subset, params["evaluate"], "test", progress=False)
 
 
-@pytest.mark.slow  # the whole cross-validated fit on train's labels (minutes)
-def test_committed_judge_is_the_deterministic_refit_on_train(samples, scored, params):
-    """The committed file is what `dvc repro fit-judge` produces from the train split."""
-    from gala_core.evaluation.judge_fit import fit_judge
-    from gala_core.pipeline.fit_judge import negative_rows
-
-    train = {s["sample_id"] for s in samples if s["split"] == "train"}
-    labelled = [{**ev.features_of(r), "label": label, "activity": r["activity"], "source": src}
-                for src, r, label in reports.labelled_rows(samples, scored)
-                if r["sample_id"] in train]
-    gold = [{**ev.features_of(r), "activity": r["activity"], "source": src,
-             "sample_id": r["sample_id"]} for src in ev.CROSS_GOLD
-            for r in scored[src] if r["sample_id"] in train and r["excluded"] is None
-            and r["lcs"] is not None]
-    fit_cfg = params["evaluate"]["judge_fit"]
-    neg_cfg = fit_cfg["negatives"]
-    negatives = negative_rows(samples, params["evaluate"], "train", kinds=neg_cfg["kinds"],
-                              seed=neg_cfg["seed"], progress=False)
-    assert {r["sample_id"] for r in negatives} <= train
-    kwargs = dict(C_grid=fit_cfg["C_grid"], gold_weights=fit_cfg["gold_weights"],
-                  feature_sets=fit_cfg["feature_sets"], n_folds=fit_cfg["folds"],
-                  min_gold_acceptance=fit_cfg["min_gold_acceptance"],
-                  max_rate_gap=fit_cfg["max_rate_gap"], negatives=negatives,
-                  negative_weights=neg_cfg["weights"],
-                  min_unfinished_rejection=neg_cfg["min_unfinished_rejection"])
-    judge, cv = fit_judge(labelled, gold, **kwargs)
-    committed = load_judge()
-    assert judge.features == committed.features
-    assert judge.threshold == committed.threshold and 0.0 < judge.threshold < 1.0
-    for name in ("mean", "scale", "coef"):
-        assert getattr(judge, name) == pytest.approx(getattr(committed, name), abs=1e-5), name
-    assert judge.intercept == pytest.approx(committed.intercept, abs=1e-5)
-    assert committed.meta["fit"]["n_labelled"] == len(labelled)
-    assert committed.meta["fit_split"] == "train"
-    assert cv["oof_mcc"] > 0.3  # out-of-fold, activity-grouped: better than chance by far
-    assert cv["oof_mcc"] == committed.meta["fit"]["oof_mcc"]
-    assert cv["n_negatives"] == committed.meta["fit"]["n_negatives"] > 1000
-
-
 @pytest.mark.slow  # scores every labelled shipped plan on real data (minutes)
 def test_agreement_on_the_shipped_plans(samples, scored):
     report = reports.agreement(samples, scored, fit_split="train")

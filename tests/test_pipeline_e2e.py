@@ -111,8 +111,15 @@ def test_readme_command_runs_both_benchmarks_into_table1(repo):
     refit, committed = (json.loads((root / judge).read_text()) for root in (dest, REPO_ROOT))
     assert refit["features"] == committed["features"]
     assert refit["threshold"] == committed["threshold"]
-    for key in ("coef", "mean", "scale"):  # a BLAS may differ in the last digit
+    for key in ("coef", "mean", "scale", "intercept"):  # a BLAS may differ in the last digit
         assert refit[key] == pytest.approx(committed[key], abs=1e-5), key
+    # the one check of the committed judge against a refit (CI runs this DAG anyway): its fit
+    # record too, out-of-fold (activity-grouped) MCC well above chance
+    assert refit["meta"]["fit_split"] == committed["meta"]["fit_split"] == "train"
+    for key in ("n_labelled", "n_negatives", "oof_mcc"):
+        assert refit["meta"]["fit"][key] == committed["meta"]["fit"][key], key
+    assert committed["meta"]["fit"]["oof_mcc"] > 0.3
+    assert committed["meta"]["fit"]["n_negatives"] > 1000
 
 
 def test_metrics_show_prints_the_headline_only(repo):
