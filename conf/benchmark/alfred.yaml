@@ -37,7 +37,8 @@ benchmarks:
     # bucket: encoder, chosen on train (measure/alfred_finetune_schedule.py, two activity-grouped
     # folds, results/alfred_finetune_schedule.json): out-of-fold Exec / LCS / Corr 99.0 / 0.681 /
     # 52.2 against 98.5 / 0.657 / 45.5 bucketing by plan length, and 5 % cheaper a step; fewer
-    # epochs (10: Corr 44.5), no dropout (8 epochs: 40.6) or half the FFN cost Corr past the
-    # rule's 1-point tolerance
+    # epochs (10: Corr 44.5), no dropout (8 epochs: 40.6), half the FFN, or twice the learning
+    # rate with 5-8 epochs (8 epochs, no dropout, half the FFN: 98.8 / 0.656 / 44.7 at 173 CPU s
+    # a full train against 364) fall outside the rule's tolerance of today's schedule
     finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
                bucket: encoder}
