@@ -58,8 +58,10 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int,
     workdir.mkdir(parents=True, exist_ok=True)
     if not (workdir / "stages").exists():
         (workdir / "stages").symlink_to(REPO / "stages")
+    # GALA_CACHE_DIR=off: every size cold (finetune's feature cache would otherwise serve a
+    # size an earlier run already featurised, and the sizes would not compare)
     env = {**os.environ, "PYTHONPATH": str(REPO), "HF_HUB_OFFLINE": "1", "YOLO_OFFLINE": "true",
-           "TQDM_DISABLE": "1"}
+           "TQDM_DISABLE": "1", "GALA_CACHE_DIR": "off"}
     composed = subprocess.run(
         [sys.executable, "-m", "gala_core.params", "--conf", str(REPO / "conf"), "--out",
          str(workdir / "params.yaml"), "benchmark=[demo]", f"demo_data.n={size}",
