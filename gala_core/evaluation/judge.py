@@ -49,6 +49,7 @@ from pathlib import Path
 from gala_core.data.bddl import Atom, Formula
 from gala_core.errors import ConfigError
 from gala_core.evaluation.goals import MAX_LITERALS, conjuncts, goal_literals  # noqa: F401
+from gala_core.evaluation.reference import REFERENCE_FEATURES, reference_features
 
 PLACEMENT_PREDICATES = frozenset({"ontop", "inside", "onfloor", "under", "nextto"})
 #: The fitted judge that ``corr`` uses by default: package data, found in any install.
@@ -78,7 +79,9 @@ UNFINISHED_FEATURES = ("goal_object_recall", "ref_place_recall", "ref_last_place
 FAITHFUL_FEATURES = ("faithful_goal", "faithful_goal_progress", "faithful_achieved_recall",
                      "faithful_placement_recall")
 #: Every feature :func:`judge_features` computes; the committed judge reads a subset.
-ALL_FEATURES = FEATURES + UNFINISHED_FEATURES + FAITHFUL_FEATURES
+#: REFERENCE_FEATURES: the final state and steps against the references
+#: (:mod:`gala_core.evaluation.reference`).
+ALL_FEATURES = FEATURES + UNFINISHED_FEATURES + FAITHFUL_FEATURES + REFERENCE_FEATURES
 #: How many of the reference's last placing steps ``ref_last_place_recall`` looks at.
 LAST_PLACINGS = 3
 _UNGROUNDED = ("unknown object", "unknown target", "unknown verb", "not an action", "no object")
@@ -217,7 +220,8 @@ def _state_features(problem, lits, init_ok, parts, plan_result, ref_result) -> d
 
 
 def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_plan: int,
-                   n_ref: int, variant: str, faithful: tuple | None = None) -> dict[str, float]:
+                   n_ref: int, variant: str, faithful: tuple | None = None,
+                   task: str | None = None, more_refs: Sequence = ()) -> dict[str, float]:
     """The judge's inputs (:data:`ALL_FEATURES`) for one plan.
 
     ``plan_result`` / ``ref_result``: the plan's and its reference's simulation results.
@@ -226,6 +230,8 @@ def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_pla
     ``faithful``: (plan result, reference result) under the faithful reading, for
     :data:`FAITHFUL_FEATURES`; None: the results above are read again (they are faithful
     already, or no second pass was run).
+    ``task``: the task text; ``more_refs``: other references' results (another gold style),
+    beside ``ref_result``, for :data:`REFERENCE_FEATURES`.
     """
     from gala_core.evaluation.simulator import WorldState
 
@@ -277,6 +283,7 @@ def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_pla
               "faithful_goal_progress": ff["goal_progress"],
               "faithful_achieved_recall": ff["achieved_recall"],
               "faithful_placement_recall": ff["placement_recall"]})
+    f.update(reference_features(problem, lits, plan_result, [ref_result, *more_refs], task))
     return {k: float(f[k]) for k in ALL_FEATURES}
 
 

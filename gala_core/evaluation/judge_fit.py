@@ -30,6 +30,7 @@ import numpy as np
 from gala_core.evaluation.judge import (
     FAITHFUL_FEATURES,
     FEATURES,
+    REFERENCE_FEATURES,
     UNFINISHED_FEATURES,
     Judge,
     matches_reference,
@@ -48,7 +49,11 @@ FEATURE_SETS = {"all": FEATURES,
                 + UNFINISHED_FEATURES,
                 "faithful": FEATURES + UNFINISHED_FEATURES + FAITHFUL_FEATURES,
                 "faithful_semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)
-                + UNFINISHED_FEATURES + FAITHFUL_FEATURES}
+                + UNFINISHED_FEATURES + FAITHFUL_FEATURES,
+                # + the final state and steps against the reference (issue 30)
+                "reference": FEATURES + UNFINISHED_FEATURES + REFERENCE_FEATURES,
+                "reference_semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)
+                + UNFINISHED_FEATURES + REFERENCE_FEATURES}
 #: Negative kinds whose rejection is reported (and constrained) where the whole gold plan is
 #: judged correct: issue 15's "unfinished plan" targets.
 UNFINISHED_KINDS = ("cut_short", "no_placing")

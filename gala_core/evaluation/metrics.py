@@ -168,7 +168,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
     ref_cache = {} if ref_cache is None else ref_cache
     rows: list[dict] = []
     lcs_jobs: list[tuple[int, list[str], list[str]]] = []
-    pending: list[tuple[int, Any, Any, Any, str, int, int, Any]] = []
+    pending: list[tuple[int, Any, Any, Any, str, int, int, Any, Any]] = []
     for s in tqdm(samples, desc=desc, unit="sample", disable=not progress):
         sid = s["sample_id"]
         row = {"sample_id": sid, "split": s["split"], "scene": s["scene"],
@@ -220,7 +220,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                     faithful = (_simulate(problem, plan, faithful_cfg, embedder),
                                 ref_cache.get(f_key))
                 pending.append((len(rows), problem, result, ref_result, s["variant"],
-                                len(plan), len(ref), faithful))
+                                len(plan), len(ref), faithful, s.get("task")))
         rows.append(row)
     if lcs_jobs:
         scores = lcs_scores([(p, r) for _, p, r in lcs_jobs], embedder, threshold=lcs_threshold)
@@ -245,10 +245,10 @@ def _judge_rows(rows: list[dict], pending: list, kind: str, judge) -> None:
     """Features and verdict of every simulated row (LCS is known by now)."""
     from gala_core.evaluation.judge import judge_features, verdict
 
-    for i, problem, result, ref_result, variant, n_plan, n_ref, faithful in pending:
+    for i, problem, result, ref_result, variant, n_plan, n_ref, faithful, task in pending:
         row = rows[i]
         feats = judge_features(problem, result, ref_result, lcs=row["lcs"], n_plan=n_plan,
-                               n_ref=n_ref, variant=variant, faithful=faithful)
+                               n_ref=n_ref, variant=variant, faithful=faithful, task=task)
         row["corr"], row["judge_score"] = verdict(kind, feats, judge)
         row["judge_features"] = json.dumps({k: round(v, 6) for k, v in feats.items()},
                                            sort_keys=True)
