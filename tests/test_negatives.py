@@ -18,6 +18,7 @@ from gala_core.evaluation.negatives import (
     cut_short,
     drop_last_third,
     make_negatives,
+    no_opening,
     no_placing,
     repeat_first_half,
 )
@@ -47,6 +48,9 @@ def test_each_kind_breaks_the_plan_the_way_it_says():
     assert cut_short(GOLD) == GOLD[:4]
     assert repeat_first_half(GOLD) == GOLD[:4] + GOLD[:4]
     assert drop_last_third(GOLD) == GOLD[:6] and drop_last_third(GOLD[:7]) == GOLD[:5]
+    # every spelling of the canonical open goes (cut_open too), closing stays
+    assert no_opening(["open(box.n.01_1)", *GOLD, "cut_open(box.n.01_1)",
+                       "close(box.n.01_1)"]) == [*GOLD, "close(box.n.01_1)"]
     assert no_placing(GOLD) and all(parse_step(s).verb not in PLACING_VERBS
                                     for s in no_placing(GOLD))
     assert len(no_placing(GOLD)) == len(GOLD) - 2
@@ -65,7 +69,10 @@ def test_make_negatives_is_deterministic_and_generic():
     negs = make_negatives(samples, seed=3)
     assert negs == make_negatives(list(reversed(samples)), seed=3)
     got = {(n["sample_id"], n["kind"]): n["plan"] for n in negs}
-    assert {k for s, k in got if s == "a"} == set(KINDS)
+    # GOLD opens nothing: removing its opening steps changes nothing and is left out
+    assert {k for s, k in got if s == "a"} == set(KINDS) - {"no_opening"}
+    opened = make_negatives([_sample("a", "act_a", ["open(box.n.01_1)", *GOLD])], seed=3)
+    assert [n["plan"] for n in opened if n["kind"] == "no_opening"] == [GOLD]
     # the moved cups became the one scene object the goal does not name
     swapped = got[("a", "swapped_objects")]
     assert "place_inside(box.n.01_1, plate.n.01_1)" in swapped

@@ -11,7 +11,9 @@ fit split are broken in ways a planner's plan goes wrong, each a plan no person 
   same scene that the goal does not name;
 - ``other_activity``: the gold plan of another activity (the right scene, the wrong task);
 - ``repeat_first_half``: the first half of the steps twice (busy, but never finishes);
-- ``drop_last_third``: the plan without its last third (stops two thirds of the way).
+- ``drop_last_third``: the plan without its last third (stops two thirds of the way);
+- ``no_opening``: every opening step removed (things taken out of, or put into, a closed
+  container).
 
 Every rule is generic (plan text and BDDL structure only; no activity, scene or object name),
 and every choice is made by a :class:`random.Random` seeded from ``seed`` and the sample id,
@@ -30,7 +32,7 @@ from gala_core.data.plans import parse_step
 PLACING_VERBS = frozenset({"place_inside", "place_on_top", "place_next_to", "place_under",
                            "place_on_floor"})
 KINDS = ("cut_short", "no_placing", "broken_order", "swapped_objects", "other_activity",
-         "repeat_first_half", "drop_last_third")
+         "repeat_first_half", "drop_last_third", "no_opening")
 
 
 def _rng(seed: int, sample_id: str, kind: str) -> random.Random:
@@ -55,6 +57,11 @@ def drop_last_third(steps: Sequence[str]) -> list[str]:
 def no_placing(steps: Sequence[str]) -> list[str]:
     """The plan with every placing step (:data:`PLACING_VERBS`) removed."""
     return [s for s in steps if parse_step(s).verb not in PLACING_VERBS]
+
+
+def no_opening(steps: Sequence[str]) -> list[str]:
+    """The plan with every opening step (canonical verb ``open``) removed."""
+    return [s for s in steps if parse_step(s).verb != "open"]
 
 
 def _moved(step: str) -> str:
@@ -121,7 +128,8 @@ def swapped_objects(steps: Sequence[str], goal_objects: set[str], scene_objects:
 
 #: The kinds made from the plan alone.
 _PLAN_ONLY = {"cut_short": cut_short, "no_placing": no_placing, "broken_order": broken_order,
-              "repeat_first_half": repeat_first_half, "drop_last_third": drop_last_third}
+              "repeat_first_half": repeat_first_half, "drop_last_third": drop_last_third,
+              "no_opening": no_opening}
 
 
 def make_negatives(samples: Sequence[dict], plan_col: str = "gold_2", *, seed: int = 0,
