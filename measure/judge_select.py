@@ -1,0 +1,239 @@
+"""The Corr judge chosen on ActPlan-1K train, out of fold (issue 30): which feature set.
+
+Reads the **train split only** (val is never loaded here). Scores, with the evaluate stage's own
+code, train's labelled GPT-4V / Gemini plans, the two gold styles against each other and the
+synthetic negatives of every kind (:mod:`gala_core.evaluation.negatives`) under each
+``--reading``; then, per candidate judge, runs the fit-judge stage's own cross-validated fit
+(:func:`gala_core.evaluation.judge_fit.fit_judge`: ``evaluate.judge_fit``'s grid and
+constraints, folds grouped by activity) and recomputes the chosen configuration's out-of-fold
+verdicts to report:
+
+- MCC with the human labels (``sklearn.metrics.matthews_corrcoef``) and a 95 % interval from an
+  activity-clustered bootstrap of the out-of-fold verdicts;
+- the rate gap: max over plan sources of |judged correct rate - human rate|;
+- the second gold style judged correct with the first as reference (``gold_2_vs_1``), all and
+  where it executes (Exec >= 0.95), and the reverse;
+- each mutation rejected (judged incorrect): all of them, and where the whole gold plan is
+  judged correct. Only ``evaluate.judge_fit.negatives.kinds`` are fitted on; the other kinds
+  (first half twice, last third dropped, opening steps removed) are measured only.
+
+Candidates: today's feature sets (``evaluate.judge_fit.feature_sets``) and the same plus the
+reference-relative features (``reference``, ``reference_semantic``). The choice: the highest
+out-of-fold MCC among the candidates whose fit meets its constraints (as ``fit_judge`` does).
+Note: within a candidate the grid point is chosen on the same out-of-fold MCC, so each figure
+is slightly optimistic (no nested CV); the comparison between candidates is like for like.
+
+    python measure/judge_select.py --readings strict --json results/judge_select.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from gala_core.benchmarks.registry import load_dataset  # noqa: E402
+from gala_core.evaluation import judge_fit as jf  # noqa: E402
+from gala_core.evaluation.judge import matches_reference, never_places  # noqa: E402
+from gala_core.evaluation.negatives import KINDS  # noqa: E402
+from gala_core.params import conf_section  # noqa: E402
+from gala_core.provenance import write_results  # noqa: E402
+
+CANDIDATES = {"today": None,  # evaluate.judge_fit.feature_sets
+              "reference": ("reference", "reference_semantic")}
+#: The issue's mutations (names of gala_core.evaluation.negatives.KINDS).
+MUTATIONS = ("cut_short", "repeat_first_half", "drop_last_third", "no_placing", "no_opening")
+TARGETS = {"oof_mcc": ">= 0.65", "val_mcc": ">= 0.60", "max_rate_gap": "<= 0.05",
+           "second_style_judged_correct": ">= 0.85", "each_mutation_rejected": ">= 0.85"}
+N_BOOT = 2000
+
+
+def score_rows(train: list[dict], cfg: dict, reading: str, cache: Path | None) -> dict:
+    """Labelled, gold-pair and negative rows of train under ``reading`` (cached as JSON)."""
+    from gala_core.pipeline.fit_judge import negative_rows, training_rows
+
+    if cache is not None and cache.is_file():
+        return json.loads(cache.read_text())
+    cfg = {**cfg, "simulator": {**cfg["simulator"], "reading": reading}}
+    t0, c0 = time.perf_counter(), time.process_time()
+    labelled, gold = training_rows(train, cfg, "train", progress=False)
+    negatives = negative_rows(train, cfg, "train", kinds=list(KINDS),
+                              seed=int(cfg["judge_fit"]["negatives"]["seed"]), progress=False)
+    out = {"labelled": labelled, "gold": gold, "negatives": negatives,
+           "seconds": round(time.perf_counter() - t0, 1),
+           "cpu_seconds": round(time.process_time() - c0, 1)}
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps(out))
+    return out
+
+
+def _matrix(rows: list[dict], names) -> np.ndarray:
+    return np.array([[float(r[f]) for f in names] for r in rows]).reshape(-1, len(names))
+
+
+def oof_verdicts(rows: dict, cv: dict, fit_kinds: list[str], n_folds: int) -> dict:
+    """The chosen configuration's out-of-fold verdicts on every row (folds by activity)."""
+    names = jf.FEATURE_SETS[cv["feature_set"]]
+    lab, gold = rows["labelled"], rows["gold"]
+    negs = rows["negatives"]
+    fit_neg = [r["kind"] in fit_kinds for r in negs]
+    X, G, N = _matrix(lab, names), _matrix(gold, names), _matrix(negs, names)
+    y = np.array([bool(r["label"]) for r in lab])
+    folds = jf._folds([r["activity"] for r in lab], n_folds)
+    probs = {k: np.zeros(len(v)) for k, v in (("lab", lab), ("gold", gold), ("neg", negs))}
+    nw = cv.get("negative_weight", 0.0)
+    for held in folds:
+        tr = np.array([r["activity"] not in held for r in lab], dtype=bool)
+        gtr = np.array([r["activity"] not in held for r in gold], dtype=bool)
+        ntr = np.array([r["activity"] not in held for r in negs], dtype=bool)
+        params = jf._fit_lr(*jf._training_set(X[tr], y[tr], G[gtr], cv["gold_weight"],
+                                              N[ntr & np.array(fit_neg, dtype=bool)], nw),
+                            cv["C"])
+        for key, M, keep in (("lab", X, tr), ("gold", G, gtr), ("neg", N, ntr)):
+            if len(M):
+                probs[key][~keep] = jf._prob(M[~keep], params)
+    t = cv["threshold"]
+
+    def verdict(key, rws):
+        rule = np.array([matches_reference(r) for r in rws], dtype=bool)
+        veto = np.array([never_places(r) for r in rws], dtype=bool)
+        return ((probs[key] >= t) | rule) & ~veto
+
+    return {"lab": verdict("lab", lab), "gold": verdict("gold", gold),
+            "neg": verdict("neg", negs), "lab_prob": probs["lab"]}
+
+
+def _mcc(y, pred) -> float:
+    from sklearn.metrics import matthews_corrcoef
+
+    return float(matthews_corrcoef(y, pred))
+
+
+def clustered_interval(y: np.ndarray, pred: np.ndarray, groups: list[str], seed: int = 0
+                       ) -> list[float]:
+    """95 % percentile interval of MCC, resampling whole activities (the unit of the folds)."""
+    rng = np.random.default_rng(seed)
+    acts = sorted(set(groups))
+    idx = {a: np.array([i for i, g in enumerate(groups) if g == a]) for a in acts}
+    vals = []
+    for _ in range(N_BOOT):
+        pick = np.concatenate([idx[a] for a in rng.choice(acts, size=len(acts))])
+        if 0 < y[pick].sum() < len(pick) and 0 < pred[pick].sum() < len(pick):
+            vals.append(_mcc(y[pick], pred[pick]))
+    return [round(float(np.percentile(vals, 2.5)), 4), round(float(np.percentile(vals, 97.5)), 4)]
+
+
+def figures(rows: dict, v: dict) -> dict:
+    """Agreement, rate gap, gold acceptance and mutation rejection of one candidate."""
+    from sklearn.metrics import roc_auc_score
+
+    lab, gold, negs = rows["labelled"], rows["gold"], rows["negatives"]
+    y = np.array([bool(r["label"]) for r in lab])
+    src = np.array([r["source"] for r in lab])
+    out = {"oof_mcc": round(_mcc(y, v["lab"]), 4),
+           "oof_mcc_interval95": clustered_interval(y, v["lab"], [r["activity"] for r in lab]),
+           "oof_auroc": round(float(roc_auc_score(y, v["lab_prob"])), 4),
+           "rates": {s: {"human": round(float(y[src == s].mean()), 4),
+                         "judged": round(float(v["lab"][src == s].mean()), 4)}
+                     for s in sorted(set(src))}}
+    out["max_rate_gap"] = round(max(abs(b["human"] - b["judged"]) for b in out["rates"].values()),
+                                4)
+    gsrc = np.array([r["source"] for r in gold])
+    gexec = np.array([float(r["exec"]) >= 0.95 for r in gold])
+    out["gold_judged_correct"] = {
+        s: {"all": round(float(v["gold"][gsrc == s].mean()), 4),
+            "exec_ok": round(float(v["gold"][(gsrc == s) & gexec].mean()), 4),
+            "n": int((gsrc == s).sum())} for s in sorted(set(gsrc))}
+    accepted = {(r["source"], r["sample_id"]) for r, ok in zip(gold, v["gold"]) if ok}
+    kinds = sorted({r["kind"] for r in negs})
+    rej = {}
+    for k in kinds:
+        idx = [i for i, r in enumerate(negs) if r["kind"] == k]
+        acc = [i for i in idx if (negs[i]["source"], negs[i]["sample_id"]) in accepted]
+        rej[k] = {"n": len(idx), "rejected": round(float(np.mean(~v["neg"][idx])), 4),
+                  "n_whole_accepted": len(acc),
+                  "rejected_where_whole_accepted": (round(float(np.mean(~v["neg"][acc])), 4)
+                                                    if acc else None)}
+    out["mutation_rejection"] = rej
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--root", default=os.environ.get("ACTPLAN1K_ROOT",
+                                                     str(REPO.parent / "shared" / "actplan1k")))
+    ap.add_argument("--params", default=str(REPO / "params.yaml"))
+    ap.add_argument("--readings", nargs="+", default=["strict"])
+    ap.add_argument("--cache", default=None, help="folder for the scored rows (JSON per reading)")
+    ap.add_argument("--activities", type=int, default=0,
+                    help="smoke run: only the first N train activities (sorted)")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    cfg = yaml.safe_load(Path(a.params).read_text())["evaluate"]
+    fit_cfg = cfg["judge_fit"]
+    neg_cfg = fit_cfg["negatives"]
+    samples, _ = load_dataset("actplan1k", a.root, conf_section("benchmarks.actplan1k.prepare",
+                                                            ["benchmark=[actplan1k]"]),
+                              progress=False)
+    train = [s for s in samples if s["split"] == "train"]  # val is never read here
+    del samples
+    if a.activities:
+        keep = sorted({s["activity"] for s in train})[: a.activities]
+        train = [s for s in train if s["activity"] in keep]
+    report: dict = {"targets": TARGETS, "readings": {}, "candidates": {
+        k: list(v or fit_cfg["feature_sets"]) for k, v in CANDIDATES.items()},
+        "not_built": {"pair_classifier": "the MiniLM cross-encoder and its combination with "
+                                         "the features were not built in this change"}}
+    best = None
+    for reading in a.readings:
+        cache = Path(a.cache) / f"judge_select_{reading}.json" if a.cache else None
+        rows = score_rows(train, cfg, reading, cache)
+        fit_rows = [r for r in rows["negatives"] if r["kind"] in neg_cfg["kinds"]]
+        block = {"scoring_seconds": rows["seconds"], "scoring_cpu_seconds": rows["cpu_seconds"],
+                 "n_labelled": len(rows["labelled"]), "n_gold_pairs": len(rows["gold"]),
+                 "n_negatives": len(rows["negatives"]), "candidates": {}}
+        for name, sets in CANDIDATES.items():
+            c0 = time.process_time()
+            _, cv = jf.fit_judge(
+                rows["labelled"], rows["gold"], C_grid=fit_cfg["C_grid"],
+                gold_weights=fit_cfg["gold_weights"],
+                feature_sets=list(sets or fit_cfg["feature_sets"]), n_folds=fit_cfg["folds"],
+                min_gold_acceptance=fit_cfg["min_gold_acceptance"],
+                max_rate_gap=fit_cfg["max_rate_gap"], negatives=fit_rows,
+                negative_weights=neg_cfg["weights"],
+                min_unfinished_rejection=neg_cfg["min_unfinished_rejection"])
+            v = oof_verdicts(rows, cv, neg_cfg["kinds"], fit_cfg["folds"])
+            fig = figures(rows, v)
+            # the recomputed verdicts are the fit's own: the same MCC
+            assert abs(fig["oof_mcc"] - cv["oof_mcc"]) < 1e-3, (fig["oof_mcc"], cv["oof_mcc"])
+            block["candidates"][name] = {
+                "chosen": {k: cv[k] for k in ("feature_set", "C", "gold_weight", "threshold",
+                                              "negative_weight", "constraints_met")},
+                **fig, "fit_cpu_seconds": round(time.process_time() - c0, 1)}
+            print(reading, name, json.dumps({k: fig[k] for k in ("oof_mcc",
+                                                                 "oof_mcc_interval95",
+                                                                 "max_rate_gap")}), flush=True)
+            key = (cv["constraints_met"], fig["oof_mcc"])
+            if best is None or key > best[0]:
+                best = (key, reading, name)
+        report["readings"][reading] = block
+    report["chosen"] = {"reading": best[1], "candidate": best[2],
+                        "rule": "highest out-of-fold MCC among candidates meeting the fit's "
+                                "constraints, over the readings measured"}
+    if a.json:
+        write_results(a.json, report)
+    print(json.dumps(report["chosen"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
