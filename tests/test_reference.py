@@ -52,7 +52,7 @@ def test_the_same_plan_matches_its_reference_and_adds_nothing(problem):
     f = _features(problem, _move("cup.n.01_1"), [_move("cup.n.01_1")])
     assert set(f) == set(REFERENCE_FEATURES)
     assert f["ref_state_recall"] == f["ref_state_precision"] == f["ref_state_f1"] == 1.0
-    for k in ("extra_switch_on", "nested_steps", "extra_verb_share", "extra_placements",
+    for k in ("extra_switch_on", "format_steps", "extra_verb_share", "extra_placements",
               "extra_object_share", "text_count_shortfall", "ref_count_shortfall"):
         assert f[k] == 0.0, k
 
@@ -97,9 +97,11 @@ def test_what_the_candidate_adds_is_counted_against_every_reference(problem):
     assert f["extra_switch_on"] == 1.0 and f["extra_verb_share"] == pytest.approx(1 / 6)
     # a reference that switches the lamp on too: not an extra
     assert _features(problem, base + switch, [base, base + switch])["extra_switch_on"] == 0.0
-    # a loop written as a step
+    # a loop written as a step, however it is split into lines; a comment
     g = _features(problem, base + ["repeat(grab(cup.n.01_1))"], [base])
-    assert g["nested_steps"] == 1.0
+    assert g["format_steps"] == 1.0
+    split = ["repeat(", "grab(cup.n.01_1)", ")", "// then put it away"]
+    assert _features(problem, base + split, [base])["format_steps"] == 3.0
     # the cloth thrown into the bin, which no reference does
     throw = _move("rag.n.01_1", target="bin.n.01_1")
     h = _features(problem, base + throw, [base])

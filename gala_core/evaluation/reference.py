@@ -13,8 +13,8 @@ them (strict, faithful, intended), by generic rules only (no activity, scene or 
   (:func:`scipy.optimize.linear_sum_assignment`), so two plans that fill different cups of
   one set agree; recall, precision and F1 against the best-matching reference;
 - **what the candidate adds** (:func:`extras`): a switch-on of a category no reference
-  switches on, a step written as a call of calls (``repeat(grab(x))``) or with a verb no
-  reference uses, a thing put somewhere (a bin, a drawer) where no reference puts that kind of
+  switches on, a step not written as one flat action call (``repeat(``, ``repeat(grab(x))``,
+  a comment, a lone ``)``), a step with a verb no reference uses, a thing put somewhere (a bin, a drawer) where no reference puts that kind of
   thing, and categories it acts on that no reference touches;
 - **quantity** (:func:`quantities`): an instance count the task text names ("two plates")
   against how many instances of that category the candidate acts on, and the instances the
@@ -33,7 +33,7 @@ from collections.abc import Iterable, Mapping, Sequence
 #: What :func:`reference_features` returns (see the module docstring).
 REFERENCE_FEATURES = (
     "ref_state_recall", "ref_state_precision", "ref_state_f1", "ref_state_all_recall",
-    "extra_switch_on", "nested_steps", "extra_verb_share", "extra_placements",
+    "extra_switch_on", "format_steps", "extra_verb_share", "extra_placements",
     "extra_object_share", "text_count_shortfall", "ref_count_shortfall",
 )
 #: Counts are clipped here (a plan with five extra placements is as wrong as one with three).
@@ -46,8 +46,9 @@ _NUMBER_WORDS = {"two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 
                  "both": 2}
 # a number followed by up to three words (adjectives before the noun: "two clean plates")
 _COUNT_RE = re.compile(r"\b(\d{1,2}|" + "|".join(_NUMBER_WORDS) + r")\b((?:\s+[a-z_-]+){1,3})")
-# a step whose argument list holds another call: a loop or macro, not an action
-_NESTED_RE = re.compile(r"^[^()]*\([^()]*\w\s*\(")
+# one flat action call: ``verb(arg, ...)``; anything else (a loop, a macro, a comment, a
+# bracket left over from one) is not an action
+_ACTION_RE = re.compile(r"^\s*[A-Za-z_][\w.\-]*\s*\([^()]*\)\s*$")
 
 
 def _category(objects: Mapping[str, str], inst: str) -> str:
@@ -200,7 +201,7 @@ def extras(problem, plan_trace: Sequence[dict], ref_traces: Sequence[Sequence[di
     return {
         "extra_switch_on": float(min(MAX_COUNT, len(_switched_on(plan_trace, objects)
                                                     - ref_on))),
-        "nested_steps": float(min(MAX_COUNT, sum(bool(_NESTED_RE.match(str(rec.get("raw", ""))))
+        "format_steps": float(min(MAX_COUNT, sum(not _ACTION_RE.match(str(rec.get("raw", "")))
                                                  for rec in plan_trace))),
         "extra_verb_share": (sum(rec.get("verb", "") not in ref_verbs for rec in plan_trace) / n
                              if n and ref_traces else 0.0),
