@@ -460,6 +460,7 @@ stages:
         - gala_core/evaluation/lcs.py
         - gala_core/evaluation/metrics.py
         - gala_core/evaluation/negatives.py
+        - gala_core/evaluation/reference.py
         - gala_core/evaluation/reports.py
         - gala_core/evaluation/simulator.py
         - gala_core/pipeline/common.py
@@ -518,6 +519,7 @@ stages:
         - gala_core/evaluation/lcs.py
         - gala_core/evaluation/metrics.py
         - gala_core/evaluation/planner_rows.py
+        - gala_core/evaluation/reference.py
         - gala_core/evaluation/reports.py
         - gala_core/evaluation/simulator.py
         - gala_core/evaluation/table1.py
