@@ -134,10 +134,8 @@ evaluate:
     - 0.5
     - 1.0
     feature_sets:
-    - all
-    - semantic
-    - unfinished
-    - unfinished_semantic
+    - reference
+    - reference_semantic
     folds: 5
     min_gold_acceptance: 0.6
     max_rate_gap: 0.08

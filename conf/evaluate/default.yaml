@@ -45,8 +45,11 @@ judge_fit:
   C_grid: [0.03, 0.1, 0.3]
   gold_weights: [0.0, 0.25, 0.5, 1.0]
   # all / semantic: the 24 base features; unfinished(_semantic): + UNFINISHED_FEATURES;
-  # faithful(_semantic): + FAITHFUL_FEATURES (gala_core/evaluation/judge_fit.py FEATURE_SETS)
-  feature_sets: [all, semantic, unfinished, unfinished_semantic]
+  # faithful(_semantic): + FAITHFUL_FEATURES; reference(_semantic): unfinished(_semantic) +
+  # REFERENCE_FEATURES (gala_core/evaluation/judge_fit.py FEATURE_SETS). The reference sets
+  # were chosen on train out of fold against today's four (results/judge_select.json:
+  # MCC 0.504 against 0.476), so the stage searches those two alone.
+  feature_sets: [reference, reference_semantic]
   folds: 5
   # out-of-fold constraints of the search: share of cross-style gold pairs with Exec >= 0.95
   # judged correct, and |judged - human| rate per model. Gold acceptance trades against
