@@ -53,8 +53,8 @@ def run_stage(cmd: str, cwd: Path, env: dict[str, str]) -> tuple[float, float, f
     return seconds, cpu, usage.ru_maxrss / 1024, lines[-1] if lines else ""
 
 
-def bench(size: int, stages: list[str], workdir: Path, seed: int,
-          overrides: list[str]) -> list[dict]:
+def bench(size: int, stages: list[str], workdir: Path, seed: int, overrides: list[str],
+          on_row=lambda row: None) -> list[dict]:
     workdir.mkdir(parents=True, exist_ok=True)
     if not (workdir / "stages").exists():
         (workdir / "stages").symlink_to(REPO / "stages")
@@ -81,6 +81,7 @@ def bench(size: int, stages: list[str], workdir: Path, seed: int,
                      "cpu_seconds": round(cpu, 2), "peak_mb": round(peak, 1), "summary": line})
         print(f"n={size:>6} {stage:<22} {seconds:8.1f} s wall {cpu:8.1f} s CPU {peak:8.0f} MB  "
               f"{line[:90]}", flush=True)
+        on_row(rows[-1])
     return rows
 
 
@@ -166,16 +167,26 @@ def main() -> int:
     args = ap.parse_args()
     base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="gala_scale_"))
     reused = reusable(args.reuse, args.stages, args.seed, args.set)
-    rows = []
+    from gala_core.provenance import git_revision, write_results
+
+    # the revision the stages' code is read from when the run starts (each stage command
+    # reads the working tree, so a commit during the run is recorded apart, below)
+    started = git_revision()
+    rows: list[dict] = []
+
+    def on_row(row: dict) -> None:
+        rows.append(dict(row, git_revision=started))
+        if args.json:  # what a stopped run measured so far, in a file of its own
+            write_results(Path(args.json).with_suffix(".partial.json"),
+                          {"sizes": sorted(args.sizes), "overrides": args.set,
+                           "seed": args.seed, "rows": rows, "complete": False})
+
     for size in args.sizes:
         if size in reused:
             print(f"n={size:>6} from {reused[size][0]['git_revision']}", flush=True)
             rows += reused[size]
             continue
-        from gala_core.provenance import git_revision
-
-        measured = bench(size, args.stages, base / f"n{size}", args.seed, args.set)
-        rows += [dict(r, git_revision=git_revision()) for r in measured]
+        bench(size, args.stages, base / f"n{size}", args.seed, args.set, on_row)
     summary = growth(rows, args.sizes, args.stages)
     small, large = min(args.sizes), max(args.sizes)
     print("\n| stage | " + " | ".join(f"n={n} wall s" for n in sorted(args.sizes))
@@ -190,10 +201,12 @@ def main() -> int:
     print(f"\ntotal wall at n={large}: {summary['total_wall_s_at_largest']:.1f} s; max peak "
           f"{summary['max_peak_mb_at_largest']:.0f} MB")
     if args.json:
-        from gala_core.provenance import write_results
-
+        ended = git_revision()
+        changed = {"revision_changed_during_run": [started, ended]} if ended != started else {}
         write_results(args.json, {"sizes": sorted(args.sizes), "overrides": args.set,
-                                  "seed": args.seed, "rows": rows, **summary})
+                                  "seed": args.seed, "rows": rows, "complete": True,
+                                  **changed, **summary})
+        Path(args.json).with_suffix(".partial.json").unlink(missing_ok=True)
         plot(rows, args.stages, Path(args.json).with_suffix(".png"))
     return 0
 
