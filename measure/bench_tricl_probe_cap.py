@@ -25,7 +25,7 @@ def node_labels(data: Path):
 
     from gala_core.data import schema
     from gala_core.data.io import read_table
-    from gala_core.tricl.instances import sample_rooms
+    from gala_core.pipeline.tricl_encode import sample_rooms
 
     nodes = pq.read_table(data / "tricl" / "node_embeddings.parquet",
                           columns=["sample_id", "object_id", "split"]).to_pylist()

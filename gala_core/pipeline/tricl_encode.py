@@ -73,6 +73,26 @@ KNOWLEDGE_ROW_GROUP = 1024  # two XML strings a row (ALFRED's: ~20 KB)
 CACHE_DIR = ".cache"
 
 
+def sample_rooms(sample: dict) -> tuple[dict[str, str | None], str | None]:
+    """(instance -> reference room from the sample's BDDL, the room of a one-room scene): the
+    room probe's targets. ALFRED knows its scene's one room (FloorPlan); a sample whose BDDL
+    does not parse has none."""
+    from gala_core.benchmarks import registry
+    from gala_core.data.bddl import parse_problem
+    from gala_core.errors import BddlError
+    from gala_core.scene.rooms import object_rooms
+
+    area_truth = registry.of_sample(sample).area_truth
+    if area_truth is not None:  # the benchmark knows the one room of its scene
+        return {}, area_truth(sample)
+    if not sample.get("bddl_ok") or not sample.get("bddl"):
+        return {}, None
+    try:
+        problem = parse_problem(sample["bddl"], sample.get("bddl_path") or sample["sample_id"])
+    except BddlError:
+        return {}, None
+    return object_rooms(problem), None
+
 def train_or_load(p: TriclParams, inst: Instances, out_dir: Path,
                   checkpoint_in: str | Path | None, progress: bool):
     """(model, per-epoch loss history, indices of the instances trained on): TriCL trained
@@ -489,7 +509,8 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     if embed is None:
         embed = text_encoder(p, out_dir)
     inst = load_instances(p.text, objects_path, hyperedges_path, incidence_path, areas_path,
-                          scores_path, samples_path, embed, progress=progress)
+                          scores_path, samples_path, embed, progress=progress,
+                          rooms=sample_rooms)
     clock.mark("load")
     model, history, train_idx = train_or_load(p, inst, out_dir, checkpoint_in, progress)
     clock.mark("train")

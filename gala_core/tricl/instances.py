@@ -31,27 +31,6 @@ SAMPLE_COLUMNS = ("sample_id", "split", "activity", "dataset", "bddl_ok", "bddl"
                   "meta_json")
 
 
-def sample_rooms(sample: dict) -> tuple[dict[str, str | None], str | None]:
-    """(instance -> reference room from the sample's BDDL, the room of a one-room scene): the
-    room probe's targets. ALFRED knows its scene's one room (FloorPlan); a sample whose BDDL
-    does not parse has none."""
-    from gala_core.benchmarks import registry
-    from gala_core.data.bddl import parse_problem
-    from gala_core.errors import BddlError
-    from gala_core.scene.rooms import object_rooms
-
-    area_truth = registry.of_sample(sample).area_truth
-    if area_truth is not None:  # the benchmark knows the one room of its scene
-        return {}, area_truth(sample)
-    if not sample.get("bddl_ok") or not sample.get("bddl"):
-        return {}, None
-    try:
-        problem = parse_problem(sample["bddl"], sample.get("bddl_path") or sample["sample_id"])
-    except BddlError:
-        return {}, None
-    return object_rooms(problem), None
-
-
 @dataclass
 class Grouped:
     """An input table with its rows grouped by sample, in samples.parquet's order (rows of a
@@ -205,10 +184,16 @@ def _instance(sid: str, objs: list[dict], edges: list[dict], incidence: list[dic
 def load_instances(text_p: TextParams, objects_path: str | Path, hyperedges_path: str | Path,
                    incidence_path: str | Path, areas_path: str | Path, scores_path: str | Path,
                    samples_path: str | Path, embed: Callable[[list[str]], np.ndarray],
-                   progress: bool = False) -> Instances:
+                   progress: bool = False,
+                   rooms: Callable[[dict], tuple[dict[str, str | None], str | None]] | None
+                   = None) -> Instances:
     """Read Step 1's hypergraphs with their area labels and scores, build the node texts c_i and
     hyperedge texts z_j (``text_p``: :class:`~gala_core.tricl.texts.TextParams`), encode each
-    distinct text once with ``embed`` and index one graph per instance into that table."""
+    distinct text once with ``embed`` and index one graph per instance into that table.
+
+    ``rooms(sample)`` gives (instance -> reference room, the room of a one-room scene): the
+    room probe's targets, which only a benchmark knows (the stage passes its lookup; None:
+    every node's room is None, as joint training needs none)."""
     from gala_core.tricl.train import IndexedGraphs
 
     inputs = read_inputs(objects_path, hyperedges_path, areas_path, samples_path)
@@ -235,7 +220,7 @@ def load_instances(text_p: TextParams, objects_path: str | Path, hyperedges_path
                 continue  # no objects: an empty G_k, no graph
             inst = _instance(sample["sample_id"], objs, *(chunk[name][k] for name in (
                 "hyperedges", "incidence", "areas", "scores")), text_p, text_id, incidence_path)
-            by_name, scene = sample_rooms(sample)
+            by_name, scene = rooms(sample) if rooms is not None else ({}, None)
             parts["node_rooms"] += [by_name[o["object_id"]] if o["object_id"] in by_name
                                     else scene for o in objs]
             for key, value in (("positions", first + k), ("sample_ids", sample["sample_id"]),
