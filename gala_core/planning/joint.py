@@ -94,19 +94,10 @@ class EncoderSpec:
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], EncoderSpec]:
     """(state dict, spec) of tricl-encode's ``encoder.pt``."""
-    from gala_core.tricl.train import CHECKPOINT_FORMAT
+    from gala_core.tricl.train import read_checkpoint_file
 
-    path = Path(path)
-    if not path.is_file():
-        raise GalaError("TriCL checkpoint not found: joint training starts from tricl-encode's "
-                        "encoder (run `dvc repro tricl-encode`)", path=path)
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated or foreign file: torch raises many kinds
-        raise GalaError(f"not a readable TriCL checkpoint ({type(exc).__name__}: {exc})",
-                        path=path) from None
-    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
-        raise GalaError("not a TriCL checkpoint of this version (rerun tricl-encode)", path=path)
+    blob = read_checkpoint_file(path, missing="TriCL checkpoint not found: joint training "
+                                "starts from tricl-encode's encoder (run `dvc repro tricl-encode`)")
     p = blob["params"]
     return blob["state_dict"], EncoderSpec(p["tricl"], p["text_model"], int(p["in_dim"]))
 

@@ -331,12 +331,15 @@ def _differences(stored: Any, current: Any, prefix: str = "") -> list[str]:
                                          f"{current!r} now)"]
 
 
-def load_checkpoint(path: str | Path, params: dict[str, Any]) -> TriCL:
-    """The model of a checkpoint trained with exactly ``params`` (:func:`trained_params`)."""
+def read_checkpoint_file(path: str | Path,
+                         missing: str = "checkpoint not found (train it with `dvc repro "
+                                        "tricl-encode`)") -> dict[str, Any]:
+    """The stored dict of a TriCL checkpoint (``format``, ``params``, ``state_dict``), read
+    with ``weights_only``; a missing (``missing``: the message), unreadable or foreign file is
+    a :class:`GalaError` naming it."""
     path = Path(path)
     if not path.is_file():
-        raise GalaError("checkpoint not found (train it with `dvc repro tricl-encode`)",
-                        path=path)
+        raise GalaError(missing, path=path)
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated or foreign file: torch raises many kinds
@@ -345,6 +348,13 @@ def load_checkpoint(path: str | Path, params: dict[str, Any]) -> TriCL:
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
         raise GalaError("not a TriCL checkpoint of this version (retrain with `dvc repro "
                         "tricl-encode`)", path=path)
+    return blob
+
+
+def load_checkpoint(path: str | Path, params: dict[str, Any]) -> TriCL:
+    """The model of a checkpoint trained with exactly ``params`` (:func:`trained_params`)."""
+    path = Path(path)
+    blob = read_checkpoint_file(path)
     diff = _differences(blob["params"], params)
     if diff:
         raise GalaError("checkpoint was trained with other params: " + "; ".join(diff[:5])
