@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         committed = base / "committed.dvc.lock"
         committed.write_text(subprocess.run(["git", "show", "HEAD:dvc.lock"], cwd=dest,
                                             check=True, capture_output=True, text=True).stdout)
-        env = project_env(dest)
+        # cold, as on a machine that never ran the project: every vector computed here
+        env = {**project_env(dest), "GALA_CACHE_DIR": "off"}
         stamped = stamp(dest)  # before the run rewrites the tracked resource records
         t0 = time.perf_counter()
         run([sys.executable, "-m", "dvc", "repro"], dest, env)

@@ -163,7 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for k in families:
             dest = base / k
-            env = {**make_scratch_project(dest, overrides=overrides), **FAMILIES[k]}
+            env = {**make_scratch_project(dest, overrides=overrides), **FAMILIES[k],
+                   # each family computes every vector itself: a shared store would hand
+                   # the second family the first one's embeddings
+                   "GALA_CACHE_DIR": "off"}
             # what the stages' torch runs under this environment (the CPU may lack a family)
             capability[k] = run([sys.executable, "-c", "import torch; print(torch.backends."
                                  "cpu.get_cpu_capability())"], dest, env).stdout.strip()

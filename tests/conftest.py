@@ -23,9 +23,14 @@ from tests.support.paths import actplan_root_path, alfred_root_path, missing_dat
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("YOLO_OFFLINE", "true")
-# finetune's feature cache (planning/feature_cache.py): a folder of this test process's own, never
-# the user's ~/.cache, so that a test's features come from its own runs
-os.environ["GALA_CACHE_DIR"] = tempfile.mkdtemp(prefix="gala-test-cache-")
+# The on-disk caches (finetune's features, the embedder's vector store): a folder of this test
+# session's own, never the user's ~/.cache, so that what a test reads was computed in this
+# session. One folder for the whole session: xdist's workers inherit the controller's
+# environment, so the DVC projects of both workers share the vectors they embed (a cache hit
+# is byte-identical to a miss: tests/test_embeddings.py, and every forced rerun checks it).
+if "GALA_TEST_SESSION_CACHE" not in os.environ:
+    os.environ["GALA_TEST_SESSION_CACHE"] = tempfile.mkdtemp(prefix="gala-test-cache-")
+os.environ["GALA_CACHE_DIR"] = os.environ["GALA_TEST_SESSION_CACHE"]
 
 E2E_FIXTURES = frozenset({"demo_template", "demo_project", "e2e_project"})
 MULTIPROC_FIXTURES = frozenset({"launch_env"})

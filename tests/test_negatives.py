@@ -129,3 +129,26 @@ def test_faithful_features_read_the_second_pass():
     f = judge_features(problem, strict, ref, faithful=(half, ref), **kwargs)
     assert f["goal"] == 1.0 and f["faithful_goal"] == 0.0
     assert f["faithful_achieved_recall"] == pytest.approx(0.5)
+
+
+def test_the_threshold_sweeps_rejection_index_agrees_with_the_plain_count():
+    """fit_judge's precomputed rejection (judge_fit._UnfinishedIndex) gives unfinished_rejection's
+    figures at every prediction, gold keys shared by two gold pairs and negatives of no gold
+    pair included."""
+    from gala_core.evaluation.judge_fit import _UnfinishedIndex
+
+    rng = np.random.default_rng(0)
+    gold_keys = [("g", f"s{k % 7}") for k in range(9)]  # s0 and s1 twice
+    rows = [{"kind": kind, "source": "g", "sample_id": f"s{rng.integers(0, 9)}"}
+            for kind in ("cut_short", "no_placing", "swapped_objects") for _ in range(30)]
+    index = _UnfinishedIndex(rows, gold_keys)
+    checked = 0
+    for _ in range(50):
+        pred_neg, pred_gold = rng.random(len(rows)) < 0.5, rng.random(len(gold_keys)) < 0.6
+        accepted = {k for k, ok in zip(gold_keys, pred_gold) if ok}
+        expected = unfinished_rejection(pred_neg, rows, accepted)
+        assert index(pred_neg, pred_gold) == expected
+        checked += sum(v is not None for v in expected.values())
+    assert checked > 50
+    assert index(np.zeros(len(rows), bool), np.zeros(len(gold_keys), bool)) == {
+        "cut_short": None, "no_placing": None}

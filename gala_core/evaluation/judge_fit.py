@@ -83,6 +83,37 @@ def unfinished_rejection(pred_neg: np.ndarray, neg_rows: Sequence[dict],
     return out
 
 
+class _UnfinishedIndex:
+    """:func:`unfinished_rejection` for many thresholds: which negatives are of each kind and
+    which gold pairs share each one's ``(source, sample_id)``, worked out once."""
+
+    def __init__(self, neg_rows: Sequence[dict], gold_keys: Sequence[tuple]):
+        members: dict[tuple, list[int]] = {}
+        for j, key in enumerate(gold_keys):
+            members.setdefault(key, []).append(j)
+        self.kinds = []
+        for kind in UNFINISHED_KINDS:
+            rows = [(i, members.get((r.get("source"), r.get("sample_id"))))
+                    for i, r in enumerate(neg_rows) if r["kind"] == kind]
+            rows = [(i, gold) for i, gold in rows if gold]
+            # each negative's gold pairs, flattened: group k is flat[starts[k]:starts[k + 1]]
+            flat = np.array([j for _, gold in rows for j in gold], dtype=np.int64)
+            starts = np.cumsum([0] + [len(gold) for _, gold in rows[:-1]]).astype(np.int64)
+            self.kinds.append((kind, np.array([i for i, _ in rows], dtype=np.int64), flat,
+                               starts))
+
+    def __call__(self, pred_neg: np.ndarray, pred_gold: np.ndarray) -> dict[str, float | None]:
+        out: dict[str, float | None] = {}
+        for kind, neg_idx, flat, starts in self.kinds:
+            if not len(neg_idx):
+                out[kind] = None
+                continue
+            accepted = np.logical_or.reduceat(pred_gold[flat], starts)
+            idx = neg_idx[accepted]
+            out[kind] = float(np.mean(~pred_neg[idx])) if len(idx) else None
+        return out
+
+
 def _fit_lr(X: np.ndarray, y: np.ndarray, w: np.ndarray, C: float):
     from sklearn.linear_model import LogisticRegression
 
@@ -158,6 +189,8 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
     n_rule = np.array([matches_reference(r) for r in negatives], dtype=bool)
     n_vetoed = np.array([never_places(r) for r in negatives], dtype=bool)
     g_keys = [(r.get("source"), r.get("sample_id")) for r in gold_pairs]
+    unfinished = _UnfinishedIndex(negatives, g_keys)
+    mcc_of: dict[bytes, float] = {}
     weights = [(gw, nw) for gw in gold_weights for nw in (negative_weights if negatives else [0.0])]
     thresholds = np.round(np.arange(0.05, 0.951, 0.01), 2)
     candidates = []
@@ -192,11 +225,13 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
                     rejection: dict[str, float | None] = {}
                     if negatives:
                         n_pred = ((n_oof >= t) | n_rule) & ~n_vetoed
-                        accepted = {k for k, ok in zip(g_keys, g_pred) if ok}
-                        rejection = unfinished_rejection(n_pred, negatives, accepted)
+                        rejection = unfinished(n_pred, g_pred)
                         shortfall += sum(max(0.0, min_unfinished_rejection - (v or 0.0))
                                          for v in rejection.values())
-                    candidates.append((round(shortfall, 9), -round(_mcc(pred, y), 9), set_name,
+                    key = pred.tobytes()  # neighbouring thresholds often give one prediction
+                    if key not in mcc_of:
+                        mcc_of[key] = _mcc(pred, y)
+                    candidates.append((round(shortfall, 9), -round(mcc_of[key], 9), set_name,
                                        C, gw, float(t), gold_ok, gap, nw, rejection,
                                        oof if t == thresholds[0] else None))
     candidates.sort(key=lambda c: (c[0], c[1], c[2], c[3], c[4], c[8], c[5]))

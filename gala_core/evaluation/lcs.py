@@ -99,10 +99,11 @@ MAX_EXACT_TEXTS = 32
 
 
 class _ExactCosine:
-    """Upstream's cosine for one string pair: one-string encodes, ``util.cos_sim``."""
+    """Upstream's cosine for one string pair: one-string encodes, ``util.cos_sim``. The model
+    is fetched on the first recheck (an embedder loads it lazily: most runs need none)."""
 
-    def __init__(self, model):
-        self.model = model
+    def __init__(self, get_model):
+        self.get_model = get_model
         self._vecs: dict[str, object] = {}
 
     def _vec(self, text: str):
@@ -110,8 +111,8 @@ class _ExactCosine:
             from gala_core.embeddings import torch_threads
 
             with torch_threads(1):  # as the shared embedder's own calls (embeddings.py)
-                self._vecs[text] = self.model.encode(text, convert_to_tensor=True,
-                                                     show_progress_bar=False)
+                self._vecs[text] = self.get_model().encode(text, convert_to_tensor=True,
+                                                           show_progress_bar=False)
         return self._vecs[text]
 
     def __call__(self, a: str, b: str) -> np.float32:
@@ -121,10 +122,14 @@ class _ExactCosine:
 
 
 def _exact_cosine_for(embedder) -> _ExactCosine | None:
+    from gala_core.embeddings import TextEmbedder
+
+    if isinstance(embedder, TextEmbedder):  # without touching .model, which would load it
+        return _ExactCosine(lambda: embedder.model)
     model = getattr(embedder, "model", None)
     if model is None or not callable(getattr(model, "encode", None)):
         return None
-    return _ExactCosine(model)
+    return _ExactCosine(lambda: model)
 
 
 def lcs_scores(pairs: Sequence[tuple[Sequence[str], Sequence[str]]], embedder,

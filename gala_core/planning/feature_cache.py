@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-CACHE_ENV = "GALA_CACHE_DIR"
+from gala_core.embeddings import CACHE_ENV, cache_root  # noqa: F401 - one cache folder
+
 #: bump when the entry layout changes
 LAYOUT = 1
 #: the TinyConfig fields featurise reads (the architecture's are not: a schedule search over
@@ -36,14 +37,6 @@ INPUT_FIELDS = ("text_dim", "max_task_tokens", "max_mentions", "max_target_token
 _ARRAYS = (("task", np.float32), ("mention_feats", np.float32), ("mention_index", np.int64),
            ("mention_kind", np.int64), ("mention_support", np.int64),
            ("mention_rank", np.int64), ("target_states", np.int8))
-
-
-def cache_root() -> Path | None:
-    """The cache folder, or None when ``GALA_CACHE_DIR=off``."""
-    value = os.environ.get(CACHE_ENV, "")
-    if value.lower() == "off":
-        return None
-    return Path(value) if value else Path.home() / ".cache" / "gala"
 
 
 def file_sha256(path: str | Path) -> str:

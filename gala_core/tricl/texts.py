@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gala_core.data.bddl import category_label, instance_category
+from gala_core.embeddings import model_fingerprint  # noqa: F401 - the stage's cache key
 from gala_core.errors import ConfigError
 
 
@@ -103,27 +104,6 @@ def encode_distinct(texts: Sequence[str], encode: Callable[[list[str]], np.ndarr
     vectors = np.asarray(encode(distinct), dtype=np.float32)
     row = {t: k for k, t in enumerate(distinct)}
     return vectors[[row[t] for t in texts]]
-
-
-def model_fingerprint(model_dir: str | None = None) -> str:
-    """sha256 of the text model's files (names and bytes) and of the versions of the libraries
-    that run it: what E_θ's output depends on. Reads no model into memory."""
-    import hashlib
-    from importlib.metadata import version
-    from pathlib import Path
-
-    from gala_core.embeddings import default_model_dir
-
-    root = Path(model_dir or default_model_dir())
-    digest = hashlib.sha256()
-    for lib in ("torch", "transformers", "sentence-transformers", "tokenizers"):
-        digest.update(f"{lib}=={version(lib)}\n".encode())
-    for path in sorted(p for p in root.rglob("*") if p.is_file()):
-        digest.update(f"{path.relative_to(root).as_posix()}\n".encode())
-        with path.open("rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
 
 
 class CachedEncoder:

@@ -18,8 +18,23 @@ from gala_core.planning import internvl as ivl
 from gala_core.planning.train import train, world_and_rank
 from tests.support.conf import internvl_options, train_args
 
+
+def skip_deepspeed_shm_op() -> None:
+    """DeepSpeed's CPU accelerator JIT-compiles a shared-memory all-reduce (a C++ op: ~80 s
+    here, in every fresh CI machine) when its process group starts. This CPU stand-in of a GPU
+    run does not need it: gloo reduces the same tensors, and on GPU nodes the op is not used."""
+    import importlib
+
+    try:  # by module name: `import deepspeed.comm.torch as m` gives the package's `torch` name
+        backend = importlib.import_module("deepspeed.comm.torch")
+    except ImportError:
+        return
+    backend.build_shm_op = lambda: None
+
+
 if __name__ == "__main__":
     out = Path(sys.argv[1])
+    skip_deepspeed_shm_op()
     torch.set_num_threads(1)
     out.mkdir(parents=True, exist_ok=True)
     Image.new("RGB", (64, 64), (10, 200, 30)).save(out / "frame.png")
