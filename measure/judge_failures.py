@@ -16,17 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from gala_core.evaluation.judge_fit import oof_verdicts
+from gala_core.provenance import write_results
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "measure"))
-
-from judge_select import oof_verdicts  # noqa: E402
-
-from gala_core.provenance import write_results  # noqa: E402
 
 #: Generic evidence a disagreement is counted under (a plan can fall under several).
 EVIDENCE = {

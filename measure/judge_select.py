@@ -42,7 +42,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from gala_core.benchmarks.registry import load_dataset  # noqa: E402
 from gala_core.evaluation import judge_fit as jf  # noqa: E402
-from gala_core.evaluation.judge import matches_reference, never_places  # noqa: E402
+from gala_core.evaluation.judge_fit import oof_verdicts  # noqa: E402
 from gala_core.evaluation.negatives import KINDS  # noqa: E402
 from gala_core.params import conf_section  # noqa: E402
 from gala_core.provenance import write_results  # noqa: E402
@@ -74,42 +74,6 @@ def score_rows(train: list[dict], cfg: dict, reading: str, cache: Path | None) -
         cache.parent.mkdir(parents=True, exist_ok=True)
         cache.write_text(json.dumps(out))
     return out
-
-
-def _matrix(rows: list[dict], names) -> np.ndarray:
-    return np.array([[float(r[f]) for f in names] for r in rows]).reshape(-1, len(names))
-
-
-def oof_verdicts(rows: dict, cv: dict, fit_kinds: list[str], n_folds: int) -> dict:
-    """The chosen configuration's out-of-fold verdicts on every row (folds by activity)."""
-    names = jf.FEATURE_SETS[cv["feature_set"]]
-    lab, gold = rows["labelled"], rows["gold"]
-    negs = rows["negatives"]
-    fit_neg = [r["kind"] in fit_kinds for r in negs]
-    X, G, N = _matrix(lab, names), _matrix(gold, names), _matrix(negs, names)
-    y = np.array([bool(r["label"]) for r in lab])
-    folds = jf._folds([r["activity"] for r in lab], n_folds)
-    probs = {k: np.zeros(len(v)) for k, v in (("lab", lab), ("gold", gold), ("neg", negs))}
-    nw = cv.get("negative_weight", 0.0)
-    for held in folds:
-        tr = np.array([r["activity"] not in held for r in lab], dtype=bool)
-        gtr = np.array([r["activity"] not in held for r in gold], dtype=bool)
-        ntr = np.array([r["activity"] not in held for r in negs], dtype=bool)
-        params = jf._fit_lr(*jf._training_set(X[tr], y[tr], G[gtr], cv["gold_weight"],
-                                              N[ntr & np.array(fit_neg, dtype=bool)], nw),
-                            cv["C"])
-        for key, M, keep in (("lab", X, tr), ("gold", G, gtr), ("neg", N, ntr)):
-            if len(M):
-                probs[key][~keep] = jf._prob(M[~keep], params)
-    t = cv["threshold"]
-
-    def verdict(key, rws):
-        rule = np.array([matches_reference(r) for r in rws], dtype=bool)
-        veto = np.array([never_places(r) for r in rws], dtype=bool)
-        return ((probs[key] >= t) | rule) & ~veto
-
-    return {"lab": verdict("lab", lab), "gold": verdict("gold", gold),
-            "neg": verdict("neg", negs), "lab_prob": probs["lab"]}
 
 
 def _mcc(y, pred) -> float:

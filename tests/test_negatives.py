@@ -152,3 +152,31 @@ def test_the_threshold_sweeps_rejection_index_agrees_with_the_plain_count():
     assert checked > 50
     assert index(np.zeros(len(rows), bool), np.zeros(len(gold_keys), bool)) == {
         "cut_short": None, "no_placing": None}
+
+
+def test_oof_verdicts_give_the_fits_own_out_of_fold_mcc():
+    """judge_fit.oof_verdicts (what judge_select / judge_failures read) recomputes the grid
+    point fit_judge chose: its labelled verdicts score the MCC fit_judge reported."""
+    from sklearn.metrics import matthews_corrcoef
+
+    from gala_core.evaluation.judge_fit import FEATURE_SETS, fit_judge, oof_verdicts
+
+    rng = np.random.default_rng(3)
+    names = set(FEATURE_SETS["all"]) | {"exec", "ref_achieved_none", "achieved_recall",
+                                        "rel_progress", "ref_places", "placement_recall"}
+
+    def row(k, label):
+        feats = {f: float(rng.random()) for f in names}
+        feats["goal"] = float(label) if rng.random() < 0.8 else float(not label)
+        return {**feats, "label": bool(label), "activity": f"act{k % 8}",
+                "source": "gpt4v" if k % 2 else "gemini", "exec": 1.0}
+
+    labelled = [row(k, rng.random() < 0.4) for k in range(160)]
+    gold = [{**row(k, True), "sample_id": f"s{k}"} for k in range(40)]
+    _, cv = fit_judge(labelled, gold, C_grid=(0.3,), gold_weights=(0.0,),
+                      feature_sets=("all",), n_folds=4, min_gold_acceptance=0.0,
+                      max_rate_gap=1.0)
+    v = oof_verdicts({"labelled": labelled, "gold": gold, "negatives": []}, cv, [], 4)
+    y = np.array([r["label"] for r in labelled])
+    assert round(float(matthews_corrcoef(y, v["lab"])), 6) == cv["oof_mcc"]
+    assert cv["oof_mcc"] > 0.2  # the goal feature carries the label: a real fit, not chance

@@ -261,3 +261,52 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
     judge = Judge(tuple(names), r6(mean), r6(scale), r6(coef), round(intercept, 6),
                   round(t, 6), {"fit": cv})
     return judge, cv
+
+
+def _matrix(rows: list[dict], names) -> np.ndarray:
+    return np.array([[float(r[f]) for f in names] for r in rows]).reshape(-1, len(names))
+
+
+def oof_verdicts(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int) -> dict:
+    """One grid point's out-of-fold verdicts on every row, folds grouped by activity (the
+    measurement scripts' view of :func:`fit_judge`'s search).
+
+    Args:
+        rows (dict): ``labelled``, ``gold`` and ``negatives`` row lists (the features,
+            ``activity``, ``label`` on the labelled rows, ``kind`` on the negatives).
+        cv (dict): the grid point: ``feature_set``, ``C``, ``gold_weight``, ``threshold`` and
+            optionally ``negative_weight`` (0).
+        fit_kinds (Sequence[str]): the negative kinds the fit reads (the others are scored).
+        n_folds (int): activity folds (dealt as :func:`fit_judge` deals them).
+
+    Returns:
+        dict: boolean verdicts ``lab``, ``gold``, ``neg`` and the labelled rows' ``lab_prob``.
+    """
+    names = FEATURE_SETS[cv["feature_set"]]
+    lab, gold = rows["labelled"], rows["gold"]
+    negs = rows["negatives"]
+    fit_neg = [r["kind"] in fit_kinds for r in negs]
+    X, G, N = _matrix(lab, names), _matrix(gold, names), _matrix(negs, names)
+    y = np.array([bool(r["label"]) for r in lab])
+    folds = _folds([r["activity"] for r in lab], n_folds)
+    probs = {k: np.zeros(len(v)) for k, v in (("lab", lab), ("gold", gold), ("neg", negs))}
+    nw = cv.get("negative_weight", 0.0)
+    for held in folds:
+        tr = np.array([r["activity"] not in held for r in lab], dtype=bool)
+        gtr = np.array([r["activity"] not in held for r in gold], dtype=bool)
+        ntr = np.array([r["activity"] not in held for r in negs], dtype=bool)
+        params = _fit_lr(*_training_set(X[tr], y[tr], G[gtr], cv["gold_weight"],
+                                              N[ntr & np.array(fit_neg, dtype=bool)], nw),
+                            cv["C"])
+        for key, M, keep in (("lab", X, tr), ("gold", G, gtr), ("neg", N, ntr)):
+            if len(M):
+                probs[key][~keep] = _prob(M[~keep], params)
+    t = cv["threshold"]
+
+    def verdict(key, rws):
+        rule = np.array([matches_reference(r) for r in rws], dtype=bool)
+        veto = np.array([never_places(r) for r in rws], dtype=bool)
+        return ((probs[key] >= t) | rule) & ~veto
+
+    return {"lab": verdict("lab", lab), "gold": verdict("gold", gold),
+            "neg": verdict("neg", negs), "lab_prob": probs["lab"]}
