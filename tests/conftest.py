@@ -41,6 +41,10 @@ MULTIPROC_FIXTURES = frozenset({"launch_env"})
 # process group together (they bind ports), and otherwise a module (its module-scoped projects
 # are built once). The heaviest groups are handed out first, so that no worker starts one last.
 HEAVY_FIRST = ("demo_template", "tests.test_pipeline_e2e", "launch")
+# Modules that score what the two-benchmark project's stages score (every shipped ActPlan-1K
+# plan): they join its group and run after it, on its worker, reading the vectors its stages
+# left in the session's store (test_judge's scoring: 95 s cold, ~27 s warm).
+AFTER_E2E = ("tests.test_judge",)
 
 
 def _group(item, names: set[str]) -> str:
@@ -48,6 +52,8 @@ def _group(item, names: set[str]) -> str:
         return "demo_template"
     if names & MULTIPROC_FIXTURES:
         return "launch"
+    if item.module.__name__ in AFTER_E2E:
+        return "tests.test_pipeline_e2e"
     return item.module.__name__
 
 
@@ -62,7 +68,8 @@ def pytest_collection_modifyitems(config, items):
         groups[item.nodeid] = _group(item, names)
         item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
     rank = {g: k for k, g in enumerate(HEAVY_FIRST)}
-    items.sort(key=lambda item: rank.get(groups[item.nodeid], len(rank)))  # stable otherwise
+    items.sort(key=lambda item: (rank.get(groups[item.nodeid], len(rank)),
+                                 item.module.__name__ in AFTER_E2E))  # stable otherwise
 
 
 @pytest.fixture(scope="session")

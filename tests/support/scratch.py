@@ -19,7 +19,7 @@ DEMO_N = 24
 
 def use_test_sizes(dest: Path) -> None:
     """Steps 2 and 3 at test sizes in the copy's ``conf/`` (a 2-epoch, 32-wide TriCL, a
-    1-epoch, 32-wide tiny planner, 2 sampled candidates), so that every ``dvc exp run``, which
+    1-epoch, 32-wide tiny planner, 2 sampled candidates, 2 pictures), so that every ``dvc exp run``, which
     recomposes ``conf/``, keeps them; recompose ``params.yaml`` and commit afterwards."""
     def tiny(cfg):
         cfg.update(epochs=1, save_every_steps=0)
@@ -34,6 +34,7 @@ def use_test_sizes(dest: Path) -> None:
     edit_yaml(dest / "conf/tricl/default.yaml", tricl)
     edit_yaml(dest / "conf/planner/default.yaml",
               lambda c: c.update(num_candidates=2, max_new_tokens=128))
+    edit_yaml(dest / "conf/render/default.yaml", lambda c: c.update(max_samples=2))
 
 
 def build_demo_template(dest: Path) -> tuple[dict[str, str], str]:
@@ -43,7 +44,6 @@ def build_demo_template(dest: Path) -> tuple[dict[str, str], str]:
     env = make_scratch_project(dest)
     use_test_sizes(dest)
     edit_yaml(dest / "conf/demo_data/default.yaml", lambda c: c.update(n=DEMO_N))
-    edit_yaml(dest / "conf/render/default.yaml", lambda c: c.update(max_samples=2))
     run([sys.executable, "-m", "gala_core.params"], dest, env)
     run(["git", "add", "-A"], dest, env)
     run(["git", "commit", "-qm", "test sizes"], dest, env)
