@@ -57,6 +57,17 @@ def _group(item, names: set[str]) -> str:
     return item.module.__name__
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker per core, plus one. The heavy tests are DVC projects whose stages
+    wait on process start-up, git and file hashing: with one worker per core, CI's 2 cores were
+    ~78 % busy during the tests (24 CPU-min in 15.3 min); a third worker fills those waits.
+    ``PYTEST_XDIST_AUTO_NUM_WORKERS`` (xdist's own setting) still decides when it is set."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    return (os.cpu_count() or 1) + 1
+
+
 def pytest_collection_modifyitems(config, items):
     groups = {}
     for item in items:
