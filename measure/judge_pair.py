@@ -176,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     def progress(k: int, log: dict) -> None:
         print(f"fold {k}: {json.dumps(log)} (CPU so far {cpu_s() - c_start:.0f} s)", flush=True)
 
-    if a.probs and Path(a.probs).is_file():
+    cached = bool(a.probs and Path(a.probs).is_file())
+    if cached:
         saved = json.loads(Path(a.probs).read_text())
         probs, logs, pair_cpu = np.array(saved["probs"]), saved["logs"], saved["cpu_s"]
         if len(probs) != len(predict_rows):
@@ -228,7 +229,9 @@ def main(argv: list[str] | None = None) -> int:
         "the combination's figure is slightly optimistic",
         "the grid point inside fit_judge is chosen on the same out-of-fold MCC (as for today's "
         "judge)", "val is never read"]
-    report["cpu_seconds"]["total"] = round(cpu_s() - c_start, 1)
+    # probabilities read from --probs: their CPU is the run that wrote them, counted on top
+    report["cpu_seconds"]["total"] = round(cpu_s() - c_start + (pair_cpu if cached else 0.0), 1)
+    report["cpu_seconds"]["pair_oof_read_from_cache"] = cached
     report["wall_seconds"] = round(time.perf_counter() - t_start, 1)
     print("as feature", json.dumps({k: report["as_judge_feature"][k] for k in (
         "feature_set", "oof_mcc", "oof_auroc", "oof_gold_acceptance", "oof_max_rate_gap",
