@@ -23,6 +23,12 @@ from tests.support.paths import actplan_root_path, alfred_root_path, missing_dat
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("YOLO_OFFLINE", "true")
+# One intra-op thread per process (set before torch is imported, inherited by the DVC projects'
+# stages): xdist runs a worker per core plus one, and a torch op on 2 OpenMP threads beside
+# other busy processes spin-waits (measured: a 6 s planner test took 255 s at load 5). Code
+# that asks for a thread count (finetune.num_threads, the embedder's 1) still gets it.
+os.environ["OMP_NUM_THREADS"] = "1"
+os.environ["MKL_NUM_THREADS"] = "1"
 # The on-disk caches (finetune's features, the embedder's vector store): a folder of this test
 # session's own, never the user's ~/.cache, so that what a test reads was computed in this
 # session. One folder for the whole session: xdist's workers inherit the controller's
