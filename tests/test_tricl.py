@@ -796,6 +796,38 @@ def test_a_rerun_reads_the_text_table_and_text_probe_from_its_cache(tmp_path, mo
     assert len(loads) == 2 and len(fits) == 5
 
 
+def test_the_text_probe_in_a_second_process_gives_the_same_metrics(tmp_path, monkeypatch):
+    """On a large set the text-only probe runs in a spawned process beside training: the
+    stage then fits only the TriCL probe itself and writes the metrics of the in-process run,
+    byte for byte."""
+    import gala_core.pipeline.tricl_encode as stage
+    import gala_core.tricl.probe as probe
+
+    fits = []
+    real_probe = probe.probe_accuracy
+
+    def counted_probe(*args, **kwargs):
+        fits.append(1)
+        return real_probe(*args, **kwargs)
+
+    monkeypatch.setattr(probe, "probe_accuracy", counted_probe)
+    paths = synthetic_project(tmp_path)
+    params = stage_params(epochs=2)
+
+    def run(out, beside_from):
+        monkeypatch.setattr(stage, "BESIDE_TRAINING_MIN_NODES", beside_from)
+        stage.tricl_encode(params, paths["objects"], paths["hyperedges"], paths["incidence"],
+                           paths["areas"], paths["attribute_scores"], paths["samples"], out,
+                           out / "metrics.json", embed=hash_embed, progress=False)
+        return (out / "metrics.json").read_bytes()
+
+    here = run(tmp_path / "here", beside_from=10**9)
+    assert len(fits) == 2
+    beside = run(tmp_path / "beside", beside_from=0)
+    assert len(fits) == 3  # only the TriCL probe in this process
+    assert beside == here and b'"text"' in beside
+
+
 def test_cached_encoder_keys_on_model_and_texts(tmp_path):
     from gala_core.tricl.texts import CachedEncoder
 

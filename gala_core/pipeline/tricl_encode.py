@@ -330,16 +330,6 @@ def refine_knowledge(params: dict[str, Any], inst: Instances, scenes: list, p: T
 
 
 # ---------------------------------------------------------------- probe
-class _Rows:
-    """Rows ``ids[index]`` of ``table``: a node's text features without a per-node copy."""
-
-    def __init__(self, table: np.ndarray, ids: np.ndarray):
-        self.table, self.ids = table, ids
-
-    def __getitem__(self, index: np.ndarray) -> np.ndarray:
-        return self.table[self.ids[index]]
-
-
 def text_encoder(p: TriclParams, out_dir: Path) -> Callable[[list[str]], np.ndarray]:
     """E_θ (``tricl.text_model``) through the stage's cache: MiniLM is loaded only when its
     table of these texts is not there already."""
@@ -354,22 +344,69 @@ def text_encoder(p: TriclParams, out_dir: Path) -> Callable[[list[str]], np.ndar
                          lambda: model_fingerprint(p.text_model), load)
 
 
-def run_probes(inst: Instances, node_file: Path, p: TriclParams,
-               cache_file: Path | None = None) -> dict[str, dict]:
+# a second process pays for its start (~2 s of imports) only when the probe is long: on
+# ALFRED's ~130k nodes the text probe takes ~12 s, which training (one thread) then hides
+BESIDE_TRAINING_MIN_NODES = 20_000
+
+
+class TextProbe:
+    """The room probe on the raw text features, started as soon as the instances are loaded:
+    it reads nothing TriCL computes, so on a large set it runs in a second process (spawned:
+    no torch or OpenMP state inherited) on the other core while TriCL trains on one. The
+    same function on the same arrays with BLAS on one thread either way: the same figures.
+    ``cache_file`` keeps them between runs (:func:`_cached`)."""
+
+    def __init__(self, inst: Instances, p: TriclParams, cache_file: Path | None):
+        node_inst = inst.node_instance()
+        self.args = (inst.table, np.concatenate(inst.graphs.node_ids), inst.node_rooms,
+                     np.asarray(inst.splits, dtype=object)[node_inst],
+                     np.asarray(inst.activities, dtype=object)[node_inst], probe_kwargs(p))
+        self.cache_file = cache_file
+        self.key = _text_probe_key(inst, self.args[1], self.args[5])
+        self.value = _cached(cache_file, self.key, None)
+        self._pool = self._future = None
+        if self.value is None and len(self.args[1]) >= BESIDE_TRAINING_MIN_NODES:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            from gala_core.tricl.probe import text_probe
+
+            self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            self._future = self._pool.submit(text_probe, *self.args)
+
+    def result(self) -> dict[str, dict]:
+        if self.value is None:
+            from gala_core.tricl.probe import text_probe
+
+            if self._future is not None:
+                try:
+                    self.value = self._future.result()
+                finally:
+                    self._pool.shutdown()
+            else:
+                self.value = text_probe(*self.args)
+            _cached(self.cache_file, self.key, lambda: self.value)
+        return self.value
+
+
+def probe_kwargs(p: TriclParams) -> dict:
+    return {**p.probe, "fit_split": p.train_splits[0], "seed": p.train.seed}
+
+
+def run_probes(inst: Instances, node_file: Path, p: TriclParams, text: TextProbe
+               ) -> dict[str, dict]:
     """The room probe on the TriCL node embeddings (read back from ``node_file``) and on the
-    raw text embeddings: accuracy and chosen C per split, ``train_cv``'s fit size when capped.
-    The text probe does not depend on TriCL: ``cache_file`` keeps it between runs."""
+    raw text embeddings (``text``): accuracy and chosen C per split, ``train_cv``'s fit size
+    when capped."""
     from gala_core.tricl.probe import Features, probe_accuracy
 
     node_inst = inst.node_instance()
     splits = np.asarray(inst.splits, dtype=object)[node_inst]
     groups = np.asarray(inst.activities, dtype=object)[node_inst]
-    kw = {**p.probe, "fit_split": p.train_splits[0], "seed": p.train.seed}
-    node_ids = np.concatenate(inst.graphs.node_ids)
+    kw = probe_kwargs(p)
     tricl_probe = probe_accuracy(Features(scan=lambda: scan_column(node_file, "node_emb")),
                                  inst.node_rooms, splits, groups, **kw)
-    text_probe = _cached(cache_file, _text_probe_key(inst, node_ids, kw), lambda: probe_accuracy(
-        Features(_Rows(inst.table, node_ids)), inst.node_rooms, splits, groups, **kw))
+    text_probe = text.result()
     probe = {split: {"tricl": tricl_probe[split]["accuracy"],
                      "text": text_probe[split]["accuracy"], "n": tricl_probe[split]["n"],
                      "C_tricl": tricl_probe[split]["C"], "C_text": text_probe[split]["C"]}
@@ -402,9 +439,11 @@ def _text_probe_key(inst: Instances, node_ids: np.ndarray, kw: dict) -> str:
     return digest.hexdigest()
 
 
-def _cached(cache_file: Path | None, key: str, compute: Callable[[], dict]) -> dict:
+def _cached(cache_file: Path | None, key: str, compute: Callable[[], dict] | None
+            ) -> dict | None:
     """``compute()``, or what it returned before under ``key`` in the JSON ``cache_file``
-    (one entry; a damaged or stale file is a miss, then rewritten)."""
+    (one entry; a damaged or stale file is a miss, then rewritten). ``compute`` None: only
+    the lookup (None on a miss)."""
     import json
 
     if cache_file is not None and cache_file.is_file():
@@ -414,6 +453,8 @@ def _cached(cache_file: Path | None, key: str, compute: Callable[[], dict]) -> d
                 return stored["value"]
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError):
             pass
+    if compute is None:
+        return None
     value = compute()
     if cache_file is not None:
         write_json({"key": key, "value": value}, cache_file)
@@ -512,6 +553,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
                           scores_path, samples_path, embed, progress=progress,
                           rooms=sample_rooms)
     clock.mark("load")
+    text_probe = TextProbe(inst, p, out_dir / CACHE_DIR / "text_probe.json")
     model, history, train_idx = train_or_load(p, inst, out_dir, checkpoint_in, progress)
     clock.mark("train")
     scenes = write_outputs(model, inst, p, out_dir, progress)
@@ -520,7 +562,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     knowledge = refine_knowledge(params, inst, scenes, p, node_file, out_dir, progress)
     del scenes
     clock.mark("knowledge")
-    probe = run_probes(inst, node_file, p, out_dir / CACHE_DIR / "text_probe.json")
+    probe = run_probes(inst, node_file, p, text_probe)
     clock.mark("probe")
     metrics = {
         "probe": probe,

@@ -148,6 +148,16 @@ def object_nodes(objs: list[dict], flags: np.ndarray, readable: bool) -> list:
     return nodes
 
 
+def _area_features(area_of: dict, edge_f: np.ndarray, n_objects: int, dim: int
+                   ) -> list[list[float]]:
+    """Per object, the mean projected d_j over the parts of its G_k area (zeros for an object in
+    no area), worked out once per area."""
+    of_area = {id(a): np.round(edge_f[a.parts].mean(axis=0), 5).astype(np.float32).tolist()
+               for a in {id(a): a for a in area_of.values()}.values()}
+    return [list(of_area[id(area_of[i])]) if i in area_of else [0.0] * dim
+            for i in range(n_objects)]
+
+
 def knowledge_row(sid: str, nodes: list, sc, w: np.ndarray, rule,
                   projections: tuple[Projection, Projection]) -> tuple[dict, Any]:
     """One instance's knowledge row (its XML before and after refinement, G_k's with D's
@@ -168,9 +178,7 @@ def knowledge_row(sid: str, nodes: list, sc, w: np.ndarray, rule,
                 "preferred_area": [m.preferred if m else None for m in member],
                 "preferred_score": [m.preferred_score if m else None for m in member],
                 "node_features": np.round(node_f, 5).astype(np.float32).tolist(),
-                "area_features": [np.round(edge_f[area_of[i].parts].mean(axis=0), 5)
-                                  .astype(np.float32).tolist() if i in area_of else [0.0] * dim
-                                  for i in range(sc.n_objects)]}
+                "area_features": _area_features(area_of, edge_f, sc.n_objects, dim)}
     row = {"sample_id": sid, "hypergraph_xml": to_xml(sid, nodes, sc.areas),
            "knowledge_xml": to_xml(sid, nodes, result.areas, member),
            "n_areas": len(result.areas), "n_moved": result.n_moved,

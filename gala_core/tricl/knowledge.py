@@ -247,14 +247,18 @@ def memberships(n_objects: int, areas: list[Area], scores: np.ndarray) -> list[M
     area_scores = np.stack([scores[:, a.parts].max(axis=1) if a.parts else np.zeros(n_objects)
                             for a in areas], axis=1)
     for k, area in enumerate(areas):
-        for i in area.members:
-            own = float(area_scores[i, k])
-            others = [(float(area_scores[i, j]), j) for j in range(len(areas)) if j != k]
-            top = max(others, key=lambda t: (t[0], -t[1])) if others else None
-            if top is not None and top[0] > own:
-                out[i] = Membership(own, areas[top[1]].area_id, top[0])
-            else:
-                out[i] = Membership(own)
+        rows = area_scores[area.members]
+        own = rows[:, k].tolist()
+        if len(areas) == 1:
+            for i, s in zip(area.members, own):
+                out[i] = Membership(s)
+            continue
+        others = rows.copy()
+        others[:, k] = -np.inf
+        top = others.argmax(axis=1)  # the highest other area, the first of equals
+        top_score = others[np.arange(len(top)), top].tolist()
+        for i, s, j, t in zip(area.members, own, top.tolist(), top_score):
+            out[i] = Membership(s, areas[j].area_id, t) if t > s else Membership(s)
     return out
 
 
@@ -386,29 +390,55 @@ def area_hits(areas: list[Area], truth: list[str | None], covers) -> tuple[int, 
     return sum(bool(covers(label_of.get(i), room)) for i, room in known), len(known)
 
 
+def _group_index(groups: list[list[int]], m: int) -> np.ndarray:
+    """(m,) int: the position in ``groups`` of the merged group each unrefined area joins."""
+    index = np.empty(m, dtype=np.int64)
+    for g, parts in enumerate(groups):
+        index[parts] = g
+    return index
+
+
+def _label_sources(after: np.ndarray, count: np.ndarray, group: np.ndarray, n_groups: int
+                   ) -> np.ndarray:
+    """(n,) the unrefined area whose label each object ends with (m: in no area), as
+    :func:`assemble` labels them: the largest non-empty part (first on ties) of the first
+    merged group holding the object. ``after`` (n, m): memberships after the moves; ``count``
+    its column sums; ``group`` from :func:`_group_index`."""
+    m = after.shape[1]
+    # within each group, parts by size descending, then index: a group's first is its largest
+    order = np.lexsort((np.arange(m), -count, group))
+    head = np.flatnonzero(np.r_[True, group[order][1:] != group[order][:-1]])
+    largest = np.full(n_groups + 1, m)
+    largest[group[order][head]] = order[head]
+    # groups are ordered by their first area, so an object's first group is its smallest index
+    first_group = np.where(after, group[None, :], n_groups).min(axis=1, initial=n_groups)
+    return largest[first_group]
+
+
 def rule_hits(sc: SceneKnowledge, rules: list[RefineRule], covers) -> np.ndarray:
     """(len(rules), 2): :func:`area_hits` of the scene refined by each rule, without building
     G_k. An object's label after refinement is that of the largest part of the first refined
-    area holding it (:func:`assemble`), so ``covers`` is asked once per object and unrefined
-    area, and each rule costs a few array operations per area. A scene whose areas list an
+    area holding it (:func:`assemble`), so ``covers`` is asked once per reference room and
+    area label, and each rule costs a few array operations. A scene whose areas list an
     object twice takes :func:`refine_all` and :func:`area_hits` instead."""
     n, m = sc.n_objects, len(sc.areas)
     if m == 0 or any(len(set(a.members)) != len(a.members) for a in sc.areas):
         return np.array([area_hits(r.areas, sc.truth, covers) for r in refine_all(sc, rules)],
                         dtype=float).reshape(len(rules), 2)
-    known = np.array([room is not None for room in sc.truth], dtype=bool)
+    known = np.flatnonzero([room is not None for room in sc.truth])
     # column j: covers(label of unrefined area j, room); column m: the object is in no area
-    table = np.zeros((n, m + 1), dtype=bool)
-    for i in np.flatnonzero(known):
-        room = sc.truth[i]
-        table[i, :m] = [bool(covers(a.label, room)) for a in sc.areas]
-        table[i, m] = bool(covers(None, room))
+    labels = list(dict.fromkeys(a.label for a in sc.areas))
+    rooms = list(dict.fromkeys(sc.truth[i] for i in known))
+    covered = np.array([[bool(covers(label, room)) for label in labels] + [bool(covers(None, room))]
+                        for room in rooms], dtype=bool).reshape(len(rooms), len(labels) + 1)
+    label_col = np.array([labels.index(a.label) for a in sc.areas] + [len(labels)])
+    room_row = np.array([rooms.index(sc.truth[i]) for i in known], dtype=np.int64)
+    table = covered[room_row][:, label_col]  # (known objects, m + 1)
     member = membership_matrix(n, sc.areas)
     cosine = hyperedge_cosine(sc.hyperedge_emb)
     moves: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
-    groups: dict[float, list[list[int]]] = {}
+    groups: dict[float, tuple[np.ndarray, int]] = {}
     out = np.zeros((len(rules), 2))
-    rows = np.arange(n)
     for r, rule in enumerate(rules):
         key = (rule.move_below, rule.move_margin)
         if key not in moves:
@@ -418,17 +448,10 @@ def rule_hits(sc: SceneKnowledge, rules: list[RefineRule], covers) -> np.ndarray
             after[moved, targets] = True
             moves[key] = (after, after.sum(axis=0))
         if rule.merge_cosine not in groups:
-            groups[rule.merge_cosine] = merge_groups(cosine, rule.merge_cosine)
-        after, count = moves[key]
-        source = np.full(n, m)  # the unrefined area whose label each object ends with
-        for parts in groups[rule.merge_cosine]:
-            nonempty = [j for j in parts if count[j]]
-            if not nonempty:
-                continue
-            largest = max(nonempty, key=lambda j: (count[j], -j))
-            new = after[:, nonempty].any(axis=1) & (source == m)
-            source[new] = largest
-        out[r] = (int(table[rows[known], source[known]].sum()), int(known.sum()))
+            merged = merge_groups(cosine, rule.merge_cosine)
+            groups[rule.merge_cosine] = (_group_index(merged, m), len(merged))
+        source = _label_sources(*moves[key], *groups[rule.merge_cosine])
+        out[r] = (int(table[np.arange(len(known)), source[known]].sum()), len(known))
     return out
 
 

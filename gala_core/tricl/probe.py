@@ -187,3 +187,22 @@ def _probe_accuracy(features: np.ndarray | Features, rooms: Sequence[str | None]
     if len(sampled) < len(fit):  # capped: say how many nodes the fits saw
         out[f"{fit_split}_cv"]["fit_nodes"] = len(sampled)
     return out
+
+
+class IndexedRows:
+    """Rows ``ids[index]`` of ``table``: a node's text features without a per-node copy."""
+
+    def __init__(self, table: np.ndarray, ids: np.ndarray):
+        self.table, self.ids = table, ids
+
+    def __getitem__(self, index: np.ndarray) -> np.ndarray:
+        return self.table[self.ids[index]]
+
+
+def text_probe(table: np.ndarray, node_ids: np.ndarray, rooms: Sequence[str | None],
+               splits: Sequence[str], groups: Sequence[str], kw: dict) -> dict[str, dict]:
+    """:func:`probe_accuracy` on the raw text features (row ``node_ids[i]`` of ``table`` for
+    node i): the baseline every TriCL probe is read against. Top level, so that a second
+    process can run it (:class:`gala_core.pipeline.tricl_encode.TextProbe`)."""
+    return probe_accuracy(Features(IndexedRows(table, node_ids)), rooms, splits, groups, **kw)
+
