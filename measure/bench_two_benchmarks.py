@@ -82,6 +82,9 @@ def main() -> int:
     ap.add_argument("--keep", default=None, help="folder for the scratch repo (kept)")
     ap.add_argument("--out", default=str(REPO / "results"))
     ap.add_argument("--allow-dirty", action="store_true")
+    ap.add_argument("--warm-cache", action="store_true",
+                    help="use this user's embedding store (GALA_CACHE_DIR) instead of an empty "
+                         "one: the timings are then not a fresh machine's")
     args = ap.parse_args()
     if stamp()["git_revision"].endswith("+dirty") and not args.allow_dirty:
         raise SystemExit("uncommitted changes to tracked files: commit them first (a results "
@@ -90,10 +93,15 @@ def main() -> int:
     if dest.exists() and any(dest.iterdir()):
         shutil.rmtree(dest)
     dest.mkdir(parents=True, exist_ok=True)
+    store_dir = None
     try:
         env = make_scratch_project(dest, {"actplan1k": Path(args.actplan1k).resolve(),
                                           "alfred": Path(args.alfred).resolve()}, default=False)
         env = {**env, "HF_HUB_OFFLINE": "1", "YOLO_OFFLINE": "true"}
+        # a fresh machine has no embedding store: an empty one, removed at the end
+        store = "warm (this user's GALA_CACHE_DIR)" if args.warm_cache else "cold (empty)"
+        if not args.warm_cache:
+            env["GALA_CACHE_DIR"] = store_dir = tempfile.mkdtemp(prefix="gala-store-")
         stages, total = timed_dvc(["exp", "run", "-S", "benchmark=[actplan1k,alfred]"], dest,
                                   env)
         noop = subprocess.run([sys.executable, "-m", "dvc", "repro"], cwd=dest, env=env,
@@ -105,14 +113,15 @@ def main() -> int:
         meta = {**stamp(), "params_hash": table["params_hash"],
                 "command": "dvc exp run -S 'benchmark=[actplan1k,alfred]'",
                 "machine": f"{os.cpu_count()} cores", "wall_seconds": total,
-                "second_repro_is_noop": second_is_noop,
+                "second_repro_is_noop": second_is_noop, "embedding_store": store,
                 "written_by": "measure/bench_two_benchmarks.py"}
         write_results(out / "table1.json", {**table, "meta": meta})
         md = (dest / "data/report/table1.md").read_text()
         (out / "table1.md").write_text(
             md + f"\nMade by `{meta['written_by']}` at git revision {meta['git_revision']} "
             f"({meta['command']}, params hash {meta['params_hash']}, {total / 60:.1f} min wall "
-            f"on {meta['machine']}; second `dvc repro` a no-op: {second_is_noop}).\n")
+            f"on {meta['machine']}, embedding store {store}; second `dvc repro` a no-op: "
+            f"{second_is_noop}).\n")
         resources = stage_resources(dest / "data")
         write_results(out / "two_benchmarks_timing.json",
                       {"stages_seconds": stages, "stage_resources": resources, **meta})
@@ -124,6 +133,8 @@ def main() -> int:
               f"wrote {out}/table1.md")
         return 0 if second_is_noop else 1
     finally:
+        if store_dir:
+            shutil.rmtree(store_dir, ignore_errors=True)
         if not args.keep:
             shutil.rmtree(dest, ignore_errors=True)
 

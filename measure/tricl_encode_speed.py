@@ -6,9 +6,11 @@ Runs ``stages/tricl_encode.py`` three times on the same Step 1 artifacts, each u
 
 1. **before**: the code of ``--before`` (a revision, exported with ``git archive``), or a run
    folder this script made before (``--before-dir``: its outputs and logs are read again);
-2. **after (cold)**: this checkout, into an empty out dir (a fresh clone: nothing cached);
-3. **after (warm)**: this checkout again into the same out dir, its ``.cache`` in place (a rerun
-   on unchanged inputs and texts, as a Table 2 cell that changes TriCL's params alone).
+2. **after (cold)**: this checkout, into an empty out dir with an empty embedding store
+   (``GALA_CACHE_DIR``; 1 gets one too): a fresh clone on a fresh machine, nothing cached;
+3. **after (warm)**: this checkout again into the same out dir, its ``.cache`` and the store in
+   place (a rerun on unchanged inputs and texts, as a Table 2 cell that changes TriCL's params
+   alone).
 
 The four Parquet files, ``encoder.pt`` and the metrics JSON of 2 and 3 must equal 1's bytes.
 It also measures the import floor: the peak RSS of a process that only imports what the stage
@@ -50,13 +52,22 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def fresh_store(path: Path) -> Path:
+    """An empty embedding store folder (``GALA_CACHE_DIR``): a cold run embeds every text."""
+    shutil.rmtree(path, ignore_errors=True)
+    path.mkdir(parents=True)
+    return path
+
+
 def load_average() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def run_stage(code: Path, inputs: Path, params: Path, benchmark: str, run_dir: Path) -> None:
+def run_stage(code: Path, inputs: Path, params: Path, benchmark: str, run_dir: Path,
+              store: Path) -> None:
     """One run of the stage of ``code`` under /usr/bin/time -v into ``run_dir`` (its working
-    directory holds ``params``; outputs under ``run_dir/tricl``)."""
+    directory holds ``params``; outputs under ``run_dir/tricl``), with the embedding store
+    ``store`` (``GALA_CACHE_DIR``: an empty folder is a fresh machine's)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     shutil.copy(params, run_dir / "params.yaml")
     args = [sys.executable, str(code / "stages" / "tricl_encode.py"), "--benchmark", benchmark]
@@ -65,7 +76,8 @@ def run_stage(code: Path, inputs: Path, params: Path, benchmark: str, run_dir: P
         args += [flag, str(inputs / f"{name}.parquet")]
     args += ["--out", str(run_dir / "tricl"), "--summary", str(run_dir / "tricl.json"),
              "--resources", str(run_dir / "resources.json")]
-    env = {**os.environ, "PYTHONPATH": str(code), "HF_HUB_OFFLINE": "1"}
+    env = {**os.environ, "PYTHONPATH": str(code), "HF_HUB_OFFLINE": "1",
+           "GALA_CACHE_DIR": str(store)}
     (run_dir / "load_before.txt").write_text(f"{load_average()}\n")
     with (run_dir / "log.txt").open("w") as out, (run_dir / "err.txt").open("w") as err:
         subprocess.run(["/usr/bin/time", "-v", *args], cwd=run_dir, env=env, stdout=out,
@@ -153,12 +165,14 @@ def main() -> int:
         subprocess.run(["tar", "-x", "-C", str(code)], input=archive, check=True)
         before_dir = a.work / "before"
         shutil.rmtree(before_dir, ignore_errors=True)
-        run_stage(code, a.inputs, a.params, a.benchmark, before_dir)
+        run_stage(code, a.inputs, a.params, a.benchmark, before_dir,
+                  fresh_store(a.work / "store-before"))
     after_dir = a.work / "after"
     shutil.rmtree(after_dir, ignore_errors=True)
-    run_stage(REPO_ROOT, a.inputs, a.params, a.benchmark, after_dir)
+    store = fresh_store(a.work / "store-after")
+    run_stage(REPO_ROOT, a.inputs, a.params, a.benchmark, after_dir, store)
     cold = read_run(after_dir)
-    run_stage(REPO_ROOT, a.inputs, a.params, a.benchmark, after_dir)
+    run_stage(REPO_ROOT, a.inputs, a.params, a.benchmark, after_dir, store)
     warm = read_run(after_dir)
     before = read_run(before_dir)
     identical = {run: {name: digest == before["sha256"][name]

@@ -134,6 +134,10 @@ def probe_accuracy(*args, **kwargs) -> dict[str, dict]:
     """:func:`_probe_accuracy` with BLAS on one thread: the fits are small matrix products, and
     a second BLAS thread spinning on a core shared with other jobs made them 5x slower in CPU
     time (measured); the products come out the same."""
+    # threadpoolctl limits the BLAS libraries loaded when it is entered: load scikit-learn's
+    # and SciPy's first (a fresh process, the text probe's, has not loaded them yet)
+    import scipy.optimize  # noqa: F401
+    import sklearn.linear_model  # noqa: F401
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
