@@ -456,6 +456,7 @@ stages:
         - gala_core/pipeline/common.py
         - gala_core/pipeline/predict.py
         - gala_core/planning/decoding.py
+        - gala_core/planning/feature_cache.py
         - gala_core/planning/internvl.py
         - gala_core/planning/joint.py
         - gala_core/planning/records.py

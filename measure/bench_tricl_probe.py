@@ -50,17 +50,24 @@ from gala_core.provenance import stamp, write_results  # noqa: E402
 BENCHMARK = "actplan1k"
 # (name, Hydra overrides of conf/): the default first; one factor per candidate, then the
 # combinations the single factors point to
+# Every candidate is inductive (TriCL trains on train's graphs only, as every benchmark does by
+# default); "default" is ActPlan-1K's conf (its views without feature masks, chosen on train in
+# an earlier round at alpha 0.5), the others change one factor of it. The views come first: at
+# masks of 0 and 0.2 most nodes see nearly the same input in both views.
 CANDIDATES: list[tuple[str, list[str]]] = [
     ("default", []),
-    ("transductive", ["tricl.train_splits=[train,val]"]),
+    ("feature_mask_0.2", ["tricl.views.node_feature_mask=0.2",
+                          "tricl.views.hyperedge_feature_mask=0.2"]),  # the shared default
+    ("feature_mask_0.4", ["tricl.views.node_feature_mask=0.4",
+                          "tricl.views.hyperedge_feature_mask=0.4"]),
+    ("incidence_mask_0.4", ["tricl.views.incidence_mask=0.4"]),
     ("node_skip", ["tricl.node_skip=true"]),
     ("text_residual", ["tricl.text_residual=true"]),
     ("alpha_half", ["tricl.alpha_g=0.5", "tricl.alpha_m=0.5"]),  # the earlier, non-paper weights
     ("epochs_20", ["tricl.epochs=20"]),
     ("epochs_0", ["tricl.epochs=0"]),           # reference only: the untrained encoder
+    ("tau_0.2", ["tricl.tau_n=0.2", "tricl.tau_g=0.2", "tricl.tau_m=0.2"]),
     ("tau_0.5", ["tricl.tau_n=0.5", "tricl.tau_g=0.5", "tricl.tau_m=0.5"]),
-    ("no_feature_mask", ["tricl.views.node_feature_mask=0.0",
-                         "tricl.views.hyperedge_feature_mask=0.0"]),
     ("width_512", ["tricl.hidden_dim=512", "tricl.proj_dim=512"]),
     ("proj_64", ["tricl.proj_dim=64"]),
 ]

@@ -86,7 +86,10 @@ def main() -> int:
                     help="use this user's embedding store (GALA_CACHE_DIR) instead of an empty "
                          "one: the timings are then not a fresh machine's")
     args = ap.parse_args()
-    if stamp()["git_revision"].endswith("+dirty") and not args.allow_dirty:
+    # the revision the copy is made from, read now: a commit made while the run goes on (its
+    # ~25 min) is not the code it ran
+    source = stamp()
+    if source["git_revision"].endswith("+dirty") and not args.allow_dirty:
         raise SystemExit("uncommitted changes to tracked files: commit them first (a results "
                          "file names the clean revision it ran at), or pass --allow-dirty")
     dest = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="gala-both-"))
@@ -110,12 +113,12 @@ def main() -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         table = json.loads((dest / "data/report/table1.json").read_text())
-        meta = {**stamp(), "params_hash": table["params_hash"],
+        meta = {**source, "params_hash": table["params_hash"],
                 "command": "dvc exp run -S 'benchmark=[actplan1k,alfred]'",
                 "machine": f"{os.cpu_count()} cores", "wall_seconds": total,
                 "second_repro_is_noop": second_is_noop, "embedding_store": store,
                 "written_by": "measure/bench_two_benchmarks.py"}
-        write_results(out / "table1.json", {**table, "meta": meta})
+        write_results(out / "table1.json", {**source, **table, "meta": meta})
         md = (dest / "data/report/table1.md").read_text()
         (out / "table1.md").write_text(
             md + f"\nMade by `{meta['written_by']}` at git revision {meta['git_revision']} "

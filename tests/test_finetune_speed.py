@@ -182,3 +182,39 @@ def test_bucketing_by_encoder_length_pads_the_encoder_less(tmp_path):
     assert encoder_padding("encoder") < encoder_padding("target")
     with pytest.raises(Exception, match="finetune.bucket must be one of"):
         _bucket_lengths({"bucket": "width"}, ex)
+
+
+def test_predict_reads_its_features_from_the_cache_and_writes_the_same_plans(
+        tmp_path, cache_dir, monkeypatch):
+    """predict featurises each split file through the feature cache: a rerun on the same SFT
+    file never builds the text encoder and writes the same bytes as a run without the cache."""
+    from gala_core.params import benchmark_params
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.predict import predict
+    from gala_core.pipeline.sft_build import sft_build
+    from tests.test_planning import _sft_inputs
+
+    inputs = _sft_inputs(tmp_path)
+    params = benchmark_params("actplan1k")
+    params["dataset"]["root"] = inputs["dataset"]["root"]
+    params["sft"] = inputs["sft"]
+    sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+              tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+    params["finetune"].update(max_steps=2, epochs=1, resume="never", num_threads=1)
+    params["finetune"]["tiny"].update(d_model=32, heads=2, text_encoder="hashed")
+    params["planner"].update(num_candidates=2, max_new_tokens=12)
+    finetune(params, tmp_path / "sft", tmp_path / "ft", progress=False)
+    built = []
+    real = tiny.text_encoder
+    monkeypatch.setattr(tiny, "text_encoder", lambda name: built.append(name) or real(name))
+
+    def run(out):
+        predict(params, tmp_path / "sft", tmp_path / "objects.parquet", tmp_path / "ft" / "model",
+                tmp_path / out, progress=False)
+        return (tmp_path / out / "val.parquet").read_bytes()
+
+    first = run("a")
+    assert built == ["hashed"]  # a miss: featurised with the text encoder
+    assert run("b") == first and built == ["hashed"]  # a hit: no encoder built
+    monkeypatch.setenv(feature_cache.CACHE_ENV, "off")
+    assert run("c") == first and built == ["hashed", "hashed"]

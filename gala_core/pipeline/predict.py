@@ -57,7 +57,7 @@ class TinyRunner:
 
         self.tiny, self.joint_module = tiny, joint
         self.model, self.meta = tiny.load_model(model_dir)
-        self.encoder = tiny.text_encoder(self.model.cfg.text_encoder)
+        self._encoder = None  # loaded on a feature-cache miss only
         # a planner trained jointly with TriCL reads its TriCL block from its own encoder
         self.joint = joint.load_joint(model_dir)
         self.scenes = None
@@ -69,8 +69,28 @@ class TinyRunner:
             self.scenes = joint.load_scene_graphs(self.joint.spec, graphs,
                                                   embed or joint.text_embed(self.joint.spec))
 
-    def prepare(self, records: list[dict]) -> list:
-        examples = self.tiny.featurise(records, self.model.cfg, self.encoder, with_targets=False)
+    @property
+    def encoder(self):
+        if self._encoder is None:
+            self._encoder = self.tiny.text_encoder(self.model.cfg.text_encoder)
+        return self._encoder
+
+    def featurise_split(self, records: list[dict], parquet: Path) -> list:
+        """Every record of the split file ``parquet``, featurised: from the feature cache when
+        this file was featurised before with this planner's input settings (a rerun after a
+        decoding param edit, a Table 2 cell whose SFT records did not change), which then
+        never loads the text model."""
+        from gala_core.planning.feature_cache import cached_featurise
+
+        return cached_featurise(parquet, records, self.model.cfg, lambda: self.encoder,
+                                with_targets=False)[0]
+
+    def prepare(self, records: list[dict], examples: list | None = None) -> list:
+        """The examples of ``records`` (``examples``: already featurised), each with the jointly
+        trained encoder's TriCL block where the planner was trained jointly."""
+        if examples is None:
+            examples = self.tiny.featurise(records, self.model.cfg, self.encoder,
+                                           with_targets=False)
         if self.joint is not None:
             self.joint_module.refeaturise(examples, records, self.joint, self.scenes)
         return examples
@@ -193,7 +213,8 @@ def predict(params: dict[str, Any], sft_dir: str | Path, objects_path: str | Pat
     for split in splits:
         t0 = time.perf_counter()
         records = read_table(sft_dir / f"{split}.parquet", schema.SFT_RECORDS).to_pylist()
-        rows, info = decoder.split(records, split, batch_size, progress)
+        rows, info = decoder.split(records, split, batch_size, progress,
+                                   sft_dir / f"{split}.parquet")
         rows += decoder.retrieval(train_records, records)
         rows.sort(key=lambda r: (r["planner"], r["decoding"], r["sample_id"]))
         write_table(rows, Path(out_dir) / f"{split}.parquet", schema.PREDICTIONS)
@@ -241,16 +262,21 @@ class _Decoder:
         self.generator = torch.Generator().manual_seed(require(section(params, "planner"), "seed",
                                                                int, "planner"))
 
-    def split(self, records: list[dict], split: str, batch_size: int, progress: bool
-              ) -> tuple[list[dict], dict]:
-        """The planner's rows of one split and its info (problems, perceived Exec)."""
+    def split(self, records: list[dict], split: str, batch_size: int, progress: bool,
+              parquet: Path | None = None) -> tuple[list[dict], dict]:
+        """The planner's rows of one split (every record of the file ``parquet``, in order) and
+        its info (problems, perceived Exec)."""
         rows: list[dict] = []
         problems: dict[str, int] = {}
         exec_greedy, exec_kept = [], []
+        featurised = (self.runner.featurise_split(records, parquet)
+                      if parquet is not None and hasattr(self.runner, "featurise_split")
+                      else None)
         for i in tqdm(range(0, len(records), batch_size), desc=f"predict[{split}]",
                       unit="batch", disable=not progress):
             chunk = records[i:i + batch_size]
-            items = self.runner.prepare(chunk)
+            items = (self.runner.prepare(chunk) if featurised is None
+                     else self.runner.prepare(chunk, featurised[i:i + batch_size]))
             greedy = self.runner.run(items, self.max_new)
             sampled = []
             if self.n_cand > 1:  # B x N sequences; the internvl runner cuts them into chunks
