@@ -259,6 +259,7 @@ def seed_check(out: Path, seeds: int, train_set: dict, folds: int, conf: Path) -
 def main(argv: list[str] | None = None) -> int:
     from gala_core.embeddings import shared_embedder
     from gala_core.params import benchmark_params
+    from gala_core.pipeline.tricl_encode import sample_rooms
     from gala_core.tricl.instances import load_instances
     from gala_core.tricl.texts import TextParams
 
@@ -282,10 +283,13 @@ def main(argv: list[str] | None = None) -> int:
     paths = stage_paths(Path(args.data))
     embed = shared_embedder(default["tricl"].get("text_model")).encode
     inst = load_instances(TextParams.from_dict(default["tricl"].get("texts") or {}), **paths,
-                          embed=embed)
+                          embed=embed, rooms=sample_rooms)
     train_set = train_nodes(inst, args.folds)
     print(f"{len(train_set['graphs'])} train instances, {int(sum(r is not None for r in train_set['rooms']))}"
           f" labelled train nodes, {args.folds} activity folds")
+    if not any(r is not None for r in train_set["rooms"]):
+        raise SystemExit(f"{args.data}: no train node has a reference room (the samples' BDDL "
+                         "rooms): there is nothing to probe")
 
     if args.seed_check:
         return seed_check(Path(args.out), args.seed_check, train_set, args.folds, conf)
