@@ -82,8 +82,8 @@ def alone(inputs: dict, probs: dict, t: float = 0.5) -> dict:
 def as_feature(rows: dict, fit_cfg: dict, fit_kinds: list[str]) -> dict:
     """``fit_judge`` over the reference sets + ``pair_prob`` (``evaluate.judge_fit``'s grid)."""
     neg_cfg = fit_cfg["negatives"]
-    for name, base in PAIR_SETS.items():  # measured here only: the committed judge is unchanged
-        jf.FEATURE_SETS.setdefault(name, tuple(jf.FEATURE_SETS[base]) + ("pair_prob",))
+    # measured here only: the committed judge and its FEATURE_SETS are unchanged
+    columns = {name: (*jf.FEATURE_SETS[base], "pair_prob") for name, base in PAIR_SETS.items()}
     c0 = cpu_s()
     _, cv = jf.fit_judge(
         rows["labelled"], rows["gold"], C_grid=fit_cfg["C_grid"],
@@ -92,7 +92,7 @@ def as_feature(rows: dict, fit_cfg: dict, fit_kinds: list[str]) -> dict:
         max_rate_gap=fit_cfg["max_rate_gap"],
         negatives=[r for r in rows["negatives"] if r["kind"] in fit_kinds],
         negative_weights=neg_cfg["weights"],
-        min_unfinished_rejection=neg_cfg["min_unfinished_rejection"])
+        min_unfinished_rejection=neg_cfg["min_unfinished_rejection"], columns=columns)
     return {**cv, "fit_cpu_seconds": round(cpu_s() - c0, 1)}
 
 

@@ -180,3 +180,40 @@ def test_oof_verdicts_give_the_fits_own_out_of_fold_mcc():
     y = np.array([r["label"] for r in labelled])
     assert round(float(matthews_corrcoef(y, v["lab"])), 6) == cv["oof_mcc"]
     assert cv["oof_mcc"] > 0.2  # the goal feature carries the label: a real fit, not chance
+
+
+def test_fit_judge_searches_column_sets_a_caller_passes_without_changing_its_own():
+    """``columns``: a measurement script's own feature sets (an extra column) reach the fit and
+    oof_verdicts, while judge_fit.FEATURE_SETS (the committed judge's) stays as it was."""
+    from sklearn.metrics import matthews_corrcoef
+
+    from gala_core.evaluation import judge_fit
+    from gala_core.evaluation.judge_fit import FEATURE_SETS, fit_judge, oof_verdicts
+
+    before = {k: tuple(v) for k, v in FEATURE_SETS.items()}
+    rng = np.random.default_rng(5)
+    names = set(FEATURE_SETS["all"]) | {"exec", "ref_achieved_none", "achieved_recall",
+                                        "rel_progress", "ref_places", "placement_recall"}
+
+    def row(k, label):
+        feats = {f: float(rng.random()) for f in names}
+        feats["extra"] = float(label)  # only the extra column carries the label
+        return {**feats, "label": bool(label), "activity": f"act{k % 8}",
+                "source": "gpt4v" if k % 2 else "gemini", "exec": 1.0}
+
+    labelled = [row(k, rng.random() < 0.4) for k in range(160)]
+    gold = [{**row(k, True), "sample_id": f"s{k}"} for k in range(40)]
+    columns = {"all+extra": (*FEATURE_SETS["all"], "extra")}
+    judge, cv = fit_judge(labelled, gold, C_grid=(0.3,), gold_weights=(0.0,),
+                          feature_sets=("all+extra",), n_folds=4, min_gold_acceptance=0.0,
+                          max_rate_gap=1.0, columns=columns)
+    assert cv["feature_set"] == "all+extra" and judge.features[-1] == "extra"
+    assert cv["oof_mcc"] > 0.9
+    v = oof_verdicts({"labelled": labelled, "gold": gold, "negatives": []}, cv, [], 4,
+                     columns=columns)
+    y = np.array([r["label"] for r in labelled])
+    assert round(float(matthews_corrcoef(y, v["lab"])), 6) == cv["oof_mcc"]
+    assert {k: tuple(v) for k, v in judge_fit.FEATURE_SETS.items()} == before
+    with pytest.raises(KeyError):
+        fit_judge(labelled, gold, C_grid=(0.3,), gold_weights=(0.0,), feature_sets=("all+extra",),
+                  n_folds=4, min_gold_acceptance=0.0, max_rate_gap=1.0)

@@ -22,7 +22,7 @@ closest to meeting them wins. Nothing of the val split, and no label outside tra
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -157,8 +157,12 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
               n_folds: int = 5, min_gold_acceptance: float = 0.85,
               max_rate_gap: float = 0.08, negatives: Sequence[dict] = (),
               negative_weights: Sequence[float] = (0.0,),
-              min_unfinished_rejection: float = 0.0) -> tuple[Judge, dict[str, Any]]:
+              min_unfinished_rejection: float = 0.0,
+              columns: Mapping[str, Sequence[str]] | None = None) -> tuple[Judge, dict[str, Any]]:
     """Fit the judge; returns it and the cross-validation report.
+
+    ``feature_sets`` names the column sets searched, each looked up in ``columns`` (default
+    :data:`FEATURE_SETS`; a measurement script passes its own, e.g. with an extra column);
 
     ``labelled``: rows with the :data:`FEATURES`, ``label`` (bool), ``activity`` and
     ``source`` (the plan source: each source's judged rate is checked against its human rate);
@@ -173,6 +177,7 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
     """
     if not labelled:
         raise ValueError("no labelled train pairs to fit the judge on")
+    sets = FEATURE_SETS if columns is None else columns
     y = np.array([bool(r["label"]) for r in labelled])
     groups = [r["activity"] for r in labelled]
     sources = np.array([r["source"] for r in labelled])
@@ -195,7 +200,7 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
     thresholds = np.round(np.arange(0.05, 0.951, 0.01), 2)
     candidates = []
     for set_name in feature_sets:
-        names = FEATURE_SETS[set_name]
+        names = sets[set_name]
         X = np.array([[float(r[f]) for f in names] for r in labelled])
         G = np.array([[float(r[f]) for f in names] for r in gold_pairs]).reshape(-1, len(names))
         N = np.array([[float(r[f]) for f in names] for r in negatives]).reshape(-1, len(names))
@@ -236,7 +241,7 @@ def fit_judge(labelled: list[dict], gold_pairs: list[dict], *,
                                        oof if t == thresholds[0] else None))
     candidates.sort(key=lambda c: (c[0], c[1], c[2], c[3], c[4], c[8], c[5]))
     shortfall, neg_mcc, set_name, C, gw, t, gold_ok, gap, nw, rejection, _ = candidates[0]
-    names = FEATURE_SETS[set_name]
+    names = sets[set_name]
     X = np.array([[float(r[f]) for f in names] for r in labelled])
     G = np.array([[float(r[f]) for f in names] for r in gold_pairs]).reshape(-1, len(names))
     N = np.array([[float(r[f]) for f in names] for r in negatives]).reshape(-1, len(names))
@@ -267,7 +272,8 @@ def _matrix(rows: list[dict], names) -> np.ndarray:
     return np.array([[float(r[f]) for f in names] for r in rows]).reshape(-1, len(names))
 
 
-def oof_verdicts(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int) -> dict:
+def oof_verdicts(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int,
+                 columns: Mapping[str, Sequence[str]] | None = None) -> dict:
     """One grid point's out-of-fold verdicts on every row, folds grouped by activity (the
     measurement scripts' view of :func:`fit_judge`'s search).
 
@@ -278,11 +284,13 @@ def oof_verdicts(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int) -
             optionally ``negative_weight`` (0).
         fit_kinds (Sequence[str]): the negative kinds the fit reads (the others are scored).
         n_folds (int): activity folds (dealt as :func:`fit_judge` deals them).
+        columns (Mapping, optional): feature set name -> its columns (default
+            :data:`FEATURE_SETS`).
 
     Returns:
         dict: boolean verdicts ``lab``, ``gold``, ``neg`` and the labelled rows' ``lab_prob``.
     """
-    names = FEATURE_SETS[cv["feature_set"]]
+    names = (FEATURE_SETS if columns is None else columns)[cv["feature_set"]]
     lab, gold = rows["labelled"], rows["gold"]
     negs = rows["negatives"]
     fit_neg = [r["kind"] in fit_kinds for r in negs]
