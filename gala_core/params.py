@@ -21,13 +21,46 @@ HEADER = ("# Composed from conf/ by `python -m gala_core.params` (Hydra). Stages
 
 
 def compose(conf_dir: str | Path = "conf", overrides: Sequence[str] = ()) -> dict:
+    """``conf/`` composed with the Hydra ``overrides``.
+
+    Raises:
+        ConfigError: an override of a shared ``tricl`` / ``finetune`` key that an enabled
+            benchmark sets itself (``benchmarks.<name>.tricl...``): the benchmark's value wins
+            (:func:`gala_core.config.select_benchmark`), so the override would change nothing.
+    """
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from omegaconf import OmegaConf
 
     with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base="1.3"):
         cfg = hydra_compose(config_name="config", overrides=list(overrides))
-    return OmegaConf.to_container(cfg, resolve=True)
+    composed = OmegaConf.to_container(cfg, resolve=True)
+    _refuse_shadowed(composed, overrides)
+    return composed
+
+
+def _refuse_shadowed(composed: dict, overrides: Sequence[str]) -> None:
+    from gala_core.config import BENCHMARK_OVERRIDES
+    from gala_core.errors import ConfigError
+
+    for override in overrides:
+        key = override.lstrip("+~").split("=", 1)[0]
+        parts = key.split(".")
+        # one part is a config group's choice (finetune=internvl), not a value
+        if parts[0] not in BENCHMARK_OVERRIDES or len(parts) < 2:
+            continue
+        for name, own in (composed.get("benchmarks") or {}).items():
+            node = own
+            for part in parts:
+                if not isinstance(node, dict) or part not in node:
+                    break
+                node = node[part]
+            else:
+                raise ConfigError(
+                    f"override {key!r}: benchmark {name} sets its own {key} "
+                    f"(conf/benchmark/{name}.yaml), which wins over the shared value, so this "
+                    f"override would change nothing; set benchmarks.{name}.{key} instead",
+                    path=f"conf/benchmark/{name}.yaml")
 
 
 REPO_CONF = Path(__file__).resolve().parents[1] / "conf"

@@ -33,13 +33,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 DEFAULT_CANDIDATES = (
     "today:",
-    "bucket:finetune.bucket=encoder",
-    "nodrop:finetune.bucket=encoder,finetune.tiny.dropout=0.0",
-    "nodrop8:finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
+    "bucket:benchmarks.alfred.finetune.bucket=encoder",
+    "nodrop:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0",
+    "nodrop8:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
     "benchmarks.alfred.finetune.epochs=8",
-    "nodrop8ffn2:finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
+    "nodrop8ffn2:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
     "benchmarks.alfred.finetune.epochs=8,finetune.tiny.ffn_mult=2",
-    "nodrop5:finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
+    "nodrop5:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
     "benchmarks.alfred.finetune.epochs=5",
 )
 

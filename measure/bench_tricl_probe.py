@@ -56,10 +56,11 @@ BENCHMARK = "actplan1k"
 # masks of 0 and 0.2 most nodes see nearly the same input in both views.
 CANDIDATES: list[tuple[str, list[str]]] = [
     ("default", []),
-    ("feature_mask_0.2", ["tricl.views.node_feature_mask=0.2",
-                          "tricl.views.hyperedge_feature_mask=0.2"]),  # the shared default
-    ("feature_mask_0.4", ["tricl.views.node_feature_mask=0.4",
-                          "tricl.views.hyperedge_feature_mask=0.4"]),
+    # ActPlan-1K sets the feature masks itself: its own keys are the ones to override
+    ("feature_mask_0.2", ["benchmarks.actplan1k.tricl.views.node_feature_mask=0.2",
+                          "benchmarks.actplan1k.tricl.views.hyperedge_feature_mask=0.2"]),
+    ("feature_mask_0.4", ["benchmarks.actplan1k.tricl.views.node_feature_mask=0.4",
+                          "benchmarks.actplan1k.tricl.views.hyperedge_feature_mask=0.4"]),
     ("incidence_mask_0.4", ["tricl.views.incidence_mask=0.4"]),
     ("node_skip", ["tricl.node_skip=true"]),
     ("text_residual", ["tricl.text_residual=true"]),

@@ -134,3 +134,20 @@ def test_a_missing_parameter_is_an_error_naming_it():
     del cfg["merge_cosine"]
     with pytest.raises(ConfigError, match="missing parameter 'tricl.knowledge.merge_cosine'"):
         KnowledgeParams.from_dict(cfg)
+
+
+def test_an_override_a_benchmark_shadows_is_an_error_naming_the_key_to_set():
+    """ActPlan-1K sets its own tricl.views feature masks: a shared override of one would change
+    nothing (the benchmark's value wins), so composing refuses it and names the key that works;
+    a shared key the benchmark leaves alone, and the benchmark's own key, still compose."""
+    from gala_core.params import REPO_CONF, benchmark_params
+
+    with pytest.raises(ConfigError, match=r"set benchmarks\.actplan1k\.tricl\.views\."
+                                          r"node_feature_mask instead") as err:
+        benchmark_params("actplan1k", ["tricl.views.node_feature_mask=0.4"], REPO_CONF)
+    assert err.value.path == "conf/benchmark/actplan1k.yaml"
+    shared = benchmark_params("actplan1k", ["tricl.views.incidence_mask=0.4"], REPO_CONF)
+    assert shared["tricl"]["views"]["incidence_mask"] == 0.4
+    own = benchmark_params("actplan1k", ["benchmarks.actplan1k.tricl.views.node_feature_mask=0.4"],
+                           REPO_CONF)
+    assert own["tricl"]["views"]["node_feature_mask"] == 0.4
