@@ -354,16 +354,19 @@ class TextProbe:
     it reads nothing TriCL computes, so on a large set it runs in a second process (spawned:
     no torch or OpenMP state inherited) on the other core while TriCL trains on one. The
     same function on the same arrays with BLAS on one thread either way: the same figures.
-    ``cache_file`` keeps them between runs (:func:`_cached`)."""
+    ``cache_file`` keeps them between runs (:func:`_cache_read`). ``splits`` and ``groups``:
+    each node's split and activity, which the TriCL probe reads too."""
 
     def __init__(self, inst: Instances, p: TriclParams, cache_file: Path | None):
         node_inst = inst.node_instance()
+        self.splits = np.asarray(inst.splits, dtype=object)[node_inst]
+        self.groups = np.asarray(inst.activities, dtype=object)[node_inst]
+        self.kw = probe_kwargs(p)
         self.args = (inst.table, np.concatenate(inst.graphs.node_ids), inst.node_rooms,
-                     np.asarray(inst.splits, dtype=object)[node_inst],
-                     np.asarray(inst.activities, dtype=object)[node_inst], probe_kwargs(p))
+                     self.splits, self.groups, self.kw)
         self.cache_file = cache_file
-        self.key = _text_probe_key(inst, self.args[1], self.args[5])
-        self.value = _cached(cache_file, self.key, None)
+        self.key = _text_probe_key(inst, self.args[1], self.kw)
+        self.value = _cache_read(cache_file, self.key)
         self._pool = self._future = None
         if self.value is None and len(self.args[1]) >= BESIDE_TRAINING_MIN_NODES:
             import multiprocessing
@@ -385,7 +388,7 @@ class TextProbe:
                     self._pool.shutdown()
             else:
                 self.value = text_probe(*self.args)
-            _cached(self.cache_file, self.key, lambda: self.value)
+            _cache_write(self.cache_file, self.key, self.value)
         return self.value
 
 
@@ -393,19 +396,15 @@ def probe_kwargs(p: TriclParams) -> dict:
     return {**p.probe, "fit_split": p.train_splits[0], "seed": p.train.seed}
 
 
-def run_probes(inst: Instances, node_file: Path, p: TriclParams, text: TextProbe
-               ) -> dict[str, dict]:
+def run_probes(inst: Instances, node_file: Path, text: TextProbe) -> dict[str, dict]:
     """The room probe on the TriCL node embeddings (read back from ``node_file``) and on the
-    raw text embeddings (``text``): accuracy and chosen C per split, ``train_cv``'s fit size
-    when capped."""
+    raw text embeddings (``text``, whose params and node splits both probes read): accuracy
+    and chosen C per split, ``train_cv``'s fit size when capped."""
     from gala_core.tricl.probe import Features, probe_accuracy
 
-    node_inst = inst.node_instance()
-    splits = np.asarray(inst.splits, dtype=object)[node_inst]
-    groups = np.asarray(inst.activities, dtype=object)[node_inst]
-    kw = probe_kwargs(p)
+    kw = text.kw
     tricl_probe = probe_accuracy(Features(scan=lambda: scan_column(node_file, "node_emb")),
-                                 inst.node_rooms, splits, groups, **kw)
+                                 inst.node_rooms, text.splits, text.groups, **kw)
     text_probe = text.result()
     probe = {split: {"tricl": tricl_probe[split]["accuracy"],
                      "text": text_probe[split]["accuracy"], "n": tricl_probe[split]["n"],
@@ -439,11 +438,9 @@ def _text_probe_key(inst: Instances, node_ids: np.ndarray, kw: dict) -> str:
     return digest.hexdigest()
 
 
-def _cached(cache_file: Path | None, key: str, compute: Callable[[], dict] | None
-            ) -> dict | None:
-    """``compute()``, or what it returned before under ``key`` in the JSON ``cache_file``
-    (one entry; a damaged or stale file is a miss, then rewritten). ``compute`` None: only
-    the lookup (None on a miss)."""
+def _cache_read(cache_file: Path | None, key: str) -> dict | None:
+    """What :func:`_cache_write` stored under ``key`` in the JSON ``cache_file`` (one entry), or
+    None: no file, another key, or a damaged file (a miss, rewritten after)."""
     import json
 
     if cache_file is not None and cache_file.is_file():
@@ -453,12 +450,12 @@ def _cached(cache_file: Path | None, key: str, compute: Callable[[], dict] | Non
                 return stored["value"]
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError):
             pass
-    if compute is None:
-        return None
-    value = compute()
+    return None
+
+
+def _cache_write(cache_file: Path | None, key: str, value: dict) -> None:
     if cache_file is not None:
         write_json({"key": key, "value": value}, cache_file)
-    return value
 
 
 def _summarise(p: TriclParams, inst: Instances, metrics: dict, history: list,
@@ -562,7 +559,7 @@ def tricl_encode(params: dict[str, Any], objects_path: str | Path, hyperedges_pa
     knowledge = refine_knowledge(params, inst, scenes, p, node_file, out_dir, progress)
     del scenes
     clock.mark("knowledge")
-    probe = run_probes(inst, node_file, p, text_probe)
+    probe = run_probes(inst, node_file, text_probe)
     clock.mark("probe")
     metrics = {
         "probe": probe,
