@@ -185,6 +185,46 @@ def test_incremental_decoding_matches_the_full_pass():
     assert abs(full[0, :n].mean().item() - logps[0]) < 1e-5
 
 
+def test_dropping_ended_sequences_changes_no_token_logprob_or_sample(monkeypatch):
+    """generate drops the rows that ended from its working batch and decodes ``copies`` from
+    one encoding: every token, mean log-prob, truncation flag and the generator's state after
+    sampling equal a decoding that keeps every row to the end (the code before)."""
+    torch.manual_seed(0)
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    model = tiny.TinyPlanner(cfg).eval()
+    ex = tiny.featurise(records(6), cfg, tiny.HashedText(), with_targets=False)
+    small, big = tiny.collate(ex), tiny.collate(ex * 8)  # 48 rows: drops happen
+    drops = []
+    keep = tiny._Working.keep
+    monkeypatch.setattr(tiny._Working, "keep", lambda self, k: (drops.append(int((~k).sum())),
+                                                               keep(self, k))[1])
+    runs = {}
+    for name, floor in (("dropping", tiny.MIN_WORKING_ROWS), ("every row", 10 ** 6)):
+        monkeypatch.setattr(tiny, "MIN_WORKING_ROWS", floor)
+        gen = torch.Generator().manual_seed(3)
+        out = model.generate(small, max_new_tokens=40, temperature=1.0, generator=gen,
+                             copies=8)
+        runs[name] = (out, gen.get_state())
+        if name == "dropping":
+            assert sum(drops) >= 8, drops  # rows were dropped: the comparison is not vacuous
+    gen = torch.Generator().manual_seed(3)
+    flat = model.generate(big, max_new_tokens=40, temperature=1.0, generator=gen)
+    assert runs["dropping"][0] == runs["every row"][0] == flat
+    assert torch.equal(runs["dropping"][1], runs["every row"][1])
+    assert torch.equal(runs["dropping"][1], gen.get_state())
+    lengths = {s.index(tiny.EOS) if tiny.EOS in s else 40 for s in flat[0]}
+    assert len(lengths) >= 4, lengths  # the rows end at different steps
+
+
+def test_rows_to_keep_leaves_a_floor_of_rows():
+    ended = torch.tensor([True] * 20 + [False] * 3)
+    keep = tiny._rows_to_keep(ended)
+    assert int(keep.sum()) == tiny.MIN_WORKING_ROWS
+    assert keep[20:].all() and keep[:tiny.MIN_WORKING_ROWS - 3].all()
+    many = torch.tensor([True, False] * 20)
+    assert torch.equal(tiny._rows_to_keep(many), ~many)
+
+
 def test_precomputed_teacher_forcing_gives_the_same_loss_and_gradients():
     """featurise's grammar states and pointer codes (padded by collate) are what the model
     would derive from the targets at every step: same logits, loss and gradients."""

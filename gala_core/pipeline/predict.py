@@ -96,11 +96,12 @@ class TinyRunner:
         return examples
 
     def run(self, items: list, max_new_tokens: int, temperature: float = 0.0,
-            generator=None) -> list[tuple[str, list[str], float, bool]]:
+            generator=None, copies: int = 1) -> list[tuple[str, list[str], float, bool]]:
+        """Plans of ``items * copies`` (copy-major), the items encoded once."""
         seqs, logps, hit = self.model.generate(self.tiny.collate(items), max_new_tokens,
-                                               temperature, generator)
+                                               temperature, generator, copies=copies)
         out = []
-        for e, s, lp, h in zip(items, seqs, logps, hit):
+        for e, s, lp, h in zip(items * copies, seqs, logps, hit):
             plan = self.tiny.decode_tokens(s, e.mentions)
             out.append(("\n".join(plan), plan, float(lp), bool(h)))
         return out
@@ -134,8 +135,11 @@ class InternVLRunner:
         return records
 
     def run(self, items: list, max_new_tokens: int, temperature: float = 0.0,
-            generator=None) -> list[tuple[str, list[str], float | None, bool]]:
+            generator=None, copies: int = 1) -> list[tuple[str, list[str], float | None, bool]]:
+        """Plans of ``items * copies`` (copy-major), in chunks of ``max_sequences``."""
         import torch
+
+        items = items * copies
 
         from gala_core.data.plans import split_steps
         from gala_core.planning.records import plan_from_text
@@ -280,8 +284,8 @@ class _Decoder:
             greedy = self.runner.run(items, self.max_new)
             sampled = []
             if self.n_cand > 1:  # B x N sequences; the internvl runner cuts them into chunks
-                flat = self.runner.run(items * self.n_cand, self.max_new, self.temperature,
-                                       self.generator)
+                flat = self.runner.run(items, self.max_new, self.temperature, self.generator,
+                                       copies=self.n_cand)
                 sampled = [flat[k * len(items):(k + 1) * len(items)]
                            for k in range(self.n_cand)]
             for j, rec in enumerate(chunk):

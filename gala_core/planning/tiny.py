@@ -792,49 +792,120 @@ class TinyPlanner(nn.Module):
 
     @torch.no_grad()
     def generate(self, batch: dict[str, torch.Tensor], max_new_tokens: int = 512,
-                 temperature: float = 0.0, generator: torch.Generator | None = None
-                 ) -> tuple[list[list[int]], list[float], list[bool]]:
+                 temperature: float = 0.0, generator: torch.Generator | None = None,
+                 copies: int = 1) -> tuple[list[list[int]], list[float], list[bool]]:
         """Greedy (temperature 0) or sampled decoding with a KV cache.
+
+        ``copies`` = N decodes each of the batch's B records N times, as the batch of B x N
+        rows ``records * N`` would (copy-major), from one encoding of the B records.
+
+        A sequence that has ended leaves the working batch (its rows of the caches, memory and
+        pointer state are dropped), so a batch no longer decodes every sequence for as long as
+        its longest one: sampled candidates often end at 20 tokens beside one that runs to
+        ``max_new_tokens``. Sampling still draws from the whole batch's (B, V) distribution,
+        ended rows given a point mass, so the generator's stream, and every sample, is what it
+        was with the ended rows decoded along.
 
         Returns (token lists, mean token log-probs, hit max_new_tokens without EOS).
         """
         memory, pad = self.encode(batch)
+        kept = {k: batch[k] for k in ("mention_mask", "mention_support", "mention_rank")
+                if k in batch}
+        if copies > 1:
+            memory, pad = memory.repeat(copies, 1, 1), pad.repeat(copies, 1)
+            kept = {k: v.repeat(copies, *([1] * (v.dim() - 1))) for k, v in kept.items()}
         mentions = memory[:, batch["task"].shape[1]:]
         b = memory.shape[0]
-        prev = self.bos(b)
-        state = torch.full((b, 1), NEED_VERB, dtype=torch.long)
-        caches: list = [None] * len(self.decoder.layers)
-        memory_kv = self._memory_kv(memory)
+        n_m = mentions.shape[1]
+        rows = torch.arange(b)  # the batch row of each working row
+        work = _Working(
+            prev=self.bos(b), state=torch.full((b, 1), NEED_VERB, dtype=torch.long),
+            caches=[None] * len(self.decoder.layers), memory_kv=self._memory_kv(memory),
+            pad=pad, mentions=mentions, batch=kept,
+            counts=torch.zeros(b, n_m, dtype=torch.long),
+            last=torch.full((b,), -1, dtype=torch.long), after_move=torch.zeros(b, dtype=torch.bool))
         done = torch.zeros(b, dtype=torch.bool)
+        ended = torch.zeros(b, dtype=torch.bool)  # working rows that ended, not yet dropped
         out: list[torch.Tensor] = []
         total, count = torch.zeros(b), torch.zeros(b)
-        n_m = mentions.shape[1]
-        counts = torch.zeros(b, n_m, dtype=torch.long)
-        last = torch.full((b,), -1, dtype=torch.long)
-        after_move = torch.zeros(b, dtype=torch.bool)
         for t in range(min(max_new_tokens, self.cfg.max_target_tokens)):
-            x = self._embed(mentions, prev, state, torch.tensor([t]))
-            h = self._step(x, caches, memory_kv, pad)
-            cover = _pointer_code(counts, last, batch, n_m).unsqueeze(1)
-            logits = self._head(h, mentions, state, batch["mention_mask"], cover)[:, -1]
+            x = self._embed(work.mentions, work.prev, work.state, torch.tensor([t]))
+            h = self._step(x, work.caches, work.memory_kv, work.pad)
+            cover = _pointer_code(work.counts, work.last, work.batch, n_m).unsqueeze(1)
+            logits = self._head(h, work.mentions, work.state, work.batch["mention_mask"],
+                                cover)[:, -1]
             logp = torch.log_softmax(logits, dim=-1)
+            live = rows[~ended]
             if temperature > 0:
-                nxt = torch.multinomial(torch.softmax(logits / temperature, dim=-1), 1,
-                                        generator=generator).squeeze(-1)
+                probs = torch.zeros(b, logits.shape[1])
+                probs[:, 0] = 1.0  # ended rows: a point mass, discarded below
+                probs[live] = torch.softmax(logits / temperature, dim=-1)[~ended]
+                nxt = torch.multinomial(probs, 1, generator=generator).squeeze(-1)[rows]
             else:
                 nxt = logp.argmax(-1)
-            nxt = torch.where(done, torch.zeros_like(nxt), nxt)
-            total += torch.where(done, torch.zeros(b), logp.gather(1, nxt[:, None]).squeeze(-1))
-            count += (~done).float()
-            out.append(nxt)
-            prev = nxt[:, None]
-            state = _next_state(state[:, 0], nxt)[:, None]
-            counts, last, after_move = _advance(counts, last, after_move, nxt, n_m)
-            done |= nxt == EOS
+            nxt = torch.where(ended, torch.zeros_like(nxt), nxt)
+            total[live] += logp.gather(1, nxt[:, None]).squeeze(-1)[~ended]
+            count[live] += 1.0
+            step = torch.zeros(b, dtype=torch.long)
+            step[rows] = nxt
+            out.append(step)
+            work.prev = nxt[:, None]
+            work.state = _next_state(work.state[:, 0], nxt)[:, None]
+            work.counts, work.last, work.after_move = _advance(
+                work.counts, work.last, work.after_move, nxt, n_m)
+            ended |= nxt == EOS
+            done[rows[ended]] = True
             if bool(done.all()):
                 break
+            # drop the ended rows once they are a quarter of the working batch (each drop
+            # copies the caches: dropping at every EOS costs more than it saves)
+            if len(rows) > MIN_WORKING_ROWS and 4 * int(ended.sum()) >= len(rows):
+                keep = _rows_to_keep(ended)
+                rows, ended = rows[keep], ended[keep]
+                work.keep(keep)
         seqs = torch.stack(out, 1).tolist() if out else [[] for _ in range(b)]
         return seqs, (total / count.clamp(min=1)).tolist(), (~done).tolist()
+
+
+# The working batch never shrinks below this many rows: MKL's sgemm sums a matrix of 1-3 rows
+# along another path than a taller one (the last bit differs, measured on this project's
+# AVX2 machines), and a row's logits must not depend on how many others are still decoding;
+# 16 leaves a margin for CPUs whose small-matrix path is wider
+MIN_WORKING_ROWS = 16
+
+
+def _rows_to_keep(ended: torch.Tensor) -> torch.Tensor:
+    """(working rows,) bool: every row still decoding, and the first ended ones while fewer
+    than ``MIN_WORKING_ROWS`` would be left."""
+    keep = ~ended
+    short = MIN_WORKING_ROWS - int(keep.sum())
+    if short > 0:
+        keep[torch.nonzero(ended).squeeze(-1)[:short]] = True
+    return keep
+
+
+@dataclass
+class _Working:
+    """The decoding state of the sequences still running (one row each)."""
+
+    prev: torch.Tensor
+    state: torch.Tensor
+    caches: list
+    memory_kv: list
+    pad: torch.Tensor
+    mentions: torch.Tensor
+    batch: dict
+    counts: torch.Tensor
+    last: torch.Tensor
+    after_move: torch.Tensor
+
+    def keep(self, keep: torch.Tensor) -> None:
+        """Drop the rows where ``keep`` (working rows,) is False."""
+        for name in ("prev", "state", "pad", "mentions", "counts", "last", "after_move"):
+            setattr(self, name, getattr(self, name)[keep])
+        self.caches = [None if c is None else (c[0][keep], c[1][keep]) for c in self.caches]
+        self.memory_kv = [(k[keep], v[keep]) for k, v in self.memory_kv]
+        self.batch = {k: v[keep] for k, v in self.batch.items()}
 
 
 def _project(mha: nn.MultiheadAttention, query: torch.Tensor | None,
