@@ -36,6 +36,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Protocol
 
 import numpy as np
@@ -172,7 +173,10 @@ def singular(word: str) -> str:
     return word
 
 
+@lru_cache(maxsize=1 << 16)
 def _words(text: str) -> tuple[str, ...]:
+    # cached: grounding compares every category's lemma and aliases with each argument, the
+    # same few hundred names millions of times over a benchmark's plans
     return tuple(singular(w) for w in text.split("_") if w)
 
 
