@@ -218,3 +218,30 @@ def test_predict_reads_its_features_from_the_cache_and_writes_the_same_plans(
     assert run("b") == first and built == ["hashed"]  # a hit: no encoder built
     monkeypatch.setenv(feature_cache.CACHE_ENV, "off")
     assert run("c") == first and built == ["hashed", "hashed"]
+
+
+def test_task_token_states_are_those_of_batches_in_record_order():
+    """token_states encodes each distinct text once, in batches sorted by length (a short last
+    batch padded by a filler text): every text's states equal, bit for bit, what batches of 32
+    in record order gave (the code before), repeated texts included."""
+    encoder = tiny.text_encoder("minilm")
+    words = "put the washed apple and two mugs from the cabinet into the fridge".split()
+    texts = [" ".join(words[:1 + (7 * i) % len(words)]) for i in range(45)]
+    texts += texts[:20] + ["", "fridge"]  # repeats, an empty and a one-word text
+    st = encoder.embedder.model
+    tok, bert = st.tokenizer, st[0].auto_model
+    reference = []
+    with torch.no_grad(), encoder.embedder.threads():
+        for i in range(0, len(texts), 32):
+            batch = tok(texts[i:i + 32], padding=True, truncation=True, max_length=24,
+                        return_tensors="pt")
+            hidden = bert(**batch).last_hidden_state
+            reference += [h[m.bool()].numpy().astype(np.float32)
+                          for h, m in zip(hidden, batch["attention_mask"])]
+    states = encoder.token_states(texts, 24)
+    assert len(states) == len(texts) == 67
+    assert len({len(s) for s in states}) >= 8  # texts of many lengths: batches were regrouped
+    for got, want in zip(states, reference):
+        assert got.dtype == np.float32 and np.array_equal(got, want)
+    alone = encoder.token_states(["fridge"], 24)  # one short text: the filler pads it
+    assert np.array_equal(alone[0], reference[-1])

@@ -354,17 +354,37 @@ class MiniLMText:
 
     @torch.no_grad()
     def token_states(self, texts: list[str], max_tokens: int) -> list[np.ndarray]:
+        """Last hidden states (tokens, 384) of each text, one array per text (a repeated text
+        shares its array).
+
+        Each distinct text is encoded once, in batches of similar length: task texts repeat
+        (every instance of an activity and scene in a generated household or ActPlan-1K shares
+        one) and ALFRED's are 4 to 26 tokens, so batches in record order were 60 % padding.
+        A text's states do not depend on the other texts of its batch (their padding is
+        masked), as long as the batch's matrix has enough token rows to keep MKL's sgemm on
+        its usual summation path (``MIN_WORKING_ROWS``; a short last batch gets a filler
+        text), so the arrays are the ones batches in record order gave (a test holds it).
+        """
         st = self.embedder.model
         tok, bert = st.tokenizer, st[0].auto_model
-        out: list[np.ndarray] = []
+        distinct = list(dict.fromkeys(texts))
+        lengths = [len(ids) for ids in tok(distinct, truncation=True,
+                                           max_length=max_tokens)["input_ids"]]
+        order = sorted(range(len(distinct)), key=lambda i: (lengths[i], i))
+        states: dict[str, np.ndarray] = {}
         with self.embedder.threads():
-            for i in range(0, len(texts), 32):
-                batch = tok(texts[i:i + 32], padding=True, truncation=True,
+            for i in range(0, len(order), 32):
+                chunk = [distinct[j] for j in order[i:i + 32]]
+                # a batch of a few short texts: a longer filler text pads it to enough rows
+                filler = ([distinct[order[-1]]] if len(chunk) * lengths[order[i + len(chunk)
+                                                                             - 1]]
+                          < MIN_WORKING_ROWS else [])
+                batch = tok(chunk + filler, padding=True, truncation=True,
                             max_length=max_tokens, return_tensors="pt")
                 hidden = bert(**batch).last_hidden_state
-                for h, m in zip(hidden, batch["attention_mask"]):
-                    out.append(h[m.bool()].numpy().astype(np.float32))
-        return out
+                for text, h, m in zip(chunk, hidden, batch["attention_mask"]):
+                    states[text] = h[m.bool()].numpy().astype(np.float32)
+        return [states[t] for t in texts]
 
 
 def text_encoder(name: str):
