@@ -134,6 +134,19 @@ def plans_for(samples: list[dict], source: str, reference: str = "gold_1"
 # ----------------------------------------------------------------------------------- scoring
 
 
+def _parsed(sample: dict, cache: dict) -> tuple[Any, str | None]:
+    """(problem, None) or (None, why) for a sample's BDDL, parsed once per evaluation: the
+    cache is ``score_samples``' ``ref_cache``, shared by every plan source."""
+    source = sample["bddl_path"] or sample["sample_id"]
+    key = ("parsed", source, sample["bddl"])
+    if key not in cache:
+        try:
+            cache[key] = (parse_problem(sample["bddl"], source=source), None)
+        except BddlError as exc:
+            cache[key] = (None, f"malformed BDDL: {exc}")
+    return cache[key]
+
+
 def score_samples(samples: list[dict], plans: dict[str, list[str]],
                   references: dict[str, list[str]], cfg: dict[str, Any], *, embedder=None,
                   progress: bool = True, desc: str = "evaluate", judge=None,
@@ -196,10 +209,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
             if not s["bddl_ok"]:
                 row["excluded"] = "; ".join(s["problems"]) or "malformed BDDL"
             else:
-                try:
-                    problem = parse_problem(s["bddl"], source=s["bddl_path"] or sid)
-                except BddlError as exc:
-                    row["excluded"] = f"malformed BDDL: {exc}"
+                problem, row["excluded"] = _parsed(s, ref_cache)
                 if problem is not None and problem.goal_problem:
                     # reported, not repaired into a goal that an absent object makes unreachable
                     row["excluded"], problem = problem.goal_problem, None

@@ -69,11 +69,12 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
     metrics: dict[str, dict] = {}
     titled: dict[str, dict] = {}
     lines: list[str] = []
+    ref_cache: dict = {}  # parsed problems and reference simulations, shared by the sets
     for (key, split), entry in prediction_sets(pred_dir).items():
         subset = [s for s in samples if s["split"] == split]
         rows = ev.score_samples(subset, entry["plans"], refs, cfg, embedder=embedder,
                                 progress=progress, desc=f"evaluate[{key}.{split}]",
-                                executor=executor)
+                                executor=executor, ref_cache=ref_cache)
         if scored is not None:
             scored[(key, split)] = (entry["plans"], rows)
         agg = ev.aggregate(rows)
