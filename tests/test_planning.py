@@ -196,8 +196,12 @@ def test_dropping_ended_sequences_changes_no_token_logprob_or_sample(monkeypatch
     small, big = tiny.collate(ex), tiny.collate(ex * 8)  # 48 rows: drops happen
     drops = []
     keep = tiny._Working.keep
-    monkeypatch.setattr(tiny._Working, "keep", lambda self, k: (drops.append(int((~k).sum())),
-                                                               keep(self, k))[1])
+
+    def counting_keep(self, k):
+        drops.append(int((~k).sum()))
+        keep(self, k)
+
+    monkeypatch.setattr(tiny._Working, "keep", counting_keep)
     runs = {}
     for name, floor in (("dropping", tiny.MIN_WORKING_ROWS), ("every row", 10 ** 6)):
         monkeypatch.setattr(tiny, "MIN_WORKING_ROWS", floor)
