@@ -139,11 +139,10 @@ class InternVLRunner:
         """Plans of ``items * copies`` (copy-major), in chunks of ``max_sequences``."""
         import torch
 
-        items = items * copies
-
         from gala_core.data.plans import split_steps
         from gala_core.planning.records import plan_from_text
 
+        items = items * copies
         texts = []
         for i in range(0, len(items), self.max_sequences):
             seed = None

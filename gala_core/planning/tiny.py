@@ -368,22 +368,21 @@ class MiniLMText:
         st = self.embedder.model
         tok, bert = st.tokenizer, st[0].auto_model
         distinct = list(dict.fromkeys(texts))
-        lengths = [len(ids) for ids in tok(distinct, truncation=True,
-                                           max_length=max_tokens)["input_ids"]]
+        encoded = tok(distinct, truncation=True, max_length=max_tokens)  # tokenised once
+        lengths = [len(ids) for ids in encoded["input_ids"]]
         order = sorted(range(len(distinct)), key=lambda i: (lengths[i], i))
         states: dict[str, np.ndarray] = {}
         with self.embedder.threads():
             for i in range(0, len(order), 32):
-                chunk = [distinct[j] for j in order[i:i + 32]]
-                # a batch of a few short texts: a longer filler text pads it to enough rows
-                filler = ([distinct[order[-1]]] if len(chunk) * lengths[order[i + len(chunk)
-                                                                             - 1]]
-                          < MIN_WORKING_ROWS else [])
-                batch = tok(chunk + filler, padding=True, truncation=True,
-                            max_length=max_tokens, return_tensors="pt")
+                rows = order[i:i + 32]
+                # a batch of a few short texts: the longest text pads it to enough token rows
+                if len(rows) * lengths[rows[-1]] < MIN_WORKING_ROWS:
+                    rows = [*rows, order[-1]]
+                batch = tok.pad({k: [v[j] for j in rows] for k, v in encoded.items()},
+                                return_tensors="pt")
                 hidden = bert(**batch).last_hidden_state
-                for text, h, m in zip(chunk, hidden, batch["attention_mask"]):
-                    states[text] = h[m.bool()].numpy().astype(np.float32)
+                for j, h, m in zip(order[i:i + 32], hidden, batch["attention_mask"]):
+                    states[distinct[j]] = h[m.bool()].numpy().astype(np.float32)
         return [states[t] for t in texts]
 
 
@@ -906,7 +905,8 @@ def _rows_to_keep(ended: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class _Working:
-    """The decoding state of the sequences still running (one row each)."""
+    """The decoding state of the working rows (one sequence each): every sequence still
+    decoding, and ended ones while dropping them would leave too few rows (``_rows_to_keep``)."""
 
     prev: torch.Tensor
     state: torch.Tensor
