@@ -15,7 +15,7 @@ one whose full-train run costs the least: its optimiser steps on the whole train
 its CPU seconds a step measured in the folds (one thread), ties to the earlier candidate. Usage:
 
     python measure/alfred_finetune_schedule.py --data runs/alfred \\
-        --candidate today: --candidate nodrop8:benchmarks.alfred.finetune.epochs=8,... \\
+        --candidate today: --candidate e8:benchmarks.alfred.finetune.epochs=8,... \\
         --json results/alfred_finetune_schedule.json
 """
 
@@ -31,16 +31,15 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
+# ALFRED's own finetune keys (benchmarks.alfred.finetune.*: a shared finetune.* key it sets
+# itself is refused); the first is today's schedule, the second the one it replaced
+_TINY = "benchmarks.alfred.finetune.tiny"
 DEFAULT_CANDIDATES = (
     "today:",
-    "bucket:benchmarks.alfred.finetune.bucket=encoder",
-    "nodrop:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0",
-    "nodrop8:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
-    "benchmarks.alfred.finetune.epochs=8",
-    "nodrop8ffn2:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
-    "benchmarks.alfred.finetune.epochs=8,finetune.tiny.ffn_mult=2",
-    "nodrop5:benchmarks.alfred.finetune.bucket=encoder,finetune.tiny.dropout=0.0,"
-    "benchmarks.alfred.finetune.epochs=5",
+    f"drop4x:{_TINY}.dropout=0.1,{_TINY}.ffn_mult=4",
+    "epochs12:benchmarks.alfred.finetune.epochs=12",
+    f"d96:{_TINY}.d_model=96",
+    f"enc1:{_TINY}.encoder_layers=1",
 )
 
 
@@ -170,7 +169,7 @@ def main() -> int:
                 continue
             params = benchmark_params("alfred", [
                 f"benchmarks.alfred.root={Path(args.root).resolve()}",
-                f"finetune.num_threads={args.threads}", "planner.num_candidates=1",
+                f"benchmarks.alfred.finetune.num_threads={args.threads}", "planner.num_candidates=1",
                 *overrides], REPO / "conf")
             cells = []
             for k, held_acts in enumerate(folds):

@@ -67,7 +67,7 @@ def main() -> int:
 
     params = benchmark_params("alfred", [f"benchmarks.alfred.root={Path(args.root).resolve()}",
                                          f"benchmarks.alfred.finetune.epochs={args.epochs}",
-                                         f"finetune.num_threads={args.threads}",
+                                         f"benchmarks.alfred.finetune.num_threads={args.threads}",
                                          "planner.num_candidates=1", *args.set], REPO / "conf")
     embedder = shared_embedder()
     report: dict = {"overrides": args.set, "fit_records": len(fit), "held_records": len(held),

@@ -86,7 +86,8 @@ def run_stage(name: str, params: dict, d: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", default=str(REPO.parent / "shared" / "alfred"))
-    ap.add_argument("--threads", type=int, default=1, help="torch threads (finetune.num_threads)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch threads (finetune.num_threads; default: ALFRED's own setting)")
     ap.add_argument("--out", default=None, help="artifact folder (default: a scratch folder)")
     ap.add_argument("--stages", nargs="*", default=list(STAGES))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -97,13 +98,14 @@ def main() -> int:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
 
-    torch.set_num_threads(args.threads)
     from gala_core.params import benchmark_params
 
     params = benchmark_params("alfred", [f"benchmarks.alfred.root={Path(args.root).resolve()}",
                                          *args.set], REPO / "conf")
-    # the stages' own thread settings follow the budget
-    params["finetune"]["num_threads"] = args.threads
+    if args.threads:  # the stages' own thread settings follow the budget
+        params["finetune"]["num_threads"] = args.threads
+    args.threads = params["finetune"]["num_threads"]
+    torch.set_num_threads(args.threads)
     times: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(args.out or tmp)

@@ -34,11 +34,13 @@ benchmarks:
     # default 100 would take hours; the tiny planner trains in batches of 64 (per-step overhead
     # dominates on 2 cores at 16)
     tricl: {epochs: 2}
-    # bucket: encoder, chosen on train (measure/alfred_finetune_schedule.py, two activity-grouped
-    # folds, results/alfred_finetune_schedule.json): out-of-fold Exec / LCS / Corr 99.0 / 0.681 /
-    # 52.2 against 98.5 / 0.657 / 45.5 bucketing by plan length, and 5 % cheaper a step; fewer
-    # epochs (10: Corr 44.5), no dropout (8 epochs: 40.6), half the FFN, or twice the learning
-    # rate with 5-8 epochs (8 epochs, no dropout, half the FFN: 98.8 / 0.656 / 44.7 at 173 CPU s
-    # a full train against 364) fall outside the rule's tolerance of today's schedule
+    # the schedule, chosen on train (measure/alfred_finetune_schedule.py at ff7a334: two
+    # activity-grouped folds, greedy, results/alfred_finetune_schedule.json; rule: the cheapest
+    # candidate within 1 point of the reference's out-of-fold Exec and Corr and no lower LCS):
+    # no dropout and half the FFN, out-of-fold Exec / LCS / Corr 98.9 / 0.683 / 52.7 against
+    # 99.1 / 0.682 / 52.9 with dropout 0.1 and 4x, at 172 CPU s a full train against 300.
+    # Cheaper ones lose Corr: 12 epochs 47.1, 10 epochs 43.7, d_model 96 49.4, one encoder
+    # layer 49.8. Two threads: 1.5x a step on this 2-core machine, the same bytes at every
+    # rerun with two threads (not the bytes of one thread)
     finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
-               bucket: encoder}
+               bucket: encoder, num_threads: 2, tiny: {dropout: 0.0, ffn_mult: 2}}
