@@ -163,6 +163,28 @@ def test_finetune_model_is_byte_identical_from_the_feature_cache(tmp_path, cache
         (tmp_path / "b" / "model" / "config.json").read_text()
 
 
+def test_two_thread_training_gives_the_same_model_bytes_twice(tmp_path, cache_dir,
+                                                             threads_restored):
+    """ALFRED trains on 2 threads (conf/benchmark/alfred.yaml): the setting must stay
+    deterministic run to run, with dropout on (its masks come from the seeded generator)."""
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.sft_build import sft_build
+    from tests.test_planning import _sft_inputs
+
+    params = _sft_inputs(tmp_path)
+    sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+              tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+    params["finetune"] = conf_section("finetune")
+    params["finetune"].update(max_steps=4, epochs=4, resume="never", num_threads=2)
+    params["finetune"]["tiny"].update(d_model=64, heads=2, text_encoder="hashed", dropout=0.1)
+    runs = []
+    for name in ("a", "b"):
+        stats = finetune(params, tmp_path / "sft", tmp_path / name, progress=False)
+        assert stats["train_threads"] == [2] and stats["steps"] == 4
+        runs.append((tmp_path / name / "model" / "model.safetensors").read_bytes())
+    assert runs[0] == runs[1]
+
+
 def test_bucketing_by_encoder_length_pads_the_encoder_less(tmp_path):
     from gala_core.pipeline.finetune import _bucket_lengths
     from gala_core.planning.train import epoch_batches
