@@ -191,8 +191,10 @@ def main(argv: list[str] | None = None) -> int:
                 best = (key, reading, name)
         report["readings"][reading] = block
     report["chosen"] = {"reading": best[1], "candidate": best[2],
+                        "constraints_met": best[0][0],
                         "rule": "highest out-of-fold MCC among candidates meeting the fit's "
-                                "constraints, over the readings measured"}
+                                "constraints, over the readings measured (when none meets "
+                                "them: the highest MCC, constraints_met false)"}
     if a.json:
         write_results(a.json, report)
     print(json.dumps(report["chosen"]))
