@@ -374,14 +374,14 @@ class MiniLMText:
         states: dict[str, np.ndarray] = {}
         with self.embedder.threads():
             for i in range(0, len(order), 32):
-                rows = order[i:i + 32]
+                chunk = order[i:i + 32]
                 # a batch of a few short texts: the longest text pads it to enough token rows
-                if len(rows) * lengths[rows[-1]] < MIN_WORKING_ROWS:
-                    rows = [*rows, order[-1]]
-                batch = tok.pad({k: [v[j] for j in rows] for k, v in encoded.items()},
+                filler = ([order[-1]] if len(chunk) * lengths[chunk[-1]] < MIN_WORKING_ROWS
+                          else [])
+                batch = tok.pad({k: [v[j] for j in chunk + filler] for k, v in encoded.items()},
                                 return_tensors="pt")
                 hidden = bert(**batch).last_hidden_state
-                for j, h, m in zip(order[i:i + 32], hidden, batch["attention_mask"]):
+                for j, h, m in zip(chunk, hidden, batch["attention_mask"]):
                     states[distinct[j]] = h[m.bool()].numpy().astype(np.float32)
         return [states[t] for t in texts]
 
