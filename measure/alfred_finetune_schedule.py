@@ -31,15 +31,16 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-# ALFRED's own finetune keys (benchmarks.alfred.finetune.*: a shared finetune.* key it sets
-# itself is refused); the first is today's schedule, the second the one it replaced
-_TINY = "benchmarks.alfred.finetune.tiny"
+# a key ALFRED sets itself is overridden as benchmarks.alfred.finetune.* (the shared finetune.*
+# one is refused), any other as the shared key; the first candidate is today's schedule, the
+# second the one it replaced
+OWN = "benchmarks.alfred.finetune"
 DEFAULT_CANDIDATES = (
     "today:",
-    f"drop4x:{_TINY}.dropout=0.1,{_TINY}.ffn_mult=4",
-    "epochs12:benchmarks.alfred.finetune.epochs=12",
-    f"d96:{_TINY}.d_model=96",
-    f"enc1:{_TINY}.encoder_layers=1",
+    f"drop4x:{OWN}.tiny.dropout=0.1,{OWN}.tiny.ffn_mult=4",
+    f"epochs12:{OWN}.epochs=12",
+    "d96:finetune.tiny.d_model=96",
+    "enc1:finetune.tiny.encoder_layers=1",
 )
 
 
@@ -169,7 +170,7 @@ def main() -> int:
                 continue
             params = benchmark_params("alfred", [
                 f"benchmarks.alfred.root={Path(args.root).resolve()}",
-                f"benchmarks.alfred.finetune.num_threads={args.threads}", "planner.num_candidates=1",
+                f"{OWN}.num_threads={args.threads}", "planner.num_candidates=1",
                 *overrides], REPO / "conf")
             cells = []
             for k, held_acts in enumerate(folds):

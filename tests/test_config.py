@@ -151,3 +151,27 @@ def test_an_override_a_benchmark_shadows_is_an_error_naming_the_key_to_set():
     own = benchmark_params("actplan1k", ["benchmarks.actplan1k.tricl.views.node_feature_mask=0.4"],
                            REPO_CONF)
     assert own["tricl"]["views"]["node_feature_mask"] == 0.4
+
+
+def test_the_alfred_schedule_scripts_default_candidates_compose_to_what_they_name():
+    """measure/alfred_finetune_schedule.py's candidates must pass compose's refusal of shared
+    keys ALFRED sets itself, and Hydra's of keys ALFRED's own section lacks."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "alfred_finetune_schedule",
+        Path(__file__).resolve().parents[1] / "measure" / "alfred_finetune_schedule.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    from gala_core.params import benchmark_params
+
+    composed = {}
+    for text in script.DEFAULT_CANDIDATES:
+        name, overrides = script.parse_candidate(text)
+        ft = benchmark_params("alfred", [f"{script.OWN}.num_threads=1", *overrides])["finetune"]
+        composed[name] = (ft["epochs"], ft["tiny"]["dropout"], ft["tiny"]["ffn_mult"],
+                          ft["tiny"]["d_model"], ft["tiny"]["encoder_layers"], ft["num_threads"])
+    assert composed == {"today": (15, 0.0, 2, 128, 2, 1), "drop4x": (15, 0.1, 4, 128, 2, 1),
+                        "epochs12": (12, 0.0, 2, 128, 2, 1), "d96": (15, 0.0, 2, 96, 2, 1),
+                        "enc1": (15, 0.0, 2, 128, 1, 1)}
