@@ -104,8 +104,8 @@ def main() -> int:
                                          *args.set], REPO / "conf")
     if args.threads:  # the stages' own thread settings follow the budget
         params["finetune"]["num_threads"] = args.threads
-    args.threads = params["finetune"]["num_threads"]
-    torch.set_num_threads(args.threads)
+    threads = params["finetune"]["num_threads"]
+    torch.set_num_threads(threads)
     times: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(args.out or tmp)
@@ -126,12 +126,12 @@ def main() -> int:
         finally:
             os.chdir(cwd)
     total = sum(t["wall_s"] for t in times.values())
-    print(f"== total                  wall {total:8.1f}s on {args.threads} threads "
+    print(f"== total                  wall {total:8.1f}s on {threads} threads "
           f"(load average {os.getloadavg()[0]:.1f})")
     if args.json:
         from gala_core.provenance import write_results
 
-        write_results(args.json, {"threads": args.threads, "overrides": args.set,
+        write_results(args.json, {"threads": threads, "overrides": args.set,
                                   "stages": times, "total_wall_s": total})
     return 0
 
