@@ -40,7 +40,7 @@ benchmarks:
     # no dropout and half the FFN, out-of-fold Exec / LCS / Corr 98.9 / 0.683 / 52.7 against
     # 99.1 / 0.682 / 52.9 with dropout 0.1 and 4x, at 172 CPU s a full train against 300.
     # Cheaper ones lose Corr: 12 epochs 47.1, 10 epochs 43.7, d_model 96 49.4, one encoder
-    # layer 49.8. Two threads: 1.5x a step on this 2-core machine, the same bytes at every
-    # rerun with two threads (not the bytes of one thread)
+    # layer 49.8. Two threads (276 CPU s in 158.5 s wall, results/alfred_dag.json): the same
+    # bytes at every rerun with two threads (not the bytes of one thread)
     finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
                bucket: encoder, num_threads: 2, tiny: {dropout: 0.0, ffn_mult: 2}}
