@@ -156,15 +156,9 @@ def test_an_override_a_benchmark_shadows_is_an_error_naming_the_key_to_set():
 def test_the_alfred_schedule_scripts_default_candidates_compose_to_what_they_name():
     """measure/alfred_finetune_schedule.py's candidates must pass compose's refusal of shared
     keys ALFRED sets itself, and Hydra's of keys ALFRED's own section lacks."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location(
-        "alfred_finetune_schedule",
-        Path(__file__).resolve().parents[1] / "measure" / "alfred_finetune_schedule.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
     from gala_core.params import benchmark_params
+
+    script = _measure_script("alfred_finetune_schedule")
 
     composed = {}
     for text in script.DEFAULT_CANDIDATES:
@@ -175,3 +169,52 @@ def test_the_alfred_schedule_scripts_default_candidates_compose_to_what_they_nam
     assert composed == {"today": (15, 0.0, 2, 128, 2, 1), "drop4x": (15, 0.1, 4, 128, 2, 1),
                         "epochs12": (12, 0.0, 2, 128, 2, 1), "d96": (15, 0.0, 2, 96, 2, 1),
                         "enc1": (15, 0.0, 2, 128, 1, 1)}
+
+
+def _measure_script(name: str):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        name, Path(__file__).resolve().parents[1] / "measure" / f"{name}.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
+def test_the_planner_choice_candidates_compose_to_what_they_name():
+    """measure/planner_choice.py's candidates set the key each names on ActPlan-1K."""
+    from gala_core.params import benchmark_params
+
+    script = _measure_script("planner_choice")
+    got = {}
+    for choice, candidates in script.CHOICES.items():
+        for name, overrides in candidates.items():
+            ft = benchmark_params("actplan1k", overrides)["finetune"]
+            got[(choice, name)] = (ft["tiny"]["tricl_norm"], ft["joint"]["enabled"])
+    assert got == {("tricl_norm", "none"): ("none", False),
+                   ("tricl_norm", "standardise"): ("standardise", False),
+                   ("tricl_norm", "layernorm"): ("layernorm", False),
+                   ("joint", "separate"): ("none", False), ("joint", "joint"): ("none", True)}
+
+
+def test_planner_choice_asks_joint_for_a_gain_its_interval_does_not_cross_zero():
+    script = _measure_script("planner_choice")
+
+    def figures(low, diff, joint_exec):
+        return {"separate": {"mean": {"exec": 80.0, "lcs": 0.2}},
+                "joint": {"mean": {"exec": joint_exec, "lcs": 0.2},
+                          "vs_separate": {"exec": {"diff": diff, "low": low, "high": diff + 1}}}}
+
+    # a higher mean whose interval crosses 0 keeps the cheaper separate encoder
+    assert script.choose("joint", ["separate", "joint"], figures(-0.5, 1.0, 81.0))[1] == \
+        "separate"
+    assert script.choose("joint", ["separate", "joint"], figures(0.2, 1.0, 81.0))[1] == "joint"
+    # tricl_norm: the highest mean Exec; a tie keeps the earlier candidate
+    norm = {"none": {"mean": {"exec": 79.0, "lcs": 0.2}},
+            "layernorm": {"mean": {"exec": 79.0, "lcs": 0.2}},
+            "standardise": {"mean": {"exec": 79.0, "lcs": 0.3}}}
+    assert script.choose("tricl_norm", ["none", "layernorm", "standardise"], norm)[1] == \
+        "standardise"
+    del norm["standardise"]
+    assert script.choose("tricl_norm", ["none", "layernorm"], norm)[1] == "none"

@@ -37,9 +37,9 @@ tiny:
   text_encoder: minilm
   # the TriCL block (16 + 16 PCA components and D's 3 per mention) before it joins the text
   # features: none | standardise (per column, statistics of train's mentions) | layernorm (its
-  # own LayerNorm). Chosen on ActPlan-1K train out of fold (measure/tricl_block_norm.py,
-  # highest Exec over seeds 0 1 2, results/tricl_block_norm.json): none 79.28, standardise
-  # 79.20, layernorm 79.14, every difference well inside its interval
+  # own LayerNorm). Chosen on ActPlan-1K train out of fold (measure/planner_choice.py
+  # --choice tricl_norm, highest Exec over seeds 0 1 2, results/tricl_block_norm.json): none
+  # 79.28, standardise 79.20, layernorm 79.14, every difference well inside its interval
   tricl_norm: none
 # Joint training (Table 2's "GaLa (joint)" row; gala_core/planning/joint.py): the TriCL block's
 # columns come from a live TriCL encoder, initialised from tricl-encode's encoder.pt, trained

@@ -1,25 +1,34 @@
-"""Choose on ActPlan-1K train how the tiny planner scales its TriCL block (finetune.tiny.tricl_norm).
+"""Choose a planner option on ActPlan-1K train, out of fold: the TriCL block's scaling or joint training.
 
-The TriCL block of each mention (16 PCA components of w_i, 16 of d_j, D's 3) joins ~1,170 text
-and flag columns in one Linear; its columns spread 0.006-0.065 and an untrained D is nearly
-constant, so unscaled the planner can barely use it. The candidates are ``none``,
-``standardise`` (per column, statistics of the training mentions) and ``layernorm`` (its own
-LayerNorm). Each is measured out of fold on *train* alone (val is never read): train's SFT
+Each ``--choice`` is a fixed set of candidates, each a list of Hydra overrides, and a rule
+written down before any figure:
+
+- ``tricl_norm`` (``finetune.tiny.tricl_norm``): the TriCL block of each mention (16 PCA
+  components of w_i, 16 of d_j, D's 3) joins ~1,170 text and flag columns in one Linear; its
+  columns spread 0.006-0.065 and an untrained D is nearly constant, so unscaled the planner can
+  barely use it. Candidates ``none``, ``standardise`` (per column, statistics of the training
+  mentions) and ``layernorm`` (its own LayerNorm). Rule: the highest out-of-fold Exec (mean over
+  seeds), then LCS; a tie keeps the earlier candidate.
+- ``joint`` (``finetune.joint.enabled``): ``separate`` (the planner reads tricl-encode's fixed
+  outputs) or ``joint`` (L = L_plan + 0.5 L_TriCL, the encoder trained with the planner from
+  tricl-encode's checkpoint; predict encodes with it). Joint costs an encoder forward and
+  backward pass per step, so the rule asks more of it: ``joint`` only when its Exec gain over
+  ``separate`` has a 95 % interval above 0; else ``separate``.
+
+Each candidate is measured out of fold on *train* alone (val is never read): train's SFT
 records of an ActPlan-1K workspace (``data/actplan1k/sft/train.parquet``, built by the DAG
 with its default, inductive TriCL) are split into ``--folds`` folds grouped by activity
 (sklearn's GroupKFold: no activity on both sides); per fold the planner trains on the other
 folds through the finetune stage function, predicts the held-out fold through the predict
 stage function (greedy) and the benchmark's evaluation scores it. Every held-out instance is
 scored once per candidate and seed, so the figures are out-of-fold means over all of train;
-each candidate's difference from ``none`` has a two-level paired bootstrap interval (seeds and
-instances resampled).
+each candidate's difference from the first has a two-level paired bootstrap interval (seeds and
+instances resampled). Usage (after ``dvc repro sft-build@actplan1k`` in a workspace):
 
-The rule, fixed before any figure: the candidate with the highest out-of-fold Exec (mean over
-seeds), then LCS; a tie keeps the first in ``none, standardise, layernorm`` order. Usage
-(after ``dvc repro sft-build@actplan1k`` in a workspace):
-
-    python measure/tricl_block_norm.py --data /path/to/project/data/actplan1k \\
-        --json results/tricl_block_norm.json
+    python measure/planner_choice.py --choice tricl_norm --data /path/to/project/data/actplan1k \\
+        --seeds 0 1 2 --json results/tricl_block_norm.json
+    python measure/planner_choice.py --choice joint --data /path/to/project/data/actplan1k \\
+        --seeds 0 1 2 --json results/joint_default.json
 """
 
 from __future__ import annotations
@@ -33,7 +42,18 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-CANDIDATES = ("none", "standardise", "layernorm")
+#: choice -> (candidate -> its overrides); the first candidate is the baseline
+CHOICES = {
+    "tricl_norm": {"none": ["finetune.tiny.tricl_norm=none"],
+                   "standardise": ["finetune.tiny.tricl_norm=standardise"],
+                   "layernorm": ["finetune.tiny.tricl_norm=layernorm"]},
+    "joint": {"separate": ["finetune.joint.enabled=false"],
+              "joint": ["finetune.joint.enabled=true"]},
+}
+#: Step 1's artifacts that joint training and predict read (``finetune(graphs=...)``)
+GRAPH_FILES = {"objects": "objects.parquet", "hyperedges": "hyperedges.parquet",
+               "incidence": "incidence.parquet", "areas": "areas.parquet",
+               "scores": "attribute_scores.parquet", "samples": "samples.parquet"}
 METRICS = ("exec", "lcs", "corr")
 
 
@@ -58,10 +78,10 @@ def pooled(rows: list[dict]) -> dict:
     return out
 
 
-def run_fold(args, cand: str, seed: int, fit: list[dict], held: list[dict],
+def run_fold(args, overrides: list[str], seed: int, fit: list[dict], held: list[dict],
              held_samples: list[dict], data: Path, embedder) -> dict[str, dict]:
-    """Train the planner on ``fit`` with ``tricl_norm`` = ``cand`` through the finetune stage
-    function, predict ``held`` (greedy) and score it: ``{sample_id: its scores}``."""
+    """Train the planner on ``fit`` under a candidate's ``overrides`` through the finetune
+    stage function, predict ``held`` (greedy) and score it: ``{sample_id: its scores}``."""
     from gala_core.data import schema
     from gala_core.data.io import write_table
     from gala_core.evaluation.planner_rows import score_predictions
@@ -71,7 +91,7 @@ def run_fold(args, cand: str, seed: int, fit: list[dict], held: list[dict],
 
     params = benchmark_params("actplan1k", [
         f"benchmarks.actplan1k.root={Path(args.root).resolve()}",
-        f"finetune.tiny.tricl_norm={cand}", f"finetune.seed={seed}", f"planner.seed={seed}",
+        *overrides, f"finetune.seed={seed}", f"planner.seed={seed}",
         f"finetune.num_threads={args.threads}", "planner.num_candidates=1",
         *([f"finetune.epochs={args.epochs}"] if args.epochs else [])],
         REPO / "conf")
@@ -79,9 +99,12 @@ def run_fold(args, cand: str, seed: int, fit: list[dict], held: list[dict],
         d = Path(tmp)
         write_table(fit, d / "sft" / "train.parquet", schema.SFT_RECORDS)
         write_table(held, d / "sft" / "held.parquet", schema.SFT_RECORDS)
-        finetune(params, d / "sft", d / "ft", progress=False)
+        # Step 1's graphs and TriCL's checkpoint: read only under finetune.joint.enabled
+        graphs = {name: data / file for name, file in GRAPH_FILES.items()}
+        finetune(params, d / "sft", d / "ft", progress=False, graphs=graphs,
+                 tricl_checkpoint=data / "tricl" / "encoder.pt")
         predict(params, d / "sft", data / "objects.parquet", d / "ft" / "model", d / "pred",
-                progress=False)
+                progress=False, graphs=graphs)
         scored: dict = {}
         score_predictions(held_samples, d / "pred", params["evaluate"], embedder=embedder,
                           progress=False, scored=scored)
@@ -90,13 +113,35 @@ def run_fold(args, cand: str, seed: int, fit: list[dict], held: list[dict],
             if r.get("excluded") is None}
 
 
+def choose(name: str, candidates: list[str], figures: dict) -> tuple[str, str]:
+    """(the rule, in words; the candidate it picks) from each candidate's out-of-fold figures
+    (``mean`` and, past the first, ``vs_<first>`` intervals)."""
+    base = candidates[0]
+    if name == "joint":  # the costlier option must show a gain its interval does not cross 0
+        better = [c for c in candidates[1:]
+                  if figures[c][f"vs_{base}"]["exec"]["low"] > 0]
+        rule = (f"a candidate other than {base} only when its out-of-fold Exec gain over {base} "
+                "has a 95 % interval above 0 (the highest such gain); else " + base)
+        return rule, max(better, key=lambda c: figures[c][f"vs_{base}"]["exec"]["diff"],
+                         default=base)
+
+    def key(c):  # highest Exec, then LCS; ties keep the earlier candidate
+        mean = figures[c]["mean"]
+        return (mean["exec"], mean["lcs"], -candidates.index(c))
+
+    return ("highest out-of-fold Exec (mean over seeds), then LCS; a tie keeps the earlier of "
+            + ", ".join(candidates)), max(candidates, key=key)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="an ActPlan-1K workspace's artifact folder")
     ap.add_argument("--root", default=str(REPO.parent / "shared" / "actplan1k"))
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--seeds", nargs="+", type=int, default=[0])
-    ap.add_argument("--candidates", nargs="+", default=list(CANDIDATES), choices=CANDIDATES)
+    ap.add_argument("--choice", choices=sorted(CHOICES), default="tricl_norm")
+    ap.add_argument("--candidates", nargs="+", default=None,
+                    help="a subset of the choice's candidates (default: all, in order)")
     ap.add_argument("--epochs", type=int, default=0,
                     help="planner epochs (0: the benchmark's default); fewer to fit a time budget")
     ap.add_argument("--work", default=None,
@@ -107,6 +152,12 @@ def main() -> int:
     ap.add_argument("--n-boot", type=int, default=10_000)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    choice = CHOICES[args.choice]
+    args.candidates = args.candidates or list(choice)
+    unknown = sorted(set(args.candidates) - set(choice))
+    if unknown:
+        ap.error(f"--choice {args.choice} has no candidate {', '.join(unknown)} "
+                 f"(it has {', '.join(choice)})")
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import numpy as np
@@ -155,8 +206,8 @@ def main() -> int:
                         fold_rows = json.loads(cache.read_text())
                     else:
                         t0 = time.perf_counter()
-                        fold_rows = run_fold(args, cand, seed, fit, held, held_samples, data,
-                                             embedder)
+                        fold_rows = run_fold(args, choice[cand], seed, fit, held,
+                                             held_samples, data, embedder)
                         report["seconds"][f"fold{k}_{cand}_s{seed}"] = round(
                             time.perf_counter() - t0, 1)
                         if cache:
@@ -193,16 +244,13 @@ def main() -> int:
     report["interval"] = ("95 % two-level paired bootstrap over seeds and out-of-fold train "
                           "instances (gala_core.evaluation.intervals.two_level_bootstrap_diff)")
 
-    def key(c):  # highest Exec, then LCS; ties keep the earlier candidate
-        mean = report["candidates"][c]["mean"]
-        return (mean["exec"], mean["lcs"], -args.candidates.index(c))
-
-    report["rule"] = ("highest out-of-fold Exec (mean over seeds), then LCS; a tie keeps the "
-                      "earlier of " + ", ".join(args.candidates))
+    report["choice"] = args.choice
+    report["overrides"] = {c: choice[c] for c in args.candidates}
+    report["rule"], report["best_of_scored"] = choose(args.choice, args.candidates,
+                                                      report["candidates"])
     # a partial run (fewer folds than --folds) is not an out-of-fold estimate over train:
     # it reports its figures and chooses nothing
     report["complete"] = report["folds_scored"] == args.folds
-    report["best_of_scored"] = max(args.candidates, key=key)
     report["chosen"] = report["best_of_scored"] if report["complete"] else None
     print(f"best of the scored folds: {report['best_of_scored']}; chosen: {report['chosen']}",
           flush=True)
