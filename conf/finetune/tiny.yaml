@@ -46,6 +46,9 @@ tiny:
 # with L = L_plan + tricl_weight * L_TriCL (the planner's gradient reaches the encoder); the
 # encoder is saved beside the planner (model/joint.safetensors) and predict encodes with it.
 # Needs sft.knowledge refined. Off: the planner reads tricl-encode's features as written.
+# Off by default, decided on ActPlan-1K train out of fold (measure/planner_choice.py
+# --choice joint, seeds 0 1 2, results/joint_default.json): joint Exec -0.50 [-3.57, +2.24]
+# against separate, LCS +0.003 [-0.006, +0.011]; the rule asked for a gain above 0.
 joint:
   enabled: false
   tricl_weight: 0.5         # the paper's weight of the TriCL loss beside the SFT objective
