@@ -11,14 +11,18 @@ those benchmarks the copy's default (``benchmark: [...]`` in ``conf/config.yaml`
 It copies the checkout this package is installed from (``pip install -e .``), so it is a
 developer's tool: ``measure/`` scripts and the end-to-end tests use it, as does
 ``shared_data_root`` (where a benchmark's public copy lies beside the checkout).
+``timed_dvc`` runs ``python -m dvc`` in a copy and times each stage from its output;
+``stage_resources`` reads the stages' own resource records back.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -86,3 +90,38 @@ def edit_yaml(path: Path, update) -> None:
     cfg = yaml.safe_load(path.read_text())
     update(cfg)
     path.write_text(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True))
+
+
+def timed_dvc(args: list[str], cwd: Path, env: dict[str, str]) -> tuple[dict[str, float], float]:
+    """Run ``python -m dvc ARGS``; (wall seconds per stage, total), from its output."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    stages: dict[str, float] = {}
+    current, started = None, t0
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        sys.stdout.write(line)
+        if line.startswith("Running stage '"):
+            now = time.perf_counter()
+            if current:
+                stages[current] = round(now - started, 1)
+            current, started = line.split("'")[1], now
+    proc.wait()
+    total = time.perf_counter() - t0
+    if current:
+        stages[current] = round(time.perf_counter() - started, 1)
+    if proc.returncode != 0:
+        raise SystemExit(f"dvc {' '.join(args)} failed ({proc.returncode})")
+    return stages, round(total, 1)
+
+
+def stage_resources(data: Path) -> dict[str, dict]:
+    """``stage@benchmark`` -> its resource record (wall_s, cpu_s, peak_rss_mb) as the stage
+    wrote it under ``data/<benchmark>/metrics/resources/``."""
+    out = {}
+    for path in sorted(data.glob("*/metrics/resources/*.json")):
+        record = json.loads(path.read_text())
+        out[f"{path.stem}@{path.parents[2].name}"] = {
+            k: record[k] for k in ("wall_s", "cpu_s", "peak_rss_mb") if k in record}
+    return out

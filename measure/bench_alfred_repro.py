@@ -29,14 +29,11 @@ import sys
 import tempfile
 from pathlib import Path
 
+from gala_core.embeddings import cache_root
+from gala_core.provenance import require_clean, stamp, write_results
+from gala_core.scratch import make_scratch_project, stage_resources, timed_dvc
+
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "measure"))
-
-from bench_two_benchmarks import stage_resources, timed_dvc  # noqa: E402
-
-from gala_core.embeddings import cache_root  # noqa: E402
-from gala_core.provenance import require_clean, stamp, write_results  # noqa: E402
-from gala_core.scratch import make_scratch_project  # noqa: E402
 
 
 def store_for_run(kind: str, tmp: Path) -> Path:

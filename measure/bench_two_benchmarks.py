@@ -25,47 +25,11 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 from gala_core.provenance import stamp, write_results  # noqa: E402
-from gala_core.scratch import make_scratch_project  # noqa: E402
-
-
-def timed_dvc(args: list[str], cwd: Path, env: dict[str, str]) -> tuple[dict[str, float], float]:
-    """Run ``python -m dvc ARGS``; (wall seconds per stage, total), from its output."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    stages: dict[str, float] = {}
-    current, started = None, t0
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        sys.stdout.write(line)
-        if line.startswith("Running stage '"):
-            now = time.perf_counter()
-            if current:
-                stages[current] = round(now - started, 1)
-            current, started = line.split("'")[1], now
-    proc.wait()
-    total = time.perf_counter() - t0
-    if current:
-        stages[current] = round(time.perf_counter() - started, 1)
-    if proc.returncode != 0:
-        raise SystemExit(f"dvc {' '.join(args)} failed ({proc.returncode})")
-    return stages, round(total, 1)
-
-
-def stage_resources(data: Path) -> dict[str, dict]:
-    """``stage@benchmark`` -> its resource record (wall_s, cpu_s, peak_rss_mb) as the stage
-    wrote it under ``data/<benchmark>/metrics/resources/``."""
-    out = {}
-    for path in sorted(data.glob("*/metrics/resources/*.json")):
-        record = json.loads(path.read_text())
-        out[f"{path.stem}@{path.parents[2].name}"] = {
-            k: record[k] for k in ("wall_s", "cpu_s", "peak_rss_mb") if k in record}
-    return out
+from gala_core.scratch import make_scratch_project, stage_resources, timed_dvc  # noqa: E402
 
 
 def resources_md(resources: dict[str, dict]) -> str:
