@@ -113,12 +113,17 @@ def test_the_text_model_keeps_its_thread_count_to_its_own_calls(threads_restored
         return real_encode(*args, **kwargs)
 
     model.encode = spy
+    bert = model[0].auto_model
+    in_bert: list[int] = []
+    hook = bert.register_forward_pre_hook(lambda *_: in_bert.append(torch.get_num_threads()))
     try:
         vecs = encoder.encode(["a red apple on the counter"])
+        states = encoder.token_states(["put the apple in the fridge"], 16)
     finally:
         model.encode = real_encode
-    states = encoder.token_states(["put the apple in the fridge"], 16)
+        hook.remove()
     assert inside == [1]  # the embedder's own calls: 1 thread (embeddings.py says why)
+    assert in_bert[-1] == 3  # the planner's token states: the process's (finetune's) threads
     assert torch.get_num_threads() == 3  # the process's setting is what it was
     assert vecs.shape == (1, 384) and abs(float(np.linalg.norm(vecs[0])) - 1.0) < 1e-5
     assert states[0].shape[1] == 384 and states[0].shape[0] >= 6
@@ -273,3 +278,19 @@ def test_task_token_states_are_those_of_batches_in_record_order():
     assert same >= total - 3, (same, total)
     alone = encoder.token_states(["fridge"], 24)  # one short text: the filler pads it
     np.testing.assert_allclose(alone[0], reference[-1], rtol=0, atol=1e-9)
+
+
+def test_task_token_states_are_the_same_bytes_on_1_and_2_threads(threads_restored):
+    """token_states runs on finetune.num_threads (ALFRED: 2), so its arrays, and every
+    featurised example and model after them, must not depend on the thread count."""
+    encoder = tiny.text_encoder("minilm")
+    words = ("pick up the rinsed knife from the counter slice the bread put a slice in the "
+             "microwave then carry the mug to the coffee machine and turn it on").split()
+    texts = [" ".join(words[(3 * i) % 7:(3 * i) % 7 + 1 + (5 * i) % 24]) for i in range(150)]
+    by_threads = {}
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        by_threads[threads] = encoder.token_states(texts, 48)
+    assert len({len(s) for s in by_threads[1]}) >= 15  # many lengths: several batches
+    for one, two in zip(by_threads[1], by_threads[2], strict=True):
+        assert one.shape == two.shape and one.tobytes() == two.tobytes()

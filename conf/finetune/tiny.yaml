@@ -16,10 +16,11 @@ save_every_steps: 200
 keep_checkpoints: 2
 max_steps: 0
 resume: auto
-# torch threads training (and predict's decoding) run on; the text model keeps 1 for its own
-# short batches (gala_core/embeddings.py). 1: on ALFRED's train records at load ~3 on the 2-core
-# machines, 1 thread took 0.85 s a step and 2 threads 2.33 s (OpenMP threads spin-waiting for a
-# core another process holds); until this setting was honoured, every run trained on 1 anyway
+# torch threads training, the task token states and predict's decoding run on; the text model
+# keeps 1 for its sentence embeddings (gala_core/embeddings.py). 1: on ALFRED's train records
+# at load ~3 on the 2-core machines, 1 thread took 0.85 s a step and 2 threads 2.33 s (OpenMP
+# threads spin-waiting for a core another process holds); until this setting was honoured,
+# every run trained on 1 anyway
 num_threads: 1
 # length bucketing of the tiny planner's batches: target (sort by plan length) | encoder (by
 # task tokens + mentions, then plan length: less padding in the encoder, where most FLOPs are)

@@ -364,6 +364,10 @@ class MiniLMText:
         masked), as long as the batch's matrix has enough token rows to keep MKL's sgemm on
         its usual summation path (``MIN_WORKING_ROWS``; a short last batch gets a filler
         text), so the arrays are the ones batches in record order gave (a test holds it).
+
+        Runs on the process's torch threads (``finetune.num_threads``), not the embedder's 1:
+        each state is the same bytes on 1 and 2 threads (measured on 1,500 ALFRED train tasks;
+        a test holds it), and on ALFRED's 2,388 distinct tasks 2 threads halve the ~17 s.
         """
         st = self.embedder.model
         tok, bert = st.tokenizer, st[0].auto_model
@@ -372,17 +376,16 @@ class MiniLMText:
         lengths = [len(ids) for ids in encoded["input_ids"]]
         order = sorted(range(len(distinct)), key=lambda i: (lengths[i], i))
         states: dict[str, np.ndarray] = {}
-        with self.embedder.threads():
-            for i in range(0, len(order), 32):
-                chunk = order[i:i + 32]
-                # a batch of a few short texts: the longest text pads it to enough token rows
-                filler = ([order[-1]] if len(chunk) * lengths[chunk[-1]] < MIN_WORKING_ROWS
-                          else [])
-                batch = tok.pad({k: [v[j] for j in chunk + filler] for k, v in encoded.items()},
-                                return_tensors="pt")
-                hidden = bert(**batch).last_hidden_state
-                for j, h, m in zip(chunk, hidden, batch["attention_mask"]):
-                    states[distinct[j]] = h[m.bool()].numpy().astype(np.float32)
+        for i in range(0, len(order), 32):
+            chunk = order[i:i + 32]
+            # a batch of a few short texts: the longest text pads it to enough token rows
+            filler = ([order[-1]] if len(chunk) * lengths[chunk[-1]] < MIN_WORKING_ROWS
+                      else [])
+            batch = tok.pad({k: [v[j] for j in chunk + filler] for k, v in encoded.items()},
+                            return_tensors="pt")
+            hidden = bert(**batch).last_hidden_state
+            for j, h, m in zip(chunk, hidden, batch["attention_mask"]):
+                states[distinct[j]] = h[m.bool()].numpy().astype(np.float32)
         return [states[t] for t in texts]
 
 
