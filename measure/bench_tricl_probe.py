@@ -114,10 +114,9 @@ def params_hash(params: dict) -> str:
 
 
 def stage_paths(data: Path) -> dict[str, Path]:
-    names = {"objects_path": "objects", "hyperedges_path": "hyperedges",
-             "incidence_path": "incidence", "areas_path": "areas",
-             "scores_path": "attribute_scores", "samples_path": "samples"}
-    paths = {key: data / f"{name}.parquet" for key, name in names.items()}
+    from gala_core.tricl.instances import input_paths
+
+    paths = {f"{name}_path": path for name, path in input_paths(data).items()}
     missing = [str(p) for p in paths.values() if not p.is_file()]
     if missing:
         raise SystemExit(f"missing {', '.join(missing)}: run `python -m gala_core.params "

@@ -39,21 +39,11 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-#: choice -> (candidate -> its overrides); the first candidate is the baseline
-CHOICES = {
-    "tricl_norm": {"none": ["finetune.tiny.tricl_norm=none"],
-                   "standardise": ["finetune.tiny.tricl_norm=standardise"],
-                   "layernorm": ["finetune.tiny.tricl_norm=layernorm"]},
-    "joint": {"separate": ["finetune.joint.enabled=false"],
-              "joint": ["finetune.joint.enabled=true"]},
-}
-#: Step 1's artifacts that joint training and predict read (``finetune(graphs=...)``)
-GRAPH_FILES = {"objects": "objects.parquet", "hyperedges": "hyperedges.parquet",
-               "incidence": "incidence.parquet", "areas": "areas.parquet",
-               "scores": "attribute_scores.parquet", "samples": "samples.parquet"}
 METRICS = ("exec", "lcs", "corr")
 
 
@@ -88,6 +78,7 @@ def run_fold(args, overrides: list[str], seed: int, fit: list[dict], held: list[
     from gala_core.params import benchmark_params
     from gala_core.pipeline.finetune import finetune
     from gala_core.pipeline.predict import predict
+    from gala_core.tricl.instances import input_paths
 
     params = benchmark_params("actplan1k", [
         f"benchmarks.actplan1k.root={Path(args.root).resolve()}",
@@ -100,7 +91,7 @@ def run_fold(args, overrides: list[str], seed: int, fit: list[dict], held: list[
         write_table(fit, d / "sft" / "train.parquet", schema.SFT_RECORDS)
         write_table(held, d / "sft" / "held.parquet", schema.SFT_RECORDS)
         # Step 1's graphs and TriCL's checkpoint: read only under finetune.joint.enabled
-        graphs = {name: data / file for name, file in GRAPH_FILES.items()}
+        graphs = input_paths(data)  # Step 1's artifacts, for joint training and predict
         finetune(params, d / "sft", d / "ft", progress=False, graphs=graphs,
                  tricl_checkpoint=data / "tricl" / "encoder.pt")
         predict(params, d / "sft", data / "objects.parquet", d / "ft" / "model", d / "pred",
@@ -113,24 +104,48 @@ def run_fold(args, overrides: list[str], seed: int, fit: list[dict], held: list[
             if r.get("excluded") is None}
 
 
-def choose(name: str, candidates: list[str], figures: dict) -> tuple[str, str]:
-    """(the rule, in words; the candidate it picks) from each candidate's out-of-fold figures
-    (``mean`` and, past the first, ``vs_<first>`` intervals)."""
-    base = candidates[0]
-    if name == "joint":  # the costlier option must show a gain its interval does not cross 0
-        better = [c for c in candidates[1:]
-                  if figures[c][f"vs_{base}"]["exec"]["low"] > 0]
-        rule = (f"a candidate other than {base} only when its out-of-fold Exec gain over {base} "
-                "has a 95 % interval above 0 (the highest such gain); else " + base)
-        return rule, max(better, key=lambda c: figures[c][f"vs_{base}"]["exec"]["diff"],
-                         default=base)
-
-    def key(c):  # highest Exec, then LCS; ties keep the earlier candidate
+def highest_exec(candidates: list[str], figures: dict) -> tuple[str, str]:
+    """The highest out-of-fold Exec (mean over seeds), then LCS; a tie keeps the earlier."""
+    def key(c):
         mean = figures[c]["mean"]
         return (mean["exec"], mean["lcs"], -candidates.index(c))
 
     return ("highest out-of-fold Exec (mean over seeds), then LCS; a tie keeps the earlier of "
             + ", ".join(candidates)), max(candidates, key=key)
+
+
+def exec_gain_above_zero(candidates: list[str], figures: dict) -> tuple[str, str]:
+    """A costlier option over the first only when its Exec gain's interval is above 0."""
+    base = candidates[0]
+    better = [c for c in candidates[1:] if figures[c][f"vs_{base}"]["exec"]["low"] > 0]
+    rule = (f"a candidate other than {base} only when its out-of-fold Exec gain over {base} "
+            "has a 95 % interval above 0 (the highest such gain); else " + base)
+    return rule, max(better, key=lambda c: figures[c][f"vs_{base}"]["exec"]["diff"],
+                     default=base)
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A planner option's candidates (name -> Hydra overrides; the first is the baseline) and
+    the rule, fixed before any figure, that picks one from their out-of-fold figures."""
+    candidates: dict[str, list[str]]
+    rule: Callable[[list[str], dict], tuple[str, str]]
+
+
+CHOICES = {
+    "tricl_norm": Choice({"none": ["finetune.tiny.tricl_norm=none"],
+                          "standardise": ["finetune.tiny.tricl_norm=standardise"],
+                          "layernorm": ["finetune.tiny.tricl_norm=layernorm"]}, highest_exec),
+    # joint costs an encoder pass per step, so its rule asks for a gain beyond the noise
+    "joint": Choice({"separate": ["finetune.joint.enabled=false"],
+                     "joint": ["finetune.joint.enabled=true"]}, exec_gain_above_zero),
+}
+
+
+def choose(name: str, candidates: list[str], figures: dict) -> tuple[str, str]:
+    """(the rule, in words; the candidate it picks) from each candidate's out-of-fold figures
+    (``mean`` and, past the first, ``vs_<first>`` intervals), by choice ``name``'s rule."""
+    return CHOICES[name].rule(candidates, figures)
 
 
 def main() -> int:
@@ -152,7 +167,7 @@ def main() -> int:
     ap.add_argument("--n-boot", type=int, default=10_000)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    choice = CHOICES[args.choice]
+    choice = CHOICES[args.choice].candidates
     args.candidates = args.candidates or list(choice)
     unknown = sorted(set(args.candidates) - set(choice))
     if unknown:

@@ -31,9 +31,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-INPUTS = {"objects": "objects.parquet", "hyperedges": "hyperedges.parquet",
-          "incidence": "incidence.parquet", "areas": "areas.parquet",
-          "scores": "attribute_scores.parquet", "samples": "samples.parquet"}
 
 
 def sha16(path: Path) -> str:
@@ -80,7 +77,7 @@ def main() -> int:
 
     from gala_core.params import benchmark_params
     from gala_core.provenance import require_clean, write_results
-    from gala_core.tricl.instances import load_instances
+    from gala_core.tricl.instances import input_paths, load_instances
     from gala_core.tricl.settings import tricl_params
     from gala_core.tricl.texts import CachedEncoder, model_fingerprint
     from gala_core.tricl.train import build_model
@@ -98,12 +95,12 @@ def main() -> int:
     cache = Path(args.cache) if args.cache else data / "tricl" / ".cache" / "text_embeddings.npz"
     embed = CachedEncoder(cache, lambda: model_fingerprint(p.text_model), load)
     t0, c0 = time.perf_counter(), time.process_time()
-    inst = load_instances(p.text, *(data / INPUTS[k] for k in INPUTS), embed)
+    inst = load_instances(p.text, *input_paths(data).values(), embed)
     train_idx = [k for k, s in enumerate(inst.splits) if s == fit_split]
     groups = [inst.activities[k] for k in train_idx]
     folds = GroupKFold(n_splits=p.knowledge.folds)
     report: dict = {"benchmark": args.benchmark, "revision_measured": revision,
-                    "inputs": {k: sha16(data / v) for k, v in INPUTS.items()},
+                    "inputs": {k: sha16(path) for k, path in input_paths(data).items()},
                     "tricl": {"epochs": p.train.epochs, "losses": list(p.train.losses),
                               "train_splits": p.train_splits, "folds": p.knowledge.folds,
                               "seed": p.train.seed},

@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-INPUTS = ("objects", "hyperedges", "incidence", "areas", "attribute_scores", "samples")
 
 
 def main() -> int:
@@ -38,10 +37,11 @@ def main() -> int:
     from gala_core.params import benchmark_params
     from gala_core.pipeline.tricl_encode import tricl_encode
     from gala_core.provenance import require_clean, write_results
+    from gala_core.tricl.instances import input_paths
 
     revision = require_clean(REPO, "measure/tricl_masked_refine.py")
     data, work = Path(args.data), Path(args.work)
-    paths = [data / f"{name}.parquet" for name in INPUTS]
+    paths = list(input_paths(data).values())
     report: dict = {"benchmark": args.benchmark, "revision_measured": revision, "runs": {}}
     c0 = time.process_time()
     for mode in ("unmasked", "masked"):

@@ -173,11 +173,13 @@ def test_the_alfred_schedule_scripts_default_candidates_compose_to_what_they_nam
 
 def _measure_script(name: str):
     import importlib.util
+    import sys
     from pathlib import Path
 
     spec = importlib.util.spec_from_file_location(
-        name, Path(__file__).resolve().parents[1] / "measure" / f"{name}.py")
+        f"measure_{name}", Path(__file__).resolve().parents[1] / "measure" / f"{name}.py")
     script = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = script  # dataclasses resolve their module's annotations there
     spec.loader.exec_module(script)
     return script
 
@@ -188,8 +190,8 @@ def test_the_planner_choice_candidates_compose_to_what_they_name():
 
     script = _measure_script("planner_choice")
     got = {}
-    for choice, candidates in script.CHOICES.items():
-        for name, overrides in candidates.items():
+    for choice, spec in script.CHOICES.items():
+        for name, overrides in spec.candidates.items():
             ft = benchmark_params("actplan1k", overrides)["finetune"]
             got[(choice, name)] = (ft["tiny"]["tricl_norm"], ft["joint"]["enabled"])
     assert got == {("tricl_norm", "none"): ("none", False),

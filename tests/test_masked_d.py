@@ -92,3 +92,17 @@ def test_the_stage_writes_masked_scores_under_the_option(tmp_path):
     expected = np.concatenate([masked.masked_scores(model, inst.graphs[k]).reshape(-1)
                                for k in range(len(inst.graphs))])
     np.testing.assert_allclose([r["score"] for r in outs["masked"]], expected, atol=1e-6)
+
+
+def test_input_paths_follow_load_instances_arguments(tmp_path):
+    """The measure scripts call load_instances(text, *input_paths(data).values(), embed):
+    INPUT_FILES must stay in its argument order, under the names finetune(graphs=) takes."""
+    import inspect
+
+    from gala_core.tricl.instances import INPUT_FILES, input_paths, load_instances
+
+    args = list(inspect.signature(load_instances).parameters)[1:7]
+    assert args == [f"{name}_path" for name in INPUT_FILES]
+    assert list(INPUT_FILES) == ["objects", "hyperedges", "incidence", "areas", "scores",
+                                 "samples"]
+    assert input_paths(tmp_path)["scores"] == tmp_path / "attribute_scores.parquet"

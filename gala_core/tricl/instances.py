@@ -27,6 +27,12 @@ if TYPE_CHECKING:
 
 # instances per chunk: the encoder's batch, and what the load and output passes hold at once
 CHUNK = 256
+#: Step 1's artifacts that :func:`load_instances` reads, in its argument order, by the names
+#: ``finetune(graphs=...)`` / ``predict(graphs=...)`` take them, as a benchmark's data folder
+#: (``data/<benchmark>/``) holds them
+INPUT_FILES = {"objects": "objects.parquet", "hyperedges": "hyperedges.parquet",
+               "incidence": "incidence.parquet", "areas": "areas.parquet",
+               "scores": "attribute_scores.parquet", "samples": "samples.parquet"}
 SAMPLE_COLUMNS = ("sample_id", "split", "activity", "dataset", "bddl_ok", "bddl", "bddl_path",
                   "meta_json")
 
@@ -73,6 +79,11 @@ class Inputs:
     def chunk(self, first: int, last: int) -> dict[str, list[list[dict]]]:
         return {name: getattr(self, name).rows(first, last)
                 for name in ("objects", "hyperedges", "areas")}
+
+
+def input_paths(data: str | Path) -> dict[str, Path]:
+    """:data:`INPUT_FILES` in the benchmark data folder ``data``, in load_instances' order."""
+    return {name: Path(data) / file for name, file in INPUT_FILES.items()}
 
 
 def read_inputs(objects_path, hyperedges_path, areas_path, samples_path) -> Inputs:
