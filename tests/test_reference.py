@@ -145,3 +145,82 @@ def test_judge_features_take_the_best_of_several_references(problem):
     assert alone["ref_state_f1"] == 0.0 and both["ref_state_f1"] == 1.0
     # the other features still read the first reference alone
     assert alone["action_recall"] == both["action_recall"]
+
+
+class _TextEmbedder:
+    """One orthogonal unit vector per distinct text (LCS counts equal steps only)."""
+
+    def __init__(self):
+        self.index: dict[str, int] = {}
+
+    def encode(self, texts):
+        import numpy as np
+
+        for t in texts:
+            self.index.setdefault(t, len(self.index))
+        out = np.zeros((len(texts), 64), dtype=np.float32)
+        for row, t in enumerate(texts):
+            out[row, self.index[t] % 64] = 1.0
+        return out
+
+
+def _sample():
+    # gold style 1 boxes the plate, gold style 2 the second cup, the candidate the first cup:
+    # against style 1 alone the candidate's final state shares nothing, against style 2 all
+    return {"sample_id": "s1", "split": "train", "scene": "x", "activity": "a",
+            "variant": "normal", "bddl_ok": True, "bddl": TOY, "bddl_path": "toy.bddl",
+            "problems": [], "task": "Put a cup into the box.",
+            "gold_1": _move("plate.n.01_1"), "gold_2": _move("cup.n.01_2"),
+            "gpt4v_plan": _move("cup.n.01_1"), "gemini_plan": _move("cup.n.01_1")}
+
+
+def _eval_cfg():
+    from tests.support.conf import evaluate_cfg
+
+    return evaluate_cfg(judge="goal")
+
+
+def test_both_gold_styles_are_the_references_of_a_labelled_plan():
+    from gala_core.evaluation import metrics as ev
+
+    sample = _sample()
+    rows, _, _ = ev.evaluate_source([sample], "gpt4v", _eval_cfg(), embedder=_TextEmbedder(),
+                                    progress=False)
+    both = ev.features_of(rows[0])
+    alone = ev.features_of(ev.score_samples([sample], {"s1": sample["gpt4v_plan"]},
+                                            {"s1": sample["gold_1"]}, _eval_cfg(),
+                                            embedder=_TextEmbedder(), progress=False)[0])
+    # the candidate matches only the second style: it gets the credit only with both
+    assert alone["ref_state_f1"] == 0.0 and both["ref_state_f1"] == 1.0
+    assert alone["extra_placements"] == 1.0 and both["extra_placements"] == 0.0
+    assert alone["extra_object_share"] > 0.0 and both["extra_object_share"] == 0.0
+    # the features that are not reference-relative still read gold style 1 alone
+    assert alone["action_recall"] == both["action_recall"]
+    assert alone["lcs"] == both["lcs"]
+    # Gemini's plans are scored against style 2 with style 1 beside it: the same best match
+    gem, _, _ = ev.evaluate_source([sample], "gemini", _eval_cfg(), embedder=_TextEmbedder(),
+                                   progress=False)
+    assert ev.features_of(gem[0])["ref_state_f1"] == 1.0
+
+
+def test_a_candidate_is_never_its_own_reference():
+    from gala_core.evaluation import metrics as ev
+
+    sample = _sample()
+    assert ev.source_references([sample], "gpt4v") == {"s1": [sample["gold_2"]]}
+    assert ev.source_references([sample], "gemini") == {"s1": [sample["gold_1"]]}
+    # the cross-style gold pairs, and the negatives made from a gold style, get no other
+    # reference: the only other one is the candidate (or its source) itself
+    assert ev.source_references([sample], "gold_2_vs_1") == {"s1": []}
+    assert ev.source_references([sample], "gold_1_vs_2") == {"s1": []}
+    assert ev.other_references([sample], "gold_1", "gold_2") == {"s1": []}
+    # a planner's predictions against evaluate.reference get the other style
+    assert ev.source_references([sample], "preds.jsonl", "gold_1") == {"s1": [sample["gold_2"]]}
+    rows, _, _ = ev.evaluate_source([sample], "gold_2_vs_1", _eval_cfg(),
+                                    embedder=_TextEmbedder(), progress=False)
+    f = ev.features_of(rows[0])
+    # style 2 (the candidate) boxes cup 2; were it its own reference, F1 would be 1
+    assert f["ref_state_f1"] == 0.0 and f["extra_placements"] == 1.0
+    alone = ev.score_samples([sample], {"s1": sample["gold_2"]}, {"s1": sample["gold_1"]},
+                             _eval_cfg(), embedder=_TextEmbedder(), progress=False)[0]
+    assert f == ev.features_of(alone)

@@ -41,6 +41,8 @@ VARIANTS = ("normal", "counterfactual")
 #: Both were written as correct solutions, so a judge that trusts its reference too literally
 #: (wording, step order) shows here.
 CROSS_GOLD = {"gold_2_vs_1": ("gold_2", "gold_1"), "gold_1_vs_2": ("gold_1", "gold_2")}
+#: The gold styles every ActPlan-1K instance ships (``plan_gold_1.txt`` / ``plan_gold_2.txt``).
+GOLD_COLUMNS = ("gold_1", "gold_2")
 CROSS_GOLD_TITLES = {"gold_2_vs_1": "Gold style 2 vs style-1 reference",
                      "gold_1_vs_2": "Gold style 1 vs style-2 reference"}
 
@@ -131,6 +133,29 @@ def plans_for(samples: list[dict], source: str, reference: str = "gold_1"
     return plans, refs, notes
 
 
+def other_references(samples: list[dict], ref_col: str, plan_col: str | None = None
+                     ) -> dict[str, list[list[str]]]:
+    """``sample_id -> [gold plan, ...]``: the gold styles beside ``ref_col`` that a sample
+    ships (non-empty), for the judge's reference-relative features (``more_refs``).
+
+    ``plan_col``: the column the candidate plans come from (a gold style scored against the
+    other, or a synthetic negative made from one); it is never among its own references.
+    """
+    cols = [c for c in GOLD_COLUMNS if c not in (ref_col, plan_col)]
+    return {s["sample_id"]: [list(s[c]) for c in cols if s.get(c)] for s in samples}
+
+
+def source_references(samples: list[dict], source: str, reference: str = "gold_1"
+                      ) -> dict[str, list[list[str]]]:
+    """:func:`other_references` of a plan source as :func:`plans_for` reads it: a shipped
+    source or a cross-gold pair (the candidate's own column left out), or a predictions file
+    scored against ``reference``."""
+    if source in SHIPPED_SOURCES or source in CROSS_GOLD:
+        plan_col, ref_col = SHIPPED_SOURCES.get(source) or CROSS_GOLD[source]
+        return other_references(samples, ref_col, plan_col)
+    return other_references(samples, reference)
+
+
 # ----------------------------------------------------------------------------------- scoring
 
 
@@ -150,7 +175,8 @@ def _parsed(sample: dict, cache: dict) -> tuple[Any, str | None]:
 def score_samples(samples: list[dict], plans: dict[str, list[str]],
                   references: dict[str, list[str]], cfg: dict[str, Any], *, embedder=None,
                   progress: bool = True, desc: str = "evaluate", judge=None,
-                  ref_cache: dict | None = None, executor=None) -> list[dict]:
+                  ref_cache: dict | None = None, executor=None,
+                  more_references: dict[str, list[list[str]]] | None = None) -> list[dict]:
     """One EVAL_SAMPLES row per sample (excluded ones with their reason).
 
     ``executor``: ``(sample, plan) -> EVAL_SAMPLES fields`` of a benchmark with its own
@@ -158,6 +184,11 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
     ``judge``: the fitted :class:`gala_core.evaluation.judge.Judge` for ``evaluate.judge:
     learned`` (default: loaded from ``evaluate.judge_model`` or the shipped file).
     ``ref_cache``: simulations of reference plans, shared between plan sources.
+    ``more_references``: ``sample_id -> other reference plans`` (the other gold style,
+    :func:`other_references`), simulated like the reference and read by the judge's
+    reference-relative features beside it (``judge_features(more_refs=...)``); the fit-judge
+    stage and ``evaluate`` pass the same, so the judge sees at scoring time what it was
+    fitted on. LCS and the other features read the reference alone.
     LCS needs no BDDL: an instance with malformed BDDL still gets it, Exec / Goal / Corr stay
     null and ``excluded`` says why.
     """
@@ -181,7 +212,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
     ref_cache = {} if ref_cache is None else ref_cache
     rows: list[dict] = []
     lcs_jobs: list[tuple[int, list[str], list[str]]] = []
-    pending: list[tuple[int, Any, Any, Any, str, int, int, Any, Any]] = []
+    pending: list[tuple[int, Any, Any, Any, str, int, int, Any, Any, list]] = []
     for s in tqdm(samples, desc=desc, unit="sample", disable=not progress):
         sid = s["sample_id"]
         row = {"sample_id": sid, "split": s["split"], "scene": s["scene"],
@@ -222,6 +253,12 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                     if key not in ref_cache:
                         ref_cache[key] = _simulate(problem, ref, sim_cfg, embedder)
                     ref_result = ref_cache[key]
+                more = []
+                for other in (more_references or {}).get(sid) or []:
+                    o_key = (sid, tuple(other))
+                    if o_key not in ref_cache:
+                        ref_cache[o_key] = _simulate(problem, other, sim_cfg, embedder)
+                    more.append(ref_cache[o_key])
                 faithful = None
                 if faithful_cfg is not None:
                     f_key = ("faithful", sid, tuple(ref))
@@ -230,7 +267,7 @@ def score_samples(samples: list[dict], plans: dict[str, list[str]],
                     faithful = (_simulate(problem, plan, faithful_cfg, embedder),
                                 ref_cache.get(f_key))
                 pending.append((len(rows), problem, result, ref_result, s["variant"],
-                                len(plan), len(ref), faithful, s.get("task")))
+                                len(plan), len(ref), faithful, s.get("task"), more))
         rows.append(row)
     if lcs_jobs:
         scores = lcs_scores([(p, r) for _, p, r in lcs_jobs], embedder, threshold=lcs_threshold)
@@ -255,10 +292,11 @@ def _judge_rows(rows: list[dict], pending: list, kind: str, judge) -> None:
     """Features and verdict of every simulated row (LCS is known by now)."""
     from gala_core.evaluation.judge import judge_features, verdict
 
-    for i, problem, result, ref_result, variant, n_plan, n_ref, faithful, task in pending:
+    for i, problem, result, ref_result, variant, n_plan, n_ref, faithful, task, more in pending:
         row = rows[i]
         feats = judge_features(problem, result, ref_result, lcs=row["lcs"], n_plan=n_plan,
-                               n_ref=n_ref, variant=variant, faithful=faithful, task=task)
+                               n_ref=n_ref, variant=variant, faithful=faithful, task=task,
+                               more_refs=more)
         row["corr"], row["judge_score"] = verdict(kind, feats, judge)
         row["judge_features"] = json.dumps({k: round(v, 6) for k, v in feats.items()},
                                            sort_keys=True)
@@ -354,7 +392,9 @@ def evaluate_source(samples: list[dict], source: str, cfg: dict[str, Any], *, em
     plans, refs, notes = plans_for(samples, source, cfg["reference"])
     rows = score_samples(samples, plans, refs, cfg, embedder=embedder, progress=progress,
                          desc=f"evaluate[{Path(source).name}]", judge=judge,
-                         ref_cache=ref_cache, executor=executor)
+                         ref_cache=ref_cache, executor=executor,
+                         more_references=source_references(samples, source,
+                                                           cfg["reference"]))
     return rows, aggregate(rows), notes
 
 

@@ -66,6 +66,7 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
 
     ref_col = cfg["reference"]
     refs = {s["sample_id"]: s[ref_col] for s in samples}
+    more_refs = ev.other_references(samples, ref_col)  # the other gold style, where shipped
     metrics: dict[str, dict] = {}
     titled: dict[str, dict] = {}
     lines: list[str] = []
@@ -74,7 +75,8 @@ def score_predictions(samples: list[dict], pred_dir: str | Path, cfg: dict[str, 
         subset = [s for s in samples if s["split"] == split]
         rows = ev.score_samples(subset, entry["plans"], refs, cfg, embedder=embedder,
                                 progress=progress, desc=f"evaluate[{key}.{split}]",
-                                executor=executor, ref_cache=ref_cache)
+                                executor=executor, ref_cache=ref_cache,
+                                more_references=more_refs)
         if scored is not None:
             scored[(key, split)] = (entry["plans"], rows)
         agg = ev.aggregate(rows)

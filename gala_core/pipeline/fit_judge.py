@@ -95,13 +95,17 @@ def negative_rows(samples: list[dict], cfg: dict[str, Any], split: str = "train"
     for source, (plan_col, ref_col) in ev.CROSS_GOLD.items():
         negs = make_negatives(subset, plan_col, seed=seed, kinds=kinds or KINDS)
         refs = {s["sample_id"]: s[ref_col] for s in subset}
+        # as for its cross-style gold pair: the gold plan a negative was made from is never
+        # its reference (metrics.other_references leaves plan_col out: none is left here)
+        more_refs = ev.other_references(subset, ref_col, plan_col)
         ref_cache: dict = {}
         for kind in (kinds or KINDS):
             chosen = [n for n in negs if n["kind"] == kind]
             plans = {n["sample_id"]: n["plan"] for n in chosen}
             rows = ev.score_samples([s for s in subset if s["sample_id"] in plans], plans, refs,
                                     score_cfg, embedder=embedder, progress=progress,
-                                    desc=f"negatives {source} {kind}", ref_cache=ref_cache)
+                                    desc=f"negatives {source} {kind}", ref_cache=ref_cache,
+                                    more_references=more_refs)
             out.extend({**ev.features_of(r), "activity": r["activity"], "kind": kind,
                         "source": source, "sample_id": r["sample_id"]}
                        for r in rows if r["excluded"] is None and r["lcs"] is not None)
