@@ -23,7 +23,15 @@ out-of-fold MCC among the candidates whose fit meets its constraints (as ``fit_j
 Note: within a candidate the grid point is chosen on the same out-of-fold MCC, so each figure
 is slightly optimistic (no nested CV); the comparison between candidates is like for like.
 
+Every row is scored as the evaluate and fit-judge stages score it: a labelled plan against its
+gold style with the other style beside it as a second reference (``metrics.source_references``;
+a cross-style gold pair and a negative made from a gold style have no other reference, never
+themselves). ``--one-reference`` withholds the second style (the behaviour before it was
+passed), for the comparison.
+
     python measure/judge_select.py --readings strict --json results/judge_select.json
+    python measure/judge_select.py --readings strict --one-reference \
+        --json results/judge_select_one_ref.json
 """
 
 from __future__ import annotations
@@ -141,7 +149,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--activities", type=int, default=0,
                     help="smoke run: only the first N train activities (sorted)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--one-reference", action="store_true",
+                    help="score against one gold style only (no second reference): the "
+                         "judge's inputs before the other style was passed, for comparison")
     a = ap.parse_args(argv)
+    if a.one_reference:
+        from gala_core.evaluation import metrics as ev
+
+        ev.source_references = lambda samples, source, reference="gold_1": {}
+        ev.other_references = lambda samples, ref_col, plan_col=None: {}
     cfg = yaml.safe_load(Path(a.params).read_text())["evaluate"]
     fit_cfg = cfg["judge_fit"]
     neg_cfg = fit_cfg["negatives"]
@@ -153,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.activities:
         keep = sorted({s["activity"] for s in train})[: a.activities]
         train = [s for s in train if s["activity"] in keep]
-    report: dict = {"targets": TARGETS, "readings": {}, "candidates": {
+    report: dict = {"targets": TARGETS, "one_reference": a.one_reference, "readings": {},
+                    "candidates": {
         k: list(v or fit_cfg["feature_sets"]) for k, v in CANDIDATES.items()},
         "not_built": {"pair_classifier": "the MiniLM cross-encoder and its combination with "
                                          "the features were not built in this change"}}
