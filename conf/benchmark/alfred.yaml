@@ -34,13 +34,15 @@ benchmarks:
     # default 100 would take hours; the tiny planner trains in batches of 64 (per-step overhead
     # dominates on 2 cores at 16)
     tricl: {epochs: 2}
-    # the schedule, chosen on train (measure/alfred_finetune_schedule.py at ff7a334: two
-    # activity-grouped folds, greedy, results/alfred_finetune_schedule.json; rule: the cheapest
-    # candidate within 1 point of the reference's out-of-fold Exec and Corr and no lower LCS):
-    # no dropout and half the FFN, out-of-fold Exec / LCS / Corr 98.9 / 0.683 / 52.7 against
-    # 99.1 / 0.682 / 52.9 with dropout 0.1 and 4x, at 172 CPU s a full train against 300.
-    # Cheaper ones lose Corr: 12 epochs 47.1, 10 epochs 43.7, d_model 96 49.4, one encoder
-    # layer 49.8. Two threads (276 CPU s in 158.5 s wall, results/alfred_dag.json): the same
-    # bytes at every rerun with two threads (not the bytes of one thread)
-    finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
+    # the schedule, chosen on train (measure/alfred_finetune_schedule.py; two activity-grouped
+    # folds, greedy; rule: the cheapest candidate within 1 point of the reference's out-of-fold
+    # Exec and Corr and no lower LCS). Round 2 (ff7a334, results/
+    # alfred_finetune_schedule_ff7a334.json): no dropout and half the FFN, 98.9 / 0.683 / 52.7
+    # against 99.1 / 0.682 / 52.9 with dropout 0.1 and 4x, 172 CPU s a full train against 300;
+    # 12 epochs at lr 0.002 lost Corr (47.1). Round 3 (3f64fd2, results/
+    # alfred_finetune_schedule.json): 12 epochs at lr 0.004, 99.2 / 0.685 / 53.3 against round
+    # 2's 98.9 / 0.683 / 52.7 rerun, 468 steps against 585; at lr 0.003 LCS fell to 0.677 and
+    # 10 epochs at 0.004 lost Corr (43.3 in its first fold). Two threads: the same bytes at
+    # every rerun with two threads (not the bytes of one thread)
+    finetune: {epochs: 12, lr: 0.004, global_batch_size: 64, per_device_batch_size: 64,
                bucket: encoder, num_threads: 2, tiny: {dropout: 0.0, ffn_mult: 2}}
