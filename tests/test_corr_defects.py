@@ -142,3 +142,20 @@ def _evaluate_cfg():
     from gala_core.params import conf_section
 
     return {**conf_section("evaluate"), "judge": "goal"}
+
+
+def test_the_tool_of_a_tool_verb_is_the_cleaning_tool_whichever_is_in_hand():
+    p = problem("shoe.n.01_1 - shoe.n.01 rag.n.01_1 - rag.n.01 sink.n.01_1 - sink.n.01",
+                "(stained shoe.n.01_1) (onfloor shoe.n.01_1 floor.n.01_1) "
+                "(inside rag.n.01_1 sink.n.01_1) (inroom sink.n.01_1 kitchen)",
+                "(not (stained shoe.n.01_1))")
+    # the shoe is in hand, the rag in the sink at hand: the rag (a cleaning tool in the
+    # taxonomy) cleans the shoe, not the shoe the rag
+    plan = ["walk_to(shoe)", "grab(shoe)", "walk_to(sink)", "clean(shoe, rag)"]
+    for cfg in (STRICT, FAITHFUL, INTENDED):
+        r = simulate(p, plan, config=cfg)
+        assert instances(r, 3) == ["shoe.n.01_1", "rag.n.01_1"], r.trace[3]
+        assert r.goal_satisfied, r.unsatisfied
+    # neither argument a tool: the rule keeps what is held as the tool (here nothing moves)
+    r = simulate(p, ["walk_to(sink)", "clean(sink, shoe)"], config=STRICT)
+    assert instances(r, 1)[0] == "sink.n.01_1" and not r.goal_satisfied

@@ -132,7 +132,11 @@ def test_argument_roles_tool_and_container_by_kind():
     assert instances(r, 6) == ["book.n.02_1", "carton.n.02_1"]
     assert r.goal_satisfied
     strict = simulate(p, plan, config=STRICT)
-    assert instances(strict, 3)[0] == "rag.n.01_1" and not strict.goal_satisfied
+    # the tool of a tool verb is the taxonomy's tool under every reading (issue 30); the
+    # container by kind stays the intended reading's: strict puts the carton in the book
+    assert instances(strict, 3) == ["shoe.n.01_1", "rag.n.01_1"]
+    assert instances(strict, 6) == ["carton.n.02_1", "book.n.02_1"]
+    assert not strict.goal_satisfied
 
 
 def test_a_surface_takes_things_on_it_a_container_in_it():

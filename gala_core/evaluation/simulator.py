@@ -988,7 +988,9 @@ def _bind(rule: Rule, step: Step, state: WorldState, grounder: Grounder, c: _Ctx
             ti = 1
         c.obj = gs[ti]
         c.tool = gs[1 - ti] if len(gs) == 2 else gs[1]
-        if state.intended:
+        if state.intended or "tool_reachable" in rule.pre:
+            # a tool verb's tool is the argument with the tool's ability in the taxonomy
+            # (clean(shoe, rag) with the shoe in hand cleans the shoe), under every reading
             _tool_by_kind(gs, state, c)
     else:
         c.obj = gs[0]
@@ -1036,8 +1038,10 @@ def _object_by_receptacle(gs: list[Grounding], state: WorldState, default: int) 
 
 
 def _tool_by_kind(gs: list[Grounding], state: WorldState, c: _Ctx) -> None:
-    """Intended reading: of a tool verb's arguments, the cleaning / cutting tool is the tool
-    (``clean(shoe, rag)`` with both in hand cleans the shoe)."""
+    """Of a tool verb's arguments, the cleaning / cutting tool (taxonomy ability) is the tool
+    and the other one the object, whichever is in hand (``clean(shoe, rag)`` with the shoe in
+    hand cleans the shoe); every reading for the verbs that take a tool, the intended reading
+    for every two-argument verb."""
     def tool_like(g: Grounding) -> bool:
         cat = state.objects.get(g.instance or "", "")
         return _affords(cat, "cleaning_tool") or _affords(cat, "slicer")
