@@ -144,6 +144,24 @@ def _evaluate_cfg():
     return {**conf_section("evaluate"), "judge": "goal"}
 
 
+def test_a_room_qualified_index_counts_the_room_as_it_was_at_the_start():
+    p = problem("pad.n.01_1 pad.n.01_2 pad.n.01_3 - pad.n.01 table.n.02_1 table.n.02_2 - "
+                "table.n.02 sink.n.01_1 - sink.n.01",
+                "(ontop pad.n.01_1 table.n.02_1) (ontop pad.n.01_2 table.n.02_1) "
+                "(ontop pad.n.01_3 table.n.02_2) (inroom table.n.02_1 living_room) "
+                "(inroom table.n.02_2 kitchen) (inroom sink.n.01_1 kitchen)",
+                "(soaked pad.n.01_1) (soaked pad.n.01_2) (not (soaked pad.n.01_3))")
+    # once both living-room pads are in the kitchen, "living_room_pad2" still names pad 2
+    plan = ["walk_to(living_room_table)", "grab(living_room_pad1)", "grab(living_room_pad2)",
+            "walk_to(sink)", "place_inside(sink, living_room_pad1)", "soak(living_room_pad1)",
+            "soak(living_room_pad2)"]
+    for cfg in (STRICT, INTENDED):
+        r = simulate(p, plan, config=cfg)
+        assert [instances(r, i)[0] for i in (1, 2, 4, 5, 6)] == [
+            "pad.n.01_1", "pad.n.01_2", "pad.n.01_1", "pad.n.01_1", "pad.n.01_2"], r.trace
+        assert r.goal_satisfied, r.unsatisfied
+
+
 def test_the_tool_of_a_tool_verb_is_the_cleaning_tool_whichever_is_in_hand():
     p = problem("shoe.n.01_1 - shoe.n.01 rag.n.01_1 - rag.n.01 sink.n.01_1 - sink.n.01",
                 "(stained shoe.n.01_1) (onfloor shoe.n.01_1 floor.n.01_1) "

@@ -208,7 +208,9 @@ class Grounder:
         #: the intended reading's naming rules (gala_core/evaluation/intended.py): set by the
         #: simulator under ``reading: intended``
         self.intended = False
-        #: the plan's initial state (set by the simulator under ``reading: intended``)
+        #: the plan's initial state (set by the simulator under every reading; the room-indexed
+        #: names of :meth:`_indexed_in_room` count a room's instances in it, and the intended
+        #: reading's rules read it)
         self.initial: StateView | None = None
         self._init_unary: set[tuple[str, str]] | None = None
         self.max_embedded_texts = max_embedded_texts
@@ -408,9 +410,13 @@ class Grounder:
                          score: float | None, state: StateView | None,
                          room: str) -> Grounding | None:
         """``living_room_pad1``: instance k when it is in that room, else the k-th of the
-        room's instances (the writer numbered the pads of the room)."""
+        room's instances (the writer numbered the pads of the room). The room is the one the
+        instance was in at the start of the plan (:attr:`initial`, set by the simulator), so
+        that a name keeps meaning the same pad after a pad has left the room."""
+        where = self.initial if self.initial is not None else state
+
         def room_of(inst: str) -> str | None:
-            return state.room_of(inst) if state is not None else self.problem.rooms.get(inst)
+            return where.room_of(inst) if where is not None else self.problem.rooms.get(inst)
 
         in_room = [i for c in cats for i in self.by_category[c] if room_of(i) == room]
         exact = self._indexed(raw, cats, k, how, score)

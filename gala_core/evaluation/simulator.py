@@ -1226,8 +1226,7 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
         grounder.group_categories = _untold_categories(problem, steps, grounder)
     grounder.intended = cfg.reading == "intended"
     state = initial_state(problem, cfg)
-    if grounder.intended:
-        grounder.initial = state.copy()
+    grounder.initial = state.copy()
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []
     first: tuple[int, str] | None = None
