@@ -177,3 +177,36 @@ def test_the_tool_of_a_tool_verb_is_the_cleaning_tool_whichever_is_in_hand():
     # neither argument a tool: the rule keeps what is held as the tool (here nothing moves)
     r = simulate(p, ["walk_to(sink)", "clean(sink, shoe)"], config=STRICT)
     assert instances(r, 1)[0] == "sink.n.01_1" and not r.goal_satisfied
+
+
+def test_a_relational_name_counts_the_related_ones_when_the_plan_numbers_them_so():
+    p = problem("plate.n.04_1 plate.n.04_2 plate.n.04_3 - plate.n.04 table.n.02_1 - table.n.02 "
+                "carton.n.02_1 - carton.n.02",
+                "(ontop plate.n.04_1 table.n.02_1) (onfloor plate.n.04_2 floor.n.01_1) "
+                "(onfloor plate.n.04_3 floor.n.01_1) (onfloor carton.n.02_1 floor.n.01_1) "
+                "(inroom table.n.02_1 kitchen)",
+                "(inside plate.n.04_2 carton.n.02_1) (inside plate.n.04_3 carton.n.02_1) "
+                "(ontop plate.n.04_1 table.n.02_1)")
+    # plate 1 is on the table: "plate_on_floor_1" / "_2" number the two plates on the floor
+    plan = ["walk_to(floor)", "grab(plate_on_floor_1)", "grab(plate_on_floor_2)",
+            "walk_to(carton)", "place_inside(carton, plate_on_floor_1)",
+            "place_inside(carton, plate_on_floor_2)"]
+    for cfg in (STRICT, INTENDED):
+        r = simulate(p, plan, config=cfg)
+        assert [instances(r, i)[0] for i in (1, 2, 4, 5)] == [
+            "plate.n.04_2", "plate.n.04_3", "plate.n.04_2",
+            "plate.n.04_3"], r.trace
+        assert r.goal_satisfied, r.unsatisfied
+    # names that agree with the plates' own numbers keep them
+    agree = [s.replace("floor_1", "floor_3") for s in plan]
+    r = simulate(p, agree, config=STRICT)
+    assert [instances(r, i)[0] for i in (1, 2)] == ["plate.n.04_3", "plate.n.04_2"]
+    assert r.goal_satisfied
+    # a plan that names more plates on the floor than lie there: the index is the plate's own
+    more = plan + ["grab(plate_on_floor_3)"]
+    r = simulate(p, more, config=STRICT)
+    assert instances(r, 1)[0] == "plate.n.04_1" and not r.goal_satisfied
+    # outside a plan (no plan texts) the index is the plate's own
+    assert Grounder(p).resolve("plate_on_floor_1", initial_state(p, STRICT)).instance == \
+        "plate.n.04_1"
+

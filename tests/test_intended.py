@@ -61,7 +61,11 @@ def test_an_indexed_relation_counts_the_related_ones_and_a_name_keeps_its_instan
     assert instances(r, 5)[0] == "book.n.02_5" and r.trace[5]["args"][0]["how"] == "bound-name"
     assert r.goal_satisfied and all(r.executable)
     strict = simulate(books, plan, config=STRICT)
-    assert instances(strict, 1) == ["book.n.02_1"] and not strict.goal_satisfied
+    # strict counts the books on the shelf at the start too (issue 30: book 1 is on the floor,
+    # so the plan numbers the shelf's books), without the intended reading's bound names
+    assert [instances(strict, i)[0] for i in (1, 2, 4, 5)] == [
+        "book.n.02_4", "book.n.02_5", "book.n.02_4", "book.n.02_5"]
+    assert strict.trace[5]["args"][0]["how"] != "bound-name" and strict.goal_satisfied
 
 
 def test_a_state_word_with_an_index_counts_the_instances_in_that_state():

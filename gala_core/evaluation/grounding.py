@@ -212,6 +212,10 @@ class Grounder:
         #: names of :meth:`_indexed_in_room` count a room's instances in it, and the intended
         #: reading's rules read it)
         self.initial: StateView | None = None
+        #: the plan's normalised argument texts (set by the simulator), for the numbering
+        #: of relational names (:meth:`_counted_in_relation`)
+        self.plan_texts: frozenset[str] = frozenset()
+        self._plan_indices: dict[tuple, set[int]] = {}
         self._init_unary: set[tuple[str, str]] | None = None
         self.max_embedded_texts = max_embedded_texts
         self.embedded_texts = 0
@@ -433,26 +437,14 @@ class Grounder:
                             role: str) -> Grounding | None:
         """``HEAD_<rel>_OTHER``; a trailing index is the head's unless OTHER has several
         instances with that index (``oatmeal_on_countertop_1`` is oatmeal 1)."""
-        head, rel, other = mr.group("head"), mr.group("rel"), mr.group("other")
-        head_index: int | None = None
-        mo = _INDEX_RE.match(other)
-        if mo and not _INDEX_RE.match(head):
-            ocats_base, _, _ = self.match_categories(mo.group("base"))
-            k = int(mo.group("k"))
-            other_has = any(f"{c}_{k}" in self.problem.objects and len(self.by_category[c]) > 1
-                            for c in ocats_base)
-            if not other_has:
-                head_index, other = k, mo.group("base")
-        mh = _INDEX_RE.match(head)
-        if mh:
-            head_index, head = int(mh.group("k")), mh.group("base")
+        head, rel, other, head_index = self._relational_parts(mr)
         hcats, how, score = self.match_categories(head)
         if not hcats:
             return None
         if head_index is not None and not self.intended:
             g = self._indexed(raw, hcats, head_index, how, score)
             if g is not None:
-                return g
+                return self._counted_in_relation(g, hcats, head, rel, other, head_index) or g
         room, rest = self._split_room(other)
         if other in self.rooms:
             return self._choose(raw, hcats, how, state, role, score=score, room=other)
@@ -475,6 +467,65 @@ class Grounder:
                 head.split("_")[-1]:
             self._group_related(g, hcats, state, role, _REL_WORDS[rel], others)
         return g
+
+    def _relational_parts(self, mr: re.Match) -> tuple[str, str, str, int | None]:
+        """(head, rel, other, the head's index) of a ``HEAD_<rel>_OTHER`` match."""
+        head, rel, other = mr.group("head"), mr.group("rel"), mr.group("other")
+        head_index: int | None = None
+        mo = _INDEX_RE.match(other)
+        if mo and not _INDEX_RE.match(head):
+            ocats_base, _, _ = self.match_categories(mo.group("base"))
+            k = int(mo.group("k"))
+            other_has = any(f"{c}_{k}" in self.problem.objects and len(self.by_category[c]) > 1
+                            for c in ocats_base)
+            if not other_has:
+                head_index, other = k, mo.group("base")
+        mh = _INDEX_RE.match(head)
+        if mh:
+            head_index, head = int(mh.group("k")), mh.group("base")
+        return head, rel, other, head_index
+
+    def _counted_in_relation(self, g: Grounding, hcats: Sequence[str], head: str, rel: str,
+                             other: str, k: int) -> Grounding | None:
+        """``plate_on_floor_1``, where plate 1 is on the table at the start: when the plan's
+        names ``plate_on_floor_<k>`` contradict the plates' own numbers (some plate k is not on
+        the floor at the start, :attr:`initial`) and count no more plates than lie there, the
+        plan numbers the plates on the floor: the k-th of them. None: the index is the
+        instance's own (every such name agrees with the relation, or no plan is known)."""
+        if self.initial is None or not self.plan_texts or other in self.rooms:
+            return None
+        ocats, _, _ = self.match_categories(other)
+        others = [i for c in ocats for i in self.by_category[c]]
+        rels = _REL_WORDS[rel]
+        related = sorted((i for c in hcats for i in self.by_category[c]
+                          if any(self._related(self.initial, rels, i, o) for o in others)),
+                         key=_index_key)
+        if not related:
+            return None
+        key = (self.plan_texts, head, rel, other)
+        if key not in self._plan_indices:
+            found: set[int] = set()
+            for text in self.plan_texts:
+                mt = _REL_RE.match(text)
+                if mt:
+                    h2, r2, o2, k2 = self._relational_parts(mt)
+                    if (h2, r2, o2) == (head, rel, other) and k2 is not None:
+                        found.add(k2)
+            if len(self._plan_indices) > 256:  # bounded: the keys hold a plan's texts
+                self._plan_indices.clear()
+            self._plan_indices[key] = found
+        used = {k} | self._plan_indices[key]
+
+        def own(j: int) -> str | None:
+            return next((f"{c}_{j}" for c in hcats if f"{c}_{j}" in self.problem.objects), None)
+
+        if all(own(j) in related for j in used) or max(used) > len(related):
+            return None
+        inst = related[k - 1]
+        if inst == g.instance:
+            return None
+        return Grounding(g.arg, inst, g.how.replace("+index", "") + "+rel-count",
+                         category=self.problem.objects[inst], score=g.score)
 
     def _group_related(self, g: Grounding, cats: Sequence[str], state: StateView | None,
                        role: str, rels: tuple[str, ...], others: list[str]) -> None:

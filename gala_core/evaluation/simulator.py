@@ -1227,6 +1227,10 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     grounder.intended = cfg.reading == "intended"
     state = initial_state(problem, cfg)
     grounder.initial = state.copy()
+    from gala_core.evaluation.grounding import normalise_text
+
+    grounder.plan_texts = frozenset(normalise_text(a)[:MAX_SPATIAL_CHARS]
+                                    for step in steps[:500] for a in step.args)
     executable: list[bool] = []
     trace: list[dict[str, Any]] = []
     first: tuple[int, str] | None = None
