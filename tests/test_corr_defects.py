@@ -142,3 +142,71 @@ def _evaluate_cfg():
     from gala_core.params import conf_section
 
     return {**conf_section("evaluate"), "judge": "goal"}
+
+
+def test_a_room_qualified_index_counts_the_room_as_it_was_at_the_start():
+    p = problem("pad.n.01_1 pad.n.01_2 pad.n.01_3 - pad.n.01 table.n.02_1 table.n.02_2 - "
+                "table.n.02 sink.n.01_1 - sink.n.01",
+                "(ontop pad.n.01_1 table.n.02_1) (ontop pad.n.01_2 table.n.02_1) "
+                "(ontop pad.n.01_3 table.n.02_2) (inroom table.n.02_1 living_room) "
+                "(inroom table.n.02_2 kitchen) (inroom sink.n.01_1 kitchen)",
+                "(soaked pad.n.01_1) (soaked pad.n.01_2) (not (soaked pad.n.01_3))")
+    # once both living-room pads are in the kitchen, "living_room_pad2" still names pad 2
+    plan = ["walk_to(living_room_table)", "grab(living_room_pad1)", "grab(living_room_pad2)",
+            "walk_to(sink)", "place_inside(sink, living_room_pad1)", "soak(living_room_pad1)",
+            "soak(living_room_pad2)"]
+    for cfg in (STRICT, INTENDED):
+        r = simulate(p, plan, config=cfg)
+        assert [instances(r, i)[0] for i in (1, 2, 4, 5, 6)] == [
+            "pad.n.01_1", "pad.n.01_2", "pad.n.01_1", "pad.n.01_1", "pad.n.01_2"], r.trace
+        assert r.goal_satisfied, r.unsatisfied
+
+
+def test_the_tool_of_a_tool_verb_is_the_cleaning_tool_whichever_is_in_hand():
+    p = problem("shoe.n.01_1 - shoe.n.01 rag.n.01_1 - rag.n.01 sink.n.01_1 - sink.n.01",
+                "(stained shoe.n.01_1) (onfloor shoe.n.01_1 floor.n.01_1) "
+                "(inside rag.n.01_1 sink.n.01_1) (inroom sink.n.01_1 kitchen)",
+                "(not (stained shoe.n.01_1))")
+    # the shoe is in hand, the rag in the sink at hand: the rag (a cleaning tool in the
+    # taxonomy) cleans the shoe, not the shoe the rag
+    plan = ["walk_to(shoe)", "grab(shoe)", "walk_to(sink)", "clean(shoe, rag)"]
+    for cfg in (STRICT, FAITHFUL, INTENDED):
+        r = simulate(p, plan, config=cfg)
+        assert instances(r, 3) == ["shoe.n.01_1", "rag.n.01_1"], r.trace[3]
+        assert r.goal_satisfied, r.unsatisfied
+    # neither argument a tool: the rule keeps what is held as the tool (here nothing moves)
+    r = simulate(p, ["walk_to(sink)", "clean(sink, shoe)"], config=STRICT)
+    assert instances(r, 1)[0] == "sink.n.01_1" and not r.goal_satisfied
+
+
+def test_a_relational_name_counts_the_related_ones_when_the_plan_numbers_them_so():
+    p = problem("plate.n.04_1 plate.n.04_2 plate.n.04_3 - plate.n.04 table.n.02_1 - table.n.02 "
+                "carton.n.02_1 - carton.n.02",
+                "(ontop plate.n.04_1 table.n.02_1) (onfloor plate.n.04_2 floor.n.01_1) "
+                "(onfloor plate.n.04_3 floor.n.01_1) (onfloor carton.n.02_1 floor.n.01_1) "
+                "(inroom table.n.02_1 kitchen)",
+                "(inside plate.n.04_2 carton.n.02_1) (inside plate.n.04_3 carton.n.02_1) "
+                "(ontop plate.n.04_1 table.n.02_1)")
+    # plate 1 is on the table: "plate_on_floor_1" / "_2" number the two plates on the floor
+    plan = ["walk_to(floor)", "grab(plate_on_floor_1)", "grab(plate_on_floor_2)",
+            "walk_to(carton)", "place_inside(carton, plate_on_floor_1)",
+            "place_inside(carton, plate_on_floor_2)"]
+    for cfg in (STRICT, INTENDED):
+        r = simulate(p, plan, config=cfg)
+        assert [instances(r, i)[0] for i in (1, 2, 4, 5)] == [
+            "plate.n.04_2", "plate.n.04_3", "plate.n.04_2",
+            "plate.n.04_3"], r.trace
+        assert r.goal_satisfied, r.unsatisfied
+    # names that agree with the plates' own numbers keep them
+    agree = [s.replace("floor_1", "floor_3") for s in plan]
+    r = simulate(p, agree, config=STRICT)
+    assert [instances(r, i)[0] for i in (1, 2)] == ["plate.n.04_3", "plate.n.04_2"]
+    assert r.goal_satisfied
+    # a plan that names more plates on the floor than lie there: the index is the plate's own
+    more = plan + ["grab(plate_on_floor_3)"]
+    r = simulate(p, more, config=STRICT)
+    assert instances(r, 1)[0] == "plate.n.04_1" and not r.goal_satisfied
+    # outside a plan (no plan texts) the index is the plate's own
+    assert Grounder(p).resolve("plate_on_floor_1", initial_state(p, STRICT)).instance == \
+        "plate.n.04_1"
+

@@ -61,7 +61,11 @@ def test_an_indexed_relation_counts_the_related_ones_and_a_name_keeps_its_instan
     assert instances(r, 5)[0] == "book.n.02_5" and r.trace[5]["args"][0]["how"] == "bound-name"
     assert r.goal_satisfied and all(r.executable)
     strict = simulate(books, plan, config=STRICT)
-    assert instances(strict, 1) == ["book.n.02_1"] and not strict.goal_satisfied
+    # strict counts the books on the shelf at the start too (issue 30: book 1 is on the floor,
+    # so the plan numbers the shelf's books), without the intended reading's bound names
+    assert [instances(strict, i)[0] for i in (1, 2, 4, 5)] == [
+        "book.n.02_4", "book.n.02_5", "book.n.02_4", "book.n.02_5"]
+    assert strict.trace[5]["args"][0]["how"] != "bound-name" and strict.goal_satisfied
 
 
 def test_a_state_word_with_an_index_counts_the_instances_in_that_state():
@@ -132,7 +136,11 @@ def test_argument_roles_tool_and_container_by_kind():
     assert instances(r, 6) == ["book.n.02_1", "carton.n.02_1"]
     assert r.goal_satisfied
     strict = simulate(p, plan, config=STRICT)
-    assert instances(strict, 3)[0] == "rag.n.01_1" and not strict.goal_satisfied
+    # the tool of a tool verb is the taxonomy's tool under every reading (issue 30); the
+    # container by kind stays the intended reading's: strict puts the carton in the book
+    assert instances(strict, 3) == ["shoe.n.01_1", "rag.n.01_1"]
+    assert instances(strict, 6) == ["carton.n.02_1", "book.n.02_1"]
+    assert not strict.goal_satisfied
 
 
 def test_a_surface_takes_things_on_it_a_container_in_it():
