@@ -32,7 +32,7 @@ from gala_core.data import taxonomy
 from gala_core.data.bddl import Atom, BddlProblem
 from gala_core.data.plans import Step, parse_plan
 from gala_core.evaluation.goals import goal_holds, goal_holds_renamed, unsatisfied_conjuncts
-from gala_core.evaluation.grounding import Grounder, Grounding
+from gala_core.evaluation.grounding import Grounder, Grounding, normalise_text
 from gala_core.evaluation.intended import interchangeable, receptacles, surface_or_container
 
 PLACEMENT = ("ontop", "inside", "onfloor", "under")
@@ -928,8 +928,6 @@ def _bind_spatial_target(args: list[str], gs: list[Grounding], state: WorldState
     """``place_inside(modem, under_table)``, ``place_on_top(lamp_near_door)``,
     ``place_on_top(rag, floor_next_to_sink)``: a target that names a place by its relation to
     an anchor object. Binds the object and ``c.spatial`` = (relation, anchor)."""
-    from gala_core.evaluation.grounding import normalise_text
-
     for ti in range(len(args) - 1, -1, -1):
         m = _SPATIAL_TARGET_RE.match(normalise_text(args[ti]))
         if not m:
@@ -1065,8 +1063,6 @@ def _target_in_verb(step: Step, state: WorldState, grounder: Grounder) -> Ground
 def _walk_relation(arg: str, state: WorldState, grounder: Grounder) -> tuple[str, str] | None:
     """``walk_to(floor_under_table)``: the agent stands under the table (the next thing put
     on the floor is under it), as ``walk_to(under_table)`` already reads."""
-    from gala_core.evaluation.grounding import normalise_text
-
     m = _SPATIAL_TARGET_RE.match(normalise_text(arg)[:MAX_SPATIAL_CHARS])
     if not m or not m.group("head"):
         return None
@@ -1227,8 +1223,6 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
     grounder.intended = cfg.reading == "intended"
     state = initial_state(problem, cfg)
     grounder.initial = state.copy()
-    from gala_core.evaluation.grounding import normalise_text
-
     grounder.plan_texts = frozenset(normalise_text(a)[:MAX_SPATIAL_CHARS]
                                     for step in steps[:500] for a in step.args)
     executable: list[bool] = []
