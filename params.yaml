@@ -111,7 +111,7 @@ evaluate:
     hand_capacity: null
     proximity: spot
     require_open: true
-    closed_default: explicit
+    closed_default: openable
     strict_affordances: false
     undeclared_scene_objects: true
     implicit_grab: true
@@ -140,7 +140,7 @@ evaluate:
     - reference_semantic
     folds: 5
     min_gold_acceptance: 0.6
-    max_rate_gap: 0.08
+    max_rate_gap: 0.05
     negatives:
       kinds:
       - cut_short

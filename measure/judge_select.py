@@ -18,8 +18,13 @@ verdicts to report:
   (first half twice, last third dropped, opening steps removed) are measured only.
 
 Candidates: today's feature sets (``evaluate.judge_fit.feature_sets``) and the same plus the
-reference-relative features (``reference``, ``reference_semantic``). The choice: the highest
-out-of-fold MCC among the candidates whose fit meets its constraints (as ``fit_judge`` does).
+reference-relative features (``reference``, ``reference_semantic``), under each ``--reading``
+and each ``--closed-default`` (``evaluate.simulator.closed_default``: whether an openable
+thing the BDDL does not say is open starts closed). The choice, stated before the run: the
+highest out-of-fold MCC among the candidates whose fit meets its constraints (as
+``fit_judge`` does) and that reject each of the issue's mutations at least 85 % of the time
+(:data:`MUTATIONS`, out of fold); failing that, among those meeting the fit's constraints;
+failing that, the highest MCC.
 Note: within a candidate the grid point is chosen on the same out-of-fold MCC, so each figure
 is slightly optimistic (no nested CV); the comparison between candidates is like for like.
 
@@ -29,7 +34,8 @@ a cross-style gold pair and a negative made from a gold style have no other refe
 themselves). ``--one-reference`` withholds the second style (the behaviour before it was
 passed), for the comparison.
 
-    python measure/judge_select.py --readings strict --json results/judge_select.json
+    python measure/judge_select.py --readings strict --closed-defaults openable explicit \
+        --json results/judge_select.json
     python measure/judge_select.py --readings strict --one-reference \
         --json results/judge_select_one_ref.json
 """
@@ -145,6 +151,10 @@ def main(argv: list[str] | None = None) -> int:
                                                      str(REPO.parent / "shared" / "actplan1k")))
     ap.add_argument("--params", default=str(REPO / "params.yaml"))
     ap.add_argument("--readings", nargs="+", default=["strict"])
+    ap.add_argument("--closed-defaults", nargs="+", default=None,
+                    choices=("openable", "explicit"),
+                    help="evaluate.simulator.closed_default values to compare (default: "
+                         "params' one)")
     ap.add_argument("--cache", default=None, help="folder for the scored rows (JSON per reading)")
     ap.add_argument("--activities", type=int, default=0,
                     help="smoke run: only the first N train activities (sorted)")
@@ -172,12 +182,15 @@ def main(argv: list[str] | None = None) -> int:
     report: dict = {"targets": TARGETS, "one_reference": a.one_reference, "readings": {},
                     "candidates": {
         k: list(v or fit_cfg["feature_sets"]) for k, v in CANDIDATES.items()},
-        "not_built": {"pair_classifier": "the MiniLM cross-encoder and its combination with "
-                                         "the features were not built in this change"}}
+        "measured_apart": {"pair_classifier": "measure/judge_pair.py, results/judge_pair.json"}}
     best = None
-    for reading in a.readings:
-        cache = Path(a.cache) / f"judge_select_{reading}.json" if a.cache else None
-        rows = score_rows(train, cfg, reading, cache)
+    closed_defaults = a.closed_defaults or [cfg["simulator"]["closed_default"]]
+    for reading, closed in [(r, c) for r in a.readings for c in closed_defaults]:
+        # one key per simulator variant; the params' closed default keeps the plain name
+        key = reading if closed == cfg["simulator"]["closed_default"] else f"{reading}/{closed}"
+        run_cfg = {**cfg, "simulator": {**cfg["simulator"], "closed_default": closed}}
+        cache = Path(a.cache) / f"judge_select_{key.replace('/', '_')}.json" if a.cache else None
+        rows = score_rows(train, run_cfg, reading, cache)
         fit_rows = [r for r in rows["negatives"] if r["kind"] in neg_cfg["kinds"]]
         block = {"scoring_seconds": rows["seconds"], "scoring_cpu_seconds": rows["cpu_seconds"],
                  "n_labelled": len(rows["labelled"]), "n_gold_pairs": len(rows["gold"]),
@@ -200,18 +213,25 @@ def main(argv: list[str] | None = None) -> int:
                 "chosen": {k: cv[k] for k in ("feature_set", "C", "gold_weight", "threshold",
                                               "negative_weight", "constraints_met")},
                 **fig, "fit_cpu_seconds": round(time.process_time() - c0, 1)}
-            print(reading, name, json.dumps({k: fig[k] for k in ("oof_mcc",
+            print(key, name, json.dumps({k: fig[k] for k in ("oof_mcc",
                                                                  "oof_mcc_interval95",
                                                                  "max_rate_gap")}), flush=True)
-            key = (cv["constraints_met"], fig["oof_mcc"])
-            if best is None or key > best[0]:
-                best = (key, reading, name)
-        report["readings"][reading] = block
-    report["chosen"] = {"reading": best[1], "candidate": best[2],
-                        "constraints_met": best[0][0],
+            mutations_met = all(fig["mutation_rejection"][k]["rejected"] >= 0.85
+                                for k in MUTATIONS if k in fig["mutation_rejection"])
+            block["candidates"][name]["mutations_met"] = mutations_met
+            rank = (cv["constraints_met"] and mutations_met, cv["constraints_met"],
+                    fig["oof_mcc"])
+            if best is None or rank > best[0]:
+                best = (rank, reading, closed, name)
+        block["reading"], block["closed_default"] = reading, closed
+        report["readings"][key] = block
+    report["chosen"] = {"reading": best[1], "closed_default": best[2], "candidate": best[3],
+                        "constraints_met": best[0][1], "mutations_met": best[0][0],
                         "rule": "highest out-of-fold MCC among candidates meeting the fit's "
-                                "constraints, over the readings measured (when none meets "
-                                "them: the highest MCC, constraints_met false)"}
+                                "constraints and rejecting each mutation >= 85 %, over the "
+                                "readings and closed defaults measured (failing that: among "
+                                "those meeting the fit's constraints; failing that: the "
+                                "highest MCC)"}
     if a.json:
         write_results(a.json, report)
     print(json.dumps(report["chosen"]))

@@ -184,7 +184,7 @@ def test_a_relational_name_counts_the_related_ones_when_the_plan_numbers_them_so
                 "carton.n.02_1 - carton.n.02",
                 "(ontop plate.n.04_1 table.n.02_1) (onfloor plate.n.04_2 floor.n.01_1) "
                 "(onfloor plate.n.04_3 floor.n.01_1) (onfloor carton.n.02_1 floor.n.01_1) "
-                "(inroom table.n.02_1 kitchen)",
+                "(open carton.n.02_1) (inroom table.n.02_1 kitchen)",
                 "(inside plate.n.04_2 carton.n.02_1) (inside plate.n.04_3 carton.n.02_1) "
                 "(ontop plate.n.04_1 table.n.02_1)")
     # plate 1 is on the table: "plate_on_floor_1" / "_2" number the two plates on the floor

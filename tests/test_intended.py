@@ -19,9 +19,12 @@ from gala_core.evaluation.intended import (
 from gala_core.evaluation.simulator import simulate
 from tests.support.conf import sim_config
 
-INTENDED = sim_config(reading="intended")
-STRICT = sim_config(reading="strict")
-FAITHFUL = sim_config(reading="faithful")
+# These problems leave their cartons' and dishwashers' open state unsaid and test naming and
+# argument rules, not opening: containers start open here (test_simulator covers the
+# default, closed_default: openable).
+INTENDED = sim_config(reading="intended", closed_default="explicit")
+STRICT = sim_config(reading="strict", closed_default="explicit")
+FAITHFUL = sim_config(reading="faithful", closed_default="explicit")
 
 
 def problem(objects: str, init: str, goal: str):

@@ -53,7 +53,8 @@ def test_the_same_plan_matches_its_reference_and_adds_nothing(problem):
     assert set(f) == set(REFERENCE_FEATURES)
     assert f["ref_state_recall"] == f["ref_state_precision"] == f["ref_state_f1"] == 1.0
     for k in ("extra_switch_on", "format_steps", "extra_verb_share", "extra_placements",
-              "extra_object_share", "text_count_shortfall", "ref_count_shortfall"):
+              "extra_object_share", "unopened_containers", "text_count_shortfall",
+              "ref_count_shortfall"):
         assert f[k] == 0.0, k
 
 
@@ -224,3 +225,38 @@ def test_a_candidate_is_never_its_own_reference():
     alone = ev.score_samples([sample], {"s1": sample["gold_2"]}, {"s1": sample["gold_1"]},
                              _eval_cfg(), embedder=_TextEmbedder(), progress=False)[0]
     assert f == ev.features_of(alone)
+
+
+FRIDGE = """(define (problem fridge) (:domain igibson)
+  (:objects apple.n.01_1 apple.n.01_2 - apple.n.01
+            electric_refrigerator.n.01_1 - electric_refrigerator.n.01
+            table.n.02_1 - table.n.02 floor.n.01_1 - floor.n.01 agent.n.01_1 - agent.n.01)
+  (:init (inside apple.n.01_1 electric_refrigerator.n.01_1) (ontop apple.n.01_2 table.n.02_1)
+         (onfloor electric_refrigerator.n.01_1 floor.n.01_1)
+         (inroom table.n.02_1 kitchen) (inroom floor.n.01_1 kitchen)
+         (inroom electric_refrigerator.n.01_1 kitchen) (onfloor agent.n.01_1 floor.n.01_1))
+  (:goal (and (ontop apple.n.01_1 table.n.02_1) (inside apple.n.01_2 electric_refrigerator.n.01_1))))"""
+
+
+def test_a_container_the_reference_opens_and_the_candidate_never_does():
+    fridge = parse_problem(FRIDGE)
+    take_out = ["walk_to(electric_refrigerator.n.01_1)", "open(electric_refrigerator.n.01_1)",
+                "grab(apple.n.01_1)", "close(electric_refrigerator.n.01_1)",
+                "walk_to(table.n.02_1)", "place_on_top(table.n.02_1, apple.n.01_1)"]
+    no_open = [s for s in take_out if not s.startswith("open(")]
+
+    def unopened(plan, refs):
+        return _features(fridge, plan, refs)["unopened_containers"]
+
+    assert unopened(take_out, [take_out]) == 0.0
+    # taken out of the fridge (it starts inside) and the fridge closed, never opened
+    assert unopened(no_open, [take_out]) == 1.0
+    # put into it without opening it
+    put_in = ["walk_to(table.n.02_1)", "grab(apple.n.01_2)",
+              "walk_to(electric_refrigerator.n.01_1)",
+              "place_inside(electric_refrigerator.n.01_1, apple.n.01_2)"]
+    assert unopened(put_in, [take_out]) == 1.0
+    # no reference opens it: no evidence either way
+    assert unopened(no_open, [no_open]) == 0.0
+    # a plan that never touches the fridge misses no opening
+    assert unopened(["walk_to(table.n.02_1)", "grab(apple.n.01_2)"], [take_out]) == 0.0

@@ -134,9 +134,14 @@ def test_closed_default_explicit_vs_openable():
     text = KITCHEN.replace("(not (open cabinet.n.01_1))", "")
     p = parse_problem(text, "kitchen")
     plan = "walk_to(cabinet) grab(apple_2)"
-    assert simulate(p, plan, config=sim_config()).executable == [True, True]  # BDDL does not say it is closed
-    r = simulate(p, plan, config=sim_config(closed_default="openable"))
+    # explicit: the BDDL does not say the cabinet is closed, so it is not
+    assert simulate(p, plan, config=sim_config(closed_default="explicit")).executable == [
+        True, True]
+    # openable (the default): an openable thing with no (open x) fact is closed, as BDDL reads it
+    r = simulate(p, plan, config=sim_config())
     assert r.executable == [True, False] and "inside closed cabinet" in r.trace[1]["reason"]
+    opened = simulate(p, "walk_to(cabinet) open(cabinet) grab(apple_2)", config=sim_config())
+    assert opened.executable == [True, True, True]
 
 
 def test_plural_argument_acts_on_every_instance(kitchen):

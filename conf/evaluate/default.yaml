@@ -14,7 +14,10 @@ simulator:
   hand_capacity: null          # objects in hand at once; null = unbounded
   proximity: spot              # reach: spot (same furniture / floor) | room | any
   require_open: true           # closed containers block grab from / place inside
-  closed_default: explicit     # closed at start: explicit (BDDL says not open) | openable
+  # closed at start: openable (BDDL's own semantics: an openable thing with no (open x) fact
+  # is closed) | explicit (only what :init says is not open). openable was chosen on train
+  # out of fold (results/judge_select.json): the same MCC, and removed opening steps are seen
+  closed_default: openable
   strict_affordances: false    # open/close/switch only on things that afford it
   undeclared_scene_objects: true  # open(door), place on a counter the BDDL omits: no effect
   implicit_grab: true          # placing a reachable, movable object not in hand picks it up
@@ -54,9 +57,10 @@ judge_fit:
   # out-of-fold constraints of the search: share of cross-style gold pairs with Exec >= 0.95
   # judged correct, and |judged - human| rate per model. Gold acceptance trades against
   # agreement with people (out-of-fold MCC 0.462 at 0.62, 0.359 at 0.85: README), so the
-  # default puts agreement first; 0.85 is one `dvc exp run -S` away.
+  # default puts agreement first; 0.85 is one `dvc exp run -S` away. The rate gap is issue
+  # 30's target (5 points).
   min_gold_acceptance: 0.6
-  max_rate_gap: 0.08
+  max_rate_gap: 0.05
   # Synthetic negatives from the split's gold plans (gala_core/evaluation/negatives.py), each
   # scored against the other gold style. weights: the grid of their sample weight searched by
   # the CV (0 = left out of the fit but still measured; [0.0] alone = none are made).

@@ -34,7 +34,7 @@ from collections.abc import Iterable, Mapping, Sequence
 REFERENCE_FEATURES = (
     "ref_state_recall", "ref_state_precision", "ref_state_f1", "ref_state_all_recall",
     "extra_switch_on", "format_steps", "extra_verb_share", "extra_placements",
-    "extra_object_share", "text_count_shortfall", "ref_count_shortfall",
+    "extra_object_share", "unopened_containers", "text_count_shortfall", "ref_count_shortfall",
 )
 #: Counts are clipped here (a plan with five extra placements is as wrong as one with three).
 MAX_COUNT = 3
@@ -183,6 +183,47 @@ def _touched(trace: Iterable[dict], objects: Mapping[str, str]) -> set[str]:
             if not _ignored(c)}
 
 
+def _opened(trace: Iterable[dict], objects: Mapping[str, str]) -> set[str]:
+    """Categories a plan opens (attempted steps too, as for :func:`_switched_on`)."""
+    return {cats[0] for rec in trace if rec.get("verb") == "open"
+            for cats in [_step_categories(rec, objects)] if cats}
+
+
+def _containers_used(trace: Iterable[dict], objects: Mapping[str, str],
+                     init_inside: Mapping[str, str]) -> set[str]:
+    """Categories a plan uses as a container: the target of a ``place_inside``, the container
+    an object it grabs starts inside (``:init``), or one it closes."""
+    used: set[str] = set()
+    for rec in trace:
+        verb = rec.get("verb")
+        args = rec.get("args") or []
+        if verb == "place_inside" and len(args) >= 2 and args[1].get("instance"):
+            used.add(_category(objects, args[1]["instance"]))
+        elif verb == "grab" and args and args[0].get("instance") in init_inside:
+            used.add(_category(objects, init_inside[args[0]["instance"]]))
+        elif verb == "close":
+            used.update(_step_categories(rec, objects)[:1])
+    return used
+
+
+def unopened_containers(problem, plan_trace: Sequence[dict],
+                        ref_traces: Sequence[Sequence[dict]]) -> int:
+    """Containers a reference opens that the candidate uses without ever opening: a person
+    reading the plan against the reference sees things put into, or taken out of, a closed
+    fridge. BDDL's ``:init`` rarely says a container is closed, so the simulator cannot tell
+    (``closed_default: explicit``); the references can."""
+    objects = problem.objects
+    ref_open = set().union(*(_opened(t, objects) for t in ref_traces)) if ref_traces else set()
+    if not ref_open:
+        return 0
+    init_inside = {lit.atom.args[0]: lit.atom.args[1] for lit in problem.init
+                   if lit.atom.predicate == "inside" and len(lit.atom.args) == 2
+                   and lit.positive}
+    missing = (_containers_used(plan_trace, objects, init_inside) & ref_open) \
+        - _opened(plan_trace, objects)
+    return len(missing)
+
+
 def extras(problem, plan_trace: Sequence[dict], ref_traces: Sequence[Sequence[dict]]
            ) -> dict[str, float]:
     """What the candidate adds relative to every reference (see the module docstring)."""
@@ -208,6 +249,8 @@ def extras(problem, plan_trace: Sequence[dict], ref_traces: Sequence[Sequence[di
         "extra_placements": float(min(MAX_COUNT, len(extra_places))) if ref_traces else 0.0,
         "extra_object_share": (len(plan_touched - ref_touched) / len(plan_touched)
                                if plan_touched and ref_traces else 0.0),
+        "unopened_containers": float(min(MAX_COUNT, unopened_containers(problem, plan_trace,
+                                                                        ref_traces))),
     }
 
 

@@ -163,9 +163,9 @@ class SimConfig:
     clean_needs_tool: bool  # wipe/scrub/... need a cleaning tool in reach
     slice_needs_tool: bool  # slice needs a knife-like tool in reach
     grounding_threshold: float
-    # Which containers start closed: "explicit" = those the BDDL :init says are not open
-    # (annotators omit open() for everything else); "openable" = every openable-looking thing
-    # without an (open X) fact.
+    # Which containers start closed: "openable" = every thing the taxonomy makes openable
+    # without an (open X) fact (BDDL's own semantics: an absent fact is false); "explicit" =
+    # only those the BDDL :init says are not open (annotators often omit open()).
     closed_default: str
     strict_affordances: bool  # open/close/switch only on objects that afford it
     undeclared_scene_objects: bool  # open(door) / place on an undeclared counter
