@@ -58,10 +58,14 @@ def test_the_simulator_and_grounder_read_the_taxonomy():
     assert g.resolve("fridge").instance == "electric_refrigerator.n.01_1"
     assert g.resolve("fridge").how == "lemma"
     plan = ["walk_to(floor)", "grab(carving_knife)", "slice(apple, carving_knife)",
-            "grab(apple)", "walk_to(fridge)", "place_inside(fridge, apple)"]
+            "grab(apple)", "walk_to(fridge)", "open(fridge)", "place_inside(fridge, apple)"]
     r = simulate(p, plan, config=sim_config(slice_needs_tool=True))
     assert all(r.executable), r.first_failure
     assert r.goal_satisfied
+    # the taxonomy makes the fridge openable: with no (open x) fact it starts closed
+    shut = simulate(p, [s for s in plan if not s.startswith("open(")],
+                    config=sim_config(slice_needs_tool=True))
+    assert shut.first_failure == (5, "electric_refrigerator.n.01_1 is closed")
 
 
 def test_a_missing_taxonomy_is_a_clear_error(monkeypatch, tmp_path):
