@@ -50,8 +50,8 @@ judge_fit:
   # all / semantic: the 24 base features; unfinished(_semantic): + UNFINISHED_FEATURES;
   # faithful(_semantic): + FAITHFUL_FEATURES; reference(_semantic): unfinished(_semantic) +
   # REFERENCE_FEATURES (gala_core/evaluation/judge_fit.py FEATURE_SETS). The reference sets
-  # were chosen on train out of fold against today's four (results/judge_select.json:
-  # MCC 0.504 against 0.476), so the stage searches those two alone.
+  # were chosen on train out of fold against the four before them (results/judge_select.json
+  # as of 2338081: MCC 0.504 against 0.476), so the stage searches those two alone.
   feature_sets: [reference, reference_semantic]
   folds: 5
   # out-of-fold constraints of the search: share of cross-style gold pairs with Exec >= 0.95
