@@ -15,7 +15,8 @@ them (strict, faithful, intended), by generic rules only (no activity, scene or 
 - **what the candidate adds** (:func:`extras`): a switch-on of a category no reference
   switches on, a step not written as one flat action call (``repeat(``, ``repeat(grab(x))``,
   a comment, a lone ``)``), a step with a verb no reference uses, a thing put somewhere (a bin, a drawer) where no reference puts that kind of
-  thing, and categories it acts on that no reference touches;
+  thing, categories it acts on that no reference touches, and containers a reference opens
+  that it uses without opening (:func:`unopened_containers`);
 - **quantity** (:func:`quantities`): an instance count the task text names ("two plates")
   against how many instances of that category the candidate acts on, and the instances the
   references move against those the candidate moves, category by category.
@@ -210,8 +211,9 @@ def unopened_containers(problem, plan_trace: Sequence[dict],
                         ref_traces: Sequence[Sequence[dict]]) -> int:
     """Containers a reference opens that the candidate uses without ever opening: a person
     reading the plan against the reference sees things put into, or taken out of, a closed
-    fridge. BDDL's ``:init`` rarely says a container is closed, so the simulator cannot tell
-    (``closed_default: explicit``); the references can."""
+    fridge. BDDL's ``:init`` rarely says a container is closed: under ``closed_default:
+    explicit`` the simulator cannot tell, under ``openable`` only where the taxonomy calls
+    the thing openable; the references tell in either case."""
     objects = problem.objects
     ref_open = set().union(*(_opened(t, objects) for t in ref_traces)) if ref_traces else set()
     if not ref_open:
