@@ -65,8 +65,11 @@ CANDIDATES = {"today": None,  # evaluate.judge_fit.feature_sets
               "reference": ("reference", "reference_semantic")}
 #: The issue's mutations (names of gala_core.evaluation.negatives.KINDS).
 MUTATIONS = ("cut_short", "repeat_first_half", "drop_last_third", "no_placing", "no_opening")
+#: The share of each mutation the choice asks to be rejected (issue 30's target).
+MUTATION_REJECTED = 0.85
 TARGETS = {"oof_mcc": ">= 0.65", "val_mcc": ">= 0.60", "max_rate_gap": "<= 0.05",
-           "second_style_judged_correct": ">= 0.85", "each_mutation_rejected": ">= 0.85"}
+           "second_style_judged_correct": ">= 0.85",
+           "each_mutation_rejected": f">= {MUTATION_REJECTED}"}
 N_BOOT = 2000
 
 
@@ -216,8 +219,10 @@ def main(argv: list[str] | None = None) -> int:
             print(key, name, json.dumps({k: fig[k] for k in ("oof_mcc",
                                                                  "oof_mcc_interval95",
                                                                  "max_rate_gap")}), flush=True)
-            mutations_met = all(fig["mutation_rejection"][k]["rejected"] >= 0.85
-                                for k in MUTATIONS if k in fig["mutation_rejection"])
+            # a mutation with no rows is not met (an empty kind must not pass the rule)
+            rejection = fig["mutation_rejection"]
+            mutations_met = all(k in rejection and rejection[k]["rejected"] >= MUTATION_REJECTED
+                                for k in MUTATIONS)
             block["candidates"][name]["mutations_met"] = mutations_met
             rank = (cv["constraints_met"] and mutations_met, cv["constraints_met"],
                     fig["oof_mcc"])

@@ -161,9 +161,10 @@ def _step_categories(rec: dict, objects: Mapping[str, str]) -> list[str]:
     return out
 
 
-def _switched_on(trace: Iterable[dict], objects: Mapping[str, str]) -> set[str]:
-    """Categories a plan switches on (attempted steps too: the intent is what a person sees)."""
-    return {cats[0] for rec in trace if rec.get("verb") == "switch_on"
+def _acted_on(trace: Iterable[dict], objects: Mapping[str, str], verb: str) -> set[str]:
+    """Categories a plan applies ``verb`` to (switch_on, open), attempted steps too: the
+    intent is what a person sees."""
+    return {cats[0] for rec in trace if rec.get("verb") == verb
             for cats in [_step_categories(rec, objects)] if cats}
 
 
@@ -182,12 +183,6 @@ def _placements(trace: Iterable[dict], objects: Mapping[str, str]) -> set[tuple[
 def _touched(trace: Iterable[dict], objects: Mapping[str, str]) -> set[str]:
     return {c for rec in trace if rec.get("ok") for c in _step_categories(rec, objects)
             if not _ignored(c)}
-
-
-def _opened(trace: Iterable[dict], objects: Mapping[str, str]) -> set[str]:
-    """Categories a plan opens (attempted steps too, as for :func:`_switched_on`)."""
-    return {cats[0] for rec in trace if rec.get("verb") == "open"
-            for cats in [_step_categories(rec, objects)] if cats}
 
 
 def _containers_used(trace: Iterable[dict], objects: Mapping[str, str],
@@ -215,14 +210,14 @@ def unopened_containers(problem, plan_trace: Sequence[dict],
     explicit`` the simulator cannot tell, under ``openable`` only where the taxonomy calls
     the thing openable; the references tell in either case."""
     objects = problem.objects
-    ref_open = set().union(*(_opened(t, objects) for t in ref_traces)) if ref_traces else set()
+    ref_open = set().union(*(_acted_on(t, objects, "open") for t in ref_traces))
     if not ref_open:
         return 0
     init_inside = {lit.atom.args[0]: lit.atom.args[1] for lit in problem.init
                    if lit.atom.predicate == "inside" and len(lit.atom.args) == 2
                    and lit.positive}
     missing = (_containers_used(plan_trace, objects, init_inside) & ref_open) \
-        - _opened(plan_trace, objects)
+        - _acted_on(plan_trace, objects, "open")
     return len(missing)
 
 
@@ -231,7 +226,7 @@ def extras(problem, plan_trace: Sequence[dict], ref_traces: Sequence[Sequence[di
     """What the candidate adds relative to every reference (see the module docstring)."""
     objects = problem.objects
     n = len(plan_trace)
-    ref_on = set().union(*(_switched_on(t, objects) for t in ref_traces)) if ref_traces else set()
+    ref_on = set().union(*(_acted_on(t, objects, "switch_on") for t in ref_traces))
     ref_verbs = {rec.get("verb", "") for t in ref_traces for rec in t}
     ref_places = set().union(*(_placements(t, objects) for t in ref_traces)) if ref_traces \
         else set()
@@ -242,8 +237,8 @@ def extras(problem, plan_trace: Sequence[dict], ref_traces: Sequence[Sequence[di
     plan_touched = _touched(plan_trace, objects)
     extra_places = {(m, t) for _, m, t in _placements(plan_trace, objects)} - ref_pairs
     return {
-        "extra_switch_on": float(min(MAX_COUNT, len(_switched_on(plan_trace, objects)
-                                                    - ref_on))),
+        "extra_switch_on": float(min(MAX_COUNT, len(
+            _acted_on(plan_trace, objects, "switch_on") - ref_on))),
         "format_steps": float(min(MAX_COUNT, sum(not _ACTION_RE.match(str(rec.get("raw", "")))
                                                  for rec in plan_trace))),
         "extra_verb_share": (sum(rec.get("verb", "") not in ref_verbs for rec in plan_trace) / n
