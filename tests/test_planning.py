@@ -176,9 +176,9 @@ def test_incremental_decoding_matches_the_full_pass():
     batch = tiny.collate(ex)
     seqs, logps, _ = model.generate(batch, max_new_tokens=12)
     y = torch.tensor([seqs[0]])
-    memory, pad = model.encode(batch)
+    memory, pad, mentions = model.encode(batch)
     prev = torch.cat([model.bos(1), y[:, :-1]], dim=1)
-    full = torch.log_softmax(model.logits(batch, memory, pad, prev), -1).gather(
+    full = torch.log_softmax(model.logits(batch, memory, pad, mentions, prev), -1).gather(
         2, y.unsqueeze(-1)).squeeze(-1)
     n = seqs[0].index(0) + 1 if 0 in seqs[0] else len(seqs[0])
     assert n >= 6, seqs[0]  # several decoded tokens are compared, not only an end-of-plan
@@ -218,6 +218,54 @@ def test_dropping_ended_sequences_changes_no_token_logprob_or_sample(monkeypatch
     assert torch.equal(runs["dropping"][1], gen.get_state())
     lengths = {s.index(tiny.EOS) if tiny.EOS in s else 40 for s in flat[0]}
     assert len(lengths) >= 4, lengths  # the rows end at different steps
+
+
+def test_packed_memory_gives_the_loss_and_gradients_of_the_side_by_side_layout():
+    """encode packs each example's task tokens and mentions with padding at the end only; the
+    encoder has no positions, so the loss and every gradient are those of the layout
+    [all task slots | all mention slots] (up to float rounding), and the batch's memory is
+    shorter when its longest task and its most mentions are different examples."""
+    torch.manual_seed(0)
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    model = tiny.TinyPlanner(cfg)
+    rs = records(3)
+    rs[1]["task"] = "Put the cookie that is on the kitchen table in the second basket now."
+    rs[1]["object_ids"], rs[1]["object_labels"] = rs[1]["object_ids"][:1], rs[1]["object_labels"][:1]
+    ex = tiny.featurise(rs, cfg, tiny.HashedText())
+    batch = tiny.collate(ex)
+    n_task, n_ment = batch["task_mask"].sum(1), batch["mention_mask"].sum(1)
+    assert int(n_task.argmax()) != int(n_ment.argmax())
+
+    def side_by_side(model, batch):  # the layout before packing
+        task = model.task_proj(batch["task"]) + model.segment_emb.weight[0]
+        ment = (model.mention_proj(model._mention_feats(batch["mention_feats"]))
+                + model.index_emb(batch["mention_index"])
+                + model.kind_emb(batch["mention_kind"]) + model.segment_emb.weight[1])
+        ment = ment + model._relations(ment, batch["mention_support"])
+        ment = ment + model.rank_emb(batch["mention_rank"])
+        pad = ~torch.cat([batch["task_mask"], batch["mention_mask"]], dim=1)
+        memory = model.encoder(torch.cat([task, ment], dim=1), src_key_padding_mask=pad)
+        return memory, pad, memory[:, task.shape[1]:]
+
+    losses, grads = [], []
+    for encode in (model.encode, lambda b: side_by_side(model, b)):
+        model.zero_grad()
+        memory, pad, mentions = encode(batch)
+        target = batch["target"]
+        prev = torch.cat([model.bos(len(target)), target[:, :-1].clamp(min=0)], dim=1)
+        logp = torch.log_softmax(model.logits(batch, memory, pad, mentions, prev), -1)
+        valid = target != -100
+        loss = -logp.gather(2, target.clamp(min=0).unsqueeze(-1)).squeeze(-1)[valid].mean()
+        loss.backward()
+        losses.append(loss.detach())
+        grads.append([p.grad.clone() for p in model.parameters() if p.grad is not None])
+        if encode is model.encode:
+            assert memory.shape[1] == int((n_task + n_ment).max()) < \
+                batch["task"].shape[1] + batch["mention_feats"].shape[1]
+            assert torch.equal(loss, model(batch).detach())
+    assert torch.allclose(losses[0], losses[1], atol=1e-6)
+    assert len(grads[0]) == len(grads[1]) > 20
+    assert all(torch.allclose(a, b, atol=1e-5, rtol=1e-4) for a, b in zip(*grads))
 
 
 def test_rows_to_keep_leaves_a_floor_of_rows():

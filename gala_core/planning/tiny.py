@@ -699,7 +699,10 @@ class TinyPlanner(nn.Module):
             vals = (vals - self.tricl_mean) / self.tricl_scale
         return torch.cat([rest, vals * has, has], dim=-1)
 
-    def encode(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    def encode(self, batch: dict[str, torch.Tensor]
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The encoder's memory (B, P, d), its padding mask (B, P) and the mentions' encodings
+        (B, M, d); P is the longest example's task tokens + mentions (:func:`_pack`)."""
         task = self.task_proj(batch["task"]) + self.segment_emb.weight[0]
         ment = (self.mention_proj(self._mention_feats(batch["mention_feats"]))
                 + self.index_emb(batch["mention_index"])
@@ -707,10 +710,9 @@ class TinyPlanner(nn.Module):
         ment = ment + self._relations(ment, batch.get("mention_support"))
         if "mention_rank" in batch:
             ment = ment + self.rank_emb(batch["mention_rank"])
-        memory = torch.cat([task, ment], dim=1)
-        pad = ~torch.cat([batch["task_mask"], batch["mention_mask"]], dim=1)
+        memory, pad, at = _pack(task, ment, batch["task_mask"], batch["mention_mask"])
         memory = self.encoder(memory, src_key_padding_mask=pad)
-        return memory, pad
+        return memory, pad, _gather_rows(memory, at)
 
     def _relations(self, ment: torch.Tensor, support: torch.Tensor | None) -> torch.Tensor:
         """Messages along the support relation (B, M, d): from each mention's support, and the
@@ -756,9 +758,8 @@ class TinyPlanner(nn.Module):
         return logits.masked_fill(~grammar_mask(states, mention_mask), float("-inf"))
 
     def logits(self, batch: dict[str, torch.Tensor], memory: torch.Tensor, pad: torch.Tensor,
-               prev: torch.Tensor) -> torch.Tensor:
+               mentions: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
         """Masked logits (B, N, V + M) for next tokens given previous tokens ``prev`` (B, N)."""
-        mentions = memory[:, batch["task"].shape[1]:]
         n = prev.shape[1]
         teacher = "target_states" in batch and batch["target_states"].shape == prev.shape
         # state each next token is chosen in, and the pointer codes: precomputed for the
@@ -802,10 +803,10 @@ class TinyPlanner(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Mean token cross-entropy of the batch's targets (teacher forcing)."""
-        memory, pad = self.encode(batch)
+        memory, pad, mentions = self.encode(batch)
         target = batch["target"]
         prev = torch.cat([self.bos(target.shape[0]), target[:, :-1].clamp(min=0)], dim=1)
-        logits = self.logits(batch, memory, pad, prev)
+        logits = self.logits(batch, memory, pad, mentions, prev)
         valid = target != -100
         logp = torch.log_softmax(logits.float(), dim=-1)
         picked = torch.gather(logp, 2, target.clamp(min=0).unsqueeze(-1)).squeeze(-1)
@@ -830,13 +831,13 @@ class TinyPlanner(nn.Module):
 
         Returns (token lists, mean token log-probs, hit max_new_tokens without EOS).
         """
-        memory, pad = self.encode(batch)
+        memory, pad, mentions = self.encode(batch)
         kept = {k: batch[k] for k in ("mention_mask", "mention_support", "mention_rank")
                 if k in batch}
         if copies > 1:
             memory, pad = memory.repeat(copies, 1, 1), pad.repeat(copies, 1)
+            mentions = mentions.repeat(copies, 1, 1)
             kept = {k: v.repeat(copies, *([1] * (v.dim() - 1))) for k, v in kept.items()}
-        mentions = memory[:, batch["task"].shape[1]:]
         b = memory.shape[0]
         n_m = mentions.shape[1]
         rows = torch.arange(b)  # the batch row of each working row
@@ -894,6 +895,44 @@ class TinyPlanner(nn.Module):
 # AVX2 machines), and a row's logits must not depend on how many others are still decoding;
 # 16 leaves a margin for CPUs whose small-matrix path is wider
 MIN_WORKING_ROWS = 16
+
+
+def _pack(task: torch.Tensor, ment: torch.Tensor, task_mask: torch.Tensor,
+          mention_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Each example's task tokens then its mentions, side by side, padding only at the end.
+
+    Laid out as [all task slots | all mention slots], a batch pads to its longest task plus its
+    most mentions, which on ALFRED's length-bucketed batches are different examples: 59 memory
+    slots for 48 real ones on average. Packed, it pads to its longest task + mentions (50).
+    The encoder has no positions (MiniLM's states carry the task's word order, embeddings the
+    mentions' identity), so the layout changes no equation, only how much padding is computed.
+
+    Args:
+        task (Tensor): (B, T, d) task token encodings; ``task_mask`` (B, T) their real slots.
+        ment (Tensor): (B, M, d) mention encodings; ``mention_mask`` (B, M) their real slots.
+            Real slots come first in each row (``collate``).
+
+    Returns:
+        (Tensor, Tensor, Tensor): the packed memory (B, P, d), its padding mask (B, P), and
+        (B, M) the memory slot of each mention (a padded mention points to slot 0).
+    """
+    b, t, d = task.shape
+    m = ment.shape[1]
+    n_task, n_ment = task_mask.sum(1, keepdim=True), mention_mask.sum(1, keepdim=True)
+    width = max(1, int((n_task + n_ment).max()))
+    slot = torch.arange(width).unsqueeze(0)  # (1, P)
+    # source row of each packed slot in [task | mentions | one zero row]
+    source = torch.where(slot < n_task, slot,
+                         torch.where(slot < n_task + n_ment, t + slot - n_task, t + m))
+    rows = torch.cat([task, ment, task.new_zeros(b, 1, d)], dim=1)
+    memory = _gather_rows(rows, source)
+    at = torch.where(mention_mask, n_task + torch.arange(m).unsqueeze(0), 0)
+    return memory, slot >= n_task + n_ment, at
+
+
+def _gather_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """(B, K, d) rows ``index`` (B, K) of ``x`` (B, N, d)."""
+    return torch.gather(x, 1, index.unsqueeze(-1).expand(*index.shape, x.shape[-1]))
 
 
 def _rows_to_keep(ended: torch.Tensor) -> torch.Tensor:

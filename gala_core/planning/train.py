@@ -195,10 +195,13 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     bar = tqdm(total=total_steps, initial=step, desc="finetune", unit="step",
                disable=not (progress and acc.is_main_process))
     model.train()
+    batches_of, batches = -1, []  # the epoch's batches, drawn once per epoch (not per step)
     while step < total_steps:
         epoch, in_epoch = divmod(step, steps_per_epoch)
-        global_batch = epoch_batches(n, args.global_batch_size, args.seed, epoch,
-                                     lengths)[in_epoch]
+        if epoch != batches_of:
+            batches_of, batches = epoch, epoch_batches(n, args.global_batch_size, args.seed,
+                                                       epoch, lengths)
+        global_batch = batches[in_epoch]
         shard = global_batch[rank::world]
         # exactly `accum` micro-batches per step, so accelerate syncs on the last one; a rank
         # short of samples in the epoch's last batch runs zero-weighted ones
