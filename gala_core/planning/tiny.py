@@ -455,6 +455,13 @@ def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> n
         ks = [at[o] for o in m.object_ids if o in at and at[o] < len(node) and node[at[o]]]
         if not ks:
             continue
+        if len(ks) == 1:  # most mentions: the mean of one is the value itself, + 0.0 as
+            k = ks[0]      # np.mean's sum from 0 turns a -0.0 into 0.0 (the same bytes)
+            out[row, :k_dim] = np.add(node[k], 0.0)
+            out[row, k_dim:2 * k_dim] = np.add(area[k], 0.0) if area[k] else 0.0
+            out[row, 2 * k_dim] = own[k] or 0.0
+            out[row, 2 * k_dim + 1:] = (float(other[k] is not None), 1.0)
+            continue
         out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
         out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
                                             [[0.0] * k_dim], axis=0)
