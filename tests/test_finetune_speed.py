@@ -195,18 +195,27 @@ def test_bucketing_by_encoder_length_pads_the_encoder_less(tmp_path):
     from gala_core.planning.train import epoch_batches
 
     cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
-    rs = [dict(r, task="word " * (1 + 7 * (i % 5))) for i, r in enumerate(records(40))]
+    rs = [dict(r, task="word " * (1 + 7 * (i % 5)), target_plan=r["target_plan"][:1 + i % 4])
+          for i, r in enumerate(records(64))]
     ex = tiny.featurise(rs, cfg, tiny.HashedText())
 
-    def encoder_padding(bucket: str) -> int:
-        lengths = _bucket_lengths({"bucket": bucket}, ex)
-        pad = 0
-        for batch in epoch_batches(len(ex), 4, 0, 0, lengths):
-            t = [len(ex[j].task) + len(ex[j].mentions) for j in batch]
-            pad += max(t) * len(t) - sum(t)
-        return pad
+    def padding(bucket: str) -> tuple[int, int]:
+        """Padded slots of the epoch's batches: (encoder, plan)."""
+        lengths, slabs = _bucket_lengths({"bucket": bucket}, ex)
+        batches = epoch_batches(len(ex), 4, 0, 0, lengths, slabs)
+        assert sorted(j for b in batches for j in b) == list(range(len(ex)))  # each once
+        pad = [0, 0]
+        for batch in batches:
+            for k, size in enumerate((lambda j: len(ex[j].task) + len(ex[j].mentions),
+                                      lambda j: len(ex[j].target))):
+                t = [size(j) for j in batch]
+                pad[k] += max(t) * len(t) - sum(t)
+        return pad[0], pad[1]
 
-    assert encoder_padding("encoder") < encoder_padding("target")
+    target, encoder, grid = padding("target"), padding("encoder"), padding("grid")
+    assert encoder[0] < target[0] and target[1] < encoder[1]
+    # grid: close in both lengths, less plan padding than encoder's for some encoder padding
+    assert grid[1] < encoder[1] and grid[0] < target[0]
     with pytest.raises(Exception, match="finetune.bucket must be one of"):
         _bucket_lengths({"bucket": "width"}, ex)
 
@@ -294,3 +303,28 @@ def test_task_token_states_are_the_same_bytes_on_1_and_2_threads(threads_restore
     assert len({len(s) for s in by_threads[1]}) >= 15  # many lengths: several batches
     for one, two in zip(by_threads[1], by_threads[2], strict=True):
         assert one.shape == two.shape and one.tobytes() == two.tobytes()
+
+
+def test_a_checkpoint_of_another_bucketing_or_thread_count_is_not_resumed(
+        tmp_path, cache_dir, threads_restored):
+    """Both decide the model's bytes, so a rerun after changing one starts afresh instead of
+    continuing the other run's checkpoints (which persist between DVC runs)."""
+    from gala_core.pipeline.finetune import finetune
+    from gala_core.pipeline.sft_build import sft_build
+    from tests.test_planning import _sft_inputs
+
+    params = _sft_inputs(tmp_path)
+    sft_build(params, tmp_path / "samples.parquet", tmp_path / "objects.parquet",
+              tmp_path / "knowledge.parquet", tmp_path / "sft", progress=False)
+    params["finetune"] = conf_section("finetune")
+    params["finetune"].update(epochs=4, global_batch_size=2, per_device_batch_size=2,
+                              save_every_steps=2, resume="auto", num_threads=1,
+                              bucket="target")
+    params["finetune"]["tiny"].update(d_model=32, heads=2, text_encoder="hashed")
+    out = tmp_path / "ft"
+    first = finetune(params, tmp_path / "sft", out, progress=False)
+    assert first["steps"] > 2 and any((out / "checkpoints").glob("step_*"))
+    assert finetune(params, tmp_path / "sft", out, progress=False)["resumed_from"]
+    for change in ({"bucket": "grid"}, {"num_threads": 2}):
+        params["finetune"].update(change)
+        assert finetune(params, tmp_path / "sft", out, progress=False)["resumed_from"] is None

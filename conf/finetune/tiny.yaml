@@ -24,6 +24,7 @@ resume: auto
 num_threads: 1
 # length bucketing of the tiny planner's batches: target (sort by plan length) | encoder (by
 # task tokens + mentions, then plan length: less padding in the encoder, where most FLOPs are)
+# | grid (slabs of similar encoder length, each cut by plan length: close in both)
 bucket: target
 tiny:
   d_model: 128

@@ -307,12 +307,16 @@ def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_di
                       **{f"graph_{k}": file_sha256(v)[:16]
                          for k, v in sorted(joint["graphs"].items())},
                       "joint_code": _digest(train_path, [joint_module])["code"]}
+    lengths, slabs = _bucket_lengths(cfg, examples)
     result = train(model, dataset, collate, lambda m, b: m(b), args,
                    on_step=lambda step, loss: threads_seen.add(torch.get_num_threads()),
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
+                   # the batches and the thread count decide the bytes: a checkpoint of
+                   # another bucketing or thread count is never resumed
                    hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge,
+                               "bucket": cfg["bucket"], "threads": torch.get_num_threads(),
                                **_digest(train_path, [tiny, train_module]), **hash_extra},
-                   progress=progress, lengths=_bucket_lengths(cfg, examples))
+                   progress=progress, lengths=lengths, slabs=slabs)
     stats = _result_stats(result)
     planner = result["model"].planner if joint is not None else result["model"]
     stats["train_threads"] = sorted(threads_seen)
@@ -340,19 +344,25 @@ def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_di
     return stats
 
 
-BUCKETS = ("target", "encoder")
+BUCKETS = ("target", "encoder", "grid")
+#: ``bucket: grid``: a group of 8 batches in slabs of 2 batches of similar encoder length, each
+#: slab cut by plan length (on ALFRED's train records, 3 % fewer padded FLOPs than ``encoder``,
+#: whose batches pad plans to 27 tokens for 16 real ones)
+GRID_SLABS = 4
 
 
-def _bucket_lengths(cfg: dict, examples: list) -> list:
-    """Sort keys of the length bucketing (``finetune.bucket``): plan length, or encoder length
-    (task tokens + mentions) then plan length."""
+def _bucket_lengths(cfg: dict, examples: list) -> tuple[list, int]:
+    """Sort keys of the length bucketing (``finetune.bucket``) and their slab count: plan
+    length; encoder length (task tokens + mentions) then plan length; or both at once
+    (``grid``: :func:`gala_core.planning.train.epoch_batches` with slabs)."""
     bucket = require(cfg, "bucket", str, "finetune")
     if bucket not in BUCKETS:
         raise ConfigError(f"finetune.bucket must be one of {', '.join(BUCKETS)}, got "
                           f"{bucket!r}", path="params.yaml")
     if bucket == "target":
-        return [len(e.target) for e in examples]
-    return [(len(e.task) + len(e.mentions), len(e.target)) for e in examples]
+        return [len(e.target) for e in examples], 1
+    keys = [(len(e.task) + len(e.mentions), len(e.target)) for e in examples]
+    return keys, (GRID_SLABS if bucket == "grid" else 1)
 
 
 def _internvl(params: dict, cfg: dict, records: list[dict], train_path: Path, out_dir: Path,

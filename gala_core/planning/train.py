@@ -94,8 +94,13 @@ def batch_layout(args: TrainArgs, world: int) -> tuple[int, int]:
 
 
 def epoch_batches(n: int, batch_size: int, seed: int, epoch: int,
-                  lengths: list | None = None) -> list[list[int]]:
-    """The epoch's global batches: a seeded permutation, optionally length-bucketed."""
+                  lengths: list | None = None, slabs: int = 1) -> list[list[int]]:
+    """The epoch's global batches: a seeded permutation, optionally length-bucketed.
+
+    ``lengths`` sorts each group of 8 batches; with ``slabs`` > 1 each length is a pair
+    (first, second): the group is sorted by the first, cut into ``slabs`` slabs, and each slab
+    sorted by the second, so a batch is close in both (an encoder and a decoder length).
+    """
     g = torch.Generator().manual_seed(seed * 100003 + epoch)
     order = torch.randperm(n, generator=g).tolist()
     if lengths is None:
@@ -103,7 +108,13 @@ def epoch_batches(n: int, batch_size: int, seed: int, epoch: int,
     group = 8 * batch_size
     batches = []
     for i in range(0, n, group):
-        chunk = sorted(order[i:i + group], key=lambda j: (lengths[j], j))
+        if slabs == 1:
+            chunk = sorted(order[i:i + group], key=lambda j: (lengths[j], j))
+        else:
+            by_first = sorted(order[i:i + group], key=lambda j: (lengths[j][0], j))
+            per = -(-len(by_first) // slabs)
+            chunk = [j for s in range(0, len(by_first), per)
+                     for j in sorted(by_first[s:s + per], key=lambda j: (lengths[j][1], j))]
         batches += [chunk[k:k + batch_size] for k in range(0, len(chunk), batch_size)]
     shuffle = torch.randperm(len(batches), generator=g).tolist()
     return [batches[k] for k in shuffle]
@@ -124,13 +135,15 @@ def _latest_checkpoint(ckpt_dir: Path, config_hash: str) -> tuple[Path, dict] | 
 def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[Any]], dict],
           loss_fn: Callable[[torch.nn.Module, dict], torch.Tensor], args: TrainArgs, *,
           checkpoint_dir: str | Path, live_dir: str | Path | None, hash_extra: dict,
-          accelerator=None, progress: bool = True, lengths: list[int] | None = None,
+          accelerator=None, progress: bool = True, lengths: list | None = None,
+          slabs: int = 1,
           on_step: Callable[[int, float], None] | None = None) -> dict:
     """Train ``model`` on ``dataset``; returns {steps, losses (per step), resumed_from, ...}.
 
     ``lengths`` (one per example) turns on length bucketing: each epoch's permutation is cut
     into groups of 8 global batches, each group sorted by length and cut into batches, and the
-    batch order shuffled, so a batch pads to similar lengths (the same for any world size).
+    batch order shuffled, so a batch pads to similar lengths (the same for any world size);
+    ``slabs`` > 1 buckets by two lengths at once (:func:`epoch_batches`).
     ``model`` is unwrapped when it comes back (``accelerator.unwrap_model``) in the caller's
     object; the caller saves the final weights from the main process.
     """
@@ -200,7 +213,7 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
         epoch, in_epoch = divmod(step, steps_per_epoch)
         if epoch != batches_of:
             batches_of, batches = epoch, epoch_batches(n, args.global_batch_size, args.seed,
-                                                       epoch, lengths)
+                                                       epoch, lengths, slabs)
         global_batch = batches[in_epoch]
         shard = global_batch[rank::world]
         # exactly `accum` micro-batches per step, so accelerate syncs on the last one; a rank
