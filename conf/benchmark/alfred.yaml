@@ -40,12 +40,14 @@ benchmarks:
     # alfred_finetune_schedule_ff7a334.json): no dropout and half the FFN, 98.9 / 0.683 / 52.7
     # against 99.1 / 0.682 / 52.9 with dropout 0.1 and 4x, 172 CPU s a full train against 300;
     # 12 epochs at lr 0.002 lost Corr (47.1). Round 3 (3f64fd2, results/
-    # alfred_finetune_schedule.json): the rule picked 12 epochs at lr 0.004 (99.2 / 0.685 /
+    # alfred_finetune_schedule_3f64fd2.json): the rule picked 12 epochs at lr 0.004 (99.2 / 0.685 /
     # 53.3 against round 2's 98.9 / 0.683 / 52.7 rerun, 468 steps against 585), but on val it
     # fell below the issue's floor of 99.7 / 0.735 / 64.5 greedy on Exec (99.3 / 0.745 / 67.8
     # against 99.9 / 0.740 / 69.0; results/alfred_dag_e12lr4.json, the DAG at the clean
     # 8193dc4), so round 2's schedule stays; lr 0.003 lost LCS (0.677) on train, 10 epochs Corr
-    # (43.3 in its first fold). Two threads: the same bytes at every rerun with two threads
-    # (not the bytes of one thread)
+    # (43.3 in its first fold). Round 4 (988106a, results/alfred_finetune_schedule.json, the
+    # packed memory): the rule kept this schedule (99.0 / 0.683 / 53.0); bucket: grid lost Corr
+    # (48.1), a 1x FFN (50.4) and d_model 112 (50.1) lost Corr and LCS. Two threads: the same
+    # bytes at every rerun with two threads (not the bytes of one thread)
     finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
                bucket: encoder, num_threads: 2, tiny: {dropout: 0.0, ffn_mult: 2}}
