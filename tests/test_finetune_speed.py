@@ -328,3 +328,18 @@ def test_a_checkpoint_of_another_bucketing_or_thread_count_is_not_resumed(
     for change in ({"bucket": "grid"}, {"num_threads": 2}):
         params["finetune"].update(change)
         assert finetune(params, tmp_path / "sft", out, progress=False)["resumed_from"] is None
+
+
+def test_the_feature_key_names_the_code_the_process_loaded(tmp_path):
+    """An entry is keyed by the featurising code as this process first read it, so a file
+    edited during a long run does not key the old code's features as the new code's; a new
+    process (here: the memo cleared) keys the edited file apart."""
+    code, sft = tmp_path / "featurise.py", tmp_path / "train.parquet"
+    code.write_text("VERSION = 1\n")
+    sft.write_bytes(b"records")
+    cfg = tiny_config(text_encoder="hashed")
+    first = feature_cache.feature_key(sft, cfg, True, [code])
+    code.write_text("VERSION = 2\n")
+    assert feature_cache.feature_key(sft, cfg, True, [code]) == first
+    feature_cache.source_bytes.cache_clear()
+    assert feature_cache.feature_key(sft, cfg, True, [code]) != first
