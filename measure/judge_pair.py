@@ -18,7 +18,7 @@ synthetic negatives; ``--rows``). Then:
    reference feature sets and run through ``judge_fit.fit_judge`` with ``evaluate.judge_fit``'s
    search, next to today's judge on the same rows (``results/judge_select.json``).
 
-Seeded, one torch thread, one process. ``--probe-steps N`` times N training steps and exits.
+Seeded, one process on ``--threads`` torch threads (1). ``--probe-steps N`` times N training steps and exits.
 
     nice -n 10 python measure/judge_pair.py --rows /tmp/jsel/judge_select_strict.json \\
         --json results/judge_pair.json
@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="negatives (of the fit's kinds) in the pair model's training rows")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--probe-steps", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads of the pair models' training and prediction")
     ap.add_argument("--activities", type=int, default=0,
                     help="smoke run: only the first N train activities (sorted)")
     ap.add_argument("--probs", default=None,
@@ -158,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     load = functools.partial(pair.load_pair_model, max_tokens=a.max_tokens,
                              freeze_layers=a.freeze, seed=a.seed)
     train_kw = {"epochs": a.epochs, "lr": a.lr, "head_lr": a.head_lr,
-                "batch_size": a.batch_size, "seed": a.seed, "num_threads": 1}
+                "batch_size": a.batch_size, "seed": a.seed, "num_threads": a.threads}
     setup_cpu = cpu_s() - c_start
     print(f"setup {setup_cpu:.0f} CPU s; {len(train_rows)} training pairs, "
           f"{len(predict_rows)} predicted", flush=True)
