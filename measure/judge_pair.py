@@ -18,7 +18,8 @@ synthetic negatives; ``--rows``). Then:
    reference feature sets and run through ``judge_fit.fit_judge`` with ``evaluate.judge_fit``'s
    search, next to today's judge on the same rows (``results/judge_select.json``).
 
-Seeded, one process on ``--threads`` torch threads (1). ``--probe-steps N`` times N training steps and exits.
+Seeded, one process on ``--threads`` torch threads (1). ``--probe-steps N`` times N training
+steps and exits.
 
     nice -n 10 python measure/judge_pair.py --rows /tmp/jsel/judge_select_strict.json \\
         --json results/judge_pair.json

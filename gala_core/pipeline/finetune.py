@@ -311,10 +311,10 @@ def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_di
     result = train(model, dataset, collate, lambda m, b: m(b), args,
                    on_step=lambda step, loss: threads_seen.add(torch.get_num_threads()),
                    checkpoint_dir=out_dir / "checkpoints", live_dir=out_dir / "dvclive",
-                   # the batches and the thread count decide the bytes: a checkpoint of
-                   # another bucketing or thread count is never resumed
+                   # the thread count decides the CPU model's bytes: a checkpoint of another
+                   # count is never resumed (train() keys the bucketing itself)
                    hash_extra={"backend": "tiny", "tiny": vars(tcfg), "knowledge": knowledge,
-                               "bucket": cfg["bucket"], "threads": torch.get_num_threads(),
+                               "threads": torch.get_num_threads(),
                                **_digest(train_path, [tiny, train_module]), **hash_extra},
                    progress=progress, lengths=lengths, slabs=slabs)
     stats = _result_stats(result)
@@ -346,8 +346,8 @@ def _tiny(params: dict, cfg: dict, records: list[dict], train_path: Path, out_di
 
 BUCKETS = ("target", "encoder", "grid")
 #: ``bucket: grid``: a group of 8 batches in slabs of 2 batches of similar encoder length, each
-#: slab cut by plan length (on ALFRED's train records, 3 % fewer padded FLOPs than ``encoder``,
-#: whose batches pad plans to 27 tokens for 16 real ones)
+#: slab cut by plan length (``encoder``'s batches pad ALFRED's plans to 27 tokens for 16 real
+#: ones; a one-off cost estimate gave grid ~3 % fewer padded FLOPs)
 GRID_SLABS = 4
 
 

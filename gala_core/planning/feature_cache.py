@@ -21,7 +21,7 @@ import json
 import os
 import zipfile
 from dataclasses import asdict, fields
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +49,7 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-@lru_cache(maxsize=None)
+@cache
 def source_bytes(path: str) -> bytes:
     """A code file's bytes as this process first read them: a long run (a schedule search)
     keys every entry by the code it imported, even if the file is edited meanwhile."""

@@ -182,7 +182,9 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
     model, optimizer = acc.prepare(model, optimizer)
     acc.register_for_checkpointing(scheduler)
     ckpt_dir = Path(checkpoint_dir)
-    config_hash = args.config_hash({**hash_extra, "n": n})
+    # the batches decide the bytes: a checkpoint of another bucketing is never resumed
+    bucketing = hashlib.sha256(json.dumps([lengths, slabs]).encode()).hexdigest()[:16]
+    config_hash = args.config_hash({**hash_extra, "n": n, "bucketing": bucketing})
     step, resumed_from = 0, None
     found = _latest_checkpoint(ckpt_dir, config_hash) if args.resume == "auto" else None
     if found is not None:
