@@ -34,7 +34,7 @@ def _examples_equal(a: list, b: list) -> None:
         assert x.sample_id == y.sample_id and x.target == y.target and x.routes == y.routes
         assert x.mentions == y.mentions and x.problems == y.problems
         for name in ("task", "mention_feats", "mention_index", "mention_kind", "mention_support",
-                     "mention_rank", "target_states", "pointer_codes"):
+                     "mention_rank", "target_states", "pointer_codes", "mention_texts"):
             u, v = getattr(x, name), getattr(y, name)
             assert u.dtype == v.dtype or name.startswith("mention_"), name
             assert u.shape == v.shape and np.array_equal(u, v), name

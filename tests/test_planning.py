@@ -11,6 +11,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from torch import nn
 
 from gala_core.data import schema
 from gala_core.data.io import write_table
@@ -266,6 +267,107 @@ def test_packed_memory_gives_the_loss_and_gradients_of_the_side_by_side_layout()
     assert torch.allclose(losses[0], losses[1], atol=1e-6)
     assert len(grads[0]) == len(grads[1]) > 20
     assert all(torch.allclose(a, b, atol=1e-5, rtol=1e-4) for a, b in zip(*grads))
+
+
+def test_the_text_table_projects_each_distinct_text_once_as_the_full_projection_would():
+    """collate's table holds each distinct label / knowledge / area text once (zeros first);
+    gathered back it is the mention features' text columns exactly, and the projection
+    through it gives mention_proj's output and weight gradients (up to float rounding)."""
+    torch.manual_seed(0)
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    model = tiny.TinyPlanner(cfg)
+    ex = tiny.featurise(records(4), cfg, tiny.HashedText())
+    batch = tiny.collate(ex)
+    table, index = batch["mention_texts"], batch["mention_text_index"]
+    slots = int(batch["mention_mask"].sum()) * 3
+    texts = int(index.max())  # rows 1..texts; zeros after them up to MIN_WORKING_ROWS
+    assert 1 < texts < slots  # the records share texts: fewer rows than text slots
+    assert len(table) == max(texts + 1, tiny.MIN_WORKING_ROWS) and not table[texts + 1:].any()
+    assert not table[0].any() and not index[~batch["mention_mask"]].any()
+    assert len(torch.unique(table[1:texts + 1], dim=0)) == texts
+    gathered = table[index].reshape(*index.shape[:2], -1)
+    assert torch.equal(gathered, batch["mention_feats"][..., :3 * cfg.text_dim])
+    plain = {k: v for k, v in batch.items() if k not in ("mention_texts", "mention_text_index")}
+    outs, grads = [], []
+    for b in (batch, plain):
+        model.zero_grad()
+        out = model._project_mentions(b)
+        (out * torch.randn(out.shape, generator=torch.Generator().manual_seed(1))).sum().backward()
+        outs.append(out.detach())
+        grads.append((model.mention_proj.weight.grad.clone(), model.mention_proj.bias.grad.clone()))
+    assert torch.allclose(outs[0], outs[1], atol=1e-6)
+    assert grads[0][0].abs().sum() > 0
+    assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(*grads))
+
+
+def test_plan_length_groups_cover_each_row_once_and_pad_fewer_positions():
+    lengths = torch.tensor([3] * 20 + [30] * 20)[torch.randperm(40, generator=torch.Generator()
+                                                                 .manual_seed(0))]
+    groups = tiny.plan_length_groups(lengths)
+    assert len(groups) == 2 and sorted(torch.cat(groups).tolist()) == list(range(40))
+    assert all(len(g) >= 16 and torch.equal(lengths[g], lengths[g].sort().values)
+               for g in groups)
+    padded = sum(len(g) * int(lengths[g].max()) for g in groups)
+    assert padded == 20 * 3 + 20 * 30 < 40 * 30
+    assert len(tiny.plan_length_groups(lengths[:31])) == 1  # too few rows for two groups
+    assert len(tiny.plan_length_groups(torch.full((40,), 7))) == 1  # nothing to save
+
+
+def test_decoding_in_plan_length_groups_gives_the_loss_and_gradients_of_one_batch():
+    """forward decodes the rows in groups of similar plan length, each padded to its own
+    longest plan and memory: the loss and every gradient are the whole batch's."""
+    torch.manual_seed(0)
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    model = tiny.TinyPlanner(cfg)
+    rs = records(40)
+    for i, r in enumerate(rs):
+        r["target_plan"] = r["target_plan"][:1 + i % 3 * 2]  # 1, 3 or 5 steps
+    batch = tiny.collate(tiny.featurise(rs, cfg, tiny.HashedText()))
+    target = batch["target"]
+    valid = target != -100
+    assert len(tiny.plan_length_groups(valid.sum(1))) == 2
+
+    def one_batch():  # the mean token cross-entropy of all rows, decoded at once
+        memory, pad, mentions = model.encode(batch)
+        prev = torch.cat([model.bos(len(target)), target[:, :-1].clamp(min=0)], dim=1)
+        logp = torch.log_softmax(model.logits(batch, memory, pad, mentions, prev), -1)
+        return -logp.gather(2, target.clamp(min=0).unsqueeze(-1)).squeeze(-1)[valid].mean()
+
+    losses, grads = [], []
+    for loss_of in (lambda: model(batch), one_batch):
+        model.zero_grad()
+        loss = loss_of()
+        loss.backward()
+        losses.append(loss.detach())
+        grads.append([p.grad.clone() for p in model.parameters() if p.grad is not None])
+    assert torch.allclose(losses[0], losses[1], atol=1e-6)
+    assert len(grads[0]) == len(grads[1]) > 20
+    assert all(torch.allclose(a, b, atol=1e-6, rtol=1e-4) for a, b in zip(*grads))
+
+
+@pytest.mark.parametrize("training", [True, False])
+def test_the_planners_own_layers_compute_what_the_torch_layers_do(training):
+    """_encoder_layer / _decoder_layer run nn.Transformer{En,De}coderLayer's pre-norm equations
+    on the layers' own weights: the same outputs (padding rows aside) and gradients."""
+    torch.manual_seed(0)
+    enc = nn.TransformerEncoderLayer(32, 4, 64, 0.0, batch_first=True, norm_first=True)
+    dec = nn.TransformerDecoderLayer(32, 4, 64, 0.0, batch_first=True, norm_first=True)
+    enc.train(training), dec.train(training)
+    x = torch.randn(5, 9, 32, requires_grad=True)
+    y = torch.randn(5, 6, 32, requires_grad=True)
+    pad = torch.zeros(5, 9, dtype=torch.bool)
+    pad[:, 7:] = True
+    pad[0, 2:] = True
+    causal = torch.triu(torch.ones(6, 6, dtype=torch.bool), diagonal=1)
+    pairs = [(enc(x, src_key_padding_mask=pad)[~pad], tiny._encoder_layer(enc, x, pad)[~pad]),
+             (dec(y, x, tgt_mask=causal, memory_key_padding_mask=pad),
+              tiny._decoder_layer(dec, y, x, pad))]
+    for (ref, own), params in zip(pairs, (list(enc.parameters()), list(dec.parameters()))):
+        assert torch.allclose(ref, own, atol=1e-6)
+        weights = torch.randn(ref.shape, generator=torch.Generator().manual_seed(2))
+        g_ref = torch.autograd.grad((ref * weights).sum(), [x] + params, retain_graph=True)
+        g_own = torch.autograd.grad((own * weights).sum(), [x] + params, retain_graph=True)
+        assert all(torch.allclose(a, b, atol=1e-5, rtol=1e-4) for a, b in zip(g_ref, g_own))
 
 
 def test_rows_to_keep_leaves_a_floor_of_rows():

@@ -29,7 +29,7 @@ import numpy as np
 from gala_core.embeddings import CACHE_ENV, cache_root  # noqa: F401 - one cache folder
 
 #: bump when the entry layout changes
-LAYOUT = 1
+LAYOUT = 2
 #: the TinyConfig fields featurise reads (the architecture's are not: a schedule search over
 #: dropout or widths reads one entry)
 INPUT_FIELDS = ("text_dim", "max_task_tokens", "max_mentions", "max_target_tokens",
@@ -37,7 +37,7 @@ INPUT_FIELDS = ("text_dim", "max_task_tokens", "max_mentions", "max_target_token
 # Example fields stored as concatenated arrays: (name, dtype); each has rows per example
 _ARRAYS = (("task", np.float32), ("mention_feats", np.float32), ("mention_index", np.int64),
            ("mention_kind", np.int64), ("mention_support", np.int64),
-           ("mention_rank", np.int64), ("target_states", np.int8))
+           ("mention_rank", np.int64), ("target_states", np.int8), ("mention_texts", np.int64))
 
 
 def file_sha256(path: str | Path) -> str:
@@ -126,7 +126,8 @@ def load(path: Path) -> list:
              for m in h["mentions"]],
             h["target"], h["routes"], h["truncated"], h["problems"],
             split["target_states"][i] if h["teacher"] else None,
-            codes[i].reshape(shapes[i]) if h["teacher"] else None))
+            codes[i].reshape(shapes[i]) if h["teacher"] else None,
+            split["mention_texts"][i].reshape(-1, 3)))
     return out
 
 

@@ -420,6 +420,10 @@ class Example:
     # state each target token is chosen in (T,) and the pointer codes before it (T, M)
     target_states: np.ndarray | None = None
     pointer_codes: np.ndarray | None = None
+    # (M, 3) which text each mention's label / knowledge / area columns embed: an id shared by
+    # every example of one featurise call (-1: none, zeros), so a batch projects each distinct
+    # text once (:func:`collate`, :meth:`TinyPlanner._project_mentions`)
+    mention_texts: np.ndarray | None = None
 
 
 def tricl_width(records: list[dict]) -> int:
@@ -488,6 +492,7 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
             texts.update(t for t in (m.words, m.knowledge, m.area) if t)
     texts_sorted = sorted(texts)
     vec_of = dict(zip(texts_sorted, encoder.encode(texts_sorted)))
+    text_id = {t: k for k, t in enumerate(texts_sorted)}
     zero = np.zeros(cfg.text_dim, np.float32)
 
     def embed(strings: list[str]) -> np.ndarray:
@@ -514,7 +519,11 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
                                 np.array([m.kind for m in ms]), np.array(support_indices(ms)),
                                 np.array(task_ranks(r["task"], ms)), ms, target, routes,
                                 truncated,
-                                [problem] if problem else []))
+                                [problem] if problem else [],
+                                mention_texts=np.array(
+                                    [[text_id[t] if t else -1 for t in (m.words, m.knowledge,
+                                                                         m.area)] for m in ms],
+                                    np.int64).reshape(-1, 3)))
     if with_targets:
         teacher_forcing(examples)
     return examples
@@ -539,55 +548,83 @@ def teacher_forcing(examples: list[Example], batch_size: int = 64) -> None:
 
 
 def collate(examples: list[Example]) -> dict[str, torch.Tensor]:
-    """Pad a batch; ``target`` is -100 past each plan's EOS."""
+    """Pad a batch; ``target`` is -100 past each plan's EOS.
+
+    Padded in numpy (a slice assignment per example is cheaper than torch's masked writes at
+    these sizes), one tensor per array at the end. With ``mention_texts`` set, also
+    ``mention_texts`` (U, text_dim): the batch's distinct texts, row 0 zeros; and
+    ``mention_text_index`` (B, M, 3): each mention's label / knowledge / area row in it (0 for
+    padding).
+    """
     b = len(examples)
     t_len = max(len(e.task) for e in examples)
     m_len = max(len(e.mentions) for e in examples)
     y_len = max(1, max(len(e.target) for e in examples))
-    dim = examples[0].task.shape[1]
-    fdim = examples[0].mention_feats.shape[1]
-    task = torch.zeros(b, t_len, dim)
-    task_mask = torch.zeros(b, t_len, dtype=torch.bool)
-    feats = torch.zeros(b, m_len, fdim)
-    mention_mask = torch.zeros(b, m_len, dtype=torch.bool)
-    index = torch.zeros(b, m_len, dtype=torch.long)
-    kind = torch.zeros(b, m_len, dtype=torch.long)
-    support = torch.full((b, m_len), -1, dtype=torch.long)
-    rank = torch.zeros(b, m_len, dtype=torch.long)
-    target = torch.full((b, y_len), -100, dtype=torch.long)
+    task = np.zeros((b, t_len, examples[0].task.shape[1]), np.float32)
+    task_mask = np.zeros((b, t_len), bool)
+    feats = np.zeros((b, m_len, examples[0].mention_feats.shape[1]), np.float32)
+    mention_mask = np.zeros((b, m_len), bool)
+    index, kind, rank = (np.zeros((b, m_len), np.int64) for _ in range(3))
+    support = np.full((b, m_len), -1, np.int64)
+    target = np.full((b, y_len), -100, np.int64)
     for i, e in enumerate(examples):
-        task[i, :len(e.task)] = torch.from_numpy(e.task)
+        task[i, :len(e.task)] = e.task
         task_mask[i, :len(e.task)] = True
         n = len(e.mentions)
-        feats[i, :n] = torch.from_numpy(e.mention_feats)
+        feats[i, :n] = e.mention_feats
         mention_mask[i, :n] = True
-        index[i, :n] = torch.from_numpy(e.mention_index)
-        kind[i, :n] = torch.from_numpy(e.mention_kind)
-        support[i, :n] = torch.from_numpy(e.mention_support)
-        rank[i, :n] = torch.from_numpy(e.mention_rank)
-        if e.target:
-            target[i, :len(e.target)] = torch.tensor(e.target)
-    out = {"task": task, "task_mask": task_mask, "mention_feats": feats,
-           "mention_mask": mention_mask, "mention_index": index, "mention_kind": kind,
-           "mention_support": support, "mention_rank": rank, "target": target}
+        index[i, :n] = e.mention_index
+        kind[i, :n] = e.mention_kind
+        support[i, :n] = e.mention_support
+        rank[i, :n] = e.mention_rank
+        target[i, :len(e.target)] = e.target
+    out = {k: torch.from_numpy(v) for k, v in (
+        ("task", task), ("task_mask", task_mask), ("mention_feats", feats),
+        ("mention_mask", mention_mask), ("mention_index", index), ("mention_kind", kind),
+        ("mention_support", support), ("mention_rank", rank), ("target", target))}
+    if all(e.mention_texts is not None for e in examples):
+        out.update(_text_table(examples, examples[0].task.shape[1]))
     if all(e.target_states is not None and e.target for e in examples):
         out.update(_teacher_batch(examples, y_len, m_len))
     return out
+
+
+def _text_table(examples: list[Example], dim: int) -> dict[str, torch.Tensor]:
+    """The batch's distinct mention texts (U, dim), zeros first, and each mention's three rows
+    in it (B, M, 3): a batch of ALFRED's holds ~1 % as many distinct texts as mention slots."""
+    ids = np.concatenate([e.mention_texts for e in examples])
+    distinct, first, inverse = np.unique(ids.reshape(-1), return_index=True,
+                                         return_inverse=True)
+    offsets = np.cumsum([0] + [len(e.mentions) for e in examples])
+    # the text of flat slot k is mention k // 3's columns of slot k % 3
+    example = np.searchsorted(offsets, first // 3, side="right") - 1
+    # at least MIN_WORKING_ROWS rows (zeros past the texts) keep MKL's sgemm on its usual
+    # path: a text's projection does not depend on how few texts its batch holds
+    table = np.zeros((max(len(distinct) + 1, MIN_WORKING_ROWS), dim), np.float32)
+    for row, (ex, k) in enumerate(zip(example.tolist(), first.tolist()), start=1):
+        slot = k % 3
+        table[row] = examples[ex].mention_feats[k // 3 - offsets[ex], slot * dim:(slot + 1) * dim]
+    index = np.zeros((len(examples), max(len(e.mentions) for e in examples), 3), np.int64)
+    rows = inverse.reshape(-1, 3) + 1
+    for i, e in enumerate(examples):
+        index[i, :len(e.mentions)] = rows[offsets[i]:offsets[i + 1]]
+    return {"mention_texts": torch.from_numpy(table),
+            "mention_text_index": torch.from_numpy(index)}
 
 
 def _teacher_batch(examples: list[Example], y_len: int, m_len: int) -> dict[str, torch.Tensor]:
     """The examples' precomputed grammar states and pointer codes, padded as :meth:`logits`
     would compute them: after a plan's EOS neither changes (the last row repeats), and a padded
     mention's code is 0."""
-    states = torch.zeros(len(examples), y_len, dtype=torch.long)
-    codes = torch.zeros(len(examples), y_len, m_len, dtype=torch.long)
+    states = np.zeros((len(examples), y_len), np.int64)
+    codes = np.zeros((len(examples), y_len, m_len), np.int64)
     for i, e in enumerate(examples):
         n, m = e.pointer_codes.shape
-        states[i, :n] = torch.from_numpy(e.target_states.astype(np.int64))
-        states[i, n:] = states[i, n - 1]
-        codes[i, :n, :m] = torch.from_numpy(e.pointer_codes.astype(np.int64))
-        codes[i, n:, :m] = codes[i, n - 1, :m]
-    return {"target_states": states, "pointer_codes": codes}
+        states[i, :n] = e.target_states
+        states[i, n:] = e.target_states[n - 1]
+        codes[i, :n, :m] = e.pointer_codes
+        codes[i, n:, :m] = e.pointer_codes[n - 1]
+    return {"target_states": torch.from_numpy(states), "pointer_codes": torch.from_numpy(codes)}
 
 
 # ----------------------------------------------------------------------------------- the model
@@ -711,15 +748,39 @@ class TinyPlanner(nn.Module):
         """The encoder's memory (B, P, d), its padding mask (B, P) and the mentions' encodings
         (B, M, d); P is the longest example's task tokens + mentions (:func:`_pack`)."""
         task = self.task_proj(batch["task"]) + self.segment_emb.weight[0]
-        ment = (self.mention_proj(self._mention_feats(batch["mention_feats"]))
+        ment = (self._project_mentions(batch)
                 + self.index_emb(batch["mention_index"])
                 + self.kind_emb(batch["mention_kind"]) + self.segment_emb.weight[1])
         ment = ment + self._relations(ment, batch.get("mention_support"))
         if "mention_rank" in batch:
             ment = ment + self.rank_emb(batch["mention_rank"])
         memory, pad, at = _pack(task, ment, batch["task_mask"], batch["mention_mask"])
-        memory = self.encoder(memory, src_key_padding_mask=pad)
+        for layer in self.encoder.layers:
+            memory = _encoder_layer(layer, memory, pad)
         return memory, pad, _gather_rows(memory, at)
+
+    def _project_mentions(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """``mention_proj`` of the mention features (B, M, d). With the batch's text table
+        (``collate``), the label / knowledge / area columns (3 x text_dim of the input) are
+        projected once per distinct text and gathered, the same linear map summed in another
+        order: an ALFRED batch repeats its few texts across ~70 times as many slots."""
+        feats = self._mention_feats(batch["mention_feats"])
+        if "mention_texts" not in batch:
+            return self.mention_proj(feats)
+        dim, weight = self.cfg.text_dim, self.mention_proj.weight
+        out = nn.functional.linear(feats[..., 3 * dim:], weight[:, 3 * dim:],
+                                   self.mention_proj.bias)
+        # (U, 3, d): each distinct text projected by the label, knowledge and area columns;
+        # row 3u + slot of its flat view is text u in that slot. An embedding lookup, not
+        # indexing: its backward is a dense scatter, indexing's an accumulating index_put that
+        # costs more than the projection saves
+        per_text = torch.einsum("ut,dst->usd", batch["mention_texts"],
+                                weight[:, :3 * dim].view(-1, 3, dim))
+        rows = batch["mention_text_index"] * 3 + torch.arange(3)
+        summed = nn.functional.embedding_bag(rows.view(-1, 3),
+                                             per_text.reshape(-1, per_text.shape[-1]),
+                                             mode="sum")
+        return out + summed.view(out.shape)
 
     def _relations(self, ment: torch.Tensor, support: torch.Tensor | None) -> torch.Tensor:
         """Messages along the support relation (B, M, d): from each mention's support, and the
@@ -776,9 +837,9 @@ class TinyPlanner(nn.Module):
         codes = (batch["pointer_codes"] if teacher
                  else pointer_state(prev, batch, mentions.shape[1]))
         x = self._embed(mentions, prev, states, torch.arange(n))
-        causal = torch.triu(torch.ones(n, n, dtype=torch.bool), diagonal=1)
-        h = self.norm(self.decoder(x, memory, tgt_mask=causal, memory_key_padding_mask=pad))
-        return self._head(h, mentions, states, batch["mention_mask"], codes)
+        for layer in self.decoder.layers:
+            x = _decoder_layer(layer, x, memory, pad)
+        return self._head(self.norm(x), mentions, states, batch["mention_mask"], codes)
 
     def _step(self, x: torch.Tensor, caches: list, memory_kv: list, pad: torch.Tensor
               ) -> torch.Tensor:
@@ -809,16 +870,32 @@ class TinyPlanner(nn.Module):
         return torch.full((b, 1), -1, dtype=torch.long)  # BOS: embedded as token N_VERB_TOKENS
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Mean token cross-entropy of the batch's targets (teacher forcing)."""
+        """Mean token cross-entropy of the batch's targets (teacher forcing).
+
+        The batch is encoded at once and decoded in groups of similar plan length
+        (:func:`plan_length_groups`), each padded to its own longest plan: the same sum over
+        the same tokens, less decoder padding (a length-bucketed batch of ALFRED's pads 42 % of
+        its decoder positions, split in two 25 % fewer)."""
         memory, pad, mentions = self.encode(batch)
         target = batch["target"]
-        prev = torch.cat([self.bos(target.shape[0]), target[:, :-1].clamp(min=0)], dim=1)
-        logits = self.logits(batch, memory, pad, mentions, prev)
         valid = target != -100
-        logp = torch.log_softmax(logits.float(), dim=-1)
-        picked = torch.gather(logp, 2, target.clamp(min=0).unsqueeze(-1)).squeeze(-1)
-        picked = torch.where(valid, picked, torch.zeros_like(picked))
-        return -picked.sum() / valid.sum().clamp(min=1)
+        total = memory.new_zeros(())
+        for rows in plan_length_groups(valid.sum(1)):
+            n = max(1, int(valid[rows].sum(1).max()))
+            sub = {k: batch[k][rows][:, :n] if k in _PER_POSITION else batch[k][rows]
+                   for k in _PER_ROW + _PER_POSITION if k in batch}
+            width = max(1, int((~pad[rows]).sum(1).max()))  # its own longest memory
+            sub_target = sub["target"]
+            prev = torch.cat([self.bos(len(rows)), sub_target[:, :-1].clamp(min=0)], dim=1)
+            # index_select, not indexing: its backward is an index_add, indexing's an
+            # accumulating index_put ~3x slower
+            logits = self.logits(sub, memory.index_select(0, rows)[:, :width],
+                                 pad[rows, :width], mentions.index_select(0, rows), prev)
+            logp = torch.log_softmax(logits.float(), dim=-1)
+            picked = torch.gather(logp, 2, sub_target.clamp(min=0).unsqueeze(-1)).squeeze(-1)
+            total = total + torch.where(sub_target != -100, picked,
+                                        torch.zeros_like(picked)).sum()
+        return -total / valid.sum().clamp(min=1)
 
     @torch.no_grad()
     def generate(self, batch: dict[str, torch.Tensor], max_new_tokens: int = 512,
@@ -902,6 +979,37 @@ class TinyPlanner(nn.Module):
 # AVX2 machines), and a row's logits must not depend on how many others are still decoding;
 # 16 leaves a margin for CPUs whose small-matrix path is wider
 MIN_WORKING_ROWS = 16
+
+
+# the batch keys :meth:`TinyPlanner.logits` reads per row, and those with a plan position
+_PER_ROW = ("mention_mask", "mention_support", "mention_rank", "mention_kind", "mention_index")
+_PER_POSITION = ("target", "target_states", "pointer_codes")
+
+
+def plan_length_groups(lengths: torch.Tensor, min_rows: int = 16) -> list[torch.Tensor]:
+    """Rows of a batch in at most two groups by plan length (each sorted, shortest first):
+    the split that pads the fewest decoder positions, if both groups keep ``min_rows`` rows.
+
+    Args:
+        lengths (Tensor): (B,) each row's plan tokens.
+        min_rows (int, default 16): a smaller group pays more per row in per-op overhead
+            than its padding costs.
+
+    Returns:
+        list[Tensor]: one or two (rows,) index tensors covering every row once.
+    """
+    order = torch.sort(lengths, stable=True).indices
+    b = len(order)
+    if b < 2 * min_rows:
+        return [order]
+    sorted_len = lengths[order]
+    # padded positions if the first k rows form one group: k * len[k-1] + (b - k) * len[-1]
+    k = torch.arange(min_rows, b - min_rows + 1)
+    cost = k * sorted_len[k - 1] + (b - k) * sorted_len[-1]
+    best = int(k[int(torch.argmin(cost))])
+    if int(cost.min()) >= b * int(sorted_len[-1]):
+        return [order]
+    return [order[:best], order[best:]]
 
 
 def _pack(task: torch.Tensor, ment: torch.Tensor, task_mask: torch.Tensor,
@@ -993,6 +1101,61 @@ def _project(mha: nn.MultiheadAttention, query: torch.Tensor | None,
     k = heads(nn.functional.linear(source, w[d:2 * d], b[d:2 * d]))
     v = heads(nn.functional.linear(source, w[2 * d:], b[2 * d:]))
     return q, k, v
+
+
+def _encoder_layer(layer: nn.TransformerEncoderLayer, x: torch.Tensor, pad: torch.Tensor
+                   ) -> torch.Tensor:
+    """``layer(x, src_key_padding_mask=pad)`` of a pre-norm (``norm_first``) layer, on its own
+    weights: the same equations without ``nn.MultiheadAttention``'s (L, B, d) transposes and
+    its q / k / v split copies, which cost ~4 % of a training step at these sizes.
+
+    Args:
+        layer (nn.TransformerEncoderLayer): the layer whose modules are used.
+        x (Tensor): (B, P, d) inputs.
+        pad (Tensor): (B, P) bool, True at padding (never attended to).
+
+    Returns:
+        Tensor: (B, P, d).
+    """
+    mha = layer.self_attn
+    q, k, v = _packed_qkv(mha, layer.norm1(x))
+    x = x + layer.dropout1(_attention(mha, q, k, v, ~pad[:, None, None, :], False))
+    return x + layer.dropout2(layer.linear2(layer.dropout(layer.activation(
+        layer.linear1(layer.norm2(x))))))
+
+
+def _decoder_layer(layer: nn.TransformerDecoderLayer, x: torch.Tensor, memory: torch.Tensor,
+                   pad: torch.Tensor) -> torch.Tensor:
+    """``layer(x, memory, tgt_mask=<causal>, memory_key_padding_mask=pad)`` of a pre-norm
+    layer, as :func:`_encoder_layer`: causal self-attention, cross-attention to ``memory``
+    (B, P, d) past its padding ``pad`` (B, P), the feed-forward block; ``x`` is (B, N, d)."""
+    q, k, v = _packed_qkv(layer.self_attn, layer.norm1(x))
+    x = x + layer.dropout1(_attention(layer.self_attn, q, k, v, None, True))
+    q, k, v = _project(layer.multihead_attn, layer.norm2(x), memory)
+    x = x + layer.dropout2(_attention(layer.multihead_attn, q, k, v, ~pad[:, None, None, :],
+                                      False))
+    return x + layer.dropout3(layer.linear2(layer.dropout(layer.activation(
+        layer.linear1(layer.norm3(x))))))
+
+
+def _packed_qkv(mha: nn.MultiheadAttention, x: torch.Tensor) -> tuple:
+    """Self-attention's (q, k, v), (B, heads, N, d_head) each, from one matrix multiply with
+    the packed input projection."""
+    b, n, d = x.shape
+    qkv = nn.functional.linear(x, mha.in_proj_weight, mha.in_proj_bias)
+    qkv = qkv.view(b, n, 3, mha.num_heads, d // mha.num_heads).permute(2, 0, 3, 1, 4)
+    return qkv[0], qkv[1], qkv[2]
+
+
+def _attention(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
+               mask: torch.Tensor | None, causal: bool) -> torch.Tensor:
+    """Scaled dot-product attention with ``mha``'s dropout (in training) and output
+    projection; ``mask`` True where a query may attend."""
+    out = nn.functional.scaled_dot_product_attention(
+        q, k, v, attn_mask=mask, dropout_p=mha.dropout if mha.training else 0.0,
+        is_causal=causal)
+    b, _, n, _ = out.shape
+    return mha.out_proj(out.transpose(1, 2).reshape(b, n, mha.embed_dim))
 
 
 def _attend(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
