@@ -583,13 +583,13 @@ def collate(examples: list[Example]) -> dict[str, torch.Tensor]:
         ("mention_mask", mention_mask), ("mention_index", index), ("mention_kind", kind),
         ("mention_support", support), ("mention_rank", rank), ("target", target))}
     if all(e.mention_texts is not None for e in examples):
-        out.update(_text_table(examples, examples[0].task.shape[1]))
+        out.update(_text_table(examples, examples[0].task.shape[1], m_len))
     if all(e.target_states is not None and e.target for e in examples):
         out.update(_teacher_batch(examples, y_len, m_len))
     return out
 
 
-def _text_table(examples: list[Example], dim: int) -> dict[str, torch.Tensor]:
+def _text_table(examples: list[Example], dim: int, m_len: int) -> dict[str, torch.Tensor]:
     """The batch's distinct mention texts (U, dim), zeros first, and each mention's three rows
     in it (B, M, 3): a batch of ALFRED's holds ~1 % as many distinct texts as mention slots."""
     ids = np.concatenate([e.mention_texts for e in examples])
@@ -604,7 +604,7 @@ def _text_table(examples: list[Example], dim: int) -> dict[str, torch.Tensor]:
     for row, (ex, k) in enumerate(zip(example.tolist(), first.tolist()), start=1):
         slot = k % 3
         table[row] = examples[ex].mention_feats[k // 3 - offsets[ex], slot * dim:(slot + 1) * dim]
-    index = np.zeros((len(examples), max(len(e.mentions) for e in examples), 3), np.int64)
+    index = np.zeros((len(examples), m_len, 3), np.int64)
     rows = inverse.reshape(-1, 3) + 1
     for i, e in enumerate(examples):
         index[i, :len(e.mentions)] = rows[offsets[i]:offsets[i + 1]]
@@ -880,8 +880,9 @@ class TinyPlanner(nn.Module):
         target = batch["target"]
         valid = target != -100
         total = memory.new_zeros(())
-        for rows in plan_length_groups(valid.sum(1)):
-            n = max(1, int(valid[rows].sum(1).max()))
+        lengths = valid.sum(1)
+        for rows in plan_length_groups(lengths):
+            n = max(1, int(lengths[rows].max()))
             sub = {k: batch[k][rows][:, :n] if k in _PER_POSITION else batch[k][rows]
                    for k in _PER_ROW + _PER_POSITION if k in batch}
             width = max(1, int((~pad[rows]).sum(1).max()))  # its own longest memory
@@ -1119,7 +1120,7 @@ def _encoder_layer(layer: nn.TransformerEncoderLayer, x: torch.Tensor, pad: torc
     """
     mha = layer.self_attn
     q, k, v = _packed_qkv(mha, layer.norm1(x))
-    x = x + layer.dropout1(_attention(mha, q, k, v, ~pad[:, None, None, :], False))
+    x = x + layer.dropout1(_attend(mha, q, k, v, pad, dropout=_dropout_of(mha)))
     return x + layer.dropout2(layer.linear2(layer.dropout(layer.activation(
         layer.linear1(layer.norm2(x))))))
 
@@ -1130,10 +1131,11 @@ def _decoder_layer(layer: nn.TransformerDecoderLayer, x: torch.Tensor, memory: t
     layer, as :func:`_encoder_layer`: causal self-attention, cross-attention to ``memory``
     (B, P, d) past its padding ``pad`` (B, P), the feed-forward block; ``x`` is (B, N, d)."""
     q, k, v = _packed_qkv(layer.self_attn, layer.norm1(x))
-    x = x + layer.dropout1(_attention(layer.self_attn, q, k, v, None, True))
+    x = x + layer.dropout1(_attend(layer.self_attn, q, k, v, None, causal=True,
+                                   dropout=_dropout_of(layer.self_attn)))
     q, k, v = _project(layer.multihead_attn, layer.norm2(x), memory)
-    x = x + layer.dropout2(_attention(layer.multihead_attn, q, k, v, ~pad[:, None, None, :],
-                                      False))
+    x = x + layer.dropout2(_attend(layer.multihead_attn, q, k, v, pad,
+                                   dropout=_dropout_of(layer.multihead_attn)))
     return x + layer.dropout3(layer.linear2(layer.dropout(layer.activation(
         layer.linear1(layer.norm3(x))))))
 
@@ -1147,23 +1149,22 @@ def _packed_qkv(mha: nn.MultiheadAttention, x: torch.Tensor) -> tuple:
     return qkv[0], qkv[1], qkv[2]
 
 
-def _attention(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
-               mask: torch.Tensor | None, causal: bool) -> torch.Tensor:
-    """Scaled dot-product attention with ``mha``'s dropout (in training) and output
-    projection; ``mask`` True where a query may attend."""
-    out = nn.functional.scaled_dot_product_attention(
-        q, k, v, attn_mask=mask, dropout_p=mha.dropout if mha.training else 0.0,
-        is_causal=causal)
-    b, _, n, _ = out.shape
-    return mha.out_proj(out.transpose(1, 2).reshape(b, n, mha.embed_dim))
-
-
 def _attend(mha: nn.MultiheadAttention, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
-            key_padding_mask: torch.Tensor | None) -> torch.Tensor:
+            key_padding_mask: torch.Tensor | None, causal: bool = False,
+            dropout: float = 0.0) -> torch.Tensor:
+    """Scaled dot-product attention over keys past ``key_padding_mask`` (B, S; True at
+    padding), optionally causal, with attention dropout ``dropout``, then ``mha``'s output
+    projection: (B, N, d)."""
     mask = None if key_padding_mask is None else ~key_padding_mask[:, None, None, :]
-    out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+    out = nn.functional.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout,
+                                                     is_causal=causal)
     b, _, n, _ = out.shape
     return mha.out_proj(out.transpose(1, 2).reshape(b, n, mha.embed_dim))
+
+
+def _dropout_of(mha: nn.MultiheadAttention) -> float:
+    """``mha``'s attention dropout as its own forward applies it: in training only."""
+    return mha.dropout if mha.training else 0.0
 
 
 MOVE_VERBS = tuple(1 + VERBS.index(v) for v in ("walk_to", "open") if v in VERBS)
