@@ -210,3 +210,58 @@ def test_a_relational_name_counts_the_related_ones_when_the_plan_numbers_them_so
     assert Grounder(p).resolve("plate_on_floor_1", initial_state(p, STRICT)).instance == \
         "plate.n.04_1"
 
+
+
+def test_a_walk_to_one_of_several_goes_where_the_next_step_can_run():
+    # two chairs; the hamburger is on the second: "walk_to(chair)" then "grab(hamburger)"
+    p = problem("chair.n.01_1 chair.n.01_2 - chair.n.01 hamburger.n.01_1 - hamburger.n.01 "
+                "sack.n.01_1 - sack.n.01",
+                "(inroom chair.n.01_1 kitchen) (inroom chair.n.01_2 kitchen) "
+                "(ontop hamburger.n.01_1 chair.n.01_2) (onfloor sack.n.01_1 floor.n.01_1)",
+                "(inside hamburger.n.01_1 sack.n.01_1)")
+    plan = ["walk_to(chair)", "grab(hamburger)", "walk_to(sack)",
+            "place_inside(sack, hamburger)"]
+    r = simulate(p, plan, config=STRICT)
+    assert instances(r, 0) == ["chair.n.01_2"]
+    assert r.trace[0]["args"][0]["how"].endswith("+next-step")
+    assert all(r.executable) and r.goal_satisfied, r.trace
+    # an index tells the chairs apart: the walk keeps it, and the grab then fails
+    r = simulate(p, ["walk_to(chair_1)", "grab(hamburger)"], config=STRICT)
+    assert instances(r, 0) == ["chair.n.01_1"] and r.executable == [True, False]
+    # where the next step runs at the grounder's choice, that choice stands
+    r = simulate(p, ["walk_to(chair)", "walk_to(sack)"], config=STRICT)
+    assert instances(r, 0) == ["chair.n.01_1"]
+
+
+def test_a_room_named_before_a_trailing_index_is_read_first():
+    p = problem("floor.n.01_2 - floor.n.01 trap.n.01_1 trap.n.01_2 - trap.n.01",
+                "(inroom floor.n.01_2 corridor) (onfloor trap.n.01_1 floor.n.01_1) "
+                "(onfloor trap.n.01_2 floor.n.01_1)",
+                "(onfloor trap.n.01_2 floor.n.01_2)")
+    g = Grounder(p)
+    state = initial_state(p, STRICT)
+    # the corridor has one floor (floor 2): its "2nd" floor is no floor 2 of the house, the
+    # index numbers the plan's traps; the room decides
+    for text in ("floor_corridor2", "floor_corridor_2", "corridor_floor2"):
+        assert g.resolve(text, state).instance == "floor.n.01_2", text
+    assert g.resolve("floor_corridor1", state).instance == "floor.n.01_2"
+    assert g.resolve("floor_2", state).instance == "floor.n.01_2"
+    assert g.resolve("floor_1", state).instance == "floor.n.01_1"  # no room: the index
+    plan = ["grab(trap_2)", "walk_to(corridor)", "place_on_top(floor_corridor1, trap_2)"]
+    r = simulate(p, plan, config=STRICT)
+    assert r.goal_satisfied, r.trace
+
+
+def test_a_held_thing_named_by_where_it_was_is_the_one_in_hand():
+    p = problem("oatmeal.n.01_1 oatmeal.n.01_2 - oatmeal.n.01 countertop.n.01_1 - countertop.n.01 "
+                "cabinet.n.01_1 - cabinet.n.01",
+                "(inroom countertop.n.01_1 kitchen) (inroom cabinet.n.01_1 kitchen) (open cabinet.n.01_1) "
+                "(ontop oatmeal.n.01_1 countertop.n.01_1) (ontop oatmeal.n.01_2 countertop.n.01_1)",
+                "(inside oatmeal.n.01_1 cabinet.n.01_1)")
+    plan = ["walk_to(countertop)", "grab(oatmeal_on_countertop)", "walk_to(cabinet)",
+            "place_inside(cabinet, oatmeal_on_countertop)"]
+    r = simulate(p, plan, config=STRICT)
+    # the held oatmeal left the countertop; the name still means it, not the one still there
+    assert instances(r, 1) == ["oatmeal.n.01_1"] and instances(r, 3)[0] == "oatmeal.n.01_1"
+    assert "+rel-held" in r.trace[3]["args"][0]["how"]
+    assert all(r.executable) and r.goal_satisfied, r.trace

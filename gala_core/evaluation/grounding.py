@@ -180,6 +180,13 @@ def _words(text: str) -> tuple[str, ...]:
     return tuple(singular(w) for w in text.split("_") if w)
 
 
+def _trailing_index(text: str) -> tuple[str, str]:
+    """("floor_corridor", "2") for "floor_corridor2" or "floor_corridor_2"; (text, "")
+    without a trailing number."""
+    body = text.rstrip("0123456789")
+    return body.rstrip("_"), text[len(body):]
+
+
 def _index_key(instance: str) -> tuple[int, str]:
     m = re.search(r"_(\d+)$", instance)
     return (int(m.group(1)) if m else 0, instance)
@@ -380,6 +387,10 @@ class Grounder:
                 return room, text[len(room) + 1:]
             if text.endswith("_" + room) and "_in_" not in text:
                 return room, text[: -len(room) - 1]
+            body, k = _trailing_index(text)
+            if k and body.endswith("_" + room) and "_in_" not in body:
+                # "floor_corridor2": the room is read before the index, as in "corridor_floor2"
+                return room, f"{body[: -len(room) - 1]}_{k}"
         if self.intended:  # "dining_table": the table of the dining room
             return room_alias(text, self.rooms)
         return None, text
@@ -632,7 +643,16 @@ class Grounder:
                 room: str | None = None) -> Grounding:
         candidates = [i for c in cats for i in self.by_category[c]]
         note = ""
-        if relation is not None and state is not None:
+        held_now = [i for i in candidates if state is not None and i in state.held]
+        if relation is not None and state is not None and role == "held" and held_now:
+            # "grab(oatmeal_on_countertop) ... place_inside(cabinet, oatmeal_on_countertop)": the
+            # relation described the oatmeal where it was; once in hand it is the held one (of
+            # several held, those the relation described at the start of the plan)
+            rels, others = relation
+            where = self.initial if self.initial is not None else state
+            then = [i for i in held_now if any(self._related(where, rels, i, o) for o in others)]
+            candidates, note = then or held_now, "+rel-held"
+        elif relation is not None and state is not None:
             rels, others = relation
             sat = [i for i in candidates if any(self._related(state, rels, i, o) for o in others)]
             if sat:
