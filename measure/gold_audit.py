@@ -19,7 +19,8 @@ its unsatisfied goal conjuncts (:func:`classify`):
 4. ``semantics``: otherwise: the plan acts on every unsatisfied conjunct's objects, every step
    parsed and grounded, and the rules' effects still leave the conjunct false.
 
-Also: gold goal reach per style under each reading, and another activity's gold plan reaching
+Also: gold goal reach and Exec (mean, and plans whose every step executes) per style under
+each reading, and another activity's gold plan reaching
 the goal (``gala_core.evaluation.negatives``, kind ``other_activity``). Samples whose goal
 names an object declared nowhere else are excluded by evaluate with their reason and counted.
 Val is not read. Writes ``OUT.json`` and ``OUT.md`` with ``provenance.write_results``.
@@ -140,6 +141,9 @@ def audit(samples: list[dict], cfg: dict, readings: list[str]) -> dict:
             block["goal_reached"][col] = {"n": len(scored),
                                           "rate": _rate(sum(r["goal"] for r in scored),
                                                         len(scored))}
+            block.setdefault("executable", {})[col] = {
+                "mean_exec": _rate(sum(r["exec"] for r in scored), len(scored)),
+                "every_step": sum(r["exec"] >= 1.0 for r in scored)}
             if k == 0:  # the failing plans are classified under the default reading
                 for r in scored:
                     if r["goal"] != 1.0:
@@ -199,6 +203,10 @@ def markdown(report: dict) -> str:
                      f"{b['other_activity_goal_reached']['rate']} "
                      f"(n={b['other_activity_goal_reached']['n']}) |")
     b = report["readings"][d]
+    ex = b["executable"]
+    lines += ["", f"Exec under `{d}`: " + "; ".join(
+        f"{col} mean {ex[col]['mean_exec']}, every step executes in {ex[col]['every_step']} of "
+        f"{b['goal_reached'][col]['n']}" for col in STYLES) + "."]
     lines += ["", "Excluded by evaluate, with their reason (plans per style): "
               + "; ".join(f"{col}: {b['excluded'][col]}" for col in STYLES) + ".", "",
               "| class | failing plans |", "|---|---:|"]
