@@ -212,27 +212,6 @@ def test_a_relational_name_counts_the_related_ones_when_the_plan_numbers_them_so
 
 
 
-def test_a_walk_to_one_of_several_goes_where_the_next_step_can_run():
-    # two chairs; the hamburger is on the second: "walk_to(chair)" then "grab(hamburger)"
-    p = problem("chair.n.01_1 chair.n.01_2 - chair.n.01 hamburger.n.01_1 - hamburger.n.01 "
-                "sack.n.01_1 - sack.n.01",
-                "(inroom chair.n.01_1 kitchen) (inroom chair.n.01_2 kitchen) "
-                "(ontop hamburger.n.01_1 chair.n.01_2) (onfloor sack.n.01_1 floor.n.01_1)",
-                "(inside hamburger.n.01_1 sack.n.01_1)")
-    plan = ["walk_to(chair)", "grab(hamburger)", "walk_to(sack)",
-            "place_inside(sack, hamburger)"]
-    r = simulate(p, plan, config=STRICT)
-    assert instances(r, 0) == ["chair.n.01_2"]
-    assert r.trace[0]["args"][0]["how"].endswith("+next-step")
-    assert all(r.executable) and r.goal_satisfied, r.trace
-    # an index tells the chairs apart: the walk keeps it, and the grab then fails
-    r = simulate(p, ["walk_to(chair_1)", "grab(hamburger)"], config=STRICT)
-    assert instances(r, 0) == ["chair.n.01_1"] and r.executable == [True, False]
-    # where the next step runs at the grounder's choice, that choice stands
-    r = simulate(p, ["walk_to(chair)", "walk_to(sack)"], config=STRICT)
-    assert instances(r, 0) == ["chair.n.01_1"]
-
-
 def test_a_room_named_before_a_trailing_index_is_read_first():
     p = problem("floor.n.01_2 - floor.n.01 trap.n.01_1 trap.n.01_2 - trap.n.01",
                 "(inroom floor.n.01_2 corridor) (onfloor trap.n.01_1 floor.n.01_1) "

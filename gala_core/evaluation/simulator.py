@@ -1186,40 +1186,6 @@ def _untold_categories(problem: BddlProblem, steps: Sequence[Step], grounder: Gr
     return {c for c, n in most.items() if c not in told and n < counts.get(c, 0)}
 
 
-#: how a walk target was grounded when its text could not tell the instances apart
-_UNTOLD_WALK = "+nearest-free"
-
-
-def _walk_for_next_step(state: WorldState, step: Step, next_step: Step, grounder: Grounder,
-                        config: SimConfig, *, index: int) -> tuple[WorldState, dict[str, Any]]:
-    """``walk_to(chair)`` with two chairs, then ``grab(hamburger)``: the agent walks to the chair
-    the hamburger is on. A walk whose text names no one instance (no index, no relation that
-    picks one) goes where the grounder prefers unless the next step cannot run there; then it
-    goes to the first instance of that category (declaration order) from which the next step
-    runs, and its grounding record says ``+next-step``. A person reads the walk by what the
-    agent does on arrival; the search is bounded by the category's instances, one step each.
-    Returns the state after the walk (a copy) and the walk's trace record."""
-    walked = state.copy()
-    rec = execute_step(walked, step, grounder, config, index=index)
-    arg = (rec.get("args") or [{}])[0]
-    inst = arg.get("instance")
-    if (not rec["ok"] or not next_step.verb or next_step.verb == "walk_to" or arg.get("group")
-            or inst is None or not str(arg.get("how", "")).endswith(_UNTOLD_WALK)
-            or execute_step(walked.copy(), next_step, grounder, config)["ok"]):
-        return walked, rec
-    category = state.objects.get(inst)
-    for other in grounder.by_category.get(category, ()):
-        if other == inst:
-            continue
-        there = state.copy()
-        forced = Step(step.index, step.raw, step.verb, (other,), step.known)
-        alt = execute_step(there, forced, grounder, config, index=index)
-        if alt["ok"] and execute_step(there.copy(), next_step, grounder, config)["ok"]:
-            alt["args"][0] = {**arg, "instance": other, "how": arg["how"] + "+next-step"}
-            return there, alt
-    return walked, rec
-
-
 def initial_state(problem: BddlProblem, config: SimConfig) -> WorldState:
     """The ``:init`` state as :func:`simulate` starts from it (``closed_default`` applied)."""
     state = WorldState.from_problem(problem)
@@ -1274,8 +1240,6 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
                    "known": step.known, "ok": False,
                    "reason": (f"step of {len(step.raw)} characters is longer than "
                               f"max_step_chars={cfg.max_step_chars}; not grounded")}
-        elif step.verb == "walk_to" and i + 1 < len(steps):
-            state, rec = _walk_for_next_step(state, step, steps[i + 1], grounder, cfg, index=i)
         else:
             rec = execute_step(state, step, grounder, cfg, index=i)
         if not rec["ok"] and first is None:
