@@ -20,7 +20,9 @@ verdicts to report:
 Candidates: today's feature sets (``evaluate.judge_fit.feature_sets``) and the same plus the
 reference-relative features (``reference``, ``reference_semantic``), under each ``--reading``
 and each ``--closed-default`` (``evaluate.simulator.closed_default``: whether an openable
-thing the BDDL does not say is open starts closed). The choice, stated before the run: the
+thing the BDDL does not say is open starts closed) and each ``--proximity``
+(``evaluate.simulator.proximity``: how near the agent must be to what it acts on). Beside each
+variant: the gold plans' (both styles, cross-style rows) goal reach and Exec under it. The choice, stated before the run: the
 highest out-of-fold MCC among the candidates whose fit meets its constraints (as
 ``fit_judge`` does) and that reject each of the issue's mutations at least 85 % of the time
 (:data:`MUTATIONS`, out of fold); failing that, among those meeting the fit's constraints;
@@ -36,6 +38,8 @@ passed), for the comparison.
 
     python measure/judge_select.py --readings strict --closed-defaults openable explicit \
         --json results/judge_select.json
+    python measure/judge_select.py --readings strict --proximities spot room any \
+        --json results/judge_select_proximity.json
     python measure/judge_select.py --readings strict --one-reference \
         --json results/judge_select_one_ref.json
 """
@@ -91,6 +95,17 @@ def score_rows(train: list[dict], cfg: dict, reading: str, cache: Path | None) -
         cache.parent.mkdir(parents=True, exist_ok=True)
         cache.write_text(json.dumps(out))
     return out
+
+
+def gold_plan_figures(gold: list[dict]) -> dict:
+    """Goal reach and Exec of the gold plans scored as cross-style rows (each style against the
+    other), pooled over both styles."""
+    if not gold:
+        return {"n": 0}
+    return {"n": len(gold),
+            "goal_reached": round(float(np.mean([float(r["goal"]) >= 1.0 for r in gold])), 4),
+            "mean_exec": round(float(np.mean([float(r["exec"]) for r in gold])), 4),
+            "every_step_executes": int(sum(float(r["exec"]) >= 1.0 for r in gold))}
 
 
 def _mcc(y, pred) -> float:
@@ -158,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
                     choices=("openable", "explicit"),
                     help="evaluate.simulator.closed_default values to compare (default: "
                          "params' one)")
+    ap.add_argument("--proximities", nargs="+", default=None, choices=("spot", "room", "any"),
+                    help="evaluate.simulator.proximity values to compare (default: params' one)")
     ap.add_argument("--cache", default=None, help="folder for the scored rows (JSON per reading)")
     ap.add_argument("--activities", type=int, default=0,
                     help="smoke run: only the first N train activities (sorted)")
@@ -188,16 +205,22 @@ def main(argv: list[str] | None = None) -> int:
         "measured_apart": {"pair_classifier": "measure/judge_pair.py, results/judge_pair.json"}}
     best = None
     closed_defaults = a.closed_defaults or [cfg["simulator"]["closed_default"]]
-    for reading, closed in [(r, c) for r in a.readings for c in closed_defaults]:
-        # one key per simulator variant; the params' closed default keeps the plain name
-        key = reading if closed == cfg["simulator"]["closed_default"] else f"{reading}/{closed}"
-        run_cfg = {**cfg, "simulator": {**cfg["simulator"], "closed_default": closed}}
+    proximities = a.proximities or [cfg["simulator"]["proximity"]]
+    for reading, closed, near in [(r, c, p) for r in a.readings for c in closed_defaults
+                                  for p in proximities]:
+        # one key per simulator variant; the params' values keep the plain name
+        key = "/".join([reading] + [v for v, d in ((closed, "closed_default"),
+                                                   (near, "proximity"))
+                                    if v != cfg["simulator"][d]])
+        run_cfg = {**cfg, "simulator": {**cfg["simulator"], "closed_default": closed,
+                                        "proximity": near}}
         cache = Path(a.cache) / f"judge_select_{key.replace('/', '_')}.json" if a.cache else None
         rows = score_rows(train, run_cfg, reading, cache)
         fit_rows = [r for r in rows["negatives"] if r["kind"] in neg_cfg["kinds"]]
         block = {"scoring_seconds": rows["seconds"], "scoring_cpu_seconds": rows["cpu_seconds"],
                  "n_labelled": len(rows["labelled"]), "n_gold_pairs": len(rows["gold"]),
-                 "n_negatives": len(rows["negatives"]), "candidates": {}}
+                 "n_negatives": len(rows["negatives"]), "candidates": {},
+                 "gold_plans": gold_plan_figures(rows["gold"])}
         for name, sets in CANDIDATES.items():
             c0 = time.process_time()
             _, cv = jf.fit_judge(
@@ -227,14 +250,15 @@ def main(argv: list[str] | None = None) -> int:
             rank = (cv["constraints_met"] and mutations_met, cv["constraints_met"],
                     fig["oof_mcc"])
             if best is None or rank > best[0]:
-                best = (rank, reading, closed, name)
-        block["reading"], block["closed_default"] = reading, closed
+                best = (rank, reading, closed, near, name)
+        block["reading"], block["closed_default"], block["proximity"] = reading, closed, near
         report["readings"][key] = block
-    report["chosen"] = {"reading": best[1], "closed_default": best[2], "candidate": best[3],
+    report["chosen"] = {"reading": best[1], "closed_default": best[2], "proximity": best[3],
+                        "candidate": best[4],
                         "constraints_met": best[0][1], "mutations_met": best[0][0],
                         "rule": "highest out-of-fold MCC among candidates meeting the fit's "
                                 "constraints and rejecting each mutation >= 85 %, over the "
-                                "readings and closed defaults measured (failing that: among "
+                                "readings, closed defaults and proximities measured (failing that: among "
                                 "those meeting the fit's constraints; failing that: the "
                                 "highest MCC)"}
     if a.json:
