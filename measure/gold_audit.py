@@ -12,7 +12,12 @@ its unsatisfied goal conjuncts (:func:`classify`):
    of a category it quantifies over; floors left out) is never acted on: no step grounds an
    argument to it, and no argument names it (its category's lemma head word or a taxonomy
    alias, without an index or with its own: ``carton_1`` does not name carton 2). No reading
-   of the plan's steps makes that conjunct true.
+   of the plan's steps makes that conjunct true. Or (quantity) an unsatisfied conjunct needs
+   every instance of a category (``forall``, ``forpairs``: the smaller side's count of each) or
+   ``n`` of them (``forn``, ``fornpairs``), and the plan's steps, as the default reading
+   grounds them, act on fewer distinct instances of it, none through a plural argument, and
+   every argument of the plan grounded to something: the plan moves two of three pads
+   (:func:`quantity_short`).
 2. ``parse``: a step is no ``verb(args)`` call, or its verb is unknown.
 3. ``grounding``: a step names an object the grounder matched to nothing, or an object of an
    unsatisfied conjunct is named by the plan but no step grounded to it.
@@ -65,6 +70,45 @@ def literal_objects(conjunct: str, objects: dict[str, str]) -> set[str]:
     return {o for o in found if o in objects and objects[o] not in _SKIP}
 
 
+_QUANTIFIER_RE = re.compile(
+    r"\((forall|forpairs|forn|fornpairs)\s+(\d+\s+)?\(\?[^\s()]+\s+-\s+([^\s()]+)\)"
+    r"(\s*\(\?[^\s()]+\s+-\s+([^\s()]+)\))?")
+
+
+def needed_counts(conjunct: str, objects: dict[str, str]) -> dict[str, int]:
+    """Instances of each category a conjunct's counting quantifiers need (floors and the agent
+    left out): all of them for ``forall``, the smaller side's count for ``forpairs``, ``n`` for
+    ``forn`` / ``fornpairs``. ``exists`` needs one of any, so it sets no count."""
+    have: dict[str, int] = {}
+    for c in objects.values():
+        have[c] = have.get(c, 0) + 1
+    need: dict[str, int] = {}
+    for q, n, cat1, _, cat2 in _QUANTIFIER_RE.findall(conjunct[:5000]):
+        cats = [c for c in (cat1, cat2) if c]
+        if q in ("forn", "fornpairs"):
+            k = int(n)
+        elif q == "forpairs":
+            k = min(have.get(c, 0) for c in cats)
+        else:
+            k = have.get(cat1, 0)
+        for c in cats:
+            if c not in _SKIP:
+                need[c] = max(need.get(c, 0), min(k, have.get(c, 0)))
+    return need
+
+
+def quantity_short(conjunct: str, objects: dict[str, str], grounded: set[str],
+                   grouped: set[str]) -> bool:
+    """Whether the plan acts on fewer instances of a category than ``conjunct`` needs
+    (:func:`needed_counts`), no plural argument of the plan standing for all of them
+    (``grouped``: categories some step grounded as a group)."""
+    for cat, k in needed_counts(conjunct, objects).items():
+        acted = sum(1 for o in grounded if objects.get(o) == cat)
+        if cat not in grouped and acted < k:
+            return True
+    return False
+
+
 def _names(category: str) -> set[str]:
     """Words that name a category in a plan: its lemma's head word and its aliases."""
     lemma = category.split(".n.")[0].lower()
@@ -92,6 +136,7 @@ def classify(row: dict, objects: dict[str, str]) -> tuple[str, str]:
     """(class, the unsatisfied conjunct that decided it) of a failing plan's EVAL row."""
     trace = json.loads(row["trace"] or "[]")
     grounded: set[str] = set()
+    grouped: set[str] = set()
     texts: set[str] = set()
     unmatched = False
     parse_bad = False
@@ -101,12 +146,16 @@ def classify(row: dict, objects: dict[str, str]) -> tuple[str, str]:
         for arg in rec.get("args", []):
             grounded.update([arg["instance"]] if arg.get("instance") else [])
             grounded.update(arg.get("group", []))
+            grouped.update(objects.get(o, "") for o in arg.get("group", []))
             unmatched |= arg.get("instance") is None and str(arg.get("how", "")).startswith(
                 "no-match")
             texts.add(normalise_text(arg.get("arg", "")))
     unsat = list(row["unsatisfied"])
     named_only = None
     for conj in unsat:
+        # an argument that matched nothing may be a missing instance: then no quantity verdict
+        if not unmatched and quantity_short(conj, objects, grounded, grouped):
+            return "plan_misses_goal", conj
         for o in sorted(literal_objects(conj, objects)):
             if o in grounded:
                 continue

@@ -62,3 +62,29 @@ def test_each_class_by_its_rule():
     r = row([step("grab", ("chip_2", "chip.n.04_2")),
              step("place_inside", ("carton", "carton.n.02_1"))], [lit2])
     assert audit.classify(r, OBJECTS) == ("grounding", lit2)
+
+
+def test_a_plan_acting_on_fewer_instances_than_the_goal_counts_misses_it():
+    lit = "(forall (?chip.n.04 - chip.n.04) (inside ?chip.n.04 carton.n.02_1))"
+    assert audit.needed_counts(lit, OBJECTS) == {"chip.n.04": 2}
+    pairs = ("(forpairs (?chip.n.04 - chip.n.04) (?carton.n.02 - carton.n.02) "
+             "(inside ?chip.n.04 ?carton.n.02))")
+    assert audit.needed_counts(pairs, OBJECTS) == {"chip.n.04": 2, "carton.n.02": 2}
+    assert audit.needed_counts("(forn 1 (?chip.n.04 - chip.n.04) (inside ?chip.n.04 "
+                               "carton.n.02_1))", OBJECTS) == {"chip.n.04": 1}
+    one_chip = [step("grab", ("chip", "chip.n.04_1")),
+                step("place_inside", ("carton", "carton.n.02_1"))]
+    # "chip" names every chip, yet the plan moves one of two: it misses the goal, no grounding
+    # or semantics fix would make it move the second
+    assert audit.classify(row(one_chip, [lit]), OBJECTS) == ("plan_misses_goal", lit)
+    # both chips acted on (or one plural step over them): the count is no verdict
+    both = one_chip + [step("grab", ("chip_2", "chip.n.04_2"))]
+    assert audit.classify(row(both, [lit]), OBJECTS) == ("semantics", lit)
+    plural = [{"verb": "grab", "known": True, "args": [
+        {"arg": "chips", "instance": "chip.n.04_1", "how": "lemma+plural",
+         "group": ["chip.n.04_1", "chip.n.04_2"]}]},
+        step("place_inside", ("carton", "carton.n.02_1"))]
+    assert audit.classify(row(plural, [lit]), OBJECTS) == ("semantics", lit)
+    # an argument that matched nothing may be the missing chip: grounding, not a verdict
+    typo = one_chip + [step("grab", ("chp_2", None))]
+    assert audit.classify(row(typo, [lit]), OBJECTS) == ("grounding", lit)
