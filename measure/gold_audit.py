@@ -242,7 +242,8 @@ def markdown(report: dict) -> str:
              f"Written by `measure/gold_audit.py` at revision `{report.get('git_revision')}`. "
              f"The failing plans are classified under the default reading (`{d}`); the rules are "
              "in the script's docstring (plan misses the goal as written: an object of an "
-             "unsatisfied conjunct that no step touches or names).", "",
+             "unsatisfied conjunct that no step touches or names, or fewer instances acted on "
+             "than the conjunct counts).", "",
              "| reading | gold_1 reach | gold_2 reach | both | another activity's gold plan |",
              "|---|---:|---:|---:|---:|"]
     for reading, b in report["readings"].items():
