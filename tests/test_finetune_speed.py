@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from gala_core.data import schema
 from gala_core.data.io import write_table
@@ -58,8 +61,6 @@ def test_cached_features_are_the_computed_ones_and_skip_the_text_model(tmp_path,
     _examples_equal(fresh, again)
     _examples_equal(fresh, tiny.featurise(rs, cfg, tiny.HashedText()))
     # the architecture is not an input of the features: one entry serves a schedule search
-    from dataclasses import replace
-
     assert feature_cache.cached_featurise(path, rs, replace(cfg, dropout=0.3, ffn_mult=2,
                                                             d_model=48), make_encoder)[1]
     assert sum(len(e.target) for e in again) > 0 and again[0].pointer_codes.ndim == 2
@@ -343,3 +344,37 @@ def test_the_feature_key_names_the_code_the_process_loaded(tmp_path):
     assert feature_cache.feature_key(sft, cfg, True, [code]) == first
     feature_cache.source_bytes.cache_clear()
     assert feature_cache.feature_key(sft, cfg, True, [code]) != first
+
+
+# ---------------------------------------------------------- featurise's vectorised forms
+
+
+def test_holds_is_the_one_hot_sum_it_replaced():
+    """_pointer_code's holds_pending: the supports of the pending mentions scattered into a
+    mask, against the (B, M, M) one-hot summed over the pending mentions it replaced."""
+    gen = torch.Generator().manual_seed(0)
+    for b, m in ((1, 1), (3, 5), (8, 17), (64, 40)):
+        support = torch.randint(-1, m, (b, m), generator=gen)
+        pending = (torch.rand(b, m, generator=gen) < 0.4) & (support >= 0)
+        want = (nn.functional.one_hot(support.clamp(min=0), m)
+                * pending.unsqueeze(-1)).sum(1) > 0
+        got = tiny._holds(support, pending, m)
+        assert got.dtype == torch.bool and torch.equal(got, want)
+    # the support (column) is marked, not the pending mention (row) itself
+    support = torch.tensor([[-1, 0, 0, 1]])
+    pending = torch.tensor([[False, True, False, True]])
+    assert tiny._holds(support, pending, 4).tolist() == [[True, True, False, False]]
+
+
+def test_pointer_codes_of_featurise_match_the_one_hot_form(monkeypatch):
+    """The teacher-forcing codes featurise stores, with _holds swapped for the one-hot sum."""
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    rs = records(6)
+    fast = tiny.featurise(rs, cfg, tiny.HashedText())
+    monkeypatch.setattr(tiny, "_holds", lambda support, pending, n: (
+        nn.functional.one_hot(support.clamp(min=0), n) * pending.unsqueeze(-1)).sum(1) > 0)
+    slow = tiny.featurise(rs, cfg, tiny.HashedText())
+    assert any((e.pointer_codes >= 8).any() for e in slow)  # some mention holds a pending one
+    for x, y in zip(fast, slow, strict=True):
+        assert x.pointer_codes.tobytes() == y.pointer_codes.tobytes()
+

@@ -1205,9 +1205,20 @@ def _pointer_code(counts: torch.Tensor, last: torch.Tensor, batch: dict, n_menti
     has_last = (last >= 0).unsqueeze(-1)
     at = has_last & ((arange == last.unsqueeze(-1)) | (support == last.unsqueeze(-1)))
     pending_child = (rank > 0) & (counts == 0) & (support >= 0)
-    parent = nn.functional.one_hot(support.clamp(min=0), n_mentions) * pending_child.unsqueeze(-1)
-    holds = parent.sum(1) > 0
-    return counts.clamp(max=3) + 4 * at.long() + 8 * holds.long()
+    return counts.clamp(max=3) + 4 * at.long() + 8 * _holds(support, pending_child,
+                                                            n_mentions).long()
+
+
+def _holds(support: torch.Tensor, pending: torch.Tensor, n_mentions: int) -> torch.Tensor:
+    """(B, M) bool: mention j is the support of some mention i with ``pending[b, i]``.
+
+    The rows' supports scattered into a (B, M) mask: the same booleans as summing a (B, M, M)
+    one-hot of the supports over the pending mentions (what this did before: 9 of ALFRED's
+    featurise seconds on a loaded machine), without building it."""
+    holds = torch.zeros(support.shape[0], n_mentions, dtype=torch.bool)
+    rows, cols = pending.nonzero(as_tuple=True)
+    holds[rows, support[rows, cols]] = True
+    return holds
 
 
 def pointer_state(prev: torch.Tensor, batch: dict, n_mentions: int) -> torch.Tensor:
