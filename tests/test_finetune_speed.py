@@ -378,3 +378,45 @@ def test_pointer_codes_of_featurise_match_the_one_hot_form(monkeypatch):
     for x, y in zip(fast, slow, strict=True):
         assert x.pointer_codes.tobytes() == y.pointer_codes.tobytes()
 
+
+def _mentions_for_tests() -> list:
+    rng = np.random.default_rng(0)
+    words = ["cookie", "basket", "table", "kitchen", "shelf"]
+    out = []
+    for i in range(23):
+        flags = [float(x) for x in rng.integers(0, 2, tiny.N_FLAGS)] if i % 3 else []
+        out.append(tiny.Mention(
+            f"{words[i % 5]}_{i}", words[i % 5], i % 4, i % 3,
+            knowledge="" if i % 4 == 0 else f"on top of {words[(i + 1) % 5]}",
+            area="" if i % 5 == 1 else words[(i + 2) % 5],
+            counterfactual=float(rng.random()) / 3.0,  # not a float32: the cast is tested
+            object_ids=[f"o{i}", f"o{i + 1}"][:1 + i % 2], flags=flags,
+            support=words[(i + 3) % 5] if i % 2 else ""))
+    return out
+
+
+def test_mention_features_are_the_per_mention_concatenation():
+    """featurise's (M, 3 * dim + 2 + N_FLAGS) text and scalar columns against the per-mention
+    np.concatenate they replaced, bytes and dtype."""
+    dim = 8
+    ms = _mentions_for_tests()
+    texts = sorted({t for m in ms for t in (m.words, m.knowledge, m.area) if t})
+    rng = np.random.default_rng(1)
+    vec_of = {t: rng.standard_normal(dim).astype(np.float32) for t in texts}
+    text_id = {t: k for k, t in enumerate(texts)}
+    zero = np.zeros(dim, np.float32)
+    want = np.stack([np.concatenate([
+        vec_of.get(m.words, zero), vec_of.get(m.knowledge, zero) if m.knowledge else zero,
+        vec_of.get(m.area, zero) if m.area else zero,
+        np.array([m.counterfactual, float(bool(m.knowledge))], np.float32),
+        np.array(m.flags or [0.0] * tiny.N_FLAGS, np.float32)]) for m in ms])
+    table = np.concatenate([zero[None], *(vec_of[t][None] for t in texts)])
+    ids = np.array([[text_id[t] if t else -1 for t in (m.words, m.knowledge, m.area)]
+                    for m in ms], np.int64)
+    cfg = tiny_config(text_dim=dim)
+    got = np.concatenate([tiny._mention_text_features(table, ids),
+                          tiny._mention_scalars(ms, cfg)], axis=1)
+    assert got.dtype == want.dtype == np.float32 and got.shape == want.shape
+    assert got.tobytes() == want.tobytes()
+    assert (ids == -1).any() and any(not m.flags for m in ms)  # both zero paths were taken
+

@@ -475,6 +475,27 @@ def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> n
     return out
 
 
+def _mention_text_features(table: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """(M, 3 * dim) each mention's label, knowledge and area vectors side by side: rows
+    ``ids + 1`` of ``table`` (row 0 zeros, for an id of -1), copied, so the same values as
+    concatenating the vectors one mention at a time."""
+    rows = table[ids + 1]  # (M, 3, dim)
+    return rows.reshape(len(ids), -1)
+
+
+def _mention_scalars(ms: list[Mention], cfg: TinyConfig) -> np.ndarray:
+    """(M, 2 + N_FLAGS) float32: each mention's counterfactual share, whether it has knowledge,
+    and its state / relation flags (zeros when it has none), each value rounded to float32 as
+    ``np.array(..., np.float32)`` of one mention's values rounds it."""
+    out = np.zeros((len(ms), 2 + N_FLAGS), np.float32)
+    out[:, :2] = np.array([[m.counterfactual, float(bool(m.knowledge))] for m in ms],
+                          np.float32).reshape(-1, 2)
+    flagged = [i for i, m in enumerate(ms) if m.flags]
+    if flagged:
+        out[flagged, 2:] = np.array([ms[i].flags for i in flagged], np.float32)
+    return out
+
+
 def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool = True,
               progress: bool = False) -> list[Example]:
     """SFT rows -> examples: task token states, mention features and (optionally) targets."""
@@ -501,15 +522,16 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
             vec_of.update(zip(missing, encoder.encode(missing)))
         return np.stack([vec_of[s] for s in strings])
 
+    # row 0 zeros (a mention without that text), then the texts in text_id order
+    table = np.concatenate([zero[None], *(vec_of[t][None] for t in texts_sorted)])
+
     examples = []
     for r, task, (ms, problem) in tqdm(list(zip(records, tasks, all_mentions)), desc="featurise",
                                        unit="record", disable=not progress):
-        feats = np.stack([np.concatenate([
-            vec_of.get(m.words, zero), vec_of.get(m.knowledge, zero) if m.knowledge else zero,
-            vec_of.get(m.area, zero) if m.area else zero,
-            np.array([m.counterfactual, float(bool(m.knowledge))], np.float32),
-            np.array(m.flags or [0.0] * N_FLAGS, np.float32)]) for m in ms])
-        feats = np.concatenate([feats, _tricl_features(r, ms, cfg)], axis=1)
+        ids = np.array([[text_id[t] if t else -1 for t in (m.words, m.knowledge, m.area)]
+                        for m in ms], np.int64).reshape(-1, 3)
+        feats = np.concatenate([_mention_text_features(table, ids), _mention_scalars(ms, cfg),
+                                _tricl_features(r, ms, cfg)], axis=1)
         target, routes, truncated = ([], {}, False)
         if with_targets:
             target, routes, truncated = encode_plan(list(r["target_plan"]), ms, embed,
@@ -520,10 +542,7 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
                                 np.array(task_ranks(r["task"], ms)), ms, target, routes,
                                 truncated,
                                 [problem] if problem else [],
-                                mention_texts=np.array(
-                                    [[text_id[t] if t else -1 for t in (m.words, m.knowledge,
-                                                                         m.area)] for m in ms],
-                                    np.int64).reshape(-1, 3)))
+                                mention_texts=ids))
     if with_targets:
         teacher_forcing(examples)
     return examples
