@@ -420,3 +420,16 @@ def test_mention_features_are_the_per_mention_concatenation():
     assert got.tobytes() == want.tobytes()
     assert (ids == -1).any() and any(not m.flags for m in ms)  # both zero paths were taken
 
+
+def test_the_cache_header_writes_each_mention_as_asdict_does():
+    """feature_cache's header: a mention's dict as dataclasses.asdict gives it, the same JSON
+    bytes (keys, order, values); a field of another type falls back to asdict."""
+    import json
+    from dataclasses import asdict
+
+    as_dict = feature_cache._mention_dict()
+    ms = _mentions_for_tests()
+    assert json.dumps([as_dict(m) for m in ms]) == json.dumps([asdict(m) for m in ms])
+    odd = replace(ms[1], flags=(1.0, 0.0), object_ids=[["nested"]])
+    assert json.dumps(as_dict(odd)) == json.dumps(asdict(odd))
+    assert as_dict(odd)["object_ids"] is not odd.object_ids  # asdict's copy

@@ -90,9 +90,10 @@ def save(path: Path, examples: list) -> None:
                         np.zeros((0, 0), np.int8), np.int8) for e in examples]
     arrays["pointer_codes"] = _concat([c.reshape(-1) for c in codes], np.int8)
     arrays["pointer_codes_shape"] = np.array([c.shape for c in codes], np.int64).reshape(-1, 2)
+    as_dict = _mention_dict()
     for e in examples:
         header["examples"].append({
-            "sample_id": e.sample_id, "mentions": [asdict(m) for m in e.mentions],
+            "sample_id": e.sample_id, "mentions": [as_dict(m) for m in e.mentions],
             "target": list(e.target), "routes": e.routes, "truncated": bool(e.truncated),
             "problems": list(e.problems), "teacher": e.target_states is not None,
             "task_dim": int(e.task.shape[1]), "feat_dim": int(e.mention_feats.shape[1])})
@@ -102,6 +103,28 @@ def save(path: Path, examples: list) -> None:
     with open(tmp, "wb") as f:
         np.savez(f, **arrays)
     os.replace(tmp, path)
+
+
+def _mention_dict():
+    """``dataclasses.asdict`` for a ``tiny.Mention``, without its deep copies: the same keys in
+    the same order and the same values, so the header's JSON is the same bytes. ``asdict``
+    recursed into every field and deep-copied the lists (~3.6 s of ALFRED's 85,502 mentions);
+    a Mention's fields are strings, numbers and flat lists of them, which JSON writes alike
+    whether copied or not. A field holding anything else falls back to ``asdict``."""
+    from gala_core.planning.tiny import Mention
+
+    names = tuple(f.name for f in fields(Mention))
+    plain = {str, int, float, bool, type(None)}
+
+    def as_dict(m) -> dict:
+        d = {name: getattr(m, name) for name in names}
+        for v in d.values():
+            if type(v) not in plain and not (
+                    type(v) is list and all(type(x) in plain for x in v)):
+                return asdict(m)
+        return d
+
+    return as_dict
 
 
 def load(path: Path) -> list:
