@@ -114,7 +114,7 @@ def test_the_text_model_keeps_its_thread_count_to_its_own_calls(threads_restored
         return real_encode(*args, **kwargs)
 
     model.encode = spy
-    bert = model[0].auto_model
+    bert = encoder.bert[1]  # the token states' BERT (load_bert), not the embedder's
     in_bert: list[int] = []
     hook = bert.register_forward_pre_hook(lambda *_: in_bert.append(torch.get_num_threads()))
     try:
@@ -433,3 +433,48 @@ def test_the_cache_header_writes_each_mention_as_asdict_does():
     odd = replace(ms[1], flags=(1.0, 0.0), object_ids=[["nested"]])
     assert json.dumps(as_dict(odd)) == json.dumps(asdict(odd))
     assert as_dict(odd)["object_ids"] is not odd.object_ids  # asdict's copy
+
+
+def test_load_bert_is_sentence_transformers_module_0():
+    """MiniLMText's token states come from load_bert, without sentence-transformers: the same
+    weights, buffers, config, tokenizer and hidden-state bytes as SentenceTransformer[0]."""
+    from sentence_transformers import SentenceTransformer
+
+    from gala_core.embeddings import default_model_dir
+
+    tok, bert = tiny.load_bert(default_model_dir())
+    st = SentenceTransformer(default_model_dir(), device="cpu").to(torch.float64)
+    ref_tok, ref = st.tokenizer, st[0].auto_model
+    assert not bert.training and bert.config.to_dict() == ref.config.to_dict()
+    for mine, theirs in ((bert.named_parameters(), ref.named_parameters()),
+                         (bert.named_buffers(), ref.named_buffers())):
+        mine, theirs = dict(mine), dict(theirs)
+        assert mine.keys() == theirs.keys()
+        for k in mine:
+            assert mine[k].dtype == theirs[k].dtype and torch.equal(mine[k], theirs[k]), k
+    assert bert.embeddings.word_embeddings.weight.dtype == torch.float64
+    texts = ["Put a washed apple in the fridge.", "pick up the CD, then turn on the lamp!", "",
+             "x " * 200]
+    enc, ref_enc = (t(texts, truncation=True, max_length=128) for t in (tok, ref_tok))
+    assert enc == ref_enc and tok.model_max_length == ref_tok.model_max_length
+    batch = tok.pad(dict(enc), return_tensors="pt")
+    with torch.no_grad():
+        got, want = bert(**batch).last_hidden_state, ref(**batch).last_hidden_state
+    assert got.numpy().tobytes() == want.numpy().tobytes()
+
+
+def test_token_states_do_not_import_sentence_transformers(tmp_path):
+    """A cold featurise's text model: loading it through sentence-transformers cost ~2 s of
+    imports the token states do not need (a store miss in encode still loads it)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys; from gala_core.planning import tiny; "
+            "s = tiny.text_encoder('minilm').token_states(['put the mug away'], 16); "
+            "assert s[0].shape[1] == 384, s[0].shape; "
+            "print('sentence_transformers' in sys.modules)")
+    env = {**os.environ, "GALA_CACHE_DIR": str(tmp_path), "HF_HUB_OFFLINE": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out[-1] == "False"

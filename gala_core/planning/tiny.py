@@ -341,13 +341,32 @@ class HashedText:
 
 
 class MiniLMText:
-    """all-MiniLM-L6-v2 (frozen): sentence embeddings and per-token last hidden states."""
+    """all-MiniLM-L6-v2 (frozen): sentence embeddings and per-token last hidden states.
+
+    The token states come from the model's BERT loaded with transformers alone
+    (:func:`load_bert`), not through sentence-transformers, whose import alone took ~2 s of a
+    cold featurise: the same checkpoint, config, tokenizer settings and float64 weights as the
+    embedder's ``SentenceTransformer[0]``, so the same bytes (a test compares them). Sentence
+    embeddings (:meth:`encode`) are the shared embedder's: from its store, and only a text
+    missing there loads sentence-transformers.
+    """
 
     def __init__(self):
         from gala_core.embeddings import shared_embedder
 
         self.embedder = shared_embedder()
-        self.dim = self.embedder.dim
+        self._bert = None
+
+    @property
+    def bert(self):
+        """(tokenizer, BertModel) in :data:`embeddings.COMPUTE_DTYPE`, loaded on first use."""
+        if self._bert is None:
+            self._bert = load_bert(self.embedder.model_dir)
+        return self._bert
+
+    @property
+    def dim(self) -> int:
+        return int(self.bert[1].config.hidden_size)
 
     def encode(self, texts: list[str]) -> np.ndarray:
         return self.embedder.encode(texts)
@@ -369,8 +388,7 @@ class MiniLMText:
         each state is the same bytes on 1 and 2 threads (measured on 1,500 ALFRED train tasks;
         a test holds it), and on ALFRED's 2,388 distinct tasks 2 threads halve the ~17 s.
         """
-        st = self.embedder.model
-        tok, bert = st.tokenizer, st[0].auto_model
+        tok, bert = self.bert
         distinct = list(dict.fromkeys(texts))
         encoded = tok(distinct, truncation=True, max_length=max_tokens)  # tokenised once
         lengths = [len(ids) for ids in encoded["input_ids"]]
@@ -387,6 +405,39 @@ class MiniLMText:
             for j, h, m in zip(chunk, hidden, batch["attention_mask"]):
                 states[distinct[j]] = h[m.bool()].numpy().astype(np.float32)
         return [states[t] for t in texts]
+
+
+def load_bert(model_dir: str):
+    """The tokenizer and BERT of a sentence-transformers folder (its module 0, at the folder's
+    root), as ``SentenceTransformer(model_dir)[0]`` loads them, in
+    :data:`embeddings.COMPUTE_DTYPE` and eval mode, without importing sentence-transformers.
+
+    As sentence-transformers does: the config with ``use_cache`` off, the model from it, the
+    tokenizer with ``model_max_length`` the folder's ``max_seq_length``
+    (``sentence_bert_config.json``; token_states truncates at its own ``max_tokens`` anyway).
+    """
+    from transformers import AutoConfig, AutoModel, AutoTokenizer
+
+    from gala_core.embeddings import COMPUTE_DTYPE
+
+    root = Path(model_dir)
+    modules = json.loads((root / "modules.json").read_text())
+    if not modules or modules[0].get("path", "") != "" or not modules[0].get(
+            "type", "").endswith("models.Transformer"):
+        from gala_core.errors import ConfigError
+
+        raise ConfigError(f"{model_dir}: module 0 is not a Transformer at the folder's root",
+                          path=str(root / "modules.json"))
+    st_config = root / "sentence_bert_config.json"
+    max_len = json.loads(st_config.read_text()).get("max_seq_length") if st_config.exists() \
+        else None
+    config = AutoConfig.from_pretrained(model_dir)
+    if hasattr(config, "use_cache"):
+        config.use_cache = False
+    model = AutoModel.from_pretrained(model_dir, config=config)
+    tok = AutoTokenizer.from_pretrained(model_dir, **(
+        {"model_max_length": max_len} if max_len is not None else {}))
+    return tok, model.to(getattr(torch, COMPUTE_DTYPE)).eval()
 
 
 def text_encoder(name: str):
