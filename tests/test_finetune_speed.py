@@ -478,3 +478,32 @@ def test_token_states_do_not_import_sentence_transformers(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True).stdout.split()
     assert out[-1] == "False"
+
+
+def test_the_cache_entry_streams_its_parts_into_the_same_npz_bytes(tmp_path, monkeypatch):
+    """feature_cache._savez with _Parts values (streamed part by part) against np.savez of the
+    concatenated arrays: the whole file, byte for byte (zip timestamps held still)."""
+    import io
+    import zipfile
+
+    monkeypatch.setattr(zipfile.time, "time", lambda: 1_700_000_000.0)
+    rng = np.random.default_rng(0)
+    feats = [rng.standard_normal((n, 7)).astype(np.float32) for n in (3, 0, 5, 1)]
+    codes = [rng.integers(0, 12, (n, m)).astype(np.int8) for n, m in ((2, 3), (0, 0), (4, 1))]
+    ints = [np.arange(n) for n in (4, 0, 2)]  # int64, cast by _Parts as save casts them
+    arrays = {"mention_feats": feature_cache._Parts(feats, np.float32),
+              "mention_feats_len": np.array([p.size for p in feats], np.int64),
+              "pointer_codes": feature_cache._Parts(codes, np.int8),
+              "mention_index": feature_cache._Parts(ints, np.int32),
+              "empty": feature_cache._Parts([], np.int64),
+              "header": np.frombuffer(b'{"examples": []}', np.uint8)}
+    reference = {k: (np.concatenate([p.reshape(-1) for p in v.parts]) if v.parts
+                     else np.zeros(0, v.dtype)) if isinstance(v, feature_cache._Parts) else v
+                 for k, v in arrays.items()}
+    assert reference["mention_index"].dtype == np.int32
+    got, want = io.BytesIO(), io.BytesIO()
+    feature_cache._savez(got, arrays)
+    np.savez(want, **reference)
+    assert got.getvalue() == want.getvalue()
+    with np.load(io.BytesIO(got.getvalue())) as z:
+        assert z["mention_feats"].tobytes() == np.concatenate(feats).tobytes()

@@ -84,11 +84,11 @@ def save(path: Path, examples: list) -> None:
     for name, dtype in _ARRAYS:
         parts = [np.asarray(getattr(e, name) if getattr(e, name) is not None else
                             np.zeros(0, dtype), dtype) for e in examples]
-        arrays[name] = _concat(parts, dtype)
+        arrays[name] = _Parts(parts, dtype)
         arrays[name + "_len"] = np.array([p.size for p in parts], np.int64)  # elements
     codes = [np.asarray(e.pointer_codes if e.pointer_codes is not None else
                         np.zeros((0, 0), np.int8), np.int8) for e in examples]
-    arrays["pointer_codes"] = _concat([c.reshape(-1) for c in codes], np.int8)
+    arrays["pointer_codes"] = _Parts(codes, np.int8)
     arrays["pointer_codes_shape"] = np.array([c.shape for c in codes], np.int64).reshape(-1, 2)
     as_dict = _mention_dict()
     for e in examples:
@@ -101,8 +101,43 @@ def save(path: Path, examples: list) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        _savez(f, arrays)
     os.replace(tmp, path)
+
+
+class _Parts:
+    """A 1-D array given as its parts in order (each flattened, cast to ``dtype``): what
+    ``np.concatenate`` of them would be, written by :func:`_savez` part by part."""
+
+    def __init__(self, parts: list[np.ndarray], dtype):
+        self.dtype = np.dtype(dtype)
+        self.parts = [np.ascontiguousarray(p, self.dtype).reshape(-1) for p in parts]
+        self.size = sum(p.size for p in self.parts)
+
+
+def _savez(f, arrays: dict) -> None:
+    """``np.savez(f, **arrays)``, the same bytes, with a :class:`_Parts` value streamed into
+    its member instead of concatenated first: ALFRED's mention features are ~400 MB, and
+    concatenating them cost ~1.2 s in a fresh process, most of it the first touch of the new
+    array's pages. The same zip calls as numpy's ``_savez`` (stored, zip64 forced per member,
+    a member per key in order) and for a _Parts the ``.npy`` header ``write_array`` gives a
+    1-D C-order array of its dtype and size, then its bytes (a test compares whole files)."""
+    import zipfile
+
+    from numpy.lib import format as npy
+
+    with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, val in arrays.items():
+            with zf.open(key + ".npy", "w", force_zip64=True) as fid:
+                if not isinstance(val, _Parts):
+                    npy.write_array(fid, np.asanyarray(val), allow_pickle=True)
+                    continue
+                npy.write_array_header_1_0(fid, {"descr": npy.dtype_to_descr(val.dtype),
+                                                 "fortran_order": False,
+                                                 "shape": (val.size,)})
+                for part in val.parts:
+                    if part.size:
+                        fid.write(part.data)
 
 
 def _mention_dict():
@@ -152,11 +187,6 @@ def load(path: Path) -> list:
             codes[i].reshape(shapes[i]) if h["teacher"] else None,
             split["mention_texts"][i].reshape(-1, 3)))
     return out
-
-
-def _concat(parts: list[np.ndarray], dtype) -> np.ndarray:
-    flat = [p.reshape(-1) for p in parts]
-    return np.concatenate(flat) if flat else np.zeros(0, dtype)
 
 
 def _split(flat: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:
