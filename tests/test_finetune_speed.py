@@ -507,3 +507,16 @@ def test_the_cache_entry_streams_its_parts_into_the_same_npz_bytes(tmp_path, mon
     assert got.getvalue() == want.getvalue()
     with np.load(io.BytesIO(got.getvalue())) as z:
         assert z["mention_feats"].tobytes() == np.concatenate(feats).tobytes()
+
+
+def test_mean_of_flags_is_np_mean():
+    """scene_mentions' counterfactual share: count / length for booleans, the same float as
+    np.mean (every length to 60, every count), np.mean itself for other values."""
+    for n in range(1, 61):
+        for k in range(n + 1):
+            flags = [True] * k + [False] * (n - k)
+            got, want = tiny._mean_of_flags(flags), float(np.mean(flags))
+            assert type(got) is float and got.hex() == want.hex(), (n, k)
+    floats = [0.1] * 7 + [0.7, 1e-17]
+    assert tiny._mean_of_flags(floats).hex() == float(np.mean(floats)).hex()
+    assert tiny._mean_of_flags([]) == 0.0

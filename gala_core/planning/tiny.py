@@ -40,6 +40,7 @@ import hashlib
 import json
 import re
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -117,7 +118,10 @@ class Mention:
     support: str = ""  # text of the mention this one stands on / in (G_k relation), "" if none
 
 
+@lru_cache(maxsize=1 << 16)
 def _readable_attribute(attr: str) -> str:
+    """``ontop table.n.02_1`` -> ``on top of table`` (a pure function of the string, cached:
+    ALFRED's train mentions read ~144,000 attributes, a few hundred distinct)."""
     words = []
     for w in attr.split():
         words.append(category_label(w.rsplit("_", 1)[0]) if _INSTANCE_RE.match(w) else w)
@@ -157,7 +161,7 @@ def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xm
                     support = rest
             if k.area and k.area not in areas:
                 areas.append(k.area)
-        cf = float(np.mean(flags)) if flags else 0.0
+        cf = _mean_of_flags(flags)
         bits = [float(w in present) for w in STATE_WORDS + RELATION_WORDS] if ids and any(
             i in by_id for i in ids) else []
         return ("; ".join(attrs[:8]), " ".join(areas[:2]).replace("_", " "), cf, bits,
@@ -195,6 +199,17 @@ def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xm
             present.add(text)
             mentions.append(Mention(text, text.replace("_", " "), 0, KIND_SUPPORT))
     return mentions[:max_mentions], problem
+
+
+def _mean_of_flags(flags: list) -> float:
+    """``float(np.mean(flags))`` (0.0 for none) of G_k's counterfactual flags. For booleans the
+    count over the length: numpy's float64 sum of 0 / 1 is that exact count, and both divide
+    two exact doubles once, correctly rounded, so the same float; other values go to np.mean."""
+    if not flags:
+        return 0.0
+    if all(type(f) is bool for f in flags):
+        return sum(flags) / len(flags)
+    return float(np.mean(flags))
 
 
 def _support_text(rest: str) -> str:
