@@ -520,3 +520,57 @@ def test_mean_of_flags_is_np_mean():
     floats = [0.1] * 7 + [0.7, 1e-17]
     assert tiny._mean_of_flags(floats).hex() == float(np.mean(floats)).hex()
     assert tiny._mean_of_flags([]) == 0.0
+
+
+def _tricl_one_mention_at_a_time(record, mentions, cfg):
+    """_tricl_features as it was: each mention's block written on its own."""
+    out = np.zeros((len(mentions), tiny.tricl_block(cfg)), np.float32)
+    at = {oid: k for k, oid in enumerate(record["object_ids"] or [])}
+    node, area = record.get("tricl_node") or [], record.get("tricl_area") or []
+    own, other = record.get("tricl_membership") or [], record.get("tricl_preferred") or []
+    k_dim = cfg.tricl_dim
+    for row, m in enumerate(mentions):
+        ks = [at[o] for o in m.object_ids if o in at and at[o] < len(node) and node[at[o]]]
+        if not ks:
+            continue
+        if len(ks) == 1:
+            k = ks[0]
+            out[row, :k_dim] = np.add(node[k], 0.0)
+            out[row, k_dim:2 * k_dim] = np.add(area[k], 0.0) if area[k] else 0.0
+            out[row, 2 * k_dim] = own[k] or 0.0
+            out[row, 2 * k_dim + 1:] = (float(other[k] is not None), 1.0)
+            continue
+        out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
+        out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
+                                            [[0.0] * k_dim], axis=0)
+        out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
+        out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
+        out[row, 2 * k_dim + 2] = 1.0
+    return out
+
+
+def test_tricl_features_of_single_objects_written_together_are_the_same_bytes():
+    """Mentions of one TriCL object are written in one assignment: against one mention at a
+    time, on values float32 rounds, -0.0, objects without a node, an area or a membership."""
+    rng = np.random.default_rng(3)
+    k_dim, n_obj = 5, 9
+    vec = lambda: [float(x) / 3.0 for x in rng.standard_normal(k_dim)]  # noqa: E731
+    node = [vec() for _ in range(n_obj)]
+    node[2], node[6] = [], None  # no TriCL node
+    node[4][0] = -0.0
+    area = [vec() if k % 3 else None for k in range(n_obj)]
+    area[5] = []
+    record = {"object_ids": [f"o{k}" for k in range(n_obj)], "tricl_node": node,
+              "tricl_area": area,
+              "tricl_membership": [None if k % 4 == 0 else float(rng.random()) / 7.0
+                                   for k in range(n_obj)],
+              "tricl_preferred": [None if k % 2 else "e1" for k in range(n_obj)]}
+    ids = [["o1"], ["o3"], ["o2"], ["o4", "o5"], ["o0"], ["x"], ["o6"], ["o7"], ["o8"],
+           ["o5"], [], ["o1", "o2", "o3"], ["o4"]]
+    mentions = [tiny.Mention(f"m{i}", "m", 0, 0, object_ids=o) for i, o in enumerate(ids)]
+    cfg = tiny_config(tricl_dim=k_dim)
+    want = _tricl_one_mention_at_a_time(record, mentions, cfg)
+    got = tiny._tricl_features(record, mentions, cfg)
+    assert got.dtype == want.dtype == np.float32 and got.tobytes() == want.tobytes()
+    assert np.signbit(want[12, 0]) == np.signbit(got[12, 0]) == False  # noqa: E712
+    assert (want[:, -1] == 1.0).sum() == 9  # singles and means both present

@@ -513,7 +513,12 @@ def tricl_block(cfg: TinyConfig) -> int:
 
 def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> np.ndarray:
     """(M, tricl_block) TriCL features of each mention: the mean over its objects that TriCL
-    has a node of; zeros for the others (rooms, supports, fixtures)."""
+    has a node of; zeros for the others (rooms, supports, fixtures).
+
+    Mentions of one such object (most) are written together: their node and area vectors
+    stacked in float64 plus 0.0 (np.mean's sum from 0 turns a -0.0 into 0.0; the mean of one
+    is the value itself), rounded to float32 by the assignment, as one mention at a time did.
+    """
     out = np.zeros((len(mentions), tricl_block(cfg)), np.float32)
     if not cfg.tricl_dim:
         return out
@@ -521,16 +526,14 @@ def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> n
     node, area = record.get("tricl_node") or [], record.get("tricl_area") or []
     own, other = record.get("tricl_membership") or [], record.get("tricl_preferred") or []
     k_dim = cfg.tricl_dim
+    single_rows, single_ks = [], []
     for row, m in enumerate(mentions):
         ks = [at[o] for o in m.object_ids if o in at and at[o] < len(node) and node[at[o]]]
         if not ks:
             continue
-        if len(ks) == 1:  # most mentions: the mean of one is the value itself, + 0.0 as
-            k = ks[0]      # np.mean's sum from 0 turns a -0.0 into 0.0 (the same bytes)
-            out[row, :k_dim] = np.add(node[k], 0.0)
-            out[row, k_dim:2 * k_dim] = np.add(area[k], 0.0) if area[k] else 0.0
-            out[row, 2 * k_dim] = own[k] or 0.0
-            out[row, 2 * k_dim + 1:] = (float(other[k] is not None), 1.0)
+        if len(ks) == 1:
+            single_rows.append(row)
+            single_ks.append(ks[0])
             continue
         out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
         out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
@@ -538,7 +541,22 @@ def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> n
         out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
         out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
         out[row, 2 * k_dim + 2] = 1.0
+    if single_rows:
+        _single_object_tricl(out, single_rows, single_ks, node, area, own, other, k_dim)
     return out
+
+
+def _single_object_tricl(out: np.ndarray, rows: list[int], ks: list[int], node: list,
+                         area: list, own: list, other: list, k_dim: int) -> None:
+    """Write the TriCL block of the mentions ``rows`` of one object each (``ks``) into ``out``."""
+    out[rows, :k_dim] = np.array([node[k] for k in ks], np.float64) + 0.0
+    with_area = [(row, k) for row, k in zip(rows, ks) if area[k]]
+    if with_area:
+        out[[row for row, _ in with_area], k_dim:2 * k_dim] = np.array(
+            [area[k] for _, k in with_area], np.float64) + 0.0
+    out[rows, 2 * k_dim] = np.array([own[k] or 0.0 for k in ks], np.float64)
+    out[rows, 2 * k_dim + 1] = [float(other[k] is not None) for k in ks]
+    out[rows, 2 * k_dim + 2] = 1.0
 
 
 def _mention_text_features(table: np.ndarray, ids: np.ndarray) -> np.ndarray:
