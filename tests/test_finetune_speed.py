@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
+from torch import nn
 
 from gala_core.data import schema
 from gala_core.data.io import write_table
@@ -58,8 +61,6 @@ def test_cached_features_are_the_computed_ones_and_skip_the_text_model(tmp_path,
     _examples_equal(fresh, again)
     _examples_equal(fresh, tiny.featurise(rs, cfg, tiny.HashedText()))
     # the architecture is not an input of the features: one entry serves a schedule search
-    from dataclasses import replace
-
     assert feature_cache.cached_featurise(path, rs, replace(cfg, dropout=0.3, ffn_mult=2,
                                                             d_model=48), make_encoder)[1]
     assert sum(len(e.target) for e in again) > 0 and again[0].pointer_codes.ndim == 2
@@ -113,7 +114,7 @@ def test_the_text_model_keeps_its_thread_count_to_its_own_calls(threads_restored
         return real_encode(*args, **kwargs)
 
     model.encode = spy
-    bert = model[0].auto_model
+    bert = encoder.bert[1]  # the token states' BERT (load_bert), not the embedder's
     in_bert: list[int] = []
     hook = bert.register_forward_pre_hook(lambda *_: in_bert.append(torch.get_num_threads()))
     try:
@@ -343,3 +344,233 @@ def test_the_feature_key_names_the_code_the_process_loaded(tmp_path):
     assert feature_cache.feature_key(sft, cfg, True, [code]) == first
     feature_cache.source_bytes.cache_clear()
     assert feature_cache.feature_key(sft, cfg, True, [code]) != first
+
+
+# ---------------------------------------------------------- featurise's vectorised forms
+
+
+def test_holds_is_the_one_hot_sum_it_replaced():
+    """_pointer_code's holds_pending: the supports of the pending mentions scattered into a
+    mask, against the (B, M, M) one-hot summed over the pending mentions it replaced."""
+    gen = torch.Generator().manual_seed(0)
+    for b, m in ((1, 1), (3, 5), (8, 17), (64, 40)):
+        support = torch.randint(-1, m, (b, m), generator=gen)
+        pending = (torch.rand(b, m, generator=gen) < 0.4) & (support >= 0)
+        want = (nn.functional.one_hot(support.clamp(min=0), m)
+                * pending.unsqueeze(-1)).sum(1) > 0
+        got = tiny._holds(support, pending, m)
+        assert got.dtype == torch.bool and torch.equal(got, want)
+    # the support (column) is marked, not the pending mention (row) itself
+    support = torch.tensor([[-1, 0, 0, 1]])
+    pending = torch.tensor([[False, True, False, True]])
+    assert tiny._holds(support, pending, 4).tolist() == [[True, True, False, False]]
+
+
+def test_pointer_codes_of_featurise_match_the_one_hot_form(monkeypatch):
+    """The teacher-forcing codes featurise stores, with _holds swapped for the one-hot sum."""
+    cfg = tiny_config(d_model=32, heads=2, dropout=0.0, text_encoder="hashed")
+    rs = records(6)
+    fast = tiny.featurise(rs, cfg, tiny.HashedText())
+    monkeypatch.setattr(tiny, "_holds", lambda support, pending, n: (
+        nn.functional.one_hot(support.clamp(min=0), n) * pending.unsqueeze(-1)).sum(1) > 0)
+    slow = tiny.featurise(rs, cfg, tiny.HashedText())
+    assert any((e.pointer_codes >= 8).any() for e in slow)  # some mention holds a pending one
+    for x, y in zip(fast, slow, strict=True):
+        assert x.pointer_codes.tobytes() == y.pointer_codes.tobytes()
+
+
+def _mentions_for_tests() -> list:
+    rng = np.random.default_rng(0)
+    words = ["cookie", "basket", "table", "kitchen", "shelf"]
+    out = []
+    for i in range(23):
+        flags = [float(x) for x in rng.integers(0, 2, tiny.N_FLAGS)] if i % 3 else []
+        out.append(tiny.Mention(
+            f"{words[i % 5]}_{i}", words[i % 5], i % 4, i % 3,
+            knowledge="" if i % 4 == 0 else f"on top of {words[(i + 1) % 5]}",
+            area="" if i % 5 == 1 else words[(i + 2) % 5],
+            counterfactual=float(rng.random()) / 3.0,  # not a float32: the cast is tested
+            object_ids=[f"o{i}", f"o{i + 1}"][:1 + i % 2], flags=flags,
+            support=words[(i + 3) % 5] if i % 2 else ""))
+    return out
+
+
+def test_mention_features_are_the_per_mention_concatenation():
+    """featurise's (M, 3 * dim + 2 + N_FLAGS) text and scalar columns against the per-mention
+    np.concatenate they replaced, bytes and dtype."""
+    dim = 8
+    ms = _mentions_for_tests()
+    texts = sorted({t for m in ms for t in (m.words, m.knowledge, m.area) if t})
+    rng = np.random.default_rng(1)
+    vec_of = {t: rng.standard_normal(dim).astype(np.float32) for t in texts}
+    text_id = {t: k for k, t in enumerate(texts)}
+    zero = np.zeros(dim, np.float32)
+    want = np.stack([np.concatenate([
+        vec_of.get(m.words, zero), vec_of.get(m.knowledge, zero) if m.knowledge else zero,
+        vec_of.get(m.area, zero) if m.area else zero,
+        np.array([m.counterfactual, float(bool(m.knowledge))], np.float32),
+        np.array(m.flags or [0.0] * tiny.N_FLAGS, np.float32)]) for m in ms])
+    table = np.concatenate([zero[None], *(vec_of[t][None] for t in texts)])
+    ids = np.array([[text_id[t] if t else -1 for t in (m.words, m.knowledge, m.area)]
+                    for m in ms], np.int64)
+    cfg = tiny_config(text_dim=dim)
+    got = np.concatenate([tiny._mention_text_features(table, ids),
+                          tiny._mention_scalars(ms, cfg)], axis=1)
+    assert got.dtype == want.dtype == np.float32 and got.shape == want.shape
+    assert got.tobytes() == want.tobytes()
+    assert (ids == -1).any() and any(not m.flags for m in ms)  # both zero paths were taken
+
+
+def test_the_cache_header_writes_each_mention_as_asdict_does():
+    """feature_cache's header: a mention's dict as dataclasses.asdict gives it, the same JSON
+    bytes (keys, order, values); a field of another type falls back to asdict."""
+    import json
+    from dataclasses import asdict
+
+    as_dict = feature_cache._mention_dict()
+    ms = _mentions_for_tests()
+    assert json.dumps([as_dict(m) for m in ms]) == json.dumps([asdict(m) for m in ms])
+    odd = replace(ms[1], flags=(1.0, 0.0), object_ids=[["nested"]])
+    assert json.dumps(as_dict(odd)) == json.dumps(asdict(odd))
+    assert as_dict(odd)["object_ids"] is not odd.object_ids  # asdict's copy
+
+
+def test_load_bert_is_sentence_transformers_module_0():
+    """MiniLMText's token states come from load_bert, without sentence-transformers: the same
+    weights, buffers, config, tokenizer and hidden-state bytes as SentenceTransformer[0]."""
+    from sentence_transformers import SentenceTransformer
+
+    from gala_core.embeddings import default_model_dir
+
+    tok, bert = tiny.load_bert(default_model_dir())
+    st = SentenceTransformer(default_model_dir(), device="cpu").to(torch.float64)
+    ref_tok, ref = st.tokenizer, st[0].auto_model
+    assert not bert.training and bert.config.to_dict() == ref.config.to_dict()
+    for mine, theirs in ((bert.named_parameters(), ref.named_parameters()),
+                         (bert.named_buffers(), ref.named_buffers())):
+        mine, theirs = dict(mine), dict(theirs)
+        assert mine.keys() == theirs.keys()
+        for k in mine:
+            assert mine[k].dtype == theirs[k].dtype and torch.equal(mine[k], theirs[k]), k
+    assert bert.embeddings.word_embeddings.weight.dtype == torch.float64
+    texts = ["Put a washed apple in the fridge.", "pick up the CD, then turn on the lamp!", "",
+             "x " * 200]
+    enc, ref_enc = (t(texts, truncation=True, max_length=128) for t in (tok, ref_tok))
+    assert enc == ref_enc and tok.model_max_length == ref_tok.model_max_length
+    batch = tok.pad(dict(enc), return_tensors="pt")
+    with torch.no_grad():
+        got, want = bert(**batch).last_hidden_state, ref(**batch).last_hidden_state
+    assert got.numpy().tobytes() == want.numpy().tobytes()
+
+
+def test_token_states_do_not_import_sentence_transformers(tmp_path):
+    """A cold featurise's text model: loading it through sentence-transformers cost ~2 s of
+    imports the token states do not need (a store miss in encode still loads it)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys; from gala_core.planning import tiny; "
+            "s = tiny.text_encoder('minilm').token_states(['put the mug away'], 16); "
+            "assert s[0].shape[1] == 384, s[0].shape; "
+            "print('sentence_transformers' in sys.modules)")
+    env = {**os.environ, "GALA_CACHE_DIR": str(tmp_path), "HF_HUB_OFFLINE": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out[-1] == "False"
+
+
+def test_the_cache_entry_streams_its_parts_into_the_same_npz_bytes(tmp_path, monkeypatch):
+    """feature_cache._savez with _Parts values (streamed part by part) against np.savez of the
+    concatenated arrays: the whole file, byte for byte (zip timestamps held still)."""
+    import io
+    import zipfile
+
+    monkeypatch.setattr(zipfile.time, "time", lambda: 1_700_000_000.0)
+    rng = np.random.default_rng(0)
+    feats = [rng.standard_normal((n, 7)).astype(np.float32) for n in (3, 0, 5, 1)]
+    codes = [rng.integers(0, 12, (n, m)).astype(np.int8) for n, m in ((2, 3), (0, 0), (4, 1))]
+    ints = [np.arange(n) for n in (4, 0, 2)]  # int64, cast by _Parts as save casts them
+    arrays = {"mention_feats": feature_cache._Parts(feats, np.float32),
+              "mention_feats_len": np.array([p.size for p in feats], np.int64),
+              "pointer_codes": feature_cache._Parts(codes, np.int8),
+              "mention_index": feature_cache._Parts(ints, np.int32),
+              "empty": feature_cache._Parts([], np.int64),
+              "header": np.frombuffer(b'{"examples": []}', np.uint8)}
+    reference = {k: (np.concatenate([p.reshape(-1) for p in v.parts]) if v.parts
+                     else np.zeros(0, v.dtype)) if isinstance(v, feature_cache._Parts) else v
+                 for k, v in arrays.items()}
+    assert reference["mention_index"].dtype == np.int32
+    got, want = io.BytesIO(), io.BytesIO()
+    feature_cache._savez(got, arrays)
+    np.savez(want, **reference)
+    assert got.getvalue() == want.getvalue()
+    with np.load(io.BytesIO(got.getvalue())) as z:
+        assert z["mention_feats"].tobytes() == np.concatenate(feats).tobytes()
+
+
+def test_mean_of_flags_is_np_mean():
+    """scene_mentions' counterfactual share: count / length for booleans, the same float as
+    np.mean (every length to 60, every count), np.mean itself for other values."""
+    for n in range(1, 61):
+        for k in range(n + 1):
+            flags = [True] * k + [False] * (n - k)
+            got, want = tiny._mean_of_flags(flags), float(np.mean(flags))
+            assert type(got) is float and got.hex() == want.hex(), (n, k)
+    floats = [0.1] * 7 + [0.7, 1e-17]
+    assert tiny._mean_of_flags(floats).hex() == float(np.mean(floats)).hex()
+    assert tiny._mean_of_flags([]) == 0.0
+
+
+def _tricl_one_mention_at_a_time(record, mentions, cfg):
+    """_tricl_features as it was: each mention's block written on its own."""
+    out = np.zeros((len(mentions), tiny.tricl_block(cfg)), np.float32)
+    at = {oid: k for k, oid in enumerate(record["object_ids"] or [])}
+    node, area = record.get("tricl_node") or [], record.get("tricl_area") or []
+    own, other = record.get("tricl_membership") or [], record.get("tricl_preferred") or []
+    k_dim = cfg.tricl_dim
+    for row, m in enumerate(mentions):
+        ks = [at[o] for o in m.object_ids if o in at and at[o] < len(node) and node[at[o]]]
+        if not ks:
+            continue
+        if len(ks) == 1:
+            k = ks[0]
+            out[row, :k_dim] = np.add(node[k], 0.0)
+            out[row, k_dim:2 * k_dim] = np.add(area[k], 0.0) if area[k] else 0.0
+            out[row, 2 * k_dim] = own[k] or 0.0
+            out[row, 2 * k_dim + 1:] = (float(other[k] is not None), 1.0)
+            continue
+        out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
+        out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
+                                            [[0.0] * k_dim], axis=0)
+        out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
+        out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
+        out[row, 2 * k_dim + 2] = 1.0
+    return out
+
+
+def test_tricl_features_of_single_objects_written_together_are_the_same_bytes():
+    """Mentions of one TriCL object are written in one assignment: against one mention at a
+    time, on values float32 rounds, -0.0, objects without a node, an area or a membership."""
+    rng = np.random.default_rng(3)
+    k_dim, n_obj = 5, 9
+    vec = lambda: [float(x) / 3.0 for x in rng.standard_normal(k_dim)]  # noqa: E731
+    node = [vec() for _ in range(n_obj)]
+    node[2], node[6] = [], None  # no TriCL node
+    node[4][0] = -0.0
+    area = [vec() if k % 3 else None for k in range(n_obj)]
+    area[5] = []
+    record = {"object_ids": [f"o{k}" for k in range(n_obj)], "tricl_node": node,
+              "tricl_area": area,
+              "tricl_membership": [None if k % 4 == 0 else float(rng.random()) / 7.0
+                                   for k in range(n_obj)],
+              "tricl_preferred": [None if k % 2 else "e1" for k in range(n_obj)]}
+    ids = [["o1"], ["o3"], ["o2"], ["o4", "o5"], ["o0"], ["x"], ["o6"], ["o7"], ["o8"],
+           ["o5"], [], ["o1", "o2", "o3"], ["o4"]]
+    mentions = [tiny.Mention(f"m{i}", "m", 0, 0, object_ids=o) for i, o in enumerate(ids)]
+    cfg = tiny_config(tricl_dim=k_dim)
+    want = _tricl_one_mention_at_a_time(record, mentions, cfg)
+    got = tiny._tricl_features(record, mentions, cfg)
+    assert got.dtype == want.dtype == np.float32 and got.tobytes() == want.tobytes()
+    assert np.signbit(want[12, 0]) == np.signbit(got[12, 0]) == False  # noqa: E712
+    assert (want[:, -1] == 1.0).sum() == 9  # singles and means both present

@@ -84,15 +84,16 @@ def save(path: Path, examples: list) -> None:
     for name, dtype in _ARRAYS:
         parts = [np.asarray(getattr(e, name) if getattr(e, name) is not None else
                             np.zeros(0, dtype), dtype) for e in examples]
-        arrays[name] = _concat(parts, dtype)
+        arrays[name] = _Parts(parts, dtype)
         arrays[name + "_len"] = np.array([p.size for p in parts], np.int64)  # elements
     codes = [np.asarray(e.pointer_codes if e.pointer_codes is not None else
                         np.zeros((0, 0), np.int8), np.int8) for e in examples]
-    arrays["pointer_codes"] = _concat([c.reshape(-1) for c in codes], np.int8)
+    arrays["pointer_codes"] = _Parts(codes, np.int8)
     arrays["pointer_codes_shape"] = np.array([c.shape for c in codes], np.int64).reshape(-1, 2)
+    as_dict = _mention_dict()
     for e in examples:
         header["examples"].append({
-            "sample_id": e.sample_id, "mentions": [asdict(m) for m in e.mentions],
+            "sample_id": e.sample_id, "mentions": [as_dict(m) for m in e.mentions],
             "target": list(e.target), "routes": e.routes, "truncated": bool(e.truncated),
             "problems": list(e.problems), "teacher": e.target_states is not None,
             "task_dim": int(e.task.shape[1]), "feat_dim": int(e.mention_feats.shape[1])})
@@ -100,8 +101,65 @@ def save(path: Path, examples: list) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        _savez(f, arrays)
     os.replace(tmp, path)
+
+
+class _Parts:
+    """A 1-D array given as its parts in order (each flattened, cast to ``dtype``): what
+    ``np.concatenate`` of them would be, written by :func:`_savez` part by part."""
+
+    def __init__(self, parts: list[np.ndarray], dtype):
+        self.dtype = np.dtype(dtype)
+        self.parts = [np.ascontiguousarray(p, self.dtype).reshape(-1) for p in parts]
+        self.size = sum(p.size for p in self.parts)
+
+
+def _savez(f, arrays: dict) -> None:
+    """``np.savez(f, **arrays)``, the same bytes, with a :class:`_Parts` value streamed into
+    its member instead of concatenated first: ALFRED's mention features are ~400 MB, and
+    concatenating them cost ~1.2 s in a fresh process, most of it the first touch of the new
+    array's pages. The same zip calls as numpy's ``_savez`` (stored, zip64 forced per member,
+    a member per key in order) and for a _Parts the ``.npy`` header ``write_array`` gives a
+    1-D C-order array of its dtype and size, then its bytes (a test compares whole files)."""
+    import zipfile
+
+    from numpy.lib import format as npy
+
+    with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, val in arrays.items():
+            with zf.open(key + ".npy", "w", force_zip64=True) as fid:
+                if not isinstance(val, _Parts):
+                    npy.write_array(fid, np.asanyarray(val), allow_pickle=True)
+                    continue
+                npy.write_array_header_1_0(fid, {"descr": npy.dtype_to_descr(val.dtype),
+                                                 "fortran_order": False,
+                                                 "shape": (val.size,)})
+                for part in val.parts:
+                    if part.size:
+                        fid.write(part.data)
+
+
+def _mention_dict():
+    """``dataclasses.asdict`` for a ``tiny.Mention``, without its deep copies: the same keys in
+    the same order and the same values, so the header's JSON is the same bytes. ``asdict``
+    recursed into every field and deep-copied the lists (~3.6 s of ALFRED's 85,502 mentions);
+    a Mention's fields are strings, numbers and flat lists of them, which JSON writes alike
+    whether copied or not. A field holding anything else falls back to ``asdict``."""
+    from gala_core.planning.tiny import Mention
+
+    names = tuple(f.name for f in fields(Mention))
+    plain = {str, int, float, bool, type(None)}
+
+    def as_dict(m) -> dict:
+        d = {name: getattr(m, name) for name in names}
+        for v in d.values():
+            if type(v) not in plain and not (
+                    type(v) is list and all(type(x) in plain for x in v)):
+                return asdict(m)
+        return d
+
+    return as_dict
 
 
 def load(path: Path) -> list:
@@ -129,11 +187,6 @@ def load(path: Path) -> list:
             codes[i].reshape(shapes[i]) if h["teacher"] else None,
             split["mention_texts"][i].reshape(-1, 3)))
     return out
-
-
-def _concat(parts: list[np.ndarray], dtype) -> np.ndarray:
-    flat = [p.reshape(-1) for p in parts]
-    return np.concatenate(flat) if flat else np.zeros(0, dtype)
 
 
 def _split(flat: np.ndarray, lengths: np.ndarray) -> list[np.ndarray]:

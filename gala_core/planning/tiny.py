@@ -40,6 +40,7 @@ import hashlib
 import json
 import re
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -117,7 +118,10 @@ class Mention:
     support: str = ""  # text of the mention this one stands on / in (G_k relation), "" if none
 
 
+@lru_cache(maxsize=1 << 16)
 def _readable_attribute(attr: str) -> str:
+    """``ontop table.n.02_1`` -> ``on top of table`` (a pure function of the string, cached:
+    ALFRED's train mentions read ~144,000 attributes, a few hundred distinct)."""
     words = []
     for w in attr.split():
         words.append(category_label(w.rsplit("_", 1)[0]) if _INSTANCE_RE.match(w) else w)
@@ -157,7 +161,7 @@ def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xm
                     support = rest
             if k.area and k.area not in areas:
                 areas.append(k.area)
-        cf = float(np.mean(flags)) if flags else 0.0
+        cf = _mean_of_flags(flags)
         bits = [float(w in present) for w in STATE_WORDS + RELATION_WORDS] if ids and any(
             i in by_id for i in ids) else []
         return ("; ".join(attrs[:8]), " ".join(areas[:2]).replace("_", " "), cf, bits,
@@ -195,6 +199,17 @@ def scene_mentions(object_ids: list[str], object_labels: list[str], knowledge_xm
             present.add(text)
             mentions.append(Mention(text, text.replace("_", " "), 0, KIND_SUPPORT))
     return mentions[:max_mentions], problem
+
+
+def _mean_of_flags(flags: list) -> float:
+    """``float(np.mean(flags))`` (0.0 for none) of G_k's counterfactual flags. For booleans the
+    count over the length: numpy's float64 sum of 0 / 1 is that exact count, and both divide
+    two exact doubles once, correctly rounded, so the same float; other values go to np.mean."""
+    if not flags:
+        return 0.0
+    if all(type(f) is bool for f in flags):
+        return sum(flags) / len(flags)
+    return float(np.mean(flags))
 
 
 def _support_text(rest: str) -> str:
@@ -341,13 +356,32 @@ class HashedText:
 
 
 class MiniLMText:
-    """all-MiniLM-L6-v2 (frozen): sentence embeddings and per-token last hidden states."""
+    """all-MiniLM-L6-v2 (frozen): sentence embeddings and per-token last hidden states.
+
+    The token states come from the model's BERT loaded with transformers alone
+    (:func:`load_bert`), not through sentence-transformers, whose import alone took ~2 s of a
+    cold featurise: the same checkpoint, config, tokenizer settings and float64 weights as the
+    embedder's ``SentenceTransformer[0]``, so the same bytes (a test compares them). Sentence
+    embeddings (:meth:`encode`) are the shared embedder's: from its store, and only a text
+    missing there loads sentence-transformers.
+    """
 
     def __init__(self):
         from gala_core.embeddings import shared_embedder
 
         self.embedder = shared_embedder()
-        self.dim = self.embedder.dim
+        self._bert = None
+
+    @property
+    def bert(self):
+        """(tokenizer, BertModel) in :data:`embeddings.COMPUTE_DTYPE`, loaded on first use."""
+        if self._bert is None:
+            self._bert = load_bert(self.embedder.model_dir)
+        return self._bert
+
+    @property
+    def dim(self) -> int:
+        return int(self.bert[1].config.hidden_size)
 
     def encode(self, texts: list[str]) -> np.ndarray:
         return self.embedder.encode(texts)
@@ -369,8 +403,7 @@ class MiniLMText:
         each state is the same bytes on 1 and 2 threads (measured on 1,500 ALFRED train tasks;
         a test holds it), and on ALFRED's 2,388 distinct tasks 2 threads halve the ~17 s.
         """
-        st = self.embedder.model
-        tok, bert = st.tokenizer, st[0].auto_model
+        tok, bert = self.bert
         distinct = list(dict.fromkeys(texts))
         encoded = tok(distinct, truncation=True, max_length=max_tokens)  # tokenised once
         lengths = [len(ids) for ids in encoded["input_ids"]]
@@ -387,6 +420,39 @@ class MiniLMText:
             for j, h, m in zip(chunk, hidden, batch["attention_mask"]):
                 states[distinct[j]] = h[m.bool()].numpy().astype(np.float32)
         return [states[t] for t in texts]
+
+
+def load_bert(model_dir: str):
+    """The tokenizer and BERT of a sentence-transformers folder (its module 0, at the folder's
+    root), as ``SentenceTransformer(model_dir)[0]`` loads them, in
+    :data:`embeddings.COMPUTE_DTYPE` and eval mode, without importing sentence-transformers.
+
+    As sentence-transformers does: the config with ``use_cache`` off, the model from it, the
+    tokenizer with ``model_max_length`` the folder's ``max_seq_length``
+    (``sentence_bert_config.json``; token_states truncates at its own ``max_tokens`` anyway).
+    """
+    from transformers import AutoConfig, AutoModel, AutoTokenizer
+
+    from gala_core.embeddings import COMPUTE_DTYPE
+
+    root = Path(model_dir)
+    modules = json.loads((root / "modules.json").read_text())
+    if not modules or modules[0].get("path", "") != "" or not modules[0].get(
+            "type", "").endswith("models.Transformer"):
+        from gala_core.errors import ConfigError
+
+        raise ConfigError(f"{model_dir}: module 0 is not a Transformer at the folder's root",
+                          path=str(root / "modules.json"))
+    st_config = root / "sentence_bert_config.json"
+    max_len = json.loads(st_config.read_text()).get("max_seq_length") if st_config.exists() \
+        else None
+    config = AutoConfig.from_pretrained(model_dir)
+    if hasattr(config, "use_cache"):
+        config.use_cache = False
+    model = AutoModel.from_pretrained(model_dir, config=config)
+    tok = AutoTokenizer.from_pretrained(model_dir, **(
+        {"model_max_length": max_len} if max_len is not None else {}))
+    return tok, model.to(getattr(torch, COMPUTE_DTYPE)).eval()
 
 
 def text_encoder(name: str):
@@ -447,7 +513,12 @@ def tricl_block(cfg: TinyConfig) -> int:
 
 def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> np.ndarray:
     """(M, tricl_block) TriCL features of each mention: the mean over its objects that TriCL
-    has a node of; zeros for the others (rooms, supports, fixtures)."""
+    has a node of; zeros for the others (rooms, supports, fixtures).
+
+    Mentions of one such object (most) are written together: their node and area vectors
+    stacked in float64 plus 0.0 (np.mean's sum from 0 turns a -0.0 into 0.0; the mean of one
+    is the value itself), rounded to float32 by the assignment, as one mention at a time did.
+    """
     out = np.zeros((len(mentions), tricl_block(cfg)), np.float32)
     if not cfg.tricl_dim:
         return out
@@ -455,16 +526,14 @@ def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> n
     node, area = record.get("tricl_node") or [], record.get("tricl_area") or []
     own, other = record.get("tricl_membership") or [], record.get("tricl_preferred") or []
     k_dim = cfg.tricl_dim
+    single_rows, single_ks = [], []
     for row, m in enumerate(mentions):
         ks = [at[o] for o in m.object_ids if o in at and at[o] < len(node) and node[at[o]]]
         if not ks:
             continue
-        if len(ks) == 1:  # most mentions: the mean of one is the value itself, + 0.0 as
-            k = ks[0]      # np.mean's sum from 0 turns a -0.0 into 0.0 (the same bytes)
-            out[row, :k_dim] = np.add(node[k], 0.0)
-            out[row, k_dim:2 * k_dim] = np.add(area[k], 0.0) if area[k] else 0.0
-            out[row, 2 * k_dim] = own[k] or 0.0
-            out[row, 2 * k_dim + 1:] = (float(other[k] is not None), 1.0)
+        if len(ks) == 1:
+            single_rows.append(row)
+            single_ks.append(ks[0])
             continue
         out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
         out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
@@ -472,6 +541,42 @@ def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> n
         out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
         out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
         out[row, 2 * k_dim + 2] = 1.0
+    if single_rows:
+        _single_object_tricl(out, single_rows, single_ks, node, area, own, other, k_dim)
+    return out
+
+
+def _single_object_tricl(out: np.ndarray, rows: list[int], ks: list[int], node: list,
+                         area: list, own: list, other: list, k_dim: int) -> None:
+    """Write the TriCL block of the mentions ``rows`` of one object each (``ks``) into ``out``."""
+    out[rows, :k_dim] = np.array([node[k] for k in ks], np.float64) + 0.0
+    with_area = [(row, k) for row, k in zip(rows, ks) if area[k]]
+    if with_area:
+        out[[row for row, _ in with_area], k_dim:2 * k_dim] = np.array(
+            [area[k] for _, k in with_area], np.float64) + 0.0
+    out[rows, 2 * k_dim] = np.array([own[k] or 0.0 for k in ks], np.float64)
+    out[rows, 2 * k_dim + 1] = [float(other[k] is not None) for k in ks]
+    out[rows, 2 * k_dim + 2] = 1.0
+
+
+def _mention_text_features(table: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """(M, 3 * dim) each mention's label, knowledge and area vectors side by side: rows
+    ``ids + 1`` of ``table`` (row 0 zeros, for an id of -1), copied, so the same values as
+    concatenating the vectors one mention at a time."""
+    rows = table[ids + 1]  # (M, 3, dim)
+    return rows.reshape(len(ids), -1)
+
+
+def _mention_scalars(ms: list[Mention], cfg: TinyConfig) -> np.ndarray:
+    """(M, 2 + N_FLAGS) float32: each mention's counterfactual share, whether it has knowledge,
+    and its state / relation flags (zeros when it has none), each value rounded to float32 as
+    ``np.array(..., np.float32)`` of one mention's values rounds it."""
+    out = np.zeros((len(ms), 2 + N_FLAGS), np.float32)
+    out[:, :2] = np.array([[m.counterfactual, float(bool(m.knowledge))] for m in ms],
+                          np.float32).reshape(-1, 2)
+    flagged = [i for i, m in enumerate(ms) if m.flags]
+    if flagged:
+        out[flagged, 2:] = np.array([ms[i].flags for i in flagged], np.float32)
     return out
 
 
@@ -501,15 +606,16 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
             vec_of.update(zip(missing, encoder.encode(missing)))
         return np.stack([vec_of[s] for s in strings])
 
+    # row 0 zeros (a mention without that text), then the texts in text_id order
+    table = np.concatenate([zero[None], *(vec_of[t][None] for t in texts_sorted)])
+
     examples = []
     for r, task, (ms, problem) in tqdm(list(zip(records, tasks, all_mentions)), desc="featurise",
                                        unit="record", disable=not progress):
-        feats = np.stack([np.concatenate([
-            vec_of.get(m.words, zero), vec_of.get(m.knowledge, zero) if m.knowledge else zero,
-            vec_of.get(m.area, zero) if m.area else zero,
-            np.array([m.counterfactual, float(bool(m.knowledge))], np.float32),
-            np.array(m.flags or [0.0] * N_FLAGS, np.float32)]) for m in ms])
-        feats = np.concatenate([feats, _tricl_features(r, ms, cfg)], axis=1)
+        ids = np.array([[text_id[t] if t else -1 for t in (m.words, m.knowledge, m.area)]
+                        for m in ms], np.int64).reshape(-1, 3)
+        feats = np.concatenate([_mention_text_features(table, ids), _mention_scalars(ms, cfg),
+                                _tricl_features(r, ms, cfg)], axis=1)
         target, routes, truncated = ([], {}, False)
         if with_targets:
             target, routes, truncated = encode_plan(list(r["target_plan"]), ms, embed,
@@ -520,10 +626,7 @@ def featurise(records: list[dict], cfg: TinyConfig, encoder, with_targets: bool 
                                 np.array(task_ranks(r["task"], ms)), ms, target, routes,
                                 truncated,
                                 [problem] if problem else [],
-                                mention_texts=np.array(
-                                    [[text_id[t] if t else -1 for t in (m.words, m.knowledge,
-                                                                         m.area)] for m in ms],
-                                    np.int64).reshape(-1, 3)))
+                                mention_texts=ids))
     if with_targets:
         teacher_forcing(examples)
     return examples
@@ -1205,9 +1308,20 @@ def _pointer_code(counts: torch.Tensor, last: torch.Tensor, batch: dict, n_menti
     has_last = (last >= 0).unsqueeze(-1)
     at = has_last & ((arange == last.unsqueeze(-1)) | (support == last.unsqueeze(-1)))
     pending_child = (rank > 0) & (counts == 0) & (support >= 0)
-    parent = nn.functional.one_hot(support.clamp(min=0), n_mentions) * pending_child.unsqueeze(-1)
-    holds = parent.sum(1) > 0
-    return counts.clamp(max=3) + 4 * at.long() + 8 * holds.long()
+    return counts.clamp(max=3) + 4 * at.long() + 8 * _holds(support, pending_child,
+                                                            n_mentions).long()
+
+
+def _holds(support: torch.Tensor, pending: torch.Tensor, n_mentions: int) -> torch.Tensor:
+    """(B, M) bool: mention j is the support of some mention i with ``pending[b, i]``.
+
+    The rows' supports scattered into a (B, M) mask: the same booleans as summing a (B, M, M)
+    one-hot of the supports over the pending mentions (what this did before: 9 of ALFRED's
+    featurise seconds on a loaded machine), without building it."""
+    holds = torch.zeros(support.shape[0], n_mentions, dtype=torch.bool)
+    rows, cols = pending.nonzero(as_tuple=True)
+    holds[rows, support[rows, cols]] = True
+    return holds
 
 
 def pointer_state(prev: torch.Tensor, batch: dict, n_mentions: int) -> torch.Tensor:
