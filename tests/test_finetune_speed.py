@@ -463,6 +463,18 @@ def test_load_bert_is_sentence_transformers_module_0():
     assert got.numpy().tobytes() == want.numpy().tobytes()
 
 
+def test_token_states_reuse_the_embedders_bert_once_it_is_loaded(monkeypatch):
+    """A text missing from the store loaded sentence-transformers already: the token states run
+    on its module 0 (the same bytes, test above), not on a second float64 copy."""
+    loaded = tiny.MiniLMText()
+    st = loaded.embedder.model  # loads it, as a store miss in encode would
+    assert loaded.bert[1] is st[0].auto_model and loaded.bert[0] is st.tokenizer
+    monkeypatch.setattr(loaded.embedder, "_model", None)
+    fresh = tiny.MiniLMText()
+    fresh.embedder = loaded.embedder
+    assert fresh.bert[1] is not st[0].auto_model  # not loaded: load_bert's own
+
+
 def test_token_states_do_not_import_sentence_transformers(tmp_path):
     """A cold featurise's text model: loading it through sentence-transformers cost ~2 s of
     imports the token states do not need (a store miss in encode still loads it)."""

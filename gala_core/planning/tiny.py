@@ -363,7 +363,8 @@ class MiniLMText:
     cold featurise: the same checkpoint, config, tokenizer settings and float64 weights as the
     embedder's ``SentenceTransformer[0]``, so the same bytes (a test compares them). Sentence
     embeddings (:meth:`encode`) are the shared embedder's: from its store, and only a text
-    missing there loads sentence-transformers.
+    missing there loads sentence-transformers; when that has happened before the token states
+    are first asked for, they run on the embedder's BERT (no second copy in memory).
     """
 
     def __init__(self):
@@ -376,7 +377,9 @@ class MiniLMText:
     def bert(self):
         """(tokenizer, BertModel) in :data:`embeddings.COMPUTE_DTYPE`, loaded on first use."""
         if self._bert is None:
-            self._bert = load_bert(self.embedder.model_dir)
+            st = self.embedder._model  # the embedder's, when a text it lacked loaded it already
+            self._bert = ((st.tokenizer, st[0].auto_model) if st is not None
+                          else load_bert(self.embedder.model_dir))
         return self._bert
 
     @property
@@ -1318,7 +1321,7 @@ def _holds(support: torch.Tensor, pending: torch.Tensor, n_mentions: int) -> tor
     The rows' supports scattered into a (B, M) mask: the same booleans as summing a (B, M, M)
     one-hot of the supports over the pending mentions (what this did before: 9 of ALFRED's
     featurise seconds on a loaded machine), without building it."""
-    holds = torch.zeros(support.shape[0], n_mentions, dtype=torch.bool)
+    holds = torch.zeros(support.shape[0], n_mentions, dtype=torch.bool, device=support.device)
     rows, cols = pending.nonzero(as_tuple=True)
     holds[rows, support[rows, cols]] = True
     return holds
