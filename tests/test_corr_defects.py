@@ -211,7 +211,6 @@ def test_a_relational_name_counts_the_related_ones_when_the_plan_numbers_them_so
         "plate.n.04_1"
 
 
-
 def test_a_room_named_before_a_trailing_index_is_read_first():
     p = problem("floor.n.01_2 - floor.n.01 trap.n.01_1 trap.n.01_2 - trap.n.01",
                 "(inroom floor.n.01_2 corridor) (onfloor trap.n.01_1 floor.n.01_1) "

@@ -382,12 +382,12 @@ class Grounder:
 
     def _split_room(self, text: str) -> tuple[str | None, str]:
         """("bathroom", "floor") for "bathroom_floor"; (None, text) when no room is named."""
+        body, k = _trailing_index(text)
         for room in sorted(self.rooms, key=len, reverse=True):
             if text.startswith(room + "_"):
                 return room, text[len(room) + 1:]
             if text.endswith("_" + room) and "_in_" not in text:
                 return room, text[: -len(room) - 1]
-            body, k = _trailing_index(text)
             if k and body.endswith("_" + room) and "_in_" not in body:
                 # "floor_corridor2": the room is read before the index, as in "corridor_floor2"
                 return room, f"{body[: -len(room) - 1]}_{k}"
@@ -643,19 +643,19 @@ class Grounder:
                 room: str | None = None) -> Grounding:
         candidates = [i for c in cats for i in self.by_category[c]]
         note = ""
-        held_now = [i for i in candidates if state is not None and i in state.held]
-        if relation is not None and state is not None and role == "held" and held_now:
-            # "grab(oatmeal_on_countertop) ... place_inside(cabinet, oatmeal_on_countertop)": the
-            # relation described the oatmeal where it was; once in hand it is the held one (of
-            # several held, those the relation described at the start of the plan)
+        if relation is not None and state is not None:
             rels, others = relation
-            where = self.initial if self.initial is not None else state
-            then = [i for i in held_now if any(self._related(where, rels, i, o) for o in others)]
-            candidates, note = then or held_now, "+rel-held"
-        elif relation is not None and state is not None:
-            rels, others = relation
-            sat = [i for i in candidates if any(self._related(state, rels, i, o) for o in others)]
-            if sat:
+            held_now = [i for i in candidates if i in state.held] if role == "held" else []
+            if held_now:
+                # "grab(oatmeal_on_countertop) ... place_inside(cabinet, oatmeal_on_countertop)":
+                # the relation described the oatmeal where it was; once in hand it is the held
+                # one (of several held, those the relation described at the start of the plan)
+                where = self.initial if self.initial is not None else state
+                then = [i for i in held_now
+                        if any(self._related(where, rels, i, o) for o in others)]
+                candidates, note = then or held_now, "+rel-held"
+            elif sat := [i for i in candidates
+                         if any(self._related(state, rels, i, o) for o in others)]:
                 candidates, note = sat, "+rel"
             else:
                 note = "+rel-unmet"
