@@ -81,6 +81,32 @@ def test_rename_maps_by_what_each_instance_went_through():
     assert rename(ref, ref, objects) == {}
 
 
+def test_instances_that_start_in_different_states_are_not_interchangeable():
+    # two cookies, one burnt: boxing the burnt one is not what a reference boxing the other did
+    objects = {"cookie_1": "cookie", "cookie_2": "cookie", "cup_1": "cup", "cup_2": "cup",
+               "box_1": "box"}
+    init = {("ontop", "cookie_1", "t"), ("ontop", "cookie_2", "t"), ("burnt", "cookie_2"),
+            ("ontop", "cup_1", "t"), ("ontop", "cup_2", "t")}
+    cand = delta({("inside", "cookie_2", "box_1"), ("ontop", "cookie_1", "t"),
+                  ("inside", "cup_2", "box_1"), ("ontop", "cup_1", "t"),
+                  ("burnt", "cookie_2")}, init)
+    ref = delta({("inside", "cookie_1", "box_1"), ("ontop", "cookie_2", "t"),
+                 ("inside", "cup_1", "box_1"), ("ontop", "cup_2", "t"),
+                 ("burnt", "cookie_2")}, init)
+    # the cups (alike at the start) still swap; the cookies do not
+    assert rename(cand, ref, objects, init) == {"cup_2": "cup_1", "cup_1": "cup_2"}
+    # without the start states both swap (the old reading)
+    assert rename(cand, ref, objects) == {"cup_2": "cup_1", "cup_1": "cup_2",
+                                          "cookie_2": "cookie_1", "cookie_1": "cookie_2"}
+
+
+def test_a_burnt_instance_moved_does_not_recall_a_reference_that_moved_the_other():
+    burnt = parse_problem(TOY.replace("(ontop lamp.n.02_1 table.n.02_1)",
+                                      "(ontop lamp.n.02_1 table.n.02_1) (burnt cup.n.01_2)"))
+    assert _features(burnt, _move("cup.n.01_2"), [_move("cup.n.01_1")])["ref_state_recall"] == 0.0
+    assert _features(burnt, _move("cup.n.01_1"), [_move("cup.n.01_1")])["ref_state_recall"] == 1.0
+
+
 def test_a_half_done_plan_recalls_half_of_the_reference_state(problem):
     ref = _move("cup.n.01_1") + _move("cup.n.01_2")
     f = _features(problem, _move("cup.n.01_1"), [ref])

@@ -79,16 +79,31 @@ def _signature(facts: Iterable[tuple], inst: str, objects: Mapping[str, str]) ->
     return sig
 
 
-def rename(cand: set[tuple], ref: set[tuple], objects: Mapping[str, str]) -> dict[str, str]:
+def _start_states(init_facts: Iterable[tuple]) -> dict[str, frozenset[str]]:
+    """Each instance's one-argument ``:init`` facts (stained, burnt, frozen, open, ...)."""
+    states: dict[str, set[str]] = {}
+    for f in init_facts:
+        if len(f) == 2:
+            states.setdefault(f[1], set()).add(f[0])
+    return {i: frozenset(s) for i, s in states.items()}
+
+
+def rename(cand: set[tuple], ref: set[tuple], objects: Mapping[str, str],
+           init_facts: Iterable[tuple] = ()) -> dict[str, str]:
     """A one-to-one renaming of the candidate's instances onto the reference's, category by
     category, that makes the two sets of changed facts agree most: the optimal assignment on
-    the size of the two signatures' difference (identity wins ties)."""
+    the size of the two signatures' difference (identity wins ties).
+
+    Only instances that start alike are interchangeable: one category's instances are
+    renamed among those with the same one-argument ``init_facts`` (a burnt cookie is not an
+    unburnt one; a counterfactual task's twist is often exactly that difference)."""
     import numpy as np
     from scipy.optimize import linear_sum_assignment
 
-    by_cat: dict[str, list[str]] = {}
+    start = _start_states(init_facts)
+    by_cat: dict[tuple, list[str]] = {}
     for inst, cat in sorted(objects.items()):
-        by_cat.setdefault(cat, []).append(inst)
+        by_cat.setdefault((cat, start.get(inst, frozenset())), []).append(inst)
     mentioned = {a for f in cand | ref for a in f[2:]}
     mapping: dict[str, str] = {}
     for members in by_cat.values():
@@ -136,7 +151,7 @@ def state_match(problem, task_objects: set[str], plan_facts: set[tuple],
     best = None
     for facts in ref_facts:
         ref = {f for f in delta(facts, init_facts) if not _has_agent(f, problem.objects)}
-        mapped = _renamed(cand, rename(cand, ref, problem.objects))
+        mapped = _renamed(cand, rename(cand, ref, problem.objects, init_facts))
         r, p, f1 = _prf(_on(mapped, task_objects), _on(ref, task_objects))
         r_all = _prf(mapped, ref)[0]
         if best is None or (f1, r_all) > (best[2], best[3]):
