@@ -427,6 +427,44 @@ def test_tiny_planner_learns_the_training_plans(tmp_path):
     assert (tmp_path / "live" / "plots" / "metrics" / "train" / "loss.tsv").exists()
 
 
+def test_dvclive_gets_one_row_per_step_and_the_last_step_in_its_summary(tmp_path):
+    """The summary is rewritten at epoch ends, checkpoints and the last step only (dvclive's
+    per-step sync rereads every row): the files are those of a sync at every step."""
+    from dvclive import Live
+
+    from gala_core.planning.train import train
+
+    torch.manual_seed(0)
+    cfg = tiny_config(d_model=16, heads=2, dropout=0.0, text_encoder="hashed")
+    data = tiny.featurise(records(6), cfg, tiny.HashedText())
+    # 3 steps an epoch, a checkpoint at step 4, stopped mid-epoch at step 8
+    args = train_args(epochs=5, lr=3e-3, global_batch_size=2, per_device_batch_size=2,
+                      warmup_ratio=0.0, resume="never", max_steps=8, save_every_steps=4)
+    result = train(tiny.TinyPlanner(cfg), data, tiny.collate, lambda m, b: m(b), args,
+                   checkpoint_dir=tmp_path / "ck", live_dir=tmp_path / "live", hash_extra={},
+                   progress=False)
+    plots = tmp_path / "live" / "plots" / "metrics" / "train"
+    rows = [line.split("\t") for line in (plots / "loss.tsv").read_text().splitlines()[1:]]
+    assert [int(r[0]) for r in rows] == list(range(8)) and result["steps"] == 8
+    assert [float(r[1]) for r in rows] == pytest.approx(result["losses"])
+    lrs = [float(line.split("\t")[1])
+           for line in (plots / "lr.tsv").read_text().splitlines()[1:]]
+    # the reference: the same values logged with a sync at every step
+    with Live(str(tmp_path / "every-step"), save_dvc_exp=False, dvcyaml=None) as live:
+        for loss, lr in zip(result["losses"], lrs):
+            live.log_metric("train/loss", loss, timestamp=False)
+            live.log_metric("train/lr", lr, timestamp=False)
+            live.next_step()
+    files = sorted(p.relative_to(tmp_path / "live")
+                   for p in (tmp_path / "live").rglob("*") if p.is_file())
+    assert len(files) == 3  # metrics.json and the two plots: the loop below checks each
+    for rel in files:
+        assert (tmp_path / "live" / rel).read_bytes() == \
+            (tmp_path / "every-step" / rel).read_bytes(), rel
+    summary = json.loads((tmp_path / "live" / "metrics.json").read_text())
+    assert summary["step"] == 7
+
+
 def test_load_model_names_the_missing_folder(tmp_path):
     from gala_core.errors import GalaError
 

@@ -250,13 +250,21 @@ def train(model: torch.nn.Module, dataset: list[Any], collate: Callable[[list[An
         losses.append(mean_loss)
         if on_step:
             on_step(step, mean_loss)
+        checkpoint_due = bool(args.save_every_steps and step % args.save_every_steps == 0
+                              and step < total_steps)
         if live is not None:
             live.log_metric("train/loss", mean_loss, timestamp=False)
             live.log_metric("train/lr", float(scheduler.get_last_lr()[0]), timestamp=False)
-            live.next_step()
+            # each row is appended as logged; next_step's sync rereads every row written so
+            # far (dvclive builds a Studio payload even with Studio off): quadratic in steps,
+            # so the summary is rewritten at epoch ends, checkpoints and the last step only
+            if step % steps_per_epoch == 0 or checkpoint_due or step == total_steps:
+                live.next_step()
+            else:
+                live.step += 1
         bar.update(1)
         bar.set_postfix(loss=f"{mean_loss:.4f}")
-        if args.save_every_steps and step % args.save_every_steps == 0 and step < total_steps:
+        if checkpoint_due:
             _save_checkpoint(acc, ckpt_dir, step, steps_per_epoch, config_hash,
                              args.keep_checkpoints)
             checkpoints_written += 1
