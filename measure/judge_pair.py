@@ -222,7 +222,10 @@ def main(argv: list[str] | None = None) -> int:
     print("alone", json.dumps(report["alone"]), flush=True)
     report["as_judge_feature"] = as_feature(rows, fit_cfg, fit_kinds)
     today = json.loads(Path(a.today).read_text())["readings"]["strict"]
-    report["today"] = {"source": "results/judge_select.json (strict, candidate reference)",
+    today_path = Path(a.today).resolve()
+    source = (today_path.relative_to(REPO).as_posix() if today_path.is_relative_to(REPO)
+              else str(today_path))
+    report["today"] = {"source": f"{source} (strict, candidate reference)",
                        "n_labelled": today["n_labelled"], "n_gold_pairs": today["n_gold_pairs"],
                        **{k: today["candidates"]["reference"][k]
                           for k in ("chosen", "oof_mcc", "oof_auroc", "max_rate_gap")}}
