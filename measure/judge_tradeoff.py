@@ -5,7 +5,7 @@ GPT-4V / Gemini plans, the cross-style gold pairs, the synthetic negatives; val 
 For the committed judge's feature set , ``C`` and negatives' weight (``gala_core/resources/corr_judge.json``,
 ``meta.fit``) and each gold-pair weight of ``--gold-weights`` (the weight of the gold pairs as
 extra positives in the fit, as ``evaluate.judge_fit.gold_weights`` searches it), it computes
-out-of-fold probabilities for every row (5 activity folds, dealt as the fit deals them), then,
+out-of-fold probabilities for every row (``judge_fit.oof_probabilities``: 5 activity folds), then,
 with the judge's veto (the reference places goal objects, the candidate none) and without it,
 over the thresholds 0.01 ... 0.99:
 
@@ -44,31 +44,6 @@ MUTATIONS = ("cut_short", "repeat_first_half", "drop_last_third", "no_placing", 
 SECOND_STYLE = "gold_2_vs_1"
 STYLE_TARGET = 0.85
 THRESHOLDS = np.round(np.arange(0.01, 0.995, 0.01), 2)
-
-
-def oof_probs(rows: dict, names: tuple, C: float, gold_weight: float, n_folds: int,
-              fit_kinds: list[str], negative_weight: float) -> dict:
-    """Out-of-fold P(correct) of every labelled, gold and negative row: one fit per activity
-    fold on the other folds' labelled rows, gold pairs at ``gold_weight`` and negatives of
-    ``fit_kinds`` at ``negative_weight`` (as the fit-judge stage fits)."""
-    lab, gold, negs = rows["labelled"], rows["gold"], rows["negatives"]
-    mats = {k: np.array([[float(r[f]) for f in names] for r in v]).reshape(-1, len(names))
-            for k, v in (("lab", lab), ("gold", gold), ("neg", negs))}
-    y = np.array([bool(r["label"]) for r in lab])
-    acts = {k: [r["activity"] for r in v] for k, v in (("lab", lab), ("gold", gold),
-                                                        ("neg", negs))}
-    probs = {k: np.zeros(len(v)) for k, v in mats.items()}
-    of_fit = np.array([r["kind"] in fit_kinds for r in negs], dtype=bool)
-    for held in jf._folds(acts["lab"], n_folds):
-        train = {k: np.array([a not in held for a in v], dtype=bool) for k, v in acts.items()}
-        params = jf._fit_lr(*jf._training_set(mats["lab"][train["lab"]], y[train["lab"]],
-                                              mats["gold"][train["gold"]], gold_weight,
-                                              mats["neg"][train["neg"] & of_fit],
-                                              negative_weight), C)
-        for k, m in mats.items():
-            if len(m):
-                probs[k][~train[k]] = jf._prob(m[~train[k]], params)
-    return probs
 
 
 def sweep(rows: dict, probs: dict, veto: bool) -> list[dict]:
@@ -150,11 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     rows = json.loads(rows_path.read_text())
     fit_cfg = yaml.safe_load(Path(a.params).read_text())["evaluate"]["judge_fit"]
     fit = json.loads(Path(a.judge).read_text())["meta"]["fit"]
-    names = jf.FEATURE_SETS[fit["feature_set"]]
     results = {}
     for gw in a.gold_weights:
-        probs = oof_probs(rows, names, fit["C"], gw, fit_cfg["folds"],
-                          list(fit_cfg["negatives"]["kinds"]), fit.get("negative_weight", 0.0))
+        cv = {"feature_set": fit["feature_set"], "C": fit["C"], "gold_weight": gw,
+              "negative_weight": fit.get("negative_weight", 0.0)}
+        probs = jf.oof_probabilities(rows, cv, list(fit_cfg["negatives"]["kinds"]),
+                                     fit_cfg["folds"])
         for veto in (True, False):
             points = sweep(rows, probs, veto)
             name = f"gold weight {gw:g}, {'veto' if veto else 'no veto'}"

@@ -272,23 +272,24 @@ def _matrix(rows: list[dict], names) -> np.ndarray:
     return np.array([[float(r[f]) for f in names] for r in rows]).reshape(-1, len(names))
 
 
-def oof_verdicts(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int,
-                 columns: Mapping[str, Sequence[str]] | None = None) -> dict:
-    """One grid point's out-of-fold verdicts on every row, folds grouped by activity (the
-    measurement scripts' view of :func:`fit_judge`'s search).
+def oof_probabilities(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int,
+                      columns: Mapping[str, Sequence[str]] | None = None) -> dict:
+    """One grid point's out-of-fold P(correct) of every row: per activity fold (dealt as
+    :func:`fit_judge` deals them), one fit on the other folds' labelled rows, gold pairs at
+    ``gold_weight`` and negatives of ``fit_kinds`` at ``negative_weight``.
 
     Args:
         rows (dict): ``labelled``, ``gold`` and ``negatives`` row lists (the features,
             ``activity``, ``label`` on the labelled rows, ``kind`` on the negatives).
-        cv (dict): the grid point: ``feature_set``, ``C``, ``gold_weight``, ``threshold`` and
-            optionally ``negative_weight`` (0).
+        cv (dict): the grid point: ``feature_set``, ``C``, ``gold_weight`` and optionally
+            ``negative_weight`` (0).
         fit_kinds (Sequence[str]): the negative kinds the fit reads (the others are scored).
-        n_folds (int): activity folds (dealt as :func:`fit_judge` deals them).
+        n_folds (int): activity folds.
         columns (Mapping, optional): feature set name -> its columns (default
             :data:`FEATURE_SETS`).
 
     Returns:
-        dict: boolean verdicts ``lab``, ``gold``, ``neg`` and the labelled rows' ``lab_prob``.
+        dict: ``lab``, ``gold``, ``neg``: each row list's probabilities.
     """
     names = (FEATURE_SETS if columns is None else columns)[cv["feature_set"]]
     lab, gold = rows["labelled"], rows["gold"]
@@ -309,6 +310,20 @@ def oof_verdicts(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int,
         for key, M, keep in (("lab", X, tr), ("gold", G, gtr), ("neg", N, ntr)):
             if len(M):
                 probs[key][~keep] = _prob(M[~keep], params)
+    return probs
+
+
+def oof_verdicts(rows: dict, cv: dict, fit_kinds: Sequence[str], n_folds: int,
+                 columns: Mapping[str, Sequence[str]] | None = None) -> dict:
+    """One grid point's out-of-fold verdicts on every row, folds grouped by activity (the
+    measurement scripts' view of :func:`fit_judge`'s search): :func:`oof_probabilities` at
+    ``cv["threshold"]``, OR-ed with the reference rule and vetoed as the judge is.
+
+    Returns:
+        dict: boolean verdicts ``lab``, ``gold``, ``neg`` and the labelled rows' ``lab_prob``.
+    """
+    lab, gold, negs = rows["labelled"], rows["gold"], rows["negatives"]
+    probs = oof_probabilities(rows, cv, fit_kinds, n_folds, columns)
     t = cv["threshold"]
 
     def verdict(key, rws):
