@@ -552,12 +552,8 @@ def _tricl_one_mention_at_a_time(record, mentions, cfg):
             out[row, 2 * k_dim] = own[k] or 0.0
             out[row, 2 * k_dim + 1:] = (float(other[k] is not None), 1.0)
             continue
-        out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
-        out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
-                                            [[0.0] * k_dim], axis=0)
-        out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
-        out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
-        out[row, 2 * k_dim + 2] = 1.0
+        # several objects: unchanged by the single-object rewrite, so the library's own
+        tiny._several_objects_tricl(out, row, ks, node, area, own, other, k_dim)
     return out
 
 

@@ -538,15 +538,21 @@ def _tricl_features(record: dict, mentions: list[Mention], cfg: TinyConfig) -> n
             single_rows.append(row)
             single_ks.append(ks[0])
             continue
-        out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
-        out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
-                                            [[0.0] * k_dim], axis=0)
-        out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
-        out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
-        out[row, 2 * k_dim + 2] = 1.0
+        _several_objects_tricl(out, row, ks, node, area, own, other, k_dim)
     if single_rows:
         _single_object_tricl(out, single_rows, single_ks, node, area, own, other, k_dim)
     return out
+
+
+def _several_objects_tricl(out: np.ndarray, row: int, ks: list[int], node: list, area: list,
+                           own: list, other: list, k_dim: int) -> None:
+    """Write the TriCL block of mention ``row``, of several objects (``ks``): their mean."""
+    out[row, :k_dim] = np.mean([node[k] for k in ks], axis=0)
+    out[row, k_dim:2 * k_dim] = np.mean([area[k] for k in ks if area[k]] or
+                                        [[0.0] * k_dim], axis=0)
+    out[row, 2 * k_dim] = float(np.mean([own[k] or 0.0 for k in ks]))
+    out[row, 2 * k_dim + 1] = float(np.mean([other[k] is not None for k in ks]))
+    out[row, 2 * k_dim + 2] = 1.0
 
 
 def _single_object_tricl(out: np.ndarray, rows: list[int], ks: list[int], node: list,
