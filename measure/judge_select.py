@@ -66,7 +66,8 @@ from gala_core.params import conf_section  # noqa: E402
 from gala_core.provenance import write_results  # noqa: E402
 
 CANDIDATES = {"today": None,  # evaluate.judge_fit.feature_sets
-              "reference": ("reference", "reference_semantic")}
+              "reference": ("reference", "reference_semantic"),
+              "failures": ("failures", "failures_semantic")}
 #: The issue's mutations (names of gala_core.evaluation.negatives.KINDS).
 MUTATIONS = ("cut_short", "repeat_first_half", "drop_last_third", "no_placing", "no_opening")
 #: The share of each mutation the choice asks to be rejected (issue 30's target).

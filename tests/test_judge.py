@@ -301,3 +301,27 @@ def test_fit_judge_refuses_a_split_other_than_train(params, tmp_path):
         fit_judge_stage(bad, missing, tmp_path / "judge.json", progress=False)
     assert not (tmp_path / "judge.json").exists()
     assert not (tmp_path / "judge.json").exists()
+
+
+def test_failure_features_count_each_kind_beyond_the_references():
+    from types import SimpleNamespace
+
+    from gala_core.evaluation.judge import FAILURE_FEATURES, failure_features
+
+    def run(*checks):
+        return SimpleNamespace(trace=[{"ok": c is None, **({"check": c} if c else {})}
+                                      for c in checks])
+
+    plan = run(None, "obj_reachable", "obj_held", "target_open")
+    alone = failure_features(plan, [None])
+    assert set(alone) == set(FAILURE_FEATURES)
+    assert alone["reach_failures"] == alone["reach_failures_excess"] == 0.25
+    assert alone["held_failures"] == alone["closed_failures"] == 0.25
+    assert alone["affordance_failures"] == 0.0
+    # a failure the reference shares is the simulator's: only the share beyond it counts,
+    # against the reference that fails least
+    refs = [run("obj_reachable", None, None, None), run("tool_reachable", "obj_reachable")]
+    got = failure_features(plan, refs)
+    assert got["reach_failures"] == 0.25 and got["reach_failures_excess"] == 0.0
+    assert got["held_failures_excess"] == 0.25
+    assert failure_features(run(None, None), refs)["reach_failures_excess"] == 0.0

@@ -57,6 +57,18 @@ def test_preconditions_and_reasons(kitchen):
     assert simulate(kitchen, "walk_to(table) open(table)", config=sim_config()).executable == [True, True]
 
 
+def test_failed_step_records_the_check_that_failed(kitchen):
+    plan = ("grab(apple) walk_to(cabinet) grab(apple_2) place_on_top(table, apple) "
+            "dance(apple) walk_to(countertop) grab(countertop) grab(apple)")
+    r = simulate(kitchen, plan, config=sim_config())
+    assert [rec.get("check") for rec in r.trace] == [
+        "obj_reachable", None, "obj_not_in_closed", "obj_held", "verb", None, "obj_movable",
+        None]
+    assert all(("check" in rec) == (not rec["ok"]) for rec in r.trace)
+    limited = simulate(kitchen, "walk_to(table) wipe(table)", config=sim_config(max_steps=1))
+    assert limited.trace[1]["check"] == "limit"
+
+
 def test_failed_step_leaves_state_unchanged(kitchen):
     r = simulate(kitchen, "walk_to(cabinet) grab(apple_2)", config=sim_config())
     assert ("inside", "apple.n.01_2", "cabinet.n.01_1") in r.final_state.facts

@@ -78,10 +78,24 @@ UNFINISHED_FEATURES = ("goal_object_recall", "ref_place_recall", "ref_last_place
 #: stays the ``goal`` column).
 FAITHFUL_FEATURES = ("faithful_goal", "faithful_goal_progress", "faithful_achieved_recall",
                      "faithful_placement_recall")
+#: What kind of precondition the plan's failing steps fail (:func:`failure_features`), each
+#: as a share of the plan's steps, and the same share beyond the reference's (the
+#: references' smallest): a person reading a plan forgives a walk left out more readily than
+#: a container never opened, and a failure the reference shares is the simulator's.
+FAILURE_KINDS = {
+    "reach": ("obj_reachable", "target_reachable", "tool_reachable"),
+    "closed": ("obj_not_in_closed", "target_open"),
+    "held": ("obj_held", "hand_free"),
+    "affordance": ("obj_movable", "obj_openable", "obj_toggleable", "target_not_obj",
+                   "clean_tool", "slice_tool"),
+}
+FAILURE_FEATURES = tuple(f"{k}_failures" for k in FAILURE_KINDS) + tuple(
+    f"{k}_failures_excess" for k in FAILURE_KINDS)
 #: Every feature :func:`judge_features` computes; the committed judge reads a subset.
 #: REFERENCE_FEATURES: the final state and steps against the references
 #: (:mod:`gala_core.evaluation.reference`).
-ALL_FEATURES = FEATURES + UNFINISHED_FEATURES + FAITHFUL_FEATURES + REFERENCE_FEATURES
+ALL_FEATURES = (FEATURES + UNFINISHED_FEATURES + FAITHFUL_FEATURES + REFERENCE_FEATURES
+                + FAILURE_FEATURES)
 #: How many of the reference's last placing steps ``ref_last_place_recall`` looks at.
 LAST_PLACINGS = 3
 _UNGROUNDED = ("unknown object", "unknown target", "unknown verb", "not an action", "no object")
@@ -105,6 +119,26 @@ def _touched(trace: Iterable[dict], objects: Mapping[str, str]
                     if k == 0 and rec.get("ok"):
                         actions.add((rec.get("verb", ""), cat))
     return actions, cats
+
+
+def _failure_shares(trace: Sequence[dict]) -> dict[str, float]:
+    """Per :data:`FAILURE_KINDS` kind, the share of the trace's steps whose failed check is
+    of that kind."""
+    n = len(trace)
+    return {kind: _share(sum(1 for rec in trace if rec.get("check") in checks), n, 0.0)
+            for kind, checks in FAILURE_KINDS.items()}
+
+
+def failure_features(plan_result, refs: Sequence) -> dict[str, float]:
+    """:data:`FAILURE_FEATURES` of a plan against its references' results (None entries
+    skipped; no reference: the excess is the plan's own share)."""
+    plan = _failure_shares(plan_result.trace)
+    ref_shares = [_failure_shares(r.trace) for r in refs if r is not None]
+    out = {f"{k}_failures": v for k, v in plan.items()}
+    for k, v in plan.items():
+        floor = min((r[k] for r in ref_shares), default=0.0)
+        out[f"{k}_failures_excess"] = max(0.0, v - floor)
+    return out
 
 
 def grounded_steps(trace: Iterable[dict], objects: Mapping[str, str]) -> list[tuple]:
@@ -284,6 +318,7 @@ def judge_features(problem, plan_result, ref_result, *, lcs: float | None, n_pla
               "faithful_achieved_recall": ff["achieved_recall"],
               "faithful_placement_recall": ff["placement_recall"]})
     f.update(reference_features(problem, lits, plan_result, [ref_result, *more_refs], task))
+    f.update(failure_features(plan_result, [ref_result, *more_refs]))
     return {k: float(f[k]) for k in ALL_FEATURES}
 
 

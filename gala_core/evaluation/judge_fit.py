@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from gala_core.evaluation.judge import (
+    FAILURE_FEATURES,
     FAITHFUL_FEATURES,
     FEATURES,
     REFERENCE_FEATURES,
@@ -53,7 +54,12 @@ FEATURE_SETS = {"all": FEATURES,
                 # + the final state and steps against the reference (issue 30)
                 "reference": FEATURES + UNFINISHED_FEATURES + REFERENCE_FEATURES,
                 "reference_semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)
-                + UNFINISHED_FEATURES + REFERENCE_FEATURES}
+                + UNFINISHED_FEATURES + REFERENCE_FEATURES,
+                # + what kind of check the failing steps fail, against the references'
+                "failures": FEATURES + UNFINISHED_FEATURES + REFERENCE_FEATURES
+                + FAILURE_FEATURES,
+                "failures_semantic": tuple(f for f in FEATURES if f not in WORDING_FEATURES)
+                + UNFINISHED_FEATURES + REFERENCE_FEATURES + FAILURE_FEATURES}
 #: Negative kinds whose rejection is reported (and constrained) where the whole gold plan is
 #: judged correct: issue 15's "unfinished plan" targets.
 UNFINISHED_KINDS = ("cut_short", "no_placing")

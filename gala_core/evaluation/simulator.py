@@ -524,6 +524,7 @@ class _Ctx:
     target: Grounding | None = None
     tool: Grounding | None = None
     spatial: tuple[str, str] | None = None  # (relation, anchor) of a target like under_table
+    failed: str | None = None  # the precondition that failed (a CHECKS name), or "effect"
 
 
 def _inst(g: Grounding | None) -> str | None:
@@ -1109,6 +1110,7 @@ def _apply(rule: Rule, c: _Ctx) -> str | None:
     for pre in rule.pre:
         reason = _check(pre, c)
         if reason:
+            c.failed = pre
             return reason
     snapshot = c.state.copy()
     try:
@@ -1116,6 +1118,7 @@ def _apply(rule: Rule, c: _Ctx) -> str | None:
     except Exception as exc:  # an effect bug must not crash a run
         c.state.__dict__.update(snapshot.__dict__)
         c.state.__dict__["_support"] = None
+        c.failed = "effect"
         return f"internal error applying effect: {exc!r}"
     return None
 
@@ -1125,12 +1128,13 @@ def execute_step(state: WorldState, step: Step, grounder: Grounder, config: SimC
     """Execute one parsed step on ``state`` in place; return its trace record.
 
     The record holds the step text, canonical verb, rule kind, grounding records, ``ok`` and,
-    when the step failed (state unchanged), ``reason``. :func:`simulate` runs this per step; a
+    when the step failed (state unchanged), ``reason`` and ``check``: the precondition that
+    failed (a :data:`CHECKS` name), ``verb`` (no known verb), ``effect`` or ``error``. :func:`simulate` runs this per step; a
     planner searching over states (``gala_core.benchmarks.demo.planner``) calls it on copies.
     """
     rec: dict[str, Any] = {"index": index, "raw": step.raw, "verb": step.verb,
                            "known": step.known}
-    reason = None
+    reason, check = None, "verb"
     if not step.verb:
         reason = "not an action (no verb(args) call)"
     elif not step.known or step.verb not in RULES:
@@ -1144,17 +1148,21 @@ def execute_step(state: WorldState, step: Step, grounder: Grounder, config: SimC
             rec["args"] = [g.record() for g in (c.obj, c.target, c.tool) if g is not None]
             if c.obj is not None and len(c.obj.group) > 1 and rule.kind != "navigate":
                 # "grab(strawberries)": the step acts on every instance it can
-                reasons = [_apply(rule, _Ctx(state, config, step, Grounding(
-                    c.obj.arg, m, c.obj.how, category=c.obj.category), c.target, c.tool))
+                ctxs = [_Ctx(state, config, step, Grounding(
+                    c.obj.arg, m, c.obj.how, category=c.obj.category), c.target, c.tool)
                     for m in c.obj.group]
+                reasons = [_apply(rule, m) for m in ctxs]
                 reason = None if any(r is None for r in reasons) else reasons[0]
+                check = ctxs[0].failed
             else:
                 reason = _apply(rule, c)
+                check = c.failed
         except Exception as exc:  # grounding / checks on odd input
-            reason = f"internal error: {exc!r}"
+            reason, check = f"internal error: {exc!r}", "error"
     rec["ok"] = reason is None
     if reason:
         rec["reason"] = reason
+        rec["check"] = check
     return rec
 
 
@@ -1232,12 +1240,12 @@ def simulate(problem: BddlProblem, plan_steps: Sequence[Step] | str | Sequence[s
         if i >= cfg.max_steps:
             rec = {"index": i, "raw": step.raw[:cfg.max_step_chars], "verb": step.verb,
                    "known": step.known, "ok": False,
-                   "reason": f"step limit {cfg.max_steps} reached"}
+                   "reason": f"step limit {cfg.max_steps} reached", "check": "limit"}
         elif len(step.raw) > cfg.max_step_chars:
             # bounded cost per step: a runaway step is not grounded (that is what costs)
             rec = {"index": i, "raw": step.raw[:cfg.max_step_chars]
                    + f"... ({len(step.raw)} characters)", "verb": step.verb[:cfg.max_step_chars],
-                   "known": step.known, "ok": False,
+                   "known": step.known, "ok": False, "check": "limit",
                    "reason": (f"step of {len(step.raw)} characters is longer than "
                               f"max_step_chars={cfg.max_step_chars}; not grounded")}
         else:
