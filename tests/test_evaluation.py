@@ -250,3 +250,17 @@ def test_headline_carries_the_step1_area_accuracies_of_val(tmp_path):
     assert extra == {"area_accuracy_val": 0.65, "area_object_accuracy_val": 0.74}
     write_json({"val": {"accuracy": 0.5}}, path)  # a metrics file from before the object level
     assert _headline_extra(None, {"area_label": path}) == {"area_accuracy_val": 0.5}
+
+
+def test_headline_judge_agreement_is_vals_not_pooled_with_the_fit_split():
+    from gala_core.pipeline.evaluate import _headline_extra
+
+    def block(mcc, n):
+        return {"n": n, "corr": {"mcc": mcc, "auroc": mcc + 0.2}}
+
+    report = {"pooled": block(0.57, 628), "split_train": block(0.55, 466),
+              "split_val": block(0.61, 162)}
+    assert _headline_extra(report, {}) == {"judge_val": {"mcc": 0.61, "auroc": 0.81, "n": 162}}
+    # no labelled val plans: no judge figure at all (never the train or pooled one)
+    assert _headline_extra({"pooled": block(0.57, 466), "split_train": block(0.57, 466)},
+                           {}) == {}

@@ -86,10 +86,10 @@ def test_table1_cells_markdown_and_paper_rows():
 
 def test_headline_is_the_planner_and_retrieval_rows_on_val():
     _, alfred = _parts()
-    h = headline(alfred, {"judge": {"mcc": 0.5}})
+    h = headline(alfred, {"judge_val": {"mcc": 0.5}})
     assert h == {"val": {"retrieval": {"exec": 0.934, "lcs": 0.674, "corr": 0.603},
                          "tiny_verified": {"exec": 0.95, "lcs": 0.7, "corr": 0.8}},
-                 "judge": {"mcc": 0.5}}
+                 "judge_val": {"mcc": 0.5}}
 
 
 def test_report_joins_enabled_benchmarks_only(tmp_path):

@@ -178,14 +178,18 @@ def _table1_part(params, bench, source_metrics, planner_metrics) -> dict:
 
 
 def _headline_extra(agreement: dict | None, stage_metrics: dict[str, str | Path]) -> dict:
-    """The judge's agreement with people and the Step 1-2 evidence on val, for the headline."""
+    """The judge's agreement with people and the Step 1-2 evidence on val, for the headline.
+
+    The judge's agreement is val's alone: the judge was fitted on train's labels, so a figure
+    pooled over both splits would read partly in-sample.
+    """
     from gala_core.data.io import read_json
 
     extra: dict[str, Any] = {}
-    pooled = (agreement or {}).get("pooled") or {}
-    if pooled.get("n"):
-        extra["judge"] = {"mcc": pooled["corr"]["mcc"], "auroc": pooled["corr"]["auroc"],
-                          "n": pooled["n"]}
+    val_block = (agreement or {}).get("split_val") or {}
+    if val_block.get("n"):
+        extra["judge_val"] = {"mcc": val_block["corr"]["mcc"],
+                              "auroc": val_block["corr"]["auroc"], "n": val_block["n"]}
     for kind, path in stage_metrics.items():
         data = read_json(path)
         val = data.get("val") or {}
