@@ -5,7 +5,8 @@ command ``dvc exp run -S 'benchmark=[actplan1k,alfred]'`` in it, times every sta
 own output, checks that a second ``dvc repro`` is a no-op, and writes
 
 - ``results/table1.md`` and ``results/table1.json``: the report stage's Table 1 with the git
-  revision of this checkout, the params hash and the wall times;
+  revision of this checkout, the params hash, the wall times and each benchmark's headline
+  (``meta.headlines``: the judge's agreement with people on val, the Step 1-2 evidence);
 - ``results/two_benchmarks_timing.json``: wall seconds per stage and in all, and each stage's
   own resource record (wall and CPU seconds, peak RSS: ``data/<b>/metrics/resources/``).
 
@@ -81,7 +82,11 @@ def main() -> int:
                 "command": "dvc exp run -S 'benchmark=[actplan1k,alfred]'",
                 "machine": f"{os.cpu_count()} cores", "wall_seconds": total,
                 "second_repro_is_noop": second_is_noop, "embedding_store": store,
-                "written_by": "measure/bench_two_benchmarks.py"}
+                "written_by": "measure/bench_two_benchmarks.py",
+                # each benchmark's `dvc metrics show` row: the judge's agreement on val, the
+                # Step 1-2 evidence
+                "headlines": {b: json.loads((dest / f"data/{b}/metrics/headline.json")
+                                            .read_text()) for b in ("actplan1k", "alfred")}}
         write_results(out / "table1.json", {**source, **table, "meta": meta})
         md = (dest / "data/report/table1.md").read_text()
         (out / "table1.md").write_text(
