@@ -6,7 +6,9 @@ candidate's out-of-fold verdicts (folds grouped by activity, the same fits) and 
 false positives and false negatives on train's labelled plans by generic evidence: the
 strict goal reached or not, the reference's final state recalled in full or not, steps not
 written as actions, a switch-on or a placement no reference makes, an instance count the
-task names and the plan falls short of, the counterfactual variant. Train only.
+task names and the plan falls short of, the counterfactual variant, and the kind of check
+(reach, closed container, hand, affordance) its failing steps fail beyond what the references
+fail. Train only.
 
     python measure/judge_failures.py --select results/judge_select.json --cache /tmp/jsel \
         --json results/judge_failures.json
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gala_core.evaluation.judge import FAILURE_KINDS
 from gala_core.evaluation.judge_fit import oof_verdicts
 from gala_core.provenance import write_results
 
@@ -37,6 +40,10 @@ EVIDENCE = {
     "text_count_short": lambda r: r["text_count_shortfall"] > 0,
     "exec_below_0.95": lambda r: r["exec"] < 0.95,
     "counterfactual": lambda r: r["counterfactual"] == 1.0,
+    # the kind of check its failing steps fail, beyond what the references fail
+    # (gala_core.evaluation.judge.FAILURE_FEATURES)
+    **{f"{kind}_failures_beyond_reference":
+       (lambda r, k=f"{kind}_failures_excess": r[k] > 0) for kind in FAILURE_KINDS},
 }
 
 
