@@ -12,9 +12,16 @@ The rule, fixed before any candidate ran (``choose``): among the candidates whos
 Exec, LCS and Corr are each no lower than the reference candidate's (the first one: today's
 schedule) less ``--tolerance`` (points for Exec / Corr, a hundredth of that for LCS), take the
 one whose full-train run costs the least: its optimiser steps on the whole train split times
-its CPU seconds a step measured in the folds (one thread), ties to the earlier candidate. Usage:
+its CPU seconds a step measured in the folds (one thread), ties to the earlier candidate.
 
-    python measure/alfred_finetune_schedule.py --data runs/alfred \\
+With ``--seeds`` each candidate is trained once per seed (``finetune.seed``) and the rule reads
+the mean over the seeds of its out-of-fold figures and its CPU seconds a step: on ALFRED one
+schedule's Corr moved 3.4 points between seeds 0 and 1 (results/
+alfred_finetune_schedule_seed1_cdc0cb3.json), more than the rule's tolerance. ``--reuse`` takes
+a run from an earlier results file when its overrides and seed are the same (a run without a
+``finetune.seed`` override is seed 0, the default). Usage:
+
+    python measure/alfred_finetune_schedule.py --data runs/alfred --seeds 0 1 2 \\
         --candidate today: --candidate e8:benchmarks.alfred.finetune.epochs=8,... \\
         --json results/alfred_finetune_schedule.json
 """
@@ -110,8 +117,21 @@ def full_train_steps(records: list[dict], params: dict) -> int:
     return min(steps, ft["max_steps"]) if ft["max_steps"] else steps
 
 
+def seed_key(overrides: list[str]) -> tuple[tuple[str, ...], int]:
+    """(the overrides without ``finetune.seed``, the seed they set; 0 when they set none)."""
+    seed, rest = 0, []
+    for o in overrides:
+        key, _, value = o.partition("=")
+        if key == "finetune.seed":
+            seed = int(value)
+        else:
+            rest.append(o)
+    return tuple(rest), seed
+
+
 def reusable(paths: list[str], records: list[dict], folds: int) -> dict:
-    """Candidates of earlier results files made on the same records and folds (by name)."""
+    """The runs of earlier results files made on the same records and folds, by
+    :func:`seed_key` (a multi-seed candidate gives one run per seed)."""
     import json
 
     out = {}
@@ -120,10 +140,57 @@ def reusable(paths: list[str], records: list[dict], folds: int) -> dict:
         if earlier["records"] != len(records) or earlier["folds"] != folds:
             raise SystemExit(f"{path}: made on {earlier['records']} records in "
                              f"{earlier['folds']} folds, not {len(records)} in {folds}")
-        for name, cand in earlier["candidates"].items():
-            out[name] = {**cand, "git_revision": cand.get("git_revision",
-                                                          earlier["git_revision"])}
+        for cand in earlier["candidates"].values():
+            runs = cand["seeds"].values() if "seeds" in cand else [cand]
+            for run in runs:
+                run = {**run, "git_revision": run.get("git_revision", earlier["git_revision"])}
+                out[seed_key(run["overrides"])] = run
     return out
+
+
+def run_candidate(overrides: list[str], args, records, folds, sample_of, data, embedder) -> dict:
+    """One schedule at one seed: every fold, its out-of-fold figures and its cost."""
+    from gala_core.params import benchmark_params
+    from gala_core.provenance import git_revision
+
+    params = benchmark_params("alfred", [
+        f"benchmarks.alfred.root={Path(args.root).resolve()}",
+        f"{OWN}.num_threads={args.threads}", "planner.num_candidates=1", *overrides],
+        REPO / "conf")
+    cells = []
+    for k, held_acts in enumerate(folds):
+        fit = [r for r in records if r["activity"] not in held_acts]
+        held = [dict(r, split="held") for r in records if r["activity"] in held_acts]
+        held_samples = [dict(sample_of[r["sample_id"]], split="held") for r in held]
+        cell = run_fold(params, fit, held, held_samples, data, embedder)
+        cells.append(cell)
+        print(f"== {overrides} fold {k}: exec {cell['exec']:.3f} lcs {cell['lcs']:.3f} "
+              f"corr {cell['corr']:.3f} (n {cell['n']}); {cell['steps']} steps in "
+              f"{cell['train_wall_s']}s wall, {cell['train_cpu_s']}s CPU "
+              f"(load {os.getloadavg()[0]:.1f})", flush=True)
+    n = sum(c["n"] for c in cells)
+    oof = {m: round(sum(c[m] * c["n"] for c in cells) / n, 4) for m in ("exec", "lcs", "corr")}
+    steps = sum(c["steps"] for c in cells)
+    per_step = sum(c["train_cpu_s"] for c in cells) / steps
+    full = full_train_steps(records, params)
+    cost = {"full_train_steps": full, "train_cpu_s_per_step": round(per_step, 3),
+            "full_train_cpu_s": round(full * per_step, 1),
+            "folds_train_cpu_s": round(sum(c["train_cpu_s"] for c in cells), 1)}
+    return {"overrides": overrides, "oof": oof, "cost": cost, "folds": cells,
+            "git_revision": git_revision()}
+
+
+def over_seeds(overrides: list[str], runs: dict[int, dict]) -> dict:
+    """A candidate's entry: the mean over its seeds' runs (out of fold, CPU s a step)."""
+    first = next(iter(runs.values()))
+    per_step = sum(r["cost"]["train_cpu_s_per_step"] for r in runs.values()) / len(runs)
+    full = first["cost"]["full_train_steps"]
+    return {"overrides": overrides,
+            "oof": {m: round(sum(r["oof"][m] for r in runs.values()) / len(runs), 4)
+                    for m in ("exec", "lcs", "corr")},
+            "cost": {"full_train_steps": full, "train_cpu_s_per_step": round(per_step, 3),
+                     "full_train_cpu_s": round(full * per_step, 1)},
+            "seeds": {str(s): r for s, r in runs.items()}}
 
 
 def main() -> int:
@@ -133,11 +200,13 @@ def main() -> int:
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--tolerance", type=float, default=1.0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0],
+                    help="train each candidate once per seed; the rule reads the means")
     ap.add_argument("--candidate", action="append", default=[],
                     help="name:override,override (repeatable; the first is the reference)")
     ap.add_argument("--reuse", action="append", default=[], metavar="RESULTS",
-                    help="an earlier results file of this script: its candidates of the same "
-                         "name are taken from it (with the revision they ran at), not rerun")
+                    help="an earlier results file of this script: a run of the same overrides "
+                         "and seed is taken from it (with the revision it ran at), not rerun")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
@@ -145,8 +214,6 @@ def main() -> int:
     from gala_core.data import schema
     from gala_core.data.io import read_table
     from gala_core.embeddings import shared_embedder
-    from gala_core.params import benchmark_params
-    from gala_core.provenance import git_revision
 
     data = Path(args.data)
     records = read_table(data / "sft" / "train.parquet", schema.SFT_RECORDS).to_pylist()
@@ -157,47 +224,30 @@ def main() -> int:
     embedder = shared_embedder()
     candidates = [parse_candidate(c) for c in (args.candidate or DEFAULT_CANDIDATES)]
     report: dict = {"records": len(records), "folds": args.folds, "threads": args.threads,
-                    "tolerance": args.tolerance, "fold_activities": [len(f) for f in folds],
+                    "tolerance": args.tolerance, "seeds": args.seeds, "fold_activities": [len(f) for f in folds],
                     "candidates": {}}
     reused = reusable(args.reuse, records, args.folds)
     cwd = os.getcwd()
     os.chdir(REPO)  # dataset.root and model paths resolve as under `dvc repro`
     try:
         for name, overrides in candidates:
-            if name in reused and reused[name]["overrides"] == overrides:
-                report["candidates"][name] = reused[name]
-                print(f"== {name}: from {reused[name]['git_revision']}", flush=True)
-                continue
-            params = benchmark_params("alfred", [
-                f"benchmarks.alfred.root={Path(args.root).resolve()}",
-                f"{OWN}.num_threads={args.threads}", "planner.num_candidates=1",
-                *overrides], REPO / "conf")
-            cells = []
-            for k, held_acts in enumerate(folds):
-                fit = [r for r in records if r["activity"] not in held_acts]
-                held = [dict(r, split="held") for r in records if r["activity"] in held_acts]
-                held_samples = [dict(sample_of[r["sample_id"]], split="held") for r in held]
-                cell = run_fold(params, fit, held, held_samples, data, embedder)
-                cells.append(cell)
-                print(f"== {name} fold {k}: exec {cell['exec']:.3f} lcs {cell['lcs']:.3f} "
-                      f"corr {cell['corr']:.3f} (n {cell['n']}); {cell['steps']} steps in "
-                      f"{cell['train_wall_s']}s wall, {cell['train_cpu_s']}s CPU "
-                      f"(load {os.getloadavg()[0]:.1f})", flush=True)
-            n = sum(c["n"] for c in cells)
-            oof = {m: round(sum(c[m] * c["n"] for c in cells) / n, 4)
-                   for m in ("exec", "lcs", "corr")}
-            steps = sum(c["steps"] for c in cells)
-            per_step = sum(c["train_cpu_s"] for c in cells) / steps
-            full = full_train_steps(records, params)
-            cost = {"full_train_steps": full, "train_cpu_s_per_step": round(per_step, 3),
-                    "full_train_cpu_s": round(full * per_step, 1),
-                    "folds_train_cpu_s": round(sum(c["train_cpu_s"] for c in cells), 1)}
-            report["candidates"][name] = {"overrides": overrides, "oof": oof, "cost": cost,
-                                          "folds": cells, "git_revision": git_revision()}
+            runs = {}
+            for seed in args.seeds:
+                run_overrides = [*overrides, f"finetune.seed={seed}"] if seed else overrides
+                key = seed_key(run_overrides)
+                if key in reused:
+                    runs[seed] = reused[key]
+                    print(f"== {name} seed {seed}: from {reused[key]['git_revision']}",
+                          flush=True)
+                    continue
+                runs[seed] = run_candidate(run_overrides, args, records, folds, sample_of,
+                                           data, embedder)
+            cand = report["candidates"][name] = over_seeds(overrides, runs)
+            oof, cost = cand["oof"], cand["cost"]
             print(f"== {name}: OOF exec {oof['exec']:.3f} lcs {oof['lcs']:.3f} corr "
-                  f"{oof['corr']:.3f}; full train {full} steps x "
-                  f"{cost['train_cpu_s_per_step']} CPU s = {cost['full_train_cpu_s']} s",
-                  flush=True)
+                  f"{oof['corr']:.3f} (mean of seeds {args.seeds}); full train "
+                  f"{cost['full_train_steps']} steps x {cost['train_cpu_s_per_step']} CPU s = "
+                  f"{cost['full_train_cpu_s']} s", flush=True)
     finally:
         os.chdir(cwd)
     report["chosen"] = choose(report["candidates"], args.tolerance)

@@ -171,6 +171,42 @@ def test_the_alfred_schedule_scripts_default_candidates_compose_to_what_they_nam
                         "enc1": (15, 0.0, 2, 128, 1, 1)}
 
 
+def test_the_alfred_schedule_rule_reads_the_mean_over_seeds_and_reuses_runs_by_seed(tmp_path):
+    """A candidate's figures are the means of its seeds' runs, so a seed that flatters the
+    reference cannot decide alone; an earlier run is reused by its overrides and seed (no seed
+    override is seed 0), never by name."""
+    import json
+
+    script = _measure_script("alfred_finetune_schedule")
+    assert script.seed_key(["a=1", "finetune.seed=2"]) == (("a=1",), 2)
+    assert script.seed_key(["a=1"]) == (("a=1",), 0)
+
+    def run(overrides, corr, lcs, per_step):
+        return {"overrides": overrides, "oof": {"exec": 0.99, "lcs": lcs, "corr": corr},
+                "cost": {"full_train_steps": 585 if not overrides or "e13" not in overrides[0]
+                         else 507, "train_cpu_s_per_step": per_step}, "folds": []}
+
+    today = script.over_seeds([], {0: run([], 0.531, 0.683, 0.4),
+                                   1: run(["finetune.seed=1"], 0.497, 0.672, 0.4)})
+    e13 = script.over_seeds(["e13=1"], {0: run(["e13=1"], 0.527, 0.682, 0.4),
+                                        1: run(["e13=1", "finetune.seed=1"], 0.545, 0.687, 0.4)})
+    assert today["oof"] == {"exec": 0.99, "lcs": 0.6775, "corr": 0.514}
+    assert e13["cost"]["full_train_cpu_s"] == 202.8
+    # seed 0 alone keeps the reference (LCS 0.682 < 0.683); the means pick the cheaper one
+    assert script.choose({"today": today, "e13": e13}, 1.0) == "e13"
+    assert script.choose({"today": {**today, "oof": today["seeds"]["0"]["oof"]},
+                          "e13": {**e13, "oof": e13["seeds"]["0"]["oof"]}}, 1.0) == "today"
+
+    earlier = tmp_path / "earlier.json"
+    earlier.write_text(json.dumps({"records": 10, "folds": 2, "git_revision": "abc",
+                                   "candidates": {"whatever": run(["e13=1"], 0.5, 0.6, 0.3),
+                                                  "both": e13}}))
+    reused = script.reusable([str(earlier)], [{}] * 10, 2)
+    assert set(reused) == {(("e13=1",), 0), (("e13=1",), 1)}
+    assert reused[(("e13=1",), 1)]["oof"]["corr"] == 0.545
+    assert reused[(("e13=1",), 0)]["git_revision"] == "abc"
+
+
 def _measure_script(name: str):
     import importlib.util
     import sys
