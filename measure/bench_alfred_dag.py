@@ -3,7 +3,8 @@
 Runs the stage functions in dvc.yaml's order (as ``dvc repro`` does, without DVC's own
 overhead) on the ``benchmark=[alfred]`` composition of conf/ plus any ``--set`` overrides, in
 ``--out`` (a scratch folder by default), and prints wall and CPU seconds per stage; with
-``--json`` it also writes them. ``--stages`` runs a suffix or subset of the DAG on an existing
+``--json`` it also writes them, and, when evaluate ran into ``--out``, the planner's val rows
+(greedy and verified Exec / LCS / Corr). ``--stages`` runs a suffix or subset of the DAG on an existing
 ``--out`` (the earlier stages' artifacts must be there). Usage:
 
     python measure/bench_alfred_dag.py [--threads 2] [--out runs/alfred] [--json t.json]
@@ -131,8 +132,18 @@ def main() -> int:
     if args.json:
         from gala_core.provenance import write_results
 
-        write_results(args.json, {"threads": threads, "overrides": args.set,
-                                  "stages": times, "total_wall_s": total})
+        report = {"threads": threads, "overrides": args.set, "stages": times,
+                  "total_wall_s": total}
+        planner = Path(args.out or "") / "eval" / "planner.json"
+        if args.out and "evaluate" in times and planner.exists():
+            import json
+
+            # the val rows evaluate wrote (greedy and verified), so a schedule's val check is
+            # one results file with the run that made it
+            report["val"] = {name: rows["val"]["all"]
+                             for name, rows in json.loads(planner.read_text()).items()
+                             if name.startswith("planner") and "val" in rows}
+        write_results(args.json, report)
     return 0
 
 
