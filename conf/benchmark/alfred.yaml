@@ -47,7 +47,12 @@ benchmarks:
     # 8193dc4), so round 2's schedule stays; lr 0.003 lost LCS (0.677) on train, 10 epochs Corr
     # (43.3 in its first fold). Round 4 (988106a, results/alfred_finetune_schedule.json, the
     # packed memory): the rule kept this schedule (99.0 / 0.683 / 53.0); bucket: grid lost Corr
-    # (48.1), a 1x FFN (50.4) and d_model 112 (50.1) lost Corr and LCS. Two threads: the same
-    # bytes at every rerun with two threads (not the bytes of one thread)
+    # (48.1), a 1x FFN (50.4) and d_model 112 (50.1) lost Corr and LCS. Round 5 (ba62425,
+    # results/alfred_finetune_schedule_ba62425.json, the rule on the means of seeds 0-2: one
+    # seed moved this schedule's Corr 3.4 points): 13 epochs at lr 0.003 won on train (99.0 /
+    # 0.684 / 53.2 against 99.0 / 0.679 / 51.6), but its val greedy Exec is 99.5, under the
+    # floor of 99.7 (results/alfred_val_e13lr3_059c5c6.json; this schedule's 99.9 / 0.750 /
+    # 70.7 in results/alfred_val_today_059c5c6.json), so this one stays. Two threads: the
+    # same bytes at every rerun with two threads (not the bytes of one thread)
     finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
                bucket: encoder, num_threads: 2, tiny: {dropout: 0.0, ffn_mult: 2}}
