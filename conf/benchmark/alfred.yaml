@@ -52,7 +52,10 @@ benchmarks:
     # seed moved this schedule's Corr 3.4 points): 13 epochs at lr 0.003 won on train (99.0 /
     # 0.684 / 53.2 against 99.0 / 0.679 / 51.6), but its val greedy Exec is 99.5, under the
     # floor of 99.7 (results/alfred_val_e13lr3_059c5c6.json; this schedule's 99.9 / 0.750 /
-    # 70.7 in results/alfred_val_today_059c5c6.json), so this one stays. Two threads: the
-    # same bytes at every rerun with two threads (not the bytes of one thread)
+    # 70.7 in results/alfred_val_today_059c5c6.json), so this one stays. Round 6 (a3769b9,
+    # results/alfred_finetune_schedule_a3769b9.json, seeds 0-2): a 1x FFN, d_model 112 or 96
+    # and one encoder layer kept Corr within the point (50.6-51.6 against 51.6) but not LCS
+    # (0.672-0.677 against 0.679). Two threads: the same bytes at every rerun with two
+    # threads (not the bytes of one thread)
     finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
                bucket: encoder, num_threads: 2, tiny: {dropout: 0.0, ffn_mult: 2}}
