@@ -69,14 +69,16 @@ def folds_of(records: list[dict], k: int) -> list[set[str]]:
     return [set(activities[i::k]) for i in range(k)]
 
 
-def choose(results: dict, tolerance: float) -> str:
-    """The rule of the module docstring, over ``results[name] = {"oof": ..., "cost": ...}``."""
+def choose(results: dict, tolerance: float, lcs_tolerance: float | None = None) -> str:
+    """The rule of the module docstring, over ``results[name] = {"oof": ..., "cost": ...}``;
+    ``lcs_tolerance`` (LCS units) replaces the LCS's hundredth of ``tolerance`` when given."""
     names = list(results)
     ref = results[names[0]]["oof"]
+    lcs_slack = tolerance / 10000 if lcs_tolerance is None else lcs_tolerance
     ok = [n for n in names
           if results[n]["oof"]["exec"] >= ref["exec"] - tolerance / 100
           and results[n]["oof"]["corr"] >= ref["corr"] - tolerance / 100
-          and results[n]["oof"]["lcs"] >= ref["lcs"] - tolerance / 10000]
+          and results[n]["oof"]["lcs"] >= ref["lcs"] - lcs_slack]
     return min(ok, key=lambda n: (results[n]["cost"]["full_train_cpu_s"], names.index(n)))
 
 
@@ -200,6 +202,10 @@ def main() -> int:
     ap.add_argument("--folds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--tolerance", type=float, default=1.0)
+    ap.add_argument("--lcs-tolerance", type=float, default=None,
+                    help="LCS units a candidate may lose (default: tolerance / 10000, i.e. "
+                         "none that matters); round 7 set 0.005 beforehand: one standard error "
+                         "of the difference of two 3-seed means, from today's seeds 0-2")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0],
                     help="train each candidate once per seed; the rule reads the means")
     ap.add_argument("--candidate", action="append", default=[],
@@ -224,7 +230,8 @@ def main() -> int:
     embedder = shared_embedder()
     candidates = [parse_candidate(c) for c in (args.candidate or DEFAULT_CANDIDATES)]
     report: dict = {"records": len(records), "folds": args.folds, "threads": args.threads,
-                    "tolerance": args.tolerance, "seeds": args.seeds, "fold_activities": [len(f) for f in folds],
+                    "tolerance": args.tolerance, "lcs_tolerance": args.lcs_tolerance,
+                    "seeds": args.seeds, "fold_activities": [len(f) for f in folds],
                     "candidates": {}}
     reused = reusable(args.reuse, records, args.folds)
     cwd = os.getcwd()
@@ -250,7 +257,7 @@ def main() -> int:
                   f"{cost['full_train_cpu_s']} s", flush=True)
     finally:
         os.chdir(cwd)
-    report["chosen"] = choose(report["candidates"], args.tolerance)
+    report["chosen"] = choose(report["candidates"], args.tolerance, args.lcs_tolerance)
     print(f"== chosen: {report['chosen']}")
     if args.json:
         from gala_core.provenance import write_results

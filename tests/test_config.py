@@ -196,6 +196,12 @@ def test_the_alfred_schedule_rule_reads_the_mean_over_seeds_and_reuses_runs_by_s
     assert script.choose({"today": today, "e13": e13}, 1.0) == "e13"
     assert script.choose({"today": {**today, "oof": today["seeds"]["0"]["oof"]},
                           "e13": {**e13, "oof": e13["seeds"]["0"]["oof"]}}, 1.0) == "today"
+    # an LCS slack set beforehand lets a candidate 0.0007 under through, not one 0.006 under
+    seed0 = {"today": {**today, "oof": today["seeds"]["0"]["oof"]},
+             "e13": {**e13, "oof": e13["seeds"]["0"]["oof"]}}
+    assert script.choose(seed0, 1.0, lcs_tolerance=0.005) == "e13"
+    seed0["e13"]["oof"] = {**seed0["e13"]["oof"], "lcs": 0.677}
+    assert script.choose(seed0, 1.0, lcs_tolerance=0.005) == "today"
 
     earlier = tmp_path / "earlier.json"
     earlier.write_text(json.dumps({"records": 10, "folds": 2, "git_revision": "abc",
