@@ -55,7 +55,9 @@ benchmarks:
     # 70.7 in results/alfred_val_today_059c5c6.json), so this one stays. Round 6 (a3769b9,
     # results/alfred_finetune_schedule_a3769b9.json, seeds 0-2): a 1x FFN, d_model 112 or 96
     # and one encoder layer kept Corr within the point (50.6-51.6 against 51.6) but not LCS
-    # (0.672-0.677 against 0.679). Two threads: the same bytes at every rerun with two
-    # threads (not the bytes of one thread)
+    # (0.672-0.677 against 0.679); round 7 (618ca42, results/
+    # alfred_finetune_schedule_618ca42.json, seeds 3-5, LCS slack 0.005 set beforehand): they
+    # lost 0.006-0.007. Two threads: the same bytes at every rerun with two threads (not the
+    # bytes of one thread)
     finetune: {epochs: 15, lr: 0.002, global_batch_size: 64, per_device_batch_size: 64,
                bucket: encoder, num_threads: 2, tiny: {dropout: 0.0, ffn_mult: 2}}
