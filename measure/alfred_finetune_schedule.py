@@ -10,7 +10,8 @@ greedily; ALFRED's executor scores the plans. valid_seen is never read.
 
 The rule, fixed before any candidate ran (``choose``): among the candidates whose out-of-fold
 Exec, LCS and Corr are each no lower than the reference candidate's (the first one: today's
-schedule) less ``--tolerance`` (points for Exec / Corr, a hundredth of that for LCS), take the
+schedule) less ``--tolerance`` (points for Exec / Corr, a hundredth of that for LCS unless
+``--lcs-tolerance`` gives the LCS its own slack), take the
 one whose full-train run costs the least: its optimiser steps on the whole train split times
 its CPU seconds a step measured in the folds (one thread), ties to the earlier candidate.
 
@@ -49,6 +50,8 @@ DEFAULT_CANDIDATES = (
     "d96:finetune.tiny.d_model=96",
     "enc1:finetune.tiny.encoder_layers=1",
 )
+#: the out-of-fold figures the rule reads
+METRICS = ("exec", "lcs", "corr")
 
 
 def _cpu_seconds() -> float:
@@ -150,8 +153,10 @@ def reusable(paths: list[str], records: list[dict], folds: int) -> dict:
     return out
 
 
-def run_candidate(overrides: list[str], args, records, folds, sample_of, data, embedder) -> dict:
-    """One schedule at one seed: every fold, its out-of-fold figures and its cost."""
+def run_candidate(label: str, overrides: list[str], args, records, folds, sample_of, data,
+                  embedder) -> dict:
+    """One schedule at one seed (``label`` names it in the log): every fold, its out-of-fold
+    figures and its cost."""
     from gala_core.params import benchmark_params
     from gala_core.provenance import git_revision
 
@@ -166,12 +171,12 @@ def run_candidate(overrides: list[str], args, records, folds, sample_of, data, e
         held_samples = [dict(sample_of[r["sample_id"]], split="held") for r in held]
         cell = run_fold(params, fit, held, held_samples, data, embedder)
         cells.append(cell)
-        print(f"== {overrides} fold {k}: exec {cell['exec']:.3f} lcs {cell['lcs']:.3f} "
+        print(f"== {label} fold {k}: exec {cell['exec']:.3f} lcs {cell['lcs']:.3f} "
               f"corr {cell['corr']:.3f} (n {cell['n']}); {cell['steps']} steps in "
               f"{cell['train_wall_s']}s wall, {cell['train_cpu_s']}s CPU "
               f"(load {os.getloadavg()[0]:.1f})", flush=True)
     n = sum(c["n"] for c in cells)
-    oof = {m: round(sum(c[m] * c["n"] for c in cells) / n, 4) for m in ("exec", "lcs", "corr")}
+    oof = {m: round(sum(c[m] * c["n"] for c in cells) / n, 4) for m in METRICS}
     steps = sum(c["steps"] for c in cells)
     per_step = sum(c["train_cpu_s"] for c in cells) / steps
     full = full_train_steps(records, params)
@@ -189,7 +194,7 @@ def over_seeds(overrides: list[str], runs: dict[int, dict]) -> dict:
     full = first["cost"]["full_train_steps"]
     return {"overrides": overrides,
             "oof": {m: round(sum(r["oof"][m] for r in runs.values()) / len(runs), 4)
-                    for m in ("exec", "lcs", "corr")},
+                    for m in METRICS},
             "cost": {"full_train_steps": full, "train_cpu_s_per_step": round(per_step, 3),
                      "full_train_cpu_s": round(full * per_step, 1)},
             "seeds": {str(s): r for s, r in runs.items()}}
@@ -247,8 +252,8 @@ def main() -> int:
                     print(f"== {name} seed {seed}: from {reused[key]['git_revision']}",
                           flush=True)
                     continue
-                runs[seed] = run_candidate(run_overrides, args, records, folds, sample_of,
-                                           data, embedder)
+                runs[seed] = run_candidate(f"{name} seed {seed}", run_overrides, args, records,
+                                           folds, sample_of, data, embedder)
             cand = report["candidates"][name] = over_seeds(overrides, runs)
             oof, cost = cand["oof"], cand["cost"]
             print(f"== {name}: OOF exec {oof['exec']:.3f} lcs {oof['lcs']:.3f} corr "

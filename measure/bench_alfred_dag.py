@@ -4,8 +4,8 @@ Runs the stage functions in dvc.yaml's order (as ``dvc repro`` does, without DVC
 overhead) on the ``benchmark=[alfred]`` composition of conf/ plus any ``--set`` overrides, in
 ``--out`` (a scratch folder by default), and prints wall and CPU seconds per stage; with
 ``--json`` it also writes them, and, when evaluate ran into ``--out``, the planner's val rows
-(greedy and verified Exec / LCS / Corr). ``--stages`` runs a suffix or subset of the DAG on an existing
-``--out`` (the earlier stages' artifacts must be there). Usage:
+(greedy and verified Exec / LCS / Corr). ``--stages`` runs a suffix or subset of the DAG on an
+existing ``--out`` (the earlier stages' artifacts must be there). Usage:
 
     python measure/bench_alfred_dag.py [--threads 2] [--out runs/alfred] [--json t.json]
         [--set finetune.epochs=5] [--stages finetune predict evaluate]
@@ -134,14 +134,13 @@ def main() -> int:
 
         report = {"threads": threads, "overrides": args.set, "stages": times,
                   "total_wall_s": total}
-        planner = Path(args.out or "") / "eval" / "planner.json"
-        if args.out and "evaluate" in times and planner.exists():
-            import json
+        planner = Path(args.out) / "eval" / "planner.json" if args.out else None
+        if planner is not None and "evaluate" in times and planner.exists():
+            from gala_core.data.io import read_json
 
             # the val rows evaluate wrote (greedy and verified), so a schedule's val check is
             # one results file with the run that made it
-            report["val"] = {name: rows["val"]["all"]
-                             for name, rows in json.loads(planner.read_text()).items()
+            report["val"] = {name: rows["val"]["all"] for name, rows in read_json(planner).items()
                              if name.startswith("planner") and "val" in rows}
         write_results(args.json, report)
     return 0
